@@ -1,0 +1,57 @@
+# vkpipe — two commands: `make demo` renders an example, `make test` runs the tests.
+# Each installs what it needs (Debian packages, the .venv) and is a no-op the second time.
+
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMPS := .stamps
+APT_PACKAGES := mesa-vulkan-drivers libvulkan1 glslang-tools vulkan-validationlayers
+GLSLANG ?= glslangValidator
+SHADERS := $(wildcard shaders_glsl/*.vert shaders_glsl/*.frag)
+SPIRV := $(patsubst shaders_glsl/%,spirv/%.spv,$(SHADERS))
+DEMO_SCENE ?= examples/sphere.toml
+DEMO_OUT ?= out/sphere.png
+
+.PHONY: demo test spirv system venv clean examples
+
+demo: venv
+	@mkdir -p out
+	$(VENV)/bin/vkpipe render $(DEMO_SCENE) -o $(DEMO_OUT)
+	@echo "wrote $(abspath $(DEMO_OUT))"
+
+test: venv
+	VKPIPE_VALIDATION=1 $(PY) -m pytest -q
+
+system: $(STAMPS)/system
+$(STAMPS)/system:
+	@mkdir -p $(STAMPS)
+	@missing=$$(for p in $(APT_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q "install ok installed" || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    echo "installing Debian packages: $$missing"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null || exit 1; \
+	  else \
+	    echo "vkpipe needs Debian packages: sudo apt-get install $$missing"; exit 1; \
+	  fi; \
+	fi
+	@touch $@
+
+venv: $(STAMPS)/venv
+$(STAMPS)/venv: $(STAMPS)/system pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	@touch $@
+
+# Recompile the SPIR-V (needs glslangValidator); the .spv files are committed.
+spirv: $(SPIRV)
+spirv/%.spv: shaders_glsl/% shaders_glsl/common.glsl
+	@mkdir -p spirv
+	$(GLSLANG) -V --target-env vulkan1.3 -o $@ $<
+
+# Re-render the README pictures from the example scenes.
+examples: venv
+	$(PY) -m vkpipe.tools.render_examples
+
+clean:
+	rm -rf $(STAMPS) out

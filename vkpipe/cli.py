@@ -1,0 +1,147 @@
+"""The command line: a thin layer over the Python API.
+
+Exit codes (the contract): 0 success, 2 bad input, 3 no usable Vulkan device
+or driver failure, 1 anything else. Errors are one line on stderr; a
+traceback only with VKPIPE_DEBUG=1.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from typing import Sequence
+
+from .errors import SceneError, VkpipeError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2, as for every bad input
+        self.exit(2, f"vkpipe: {message} (see: {self.prog} --help)\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="vkpipe", description="Render scene files with the classic 3D pipeline on Vulkan.")
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    render = commands.add_parser("render", help="render a scene file to a PNG")
+    render.add_argument("scene", help="scene file (TOML)")
+    render.add_argument("-o", "--output", required=True, help="output PNG")
+    render.add_argument("--width", type=int, help="override [image] width")
+    render.add_argument("--height", type=int, help="override [image] height")
+    render.add_argument("--samples", type=int, help="override [image] samples (1 or 4)")
+    render.add_argument("--stats", action="store_true", help="print timings and tessellation as JSON")
+    render.add_argument("--device", help="substring of the Vulkan device name")
+
+    info = commands.add_parser("info", help="the Vulkan device in use, driver, limits")
+    info.add_argument("--device", help="substring of the Vulkan device name")
+
+    diff = commands.add_parser("diff", help="compare two images")
+    diff.add_argument("a")
+    diff.add_argument("b")
+    diff.add_argument("--tolerance", type=float, default=3.0,
+                      help="per-channel difference (0-255 levels) a pixel may have (default 3)")
+    diff.add_argument("--max-fraction", type=float, default=0.0,
+                      help="fraction of pixels allowed over the tolerance (default 0)")
+    diff.add_argument("-o", "--output", help="write a difference picture (PNG)")
+    return parser
+
+
+def _render(args: argparse.Namespace) -> int:
+    from .imageio import check_output_path, write_png
+    from .scene import load_scene, with_overrides
+
+    started = time.perf_counter()
+    scene = load_scene(args.scene)
+    scene = with_overrides(scene, width=args.width, height=args.height, samples=args.samples)
+    check_output_path(args.output)
+    from .renderer import Renderer
+
+    stats: dict = {}
+    with Renderer(args.device) as renderer:
+        pixels = renderer.render(scene, stats=stats if args.stats else None)
+    _raise_on_validation(renderer)
+    write_start = time.perf_counter()
+    write_png(args.output, pixels)
+    if args.stats:
+        stats["write_ms"] = round((time.perf_counter() - write_start) * 1e3, 3)
+        stats["process_ms"] = round((time.perf_counter() - started) * 1e3, 3)
+        print(json.dumps(stats))
+    return 0
+
+
+def _info(args: argparse.Namespace) -> int:
+    from .vk import Device, Instance
+
+    with Instance() as instance:
+        chosen = instance.choose_device(args.device)
+        print(f"device: {chosen.name}")
+        print(f"type: {chosen.device_type}")
+        print(f"driver: {chosen.driver or 'unknown'}")
+        print(f"vulkan: {chosen.api_version}")
+        with Device(instance, chosen) as device:
+            limits = device.limits
+            print(f"max image size: {limits.maxImageDimension2D}")
+            print(f"max push constants: {limits.maxPushConstantsSize} bytes")
+            print(f"max uniform buffer range: {limits.maxUniformBufferRange} bytes")
+            print(f"timestamp period: {limits.timestampPeriod} ns, "
+                  f"valid bits: {device.timestamp_valid_bits}")
+        others = [d.name for d in instance.physical_devices() if d.index != chosen.index]
+        if others:
+            print("other devices: " + ", ".join(others))
+    return 0
+
+
+def _diff(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .imageio import read_image, write_png
+
+    a, b = read_image(args.a), read_image(args.b)
+    if a.shape[:2] != b.shape[:2]:
+        raise SceneError(f"sizes differ: {args.a} is {a.shape[1]}x{a.shape[0]}, "
+                         f"{args.b} is {b.shape[1]}x{b.shape[0]}")
+    channels = min(a.shape[2], b.shape[2])
+    delta = np.abs(a[..., :channels].astype(np.int16) - b[..., :channels].astype(np.int16))
+    per_pixel = delta.max(axis=2)
+    over = per_pixel > args.tolerance
+    fraction = float(over.mean())
+    print(f"max difference: {int(per_pixel.max())} levels; mean: {float(delta.mean()):.4f} levels; "
+          f"pixels over tolerance {args.tolerance:g}: {int(over.sum())} ({fraction:.4%})")
+    if args.output:
+        scale = 255 // max(1, int(per_pixel.max()))
+        picture = np.minimum(per_pixel.astype(np.int32) * scale, 255).astype(np.uint8)
+        write_png(args.output, np.repeat(picture[:, :, None], 3, axis=2))
+    return 0 if fraction <= args.max_fraction else 1
+
+
+def _raise_on_validation(renderer) -> None:
+    messages = renderer.validation_messages
+    if messages:
+        for text in messages:
+            print(f"vkpipe: validation: {text}", file=sys.stderr)
+        raise VkpipeError(f"{len(messages)} Vulkan validation message(s)")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    handlers = {"render": _render, "info": _info, "diff": _diff}
+    try:
+        return handlers[args.command](args)
+    except VkpipeError as error:
+        print(f"vkpipe: {error}", file=sys.stderr)
+        return error.exit_code
+    except KeyboardInterrupt:
+        print("vkpipe: interrupted", file=sys.stderr)
+        return 130
+    except Exception as error:  # a bug, not a user error: one line, traceback on request
+        if os.environ.get("VKPIPE_DEBUG"):
+            raise
+        print(f"vkpipe: internal error: {type(error).__name__}: {error} "
+              "(set VKPIPE_DEBUG=1 for a traceback)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,343 @@
+"""Scene -> draw list -> Vulkan frame -> numpy image.
+
+The renderer owns one Vulkan device for its whole life and reuses the shader
+modules, pipelines (one per distinct state), targets (one per size and
+format) and uploaded meshes (keyed by surface, parameters and tessellation)
+across renders.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import vulkan as vk
+
+from . import surfaces, transforms
+from .errors import DeviceError, SceneError
+from .scene import MAX_VERTEX_BYTES, VERTEX_BYTES, Scene
+from .vk import Device, Instance
+from .vk.memory import Buffer, buffer_with_data
+from .vk.pipeline import DescriptorLayout, GraphicsPipeline, PipelineCache, PipelineState, ShaderModule
+from .vk.target import OffscreenTarget, Timestamps, depth_format
+
+MAX_LIGHTS = 16                       # matches shaders_glsl/common.glsl
+FRAME_UBO_BYTES = 32 + MAX_LIGHTS * 48
+OBJECT_UBO_BYTES = 256                # 3 mat4 + 4 vec4, std140
+MESH_CACHE_SIZE = 64
+SHADERS = ("surface.vert", "phong.frag")
+
+
+def spirv_dir() -> Path:
+    override = os.environ.get("VKPIPE_SPIRV_DIR")
+    return Path(override) if override else Path(__file__).resolve().parent.parent / "spirv"
+
+
+@dataclass
+class _MeshBuffers:
+    vertices: Buffer
+    indices: Buffer
+    index_count: int
+
+    def close(self) -> None:
+        self.indices.close()
+        self.vertices.close()
+
+
+@dataclass
+class _Draw:
+    mesh: _MeshBuffers
+    state: PipelineState
+    object_data: np.ndarray        # (64,) float32, the ObjectData block
+
+
+def _unsupported(scene: Scene) -> None:
+    """Refuse features the pipeline does not implement yet rather than draw them wrongly."""
+    if scene.image.samples != 1:
+        raise SceneError("= 4 (MSAA) is not supported yet", file=scene.source, key_path="image.samples")
+    if len(scene.lights) > MAX_LIGHTS:
+        raise SceneError(f"has {len(scene.lights)} lights; at most {MAX_LIGHTS} are supported",
+                         file=scene.source, key_path="light")
+    for obj in scene.objects:
+        where = f"object[{obj.index}].material"
+        material = obj.material
+        if material.shading != "phong":
+            raise SceneError(f".shading = {material.shading!r} is not supported yet (only 'phong')",
+                             file=scene.source, key_path=where)
+        if material.texture is not None:
+            raise SceneError(".texture is not supported yet", file=scene.source, key_path=where)
+        if material.opacity < 1.0:
+            raise SceneError(".opacity < 1 (transparency) is not supported yet",
+                             file=scene.source, key_path=where)
+
+
+class Renderer:
+    """Renders scenes on one Vulkan device: ``with Renderer() as r: image = r.render(scene)``.
+
+    ``device`` is a substring of the Vulkan device name (default: lavapipe,
+    else the first device); ``validation`` turns the Khronos validation layer
+    on (default: the ``VKPIPE_VALIDATION`` environment variable).
+    """
+
+    def __init__(self, device: str | None = None, *, validation: bool | None = None) -> None:
+        self._stack = contextlib.ExitStack()
+        try:
+            self._open(device, validation)
+        except vk.VkError as error:
+            self._stack.close()
+            raise DeviceError(f"Vulkan driver failure: {type(error).__name__}") from None
+        except BaseException:
+            self._stack.close()
+            raise
+
+    def _open(self, device_name: str | None, validation: bool | None) -> None:
+        stack = self._stack
+        self.instance = stack.enter_context(Instance(validation=validation))
+        self.device = stack.enter_context(Device(self.instance, self.instance.choose_device(device_name)))
+        self.shaders = {name: stack.enter_context(ShaderModule(self.device, self._read_spirv(name)))
+                        for name in SHADERS}
+        self.layout = stack.enter_context(DescriptorLayout(self.device))
+        self.pipeline_cache = stack.enter_context(PipelineCache(self.device))
+        self.frame_buffer = stack.enter_context(
+            Buffer(self.device, FRAME_UBO_BYTES, vk.VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT))
+        alignment = int(self.device.limits.minUniformBufferOffsetAlignment)
+        self.object_stride = -(-OBJECT_UBO_BYTES // alignment) * alignment
+        self.object_buffer: Buffer | None = None
+        self.object_capacity = 0
+        self.timestamps = Timestamps(self.device, 2)
+        stack.callback(self.timestamps.close)
+        self.command_buffer = self.device.allocate_command_buffer()
+        stack.callback(self.device.free_command_buffer, self.command_buffer)
+        # Closed before the pipelines' device goes away: the ExitStack unwinds in reverse.
+        self.pipelines: dict[PipelineState, GraphicsPipeline] = {}
+        self.targets: dict[tuple, OffscreenTarget] = {}
+        self.meshes: OrderedDict[tuple, _MeshBuffers] = OrderedDict()
+        stack.callback(self._close_cached)
+        self._ensure_object_capacity(16)
+
+    @staticmethod
+    def _read_spirv(name: str) -> bytes:
+        path = spirv_dir() / f"{name}.spv"
+        try:
+            return path.read_bytes()
+        except OSError:
+            raise DeviceError(f"missing SPIR-V {path} (hint: run `make spirv`)") from None
+
+    # -- public ---------------------------------------------------------------
+    @property
+    def device_name(self) -> str:
+        return self.device.physical.name
+
+    @property
+    def validation_messages(self) -> list[str]:
+        return self.instance.validation_errors()
+
+    def render(self, scene: Scene, *, stats: dict | None = None) -> np.ndarray:
+        """Render ``scene``; returns uint8 (H, W, 3), or (H, W, 4) with ``[image] alpha``.
+
+        If ``stats`` is a dict it is filled with the timings and the
+        tessellation chosen per object (the CLI's ``--stats``)."""
+        try:
+            return self._render(scene, stats)
+        except vk.VkError as error:
+            raise DeviceError(f"Vulkan driver failure while rendering: {type(error).__name__}") from None
+
+    def close(self) -> None:
+        self._stack.close()
+
+    def __enter__(self) -> "Renderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- frame ----------------------------------------------------------------
+    def _render(self, scene: Scene, stats: dict | None) -> np.ndarray:
+        start = time.perf_counter()
+        _unsupported(scene)
+        image, camera = scene.image, scene.camera
+        reversed_z = image.depth_mode == "reversed"
+        color_format = vk.VK_FORMAT_R8G8B8A8_SRGB if image.srgb else vk.VK_FORMAT_R8G8B8A8_UNORM
+        depth = depth_format(self.device, image.depth)
+        view = transforms.look_at(camera.eye, camera.lookat, camera.vup)
+        projection = transforms.perspective(camera.fov, image.width / image.height, camera.near,
+                                            camera.far, reversed_z=reversed_z)
+        timing = {"tessellate_ms": 0.0, "upload_ms": 0.0}
+        per_object: list[dict] = []
+        draws = [draw for obj in scene.objects
+                 if (draw := self._prepare(scene, obj, view, projection, color_format, depth,
+                                           timing, per_object)) is not None]
+        self._write_frame_data(scene)
+        self._ensure_object_capacity(len(draws))
+        for slot, draw in enumerate(draws):
+            self.object_buffer.write(draw.object_data, slot * self.object_stride)
+        target = self._target(image.width, image.height, color_format, depth)
+        clear = (*image.background, 0.0 if image.alpha else 1.0)
+        self._record(target, draws, clear, 0.0 if reversed_z else 1.0)
+        self.device.submit_and_wait(self.command_buffer)
+        gpu_ms = self.timestamps.elapsed_ms(0, 1)
+        read_start = time.perf_counter()
+        pixels = target.read()
+        result = pixels if image.alpha else np.ascontiguousarray(pixels[:, :, :3])
+        end = time.perf_counter()
+        if stats is not None:
+            stats.update({
+                "device": self.device_name,
+                "width": image.width, "height": image.height,
+                "triangles": sum(o["triangles"] for o in per_object),
+                "tessellate_ms": round(timing["tessellate_ms"], 3),
+                "upload_ms": round(timing["upload_ms"], 3),
+                "gpu_ms": None if gpu_ms is None else round(gpu_ms, 3),
+                "readback_ms": round((end - read_start) * 1e3, 3),
+                "total_ms": round((end - start) * 1e3, 3),
+                "objects": per_object,
+            })
+        return result
+
+    def _prepare(self, scene: Scene, obj, view, projection, color_format, depth, timing,
+                 per_object) -> _Draw | None:
+        surface = surfaces.make_surface(obj.surface, obj.params)
+        model = transforms.model_matrix(obj.scale, obj.rotate.axis, obj.rotate.angle, obj.translate)
+        if obj.tessellation == "auto":
+            from . import tessellation
+            choice = tessellation.choose_tessellation(
+                surface, model, view, scene.camera.fov, scene.image.height, scene.camera.near,
+                scene.camera.far, scene.image.tolerance, max_vertices=MAX_VERTEX_BYTES // VERTEX_BYTES)
+            m, n, reason, error_px = choice.m, choice.n, choice.reason, choice.estimated_error_px
+        else:
+            (m, n), reason, error_px = obj.tessellation, "fixed", None
+        visible = reason != "outside frustum"
+        per_object.append({"index": obj.index, "surface": obj.surface, "m": m, "n": n,
+                           "triangles": 2 * m * n if visible else 0, "reason": reason,
+                           "estimated_error_px": None if error_px is None else round(float(error_px), 4)})
+        if not visible:
+            return None
+        mesh = self._mesh(obj, surface, m, n, timing)
+        normal3 = transforms.normal_matrix(model)
+        normal4 = np.eye(4)
+        normal4[:3, :3] = normal3
+        material = obj.material
+        data = np.zeros(64, np.float32)
+        # GLSL matrices are column-major: upload the transpose of the row-major numpy matrix.
+        data[0:16] = (projection @ view @ model).T.reshape(-1)
+        data[16:32] = model.T.reshape(-1)
+        data[32:48] = normal4.T.reshape(-1)
+        data[48:51], data[52:55], data[56:59] = material.kd, material.ks, material.ka
+        data[60], data[61] = material.shininess, material.opacity
+        state = PipelineState(
+            vertex_shader="surface.vert", fragment_shader="phong.frag", color_format=color_format,
+            depth_format=depth, cull=obj.cull,
+            depth_compare="greater" if scene.image.depth_mode == "reversed" else "less")
+        return _Draw(mesh=mesh, state=state, object_data=data)
+
+    def _mesh(self, obj, surface, m: int, n: int, timing: dict) -> _MeshBuffers:
+        key = (obj.surface, tuple(sorted(obj.params.items())), m, n)
+        cached = self.meshes.get(key)
+        if cached is not None:
+            self.meshes.move_to_end(key)
+            return cached
+        if (m + 1) * (n + 1) * VERTEX_BYTES > MAX_VERTEX_BYTES:
+            raise SceneError(f"tessellation [{m}, {n}] exceeds the {MAX_VERTEX_BYTES >> 20} MiB "
+                             "vertex memory cap", key_path=f"object[{obj.index}].tessellation")
+        t0 = time.perf_counter()
+        mesh = surfaces.tessellate(surface, m, n)
+        t1 = time.perf_counter()
+        buffers = _MeshBuffers(
+            vertices=buffer_with_data(self.device, mesh.interleaved(), vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
+            indices=buffer_with_data(self.device, mesh.indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT),
+            index_count=int(mesh.indices.size))
+        t2 = time.perf_counter()
+        timing["tessellate_ms"] += (t1 - t0) * 1e3
+        timing["upload_ms"] += (t2 - t1) * 1e3
+        self.meshes[key] = buffers
+        while len(self.meshes) > MESH_CACHE_SIZE:
+            self.meshes.popitem(last=False)[1].close()
+        return buffers
+
+    def _write_frame_data(self, scene: Scene) -> None:
+        data = np.zeros(FRAME_UBO_BYTES // 4, np.float32)
+        data[0:3] = scene.camera.eye
+        data[4:8].view(np.int32)[0] = len(scene.lights)
+        lights = data[8:].reshape(MAX_LIGHTS, 12)
+        for i, light in enumerate(scene.lights):
+            if light.position is not None:
+                lights[i, 0:4] = (*light.position, 1.0)
+            else:
+                lights[i, 0:4] = (*light.direction, 0.0)
+            lights[i, 4:7] = light.Le
+            lights[i, 8:11] = light.La
+        self.frame_buffer.write(data)
+
+    def _ensure_object_capacity(self, count: int) -> None:
+        if count <= self.object_capacity:
+            return
+        capacity = max(16, 1 << (count - 1).bit_length())
+        if self.object_buffer is not None:
+            self.object_buffer.close()
+        self.object_buffer = Buffer(self.device, capacity * self.object_stride,
+                                    vk.VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT)
+        self.object_capacity = capacity
+        self.layout.bind_buffers(self.frame_buffer.handle, FRAME_UBO_BYTES, self.object_buffer.handle,
+                                 OBJECT_UBO_BYTES)
+
+    def _pipeline(self, state: PipelineState) -> GraphicsPipeline:
+        pipeline = self.pipelines.get(state)
+        if pipeline is None:
+            pipeline = GraphicsPipeline(self.device, state, self.layout, self.shaders[state.vertex_shader],
+                                        self.shaders[state.fragment_shader], self.pipeline_cache.handle)
+            self.pipelines[state] = pipeline
+        return pipeline
+
+    def _target(self, width: int, height: int, color_format: int, depth: int) -> OffscreenTarget:
+        key = (width, height, color_format, depth)
+        target = self.targets.get(key)
+        if target is None:
+            # Keep one target: a renderer that changes size releases the old images.
+            for old in self.targets.values():
+                old.close()
+            self.targets.clear()
+            target = self.targets[key] = OffscreenTarget(self.device, width, height, color_format, depth)
+        return target
+
+    def _record(self, target: OffscreenTarget, draws: list[_Draw], clear, clear_depth: float) -> None:
+        cmd = self.command_buffer
+        vk.vkResetCommandBuffer(cmd, 0)
+        vk.vkBeginCommandBuffer(cmd, vk.VkCommandBufferBeginInfo(
+            sType=vk.VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO,
+            flags=vk.VK_COMMAND_BUFFER_USAGE_ONE_TIME_SUBMIT_BIT))
+        self.timestamps.reset(cmd)
+        self.timestamps.write(cmd, 0, vk.VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT)
+        target.begin(cmd, clear, clear_depth)
+        bound = None
+        for slot, draw in enumerate(draws):
+            pipeline = self._pipeline(draw.state)
+            if pipeline is not bound:
+                vk.vkCmdBindPipeline(cmd, vk.VK_PIPELINE_BIND_POINT_GRAPHICS, pipeline.handle)
+                bound = pipeline
+            vk.vkCmdBindDescriptorSets(cmd, vk.VK_PIPELINE_BIND_POINT_GRAPHICS, self.layout.pipeline_layout,
+                                       0, 1, [self.layout.set], 1, [slot * self.object_stride])
+            vk.vkCmdBindVertexBuffers(cmd, 0, 1, [draw.mesh.vertices.handle], [0])
+            vk.vkCmdBindIndexBuffer(cmd, draw.mesh.indices.handle, 0, vk.VK_INDEX_TYPE_UINT32)
+            vk.vkCmdDrawIndexed(cmd, draw.mesh.index_count, 1, 0, 0, 0)
+        target.end(cmd)
+        self.timestamps.write(cmd, 1, vk.VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT)
+        vk.vkEndCommandBuffer(cmd)
+
+    def _close_cached(self) -> None:
+        self.device.wait_idle()
+        for mesh in self.meshes.values():
+            mesh.close()
+        self.meshes.clear()
+        for target in self.targets.values():
+            target.close()
+        self.targets.clear()
+        for pipeline in self.pipelines.values():
+            pipeline.close()
+        self.pipelines.clear()
+        if self.object_buffer is not None:
+            self.object_buffer.close()
+            self.object_buffer = None

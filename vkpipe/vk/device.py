@@ -1,0 +1,140 @@
+"""Logical device, one graphics queue, a command pool and memory-type choice."""
+from __future__ import annotations
+
+import contextlib
+from typing import Iterator
+
+import vulkan as vk
+
+from ..errors import DeviceError
+from .instance import Instance, PhysicalDeviceInfo
+
+FENCE_TIMEOUT_NS = 60 * 1_000_000_000
+
+
+class Device:
+    """A VkDevice with one graphics queue.
+
+    ``submit_and_wait`` is the only way work reaches the queue: vkpipe renders
+    offscreen and reads every frame back, so a single fence suffices.
+    """
+
+    def __init__(self, instance: Instance, physical: PhysicalDeviceInfo) -> None:
+        self.instance = instance
+        self.physical = physical
+        self.handle = None
+        self.command_pool = None
+        self._fence = None
+        handle = physical.handle
+        self.properties = vk.vkGetPhysicalDeviceProperties(handle)
+        self.limits = self.properties.limits
+        self.memory_properties = vk.vkGetPhysicalDeviceMemoryProperties(handle)
+        families = vk.vkGetPhysicalDeviceQueueFamilyProperties(handle)
+        graphics = [i for i, f in enumerate(families) if f.queueFlags & vk.VK_QUEUE_GRAPHICS_BIT]
+        if not graphics:
+            raise DeviceError(f"Vulkan device {physical.name!r} has no graphics queue")
+        self.queue_family = graphics[0]
+        self.timestamp_valid_bits = families[self.queue_family].timestampValidBits
+        self.timestamp_period_ns = float(self.limits.timestampPeriod)
+        major, minor = (int(x) for x in physical.api_version.split(".")[:2])
+        if (major, minor) < (1, 3):
+            raise DeviceError(f"Vulkan device {physical.name!r} supports Vulkan "
+                              f"{physical.api_version}; vkpipe needs 1.3 (dynamic rendering)")
+
+        features13 = vk.VkPhysicalDeviceVulkan13Features(
+            sType=vk.VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_VULKAN_1_3_FEATURES, dynamicRendering=vk.VK_TRUE)
+        features12 = vk.VkPhysicalDeviceVulkan12Features(
+            sType=vk.VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_VULKAN_1_2_FEATURES, pNext=features13,
+            hostQueryReset=vk.VK_TRUE)
+        queue_info = vk.VkDeviceQueueCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_DEVICE_QUEUE_CREATE_INFO, queueFamilyIndex=self.queue_family,
+            queueCount=1, pQueuePriorities=[1.0])
+        create_info = vk.VkDeviceCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_DEVICE_CREATE_INFO, pNext=features12,
+            queueCreateInfoCount=1, pQueueCreateInfos=[queue_info])
+        try:
+            self.handle = vk.vkCreateDevice(handle, create_info, None)
+        except vk.VkError as error:
+            raise DeviceError(f"cannot create a Vulkan device on {physical.name!r}: "
+                              f"{type(error).__name__}") from None
+        self.queue = vk.vkGetDeviceQueue(self.handle, self.queue_family, 0)
+        self.command_pool = vk.vkCreateCommandPool(self.handle, vk.VkCommandPoolCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_COMMAND_POOL_CREATE_INFO,
+            flags=vk.VK_COMMAND_POOL_CREATE_RESET_COMMAND_BUFFER_BIT,
+            queueFamilyIndex=self.queue_family), None)
+        self._fence = vk.vkCreateFence(self.handle, vk.VkFenceCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_FENCE_CREATE_INFO), None)
+
+    # -- memory ---------------------------------------------------------------
+    def memory_type(self, type_bits: int, required: int, preferred: int = 0) -> int:
+        """Index of a memory type allowed by ``type_bits`` with ``required`` flags;
+        among those, the first that also has ``preferred`` flags."""
+        candidates = []
+        for index in range(self.memory_properties.memoryTypeCount):
+            flags = self.memory_properties.memoryTypes[index].propertyFlags
+            if type_bits & (1 << index) and (flags & required) == required:
+                candidates.append((index, flags))
+        if not candidates:
+            raise DeviceError(f"no Vulkan memory type with flags {required:#x} "
+                              f"on {self.physical.name!r}")
+        for index, flags in candidates:
+            if (flags & preferred) == preferred:
+                return index
+        return candidates[0][0]
+
+    def format_features(self, vk_format: int, tiling_optimal: bool = True) -> int:
+        props = vk.vkGetPhysicalDeviceFormatProperties(self.physical.handle, vk_format)
+        return props.optimalTilingFeatures if tiling_optimal else props.linearTilingFeatures
+
+    # -- commands -------------------------------------------------------------
+    def allocate_command_buffer(self):
+        return vk.vkAllocateCommandBuffers(self.handle, vk.VkCommandBufferAllocateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_COMMAND_BUFFER_ALLOCATE_INFO, commandPool=self.command_pool,
+            level=vk.VK_COMMAND_BUFFER_LEVEL_PRIMARY, commandBufferCount=1))[0]
+
+    def free_command_buffer(self, command_buffer) -> None:
+        vk.vkFreeCommandBuffers(self.handle, self.command_pool, 1, [command_buffer])
+
+    def submit_and_wait(self, command_buffer) -> None:
+        submit = vk.VkSubmitInfo(sType=vk.VK_STRUCTURE_TYPE_SUBMIT_INFO,
+                                 commandBufferCount=1, pCommandBuffers=[command_buffer])
+        try:
+            vk.vkQueueSubmit(self.queue, 1, [submit], self._fence)
+            vk.vkWaitForFences(self.handle, 1, [self._fence], vk.VK_TRUE, FENCE_TIMEOUT_NS)
+        except vk.VkError as error:
+            raise DeviceError(f"Vulkan queue submission failed: {type(error).__name__}") from None
+        finally:
+            vk.vkResetFences(self.handle, 1, [self._fence])
+
+    @contextlib.contextmanager
+    def one_time_commands(self) -> Iterator[object]:
+        """Record commands into a temporary command buffer, submit and wait on exit."""
+        command_buffer = self.allocate_command_buffer()
+        try:
+            vk.vkBeginCommandBuffer(command_buffer, vk.VkCommandBufferBeginInfo(
+                sType=vk.VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO,
+                flags=vk.VK_COMMAND_BUFFER_USAGE_ONE_TIME_SUBMIT_BIT))
+            yield command_buffer
+            vk.vkEndCommandBuffer(command_buffer)
+            self.submit_and_wait(command_buffer)
+        finally:
+            self.free_command_buffer(command_buffer)
+
+    def wait_idle(self) -> None:
+        if self.handle is not None:
+            vk.vkDeviceWaitIdle(self.handle)
+
+    def close(self) -> None:
+        if self.handle is None:
+            return
+        vk.vkDeviceWaitIdle(self.handle)
+        vk.vkDestroyFence(self.handle, self._fence, None)
+        vk.vkDestroyCommandPool(self.handle, self.command_pool, None)
+        vk.vkDestroyDevice(self.handle, None)
+        self.handle = None
+
+    def __enter__(self) -> "Device":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,224 @@
+"""Shader modules, the descriptor layout, and graphics pipelines keyed by state."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import vulkan as vk
+
+from ..errors import DeviceError
+from .device import Device
+
+# The vertex buffer layout: position, normal, texture coordinate (32 bytes).
+VERTEX_STRIDE = 32
+VERTEX_ATTRIBUTES = ((0, vk.VK_FORMAT_R32G32B32_SFLOAT, 0),
+                     (1, vk.VK_FORMAT_R32G32B32_SFLOAT, 12),
+                     (2, vk.VK_FORMAT_R32G32_SFLOAT, 24))
+
+CULL_MODES = {"none": vk.VK_CULL_MODE_NONE, "back": vk.VK_CULL_MODE_BACK_BIT,
+              "front": vk.VK_CULL_MODE_FRONT_BIT}
+COMPARE_OPS = {"less": vk.VK_COMPARE_OP_LESS, "greater": vk.VK_COMPARE_OP_GREATER,
+               "less_or_equal": vk.VK_COMPARE_OP_LESS_OR_EQUAL,
+               "greater_or_equal": vk.VK_COMPARE_OP_GREATER_OR_EQUAL,
+               "always": vk.VK_COMPARE_OP_ALWAYS}
+
+
+class ShaderModule:
+    def __init__(self, device: Device, spirv: bytes) -> None:
+        self.device = device
+        if len(spirv) % 4 or spirv[:4] != b"\x03\x02\x23\x07":
+            raise DeviceError("not a SPIR-V module (bad magic or size)")
+        self.handle = vk.vkCreateShaderModule(device.handle, vk.VkShaderModuleCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_SHADER_MODULE_CREATE_INFO, codeSize=len(spirv),
+            pCode=spirv), None)
+
+    def close(self) -> None:
+        if self.handle is not None:
+            vk.vkDestroyShaderModule(self.device.handle, self.handle, None)
+            self.handle = None
+
+    def __enter__(self) -> "ShaderModule":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class DescriptorLayout:
+    """One descriptor set: binding 0 a uniform buffer (per frame), binding 1 a
+    dynamic uniform buffer (per object, selected by a dynamic offset per draw)."""
+
+    STAGES = vk.VK_SHADER_STAGE_VERTEX_BIT | vk.VK_SHADER_STAGE_FRAGMENT_BIT
+
+    def __init__(self, device: Device) -> None:
+        self.device = device
+        bindings = [
+            vk.VkDescriptorSetLayoutBinding(binding=0, descriptorType=vk.VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER,
+                                            descriptorCount=1, stageFlags=self.STAGES),
+            vk.VkDescriptorSetLayoutBinding(binding=1,
+                                            descriptorType=vk.VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER_DYNAMIC,
+                                            descriptorCount=1, stageFlags=self.STAGES),
+        ]
+        self.set_layout = vk.vkCreateDescriptorSetLayout(device.handle, vk.VkDescriptorSetLayoutCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_DESCRIPTOR_SET_LAYOUT_CREATE_INFO, bindingCount=2,
+            pBindings=bindings), None)
+        self.pipeline_layout = vk.vkCreatePipelineLayout(device.handle, vk.VkPipelineLayoutCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_LAYOUT_CREATE_INFO, setLayoutCount=1,
+            pSetLayouts=[self.set_layout]), None)
+        sizes = [vk.VkDescriptorPoolSize(type=vk.VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER, descriptorCount=1),
+                 vk.VkDescriptorPoolSize(type=vk.VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER_DYNAMIC,
+                                         descriptorCount=1)]
+        self.pool = vk.vkCreateDescriptorPool(device.handle, vk.VkDescriptorPoolCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_DESCRIPTOR_POOL_CREATE_INFO, maxSets=1, poolSizeCount=2,
+            pPoolSizes=sizes), None)
+        self.set = vk.vkAllocateDescriptorSets(device.handle, vk.VkDescriptorSetAllocateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_DESCRIPTOR_SET_ALLOCATE_INFO, descriptorPool=self.pool,
+            descriptorSetCount=1, pSetLayouts=[self.set_layout]))[0]
+
+    def bind_buffers(self, frame_buffer, frame_size: int, object_buffer, object_size: int) -> None:
+        """Point binding 0 at ``frame_buffer`` and binding 1 at one object-sized
+        window of ``object_buffer`` (moved per draw by the dynamic offset)."""
+        writes = [
+            vk.VkWriteDescriptorSet(sType=vk.VK_STRUCTURE_TYPE_WRITE_DESCRIPTOR_SET, dstSet=self.set,
+                                    dstBinding=0, descriptorCount=1,
+                                    descriptorType=vk.VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER,
+                                    pBufferInfo=[vk.VkDescriptorBufferInfo(buffer=frame_buffer, offset=0,
+                                                                           range=frame_size)]),
+            vk.VkWriteDescriptorSet(sType=vk.VK_STRUCTURE_TYPE_WRITE_DESCRIPTOR_SET, dstSet=self.set,
+                                    dstBinding=1, descriptorCount=1,
+                                    descriptorType=vk.VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER_DYNAMIC,
+                                    pBufferInfo=[vk.VkDescriptorBufferInfo(buffer=object_buffer, offset=0,
+                                                                           range=object_size)]),
+        ]
+        vk.vkUpdateDescriptorSets(self.device.handle, 2, writes, 0, None)
+
+    def close(self) -> None:
+        if self.pool is None:
+            return
+        vk.vkDestroyDescriptorPool(self.device.handle, self.pool, None)
+        vk.vkDestroyPipelineLayout(self.device.handle, self.pipeline_layout, None)
+        vk.vkDestroyDescriptorSetLayout(self.device.handle, self.set_layout, None)
+        self.pool = None
+
+    def __enter__(self) -> "DescriptorLayout":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+@dataclass(frozen=True)
+class PipelineState:
+    """Everything that selects a distinct VkPipeline; hashable, used as a cache key."""
+
+    vertex_shader: str
+    fragment_shader: str
+    color_format: int
+    depth_format: int
+    cull: str = "back"                 # "none" | "back" | "front"
+    front_face_ccw: bool = True
+    depth_test: bool = True
+    depth_write: bool = True
+    depth_compare: str = "less"
+    blend: bool = False                # src·α + dst·(1 − α)
+    samples: int = 1
+
+
+class GraphicsPipeline:
+    def __init__(self, device: Device, state: PipelineState, layout: DescriptorLayout,
+                 vertex: ShaderModule, fragment: ShaderModule, cache=None) -> None:
+        self.device = device
+        self.state = state
+        stages = [
+            vk.VkPipelineShaderStageCreateInfo(sType=vk.VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO,
+                                               stage=vk.VK_SHADER_STAGE_VERTEX_BIT, module=vertex.handle,
+                                               pName="main"),
+            vk.VkPipelineShaderStageCreateInfo(sType=vk.VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO,
+                                               stage=vk.VK_SHADER_STAGE_FRAGMENT_BIT, module=fragment.handle,
+                                               pName="main"),
+        ]
+        vertex_input = vk.VkPipelineVertexInputStateCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_VERTEX_INPUT_STATE_CREATE_INFO,
+            vertexBindingDescriptionCount=1,
+            pVertexBindingDescriptions=[vk.VkVertexInputBindingDescription(
+                binding=0, stride=VERTEX_STRIDE, inputRate=vk.VK_VERTEX_INPUT_RATE_VERTEX)],
+            vertexAttributeDescriptionCount=len(VERTEX_ATTRIBUTES),
+            pVertexAttributeDescriptions=[vk.VkVertexInputAttributeDescription(
+                location=loc, binding=0, format=fmt, offset=off) for loc, fmt, off in VERTEX_ATTRIBUTES])
+        input_assembly = vk.VkPipelineInputAssemblyStateCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_INPUT_ASSEMBLY_STATE_CREATE_INFO,
+            topology=vk.VK_PRIMITIVE_TOPOLOGY_TRIANGLE_LIST)
+        viewport = vk.VkPipelineViewportStateCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_VIEWPORT_STATE_CREATE_INFO, viewportCount=1, scissorCount=1)
+        raster = vk.VkPipelineRasterizationStateCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_RASTERIZATION_STATE_CREATE_INFO,
+            polygonMode=vk.VK_POLYGON_MODE_FILL, cullMode=CULL_MODES[state.cull],
+            frontFace=(vk.VK_FRONT_FACE_COUNTER_CLOCKWISE if state.front_face_ccw
+                       else vk.VK_FRONT_FACE_CLOCKWISE), lineWidth=1.0)
+        multisample = vk.VkPipelineMultisampleStateCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_MULTISAMPLE_STATE_CREATE_INFO,
+            rasterizationSamples=state.samples)
+        depth = vk.VkPipelineDepthStencilStateCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_DEPTH_STENCIL_STATE_CREATE_INFO,
+            depthTestEnable=vk.VK_TRUE if state.depth_test else vk.VK_FALSE,
+            depthWriteEnable=vk.VK_TRUE if state.depth_write else vk.VK_FALSE,
+            depthCompareOp=COMPARE_OPS[state.depth_compare], minDepthBounds=0.0, maxDepthBounds=1.0)
+        rgba = (vk.VK_COLOR_COMPONENT_R_BIT | vk.VK_COLOR_COMPONENT_G_BIT
+                | vk.VK_COLOR_COMPONENT_B_BIT | vk.VK_COLOR_COMPONENT_A_BIT)
+        attachment = vk.VkPipelineColorBlendAttachmentState(
+            blendEnable=vk.VK_TRUE if state.blend else vk.VK_FALSE,
+            srcColorBlendFactor=vk.VK_BLEND_FACTOR_SRC_ALPHA,
+            dstColorBlendFactor=vk.VK_BLEND_FACTOR_ONE_MINUS_SRC_ALPHA, colorBlendOp=vk.VK_BLEND_OP_ADD,
+            srcAlphaBlendFactor=vk.VK_BLEND_FACTOR_ONE,
+            dstAlphaBlendFactor=vk.VK_BLEND_FACTOR_ONE_MINUS_SRC_ALPHA, alphaBlendOp=vk.VK_BLEND_OP_ADD,
+            colorWriteMask=rgba)
+        blend = vk.VkPipelineColorBlendStateCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_COLOR_BLEND_STATE_CREATE_INFO, attachmentCount=1,
+            pAttachments=[attachment])
+        dynamic = vk.VkPipelineDynamicStateCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_DYNAMIC_STATE_CREATE_INFO, dynamicStateCount=2,
+            pDynamicStates=[vk.VK_DYNAMIC_STATE_VIEWPORT, vk.VK_DYNAMIC_STATE_SCISSOR])
+        rendering = vk.VkPipelineRenderingCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_RENDERING_CREATE_INFO, colorAttachmentCount=1,
+            pColorAttachmentFormats=[state.color_format], depthAttachmentFormat=state.depth_format)
+        create_info = vk.VkGraphicsPipelineCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_GRAPHICS_PIPELINE_CREATE_INFO, pNext=rendering, stageCount=2,
+            pStages=stages, pVertexInputState=vertex_input, pInputAssemblyState=input_assembly,
+            pViewportState=viewport, pRasterizationState=raster, pMultisampleState=multisample,
+            pDepthStencilState=depth, pColorBlendState=blend, pDynamicState=dynamic,
+            layout=layout.pipeline_layout)
+        try:
+            self.handle = vk.vkCreateGraphicsPipelines(device.handle, cache or vk.VK_NULL_HANDLE, 1,
+                                                       [create_info], None)[0]
+        except vk.VkError as error:
+            raise DeviceError(f"cannot create a graphics pipeline: {type(error).__name__}") from None
+
+    def close(self) -> None:
+        if self.handle is not None:
+            vk.vkDestroyPipeline(self.device.handle, self.handle, None)
+            self.handle = None
+
+    def __enter__(self) -> "GraphicsPipeline":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class PipelineCache:
+    """A VkPipelineCache shared by every pipeline of a renderer (in memory)."""
+
+    def __init__(self, device: Device) -> None:
+        self.device = device
+        self.handle = vk.vkCreatePipelineCache(device.handle, vk.VkPipelineCacheCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_CACHE_CREATE_INFO), None)
+
+    def close(self) -> None:
+        if self.handle is not None:
+            vk.vkDestroyPipelineCache(self.device.handle, self.handle, None)
+            self.handle = None
+
+    def __enter__(self) -> "PipelineCache":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

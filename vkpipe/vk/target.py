@@ -1,0 +1,171 @@
+"""The offscreen render target: colour + depth images, readback, timestamps."""
+from __future__ import annotations
+
+import numpy as np
+import vulkan as vk
+
+from ..errors import DeviceError
+from .device import Device
+from .memory import Buffer, Image
+
+COLOR_ASPECT = vk.VK_IMAGE_ASPECT_COLOR_BIT
+DEPTH_FORMATS = {
+    "d16": (vk.VK_FORMAT_D16_UNORM,),
+    # X8_D24 is the depth-only 24-bit format; some drivers only have the stencil variant.
+    "d24": (vk.VK_FORMAT_X8_D24_UNORM_PACK32, vk.VK_FORMAT_D24_UNORM_S8_UINT),
+    "d32f": (vk.VK_FORMAT_D32_SFLOAT,),
+}
+_STENCIL_FORMATS = {vk.VK_FORMAT_D24_UNORM_S8_UINT, vk.VK_FORMAT_D32_SFLOAT_S8_UINT,
+                    vk.VK_FORMAT_D16_UNORM_S8_UINT}
+
+
+def depth_format(device: Device, name: str) -> int:
+    """The Vulkan format for a depth name, checked for attachment support."""
+    for candidate in DEPTH_FORMATS[name]:
+        if device.format_features(candidate) & vk.VK_FORMAT_FEATURE_DEPTH_STENCIL_ATTACHMENT_BIT:
+            return candidate
+    raise DeviceError(f"depth format {name!r} is not supported as a depth attachment "
+                      f"on {device.physical.name!r}")
+
+
+def _barrier(image: Image, old_layout: int, new_layout: int, src_access: int, dst_access: int):
+    return vk.VkImageMemoryBarrier(
+        sType=vk.VK_STRUCTURE_TYPE_IMAGE_MEMORY_BARRIER, srcAccessMask=src_access,
+        dstAccessMask=dst_access, oldLayout=old_layout, newLayout=new_layout,
+        srcQueueFamilyIndex=vk.VK_QUEUE_FAMILY_IGNORED, dstQueueFamilyIndex=vk.VK_QUEUE_FAMILY_IGNORED,
+        image=image.handle, subresourceRange=image.subresource_range())
+
+
+class Timestamps:
+    """A timestamp query pool; ``elapsed_ms(a, b)`` after the submission has finished."""
+
+    def __init__(self, device: Device, count: int) -> None:
+        self.device = device
+        self.count = count
+        self.handle = vk.vkCreateQueryPool(device.handle, vk.VkQueryPoolCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_QUERY_POOL_CREATE_INFO, queryType=vk.VK_QUERY_TYPE_TIMESTAMP,
+            queryCount=count), None)
+        self._results = vk.ffi.new("uint64_t[]", count)
+
+    def reset(self, cmd) -> None:
+        vk.vkCmdResetQueryPool(cmd, self.handle, 0, self.count)
+
+    def write(self, cmd, index: int, stage: int) -> None:
+        vk.vkCmdWriteTimestamp(cmd, stage, self.handle, index)
+
+    def elapsed_ms(self, first: int, last: int) -> float | None:
+        if self.device.timestamp_valid_bits == 0:
+            return None
+        vk.vkGetQueryPoolResults(self.device.handle, self.handle, 0, self.count, 8 * self.count,
+                                 self._results, 8,
+                                 vk.VK_QUERY_RESULT_64_BIT | vk.VK_QUERY_RESULT_WAIT_BIT)
+        ticks = int(self._results[last]) - int(self._results[first])
+        return ticks * self.device.timestamp_period_ns / 1e6
+
+    def close(self) -> None:
+        if self.handle is not None:
+            vk.vkDestroyQueryPool(self.device.handle, self.handle, None)
+            self.handle = None
+
+
+class OffscreenTarget:
+    """Colour and depth images of one size, plus a host-visible readback buffer.
+
+    Usage per frame: ``begin(cmd, ...)``, draws, ``end(cmd)``, submit, ``read()``.
+    """
+
+    def __init__(self, device: Device, width: int, height: int, color_format: int,
+                 depth_format_: int) -> None:
+        self.device = device
+        self.width, self.height = width, height
+        self.color_format, self.depth_format = color_format, depth_format_
+        self.color = self.depth = self.readback = None
+        depth_aspect = vk.VK_IMAGE_ASPECT_DEPTH_BIT
+        if depth_format_ in _STENCIL_FORMATS:
+            depth_aspect |= vk.VK_IMAGE_ASPECT_STENCIL_BIT
+        try:
+            self.color = Image(device, width, height, color_format,
+                               vk.VK_IMAGE_USAGE_COLOR_ATTACHMENT_BIT | vk.VK_IMAGE_USAGE_TRANSFER_SRC_BIT,
+                               COLOR_ASPECT)
+            self.depth = Image(device, width, height, depth_format_,
+                               vk.VK_IMAGE_USAGE_DEPTH_STENCIL_ATTACHMENT_BIT, depth_aspect)
+            self.readback = Buffer(device, width * height * 4, vk.VK_BUFFER_USAGE_TRANSFER_DST_BIT,
+                                   host_visible=True, host_cached=True)
+        except Exception:
+            self.close()
+            raise
+
+    def begin(self, cmd, clear_color: tuple[float, float, float, float], clear_depth: float) -> None:
+        vk.vkCmdPipelineBarrier(
+            cmd, vk.VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT,
+            vk.VK_PIPELINE_STAGE_COLOR_ATTACHMENT_OUTPUT_BIT | vk.VK_PIPELINE_STAGE_EARLY_FRAGMENT_TESTS_BIT
+            | vk.VK_PIPELINE_STAGE_LATE_FRAGMENT_TESTS_BIT,
+            0, 0, None, 0, None, 2,
+            [_barrier(self.color, vk.VK_IMAGE_LAYOUT_UNDEFINED, vk.VK_IMAGE_LAYOUT_COLOR_ATTACHMENT_OPTIMAL,
+                      0, vk.VK_ACCESS_COLOR_ATTACHMENT_WRITE_BIT),
+             _barrier(self.depth, vk.VK_IMAGE_LAYOUT_UNDEFINED,
+                      vk.VK_IMAGE_LAYOUT_DEPTH_STENCIL_ATTACHMENT_OPTIMAL, 0,
+                      vk.VK_ACCESS_DEPTH_STENCIL_ATTACHMENT_WRITE_BIT
+                      | vk.VK_ACCESS_DEPTH_STENCIL_ATTACHMENT_READ_BIT)])
+        color_attachment = vk.VkRenderingAttachmentInfo(
+            sType=vk.VK_STRUCTURE_TYPE_RENDERING_ATTACHMENT_INFO, imageView=self.color.view,
+            imageLayout=vk.VK_IMAGE_LAYOUT_COLOR_ATTACHMENT_OPTIMAL,
+            loadOp=vk.VK_ATTACHMENT_LOAD_OP_CLEAR, storeOp=vk.VK_ATTACHMENT_STORE_OP_STORE,
+            clearValue=vk.VkClearValue(color=vk.VkClearColorValue(float32=list(clear_color))))
+        depth_attachment = vk.VkRenderingAttachmentInfo(
+            sType=vk.VK_STRUCTURE_TYPE_RENDERING_ATTACHMENT_INFO, imageView=self.depth.view,
+            imageLayout=vk.VK_IMAGE_LAYOUT_DEPTH_STENCIL_ATTACHMENT_OPTIMAL,
+            loadOp=vk.VK_ATTACHMENT_LOAD_OP_CLEAR, storeOp=vk.VK_ATTACHMENT_STORE_OP_DONT_CARE,
+            clearValue=vk.VkClearValue(depthStencil=vk.VkClearDepthStencilValue(depth=clear_depth,
+                                                                                stencil=0)))
+        area = vk.VkRect2D(offset=vk.VkOffset2D(x=0, y=0),
+                           extent=vk.VkExtent2D(width=self.width, height=self.height))
+        vk.vkCmdBeginRendering(cmd, vk.VkRenderingInfo(
+            sType=vk.VK_STRUCTURE_TYPE_RENDERING_INFO, renderArea=area, layerCount=1,
+            colorAttachmentCount=1, pColorAttachments=[color_attachment],
+            pDepthAttachment=depth_attachment))
+        vk.vkCmdSetViewport(cmd, 0, 1, [vk.VkViewport(x=0.0, y=0.0, width=float(self.width),
+                                                      height=float(self.height), minDepth=0.0,
+                                                      maxDepth=1.0)])
+        vk.vkCmdSetScissor(cmd, 0, 1, [area])
+
+    def end(self, cmd) -> None:
+        vk.vkCmdEndRendering(cmd)
+        vk.vkCmdPipelineBarrier(
+            cmd, vk.VK_PIPELINE_STAGE_COLOR_ATTACHMENT_OUTPUT_BIT, vk.VK_PIPELINE_STAGE_TRANSFER_BIT,
+            0, 0, None, 0, None, 1,
+            [_barrier(self.color, vk.VK_IMAGE_LAYOUT_COLOR_ATTACHMENT_OPTIMAL,
+                      vk.VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, vk.VK_ACCESS_COLOR_ATTACHMENT_WRITE_BIT,
+                      vk.VK_ACCESS_TRANSFER_READ_BIT)])
+        region = vk.VkBufferImageCopy(
+            bufferOffset=0, bufferRowLength=0, bufferImageHeight=0,
+            imageSubresource=vk.VkImageSubresourceLayers(aspectMask=COLOR_ASPECT, mipLevel=0,
+                                                         baseArrayLayer=0, layerCount=1),
+            imageOffset=vk.VkOffset3D(x=0, y=0, z=0),
+            imageExtent=vk.VkExtent3D(width=self.width, height=self.height, depth=1))
+        vk.vkCmdCopyImageToBuffer(cmd, self.color.handle, vk.VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL,
+                                  self.readback.handle, 1, [region])
+        vk.vkCmdPipelineBarrier(
+            cmd, vk.VK_PIPELINE_STAGE_TRANSFER_BIT, vk.VK_PIPELINE_STAGE_HOST_BIT, 0, 0, None, 1,
+            [vk.VkBufferMemoryBarrier(
+                sType=vk.VK_STRUCTURE_TYPE_BUFFER_MEMORY_BARRIER, srcAccessMask=vk.VK_ACCESS_TRANSFER_WRITE_BIT,
+                dstAccessMask=vk.VK_ACCESS_HOST_READ_BIT, srcQueueFamilyIndex=vk.VK_QUEUE_FAMILY_IGNORED,
+                dstQueueFamilyIndex=vk.VK_QUEUE_FAMILY_IGNORED, buffer=self.readback.handle, offset=0,
+                size=self.readback.size)], 0, None)
+
+    def read(self) -> np.ndarray:
+        """The colour image as a new (height, width, 4) uint8 array, row 0 at the top."""
+        pixels = self.readback.array(np.uint8, self.width * self.height * 4)
+        return pixels.reshape(self.height, self.width, 4).copy()
+
+    def close(self) -> None:
+        for part in (self.readback, self.depth, self.color):
+            if part is not None:
+                part.close()
+        self.readback = self.depth = self.color = None
+
+    def __enter__(self) -> "OffscreenTarget":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
