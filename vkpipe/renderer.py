@@ -63,16 +63,16 @@ def _unsupported(scene: Scene) -> None:
         raise SceneError(f"has {len(scene.lights)} lights; at most {MAX_LIGHTS} are supported",
                          file=scene.source, key_path="light")
     for obj in scene.objects:
-        where = f"object[{obj.index}].material"
         material = obj.material
+        where = f"material.{material.name}" if material.name else f"object[{obj.index}].material"
         if material.shading != "phong":
-            raise SceneError(f".shading = {material.shading!r} is not supported yet (only 'phong')",
-                             file=scene.source, key_path=where)
+            raise SceneError(f"= {material.shading!r} is not supported yet (only 'phong')",
+                             file=scene.source, key_path=f"{where}.shading")
         if material.texture is not None:
-            raise SceneError(".texture is not supported yet", file=scene.source, key_path=where)
+            raise SceneError("is not supported yet", file=scene.source, key_path=f"{where}.texture")
         if material.opacity < 1.0:
-            raise SceneError(".opacity < 1 (transparency) is not supported yet",
-                             file=scene.source, key_path=where)
+            raise SceneError(f"= {material.opacity:g} (transparency) is not supported yet",
+                             file=scene.source, key_path=f"{where}.opacity")
 
 
 class Renderer:

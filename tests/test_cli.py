@@ -1,0 +1,158 @@
+"""The command line: exit codes, one-line errors, atomic output, stats, info."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+GOOD_OBJECT = '[[object]]\nsurface = "sphere"\ntessellation = [16, 8]\n'
+
+
+def run_cli(*args: str, env: dict | None = None, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    full_env = dict(os.environ, VKPIPE_VALIDATION="1", **(env or {}))
+    full_env.pop("VKPIPE_DEBUG", None)
+    return subprocess.run([sys.executable, "-m", "vkpipe", *args], capture_output=True, text=True,
+                          env=full_env, cwd=cwd or ROOT, timeout=120)
+
+
+def assert_one_line_error(result: subprocess.CompletedProcess, code: int, *needles: str) -> None:
+    assert result.returncode == code, (result.returncode, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.stderr
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])
+
+
+BAD_SCENES = {
+    "malformed toml": ("[image\nwidth = 3\n", ["scene.toml:1"]),
+    "unknown key": ("[camera]\nfvo = 30.0\n" + GOOD_OBJECT, ["camera.fvo", "fov"]),
+    "wrong type": ('[image]\nwidth = "wide"\n' + GOOD_OBJECT, ["image.width"]),
+    "nan": ("[camera]\nfov = nan\n" + GOOD_OBJECT, ["camera.fov"]),
+    "inf": ("[camera]\neye = [0.0, inf, 5.0]\n" + GOOD_OBJECT, ["camera.eye"]),
+    "non-positive size": ('[[object]]\nsurface = "sphere"\nradius = -1.0\n', ["object[0].radius", "-1"]),
+    "near >= far": ("[camera]\nnear = 20.0\nfar = 10.0\n" + GOOD_OBJECT, ["camera.near"]),
+    "near <= 0": ("[camera]\nnear = 0.0\n" + GOOD_OBJECT, ["camera.near"]),
+    "fov >= 180": ("[camera]\nfov = 180.0\n" + GOOD_OBJECT, ["camera.fov"]),
+    "fov <= 0": ("[camera]\nfov = 0.0\n" + GOOD_OBJECT, ["camera.fov"]),
+    "zero vup": ("[camera]\nvup = [0.0, 0.0, 0.0]\n" + GOOD_OBJECT, ["camera.vup"]),
+    "vup parallel": ("[camera]\neye = [0.0, 5.0, 0.0]\nvup = [0.0, 1.0, 0.0]\n" + GOOD_OBJECT, ["camera.vup"]),
+    "unknown surface": ('[[object]]\nsurface = "sphear"\n', ["object[0].surface", "sphere"]),
+    "unknown shading": ('[material.m]\nshading = "phongg"\n[[object]]\nsurface = "sphere"\nmaterial = "m"\n',
+                        ["material.m.shading", "phong"]),
+    "missing texture": ('[material.m]\ntexture = "nope.png"\n[[object]]\nsurface = "sphere"\nmaterial = "m"\n',
+                        ["material.m.texture", "nope.png"]),
+    "width too large": ("[image]\nwidth = 16385\n" + GOOD_OBJECT, ["image.width"]),
+    "height zero": ("[image]\nheight = 0\n" + GOOD_OBJECT, ["image.height"]),
+    "tessellation over cap": ('[[object]]\nsurface = "sphere"\ntessellation = [100000, 100000]\n',
+                              ["object[0].tessellation", "cap"]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SCENES))
+def test_bad_scene_is_exit_2_one_line_no_output(tmp_path, case):
+    text, needles = BAD_SCENES[case]
+    scene = tmp_path / "scene.toml"
+    scene.write_text(text)
+    out = tmp_path / "out.png"
+    result = run_cli("render", str(scene), "-o", str(out))
+    assert_one_line_error(result, 2, *needles)
+    assert "scene.toml" in result.stderr
+    assert not out.exists()
+    assert list(tmp_path.iterdir()) == [scene]  # no temporary file left either
+
+
+def test_unreadable_texture_is_exit_2(tmp_path):
+    (tmp_path / "tex.png").mkdir()  # tests run as root, so a chmod 0 file would still be readable
+    scene = tmp_path / "scene.toml"
+    scene.write_text('[material.m]\ntexture = "tex.png"\n[[object]]\nsurface = "sphere"\nmaterial = "m"\n')
+    result = run_cli("render", str(scene), "-o", str(tmp_path / "o.png"))
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert "tex.png" in result.stderr
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--width", "0"], "width"), (["--height", "20000"], "height"), (["--samples", "3"], "samples"),
+    (["--width", "abc"], "width"),
+])
+def test_bad_options_are_exit_2(tmp_path, args, needle):
+    out = tmp_path / "o.png"
+    result = run_cli("render", "examples/sphere.toml", "-o", str(out), *args)
+    assert_one_line_error(result, 2, needle)
+    assert not out.exists()
+
+
+def test_missing_scene_file_and_bad_output(tmp_path):
+    assert_one_line_error(run_cli("render", str(tmp_path / "none.toml"), "-o", str(tmp_path / "o.png")),
+                          2, "none.toml")
+    assert_one_line_error(run_cli("render", "examples/sphere.toml", "-o", str(tmp_path / "no" / "o.png")),
+                          2, "does not exist")
+    assert_one_line_error(run_cli("render", "examples/sphere.toml", "-o", str(tmp_path / "o.jpg")), 2, ".png")
+
+
+def test_not_supported_yet_is_exit_2(tmp_path):
+    scene = tmp_path / "scene.toml"
+    scene.write_text('[material.m]\nshading = "gouraud"\n[[object]]\nsurface = "sphere"\nmaterial = "m"\n')
+    result = run_cli("render", str(scene), "-o", str(tmp_path / "o.png"))
+    assert_one_line_error(result, 2, "not supported yet", "material.m.shading")
+    assert not (tmp_path / "o.png").exists()
+
+
+def test_render_writes_png_and_stats(tmp_path):
+    from PIL import Image
+
+    out = tmp_path / "sphere.png"
+    result = run_cli("render", "examples/sphere.toml", "-o", str(out), "--stats", "--width", "96",
+                     "--height", "64")
+    assert result.returncode == 0, result.stderr
+    assert result.stderr == ""
+    stats = json.loads(result.stdout)
+    for key in ("triangles", "tessellate_ms", "upload_ms", "gpu_ms", "readback_ms", "total_ms"):
+        assert isinstance(stats[key], (int, float)), key
+    assert stats["gpu_ms"] > 0
+    obj = stats["objects"][0]
+    assert stats["triangles"] == 2 * obj["m"] * obj["n"] > 0
+    with Image.open(out) as image:
+        assert image.size == (96, 64) and image.mode == "RGB"
+        pixels = np.asarray(image)
+    assert pixels[32, 48].max() > 50            # the sphere is in the middle
+    assert [p.name for p in tmp_path.iterdir()] == ["sphere.png"]
+
+
+def test_info_names_lavapipe():
+    result = run_cli("info")
+    assert result.returncode == 0, result.stderr
+    assert "llvmpipe" in result.stdout
+
+
+def test_unknown_device_is_exit_3():
+    assert_one_line_error(run_cli("info", "--device", "no-such-gpu"), 3, "no-such-gpu")
+
+
+def test_no_vulkan_device_is_exit_3_with_hint(tmp_path):
+    # An ICD list naming no real driver: the loader finds no device at all.
+    env = {"VK_ICD_FILENAMES": str(tmp_path / "none.json"), "VK_DRIVER_FILES": str(tmp_path / "none.json")}
+    result = run_cli("render", "examples/sphere.toml", "-o", str(tmp_path / "o.png"), env=env)
+    assert_one_line_error(result, 3, "hint")
+    assert not (tmp_path / "o.png").exists()
+
+
+def test_diff_command(tmp_path):
+    from vkpipe.imageio import write_png
+
+    a = np.zeros((8, 8, 3), np.uint8)
+    b = a.copy()
+    b[2, 3] = 200
+    write_png(tmp_path / "a.png", a)
+    write_png(tmp_path / "b.png", b)
+    write_png(tmp_path / "c.png", np.zeros((4, 8, 3), np.uint8))
+    assert run_cli("diff", str(tmp_path / "a.png"), str(tmp_path / "a.png")).returncode == 0
+    differs = run_cli("diff", str(tmp_path / "a.png"), str(tmp_path / "b.png"))
+    assert differs.returncode == 1 and "200" in differs.stdout
+    assert_one_line_error(run_cli("diff", str(tmp_path / "a.png"), str(tmp_path / "c.png")), 2, "8x8", "8x4")
