@@ -51,7 +51,12 @@ spirv/%.spv: shaders_glsl/% shaders_glsl/common.glsl
 
 # Re-render the README pictures from the example scenes.
 examples: venv
-	$(PY) -m vkpipe.tools.render_examples
+	@mkdir -p docs/images
+	@for scene in examples/*.toml; do \
+	  name=$$(basename $$scene .toml); \
+	  $(VENV)/bin/vkpipe render $$scene -o docs/images/$$name.png --width 320 --height 240 || exit 1; \
+	  echo "docs/images/$$name.png"; \
+	done
 
 clean:
 	rm -rf $(STAMPS) out

@@ -42,6 +42,8 @@ def write_png(path: str | os.PathLike, pixels: np.ndarray) -> Path:
     try:
         with os.fdopen(fd, "wb") as handle:
             Image.fromarray(pixels, mode).save(handle, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
+        # mkstemp makes the file private (0600); a PNG should get the user's usual mode.
+        os.chmod(temporary, 0o666 & ~_current_umask())
         os.replace(temporary, out)
     except OSError as error:
         _remove_quietly(temporary)
@@ -66,6 +68,12 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
         raise SceneError(f"{str(path)!r} not found") from None
     except (UnidentifiedImageError, OSError) as error:
         raise SceneError(f"cannot read image {str(path)!r}: {error}") from None
+
+
+def _current_umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def _remove_quietly(path: str) -> None:
