@@ -1,0 +1,597 @@
+"""Tests for vkpipe.scene: defaults, resolution rules, and every user error."""
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import pytest
+
+from vkpipe.errors import SceneError
+from vkpipe.scene import (
+    CLOSED_SURFACES, MAX_VERTEX_BYTES, MIN_TESSELLATION, SURFACE_PARAMETERS, VERTEX_BYTES,
+    Camera, ImageSettings, Light, Material, Rotation, Scene, SceneObject, _Locator, load_scene,
+    parse_scene, scene_from_dict, with_overrides,
+)
+
+SPHERE = '[[object]]\nsurface = "sphere"\n'
+
+
+def parse(text: str, **kwargs) -> Scene:
+    return parse_scene(text, source="scene.toml", **kwargs)
+
+
+def error_of(text: str, **kwargs) -> SceneError:
+    with pytest.raises(SceneError) as info:
+        parse(text, **kwargs)
+    return info.value
+
+
+# --------------------------------------------------------------------------
+# Defaults and resolution
+
+def test_minimal_scene_gets_every_default():
+    scene = parse(SPHERE)
+    assert scene.image == ImageSettings()
+    assert (scene.image.width, scene.image.height, scene.image.samples) == (640, 480, 1)
+    assert scene.image.depth == "d32f" and scene.image.depth_mode == "standard"
+    assert scene.camera == Camera()
+    assert scene.camera.eye == (0.0, 0.0, 5.0) and scene.camera.far == 20.0
+    assert scene.materials == {}
+    assert scene.source == "scene.toml"
+    (obj,) = scene.objects
+    assert obj.surface == "sphere"
+    assert obj.params == {"radius": 1.0}
+    assert obj.tessellation == "auto"
+    assert obj.material == Material()
+    assert obj.material.kd == (0.8, 0.3, 0.2) and obj.material.name == ""
+    assert obj.cull == "back"
+    assert obj.scale == (1.0, 1.0, 1.0)
+    assert obj.rotate == Rotation(axis=(0.0, 1.0, 0.0), angle=0.0)
+    assert obj.translate == (0.0, 0.0, 0.0)
+    assert obj.index == 0
+
+
+def test_empty_file_is_a_scene_with_no_objects():
+    scene = parse("")
+    assert scene.objects == ()
+    assert len(scene.lights) == 1
+
+
+def test_default_light_sits_at_the_camera_eye():
+    scene = parse('[camera]\neye = [1, 2, 3]\n' + SPHERE)
+    assert scene.lights == (Light(position=(1.0, 2.0, 3.0), direction=None,
+                                  Le=(1.0, 1.0, 1.0), La=(0.1, 0.1, 0.1)),)
+
+
+def test_explicit_lights_replace_the_default_and_directions_are_normalized():
+    scene = parse('[[light]]\nposition = [5, 5, 5]\nLe = [2, 2, 2]\n'
+                  '[[light]]\ndirection = [0, 3, 4]\nLa = [0, 0, 0]\n')
+    point, sun = scene.lights
+    assert point.position == (5.0, 5.0, 5.0) and point.direction is None
+    assert point.Le == (2.0, 2.0, 2.0)   # radiance may exceed 1
+    assert sun.position is None
+    assert sun.direction == pytest.approx((0.0, 0.6, 0.8))
+    assert sun.La == (0.0, 0.0, 0.0) and sun.Le == (1.0, 1.0, 1.0)
+
+
+@pytest.mark.parametrize("surface", sorted(SURFACE_PARAMETERS))
+def test_cull_defaults_to_back_only_for_closed_surfaces(surface):
+    obj = parse(f'[[object]]\nsurface = "{surface}"\n').objects[0]
+    assert obj.cull == ("back" if surface in {"sphere", "torus"} else "none")
+    assert obj.params == SURFACE_PARAMETERS[surface]
+
+
+def test_closed_surfaces_are_sphere_and_torus():
+    assert CLOSED_SURFACES == {"sphere", "torus"}
+
+
+def test_explicit_cull_wins():
+    assert parse(SPHERE + 'cull = "none"\n').objects[0].cull == "none"
+    assert parse('[[object]]\nsurface = "plane"\ncull = "front"\n').objects[0].cull == "front"
+
+
+def test_surface_parameters_override_only_what_is_given():
+    obj = parse('[[object]]\nsurface = "torus"\nR = 2\n').objects[0]
+    assert obj.params == {"R": 2.0, "r": 0.3}
+    assert isinstance(obj.params["R"], float)
+    flag = parse('[[object]]\nsurface = "flag"\nD = -0.5\nK = 0\nphase = -3.1\n').objects[0]
+    assert flag.params == {"W": 2.0, "H": 1.2, "D": -0.5, "K": 0.0, "phase": -3.1}
+
+
+def test_scale_number_becomes_a_vector_and_vectors_stay():
+    assert parse(SPHERE + "scale = 2\n").objects[0].scale == (2.0, 2.0, 2.0)
+    assert parse(SPHERE + "scale = [1, -2, 3.5]\n").objects[0].scale == (1.0, -2.0, 3.5)
+
+
+def test_transform_keys():
+    obj = parse(SPHERE + "rotate = { axis = [1, 0, 0], angle = 90 }\n"
+                         "translate = [1, 2, 3]\n").objects[0]
+    assert obj.rotate == Rotation(axis=(1.0, 0.0, 0.0), angle=90.0)
+    assert obj.translate == (1.0, 2.0, 3.0)
+
+
+def test_rotation_axis_is_not_normalized_here():
+    obj = parse(SPHERE + "rotate = { axis = [0, 0, 2] }\n").objects[0]
+    assert obj.rotate == Rotation(axis=(0.0, 0.0, 2.0), angle=0.0)
+
+
+def test_fixed_tessellation_becomes_a_tuple():
+    obj = parse(SPHERE + "tessellation = [16, 8]\n").objects[0]
+    assert obj.tessellation == (16, 8)
+    assert parse('[[object]]\nsurface = "plane"\ntessellation = [1, 1]\n').objects[0] \
+        .tessellation == (1, 1)
+
+
+@pytest.mark.parametrize("surface", sorted(SURFACE_PARAMETERS))
+def test_smallest_tessellation_is_accepted(surface):
+    m, n = MIN_TESSELLATION[surface]
+    obj = parse(f'[[object]]\nsurface = "{surface}"\ntessellation = [{m}, {n}]\n').objects[0]
+    assert obj.tessellation == (m, n)
+
+
+def test_minimum_tessellation_matches_the_surfaces_module():
+    import vkpipe.surfaces as surfaces
+    assert {name: cls.min_segments for name, cls in surfaces.SURFACES.items()} == MIN_TESSELLATION
+    assert {name: dict(p) for name, p in surfaces.SURFACE_PARAMS.items()} == SURFACE_PARAMETERS
+    assert {name for name, cls in surfaces.SURFACES.items() if cls.closed} == CLOSED_SURFACES
+
+
+def test_tessellation_exactly_at_the_cap_is_allowed():
+    # 8192 * 4096 vertices * 32 bytes is exactly 1 GiB.
+    assert 8192 * 4096 * VERTEX_BYTES == MAX_VERTEX_BYTES
+    obj = parse(SPHERE + "tessellation = [8191, 4095]\n").objects[0]
+    assert obj.tessellation == (8191, 4095)
+
+
+def test_inline_material():
+    obj = parse(SPHERE + 'material = { kd = [0, 1, 0], shading = "npr", opacity = 0.5 }\n') \
+        .objects[0]
+    assert obj.material == Material(kd=(0.0, 1.0, 0.0), shading="npr", opacity=0.5)
+    assert obj.material.name == ""
+
+
+def test_named_material_is_shared_and_carries_its_name():
+    scene = parse('[material.red]\nkd = [1, 0, 0]\nshininess = 10\nshading = "gouraud"\n'
+                  'checker = [2, 3]\ninterpolation = "affine"\ntexture = "checker"\n'
+                  '[[object]]\nsurface = "sphere"\nmaterial = "red"\n'
+                  '[[object]]\nsurface = "plane"\nmaterial = "red"\n')
+    red = scene.materials["red"]
+    assert red == Material(kd=(1.0, 0.0, 0.0), shininess=10.0, shading="gouraud",
+                           checker=(2, 3), interpolation="affine", texture="checker",
+                           name="red")
+    assert scene.objects[0].material is red and scene.objects[1].material is red
+    assert [o.index for o in scene.objects] == [0, 1]
+
+
+def test_all_image_keys():
+    image = parse('[image]\nwidth = 16384\nheight = 1\nbackground = [1, 0.5, 0]\nsamples = 4\n'
+                  'tolerance = 0.25\ndepth = "d16"\ndepth_mode = "reversed"\nalpha = true\n'
+                  'srgb = true\n').image
+    assert image == ImageSettings(width=16384, height=1, background=(1.0, 0.5, 0.0), samples=4,
+                                  tolerance=0.25, depth="d16", depth_mode="reversed",
+                                  alpha=True, srgb=True)
+    assert isinstance(image.tolerance, float)
+
+
+def test_all_camera_keys_and_ints_become_floats():
+    camera = parse('[camera]\neye = [1, 1, 1]\nlookat = [0, 1, 0]\nvup = [0, 0, 1]\n'
+                   'fov = 90\nnear = 0.1\nfar = 100\n').camera
+    assert camera == Camera(eye=(1.0, 1.0, 1.0), lookat=(0.0, 1.0, 0.0), vup=(0.0, 0.0, 1.0),
+                            fov=90.0, near=0.1, far=100.0)
+    assert all(type(c) is float for c in camera.eye)
+    assert type(camera.fov) is float
+
+
+def test_dataclasses_are_frozen():
+    scene = parse(SPHERE)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        scene.image.width = 10  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        scene.objects[0].surface = "torus"  # type: ignore[misc]
+
+
+def test_scene_from_dict_accepts_tuples_built_in_code():
+    scene = scene_from_dict({"camera": {"eye": (0, 0, 9)},
+                             "object": [{"surface": "sphere", "tessellation": (12, 6),
+                                         "scale": 0.5}]})
+    assert scene.source is None
+    assert scene.camera.eye == (0.0, 0.0, 9.0)
+    assert scene.objects[0].tessellation == (12, 6)
+    assert scene.objects[0].scale == (0.5, 0.5, 0.5)
+
+
+def test_scene_from_dict_error_has_no_file_or_line():
+    with pytest.raises(SceneError) as info:
+        scene_from_dict({"object": [{"surface": "sphere", "radius": -1}]})
+    assert str(info.value) == "object[0].radius must be > 0, got -1"
+    assert info.value.line is None and info.value.file is None
+
+
+def test_scene_from_dict_rejects_a_non_table():
+    with pytest.raises(SceneError, match="must be a table"):
+        scene_from_dict([1, 2])  # type: ignore[arg-type]
+
+
+def test_a_scene_object_built_in_code():
+    obj = SceneObject(surface="plane", params={"width": 1.0, "height": 1.0},
+                      tessellation="auto", material=Material(), cull="none")
+    assert obj.rotate == Rotation() and obj.index == 0
+
+
+# --------------------------------------------------------------------------
+# Error messages: the exact one-line format
+
+def test_error_line_format_with_file_line_path_and_hint():
+    e = error_of("[image]\nwidth = 320\n\n[camera]\nfov = 40\nfvo = 40\n")
+    assert str(e) == "scene.toml:6: camera.fvo is not a known key (did you mean 'fov'?)"
+    assert (e.file, e.line, e.key_path, e.hint) == ("scene.toml", 6, "camera.fvo",
+                                                    "did you mean 'fov'?")
+
+
+def test_near_far_message_quotes_values_as_written():
+    e = error_of("[camera]\nnear = 20\nfar = 10\n")
+    assert str(e) == "scene.toml:2: camera.near must be < camera.far, got near=20 far=10"
+
+
+def test_spec_example_message():
+    e = error_of(SPHERE * 3 + "radius = -1\n")
+    assert str(e) == "scene.toml:7: object[2].radius must be > 0, got -1"
+
+
+def test_tessellation_cap_message():
+    e = error_of(SPHERE + "tessellation = [100000, 100000]\n")
+    assert e.key_path == "object[0].tessellation" and e.line == 3
+    assert e.message == "[100000, 100000] needs 320.0 GB of vertex memory, over the 1 GiB cap"
+    assert str(e).startswith("scene.toml:3: object[0].tessellation [100000, 100000] needs 320.0 GB")
+
+
+def test_tessellation_just_over_the_cap_is_refused():
+    e = error_of(SPHERE + "tessellation = [8192, 4095]\n")
+    assert e.key_path == "object[0].tessellation"
+    assert "over the 1 GiB cap" in e.message
+
+
+# (text, key path, line, substring of the message or hint)
+BAD_SCENES = [
+    # unknown keys, with hints
+    ("[imgae]\nwidth = 3\n", "imgae", 1, "did you mean 'image'?"),
+    ("objects = []\n", "objects", 1, "did you mean 'object'?"),
+    ("[image]\nwidht = 3\n", "image.widht", 2, "did you mean 'width'?"),
+    ("[camera]\nzzzzz = 1\n", "camera.zzzzz", 2, "known keys: eye, lookat, vup, fov, near, far"),
+    ("[[light]]\nposition = [1, 1, 1]\nLE = [1, 1, 1]\n", "light[0].LE", 3, "did you mean 'Le'?"),
+    ("[material.red]\nkdd = [1, 0, 0]\n", "material.red.kdd", 2, "did you mean 'kd'?"),
+    (SPHERE + "radus = 1\n", "object[0].radus", 3, "did you mean 'radius'?"),
+    ('[[object]]\nsurface = "torus"\nradius = 1\n', "object[0].radius", 3, "torus takes R, r"),
+    ('[[object]]\nsurface = "plane"\nR = 1\n', "object[0].R", 3, "plane takes width, height"),
+    (SPHERE + "rotate = { axis = [0, 1, 0], angel = 3 }\n", "object[0].rotate.angel", 3,
+     "did you mean 'angle'?"),
+    (SPHERE + "material = { kdd = [0, 1, 0] }\n", "object[0].material.kdd", 3,
+     "did you mean 'kd'?"),
+    # wrong types and NaN / inf
+    ("[image]\nwidth = 640.5\n", "image.width", 2, "must be an integer, got 640.5"),
+    ("[image]\nwidth = 640.0\n", "image.width", 2, "must be an integer, got 640.0"),
+    ("[image]\nwidth = true\n", "image.width", 2, "must be an integer, got true"),
+    ('[image]\nwidth = "640"\n', "image.width", 2, 'must be an integer, got "640"'),
+    ("[image]\nsamples = 4.0\n", "image.samples", 2, "must be an integer"),
+    ("[image]\nalpha = 1\n", "image.alpha", 2, "must be true or false, got 1"),
+    ("[image]\ntolerance = nan\n", "image.tolerance", 2, "must be a finite number, got nan"),
+    ('[camera]\nfov = "wide"\n', "camera.fov", 2, 'must be a number, got "wide"'),
+    ("[camera]\nfov = true\n", "camera.fov", 2, "must be a number, got true"),
+    ("[camera]\nfov = inf\n", "camera.fov", 2, "must be a finite number, got inf"),
+    ("[camera]\neye = [0, 0]\n", "camera.eye", 2, "must be a 3-vector"),
+    ("[camera]\neye = [0, 0, 1, 1]\n", "camera.eye", 2, "got [0, 0, 1, 1]"),
+    ('[camera]\neye = [0, "a", 1]\n', "camera.eye", 2, "must be a 3-vector"),
+    ("[camera]\neye = [0, 0, nan]\n", "camera.eye", 2, "must be finite"),
+    ("[camera]\nlookat = [0, -inf, 0]\n", "camera.lookat", 2, "must be finite"),
+    ("[camera]\neye = 5\n", "camera.eye", 2, "got 5"),
+    ("image = 5\n", "image", 1, "must be a table, got 5"),
+    # image ranges and names
+    ("[image]\nwidth = 0\n", "image.width", 2, "must be in [1, 16384], got 0"),
+    ("[image]\nheight = 16385\n", "image.height", 2, "must be in [1, 16384], got 16385"),
+    ("[image]\nheight = -3\n", "image.height", 2, "got -3"),
+    ("[image]\nsamples = 2\n", "image.samples", 2, "must be 1 or 4, got 2"),
+    ("[image]\ntolerance = 0\n", "image.tolerance", 2, "must be > 0, got 0"),
+    ("[image]\ntolerance = -0.5\n", "image.tolerance", 2, "must be > 0, got -0.5"),
+    ("[image]\nbackground = [1.5, 0, 0]\n", "image.background", 2, "must be in [0, 1]"),
+    ("[image]\nbackground = [0, -0.1, 0]\n", "image.background", 2, "must be in [0, 1]"),
+    ('[image]\ndepth = "d32"\n', "image.depth", 2, "did you mean 'd32f'?"),
+    ('[image]\ndepth = "d32"\n', "image.depth", 2, 'must be one of "d16", "d24", "d32f"'),
+    ('[image]\ndepth_mode = "reverse"\n', "image.depth_mode", 2, "did you mean 'reversed'?"),
+    # camera
+    ("[camera]\nnear = 0\n", "camera.near", 2, "must be > 0, got 0"),
+    ("[camera]\nnear = -1\n", "camera.near", 2, "must be > 0, got -1"),
+    ("[camera]\nfar = 0\n", "camera.far", 2, "must be > 0"),
+    ("[camera]\nnear = 5\nfar = 5\n", "camera.near", 2, "must be < camera.far, got near=5 far=5"),
+    ("[camera]\nnear = 30.5\n", "camera.near", 2, "got near=30.5 far=20.0"),
+    ("[camera]\nfov = 0\n", "camera.fov", 2, "must be in (0, 180) degrees, got 0"),
+    ("[camera]\nfov = 180\n", "camera.fov", 2, "must be in (0, 180) degrees, got 180"),
+    ("[camera]\nfov = -10\n", "camera.fov", 2, "got -10"),
+    ("[camera]\nvup = [0, 0, 0]\n", "camera.vup", 2, "must be non-zero"),
+    ("[camera]\nvup = [0, 0, 2]\n", "camera.vup", 2, "must not be parallel to the view direction"),
+    ("[camera]\nvup = [0, 0, -1]\n", "camera.vup", 2, "parallel"),
+    ("[camera]\neye = [0, 5, 0]\n", "camera.vup", 1, "try vup = [0, 0, 1]"),   # default vup
+    ("[camera]\nvup = [0, 0, 1]\n", "camera.vup", 2, "try vup = [0, 1, 0]"),
+    ("[camera]\neye = [1, 1, 1]\nlookat = [1, 1, 1]\n", "camera.lookat", 3,
+     "must differ from camera.eye"),
+    # lights
+    ("[[light]]\nposition = [1, 1, 1]\ndirection = [0, 1, 0]\n", "light[0]", 1,
+     "has both position and direction"),
+    ("[[light]]\nposition = [1, 1, 1]\n\n[[light]]\nLe = [1, 1, 1]\n", "light[1]", 4,
+     "needs a position"),
+    ("[[light]]\ndirection = [0, 0, 0]\n", "light[0].direction", 2, "must be non-zero"),
+    ("[[light]]\nposition = [1, 1, 1]\nLe = [-1, 1, 1]\n", "light[0].Le", 3, "must be >= 0"),
+    ("[[light]]\nposition = [1, 1, 1]\nLa = [nan, 0, 0]\n", "light[0].La", 3, "finite"),
+    ("[light]\nposition = [1, 1, 1]\n", "light", 1, "write [[light]], not [light]"),
+    ("light = [5]\n", "light[0]", 1, "must be a table, got 5"),
+    # materials
+    ("[material.red]\nkd = [-0.1, 0, 0]\n", "material.red.kd", 2, "must be >= 0"),
+    ("[material.red]\nks = [1, 1]\n", "material.red.ks", 2, "must be a 3-vector"),
+    ("[material.red]\nka = [0, inf, 0]\n", "material.red.ka", 2, "finite"),
+    ("[material.red]\nshininess = -1\n", "material.red.shininess", 2, "must be >= 0, got -1"),
+    ('[material.red]\nshading = "phogn"\n', "material.red.shading", 2, "did you mean 'phong'?"),
+    ('[material.red]\nshading = "toon"\n', "material.red.shading", 2,
+     'must be one of "phong", "gouraud", "npr", "flat", got "toon"'),
+    ('[material.red]\ninterpolation = "afine"\n', "material.red.interpolation", 2,
+     "did you mean 'affine'?"),
+    ("[material.red]\nopacity = 1.5\n", "material.red.opacity", 2, "must be in [0, 1], got 1.5"),
+    ("[material.red]\nopacity = -0.1\n", "material.red.opacity", 2, "must be in [0, 1]"),
+    ("[material.red]\nchecker = [0, 4]\n", "material.red.checker", 2, "must be >= 1"),
+    ("[material.red]\nchecker = [8.0, 4]\n", "material.red.checker", 2, "must be an integer"),
+    ("[material.red]\nchecker = [8]\n", "material.red.checker", 2, "two integers"),
+    ("[material.red]\ntexture = 5\n", "material.red.texture", 2, 'must be "checker" or an image'),
+    ('[material.red]\ntexture = ""\n', "material.red.texture", 2, 'must be "checker" or an image'),
+    ("[material]\nred = 5\n", "material.red", 2, "define named materials as [material.NAME]"),
+    ("material = 5\n", "material", 1, "must be a table"),
+    # objects
+    (SPHERE + "[[object]]\nradius = 2\n", "object[1].surface", 3, "is required"),
+    ('[[object]]\nsurface = "sphre"\n', "object[0].surface", 2, "did you mean 'sphere'?"),
+    ('[[object]]\nsurface = "cube"\n', "object[0].surface", 2,
+     'must be one of "sphere", "torus", "flag", "plane", "cylinder", "mobius"'),
+    ("[[object]]\nsurface = 3\n", "object[0].surface", 2, "got 3"),
+    ("[object]\nsurface = 'sphere'\n", "object", 1, "write [[object]], not [object]"),
+    (SPHERE + 'cull = "backk"\n', "object[0].cull", 3, "did you mean 'back'?"),
+    (SPHERE + 'cull = true\n', "object[0].cull", 3, "got true"),
+    ('[material.blue]\n[[object]]\nsurface = "sphere"\nmaterial = "blu"\n', "object[0].material",
+     4, "did you mean 'blue'?"),
+    ('[material.blue]\n[[object]]\nsurface = "sphere"\nmaterial = "zzz"\n',
+     "object[0].material", 4, "defined: blue"),
+    (SPHERE + 'material = "red"\n', "object[0].material", 3, "define it with [material.red]"),
+    (SPHERE + 'material = "red"\n', "object[0].material", 3, 'unknown material "red"'),
+    (SPHERE + "material = 5\n", "object[0].material", 3, "must be a material name or"),
+    (SPHERE + "material = { kd = [2, -1, 0] }\n", "object[0].material.kd", 3, "must be >= 0"),
+    (SPHERE + "scale = 0\n", "object[0].scale", 3, "must be non-zero, got 0"),
+    (SPHERE + "scale = [1, 0, 1]\n", "object[0].scale", 3, "must be non-zero, got [1, 0, 1]"),
+    (SPHERE + 'scale = "big"\n', "object[0].scale", 3, "must be a number or a 3-vector"),
+    (SPHERE + "scale = true\n", "object[0].scale", 3, "must be a number or a 3-vector"),
+    (SPHERE + "scale = nan\n", "object[0].scale", 3, "finite"),
+    (SPHERE + "rotate = { axis = [0, 0, 0], angle = 30 }\n", "object[0].rotate.axis", 3,
+     "must be non-zero"),
+    (SPHERE + "rotate = 30\n", "object[0].rotate", 3, "rotate = { axis = [0, 1, 0], angle = 30 }"),
+    (SPHERE + 'rotate = { angle = "x" }\n', "object[0].rotate.angle", 3, "must be a number"),
+    (SPHERE + "translate = [0, 0]\n", "object[0].translate", 3, "must be a 3-vector"),
+    (SPHERE + 'tessellation = "fine"\n', "object[0].tessellation", 3,
+     'must be "auto" or two integers [M, N], got "fine"'),
+    (SPHERE + 'tessellation = "Auto"\n', "object[0].tessellation", 3, "did you mean 'auto'?"),
+    (SPHERE + "tessellation = [2, 2]\n", "object[0].tessellation", 3,
+     "must be at least [3, 2] for a sphere, got [2, 2]"),
+    ('[[object]]\nsurface = "torus"\ntessellation = [3, 2]\n', "object[0].tessellation", 3,
+     "must be at least [3, 3] for a torus"),
+    ('[[object]]\nsurface = "cylinder"\ntessellation = [2, 1]\n', "object[0].tessellation", 3,
+     "must be at least [3, 1] for a cylinder"),
+    ('[[object]]\nsurface = "mobius"\ntessellation = [2, 5]\n', "object[0].tessellation", 3,
+     "must be at least [3, 1] for a mobius"),
+    ('[[object]]\nsurface = "flag"\ntessellation = [1, 0]\n', "object[0].tessellation", 3,
+     "must be at least [1, 1] for a flag"),
+    ('[[object]]\nsurface = "plane"\ntessellation = [0, 1]\n', "object[0].tessellation", 3,
+     "must be at least [1, 1] for a plane"),
+    (SPHERE + "tessellation = [8.0, 8]\n", "object[0].tessellation", 3, "two integers"),
+    (SPHERE + "tessellation = [8]\n", "object[0].tessellation", 3, "two integers"),
+    (SPHERE + "tessellation = [true, 8]\n", "object[0].tessellation", 3, "two integers"),
+    (SPHERE + "tessellation = 8\n", "object[0].tessellation", 3, "got 8"),
+    ('[[object]]\nsurface = "torus"\nr = 0\n', "object[0].r", 3, "must be > 0, got 0"),
+    ('[[object]]\nsurface = "torus"\nR = -1.5\n', "object[0].R", 3, "must be > 0, got -1.5"),
+    ('[[object]]\nsurface = "flag"\nD = nan\n', "object[0].D", 3, "finite"),
+    ('[[object]]\nsurface = "flag"\nK = "x"\n', "object[0].K", 3, "must be a number"),
+    ('[[object]]\nsurface = "flag"\nW = 0\n', "object[0].W", 3, "must be > 0"),
+    ('[[object]]\nsurface = "cylinder"\nheight = -2\n', "object[0].height", 3, "must be > 0"),
+    ('[[object]]\nsurface = "mobius"\nwidth = 0\n', "object[0].width", 3, "must be > 0"),
+    (SPHERE + "\n" + SPHERE + 'surface2 = 1\n', "object[1].surface2", 6, "did you mean 'surface'?"),
+    # line numbers for unusual layouts
+    ("camera.fov = 200\n", "camera.fov", 1, "must be in (0, 180)"),
+    (SPHERE + "rotate.axis = [0, 0, 0]\n", "object[0].rotate.axis", 3, "must be non-zero"),
+    (SPHERE + "[object.rotate]\nangle = 5\naxis = [0, 0, 0]\n", "object[0].rotate.axis", 5,
+     "must be non-zero"),
+    ("[camera]\neye = [\n  0,\n  0,\n  5,\n]\n[image]\n[[object]]\nsurface = 'sphere'\n"
+     "radius = 0\n", "object[0].radius", 10, "must be > 0"),
+    ("# a comment\n\n  [ camera ]  # trailing\n  fov=0\n", "camera.fov", 4, "got 0"),
+    ('[material."my red"]\nkd = [2, -1, 0]\n', "material.my red.kd", 2, "must be >= 0"),
+    ('[[object]]\nsurface = """sphere"""\nradius = -1\n', "object[0].radius", 3, "> 0"),
+]
+
+
+@pytest.mark.parametrize("text, key_path, line, needle", BAD_SCENES,
+                         ids=[f"{i}-{case[1]}" for i, case in enumerate(BAD_SCENES)])
+def test_bad_scene_is_a_scene_error(text, key_path, line, needle):
+    e = error_of(text)
+    assert e.key_path == key_path
+    assert e.line == line
+    assert needle in str(e)
+    assert e.file == "scene.toml"
+    assert "\n" not in str(e)   # the CLI prints exactly one line
+    assert str(e).startswith(f"scene.toml:{line}: {key_path} ")
+
+
+def test_unknown_key_on_an_object_uses_that_surfaces_parameters():
+    # 'radius' is fine on a sphere ...
+    assert parse(SPHERE + "radius = 2\n").objects[0].params == {"radius": 2.0}
+    # ... but the same key on a torus is unknown.
+    e = error_of('[[object]]\nsurface = "torus"\nradius = 2\n')
+    assert e.message == "is not a known key"
+
+
+def test_errors_follow_file_order_within_a_table():
+    e = error_of("[camera]\nfov = -1\nnear = -1\n")
+    assert e.key_path == "camera.near"   # near fails its own check before fov's range check
+    e = error_of("[image]\nheight = 0\nwidth = 0\n")
+    assert e.key_path == "image.height"
+
+
+# --------------------------------------------------------------------------
+# Malformed TOML
+
+@pytest.mark.parametrize("text, line", [
+    ("[image]\nwidth = = 3\n", 2),
+    ("[image\nwidth = 3\n", 1),
+    ("[camera]\nfov = 40\n\nnear = 1 2\n", 4),
+    ("[image]\nwidth = 1\nwidth = 2\n", 3),
+    ("a = ", 1),
+])
+def test_malformed_toml_reports_the_line(text, line):
+    e = error_of(text)
+    assert e.line == line
+    assert e.key_path is None
+    assert str(e).startswith(f"scene.toml:{line}: invalid TOML: ")
+    assert "(at line" not in str(e)   # the position is moved into file:line
+
+
+def test_bom_is_tolerated():
+    assert parse("\ufeff" + SPHERE).objects[0].surface == "sphere"
+
+
+# --------------------------------------------------------------------------
+# Files: the scene file and texture paths
+
+def test_load_scene_reads_a_file_and_records_its_path(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(SPHERE + "radius = 3\n")
+    scene = load_scene(path)
+    assert scene.source == str(path)
+    assert scene.objects[0].params["radius"] == 3.0
+
+
+def test_load_scene_error_names_the_file(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text("[camera]\nfvo = 1\n")
+    with pytest.raises(SceneError) as info:
+        load_scene(path)
+    assert str(info.value).startswith(f"{path}:2: camera.fvo is not a known key")
+
+
+def test_load_scene_missing_file(tmp_path):
+    with pytest.raises(SceneError) as info:
+        load_scene(tmp_path / "nope.toml")
+    assert info.value.file == str(tmp_path / "nope.toml")
+    assert "not found" in str(info.value)
+
+
+def test_load_scene_directory_and_binary(tmp_path):
+    with pytest.raises(SceneError, match="is a directory"):
+        load_scene(tmp_path)
+    binary = tmp_path / "b.toml"
+    binary.write_bytes(b"\xff\xfe\x00junk")
+    with pytest.raises(SceneError, match="not UTF-8"):
+        load_scene(binary)
+
+
+def test_texture_path_is_resolved_relative_to_the_scene_file(tmp_path, monkeypatch):
+    scenes = tmp_path / "scenes"
+    (scenes / "tex").mkdir(parents=True)
+    (scenes / "tex" / "wood.png").write_bytes(b"not really a png")
+    path = scenes / "s.toml"
+    path.write_text('[material.wood]\ntexture = "tex/wood.png"\n')
+    monkeypatch.chdir(tmp_path)   # the cwd must not matter
+    texture = load_scene(path).materials["wood"].texture
+    assert texture == str(scenes / "tex" / "wood.png")
+    assert os.path.isabs(texture)
+
+
+def test_texture_path_with_base_dir_and_absolute_path(tmp_path):
+    (tmp_path / "t.png").write_bytes(b"x")
+    scene = parse(SPHERE + 'material = { texture = "t.png" }\n', base_dir=str(tmp_path))
+    assert scene.objects[0].material.texture == str(tmp_path / "t.png")
+    absolute = str(tmp_path / "t.png")
+    scene = parse(f"[material.m]\ntexture = '{absolute}'\n", base_dir="/somewhere/else")
+    assert scene.materials["m"].texture == absolute
+
+
+def test_missing_texture_names_the_resolved_path(tmp_path):
+    e = error_of('[material.wood]\nshininess = 1\ntexture = "tex/wood.png"\n',
+                 base_dir=str(tmp_path))
+    assert e.key_path == "material.wood.texture" and e.line == 3
+    assert f"file not found: {tmp_path / 'tex' / 'wood.png'}" in str(e)
+    assert "relative to" in str(e) or "resolved from" in str(e)
+
+
+def test_texture_that_is_a_directory(tmp_path):
+    (tmp_path / "dir.png").mkdir()
+    e = error_of(SPHERE + 'material = { texture = "dir.png" }\n', base_dir=str(tmp_path))
+    assert e.key_path == "object[0].material.texture" and e.line == 3
+    assert "is a directory" in str(e)
+
+
+def test_unreadable_texture_even_as_root(tmp_path, monkeypatch):
+    import vkpipe.scene as scene_module
+    (tmp_path / "locked.png").write_bytes(b"x")
+
+    def deny(path, *args, **kwargs):
+        raise PermissionError(13, "Permission denied", path)
+    monkeypatch.setattr(scene_module, "open", deny, raising=False)
+    e = error_of("[material.m]\ntexture = 'locked.png'\n", base_dir=str(tmp_path))
+    assert e.key_path == "material.m.texture" and e.line == 2
+    assert f"cannot be read: {tmp_path / 'locked.png'} (Permission denied)" in str(e)
+
+
+# --------------------------------------------------------------------------
+# Command-line overrides
+
+def test_overrides_replace_only_what_is_given():
+    scene = parse("[image]\nwidth = 100\nheight = 50\nsamples = 4\n" + SPHERE)
+    changed = with_overrides(scene, width=320)
+    assert (changed.image.width, changed.image.height, changed.image.samples) == (320, 50, 4)
+    assert scene.image.width == 100   # the original is untouched
+    assert changed.objects == scene.objects
+    both = with_overrides(scene, height=10, samples=1)
+    assert (both.image.width, both.image.height, both.image.samples) == (100, 10, 1)
+    assert with_overrides(scene) == scene
+
+
+@pytest.mark.parametrize("kwargs, key_path, needle", [
+    ({"width": 0}, "--width", "must be in [1, 16384], got 0"),
+    ({"width": 16385}, "--width", "must be in [1, 16384]"),
+    ({"height": -1}, "--height", "got -1"),
+    ({"height": 2.5}, "--height", "must be an integer"),
+    ({"width": True}, "--width", "must be an integer"),
+    ({"samples": 2}, "--samples", "must be 1 or 4, got 2"),
+    ({"samples": "4"}, "--samples", "must be an integer"),
+])
+def test_bad_overrides(kwargs, key_path, needle):
+    with pytest.raises(SceneError) as info:
+        with_overrides(parse(SPHERE), **kwargs)
+    assert info.value.key_path == key_path
+    assert needle in str(info.value)
+
+
+# --------------------------------------------------------------------------
+# The line locator on its own
+
+def test_locator_skips_multiline_strings_and_arrays():
+    text = ('[material.a]\n'
+            'texture = """\n'
+            '[camera]\n'
+            'fov = 1\n'
+            '"""\n'
+            'kd = [\n'
+            '  [1],\n'
+            ']\n'
+            'ks = [1, 1, 1]\n'
+            '[[object]]\n'
+            '[[object]]\n'
+            'radius = 1\n')
+    locator = _Locator(text)
+    assert locator.line("camera.fov") is None
+    assert locator.line("material.a.kd") == 6
+    assert locator.line("material.a.ks") == 9
+    assert locator.line("object[1].radius") == 12
+    assert locator.line("object[1].scale") == 11   # falls back to the table header
+    assert locator.line("object[0].radius") == 10
+    assert locator.line("nothing.here") is None

@@ -1,0 +1,723 @@
+"""Scene files: TOML text -> validated, typed, frozen dataclasses.
+
+Everything a user can get wrong in a scene file is caught here and reported
+as one ``SceneError`` that names the file, the line, the key path and, where
+it helps, a did-you-mean hint. The renderer can therefore trust every value
+it receives: numbers are finite, sizes positive, names known, paths absolute.
+
+The format is specified in /work/shared/spec/scene-format.md and documented
+for users in docs/scene-format.md.
+"""
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import json
+import math
+import numbers
+import os
+import re
+import tomllib
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Mapping
+
+from .errors import SceneError
+
+Vec3 = tuple[float, float, float]
+
+MAX_VERTEX_BYTES = 1 << 30   # cap on one object's vertex buffer
+VERTEX_BYTES = 32            # position(3) + normal(3) + uv(2), float32
+MAX_IMAGE_SIZE = 16384       # lavapipe's maxImageDimension2D
+
+SURFACE_PARAMETERS: dict[str, dict[str, float]] = {
+    "sphere": {"radius": 1.0},
+    "torus": {"R": 1.0, "r": 0.3},
+    "flag": {"W": 2.0, "H": 1.2, "D": 0.1, "K": 10.0, "phase": 0.0},
+    "plane": {"width": 2.0, "height": 2.0},
+    "cylinder": {"radius": 1.0, "height": 2.0},
+    "mobius": {"radius": 1.0, "width": 0.4},
+}
+CLOSED_SURFACES = frozenset({"sphere", "torus"})
+# Smallest fixed tessellation [M, N]: 3 segments around every periodic direction
+# (fewer encloses nothing), as in surfaces.Surface.min_segments.
+MIN_TESSELLATION: dict[str, tuple[int, int]] = {
+    "sphere": (3, 2), "torus": (3, 3), "flag": (1, 1),
+    "plane": (1, 1), "cylinder": (3, 1), "mobius": (3, 1),
+}
+# Lengths must be > 0; the flag's amplitude, frequency and phase may be anything finite.
+_SIZE_PARAMETERS = frozenset({"radius", "R", "r", "W", "H", "width", "height"})
+
+SHADINGS = ("phong", "gouraud", "npr", "flat")
+DEPTH_FORMATS = ("d16", "d24", "d32f")
+DEPTH_MODES = ("standard", "reversed")
+CULL_MODES = ("back", "front", "none")
+INTERPOLATIONS = ("perspective", "affine")
+
+
+@dataclass(frozen=True)
+class ImageSettings:
+    width: int = 640
+    height: int = 480
+    background: Vec3 = (0.0, 0.0, 0.0)
+    samples: int = 1            # 1 or 4
+    tolerance: float = 0.5      # pixels, > 0
+    depth: str = "d32f"         # "d16" | "d24" | "d32f"
+    depth_mode: str = "standard"  # "standard" | "reversed"
+    alpha: bool = False
+    srgb: bool = False
+
+
+@dataclass(frozen=True)
+class Camera:
+    eye: Vec3 = (0.0, 0.0, 5.0)
+    lookat: Vec3 = (0.0, 0.0, 0.0)
+    vup: Vec3 = (0.0, 1.0, 0.0)
+    fov: float = 40.0
+    near: float = 1.0
+    far: float = 20.0
+
+
+@dataclass(frozen=True)
+class Light:
+    position: Vec3 | None       # exactly one of position / direction is set
+    direction: Vec3 | None      # toward the light, unit length
+    Le: Vec3 = (1.0, 1.0, 1.0)
+    La: Vec3 = (0.1, 0.1, 0.1)
+
+
+@dataclass(frozen=True)
+class Material:
+    kd: Vec3 = (0.8, 0.3, 0.2)
+    ks: Vec3 = (0.5, 0.5, 0.5)
+    ka: Vec3 = (0.2, 0.2, 0.2)
+    shininess: float = 50.0
+    shading: str = "phong"
+    texture: str | None = None  # None, "checker", or an absolute path to a readable file
+    checker: tuple[int, int] = (8, 4)
+    interpolation: str = "perspective"
+    opacity: float = 1.0
+    name: str = ""              # the [material.NAME] table name; "" for inline/default
+
+
+@dataclass(frozen=True)
+class Rotation:
+    axis: Vec3 = (0.0, 1.0, 0.0)  # non-zero; transforms normalizes it
+    angle: float = 0.0            # degrees
+
+
+@dataclass(frozen=True)
+class SceneObject:
+    surface: str
+    params: dict[str, float]      # every parameter of the surface, defaults filled in
+    tessellation: str | tuple[int, int]  # "auto" or (M, N)
+    material: Material
+    cull: str                     # resolved: "back" | "front" | "none"
+    scale: Vec3 = (1.0, 1.0, 1.0)
+    rotate: Rotation = Rotation()
+    translate: Vec3 = (0.0, 0.0, 0.0)
+    index: int = 0                # position in the [[object]] array
+
+
+@dataclass(frozen=True)
+class Scene:
+    image: ImageSettings
+    camera: Camera
+    lights: tuple[Light, ...]     # never empty once loaded: the default light is filled in
+    objects: tuple[SceneObject, ...]
+    materials: dict[str, Material] = field(default_factory=dict)
+    source: str | None = None
+
+
+# --------------------------------------------------------------------------
+# Public entry points
+
+def load_scene(path: str | os.PathLike) -> Scene:
+    """Read and validate a scene file; every problem is a SceneError."""
+    name = os.fsdecode(path)
+    try:
+        with open(name, "rb") as f:
+            raw = f.read()
+    except FileNotFoundError:
+        raise SceneError("scene file not found", file=name) from None
+    except IsADirectoryError:
+        raise SceneError("is a directory, not a scene file", file=name) from None
+    except OSError as e:
+        raise SceneError(f"cannot read scene file ({e.strerror})", file=name) from None
+    try:
+        text = raw.decode("utf-8-sig")   # tolerate the BOM some Windows editors write
+    except UnicodeDecodeError as e:
+        raise SceneError(f"is not UTF-8 text (bad byte at offset {e.start})", file=name) from None
+    return parse_scene(text, source=name, base_dir=os.path.dirname(os.path.abspath(name)))
+
+
+def parse_scene(text: str, source: str | None = None, base_dir: str | None = None) -> Scene:
+    """Parse scene TOML text. Texture paths resolve against base_dir (default: cwd)."""
+    text = text.removeprefix("\ufeff")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise _toml_error(e, text, source) from None
+    return scene_from_dict(data, source=source, base_dir=base_dir, text=text)
+
+
+def scene_from_dict(data: Mapping[str, Any], source: str | None = None,
+                    base_dir: str | None = None, text: str | None = None) -> Scene:
+    """Validate a scene given as nested dicts/lists (as tomllib returns it).
+
+    ``text`` is the TOML source, used only to find line numbers for errors.
+    """
+    r = _Reader(source, _Locator(text or ""), base_dir)
+    if not isinstance(data, Mapping):
+        raise SceneError(f"a scene must be a table, got {_show(data)}", file=source)
+    _check_keys(r, "", data, _TOP_LEVEL_KEYS)
+    image = ImageSettings(**_parse_table(r, "image", data.get("image", {}), _IMAGE_PARSERS))
+    camera = _camera(r, data.get("camera", {}))
+    materials = _materials(r, data.get("material", {}))
+    lights = tuple(_light(r, f"light[{i}]", t)
+                   for i, t in enumerate(_array_of_tables(r, "light", data.get("light", []))))
+    objects = tuple(_object(r, i, t, materials)
+                    for i, t in enumerate(_array_of_tables(r, "object", data.get("object", []))))
+    if not lights:
+        lights = (Light(position=camera.eye, direction=None),)
+    return Scene(image=image, camera=camera, lights=lights, objects=objects,
+                 materials=materials, source=source)
+
+
+def with_overrides(scene: Scene, *, width: int | None = None, height: int | None = None,
+                   samples: int | None = None) -> Scene:
+    """Apply command-line overrides, validated like the scene keys they replace."""
+    r = _Reader(None, _Locator(""), None)
+    changes: dict[str, int] = {}
+    if width is not None:
+        changes["width"] = _image_size(r, "--width", width)
+    if height is not None:
+        changes["height"] = _image_size(r, "--height", height)
+    if samples is not None:
+        changes["samples"] = _samples(r, "--samples", samples)
+    if not changes:
+        return scene
+    return dataclasses.replace(scene, image=dataclasses.replace(scene.image, **changes))
+
+
+# --------------------------------------------------------------------------
+# Errors with file, line and key path
+
+class _Reader:
+    """What every parser needs to report an error or resolve a path."""
+
+    def __init__(self, source: str | None, locator: _Locator, base_dir: str | None) -> None:
+        self.source = source
+        self.locator = locator
+        self.base_dir = base_dir
+
+    def error(self, path: str, message: str, hint: str | None = None) -> SceneError:
+        return SceneError(message, file=self.source, line=self.locator.line(path),
+                          key_path=path or None, hint=hint)
+
+
+def _toml_error(e: tomllib.TOMLDecodeError, text: str, source: str | None) -> SceneError:
+    message = str(e)
+    line = None
+    where = re.search(r"\s*\(at line (\d+), column (\d+)\)$", message)
+    if where:
+        line = int(where.group(1))
+        message = f"{message[:where.start()]} (column {where.group(2)})"
+    elif message.endswith("(at end of document)"):
+        # tomllib only says "end of document"; the last line is where the user must look.
+        line = max(1, len(text.splitlines()))
+        message = message.removesuffix(" (at end of document)") + " (at end of file)"
+    return SceneError(f"invalid TOML: {message}", file=source, line=line)
+
+
+_KEY_PART = r'(?:[A-Za-z0-9_-]+|"(?:[^"\\]|\\.)*"|\'[^\']*\')'
+_DOTTED_KEY = rf"{_KEY_PART}(?:\s*\.\s*{_KEY_PART})*"
+_HEADER_RE = re.compile(rf"^\s*(\[\[?)\s*({_DOTTED_KEY})\s*\]\]?\s*(?:#.*)?$")
+_KEY_LINE_RE = re.compile(rf"^\s*({_DOTTED_KEY})\s*=(.*)$")
+_KEY_PART_RE = re.compile(_KEY_PART)
+_STRING_RE = re.compile(r'"(?:[^"\\]|\\.)*"|\'[^\']*\'')
+
+
+class _Locator:
+    """Maps key paths (``object[2].radius``) to the line that defines them.
+
+    tomllib keeps no positions, so this scans the raw text: table headers set
+    the current path (counting ``[[object]]`` occurrences for the index) and
+    ``key = value`` lines add keys under it. It need not be a full TOML parser:
+    the text has already parsed, and a miss only costs the line number.
+    """
+
+    def __init__(self, text: str) -> None:
+        self._lines: dict[str, int] = {}
+        counts: dict[str, int] = {}   # array-of-tables path -> occurrences so far
+        prefix = ""
+        depth = 0                     # open brackets of a value spanning lines
+        open_string: str | None = None
+        for number, line in enumerate(text.splitlines(), 1):
+            if open_string:
+                if open_string in line:
+                    open_string = None
+                continue
+            if depth > 0:
+                depth += _bracket_balance(line)
+                continue
+            if header := _HEADER_RE.match(line):
+                prefix = _table_path(_key_parts(header.group(2)), header.group(1) == "[[", counts)
+                self._lines.setdefault(prefix, number)
+            elif key := _KEY_LINE_RE.match(line):
+                path = prefix
+                for part in _key_parts(key.group(1)):
+                    path = _join(path, part)
+                    self._lines.setdefault(path, number)
+                value = key.group(2)
+                open_string = next((q for q in ('"""', "'''") if value.count(q) % 2), None)
+                if not open_string:
+                    depth = _bracket_balance(value)
+
+    def line(self, path: str) -> int | None:
+        """Line of the key, else of the nearest enclosing table/key found."""
+        while path:
+            if path in self._lines:
+                return self._lines[path]
+            path = _parent(path)
+        return None
+
+
+def _key_parts(dotted: str) -> list[str]:
+    return [p[1:-1] if p[0] in "\"'" else p for p in _KEY_PART_RE.findall(dotted)]
+
+
+def _table_path(parts: list[str], is_array: bool, counts: dict[str, int]) -> str:
+    path = ""
+    for i, part in enumerate(parts):
+        path = _join(path, part)
+        if is_array and i == len(parts) - 1:
+            counts[path] = counts.get(path, 0) + 1
+        if path in counts:   # inside an array of tables: address its latest element
+            path = f"{path}[{counts[path] - 1}]"
+    return path
+
+
+def _bracket_balance(text: str) -> int:
+    code = _STRING_RE.sub("", text).split("#", 1)[0]
+    return code.count("[") + code.count("{") - code.count("]") - code.count("}")
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
+
+
+def _parent(path: str) -> str:
+    if path.endswith("]"):
+        return path[:path.rindex("[")]
+    return path.rpartition(".")[0]
+
+
+def _show(value: Any, limit: int = 60) -> str:
+    """A value as the user wrote it in TOML, shortened to keep messages on one line."""
+    if isinstance(value, bool):
+        text = "true" if value else "false"
+    elif isinstance(value, str):
+        text = json.dumps(value, ensure_ascii=False)
+    elif isinstance(value, numbers.Integral):
+        text = str(int(value))
+    elif isinstance(value, numbers.Real):
+        text = _show_float(float(value))
+    elif isinstance(value, (list, tuple)):
+        text = "[" + ", ".join(_show(v, limit) for v in value) + "]"
+    elif isinstance(value, Mapping):
+        text = "{ " + ", ".join(f"{k} = {_show(v, limit)}" for k, v in value.items()) + " }"
+    else:
+        text = str(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _show_float(x: float) -> str:
+    if math.isnan(x):
+        return "nan"
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    return repr(x)
+
+
+def _did_you_mean(word: str, options: Iterable[str]) -> str | None:
+    options = list(options)
+    # difflib scores "LE" against "Le" at only 0.5, so a wrong case is checked first.
+    match = [o for o in options if o.lower() == word.lower()] \
+        or difflib.get_close_matches(word, options, n=1)
+    return f"did you mean '{match[0]}'?" if match else None
+
+
+def _check_keys(r: _Reader, path: str, table: Mapping[str, Any], valid: Iterable[str],
+                hint_for: Callable[[str], str | None] | None = None) -> None:
+    valid = list(valid)
+    for key in table:
+        if key not in valid:
+            hint = (hint_for(key) if hint_for else None) or _did_you_mean(key, valid) \
+                or "known keys: " + ", ".join(valid)
+            raise r.error(_join(path, key), "is not a known key", hint=hint)
+
+
+# --------------------------------------------------------------------------
+# Value parsers: (reader, key path, raw value) -> typed value, or SceneError
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _finite(value: Any) -> float | None:
+    try:
+        x = float(value)
+    except OverflowError:   # a huge int built in code
+        return None
+    return x if math.isfinite(x) else None
+
+
+def _real(r: _Reader, path: str, value: Any) -> float:
+    if not _is_real(value):
+        raise r.error(path, f"must be a number, got {_show(value)}")
+    x = _finite(value)
+    if x is None:
+        raise r.error(path, f"must be a finite number, got {_show(value)}")
+    return x
+
+
+def _positive(r: _Reader, path: str, value: Any) -> float:
+    x = _real(r, path, value)
+    if x <= 0:
+        raise r.error(path, f"must be > 0, got {_show(value)}")
+    return x
+
+
+def _non_negative(r: _Reader, path: str, value: Any) -> float:
+    x = _real(r, path, value)
+    if x < 0:
+        raise r.error(path, f"must be >= 0, got {_show(value)}")
+    return x
+
+
+def _unit_interval(r: _Reader, path: str, value: Any) -> float:
+    x = _real(r, path, value)
+    if not 0.0 <= x <= 1.0:
+        raise r.error(path, f"must be in [0, 1], got {_show(value)}")
+    return x
+
+
+def _integer(r: _Reader, path: str, value: Any) -> int:
+    # 2.0 is refused too: a count written as a float is more likely a mistake than a wish.
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise r.error(path, f"must be an integer, got {_show(value)}")
+    return int(value)
+
+
+def _boolean(r: _Reader, path: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise r.error(path, f"must be true or false, got {_show(value)}")
+    return value
+
+
+def _choices(options: tuple[str, ...]) -> Callable[[_Reader, str, Any], str]:
+    listed = ", ".join(f'"{o}"' for o in options)
+
+    def parse(r: _Reader, path: str, value: Any) -> str:
+        if isinstance(value, str) and value in options:
+            return value
+        hint = _did_you_mean(value, options) if isinstance(value, str) else None
+        raise r.error(path, f"must be one of {listed}, got {_show(value)}", hint=hint)
+    return parse
+
+
+def _vector(r: _Reader, path: str, value: Any) -> Vec3:
+    if not (isinstance(value, (list, tuple)) and len(value) == 3 and all(map(_is_real, value))):
+        raise r.error(path, f"must be a 3-vector of numbers [x, y, z], got {_show(value)}")
+    components = [_finite(v) for v in value]
+    if None in components:
+        raise r.error(path, f"components must be finite numbers, got {_show(value)}")
+    return (components[0], components[1], components[2])
+
+
+def _non_zero_vector(r: _Reader, path: str, value: Any) -> Vec3:
+    v = _vector(r, path, value)
+    if math.hypot(*v) == 0.0:
+        raise r.error(path, f"must be non-zero, got {_show(value)}")
+    return v
+
+
+def _direction(r: _Reader, path: str, value: Any) -> Vec3:
+    v = _non_zero_vector(r, path, value)
+    return _normalize(v)
+
+
+def _colour(r: _Reader, path: str, value: Any) -> Vec3:
+    # Reflectances and radiances are only bounded below: Le = [3, 3, 3] is a bright light.
+    c = _vector(r, path, value)
+    if min(c) < 0.0:
+        raise r.error(path, f"components must be >= 0, got {_show(value)}")
+    return c
+
+
+def _display_colour(r: _Reader, path: str, value: Any) -> Vec3:
+    c = _vector(r, path, value)
+    if min(c) < 0.0 or max(c) > 1.0:
+        raise r.error(path, f"components must be in [0, 1], got {_show(value)}")
+    return c
+
+
+def _image_size(r: _Reader, path: str, value: Any) -> int:
+    n = _integer(r, path, value)
+    if not 1 <= n <= MAX_IMAGE_SIZE:
+        raise r.error(path, f"must be in [1, {MAX_IMAGE_SIZE}], got {n}")
+    return n
+
+
+def _samples(r: _Reader, path: str, value: Any) -> int:
+    n = _integer(r, path, value)
+    if n not in (1, 4):
+        raise r.error(path, f"must be 1 or 4, got {n}")
+    return n
+
+
+def _checker(r: _Reader, path: str, value: Any) -> tuple[int, int]:
+    if not (isinstance(value, (list, tuple)) and len(value) == 2):
+        raise r.error(path, f"must be two integers [squares along u, along v], got {_show(value)}")
+    nu, nv = (_integer(r, path, v) for v in value)
+    if nu < 1 or nv < 1:
+        raise r.error(path, f"counts must be >= 1, got {_show(value)}")
+    return (nu, nv)
+
+
+def _texture(r: _Reader, path: str, value: Any) -> str:
+    if not isinstance(value, str) or not value:
+        raise r.error(path, f'must be "checker" or an image file path, got {_show(value)}')
+    if value == "checker":
+        return value
+    base = r.base_dir if r.base_dir is not None else os.getcwd()
+    full = os.path.abspath(os.path.join(base, os.path.expanduser(value)))
+    hint = "relative paths are resolved from the scene file's folder"
+    if not os.path.exists(full):
+        raise r.error(path, f"file not found: {full}", hint=hint)
+    if os.path.isdir(full):
+        raise r.error(path, f"is a directory, not an image file: {full}")
+    try:
+        with open(full, "rb"):
+            pass
+    except OSError as e:
+        raise r.error(path, f"cannot be read: {full} ({e.strerror})") from None
+    return full
+
+
+def _normalize(v: Vec3) -> Vec3:
+    n = math.hypot(*v)
+    return (v[0] / n, v[1] / n, v[2] / n)
+
+
+def _cross(a: Vec3, b: Vec3) -> Vec3:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+# --------------------------------------------------------------------------
+# Tables
+
+Parser = Callable[[_Reader, str, Any], Any]
+
+_TOP_LEVEL_KEYS = ("image", "camera", "light", "material", "object")
+
+_IMAGE_PARSERS: dict[str, Parser] = {
+    "width": _image_size, "height": _image_size, "background": _display_colour,
+    "samples": _samples, "tolerance": _positive, "depth": _choices(DEPTH_FORMATS),
+    "depth_mode": _choices(DEPTH_MODES), "alpha": _boolean, "srgb": _boolean,
+}
+_CAMERA_PARSERS: dict[str, Parser] = {
+    "eye": _vector, "lookat": _vector, "vup": _non_zero_vector,
+    "fov": _real, "near": _positive, "far": _positive,
+}
+_LIGHT_PARSERS: dict[str, Parser] = {
+    "position": _vector, "direction": _direction, "Le": _colour, "La": _colour,
+}
+_MATERIAL_PARSERS: dict[str, Parser] = {
+    "kd": _colour, "ks": _colour, "ka": _colour, "shininess": _non_negative,
+    "shading": _choices(SHADINGS), "texture": _texture, "checker": _checker,
+    "interpolation": _choices(INTERPOLATIONS), "opacity": _unit_interval,
+}
+_OBJECT_KEYS = ("surface", "tessellation", "material", "cull", "scale", "rotate", "translate")
+
+
+def _table(r: _Reader, path: str, value: Any) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise r.error(path, f"must be a table, got {_show(value)}")
+    return value
+
+
+def _parse_table(r: _Reader, path: str, value: Any, parsers: Mapping[str, Parser],
+                 hint_for: Callable[[str], str | None] | None = None) -> dict[str, Any]:
+    """Check the keys, then parse each value in file order so the first error reported
+    is the first one in the file."""
+    table = _table(r, path, value)
+    _check_keys(r, path, table, parsers, hint_for)
+    return {key: parsers[key](r, f"{path}.{key}", raw) for key, raw in table.items()}
+
+
+def _array_of_tables(r: _Reader, name: str, value: Any) -> list[Mapping[str, Any]]:
+    if isinstance(value, Mapping):
+        raise r.error(name, "must be an array of tables", hint=f"write [[{name}]], not [{name}]")
+    if not isinstance(value, (list, tuple)):
+        raise r.error(name, f"must be an array of tables [[{name}]], got {_show(value)}")
+    return [_table(r, f"{name}[{i}]", t) for i, t in enumerate(value)]
+
+
+def _camera(r: _Reader, value: Any) -> Camera:
+    camera = Camera(**_parse_table(r, "camera", value, _CAMERA_PARSERS))
+    raw = dict(value)   # to quote near/far as written (20, not 20.0)
+    if not 0.0 < camera.fov < 180.0:
+        raise r.error("camera.fov", f"must be in (0, 180) degrees, got {_show(raw['fov'])}")
+    if camera.near >= camera.far:
+        raise r.error("camera.near", "must be < camera.far, "
+                      f"got near={_show(raw.get('near', camera.near))} "
+                      f"far={_show(raw.get('far', camera.far))}")
+    view = tuple(e - a for e, a in zip(camera.eye, camera.lookat))
+    if math.hypot(*view) == 0.0:
+        raise r.error("camera.lookat",
+                      f"must differ from camera.eye, both are {_show(camera.lookat)}")
+    if math.hypot(*_cross(_normalize(camera.vup), _normalize(view))) < 1e-6:
+        raise r.error("camera.vup", "must not be parallel to the view direction "
+                      f"eye - lookat = {_show(view)}, got {_show(camera.vup)}",
+                      hint=f"try vup = {_show(_up_across(view))}")
+    return camera
+
+
+def _up_across(view: Vec3) -> list[int]:
+    """The axis most perpendicular to the view, preferring y, then z, then x."""
+    w = _normalize(view)
+    axes = ([0, 1, 0], [0, 0, 1], [1, 0, 0])
+    return min(axes, key=lambda a: abs(sum(x * y for x, y in zip(a, w))))
+
+
+def _materials(r: _Reader, value: Any) -> dict[str, Material]:
+    table = _table(r, "material", value)
+    materials = {}
+    for name, body in table.items():
+        path = f"material.{name}"
+        if not isinstance(body, Mapping):
+            raise r.error(path, f"must be a table, got {_show(body)}",
+                          hint="define named materials as [material.NAME]")
+        materials[name] = _material(r, path, body, name)
+    return materials
+
+
+def _material(r: _Reader, path: str, value: Any, name: str) -> Material:
+    return Material(name=name, **_parse_table(r, path, value, _MATERIAL_PARSERS))
+
+
+def _light(r: _Reader, path: str, value: Any) -> Light:
+    values = _parse_table(r, path, value, _LIGHT_PARSERS)
+    position, direction = values.pop("position", None), values.pop("direction", None)
+    if (position is None) == (direction is None):
+        message = ("has both position and direction" if position is not None
+                   else "needs a position (point light) or a direction (directional light)")
+        raise r.error(path, message, hint="set exactly one of them")
+    return Light(position=position, direction=direction, **values)
+
+
+def _object(r: _Reader, index: int, value: Any, materials: Mapping[str, Material]) -> SceneObject:
+    path = f"object[{index}]"
+    table = _table(r, path, value)
+    surface = _surface(r, path, table)
+    defaults = SURFACE_PARAMETERS[surface]
+
+    def parameter_hint(key: str) -> str | None:
+        # A parameter of another surface (radius on a torus) deserves a pointed answer.
+        owners = [s for s, ps in SURFACE_PARAMETERS.items() if key in ps]
+        if owners:
+            return (f"'{key}' is a parameter of {', '.join(owners)}; "
+                    f"{surface} takes {', '.join(defaults)}")
+        return None
+
+    parsers: dict[str, Parser] = {
+        "surface": lambda r, p, v: v,   # already checked
+        "tessellation": lambda r, p, v: _tessellation(r, p, v, surface),
+        "material": lambda r, p, v: _object_material(r, p, v, materials),
+        "cull": _choices(CULL_MODES),
+        "scale": _scale,
+        "rotate": _rotation,
+        "translate": _vector,
+    }
+    for name in defaults:
+        parsers[name] = _positive if name in _SIZE_PARAMETERS else _real
+    values = _parse_table(r, path, table, parsers, parameter_hint)
+    params = {name: values.pop(name, default) for name, default in defaults.items()}
+    values.setdefault("tessellation", "auto")
+    values.setdefault("material", Material())
+    values.setdefault("cull", "back" if surface in CLOSED_SURFACES else "none")
+    return SceneObject(params=params, index=index, **values)
+
+
+def _surface(r: _Reader, path: str, table: Mapping[str, Any]) -> str:
+    if "surface" not in table:
+        raise r.error(f"{path}.surface", "is required",
+                      hint="one of " + ", ".join(SURFACE_PARAMETERS))
+    return _choices(tuple(SURFACE_PARAMETERS))(r, f"{path}.surface", table["surface"])
+
+
+def _tessellation(r: _Reader, path: str, value: Any, surface: str) -> str | tuple[int, int]:
+    expected = 'must be "auto" or two integers [M, N]'
+    if isinstance(value, str):
+        if value == "auto":
+            return value
+        raise r.error(path, f"{expected}, got {_show(value)}", hint=_did_you_mean(value, ["auto"]))
+    if not (isinstance(value, (list, tuple)) and len(value) == 2
+            and all(isinstance(v, numbers.Integral) and not isinstance(v, bool) for v in value)):
+        raise r.error(path, f"{expected}, got {_show(value)}")
+    m, n = int(value[0]), int(value[1])
+    low_m, low_n = MIN_TESSELLATION[surface]
+    if m < low_m or n < low_n:
+        raise r.error(path, f"must be at least [{low_m}, {low_n}] for a {surface}, "
+                      f"got {_show(value)}")
+    needed = (m + 1) * (n + 1) * VERTEX_BYTES
+    if needed > MAX_VERTEX_BYTES:
+        raise r.error(path, f"{_show(value)} needs {needed / 1e9:.1f} GB of vertex memory, "
+                      f"over the {_format_bytes(MAX_VERTEX_BYTES)} cap",
+                      hint='use fewer segments or tessellation = "auto"')
+    return (m, n)
+
+
+def _format_bytes(n: int) -> str:
+    for unit, size in (("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
+        if n >= size:
+            return f"{n / size:g} {unit}"
+    return f"{n} bytes"
+
+
+def _object_material(r: _Reader, path: str, value: Any,
+                     materials: Mapping[str, Material]) -> Material:
+    if isinstance(value, Mapping):
+        return _material(r, path, value, name="")
+    if not isinstance(value, str):
+        raise r.error(path, "must be a material name or an inline table { kd = [...], ... }, "
+                      f"got {_show(value)}")
+    if value in materials:
+        return materials[value]
+    if materials:
+        hint = _did_you_mean(value, materials) or "defined: " + ", ".join(materials)
+    else:
+        hint = f"define it with [material.{value}]"
+    raise r.error(path, f"refers to unknown material {_show(value)}", hint=hint)
+
+
+def _scale(r: _Reader, path: str, value: Any) -> Vec3:
+    if _is_real(value):
+        s = _real(r, path, value)
+        vector = (s, s, s)
+    elif isinstance(value, (list, tuple)):
+        vector = _vector(r, path, value)
+    else:
+        raise r.error(path, f"must be a number or a 3-vector [x, y, z], got {_show(value)}")
+    if 0.0 in vector:   # a zero scale flattens the object and leaves no inverse for normals
+        raise r.error(path, f"must be non-zero, got {_show(value)}")
+    return vector
+
+
+def _rotation(r: _Reader, path: str, value: Any) -> Rotation:
+    if not isinstance(value, Mapping):
+        raise r.error(path, f"must be a table, got {_show(value)}",
+                      hint="rotate = { axis = [0, 1, 0], angle = 30 }")
+    parsers: dict[str, Parser] = {"axis": _non_zero_vector, "angle": _real}
+    return Rotation(**_parse_table(r, path, value, parsers))
