@@ -137,3 +137,13 @@ def test_renderer_reuses_pipelines_and_meshes(renderer):
     second = renderer.render(scene)
     assert np.array_equal(first, second)
     assert (len(renderer.pipelines), len(renderer.meshes)) == (pipelines, meshes)
+
+
+def test_mirroring_scale_keeps_culling_right(renderer):
+    """A negative determinant flips the winding on screen; the renderer swaps the front face."""
+    lights = [{"position": [5.0, 5.0, 5.0]}]
+    base = {"surface": "sphere", "tessellation": [64, 32], "material": MATERIAL}
+    plain = renderer.render(_scene(SPHERE_CAMERA, [base], lights))
+    mirrored = renderer.render(_scene(SPHERE_CAMERA, [dict(base, scale=[-1.0, 1.0, 1.0])], lights))
+    covered = plain.max(axis=2) > 0
+    assert np.abs(plain.astype(int) - mirrored.astype(int))[covered].mean() < 1.0

@@ -206,7 +206,8 @@ class Renderer:
             from . import tessellation
             choice = tessellation.choose_tessellation(
                 surface, model, view, scene.camera.fov, scene.image.height, scene.camera.near,
-                scene.camera.far, scene.image.tolerance, max_vertices=MAX_VERTEX_BYTES // VERTEX_BYTES)
+                scene.camera.far, scene.image.tolerance, max_vertices=MAX_VERTEX_BYTES // VERTEX_BYTES,
+                aspect=scene.image.width / scene.image.height)
             m, n, reason, error_px = choice.m, choice.n, choice.reason, choice.estimated_error_px
         else:
             (m, n), reason, error_px = obj.tessellation, "fixed", None
@@ -231,6 +232,8 @@ class Renderer:
         state = PipelineState(
             vertex_shader="surface.vert", fragment_shader="phong.frag", color_format=color_format,
             depth_format=depth, cull=obj.cull,
+            # A mirroring model matrix reverses the winding on screen.
+            front_face_ccw=bool(np.linalg.det(model[:3, :3]) > 0),
             depth_compare="greater" if scene.image.depth_mode == "reversed" else "less")
         return _Draw(mesh=mesh, state=state, object_data=data)
 

@@ -1,0 +1,197 @@
+"""Transforms against hand-computed values and Vulkan's clip conventions."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from vkpipe.transforms import (look_at, model_matrix, ndc_to_pixel, normal_matrix,
+                               perspective, rotation, scaling, translation)
+
+
+def apply(m: np.ndarray, p) -> np.ndarray:
+    """Transform a point and divide by w."""
+    h = m @ np.append(np.asarray(p, dtype=float), 1.0)
+    return h[:3] / h[3]
+
+
+def test_translation_and_scaling_literal():
+    np.testing.assert_array_equal(translation([1, 2, 3]), [[1, 0, 0, 1],
+                                                          [0, 1, 0, 2],
+                                                          [0, 0, 1, 3],
+                                                          [0, 0, 0, 1]])
+    np.testing.assert_array_equal(scaling([2, 3, 4]), np.diag([2.0, 3.0, 4.0, 1.0]))
+    np.testing.assert_array_equal(scaling(2), np.diag([2.0, 2.0, 2.0, 1.0]))
+    np.testing.assert_allclose(apply(translation([1, 2, 3]), [1, 1, 1]), [2, 3, 4])
+
+
+def test_rotation_90_about_axes():
+    # Right-handed: x -> y about z, y -> z about x, z -> x about y.
+    np.testing.assert_allclose(apply(rotation([0, 0, 1], 90), [1, 0, 0]), [0, 1, 0], atol=1e-15)
+    np.testing.assert_allclose(apply(rotation([1, 0, 0], 90), [0, 1, 0]), [0, 0, 1], atol=1e-15)
+    np.testing.assert_allclose(apply(rotation([0, 1, 0], 90), [0, 0, 1]), [1, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(rotation([0, 0, 1], 90)[:3, :3], [[0, -1, 0],
+                                                                 [1, 0, 0],
+                                                                 [0, 0, 1]], atol=1e-15)
+
+
+def test_rotation_axis_is_normalized_and_general_axis():
+    # 120° about (1,1,1) cycles the axes x -> y -> z -> x.
+    r = rotation([5, 5, 5], 120)
+    np.testing.assert_allclose(r[:3, :3], [[0, 0, 1],
+                                           [1, 0, 0],
+                                           [0, 1, 0]], atol=1e-15)
+    np.testing.assert_allclose(r[:3, :3] @ r[:3, :3].T, np.eye(3), atol=1e-15)
+    assert np.linalg.det(r[:3, :3]) == pytest.approx(1.0)
+    np.testing.assert_array_equal(r[3], [0, 0, 0, 1])
+    # 45° about z: (1, 0, 0) -> (√½, √½, 0).
+    h = math.sqrt(0.5)
+    np.testing.assert_allclose(apply(rotation([0, 0, 2], 45), [1, 0, 0]), [h, h, 0], atol=1e-15)
+
+
+def test_rotation_zero_axis_rejected():
+    with pytest.raises(ValueError):
+        rotation([0, 0, 0], 10)
+
+
+def test_model_matrix_order_trs():
+    # Scale (2,1,1), rotate 90° about z, translate (10,0,0), applied to (1,1,0):
+    # scale -> (2,1,0); rotate -> (-1,2,0); translate -> (9,2,0).
+    m = model_matrix([2, 1, 1], [0, 0, 1], 90, [10, 0, 0])
+    np.testing.assert_allclose(apply(m, [1, 1, 0]), [9, 2, 0], atol=1e-14)
+    np.testing.assert_allclose(m, [[0, -1, 0, 10],
+                                   [2, 0, 0, 0],
+                                   [0, 0, 1, 0],
+                                   [0, 0, 0, 1]], atol=1e-15)
+
+
+def test_normal_matrix_keeps_ellipsoid_normals_perpendicular():
+    # Unit sphere scaled to the ellipsoid x²/9 + y²/1 + z²/0.25 = 1 and rotated.
+    m = model_matrix([3, 1, 0.5], [1, 2, 3], 37, [1, -2, 0.5])
+    nm = normal_matrix(m)
+    np.testing.assert_allclose(nm, np.linalg.inv(m[:3, :3]).T)
+    rng = np.random.default_rng(1)
+    p = rng.normal(size=(200, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    # Two tangents of the sphere at p, and its normal p.
+    t1 = np.cross(p, [0.3, 0.5, 0.7])
+    t2 = np.cross(p, t1)
+    lin = m[:3, :3]
+    n_good = p @ nm.T
+    n_bad = p @ lin.T
+    for t in (t1, t2):
+        tw = t @ lin.T
+        cos_good = np.sum(n_good * tw, 1) / np.linalg.norm(n_good, axis=1) / np.linalg.norm(tw, axis=1)
+        cos_bad = np.sum(n_bad * tw, 1) / np.linalg.norm(n_bad, axis=1) / np.linalg.norm(tw, axis=1)
+        assert np.max(np.abs(cos_good)) < 1e-12
+        assert np.max(np.abs(cos_bad)) > 0.3     # transforming normals by M is wrong
+    # Hand case: scale (2,1,1) leaves the normal (1,1,0)/√2 of the plane x+y=1 as (1/2,1,0).
+    np.testing.assert_allclose(normal_matrix(scaling([2, 1, 1])) @ [1, 1, 0], [0.5, 1, 0])
+
+
+def test_look_at_hand_example():
+    v = look_at([0, 0, 5], [0, 0, 0], [0, 1, 0])
+    np.testing.assert_allclose(v, [[1, 0, 0, 0],
+                                   [0, 1, 0, 0],
+                                   [0, 0, 1, -5],
+                                   [0, 0, 0, 1]], atol=1e-15)
+    np.testing.assert_allclose(apply(v, [0, 0, 0]), [0, 0, -5])
+
+
+def test_look_at_from_the_side():
+    # eye (5,0,0) looking at the origin: w = +x, u = y × x = −z, v = w × u = +y.
+    v = look_at([5, 0, 0], [0, 0, 0], [0, 1, 0])
+    np.testing.assert_allclose(v, [[0, 0, -1, 0],
+                                   [0, 1, 0, 0],
+                                   [1, 0, 0, -5],
+                                   [0, 0, 0, 1]], atol=1e-15)
+    # The lookat point is straight ahead at distance 5, and world +y is up.
+    np.testing.assert_allclose(apply(v, [0, 0, 0]), [0, 0, -5], atol=1e-15)
+    np.testing.assert_allclose(apply(v, [5, 1, 0]), [0, 1, 0], atol=1e-15)
+
+
+@pytest.mark.parametrize("vup", [[0, 0, 0], [0, 0, 1], [0, 0, -3]])
+def test_look_at_rejects_bad_vup(vup):
+    with pytest.raises(ValueError):
+        look_at([0, 0, 5], [0, 0, 0], vup)
+
+
+def test_perspective_literal_standard_and_reversed():
+    # fov 90 -> f = 1/tan 45° = 1; near 1, far 3:
+    # standard A = −far/(far−near) = −1.5, B = −near·far/(far−near) = −1.5
+    # reversed A = near/(far−near) = 0.5, B = near·far/(far−near) = 1.5
+    np.testing.assert_allclose(perspective(90, 1, 1, 3), [[1, 0, 0, 0],
+                                                          [0, -1, 0, 0],
+                                                          [0, 0, -1.5, -1.5],
+                                                          [0, 0, -1, 0]], atol=1e-15)
+    np.testing.assert_allclose(perspective(90, 1, 1, 3, reversed_z=True),
+                               [[1, 0, 0, 0],
+                                [0, -1, 0, 0],
+                                [0, 0, 0.5, 1.5],
+                                [0, 0, -1, 0]], atol=1e-15)
+    # fov 60, aspect 2: f = 1/tan 30° = √3, x scale √3/2.
+    p = perspective(60, 2, 1, 3)
+    assert p[0, 0] == pytest.approx(math.sqrt(3) / 2)
+    assert p[1, 1] == pytest.approx(-math.sqrt(3))
+
+
+@pytest.mark.parametrize("near,far", [(1.0, 3.0), (0.1, 100.0), (1.0, 20.0)])
+def test_depth_at_near_and_far(near, far):
+    std = perspective(40, 1.5, near, far)
+    rev = perspective(40, 1.5, near, far, reversed_z=True)
+    for xy in ([0, 0], [0.1, -0.05]):
+        assert apply(std, [*xy, -near])[2] == pytest.approx(0.0, abs=1e-12)
+        assert apply(std, [*xy, -far])[2] == pytest.approx(1.0, abs=1e-12)
+        assert apply(rev, [*xy, -near])[2] == pytest.approx(1.0, abs=1e-12)
+        assert apply(rev, [*xy, -far])[2] == pytest.approx(0.0, abs=1e-12)
+    # Monotonic in between: farther is deeper (standard), shallower (reversed).
+    z = -np.linspace(near, far, 50)
+    d_std = [apply(std, [0, 0, zz])[2] for zz in z]
+    d_rev = [apply(rev, [0, 0, zz])[2] for zz in z]
+    assert np.all(np.diff(d_std) > 0) and np.all(np.diff(d_rev) < 0)
+    # w_clip = −z_view.
+    assert (std @ [0, 0, -7.0, 1])[3] == pytest.approx(7.0)
+
+
+def test_perspective_x_right_y_top():
+    p = perspective(90, 1, 1, 3)
+    right = apply(p, [1, 0, -2])
+    up = apply(p, [0, 1, -2])
+    assert right[0] > 0 and right[0] == pytest.approx(0.5)
+    assert up[1] < 0 and up[1] == pytest.approx(-0.5)    # Vulkan: y_ndc = −1 is the top row
+    # Edge of the vertical field of view maps to the edge of NDC.
+    assert apply(p, [0, 2, -2])[1] == pytest.approx(-1.0)
+    # Through the whole chain: a point above lookat (vup side) lands in the upper rows.
+    v = look_at([0, 0, 5], [0, 0, 0], [0, 1, 0])
+    mvp = perspective(40, 1, 1, 20) @ v
+    px_up = ndc_to_pixel(apply(mvp, [0, 0.5, 0])[:2], 100, 100)
+    px_right = ndc_to_pixel(apply(mvp, [0.5, 0, 0])[:2], 100, 100)
+    assert px_up[1] < 50 and px_up[0] == pytest.approx(50)
+    assert px_right[0] > 50 and px_right[1] == pytest.approx(50)
+
+
+def test_counter_clockwise_in_view_is_vulkan_front_face_ccw():
+    # Vulkan's signed area a = −½ Σ (x_i y_{i+1} − x_{i+1} y_i) in framebuffer
+    # coordinates; a > 0 is front-facing under VK_FRONT_FACE_COUNTER_CLOCKWISE.
+    p = perspective(60, 1, 1, 10)
+    tri_view = [[0, 0, -3], [1, 0, -3], [0, 1, -3]]   # CCW seen from the camera (y up)
+    fb = np.array([ndc_to_pixel(apply(p, q)[:2], 64, 64) for q in tri_view])
+    x, y = fb[:, 0], fb[:, 1]
+    area = -0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)
+    assert area > 0
+
+
+def test_ndc_to_pixel():
+    np.testing.assert_allclose(ndc_to_pixel([-1, -1], 640, 480), [0, 0])
+    np.testing.assert_allclose(ndc_to_pixel([1, 1], 640, 480), [640, 480])
+    np.testing.assert_allclose(ndc_to_pixel([[0, 0]], 640, 480), [[320, 240]])
+    # The centre of pixel (0, 0) is at NDC (−1 + 1/W, −1 + 1/H).
+    np.testing.assert_allclose(ndc_to_pixel([-1 + 1 / 640, -1 + 1 / 480], 640, 480), [0.5, 0.5])
+
+
+@pytest.mark.parametrize("args", [(0, 1, 1, 2), (180, 1, 1, 2), (40, 0, 1, 2), (40, 1, 0, 2),
+                                  (40, 1, 2, 2), (40, 1, 3, 2), (40, 1, -1, 2)])
+def test_perspective_rejects_bad_arguments(args):
+    with pytest.raises(ValueError):
+        perspective(*args)

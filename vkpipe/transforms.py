@@ -1,0 +1,169 @@
+"""4x4 transformation matrices: model (T·R·S), normal matrix, lookAt, perspective.
+
+Conventions
+-----------
+* All matrices are float64 numpy arrays of shape (4, 4) for the column-vector
+  convention ``p' = M @ p`` (homogeneous ``p = [x, y, z, 1]``), stored row-major
+  the way numpy prints them. GLSL's ``mat4`` is column-major, so a matrix is
+  uploaded to a uniform/push-constant block as ``M.T.astype(np.float32)``
+  (its bytes then read column by column), or left as is with
+  ``layout(row_major)`` in the shader.
+* World and view space are right-handed; the camera looks down ``-z`` of view
+  space with ``+y`` up and ``+x`` right.
+* Clip space is Vulkan's: after the division by ``w``, x_ndc in [-1, 1] with +x
+  to the right, y_ndc in [-1, 1] with -1 at the TOP row of the image
+  (framebuffer y points down), z_ndc in [0, 1].
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = [
+    "translation", "scaling", "rotation", "model_matrix", "normal_matrix",
+    "look_at", "perspective", "ndc_to_pixel",
+]
+
+
+def _vec3(x: ArrayLike, what: str) -> np.ndarray:
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim == 0:
+        a = np.full(3, float(a))
+    if a.shape != (3,):
+        raise ValueError(f"{what} must be a 3-vector, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{what} must be finite, got {a.tolist()}")
+    return a
+
+
+def translation(t: ArrayLike) -> np.ndarray:
+    """Translation by the 3-vector ``t``."""
+    m = np.eye(4)
+    m[:3, 3] = _vec3(t, "translation")
+    return m
+
+
+def scaling(s: ArrayLike) -> np.ndarray:
+    """Scaling by the 3-vector ``s`` (a scalar scales uniformly)."""
+    return np.diag([*_vec3(s, "scale"), 1.0])
+
+
+def rotation(axis: ArrayLike, angle_degrees: float) -> np.ndarray:
+    """Rotation by ``angle_degrees`` about ``axis`` (normalized here), right-handed.
+
+    Rodrigues: r' = r cos φ + d (d·r)(1 − cos φ) + (d × r) sin φ, i.e.
+    R = cos φ I + (1 − cos φ) d dᵀ + sin φ [d]×. A positive angle turns
+    counter-clockwise when looking down the axis toward the origin.
+    """
+    d = _vec3(axis, "rotation axis")
+    length = float(np.linalg.norm(d))
+    if length == 0.0:
+        raise ValueError("rotation axis must not be the zero vector")
+    d = d / length
+    phi = math.radians(float(angle_degrees))
+    c, s = math.cos(phi), math.sin(phi)
+    cross = np.array([[0.0, -d[2], d[1]],
+                      [d[2], 0.0, -d[0]],
+                      [-d[1], d[0], 0.0]])
+    m = np.eye(4)
+    m[:3, :3] = c * np.eye(3) + (1.0 - c) * np.outer(d, d) + s * cross
+    return m
+
+
+def model_matrix(scale: ArrayLike, axis: ArrayLike, angle_degrees: float,
+                 translate: ArrayLike) -> np.ndarray:
+    """M = T · R · S: a point is scaled, then rotated, then translated."""
+    return translation(translate) @ rotation(axis, angle_degrees) @ scaling(scale)
+
+
+def normal_matrix(model: np.ndarray) -> np.ndarray:
+    """3x3 inverse transpose of the model's linear part (normals stay perpendicular).
+
+    The result is not normalized: renormalize the transformed normal.
+    """
+    linear = np.asarray(model, dtype=np.float64)[:3, :3]
+    return np.linalg.inv(linear).T
+
+
+def look_at(eye: ArrayLike, lookat: ArrayLike, vup: ArrayLike) -> np.ndarray:
+    """View matrix: rows u, v, w of the camera frame, then translation −R·eye.
+
+    w = normalize(eye − lookat), u = normalize(vup × w), v = w × u; the camera
+    looks down −w, v is up in the image and u is right.
+    """
+    eye_ = _vec3(eye, "eye")
+    w = eye_ - _vec3(lookat, "lookat")
+    wn = float(np.linalg.norm(w))
+    if wn == 0.0:
+        raise ValueError("eye and lookat must differ")
+    w /= wn
+    u = np.cross(_vec3(vup, "vup"), w)
+    un = float(np.linalg.norm(u))
+    # Relative test so that a tiny but valid vup is still accepted.
+    if un <= 1e-12 * max(float(np.linalg.norm(vup)), 1e-300):
+        raise ValueError("vup must be non-zero and not parallel to the view direction")
+    u /= un
+    v = np.cross(w, u)
+    m = np.eye(4)
+    m[0, :3], m[1, :3], m[2, :3] = u, v, w
+    m[:3, 3] = -m[:3, :3] @ eye_
+    return m
+
+
+def perspective(fov_degrees: float, aspect: float, near: float, far: float, *,
+                reversed_z: bool = False) -> np.ndarray:
+    """Perspective projection to Vulkan clip space (see the module docstring).
+
+    Derivation (view space right-handed, camera looking down −z, f = 1/tan(fov/2)):
+
+    * w_clip = −z, so the division by w is the perspective divide and points
+      in front of the camera (z < 0) have w > 0.
+    * x_clip = (f/aspect)·x, so x_ndc = ±1 at the edges of the horizontal
+      field of view, +x to the right.
+    * y_clip = −f·y: Vulkan's framebuffer y points down, so a point above the
+      axis (y > 0) must get y_ndc < 0 (the top rows). The flip is in the
+      matrix, so the image is upright without a negative viewport height.
+      Hence a triangle that is counter-clockwise as
+      the camera sees it (y up) is counter-clockwise in the displayed image;
+      Vulkan's signed-area rule (whose minus sign accounts for framebuffer y
+      pointing down) makes it front-facing under
+      ``VK_FRONT_FACE_COUNTER_CLOCKWISE``.
+    * z_clip = A·z + B, so z_ndc = (A·z + B)/(−z). Standard depth wants
+      z_ndc(−n) = 0 and z_ndc(−far) = 1, i.e. −A·n + B = 0 and
+      −A·far + B = far, so A = −far/(far − n), B = −n·far/(far − n).
+      Reversed-Z wants z_ndc(−n) = 1 and z_ndc(−far) = 0, i.e. −A·n + B = n
+      and −A·far + B = 0, so A = n/(far − n), B = n·far/(far − n).
+    """
+    fov = float(fov_degrees)
+    if not 0.0 < fov < 180.0:
+        raise ValueError(f"fov must be in (0, 180) degrees, got {fov}")
+    if not aspect > 0.0:
+        raise ValueError(f"aspect must be > 0, got {aspect}")
+    n, fa = float(near), float(far)
+    if not 0.0 < n < fa or not math.isfinite(fa):
+        raise ValueError(f"need 0 < near < far (finite), got near={n}, far={fa}")
+    f = 1.0 / math.tan(math.radians(fov) / 2.0)
+    if reversed_z:
+        a, b = n / (fa - n), n * fa / (fa - n)
+    else:
+        a, b = -fa / (fa - n), -n * fa / (fa - n)
+    return np.array([[f / aspect, 0.0, 0.0, 0.0],
+                     [0.0, -f, 0.0, 0.0],
+                     [0.0, 0.0, a, b],
+                     [0.0, 0.0, -1.0, 0.0]])
+
+
+def ndc_to_pixel(ndc_xy: ArrayLike, width: int, height: int) -> np.ndarray:
+    """Vulkan viewport transform (viewport at 0,0 of full size): NDC -> pixels.
+
+    x_pix = width·(x_ndc + 1)/2, y_pix = height·(y_ndc + 1)/2; x right, y down,
+    so y_ndc = −1 is the top edge and the centre of pixel (i, j) is at
+    (i + 0.5, j + 0.5).
+    """
+    p = np.asarray(ndc_xy, dtype=np.float64)
+    if p.shape[-1] != 2:
+        raise ValueError(f"ndc_xy must have a last axis of length 2, got shape {p.shape}")
+    size = np.array([float(width), float(height)])
+    return (p + 1.0) * 0.5 * size
