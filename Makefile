@@ -45,7 +45,7 @@ $(STAMPS)/venv: $(STAMPS)/system pyproject.toml
 
 # Recompile the SPIR-V (needs glslangValidator); the .spv files are committed.
 spirv: $(SPIRV)
-spirv/%.spv: shaders_glsl/% shaders_glsl/common.glsl
+spirv/%.spv: shaders_glsl/% $(wildcard shaders_glsl/*.glsl)
 	@mkdir -p spirv
 	$(GLSLANG) -V --target-env vulkan1.3 -o $@ $<
 

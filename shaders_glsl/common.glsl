@@ -1,8 +1,12 @@
-// Uniform blocks shared by every vkpipe shader (std140).
-// Binding 0 holds per-frame data, binding 1 one object's data (a dynamic
+// Declarations shared by every vkpipe shader (std140).
+// Set 0: binding 0 per-frame data, binding 1 one object's data (a dynamic
 // uniform buffer: the renderer selects the object with a dynamic offset).
+// Set 1: the object's texture (a 1x1 white one when it has none).
 
 #define MAX_LIGHTS 16
+#define TEXTURE_NONE 0
+#define TEXTURE_CHECKER 1
+#define TEXTURE_IMAGE 2
 
 struct Light {
     vec4 position;   // xyz; w = 1 for a point light, 0 for a direction toward the light
@@ -24,4 +28,29 @@ layout(std140, set = 0, binding = 1) uniform ObjectData {
     vec4 ks;
     vec4 ka;
     vec4 params;         // x = shininess, y = opacity
+    vec4 texture_params; // x = TEXTURE_*, y, z = checker squares along u, v; w = 1 for affine
 } object;
+
+// Light vector toward light i from world point P.
+vec3 light_direction(int i, vec3 P) {
+    Light light = frame.lights[i];
+    return light.position.w > 0.5 ? normalize(light.position.xyz - P) : normalize(light.position.xyz);
+}
+
+// The contract's Blinn-Phong sum over lights, split so a texture can scale
+// the ambient and diffuse part: colour = texture * ambient_diffuse + specular.
+void blinn_phong(vec3 N, vec3 P, vec3 V, out vec3 ambient_diffuse, out vec3 specular) {
+    ambient_diffuse = vec3(0.0);
+    specular = vec3(0.0);
+    float shininess = object.params.x;
+    for (int i = 0; i < frame.counts.x; ++i) {
+        vec3 L = light_direction(i, P);
+        vec3 H = normalize(L + V);
+        float cos_theta = max(dot(N, L), 0.0);
+        float cos_delta = max(dot(N, H), 0.0);
+        // pow(0, 0) is undefined in GLSL; the formula's x^0 is 1.
+        float highlight = shininess > 0.0 ? pow(cos_delta, shininess) : 1.0;
+        ambient_diffuse += object.ka.rgb * frame.lights[i].La.rgb + object.kd.rgb * cos_theta * frame.lights[i].Le.rgb;
+        specular += object.ks.rgb * highlight * frame.lights[i].Le.rgb;
+    }
+}

@@ -1,10 +1,12 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "texture.glsl"
 
 layout(location = 0) in vec3 world_position;
 layout(location = 1) in vec3 world_normal;
 layout(location = 2) in vec2 uv;
+layout(location = 3) noperspective in vec2 uv_affine;
 
 layout(location = 0) out vec4 out_color;
 
@@ -14,19 +16,8 @@ void main() {
     // Two-sided lighting: a visible back face is lit with the flipped normal.
     if (!gl_FrontFacing) N = -N;
     vec3 V = normalize(frame.eye.xyz - world_position);
-    float shininess = object.params.x;
-    vec3 color = vec3(0.0);
-    for (int i = 0; i < frame.counts.x; ++i) {
-        Light light = frame.lights[i];
-        vec3 L = light.position.w > 0.5 ? normalize(light.position.xyz - world_position)
-                                        : normalize(light.position.xyz);
-        vec3 H = normalize(L + V);
-        float diffuse = max(dot(N, L), 0.0);
-        float cos_delta = max(dot(N, H), 0.0);
-        // pow(0, 0) is undefined in GLSL; the formula's x^0 is 1.
-        float specular = shininess > 0.0 ? pow(cos_delta, shininess) : 1.0;
-        color += object.ka.rgb * light.La.rgb
-               + (object.kd.rgb * diffuse + object.ks.rgb * specular) * light.Le.rgb;
-    }
+    vec3 ambient_diffuse, specular;
+    blinn_phong(N, world_position, V, ambient_diffuse, specular);
+    vec3 color = texture_colour(uv, uv_affine) * ambient_diffuse + specular;
     out_color = vec4(clamp(color, 0.0, 1.0), object.params.y);
 }

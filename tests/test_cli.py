@@ -48,6 +48,14 @@ BAD_SCENES = {
                         ["material.m.shading", "phong"]),
     "missing texture": ('[material.m]\ntexture = "nope.png"\n[[object]]\nsurface = "sphere"\nmaterial = "m"\n',
                         ["material.m.texture", "nope.png"]),
+    "opacity above 1": ('[material.m]\nopacity = 1.5\n[[object]]\nsurface = "sphere"\nmaterial = "m"\n',
+                        ["material.m.opacity", "1.5"]),
+    "opacity below 0": ('[[object]]\nsurface = "sphere"\nmaterial = { opacity = -0.1 }\n',
+                        ["object[0].material.opacity"]),
+    "checker zero": ('[material.m]\ntexture = "checker"\nchecker = [0, 4]\n[[object]]\nsurface = "plane"\n'
+                     'material = "m"\n', ["material.m.checker"]),
+    "unknown interpolation": ('[material.m]\ninterpolation = "afine"\n[[object]]\nsurface = "plane"\n'
+                              'material = "m"\n', ["material.m.interpolation", "affine"]),
     "width too large": ("[image]\nwidth = 16385\n" + GOOD_OBJECT, ["image.width"]),
     "height zero": ("[image]\nheight = 0\n" + GOOD_OBJECT, ["image.height"]),
     "tessellation over cap": ('[[object]]\nsurface = "sphere"\ntessellation = [100000, 100000]\n',
@@ -96,11 +104,12 @@ def test_missing_scene_file_and_bad_output(tmp_path):
     assert_one_line_error(run_cli("render", "examples/sphere.toml", "-o", str(tmp_path / "o.jpg")), 2, ".png")
 
 
-def test_not_supported_yet_is_exit_2(tmp_path):
+def test_texture_that_is_not_an_image_is_exit_2(tmp_path):
+    (tmp_path / "tex.png").write_bytes(b"this is not a PNG")
     scene = tmp_path / "scene.toml"
-    scene.write_text('[material.m]\nshading = "gouraud"\n[[object]]\nsurface = "sphere"\nmaterial = "m"\n')
+    scene.write_text('[material.m]\ntexture = "tex.png"\n[[object]]\nsurface = "plane"\nmaterial = "m"\n')
     result = run_cli("render", str(scene), "-o", str(tmp_path / "o.png"))
-    assert_one_line_error(result, 2, "not supported yet", "material.m.shading")
+    assert_one_line_error(result, 2, "material.m.texture", "tex.png")
     assert not (tmp_path / "o.png").exists()
 
 

@@ -8,6 +8,7 @@ across renders.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import time
 from collections import OrderedDict
@@ -17,19 +18,29 @@ from pathlib import Path
 import numpy as np
 import vulkan as vk
 
-from . import surfaces, transforms
+from . import surfaces, tessellation, transforms
 from .errors import DeviceError, SceneError
 from .scene import MAX_VERTEX_BYTES, VERTEX_BYTES, Scene
 from .vk import Device, Instance
 from .vk.memory import Buffer, buffer_with_data
 from .vk.pipeline import DescriptorLayout, GraphicsPipeline, PipelineCache, PipelineState, ShaderModule
 from .vk.target import OffscreenTarget, Timestamps, depth_format
+from .vk.texture import Texture
 
 MAX_LIGHTS = 16                       # matches shaders_glsl/common.glsl
 FRAME_UBO_BYTES = 32 + MAX_LIGHTS * 48
-OBJECT_UBO_BYTES = 256                # 3 mat4 + 4 vec4, std140
+OBJECT_UBO_BYTES = 272                # 3 mat4 + 5 vec4, std140
 MESH_CACHE_SIZE = 64
-SHADERS = ("surface.vert", "phong.frag")
+TEXTURE_CACHE_SIZE = 32
+# shading -> (vertex shader, fragment shader)
+SHADING_PROGRAMS = {
+    "phong": ("surface.vert", "phong.frag"),
+    "flat": ("surface.vert", "flat.frag"),
+    "npr": ("surface.vert", "npr.frag"),
+    "gouraud": ("gouraud.vert", "gouraud.frag"),
+}
+SHADERS = tuple(sorted({name for program in SHADING_PROGRAMS.values() for name in program}))
+TEXTURE_MODES = {None: 0, "checker": 1}   # anything else is an image file (mode 2)
 
 
 def spirv_dir() -> Path:
@@ -49,30 +60,39 @@ class _MeshBuffers:
 
 
 @dataclass
+class _TextureEntry:
+    texture: Texture
+    descriptor_set: object
+
+
+@dataclass
 class _Draw:
     mesh: _MeshBuffers
     state: PipelineState
-    object_data: np.ndarray        # (64,) float32, the ObjectData block
+    object_data: np.ndarray        # (68,) float32, the ObjectData block
+    texture_set: object
+    slot: int = 0                  # index of its ObjectData in the object buffer
 
 
-def _unsupported(scene: Scene) -> None:
-    """Refuse features the pipeline does not implement yet rather than draw them wrongly."""
-    if scene.image.samples != 1:
-        raise SceneError("= 4 (MSAA) is not supported yet", file=scene.source, key_path="image.samples")
+@dataclass
+class _Prepared:
+    """One visible object: what to draw and where its bounding sphere sits in view space."""
+    obj: object
+    mesh: _MeshBuffers
+    object_data: np.ndarray
+    texture_set: object
+    view_depth: float
+    mirrored: bool
+
+
+def _check_limits(scene: Scene) -> None:
     if len(scene.lights) > MAX_LIGHTS:
         raise SceneError(f"has {len(scene.lights)} lights; at most {MAX_LIGHTS} are supported",
                          file=scene.source, key_path="light")
-    for obj in scene.objects:
-        material = obj.material
-        where = f"material.{material.name}" if material.name else f"object[{obj.index}].material"
-        if material.shading != "phong":
-            raise SceneError(f"= {material.shading!r} is not supported yet (only 'phong')",
-                             file=scene.source, key_path=f"{where}.shading")
-        if material.texture is not None:
-            raise SceneError("is not supported yet", file=scene.source, key_path=f"{where}.texture")
-        if material.opacity < 1.0:
-            raise SceneError(f"= {material.opacity:g} (transparency) is not supported yet",
-                             file=scene.source, key_path=f"{where}.opacity")
+
+
+def _material_path(obj) -> str:
+    return f"material.{obj.material.name}" if obj.material.name else f"object[{obj.index}].material"
 
 
 class Renderer:
@@ -116,8 +136,13 @@ class Renderer:
         self.pipelines: dict[PipelineState, GraphicsPipeline] = {}
         self.targets: dict[tuple, OffscreenTarget] = {}
         self.meshes: OrderedDict[tuple, _MeshBuffers] = OrderedDict()
+        self.textures: OrderedDict[tuple, _TextureEntry] = OrderedDict()
+        self.texture_uploads = 0      # image files uploaded so far (the cache's misses)
         stack.callback(self._close_cached)
         self._ensure_object_capacity(16)
+        # Bound for objects without an image texture, so set 1 is always valid.
+        self.white_texture = self._texture_entry(np.full((1, 1, 4), 255, np.uint8))
+        stack.callback(self._close_texture_entry, self.white_texture)
 
     @staticmethod
     def _read_spirv(name: str) -> bytes:
@@ -158,7 +183,7 @@ class Renderer:
     # -- frame ----------------------------------------------------------------
     def _render(self, scene: Scene, stats: dict | None) -> np.ndarray:
         start = time.perf_counter()
-        _unsupported(scene)
+        _check_limits(scene)
         image, camera = scene.image, scene.camera
         reversed_z = image.depth_mode == "reversed"
         color_format = vk.VK_FORMAT_R8G8B8A8_SRGB if image.srgb else vk.VK_FORMAT_R8G8B8A8_UNORM
@@ -168,14 +193,17 @@ class Renderer:
                                             camera.far, reversed_z=reversed_z)
         timing = {"tessellate_ms": 0.0, "upload_ms": 0.0}
         per_object: list[dict] = []
-        draws = [draw for obj in scene.objects
-                 if (draw := self._prepare(scene, obj, view, projection, color_format, depth,
-                                           timing, per_object)) is not None]
+        prepared = [item for obj in scene.objects
+                    if (item := self._prepare(scene, obj, view, projection, timing, per_object)) is not None]
+        base_state = PipelineState(
+            vertex_shader="", fragment_shader="", color_format=color_format, depth_format=depth,
+            depth_compare="greater" if reversed_z else "less", samples=image.samples)
+        draws = self._draw_list(prepared, base_state)
         self._write_frame_data(scene)
-        self._ensure_object_capacity(len(draws))
-        for slot, draw in enumerate(draws):
-            self.object_buffer.write(draw.object_data, slot * self.object_stride)
-        target = self._target(image.width, image.height, color_format, depth)
+        self._ensure_object_capacity(len(prepared))
+        for slot, item in enumerate(prepared):
+            self.object_buffer.write(item.object_data, slot * self.object_stride)
+        target = self._target(image.width, image.height, color_format, depth, image.samples)
         clear = (*image.background, 0.0 if image.alpha else 1.0)
         self._record(target, draws, clear, 0.0 if reversed_z else 1.0)
         self.device.submit_and_wait(self.command_buffer)
@@ -187,23 +215,23 @@ class Renderer:
         if stats is not None:
             stats.update({
                 "device": self.device_name,
-                "width": image.width, "height": image.height,
+                "width": image.width, "height": image.height, "samples": image.samples,
                 "triangles": sum(o["triangles"] for o in per_object),
+                "draws": len(draws),
                 "tessellate_ms": round(timing["tessellate_ms"], 3),
                 "upload_ms": round(timing["upload_ms"], 3),
                 "gpu_ms": None if gpu_ms is None else round(gpu_ms, 3),
                 "readback_ms": round((end - read_start) * 1e3, 3),
                 "total_ms": round((end - start) * 1e3, 3),
+                "texture_uploads": self.texture_uploads,
                 "objects": per_object,
             })
         return result
 
-    def _prepare(self, scene: Scene, obj, view, projection, color_format, depth, timing,
-                 per_object) -> _Draw | None:
+    def _prepare(self, scene: Scene, obj, view, projection, timing, per_object) -> _Prepared | None:
         surface = surfaces.make_surface(obj.surface, obj.params)
         model = transforms.model_matrix(obj.scale, obj.rotate.axis, obj.rotate.angle, obj.translate)
         if obj.tessellation == "auto":
-            from . import tessellation
             choice = tessellation.choose_tessellation(
                 surface, model, view, scene.camera.fov, scene.image.height, scene.camera.near,
                 scene.camera.far, scene.image.tolerance, max_vertices=MAX_VERTEX_BYTES // VERTEX_BYTES,
@@ -218,24 +246,50 @@ class Renderer:
         if not visible:
             return None
         mesh = self._mesh(obj, surface, m, n, timing)
-        normal3 = transforms.normal_matrix(model)
-        normal4 = np.eye(4)
-        normal4[:3, :3] = normal3
         material = obj.material
-        data = np.zeros(64, np.float32)
+        texture_mode = TEXTURE_MODES.get(material.texture, 2)
+        texture_set = (self._image_texture(scene, obj).descriptor_set if texture_mode == 2
+                       else self.white_texture.descriptor_set)
+        normal4 = np.eye(4)
+        normal4[:3, :3] = transforms.normal_matrix(model)
+        data = np.zeros(OBJECT_UBO_BYTES // 4, np.float32)
         # GLSL matrices are column-major: upload the transpose of the row-major numpy matrix.
         data[0:16] = (projection @ view @ model).T.reshape(-1)
         data[16:32] = model.T.reshape(-1)
         data[32:48] = normal4.T.reshape(-1)
         data[48:51], data[52:55], data[56:59] = material.kd, material.ks, material.ka
         data[60], data[61] = material.shininess, material.opacity
-        state = PipelineState(
-            vertex_shader="surface.vert", fragment_shader="phong.frag", color_format=color_format,
-            depth_format=depth, cull=obj.cull,
-            # A mirroring model matrix reverses the winding on screen.
-            front_face_ccw=bool(np.linalg.det(model[:3, :3]) > 0),
-            depth_compare="greater" if scene.image.depth_mode == "reversed" else "less")
-        return _Draw(mesh=mesh, state=state, object_data=data)
+        data[64:68] = (texture_mode, *material.checker, 1.0 if material.interpolation == "affine" else 0.0)
+        centre, _ = tessellation.world_bounding_sphere(surface, model)
+        view_depth = -float((view @ np.append(centre, 1.0))[2])
+        return _Prepared(obj=obj, mesh=mesh, object_data=data, texture_set=texture_set,
+                         view_depth=view_depth, mirrored=bool(np.linalg.det(model[:3, :3]) < 0))
+
+    @staticmethod
+    def _draw_list(prepared: list[_Prepared], base: PipelineState) -> list[_Draw]:
+        """Opaque objects in file order, then translucent ones back to front.
+
+        Translucent objects blend without writing depth; one with culling off
+        is drawn twice, back faces first, so a closed translucent surface
+        composites its far side under its near side (as three.js does)."""
+        opaque = [(slot, p) for slot, p in enumerate(prepared) if p.obj.material.opacity >= 1.0]
+        translucent = sorted(((slot, p) for slot, p in enumerate(prepared) if p.obj.material.opacity < 1.0),
+                             key=lambda item: -item[1].view_depth)   # stable: ties keep file order
+        draws = []
+        for slot, item in opaque + translucent:
+            vertex, fragment = SHADING_PROGRAMS[item.obj.material.shading]
+            state = dataclasses.replace(base, vertex_shader=vertex, fragment_shader=fragment,
+                                        # A mirroring model matrix reverses the winding on screen.
+                                        front_face_ccw=not item.mirrored)
+            culls = [item.obj.cull]
+            if item.obj.material.opacity < 1.0:
+                state = dataclasses.replace(state, blend=True, depth_write=False)
+                if item.obj.cull == "none":
+                    culls = ["front", "back"]
+            for cull in culls:
+                draws.append(_Draw(mesh=item.mesh, state=dataclasses.replace(state, cull=cull),
+                                   object_data=item.object_data, texture_set=item.texture_set, slot=slot))
+        return draws
 
     def _mesh(self, obj, surface, m: int, n: int, timing: dict) -> _MeshBuffers:
         key = (obj.surface, tuple(sorted(obj.params.items())), m, n)
@@ -261,6 +315,46 @@ class Renderer:
             self.meshes.popitem(last=False)[1].close()
         return buffers
 
+    # -- textures -------------------------------------------------------------
+    def _image_texture(self, scene: Scene, obj) -> _TextureEntry:
+        """The uploaded texture for an image file, cached by path, size and mtime."""
+        from .imageio import read_image
+
+        path = obj.material.texture
+        where = f"{_material_path(obj)}.texture"
+        try:
+            info = os.stat(path)
+        except OSError as error:
+            raise SceneError(f"cannot be read: {path} ({error.strerror})", file=scene.source,
+                             key_path=where) from None
+        key = (path, info.st_size, info.st_mtime_ns)
+        entry = self.textures.get(key)
+        if entry is not None:
+            self.textures.move_to_end(key)
+            return entry
+        try:
+            pixels = read_image(path)
+        except SceneError as error:
+            raise SceneError(f"cannot be read as an image: {path}", file=scene.source, key_path=where,
+                             hint=error.message) from None
+        if pixels.shape[2] == 3:
+            pixels = np.concatenate([pixels, np.full(pixels.shape[:2] + (1,), 255, np.uint8)], axis=2)
+        entry = self.textures[key] = self._texture_entry(pixels)
+        self.texture_uploads += 1
+        while len(self.textures) > TEXTURE_CACHE_SIZE:
+            self._close_texture_entry(self.textures.popitem(last=False)[1])
+        return entry
+
+    def _texture_entry(self, pixels: np.ndarray) -> _TextureEntry:
+        texture = Texture(self.device, pixels)
+        return _TextureEntry(texture, self.layout.texture_set(texture.image.view, texture.sampler))
+
+    def _close_texture_entry(self, entry: _TextureEntry) -> None:
+        self.device.wait_idle()
+        self.layout.free_texture_set(entry.descriptor_set)
+        entry.texture.close()
+
+    # -- per-frame data -------------------------------------------------------
     def _write_frame_data(self, scene: Scene) -> None:
         data = np.zeros(FRAME_UBO_BYTES // 4, np.float32)
         data[0:3] = scene.camera.eye
@@ -295,15 +389,16 @@ class Renderer:
             self.pipelines[state] = pipeline
         return pipeline
 
-    def _target(self, width: int, height: int, color_format: int, depth: int) -> OffscreenTarget:
-        key = (width, height, color_format, depth)
+    def _target(self, width: int, height: int, color_format: int, depth: int, samples: int) -> OffscreenTarget:
+        key = (width, height, color_format, depth, samples)
         target = self.targets.get(key)
         if target is None:
             # Keep one target: a renderer that changes size releases the old images.
             for old in self.targets.values():
                 old.close()
             self.targets.clear()
-            target = self.targets[key] = OffscreenTarget(self.device, width, height, color_format, depth)
+            target = self.targets[key] = OffscreenTarget(self.device, width, height, color_format, depth,
+                                                         samples)
         return target
 
     def _record(self, target: OffscreenTarget, draws: list[_Draw], clear, clear_depth: float) -> None:
@@ -316,13 +411,14 @@ class Renderer:
         self.timestamps.write(cmd, 0, vk.VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT)
         target.begin(cmd, clear, clear_depth)
         bound = None
-        for slot, draw in enumerate(draws):
+        for draw in draws:
             pipeline = self._pipeline(draw.state)
             if pipeline is not bound:
                 vk.vkCmdBindPipeline(cmd, vk.VK_PIPELINE_BIND_POINT_GRAPHICS, pipeline.handle)
                 bound = pipeline
             vk.vkCmdBindDescriptorSets(cmd, vk.VK_PIPELINE_BIND_POINT_GRAPHICS, self.layout.pipeline_layout,
-                                       0, 1, [self.layout.set], 1, [slot * self.object_stride])
+                                       0, 2, [self.layout.set, draw.texture_set], 1,
+                                       [draw.slot * self.object_stride])
             vk.vkCmdBindVertexBuffers(cmd, 0, 1, [draw.mesh.vertices.handle], [0])
             vk.vkCmdBindIndexBuffer(cmd, draw.mesh.indices.handle, 0, vk.VK_INDEX_TYPE_UINT32)
             vk.vkCmdDrawIndexed(cmd, draw.mesh.index_count, 1, 0, 0, 0)
@@ -335,6 +431,9 @@ class Renderer:
         for mesh in self.meshes.values():
             mesh.close()
         self.meshes.clear()
+        for entry in self.textures.values():
+            self._close_texture_entry(entry)
+        self.textures.clear()
         for target in self.targets.values():
             target.close()
         self.targets.clear()

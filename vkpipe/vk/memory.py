@@ -108,17 +108,18 @@ def _has_host_visible_device_local(device: Device) -> bool:
 
 
 class Image:
-    """A 2D VkImage, its memory and one image view."""
+    """A 2D VkImage, its memory and one image view (over all mip levels)."""
 
     def __init__(self, device: Device, width: int, height: int, vk_format: int, usage: int,
-                 aspect: int, *, samples: int = vk.VK_SAMPLE_COUNT_1_BIT) -> None:
+                 aspect: int, *, samples: int = vk.VK_SAMPLE_COUNT_1_BIT, mip_levels: int = 1) -> None:
         self.device = device
         self.width, self.height, self.format, self.aspect = width, height, vk_format, aspect
+        self.mip_levels = mip_levels
         self.view = None
         self.handle = vk.vkCreateImage(device.handle, vk.VkImageCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_IMAGE_CREATE_INFO, imageType=vk.VK_IMAGE_TYPE_2D,
             format=vk_format, extent=vk.VkExtent3D(width=width, height=height, depth=1),
-            mipLevels=1, arrayLayers=1, samples=samples, tiling=vk.VK_IMAGE_TILING_OPTIMAL,
+            mipLevels=mip_levels, arrayLayers=1, samples=samples, tiling=vk.VK_IMAGE_TILING_OPTIMAL,
             usage=usage, sharingMode=vk.VK_SHARING_MODE_EXCLUSIVE,
             initialLayout=vk.VK_IMAGE_LAYOUT_UNDEFINED), None)
         requirements = vk.vkGetImageMemoryRequirements(device.handle, self.handle)
@@ -130,7 +131,7 @@ class Image:
             subresourceRange=self.subresource_range()), None)
 
     def subresource_range(self):
-        return vk.VkImageSubresourceRange(aspectMask=self.aspect, baseMipLevel=0, levelCount=1,
+        return vk.VkImageSubresourceRange(aspectMask=self.aspect, baseMipLevel=0, levelCount=self.mip_levels,
                                           baseArrayLayer=0, layerCount=1)
 
     def close(self) -> None:

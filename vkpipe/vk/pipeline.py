@@ -44,10 +44,12 @@ class ShaderModule:
 
 
 class DescriptorLayout:
-    """One descriptor set: binding 0 a uniform buffer (per frame), binding 1 a
-    dynamic uniform buffer (per object, selected by a dynamic offset per draw)."""
+    """Set 0: binding 0 a uniform buffer (per frame), binding 1 a dynamic uniform
+    buffer (per object, selected by a dynamic offset per draw). Set 1: one
+    combined image sampler (the object's texture), one set per texture."""
 
     STAGES = vk.VK_SHADER_STAGE_VERTEX_BIT | vk.VK_SHADER_STAGE_FRAGMENT_BIT
+    MAX_TEXTURE_SETS = 256
 
     def __init__(self, device: Device) -> None:
         self.device = device
@@ -61,15 +63,23 @@ class DescriptorLayout:
         self.set_layout = vk.vkCreateDescriptorSetLayout(device.handle, vk.VkDescriptorSetLayoutCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_DESCRIPTOR_SET_LAYOUT_CREATE_INFO, bindingCount=2,
             pBindings=bindings), None)
+        self.texture_layout = vk.vkCreateDescriptorSetLayout(device.handle, vk.VkDescriptorSetLayoutCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_DESCRIPTOR_SET_LAYOUT_CREATE_INFO, bindingCount=1,
+            pBindings=[vk.VkDescriptorSetLayoutBinding(
+                binding=0, descriptorType=vk.VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER, descriptorCount=1,
+                stageFlags=vk.VK_SHADER_STAGE_FRAGMENT_BIT)]), None)
         self.pipeline_layout = vk.vkCreatePipelineLayout(device.handle, vk.VkPipelineLayoutCreateInfo(
-            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_LAYOUT_CREATE_INFO, setLayoutCount=1,
-            pSetLayouts=[self.set_layout]), None)
+            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_LAYOUT_CREATE_INFO, setLayoutCount=2,
+            pSetLayouts=[self.set_layout, self.texture_layout]), None)
         sizes = [vk.VkDescriptorPoolSize(type=vk.VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER, descriptorCount=1),
                  vk.VkDescriptorPoolSize(type=vk.VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER_DYNAMIC,
-                                         descriptorCount=1)]
+                                         descriptorCount=1),
+                 vk.VkDescriptorPoolSize(type=vk.VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
+                                         descriptorCount=self.MAX_TEXTURE_SETS)]
         self.pool = vk.vkCreateDescriptorPool(device.handle, vk.VkDescriptorPoolCreateInfo(
-            sType=vk.VK_STRUCTURE_TYPE_DESCRIPTOR_POOL_CREATE_INFO, maxSets=1, poolSizeCount=2,
-            pPoolSizes=sizes), None)
+            sType=vk.VK_STRUCTURE_TYPE_DESCRIPTOR_POOL_CREATE_INFO,
+            flags=vk.VK_DESCRIPTOR_POOL_CREATE_FREE_DESCRIPTOR_SET_BIT, maxSets=1 + self.MAX_TEXTURE_SETS,
+            poolSizeCount=len(sizes), pPoolSizes=sizes), None)
         self.set = vk.vkAllocateDescriptorSets(device.handle, vk.VkDescriptorSetAllocateInfo(
             sType=vk.VK_STRUCTURE_TYPE_DESCRIPTOR_SET_ALLOCATE_INFO, descriptorPool=self.pool,
             descriptorSetCount=1, pSetLayouts=[self.set_layout]))[0]
@@ -91,11 +101,28 @@ class DescriptorLayout:
         ]
         vk.vkUpdateDescriptorSets(self.device.handle, 2, writes, 0, None)
 
+    def texture_set(self, view, sampler):
+        """A new set 1 that samples ``view`` with ``sampler``; free it with ``free_texture_set``."""
+        descriptor_set = vk.vkAllocateDescriptorSets(self.device.handle, vk.VkDescriptorSetAllocateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_DESCRIPTOR_SET_ALLOCATE_INFO, descriptorPool=self.pool,
+            descriptorSetCount=1, pSetLayouts=[self.texture_layout]))[0]
+        vk.vkUpdateDescriptorSets(self.device.handle, 1, [vk.VkWriteDescriptorSet(
+            sType=vk.VK_STRUCTURE_TYPE_WRITE_DESCRIPTOR_SET, dstSet=descriptor_set, dstBinding=0,
+            descriptorCount=1, descriptorType=vk.VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
+            pImageInfo=[vk.VkDescriptorImageInfo(sampler=sampler, imageView=view,
+                                                 imageLayout=vk.VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL)])],
+            0, None)
+        return descriptor_set
+
+    def free_texture_set(self, descriptor_set) -> None:
+        vk.vkFreeDescriptorSets(self.device.handle, self.pool, 1, [descriptor_set])
+
     def close(self) -> None:
         if self.pool is None:
             return
         vk.vkDestroyDescriptorPool(self.device.handle, self.pool, None)
         vk.vkDestroyPipelineLayout(self.device.handle, self.pipeline_layout, None)
+        vk.vkDestroyDescriptorSetLayout(self.device.handle, self.texture_layout, None)
         vk.vkDestroyDescriptorSetLayout(self.device.handle, self.set_layout, None)
         self.pool = None
 

@@ -71,47 +71,79 @@ class Timestamps:
 class OffscreenTarget:
     """Colour and depth images of one size, plus a host-visible readback buffer.
 
+    With ``samples > 1`` the colour and depth images are multisampled and the
+    colour is resolved (averaged) into a single-sample image at the end of
+    rendering; that image is what is read back.
+
     Usage per frame: ``begin(cmd, ...)``, draws, ``end(cmd)``, submit, ``read()``.
     """
 
     def __init__(self, device: Device, width: int, height: int, color_format: int,
-                 depth_format_: int) -> None:
+                 depth_format_: int, samples: int = 1) -> None:
         self.device = device
-        self.width, self.height = width, height
+        self.width, self.height, self.samples = width, height, samples
         self.color_format, self.depth_format = color_format, depth_format_
-        self.color = self.depth = self.readback = None
+        self.color = self.resolve = self.depth = self.readback = None
         depth_aspect = vk.VK_IMAGE_ASPECT_DEPTH_BIT
         if depth_format_ in _STENCIL_FORMATS:
             depth_aspect |= vk.VK_IMAGE_ASPECT_STENCIL_BIT
+        supported = int(device.limits.framebufferColorSampleCounts) & int(
+            device.limits.framebufferDepthSampleCounts)
+        if not supported & samples:
+            raise DeviceError(f"{samples}x MSAA is not supported by {device.physical.name!r}")
         try:
-            self.color = Image(device, width, height, color_format,
-                               vk.VK_IMAGE_USAGE_COLOR_ATTACHMENT_BIT | vk.VK_IMAGE_USAGE_TRANSFER_SRC_BIT,
-                               COLOR_ASPECT)
+            attachment_usage = vk.VK_IMAGE_USAGE_COLOR_ATTACHMENT_BIT
+            if samples > 1:
+                self.color = Image(device, width, height, color_format,
+                                   attachment_usage | vk.VK_IMAGE_USAGE_TRANSIENT_ATTACHMENT_BIT,
+                                   COLOR_ASPECT, samples=samples)
+                self.resolve = Image(device, width, height, color_format,
+                                     attachment_usage | vk.VK_IMAGE_USAGE_TRANSFER_SRC_BIT, COLOR_ASPECT)
+            else:
+                self.color = Image(device, width, height, color_format,
+                                   attachment_usage | vk.VK_IMAGE_USAGE_TRANSFER_SRC_BIT, COLOR_ASPECT)
             self.depth = Image(device, width, height, depth_format_,
-                               vk.VK_IMAGE_USAGE_DEPTH_STENCIL_ATTACHMENT_BIT, depth_aspect)
+                               vk.VK_IMAGE_USAGE_DEPTH_STENCIL_ATTACHMENT_BIT, depth_aspect, samples=samples)
             self.readback = Buffer(device, width * height * 4, vk.VK_BUFFER_USAGE_TRANSFER_DST_BIT,
                                    host_visible=True, host_cached=True)
         except Exception:
             self.close()
             raise
 
+    @property
+    def output(self) -> Image:
+        """The single-sample image that holds the finished frame."""
+        return self.resolve if self.resolve is not None else self.color
+
     def begin(self, cmd, clear_color: tuple[float, float, float, float], clear_depth: float) -> None:
+        barriers = [
+            _barrier(self.color, vk.VK_IMAGE_LAYOUT_UNDEFINED, vk.VK_IMAGE_LAYOUT_COLOR_ATTACHMENT_OPTIMAL,
+                     0, vk.VK_ACCESS_COLOR_ATTACHMENT_WRITE_BIT),
+            _barrier(self.depth, vk.VK_IMAGE_LAYOUT_UNDEFINED,
+                     vk.VK_IMAGE_LAYOUT_DEPTH_STENCIL_ATTACHMENT_OPTIMAL, 0,
+                     vk.VK_ACCESS_DEPTH_STENCIL_ATTACHMENT_WRITE_BIT
+                     | vk.VK_ACCESS_DEPTH_STENCIL_ATTACHMENT_READ_BIT)]
+        if self.resolve is not None:
+            barriers.append(_barrier(self.resolve, vk.VK_IMAGE_LAYOUT_UNDEFINED,
+                                     vk.VK_IMAGE_LAYOUT_COLOR_ATTACHMENT_OPTIMAL, 0,
+                                     vk.VK_ACCESS_COLOR_ATTACHMENT_WRITE_BIT))
         vk.vkCmdPipelineBarrier(
             cmd, vk.VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT,
             vk.VK_PIPELINE_STAGE_COLOR_ATTACHMENT_OUTPUT_BIT | vk.VK_PIPELINE_STAGE_EARLY_FRAGMENT_TESTS_BIT
             | vk.VK_PIPELINE_STAGE_LATE_FRAGMENT_TESTS_BIT,
-            0, 0, None, 0, None, 2,
-            [_barrier(self.color, vk.VK_IMAGE_LAYOUT_UNDEFINED, vk.VK_IMAGE_LAYOUT_COLOR_ATTACHMENT_OPTIMAL,
-                      0, vk.VK_ACCESS_COLOR_ATTACHMENT_WRITE_BIT),
-             _barrier(self.depth, vk.VK_IMAGE_LAYOUT_UNDEFINED,
-                      vk.VK_IMAGE_LAYOUT_DEPTH_STENCIL_ATTACHMENT_OPTIMAL, 0,
-                      vk.VK_ACCESS_DEPTH_STENCIL_ATTACHMENT_WRITE_BIT
-                      | vk.VK_ACCESS_DEPTH_STENCIL_ATTACHMENT_READ_BIT)])
+            0, 0, None, 0, None, len(barriers), barriers)
+        resolve = {}
+        if self.resolve is not None:
+            resolve = dict(resolveMode=vk.VK_RESOLVE_MODE_AVERAGE_BIT, resolveImageView=self.resolve.view,
+                           resolveImageLayout=vk.VK_IMAGE_LAYOUT_COLOR_ATTACHMENT_OPTIMAL)
         color_attachment = vk.VkRenderingAttachmentInfo(
             sType=vk.VK_STRUCTURE_TYPE_RENDERING_ATTACHMENT_INFO, imageView=self.color.view,
             imageLayout=vk.VK_IMAGE_LAYOUT_COLOR_ATTACHMENT_OPTIMAL,
-            loadOp=vk.VK_ATTACHMENT_LOAD_OP_CLEAR, storeOp=vk.VK_ATTACHMENT_STORE_OP_STORE,
-            clearValue=vk.VkClearValue(color=vk.VkClearColorValue(float32=list(clear_color))))
+            loadOp=vk.VK_ATTACHMENT_LOAD_OP_CLEAR,
+            # The multisampled image is only needed until it is resolved.
+            storeOp=vk.VK_ATTACHMENT_STORE_OP_DONT_CARE if self.resolve is not None
+            else vk.VK_ATTACHMENT_STORE_OP_STORE,
+            clearValue=vk.VkClearValue(color=vk.VkClearColorValue(float32=list(clear_color))), **resolve)
         depth_attachment = vk.VkRenderingAttachmentInfo(
             sType=vk.VK_STRUCTURE_TYPE_RENDERING_ATTACHMENT_INFO, imageView=self.depth.view,
             imageLayout=vk.VK_IMAGE_LAYOUT_DEPTH_STENCIL_ATTACHMENT_OPTIMAL,
@@ -134,7 +166,7 @@ class OffscreenTarget:
         vk.vkCmdPipelineBarrier(
             cmd, vk.VK_PIPELINE_STAGE_COLOR_ATTACHMENT_OUTPUT_BIT, vk.VK_PIPELINE_STAGE_TRANSFER_BIT,
             0, 0, None, 0, None, 1,
-            [_barrier(self.color, vk.VK_IMAGE_LAYOUT_COLOR_ATTACHMENT_OPTIMAL,
+            [_barrier(self.output, vk.VK_IMAGE_LAYOUT_COLOR_ATTACHMENT_OPTIMAL,
                       vk.VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, vk.VK_ACCESS_COLOR_ATTACHMENT_WRITE_BIT,
                       vk.VK_ACCESS_TRANSFER_READ_BIT)])
         region = vk.VkBufferImageCopy(
@@ -143,7 +175,7 @@ class OffscreenTarget:
                                                          baseArrayLayer=0, layerCount=1),
             imageOffset=vk.VkOffset3D(x=0, y=0, z=0),
             imageExtent=vk.VkExtent3D(width=self.width, height=self.height, depth=1))
-        vk.vkCmdCopyImageToBuffer(cmd, self.color.handle, vk.VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL,
+        vk.vkCmdCopyImageToBuffer(cmd, self.output.handle, vk.VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL,
                                   self.readback.handle, 1, [region])
         vk.vkCmdPipelineBarrier(
             cmd, vk.VK_PIPELINE_STAGE_TRANSFER_BIT, vk.VK_PIPELINE_STAGE_HOST_BIT, 0, 0, None, 1,
@@ -159,10 +191,10 @@ class OffscreenTarget:
         return pixels.reshape(self.height, self.width, 4).copy()
 
     def close(self) -> None:
-        for part in (self.readback, self.depth, self.color):
+        for part in (self.readback, self.depth, self.resolve, self.color):
             if part is not None:
                 part.close()
-        self.readback = self.depth = self.color = None
+        self.readback = self.depth = self.resolve = self.color = None
 
     def __enter__(self) -> "OffscreenTarget":
         return self

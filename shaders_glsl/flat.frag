@@ -1,0 +1,25 @@
+#version 450
+#extension GL_GOOGLE_include_directive : require
+#include "common.glsl"
+#include "texture.glsl"
+
+layout(location = 0) in vec3 world_position;
+layout(location = 1) in vec3 world_normal;
+layout(location = 2) in vec2 uv;
+layout(location = 3) noperspective in vec2 uv_affine;
+
+layout(location = 0) out vec4 out_color;
+
+void main() {
+    // The triangle's own normal: its world-space tangents are the screen-space
+    // derivatives of the (planar) world position.
+    vec3 N = normalize(cross(dFdx(world_position), dFdy(world_position)));
+    vec3 V = normalize(frame.eye.xyz - world_position);
+    // A visible face, front or back, is lit from the side the eye sees: the
+    // flipped normal for back faces (two-sided lighting).
+    if (dot(N, V) < 0.0) N = -N;
+    vec3 ambient_diffuse, specular;
+    blinn_phong(N, world_position, V, ambient_diffuse, specular);
+    vec3 color = texture_colour(uv, uv_affine) * ambient_diffuse + specular;
+    out_color = vec4(clamp(color, 0.0, 1.0), object.params.y);
+}

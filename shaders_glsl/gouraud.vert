@@ -1,0 +1,28 @@
+#version 450
+#extension GL_GOOGLE_include_directive : require
+#include "common.glsl"
+
+layout(location = 0) in vec3 in_position;
+layout(location = 1) in vec3 in_normal;
+layout(location = 2) in vec2 in_uv;
+
+// The formula evaluated per vertex, for both sides (the fragment shader picks
+// one with gl_FrontFacing: two-sided lighting). Ambient + diffuse is kept
+// apart from specular so a texture can scale only the former.
+layout(location = 0) out vec3 front_ambient_diffuse;
+layout(location = 1) out vec3 front_specular;
+layout(location = 2) out vec3 back_ambient_diffuse;
+layout(location = 3) out vec3 back_specular;
+layout(location = 4) out vec2 uv;
+layout(location = 5) noperspective out vec2 uv_affine;
+
+void main() {
+    vec3 P = (object.model * vec4(in_position, 1.0)).xyz;
+    vec3 N = normalize(mat3(object.normal_matrix) * in_normal);
+    vec3 V = normalize(frame.eye.xyz - P);
+    blinn_phong(N, P, V, front_ambient_diffuse, front_specular);
+    blinn_phong(-N, P, V, back_ambient_diffuse, back_specular);
+    uv = in_uv;
+    uv_affine = in_uv;
+    gl_Position = object.mvp * vec4(in_position, 1.0);
+}

@@ -1,0 +1,23 @@
+#version 450
+#extension GL_GOOGLE_include_directive : require
+#include "common.glsl"
+#include "texture.glsl"
+
+layout(location = 0) in vec3 world_position;
+layout(location = 1) in vec3 world_normal;
+layout(location = 2) in vec2 uv;
+layout(location = 3) noperspective in vec2 uv_affine;
+
+layout(location = 0) out vec4 out_color;
+
+// The seed's toon shader: two tones from the first light, black silhouettes.
+void main() {
+    vec3 N = normalize(world_normal);
+    if (!gl_FrontFacing) N = -N;
+    vec3 V = normalize(frame.eye.xyz - world_position);
+    vec3 L = light_direction(0, world_position);
+    float tone = dot(N, L) > 0.5 ? 1.0 : 0.5;
+    vec3 kd = object.kd.rgb * texture_colour(uv, uv_affine);
+    vec3 color = abs(dot(N, V)) < 0.2 ? vec3(0.0) : tone * kd;
+    out_color = vec4(clamp(color, 0.0, 1.0), object.params.y);
+}

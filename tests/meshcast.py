@@ -1,0 +1,61 @@
+"""Ray casting a triangle mesh in numpy: which triangle each pixel centre sees,
+and its perspective-correct barycentric coordinates (a ray–triangle hit's
+barycentrics are exactly what perspective-correct interpolation computes).
+
+Independent of vkpipe's renderer: it uses the same camera rays as
+tests/raycast.py."""
+from __future__ import annotations
+
+import numpy as np
+
+import raycast
+
+
+def cast(cam: raycast.RayCamera, triangles: np.ndarray, chunk: int = 256):
+    """triangles: (T, 3, 3) world positions. Returns (triangle index (H, W) int,
+    -1 where nothing is hit; barycentrics (H, W, 3) for vertices 0, 1, 2)."""
+    origins, directions = raycast.camera_rays(cam)
+    h, w = directions.shape[:2]
+    o = origins.reshape(-1, 3)
+    d = directions.reshape(-1, 3)
+    best_t = np.full(len(d), np.inf)
+    best_tri = np.full(len(d), -1)
+    best_bary = np.zeros((len(d), 2))
+    forward = raycast.camera_basis(cam)[2] * -1.0
+    for start in range(0, len(triangles), chunk):
+        tri = triangles[start:start + chunk]
+        p0, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+        # Möller–Trumbore, pixels × triangles.
+        pvec = np.cross(d[:, None, :], e2[None])
+        det = np.einsum("ptk,tk->pt", pvec, e1)
+        ok = np.abs(det) > 1e-14
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        tvec = o[:, None, :] - p0[None]
+        b1 = np.einsum("ptk,ptk->pt", tvec, pvec) * inv
+        qvec = np.cross(tvec, e1[None])
+        b2 = np.einsum("pk,ptk->pt", d, qvec) * inv
+        t = np.einsum("tk,ptk->pt", e2, qvec) * inv
+        depth = t * (d @ forward)[:, None]
+        hit = ok & (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1) & (depth >= cam.near) & (depth <= cam.far)
+        t = np.where(hit, t, np.inf)
+        index = np.argmin(t, axis=1)
+        nearest = t[np.arange(len(d)), index]
+        better = nearest < best_t
+        best_t[better] = nearest[better]
+        best_tri[better] = start + index[better]
+        best_bary[better, 0] = b1[better, index[better]]
+        best_bary[better, 1] = b2[better, index[better]]
+    bary = np.stack([1 - best_bary[:, 0] - best_bary[:, 1], best_bary[:, 0], best_bary[:, 1]], axis=1)
+    return best_tri.reshape(h, w), bary.reshape(h, w, 3)
+
+
+def uv_sphere(radius: float, m: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (M+1)(N+1) of the contract's sphere r(u, v), written out here, and
+    triangles (2MN, 3) of vertex indices, in no particular winding."""
+    u, v = np.meshgrid(np.arange(m + 1) / m, np.arange(n + 1) / n, indexing="ij")
+    points = radius * np.stack([np.cos(2 * np.pi * u) * np.sin(np.pi * v),
+                                np.sin(2 * np.pi * u) * np.sin(np.pi * v), np.cos(np.pi * v)], axis=-1)
+    index = np.arange((m + 1) * (n + 1)).reshape(m + 1, n + 1)
+    a, b, c, d = index[:-1, :-1], index[1:, :-1], index[1:, 1:], index[:-1, 1:]
+    faces = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    return points.reshape(-1, 3), faces
