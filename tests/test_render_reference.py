@@ -147,3 +147,28 @@ def test_mirroring_scale_keeps_culling_right(renderer):
     mirrored = renderer.render(_scene(SPHERE_CAMERA, [dict(base, scale=[-1.0, 1.0, 1.0])], lights))
     covered = plain.max(axis=2) > 0
     assert np.abs(plain.astype(int) - mirrored.astype(int))[covered].mean() < 1.0
+
+
+@pytest.mark.parametrize("depth, depth_mode", [("d16", "standard"), ("d24", "standard"),
+                                               ("d32f", "reversed")])
+def test_depth_formats_and_reversed_z_resolve_a_simple_scene_alike(renderer, depth, depth_mode):
+    objects = [{"surface": "sphere", "tessellation": [64, 32], "material": MATERIAL},
+               {"surface": "sphere", "radius": 0.5, "translate": [0.6, 0.3, 0.9], "tessellation": [32, 16]}]
+    reference = renderer.render(_scene(SPHERE_CAMERA, objects))
+    image = renderer.render(_scene(SPHERE_CAMERA, objects, depth=depth, depth_mode=depth_mode))
+    assert np.abs(reference.astype(int) - image.astype(int)).max() <= 1
+    # The small sphere in front must win the depth test (so depth ran at all).
+    centre = (SIZE // 2 + int(-0.3 / 3.1 / 0.364 * SIZE / 2), SIZE // 2 + int(0.6 / 3.1 / 0.364 * SIZE / 2))
+    assert image[centre][1] > 50   # the second sphere's default material is lit; the first is red
+
+
+def test_srgb_target_encodes_the_output(renderer):
+    objects = [{"surface": "plane", "tessellation": [1, 1],
+                "material": {"kd": [0.4, 0.4, 0.4], "ka": [0.0, 0.0, 0.0], "ks": [0.0, 0.0, 0.0]}}]
+    camera = {"eye": [0.0, 3.0, 0.0], "vup": [0.0, 0.0, -1.0]}
+    lights = [{"direction": [0.0, 1.0, 0.0]}]
+    linear = renderer.render(_scene(camera, objects, lights))
+    encoded = renderer.render(_scene(camera, objects, lights, srgb=True))
+    assert tuple(linear[SIZE // 2, SIZE // 2]) == (102, 102, 102)
+    # sRGB encoding of 0.4: 1.055 · 0.4^(1/2.4) − 0.055 = 0.6652 → 169.6 (Vulkan allows ±1 here)
+    assert np.abs(encoded[SIZE // 2, SIZE // 2].astype(int) - 170).max() <= 1
