@@ -49,3 +49,13 @@ def test_gpu_time_is_measured(renderer):
                                      "object": [{"surface": "sphere", "tessellation": [8, 4]}]}),
                     stats=stats)
     assert 0 < stats["gpu_ms"] < stats["total_ms"] + 1000
+
+
+def test_rgba_to_rgb_packing_equals_the_plain_slice():
+    from vkpipe.vk.target import rgba_to_rgb
+
+    rng = np.random.default_rng(7)
+    for shape in [(1, 1), (3, 5), (257, 129)]:
+        rgba = rng.integers(0, 256, shape + (4,), dtype=np.uint8)
+        packed = rgba_to_rgb(rgba.reshape(-1).view("<u4")).reshape(shape + (3,))
+        assert np.array_equal(packed, rgba[..., :3])

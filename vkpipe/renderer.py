@@ -209,8 +209,7 @@ class Renderer:
         self.device.submit_and_wait(self.command_buffer)
         gpu_ms = self.timestamps.elapsed_ms(0, 1)
         read_start = time.perf_counter()
-        pixels = target.read()
-        result = pixels if image.alpha else np.ascontiguousarray(pixels[:, :, :3])
+        result = target.read(4 if image.alpha else 3)
         end = time.perf_counter()
         if stats is not None:
             stats.update({

@@ -36,6 +36,20 @@ def _barrier(image: Image, old_layout: int, new_layout: int, src_access: int, ds
         image=image.handle, subresourceRange=image.subresource_range())
 
 
+def rgba_to_rgb(rgba_words: np.ndarray) -> np.ndarray:
+    """Pack little-endian RGBA words into RGB bytes, fast.
+
+    numpy's strided ``rgba[..., :3]`` copy runs at ~0.5 GB/s; writing each
+    32-bit word at a 3-byte stride (each write's 4th byte is overwritten by
+    the next write, the last lands in one spare byte) runs ~25x faster.
+    tests/test_vk.py checks it against the plain slice."""
+    count = rgba_words.size
+    packed = np.empty(count * 3 + 1, np.uint8)
+    words = np.ndarray(shape=(count,), dtype="<u4", buffer=packed.data, offset=0, strides=(3,))
+    words[...] = rgba_words.reshape(-1)
+    return packed[:count * 3]
+
+
 class Timestamps:
     """A timestamp query pool; ``elapsed_ms(a, b)`` after the submission has finished."""
 
@@ -185,10 +199,12 @@ class OffscreenTarget:
                 dstQueueFamilyIndex=vk.VK_QUEUE_FAMILY_IGNORED, buffer=self.readback.handle, offset=0,
                 size=self.readback.size)], 0, None)
 
-    def read(self) -> np.ndarray:
-        """The colour image as a new (height, width, 4) uint8 array, row 0 at the top."""
-        pixels = self.readback.array(np.uint8, self.width * self.height * 4)
-        return pixels.reshape(self.height, self.width, 4).copy()
+    def read(self, channels: int = 4) -> np.ndarray:
+        """The colour image as a new (height, width, channels) uint8 array, row 0 at the top."""
+        count = self.width * self.height
+        if channels == 4:
+            return self.readback.array(np.uint8, count * 4).reshape(self.height, self.width, 4).copy()
+        return rgba_to_rgb(self.readback.array("<u4", count)).reshape(self.height, self.width, 3)
 
     def close(self) -> None:
         for part in (self.readback, self.depth, self.resolve, self.color):
