@@ -8,6 +8,12 @@
 #define TEXTURE_CHECKER 1
 #define TEXTURE_IMAGE 2
 
+// Specialization constants, set per pipeline: the light loop unrolls and the
+// unused texture paths vanish, which halves fragment cost on llvmpipe.
+layout(constant_id = 0) const int LIGHT_COUNT = 1;
+layout(constant_id = 1) const int TEXTURE_MODE = TEXTURE_NONE;
+layout(constant_id = 2) const bool AFFINE_TEXTURE = false;
+
 struct Light {
     vec4 position;   // xyz; w = 1 for a point light, 0 for a direction toward the light
     vec4 Le;         // emitted radiance
@@ -16,7 +22,7 @@ struct Light {
 
 layout(std140, set = 0, binding = 0) uniform FrameData {
     vec4 eye;        // world-space camera position
-    ivec4 counts;    // x = number of lights
+    ivec4 counts;    // x = number of lights (the shaders use LIGHT_COUNT)
     Light lights[MAX_LIGHTS];
 } frame;
 
@@ -28,7 +34,7 @@ layout(std140, set = 0, binding = 1) uniform ObjectData {
     vec4 ks;
     vec4 ka;
     vec4 params;         // x = shininess, y = opacity
-    vec4 texture_params; // x = TEXTURE_*, y, z = checker squares along u, v; w = 1 for affine
+    vec4 texture_params; // y, z = checker squares along u, v (x, w unused)
 } object;
 
 // Light vector toward light i from world point P.
@@ -43,7 +49,7 @@ void blinn_phong(vec3 N, vec3 P, vec3 V, out vec3 ambient_diffuse, out vec3 spec
     ambient_diffuse = vec3(0.0);
     specular = vec3(0.0);
     float shininess = object.params.x;
-    for (int i = 0; i < frame.counts.x; ++i) {
+    for (int i = 0; i < LIGHT_COUNT; ++i) {
         vec3 L = light_direction(i, P);
         vec3 H = normalize(L + V);
         float cos_theta = max(dot(N, L), 0.0);

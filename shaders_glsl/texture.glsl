@@ -6,10 +6,9 @@ const vec3 CHECKER_EVEN = vec3(1.0);
 const vec3 CHECKER_ODD = vec3(0.25);
 
 vec3 texture_colour(vec2 uv_perspective, vec2 uv_affine) {
-    int mode = int(object.texture_params.x + 0.5);
-    if (mode == TEXTURE_NONE) return vec3(1.0);
-    vec2 uv = object.texture_params.w > 0.5 ? uv_affine : uv_perspective;
-    if (mode == TEXTURE_CHECKER) {
+    if (TEXTURE_MODE == TEXTURE_NONE) return vec3(1.0);
+    vec2 uv = AFFINE_TEXTURE ? uv_affine : uv_perspective;
+    if (TEXTURE_MODE == TEXTURE_CHECKER) {
         vec2 squares = object.texture_params.yz;
         // Clamp so u = 1 (or v = 1) belongs to the last square, as in the reference.
         vec2 index = min(floor(uv * squares), squares - 1.0);

@@ -5,13 +5,23 @@ vkpipe (transforms, surfaces, shading), so that agreement between the two is
 evidence rather than a tautology. One ray per pixel through the pixel centre,
 near/far planes clip on view depth like a rasterizer, contract Phong shading
 with two-sided lighting, colour clamped to [0, 1].
+
+Single surfaces: raycast_sphere, raycast_flag. Whole scenes: raycast_scene
+with RayObject (any surface of raycast_surfaces, model transform T R S,
+culling, phong or npr, checker texture, opacity composited back to front in
+exact ray order). Surfaces, transforms and all-hit intersections live in
+raycast_surfaces.py.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import Sequence
 
 import numpy as np
+
+from raycast_surfaces import (  # noqa: F401  (re-exported for tests)
+    CLOSED, Hits, Transform, flag_roots, intersect_surface, model_matrix, rotation_matrix,
+)
 
 Vec = Sequence[float]
 
@@ -42,6 +52,7 @@ class RayMaterial:
     ks: Vec = (0.5, 0.5, 0.5)
     ka: Vec = (0.2, 0.2, 0.2)
     shininess: float = 50.0
+    texture: tuple[str, int, int] | None = None  # ("checker", nu, nv)
 
 
 def _normalize(v: np.ndarray) -> np.ndarray:
@@ -88,30 +99,112 @@ def _lights(lights: Sequence[RayLight] | None, eye: Vec) -> list[RayLight]:
     return list(lights)
 
 
+CHECKER_A = (1.0, 1.0, 1.0)      # (floor(u nu) + floor(v nv)) even
+CHECKER_B = (0.25, 0.25, 0.25)   # odd
+
+
+def checker_cells(uv: np.ndarray, nu: int, nv: int) -> tuple[np.ndarray, np.ndarray]:
+    """Square indices (iu, iv) of texture coordinates uv (..., 2) in [0, 1];
+    u = 1 (v = 1) is clamped into the last square."""
+    uv = np.asarray(uv, float)
+    iu = np.clip(np.floor(uv[..., 0] * nu), 0, nu - 1).astype(np.int64)
+    iv = np.clip(np.floor(uv[..., 1] * nv), 0, nv - 1).astype(np.int64)
+    return iu, iv
+
+
+def checker_colour(uv: np.ndarray, nu: int, nv: int) -> np.ndarray:
+    """The procedural checker's colour (..., 3): CHECKER_A on even iu + iv, CHECKER_B on odd."""
+    iu, iv = checker_cells(uv, nu, nv)
+    return np.where(((iu + iv) % 2 == 0)[..., None], np.asarray(CHECKER_A), np.asarray(CHECKER_B))
+
+
+def checker_index(uv: np.ndarray, nu: int, nv: int) -> np.ndarray:
+    """Square number iv * nu + iu per pixel of a uv image (H,W,2); -1 where uv is NaN."""
+    uv = np.asarray(uv, float)
+    ok = np.all(np.isfinite(uv), axis=-1)
+    iu, iv = checker_cells(np.where(ok[..., None], uv, 0.0), nu, nv)
+    return np.where(ok, iv * nu + iu, -1)
+
+
+def checker_interior(index: np.ndarray) -> np.ndarray:
+    """Pixels away from square edges: covered (index >= 0) and the whole 3x3
+    neighbourhood (image borders padded by edge) has the same index."""
+    Hh, Ww = index.shape
+    pad = np.pad(index, 1, mode="edge")
+    same = index >= 0
+    for dy in range(3):
+        for dx in range(3):
+            same &= pad[dy:dy + Hh, dx:dx + Ww] == index
+    return same
+
+
+def texture_colour(material: RayMaterial, uv: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray:
+    """Per-point texture colour multiplying kd and ka (ones without a texture)."""
+    if material.texture is None:
+        return np.ones(shape)
+    kind, nu, nv = material.texture
+    if kind != "checker":
+        raise ValueError(f"unknown texture {kind!r}")
+    if uv is None:
+        raise ValueError("a textured material needs uv")
+    return checker_colour(uv, int(nu), int(nv))
+
+
+def _viewer_side(normals: np.ndarray, front_facing: np.ndarray) -> np.ndarray:
+    n = _normalize(np.asarray(normals, float))
+    return np.where(np.asarray(front_facing)[..., None], n, -n)
+
+
+def _light_dir(li: RayLight, p: np.ndarray) -> np.ndarray:
+    if li.position is not None:
+        return _normalize(np.asarray(li.position, float) - p)
+    return np.broadcast_to(_normalize(np.asarray(li.direction, float)), p.shape)
+
+
 def shade_phong(points: np.ndarray, normals: np.ndarray, eye: Vec,
                 lights: Sequence[RayLight] | None, material: RayMaterial,
-                front_facing: np.ndarray) -> np.ndarray:
+                front_facing: np.ndarray, uv: np.ndarray | None = None) -> np.ndarray:
     """Contract Phong formula summed over lights, two-sided, clamped to [0, 1].
 
     `normals` are the surface's oriented normals; where `front_facing` is
-    False the flipped normal is used.
+    False the flipped normal is used. With a textured material, kd and ka are
+    multiplied by the texture colour at `uv`.
     """
     p = np.asarray(points, float)
-    n = _normalize(np.asarray(normals, float))
-    n = np.where(np.asarray(front_facing)[..., None], n, -n)
+    n = _viewer_side(normals, front_facing)
     V = _normalize(np.asarray(eye, float) - p)
+    tex = texture_colour(material, uv, p.shape)
     kd, ks, ka = (np.asarray(c, float) for c in (material.kd, material.ks, material.ka))
+    kd, ka = kd * tex, ka * tex
     col = np.zeros(p.shape, float)
     for li in _lights(lights, eye):
-        if li.position is not None:
-            L = _normalize(np.asarray(li.position, float) - p)
-        else:
-            L = np.broadcast_to(_normalize(np.asarray(li.direction, float)), p.shape)
+        L = _light_dir(li, p)
         Hv = _normalize(L + V)
         ndl = np.maximum(np.sum(n * L, axis=-1, keepdims=True), 0.0)
         ndh = np.maximum(np.sum(n * Hv, axis=-1, keepdims=True), 0.0)
         col += ka * np.asarray(li.La, float) + (kd * ndl + ks * ndh ** material.shininess) * np.asarray(li.Le, float)
     return np.clip(col, 0.0, 1.0)
+
+
+def shade_npr(points: np.ndarray, normals: np.ndarray, eye: Vec,
+              lights: Sequence[RayLight] | None, material: RayMaterial,
+              front_facing: np.ndarray, uv: np.ndarray | None = None) -> np.ndarray:
+    """The contract's toon shader, first light only (default: at the eye).
+
+    N flipped on back faces; black where |N.V| < 0.2, else y kd (kd times the
+    texture colour if textured) with y = 1 if N.L > 0.5 else 0.5.
+    """
+    p = np.asarray(points, float)
+    n = _viewer_side(normals, front_facing)
+    V = _normalize(np.asarray(eye, float) - p)
+    L = _light_dir(_lights(lights, eye)[0], p)
+    kd = np.asarray(material.kd, float) * texture_colour(material, uv, p.shape)
+    y = np.where(np.sum(n * L, axis=-1, keepdims=True) > 0.5, 1.0, 0.5)
+    sil = np.abs(np.sum(n * V, axis=-1, keepdims=True)) < 0.2
+    return np.clip(np.where(sil, 0.0, y * kd), 0.0, 1.0)
+
+
+SHADERS = {"phong": shade_phong, "npr": shade_npr}
 
 
 def _compose(cam: RayCamera, hit: np.ndarray, colours: np.ndarray,
@@ -145,76 +238,15 @@ def raycast_sphere(cam: RayCamera, lights: Sequence[RayLight] | None,
     return _compose(cam, hit, shade_phong(p, n, cam.eye, lights, material, front), background)
 
 
-def _slab(a: np.ndarray, b: np.ndarray, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
-    """t interval where lo <= a + b t <= hi (empty interval as (inf, -inf))."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t0, t1 = (lo - a) / b, (hi - a) / b
-    inside = (a >= lo) & (a <= hi)
-    par = b == 0
-    return (np.where(par, np.where(inside, -np.inf, np.inf), np.minimum(t0, t1)),
-            np.where(par, np.where(inside, np.inf, -np.inf), np.maximum(t0, t1)))
-
-
 def intersect_flag(o: np.ndarray, d: np.ndarray, tmin: np.ndarray, tmax: np.ndarray,
                    W: float = 2.0, H: float = 1.2, D: float = 0.1, K: float = 10.0,
                    phase: float = 0.0, translate: Vec = (0.0, 0.0, 0.0)) -> np.ndarray:
     """Smallest t in [tmin, tmax] where ray (N,3) o + t d hits the flag; NaN on a miss.
 
-    Along a ray x and z are linear in t, so the hit is a root of
-    f(t) = z(t) - tz - D sin(theta(t)), theta = K (x(t) - tx)/W + phase, also
-    linear in t. Instead of sampling, split [ta, tb] at the critical points of
-    f (cos theta = dz/(D theta')), found in closed form: f is monotone between
-    them, so each piece holds at most one root and none can be missed; then
-    bisect the first piece with a sign change to double precision.
+    The first of `raycast_surfaces.flag_roots` (every root, each bisected to
+    double precision on a piece where f is monotone, so none can be missed).
     """
-    tx, ty, tz = (float(x) for x in translate)
-    ta, tb = np.asarray(tmin, float).copy(), np.asarray(tmax, float).copy()
-    for axis, lo, hi in ((0, tx, tx + W), (1, ty, ty + H)):  # u and v in [0, 1]
-        s0, s1 = _slab(o[:, axis], d[:, axis], lo, hi)
-        ta, tb = np.maximum(ta, s0), np.minimum(tb, s1)
-    live = np.isfinite(ta) & np.isfinite(tb) & (ta <= tb)
-    ta, tb = np.where(live, ta, 0.0), np.where(live, tb, 0.0)
-
-    th0 = K * (o[:, 0] - tx) / W + phase
-    th1 = K * d[:, 0] / W
-
-    def f(t: np.ndarray, i: slice | np.ndarray = slice(None)) -> np.ndarray:
-        oi, di = o[i], d[i]
-        return oi[:, 2] + t * di[:, 2] - tz - D * np.sin(th0[i] + th1[i] * t)
-
-    # Critical points theta* = +-acos(c) + 2 pi n, for the few n that can lie in
-    # the theta span, which is at most |K| because u spans at most [0, 1].
-    with np.errstate(divide="ignore", invalid="ignore"):
-        c = d[:, 2] / (D * th1)
-    has_crit = live & np.isfinite(c) & (np.abs(c) <= 1)
-    alpha = np.arccos(np.clip(np.nan_to_num(c), -1.0, 1.0))
-    th_lo = np.minimum(th0 + th1 * ta, th0 + th1 * tb)
-    n0 = np.floor((th_lo - np.pi) / (2 * np.pi))
-    ns = n0[:, None] + np.arange(int(np.ceil(abs(K) / (2 * np.pi))) + 3)[None, :]
-    cand = np.concatenate([alpha[:, None] + 2 * np.pi * ns, -alpha[:, None] + 2 * np.pi * ns], axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tc = (cand - th0[:, None]) / th1[:, None]
-    keep = has_crit[:, None] & (tc > ta[:, None]) & (tc < tb[:, None])
-    breaks = np.sort(np.concatenate([ta[:, None], np.where(keep, tc, tb[:, None]), tb[:, None]], axis=1), axis=1)
-
-    N, M = breaks.shape
-    fb = f(breaks.ravel(), np.repeat(np.arange(N), M)).reshape(N, M)
-    change = (fb[:, :-1] * fb[:, 1:] <= 0) & live[:, None]
-    hit = change.any(axis=1)
-    k = np.argmax(change, axis=1)
-    idx = np.nonzero(hit)[0]
-    a, b = breaks[idx, k[idx]], breaks[idx, k[idx] + 1]
-    fa = fb[idx, k[idx]]
-    b = np.where(fa == 0, a, b)  # root exactly at the left end: collapse the bracket
-    for _ in range(80):  # interval <= far/2^80: far below 1e-12
-        m = 0.5 * (a + b)
-        fm = f(m, idx)
-        same = np.sign(fm) == np.sign(fa)
-        a, fa = np.where(same, m, a), np.where(same, fm, fa)
-        b = np.where(same, b, m)
-    t = np.full(N, np.nan)
-    t[idx] = np.where(fa == 0, a, 0.5 * (a + b))
-    return t
+    return flag_roots(o, d, tmin, tmax, W, H, D, K, phase, translate)[:, 0]
 
 
 def raycast_flag(cam: RayCamera, lights: Sequence[RayLight] | None,
@@ -235,15 +267,130 @@ def raycast_flag(cam: RayCamera, lights: Sequence[RayLight] | None,
     return _compose(cam, hit, shade_phong(p, n, cam.eye, lights, material, front), background)
 
 
+@dataclass
+class RayObject:
+    """One scene object, as the contract's [[object]] (M = T R S).
+
+    cull None means the contract's default: "back" for closed surfaces,
+    "none" for open ones. texture, if given, replaces material.texture.
+    """
+    surface: str
+    params: dict = field(default_factory=dict)
+    material: RayMaterial = field(default_factory=RayMaterial)
+    cull: str | None = None  # "back" | "front" | "none"
+    opacity: float = 1.0
+    shading: str = "phong"  # "phong" | "npr"
+    texture: tuple[str, int, int] | None = None
+    scale: float | Vec = (1.0, 1.0, 1.0)
+    rotate: tuple[Vec, float] = ((0.0, 1.0, 0.0), 0.0)
+    translate: Vec = (0.0, 0.0, 0.0)
+
+    def culling(self) -> str:
+        c = self.cull or ("back" if self.surface in CLOSED else "none")
+        if c not in ("back", "front", "none"):
+            raise ValueError(f"cull must be back, front or none, got {c!r}")
+        return c
+
+    def shade_material(self) -> RayMaterial:
+        return self.material if self.texture is None else replace(self.material, texture=tuple(self.texture))
+
+
+def object_hits(obj: RayObject, o: np.ndarray, d: np.ndarray, tmin: np.ndarray,
+                tmax: np.ndarray, eye: Vec) -> Hits:
+    """Every hit of rays (N,3) on obj within [tmin, tmax] that survives its culling."""
+    tr = Transform.from_srt(obj.scale, obj.rotate, obj.translate)
+    h = intersect_surface(obj.surface, obj.params, o, d, tmin, tmax, tr, eye)
+    cull = obj.culling()
+    if cull == "back":
+        return h.keep(h.front)
+    if cull == "front":
+        return h.keep(~h.front)
+    return h
+
+
+def shade_hits(obj: RayObject, cam: RayCamera, lights: Sequence[RayLight] | None,
+               p: np.ndarray, n: np.ndarray, uv: np.ndarray, front: np.ndarray) -> np.ndarray:
+    """obj's shader (phong or npr) at world points p with oriented normals n."""
+    if obj.shading not in SHADERS:
+        raise ValueError(f"shading must be one of {sorted(SHADERS)}, got {obj.shading!r}")
+    return SHADERS[obj.shading](p, n, cam.eye, lights, obj.shade_material(), front, uv)
+
+
+def raycast_scene(cam: RayCamera, lights: Sequence[RayLight] | None, objects: Sequence[RayObject],
+                  background: Vec = (0.0, 0.0, 0.0), return_uv: bool = False):
+    """Image (H,W,3) and mask (H,W) of a scene; with return_uv also uv (H,W,2).
+
+    Near/far clip on view depth, per-object culling ("back" drops hits seen
+    from the back, "front" those seen from the front). The nearest surviving
+    opaque hit (opacity >= 1) is shaded; every surviving translucent hit
+    nearer than it is composited over it back to front in exact t order,
+    c = src a + dst (1 - a). Back-face hits are lit with the flipped normal.
+    mask: any surviving hit. uv: the nearest opaque hit's (u, v), NaN elsewhere.
+    """
+    o, d = (a.reshape(-1, 3) for a in camera_rays(cam))
+    tmin, tmax = _depth_range(cam, d)
+    N, r = len(o), np.arange(len(o))
+    hits = [object_hits(ob, o, d, tmin, tmax, cam.eye) for ob in objects]
+    opaque = [ob.opacity >= 1.0 for ob in objects]
+
+    near_t, near_obj, near_k = np.full(N, np.inf), np.full(N, -1), np.zeros(N, np.int64)
+    for i, h in enumerate(hits):
+        if opaque[i]:
+            tt = np.where(h.valid, h.t, np.inf)
+            k = np.argmin(tt, axis=1)
+            better = tt[r, k] < near_t  # ties: the earlier object wins
+            near_t = np.where(better, tt[r, k], near_t)
+            near_obj, near_k = np.where(better, i, near_obj), np.where(better, k, near_k)
+
+    col = np.empty((N, 3))
+    col[:] = np.clip(np.asarray(background, float), 0.0, 1.0)
+    uv_img = np.full((N, 2), np.nan)
+    for i, h in enumerate(hits):
+        rows = np.nonzero(near_obj == i)[0]
+        if rows.size:
+            k = near_k[rows]
+            col[rows] = shade_hits(objects[i], cam, lights, h.p[rows, k], h.n[rows, k],
+                                   h.uv[rows, k], h.front[rows, k])
+            uv_img[rows] = h.uv[rows, k]
+    mask = near_obj >= 0
+
+    # Translucent layers: (t, colour, alpha) per hit slot, composited far to near.
+    ts, cs, als = [], [], []
+    for i, h in enumerate(hits):
+        if opaque[i]:
+            continue
+        sel = h.valid & (h.t < near_t[:, None])
+        rows, k = np.nonzero(sel)
+        c = np.zeros(h.t.shape + (3,))
+        c[rows, k] = shade_hits(objects[i], cam, lights, h.p[rows, k], h.n[rows, k],
+                                h.uv[rows, k], h.front[rows, k])
+        ts.append(np.where(sel, h.t, -np.inf))
+        cs.append(c)
+        als.append(np.where(sel, float(objects[i].opacity), 0.0))
+        mask |= sel.any(axis=1)
+    if ts:
+        t_all, c_all, a_all = np.concatenate(ts, 1), np.concatenate(cs, 1), np.concatenate(als, 1)
+        order = np.argsort(-t_all, axis=1, kind="stable")  # far first; empty slots (alpha 0) last
+        for j in range(order.shape[1]):
+            a = a_all[r, order[:, j]][:, None]
+            col = c_all[r, order[:, j]] * a + col * (1.0 - a)
+
+    shape = (cam.height, cam.width)
+    img, mask = col.reshape(shape + (3,)), mask.reshape(shape)
+    return (img, mask, uv_img.reshape(shape + (2,))) if return_uv else (img, mask)
+
+
 def compare(render_rgb_uint8: np.ndarray, ref_image: np.ndarray, ref_mask: np.ndarray,
-            *, band: int = 1, background: Vec | None = None) -> dict:
+            *, band: int = 1, background: Vec | None = None,
+            render_mask: np.ndarray | None = None) -> dict:
     """Compare a rendered image with a reference (image, mask).
 
     The render may be uint8 (divided by 255) or float in [0, 1]; RGBA drops A.
     Render coverage: pixels differing from the background by > 1/255 in any
     channel (so a surface shaded exactly the background colour reads as
     uncovered). `background` defaults to the reference's colour outside its
-    mask, else black. The silhouette band: pixels whose (2 band + 1)^2
+    mask, else black. `render_mask` (H,W), if given, is the render's coverage
+    instead (e.g. from an alpha channel). The silhouette band: pixels whose (2 band + 1)^2
     neighbourhood in ref_mask is not uniform (image borders padded by edge).
 
     Returns: mean_abs_error / max_abs_error (per channel, [0, 1] units) over
@@ -259,7 +406,12 @@ def compare(render_rgb_uint8: np.ndarray, ref_image: np.ndarray, ref_mask: np.nd
         raise ValueError(f"shape mismatch: render {r.shape}, ref {ref.shape}, mask {m.shape}")
     if background is None:
         background = ref[~m][0] if (~m).any() else (0.0, 0.0, 0.0)
-    covered = np.any(np.abs(r - np.asarray(background, float)) > 1.0 / 255.0, axis=-1)
+    if render_mask is not None:
+        covered = np.asarray(render_mask, bool)
+        if covered.shape != m.shape:
+            raise ValueError(f"shape mismatch: render_mask {covered.shape}, mask {m.shape}")
+    else:
+        covered = np.any(np.abs(r - np.asarray(background, float)) > 1.0 / 255.0, axis=-1)
 
     Hh, Ww = m.shape
     pad = np.pad(m, band, mode="edge")

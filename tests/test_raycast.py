@@ -241,3 +241,389 @@ def _band(m: np.ndarray) -> np.ndarray:
             win = m[max(j - 1, 0):j + 2, max(i - 1, 0):i + 2]
             out[j, i] = win.any() != win.all()
     return out
+
+
+# ---------------------------------------------------------------------------
+# Transforms, more surfaces, scenes (raycast_scene), npr, textures, transparency
+
+from raycast import (  # noqa: E402
+    CHECKER_A, CHECKER_B, RayObject, Transform, checker_colour, checker_index, checker_interior,
+    flag_roots, intersect_surface, model_matrix, raycast_scene, rotation_matrix, shade_npr,
+)
+
+KD, KS, KA = np.array(MAT.kd), np.array(MAT.ks), np.array(MAT.ka)
+
+
+def test_rotation_is_right_handed_and_model_matrix_is_trs() -> None:
+    np.testing.assert_allclose(rotation_matrix((0, 0, 1), 90) @ [1, 0, 0], [0, 1, 0], atol=1e-15)
+    np.testing.assert_allclose(rotation_matrix((1, 0, 0), 90) @ [0, 1, 0], [0, 0, 1], atol=1e-15)
+    np.testing.assert_allclose(rotation_matrix((0, 2, 0), 90) @ [0, 0, 1], [1, 0, 0], atol=1e-15)
+    axis, ang, s, tr = (1.0, -2.0, 0.5), 37.0, (2.0, 0.5, 3.0), (0.3, -1.0, 2.0)
+    M = model_matrix(s, (axis, ang), tr)
+    p = np.array([0.7, -0.2, 1.1])
+    # Scale, then rotate, then translate.
+    np.testing.assert_allclose(M[:3, :3] @ p + M[:3, 3], rotation_matrix(axis, ang) @ (np.array(s) * p) + tr,
+                               atol=1e-14)
+    T = Transform.from_srt(s, (axis, ang), tr)
+    np.testing.assert_allclose(T.inverse, np.linalg.inv(M)[:3, :3], atol=1e-14)
+    np.testing.assert_allclose(T.point_to_world(p[None]), (M @ np.append(p, 1))[None, :3], atol=1e-14)
+
+
+def _torus_f(q: np.ndarray, R: float, r: float) -> np.ndarray:
+    return (np.sum(q * q, axis=-1) + R * R - r * r) ** 2 - 4 * R * R * (q[..., 0] ** 2 + q[..., 1] ** 2)
+
+
+@pytest.mark.parametrize("transformed", [False, True])
+def test_torus_all_roots_match_brute_force(transformed: bool) -> None:
+    rng = np.random.default_rng(7 + transformed)
+    R, r, n = 1.0, 0.35, 300
+    srt = ((1.3, 0.8, 1.0), ((1.0, 2.0, -0.5), 50.0), (0.2, -0.3, 0.4)) if transformed else \
+        ((1.0, 1.0, 1.0), ((0.0, 1.0, 0.0), 0.0), (0.0, 0.0, 0.0))
+    M = model_matrix(*srt)
+    Minv = np.linalg.inv(M)
+    # Rays from all around to points near the torus; a third from near its
+    # mid-plane through the far side of the tube, so many cross it 4 times.
+    oq = rng.uniform(-4, 4, size=(n, 3))
+    oq[: n // 3, 2] = rng.uniform(-0.15, 0.15, n // 3)
+    phi = rng.uniform(0, 2 * np.pi, n)
+    rad = R + rng.uniform(-1.5 * r, 1.5 * r, n)
+    tq = np.stack([rad * np.cos(phi), rad * np.sin(phi), rng.uniform(-r, r, n)], axis=1)
+    tq[: n // 3, 2] *= 0.2
+    o = oq @ M[:3, :3].T + M[:3, 3]
+    tgt = tq @ M[:3, :3].T + M[:3, 3]
+    d = tgt - o
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    tmin, tmax = np.full(n, 0.01), np.full(n, 14.0)
+    h = intersect_surface("torus", {"R": R, "r": r}, o, d, tmin, tmax, Transform.from_srt(*srt))
+    assert h.t.shape == (n, 4)
+
+    ts = np.linspace(0.01, 14.0, 140_001)
+    step = ts[1] - ts[0]
+    counts = np.zeros(n, int)
+    for s in range(0, n, 20):
+        p = o[s:s + 20, None, :] + ts[None, :, None] * d[s:s + 20, None, :]
+        f = _torus_f(p @ Minv[:3, :3].T + Minv[:3, 3], R, r)
+        cross = np.sign(f[:, :-1]) != np.sign(f[:, 1:])
+        for j in range(cross.shape[0]):
+            bt = ts[:-1][cross[j]]
+            counts[s + j] = bt.size
+            got = h.t[s + j][np.isfinite(h.t[s + j])]
+            assert got.size == bt.size, (s + j, got, bt)
+            assert np.all(np.abs(got - bt) <= step + 1e-12)
+    assert (counts == 4).sum() > 20 and (counts == 2).sum() > 20 and (counts == 0).sum() > 10
+    # Each t is a root to near double precision, and the hit data agree with it.
+    ok = h.valid
+    q = h.p[ok] @ Minv[:3, :3].T + Minv[:3, 3]
+    assert np.abs(_torus_f(q, R, r)).max() < 1e-12
+    np.testing.assert_allclose(h.p[ok], (o[:, None] + h.t[..., None] * d[:, None])[ok], atol=0)
+    # Normals: the world gradient of f(M^-1 p) (independent of the code's tube-centre formula).
+    g = 4 * (np.sum(q * q, axis=1) + R * R - r * r)[:, None] * q - 8 * R * R * q * [1, 1, 0]
+    gw = g @ Minv[:3, :3]
+    gw /= np.linalg.norm(gw, axis=1, keepdims=True)
+    np.testing.assert_allclose(h.n[ok], gw, atol=1e-9)
+    # Alternating front/back along each ray from outside: entering, leaving, ...
+    first = h.front[:, 0][ok[:, 0]]
+    assert first.mean() > 0.9
+
+
+def test_torus_head_on_hole_and_exact_centre_row() -> None:
+    Wd, R, r, dist = 201, 1.0, 0.3, 5.0
+    cam = RayCamera(eye=(0, 0, dist), fov=40, width=Wd, height=Wd)
+    _, mask = raycast_scene(cam, None, [RayObject("torus", {"R": R, "r": r})])
+    c = Wd // 2
+    assert not mask[c, c]  # the ray through the hole's centre misses
+    assert not mask[c - 3:c + 4, c - 3:c + 4].any()
+    # The centre row lies in the plane y = 0, where the torus is two circles of
+    # radius r around (+-R, 0, 0): a ray hits iff it passes within r of a centre.
+    o, d = camera_rays(cam)
+    dx, dz = d[c, :, 0], d[c, :, 2]
+    assert np.all(d[c, :, 1] == 0)
+    dists = np.min([np.abs((sx * R - 0.0) * dz - (0.0 - dist) * dx) for sx in (-1, 1)], axis=0)
+    assert np.all(np.abs(dists - r) > 1e-9)
+    np.testing.assert_array_equal(mask[c], dists <= r)
+    assert mask[c].sum() > 20
+
+
+def test_torus_outer_equator_colour_by_hand() -> None:
+    # Rotating 90 degrees about +x takes model +y to world +z (right-handed), so
+    # the centre ray along -z hits the outer equator at u = 0.25, v = 0.
+    R, r, tr = 1.0, 0.3, np.array([0.4, -0.2, 0.3])
+    cam = RayCamera(eye=tuple(tr + [0, 0, 5]), lookat=tuple(tr), width=21, height=21)
+    Ld = np.array([0.3, 0.4, 1.0])
+    img, mask, uv = raycast_scene(cam, [RayLight(direction=tuple(Ld))],
+                                  [RayObject("torus", {"R": R, "r": r}, rotate=((1, 0, 0), 90), translate=tuple(tr))],
+                                  return_uv=True)
+    N = V = np.array([0.0, 0.0, 1.0])
+    L = Ld / np.linalg.norm(Ld)
+    Hv = (L + V) / np.linalg.norm(L + V)
+    want = KA * 0.1 + KD * (N @ L) + KS * (N @ Hv) ** 50
+    assert mask[10, 10]
+    np.testing.assert_allclose(centre_pixel(img), np.clip(want, 0, 1), atol=1e-12)
+    np.testing.assert_allclose(centre_pixel(uv), [0.25, 0.0], atol=1e-12)
+
+
+def test_cylinder_hits_normals_and_open_ends() -> None:
+    R, h = 1.0, 2.0
+    o = np.array([[3.0, 0.2, 0.5],     # from outside at an angle, through both sides
+                  [0.3, 0.1, 1.5],     # in through the open top, out through the side
+                  [0.2, -0.1, 5.0],    # along the axis: through both open ends
+                  [3.0, 0.0, 2.0]])    # passes above the top rim
+    d = np.array([[-1.0, -0.1, -0.2], [0.4, 0.05, -1.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    hits = intersect_surface("cylinder", {"radius": R, "height": h}, o, d, np.zeros(4), np.full(4, 50.0))
+    np.testing.assert_array_equal(hits.valid.sum(axis=1), [2, 1, 0, 0])
+    # Closed form: |o_xy + t d_xy|^2 = R^2.
+    a, b, c = d[0, :2] @ d[0, :2], o[0, :2] @ d[0, :2], o[0, :2] @ o[0, :2] - R * R
+    t0 = np.array([-b - math.sqrt(b * b - a * c), -b + math.sqrt(b * b - a * c)]) / a
+    np.testing.assert_allclose(hits.t[0], t0, atol=1e-12)
+    p = hits.p[0]
+    np.testing.assert_allclose(hits.n[0], np.c_[p[:, :2] / R, [0, 0]], atol=1e-12)
+    assert hits.front[0].tolist() == [True, False]  # outside of the near wall, inside of the far one
+    assert not hits.front[1, 0]  # seen from inside
+    z = o[1, 2] + hits.t[1, 0] * d[1, 2]
+    assert -h / 2 <= z <= h / 2
+    np.testing.assert_allclose(hits.uv[0, :, 1], p[:, 2] / h + 0.5, atol=1e-12)
+
+
+def test_cylinder_in_scene_transformed_shows_two_walls_with_cull_none() -> None:
+    # Axis turned to world y; looking down the axis from above: the ring of the
+    # wall, seen from inside (flipped normal), and the hole through both ends.
+    cam = RayCamera(eye=(0, 6, 0), lookat=(0, 0, 0), vup=(0, 0, -1), width=101, height=101)
+    obj = RayObject("cylinder", {"radius": 1.0, "height": 2.0}, rotate=((1, 0, 0), -90))
+    _, mask = raycast_scene(cam, None, [obj])
+    assert not mask[50, 50] and mask.any()
+    _, mask_back = raycast_scene(cam, None, [RayObject(**{**obj.__dict__, "cull": "back"})])
+    assert not mask_back.any()  # only the inside of the wall is visible from here
+
+
+def test_plane_uv_at_known_pixels_and_culling() -> None:
+    w, h, Wd, Hd = 4.0, 3.0, 64, 48
+    cam = RayCamera(eye=(0, 5, 0), lookat=(0, 0, 0), vup=(0, 0, -1), width=Wd, height=Hd)
+    img, mask, uv = raycast_scene(cam, None, [RayObject("plane", {"width": w, "height": h})], return_uv=True)
+    # Right = +x, image up = -z; the plane is 5 below the eye.
+    t = math.tan(math.radians(20))
+    xn = 2 * (np.arange(Wd) + 0.5) / Wd - 1
+    yn = 1 - 2 * (np.arange(Hd) + 0.5) / Hd
+    u = np.broadcast_to(0.5 + 5 * xn[None, :] * t * (Wd / Hd) / w, (Hd, Wd))
+    v = np.broadcast_to(0.5 + 5 * yn[:, None] * t / h, (Hd, Wd))
+    inside = (u >= 0) & (u <= 1) & (v >= 0) & (v <= 1)
+    np.testing.assert_array_equal(mask, inside)
+    assert 0 < inside.sum() < inside.size
+    np.testing.assert_allclose(uv[inside], np.stack([u, v], -1)[inside], atol=1e-12)
+    assert np.isnan(uv[~inside]).all()
+    # Seen from below: the back (cull "none" default for open surfaces), or nothing with cull "back".
+    below = RayCamera(eye=(0, -5, 0), lookat=(0, 0, 0), vup=(0, 0, -1), width=Wd, height=Hd)
+    img_b, mask_b = raycast_scene(below, None, [RayObject("plane", {"width": w, "height": h})])
+    assert mask_b.sum() == inside.sum()
+    small = RayCamera(eye=(0, -5, 0), lookat=(0, 0, 0), vup=(0, 0, -1), width=21, height=21)
+    img_b, _ = raycast_scene(small, None, [RayObject("plane", {"width": w, "height": h})])
+    # Centre: flipped normal -y = V = L (light at the eye).
+    np.testing.assert_allclose(centre_pixel(img_b), np.clip(0.02 + KD + KS, 0, 1), atol=1e-12)
+    assert not raycast_scene(below, None, [RayObject("plane", {"width": w, "height": h}, cull="back")])[1].any()
+
+
+def test_ellipsoid_normal_is_the_implicit_gradient() -> None:
+    rng = np.random.default_rng(3)
+    abc = np.array([1.5, 0.7, 1.1])
+    rot, tr = ((1.0, 2.0, 3.0), 35.0), np.array([0.3, -0.4, 0.2])
+    Rm = rotation_matrix(*rot)
+    n = 500
+    o = rng.normal(size=(n, 3))
+    o = 6 * o / np.linalg.norm(o, axis=1, keepdims=True) + tr
+    d = tr + rng.uniform(-1.2, 1.2, size=(n, 3)) - o
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    h = intersect_surface("sphere", {"radius": 1.0}, o, d, np.zeros(n), np.full(n, 20.0),
+                          Transform.from_srt(tuple(abc), rot, tuple(tr)))
+    ok = h.valid
+    assert 100 < ok[:, 0].sum() < n and np.array_equal(ok[:, 0], ok[:, 1])
+    q = (h.p[ok] - tr) @ Rm  # R^T (p - T): ellipsoid coordinates
+    np.testing.assert_allclose(np.sum((q / abc) ** 2, axis=1), 1.0, atol=1e-12)
+    g = Rm @ (q / abc ** 2).T  # world gradient of x^2/a^2 + y^2/b^2 + z^2/c^2
+    g = (g / np.linalg.norm(g, axis=0)).T
+    np.testing.assert_allclose(h.n[ok], g, atol=1e-12)
+    assert h.front[ok[:, 0], 0].all() and not h.front[ok[:, 1], 1].any()
+
+
+def test_scene_sphere_and_flag_agree_with_the_single_surface_casters() -> None:
+    cam = RayCamera(eye=(0.5, 0.2, 4), width=80, height=60)
+    lights = [RayLight(position=(3, 4, 5))]
+    ref, rmask = raycast_sphere(cam, lights, MAT, centre=(0.3, -0.2, 0.1), radius=0.8)
+    img, mask = raycast_scene(cam, lights, [RayObject("sphere", {"radius": 0.8}, MAT, translate=(0.3, -0.2, 0.1))])
+    np.testing.assert_array_equal(mask, rmask)
+    np.testing.assert_allclose(img, ref, atol=1e-12)
+    cam = RayCamera(eye=(1.5, 0.4, -3), lookat=(0.7, 0.3, 0.2), width=80, height=60)
+    ref, rmask = raycast_flag(cam, lights, MAT, D=0.2, phase=0.4, translate=(0.2, -0.3, 0.2))
+    img, mask = raycast_scene(cam, lights, [RayObject("flag", {"D": 0.2, "phase": 0.4}, MAT, translate=(0.2, -0.3, 0.2))])
+    np.testing.assert_array_equal(mask, rmask)
+    np.testing.assert_allclose(img, ref, atol=1e-10)
+
+
+def test_flag_all_roots_match_brute_force_counts() -> None:
+    rng = np.random.default_rng(99)
+    n, W, Hf, D, K, ph = 120, 2.0, 1.2, 0.3, 10.0, 0.7
+    o = rng.uniform([-3, -2, -4], [5, 3, 5], size=(n, 3))
+    tgt = rng.uniform([-0.2, -0.1, -D], [W + 0.2, Hf + 0.1, D], size=(n, 3))
+    d = tgt - o
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    roots = flag_roots(o, d, np.full(n, 0.05), np.full(n, 15.0), W, Hf, D, K, ph)
+    np.testing.assert_array_equal(roots[:, 0], intersect_flag(o, d, np.full(n, 0.05), np.full(n, 15.0),
+                                                              W, Hf, D, K, ph))
+    ts = np.linspace(0.05, 15.0, 150_001)
+    p = o[:, None, :] + ts[None, :, None] * d[:, None, :]
+    u, v = p[..., 0] / W, p[..., 1] / Hf
+    f = p[..., 2] - D * np.sin(K * u + ph)
+    ok = (u >= 0) & (u <= 1) & (v >= 0) & (v <= 1)
+    cross = ok[:, :-1] & ok[:, 1:] & (np.sign(f[:, :-1]) != np.sign(f[:, 1:]))
+    counts = np.isfinite(roots).sum(axis=1)
+    np.testing.assert_array_equal(counts, cross.sum(axis=1))
+    assert counts.max() >= 3
+    for j in np.nonzero(counts)[0]:
+        assert np.all(np.abs(roots[j, :counts[j]] - ts[:-1][cross[j]]) <= ts[1] - ts[0])
+
+
+def _two_spheres(front_opacity: float, cull: str | None = None, swap: bool = False):
+    back_mat = RayMaterial(kd=(0.2, 0.6, 0.3), ks=(0.1, 0.1, 0.1), ka=(0.3, 0.3, 0.3))
+    objs = [RayObject("sphere", {"radius": 0.5}, MAT, cull=cull, opacity=front_opacity, translate=(0, 0, 2)),
+            RayObject("sphere", {"radius": 1.0}, back_mat)]
+    if swap:
+        objs = objs[::-1]
+    cam = RayCamera(eye=(0, 0, 6), width=41, height=41)
+    return raycast_scene(cam, [RayLight(position=(0, 0, 10))], objs)
+
+
+def test_translucent_sphere_over_opaque_hand_composite() -> None:
+    # Centre ray: N = L = V = +z on every hit (the inner back face flipped too).
+    c_front = np.clip(0.1 * KA + KD + KS, 0, 1)                           # [1, 0.82, 0.72]
+    c_back = np.clip(0.1 * np.array([0.3] * 3) + np.array([0.2, 0.6, 0.3]) + 0.1, 0, 1)
+    img, mask = _two_spheres(0.5)
+    np.testing.assert_allclose(centre_pixel(img), 0.5 * c_front + 0.5 * c_back, atol=1e-12)
+    # Culling off: the translucent sphere's own back face composites too.
+    img_n, _ = _two_spheres(0.5, cull="none")
+    np.testing.assert_allclose(centre_pixel(img_n), 0.5 * c_front + 0.5 * (0.5 * c_front + 0.5 * c_back),
+                               atol=1e-12)
+    # Object order in the list does not matter; opaque in front hides the other completely.
+    np.testing.assert_allclose(_two_spheres(0.5, swap=True)[0], img, atol=0)
+    np.testing.assert_allclose(centre_pixel(_two_spheres(1.0)[0]), c_front, atol=1e-12)
+    # Where only the translucent sphere's rim is over the background: blended with black.
+    assert mask.sum() == _two_spheres(1.0)[1].sum()
+
+
+def test_translucent_torus_composites_every_layer_in_t_order() -> None:
+    # Edge-on torus, centre row through both tubes: up to 4 layers over a white background.
+    cam = RayCamera(eye=(0, 0, 5), width=61, height=61)
+    tor = RayObject("torus", {"R": 1.0, "r": 0.3}, rotate=((1, 0, 0), 90), opacity=0.4, cull="none")
+    bg = (1.0, 1.0, 1.0)
+    img, mask = raycast_scene(cam, None, [tor], background=bg)
+    o, d = (a.reshape(-1, 3) for a in camera_rays(cam))
+    tmin, tmax = np.full(len(o), 1.0), np.full(len(o), 20.0)
+    h = intersect_surface("torus", tor.params, o, d, tmin / -d[:, 2], tmax / -d[:, 2],
+                          Transform.from_srt(1.0, tor.rotate))
+    assert (h.valid.sum(axis=1) == 4).sum() > 10
+    want = np.ones((len(o), 3))
+    for j in range(3, -1, -1):  # slots are sorted by t: far to near
+        ok = h.valid[:, j]
+        c = shade_phong(h.p[ok, j], h.n[ok, j], cam.eye, None, MAT, h.front[ok, j])
+        want[ok] = 0.4 * c + 0.6 * want[ok]
+    np.testing.assert_allclose(img.reshape(-1, 3), want, atol=1e-12)
+    np.testing.assert_array_equal(mask.ravel(), h.valid.any(axis=1))
+
+
+def test_npr_known_pixels() -> None:
+    Wd = 201
+    cam = RayCamera(eye=(0, 0, 4), width=Wd, height=Wd)
+    img, mask = raycast_scene(cam, None, [RayObject("sphere", material=MAT, shading="npr")])
+    np.testing.assert_allclose(centre_pixel(img), KD, atol=1e-15)  # lit: 1 kd
+    # Centre row by hand: unit sphere, light at the eye.
+    o, d = camera_rays(cam)
+    dr = d[Wd // 2]
+    b = dr @ np.array([0, 0, 4.0])
+    disc = b * b - 15.0
+    hitr = disc >= 0
+    t = -b - np.sqrt(np.where(hitr, disc, 0))
+    p = np.array([0, 0, 4.0]) + t[:, None] * dr
+    V = (np.array([0, 0, 4.0]) - p) / np.linalg.norm(np.array([0, 0, 4.0]) - p, axis=1, keepdims=True)
+    ndv = np.sum(p * V, axis=1)
+    want = np.where((np.abs(ndv) < 0.2)[:, None], 0.0, np.where((ndv > 0.5)[:, None], 1.0, 0.5) * KD)
+    np.testing.assert_array_equal(mask[Wd // 2], hitr)
+    np.testing.assert_allclose(img[Wd // 2][hitr], want[hitr], atol=1e-12)
+    sil = hitr & (np.abs(ndv) < 0.2)
+    assert sil.sum() >= 2 and np.all(img[Wd // 2][sil] == 0)  # black silhouette on both sides
+    assert np.any(hitr & (np.abs(ndv) >= 0.2) & (ndv <= 0.5))  # a dark band too
+    # Light from +x: the centre is dark (N.L = 0): 0.5 kd; the right side is lit.
+    img2, _ = raycast_scene(cam, [RayLight(direction=(1, 0, 0)), RayLight(direction=(-1, 0, 0))],
+                            [RayObject("sphere", material=MAT, shading="npr")])
+    np.testing.assert_allclose(centre_pixel(img2), 0.5 * KD, atol=1e-15)  # first light only
+    right = np.nonzero(hitr)[0].max() - 8
+    assert abs(ndv[right]) >= 0.2 and p[right, 0] > 0.5
+    np.testing.assert_allclose(img2[Wd // 2, right], KD, atol=1e-15)
+
+
+def test_shade_npr_back_face_and_texture() -> None:
+    p = np.zeros((3, 3))
+    n = np.array([[0, 0, 1.0]] * 3)
+    tex = RayMaterial(kd=(0.8, 0.6, 0.4), texture=("checker", 2, 2))
+    out = shade_npr(p, n, (0, 0, -3), None, tex, np.array([False, False, True]),
+                    uv=np.array([[0.1, 0.1], [0.6, 0.1], [0.1, 0.1]]))
+    # Back faces (eye at -z) use -N: lit. A front face facing away: |N.V| = 1, N.L = -1: dark.
+    np.testing.assert_allclose(out, [[0.8, 0.6, 0.4], np.multiply(0.25, [0.8, 0.6, 0.4]),
+                                     np.multiply(0.5, [0.8, 0.6, 0.4])], atol=1e-15)
+
+
+def test_checker_colours_at_known_uv() -> None:
+    uv = np.array([[0.05, 0.05], [0.15, 0.05], [0.05, 0.3], [0.99, 0.1], [1.0, 1.0], [0.0, 1.0], [0.5, 0.5]])
+    A, B = list(CHECKER_A), list(CHECKER_B)
+    assert A == [1.0, 1.0, 1.0] and B == [0.25, 0.25, 0.25]
+    # 8 x 4: (iu, iv) = (0,0) (1,0) (0,1) (7,0) (7,3) (0,3) (4,2).
+    np.testing.assert_array_equal(checker_colour(uv, 8, 4), [A, B, B, B, A, B, A])
+    idx = checker_index(np.array([[[0.05, 0.05], [np.nan, np.nan]]]), 8, 4)
+    np.testing.assert_array_equal(idx, [[0, -1]])
+
+
+def test_textured_plane_pixels_and_interior_mask() -> None:
+    w, h, Wd, Hd, nu, nv = 4.0, 3.0, 96, 72, 8, 6
+    cam = RayCamera(eye=(0, 5, 0), lookat=(0, 0, 0), vup=(0, 0, -1), width=Wd, height=Hd)
+    mat = RayMaterial(kd=(0.6, 0.5, 0.4), ks=(0, 0, 0), ka=(0.5, 0.5, 0.5))
+    light = RayLight(direction=(0, 1, 0))  # N.L = 1 everywhere
+    img, mask, uv = raycast_scene(cam, [light], [RayObject("plane", {"width": w, "height": h}, mat,
+                                                           texture=("checker", nu, nv))], return_uv=True)
+    tex = checker_colour(uv[mask], nu, nv)
+    np.testing.assert_allclose(img[mask], (0.05 + np.array(mat.kd)) * tex, atol=1e-12)
+    assert {tuple(c) for c in np.round(img[mask], 12)} == {(0.65, 0.55, 0.45), (0.1625, 0.1375, 0.1125)}
+    idx = checker_index(uv, nu, nv)
+    inner = checker_interior(idx)
+    assert 0 < inner.sum() < mask.sum() and not (inner & ~mask).any()
+    # Interior pixels: every 3x3 neighbour has the same square, hence the same colour.
+    j, i = np.nonzero(inner)
+    for dj in (-1, 0, 1):
+        for di in (-1, 0, 1):
+            np.testing.assert_array_equal(img[j + dj, i + di], img[j, i])
+    # The first square (u, v near 0: bottom-left of the image) is colour A.
+    np.testing.assert_array_equal(idx[mask].min(), 0)
+
+
+def test_front_culling_shows_the_inside() -> None:
+    cam = RayCamera(eye=(0, 0, 4), width=21, height=21)
+    img, mask = raycast_scene(cam, None, [RayObject("sphere", material=MAT, cull="front")])
+    # The back pole, lit with the flipped normal +z, light at the eye.
+    np.testing.assert_allclose(centre_pixel(img), [1.0, 0.82, 0.72], atol=1e-12)
+    assert mask.sum() == raycast_sphere(cam, None, MAT)[1].sum()
+
+
+def test_compare_with_explicit_render_mask() -> None:
+    cam = RayCamera(eye=(0, 0, 4), width=48, height=36)
+    img, mask = raycast_sphere(cam, None, MAT)
+    blank = np.zeros_like(img)
+    res = compare(blank, img, mask, render_mask=mask)
+    assert res["iou"] == 1.0 and res["max_abs_error"] > 0.5
+    with pytest.raises(ValueError):
+        compare(img, img, mask, render_mask=mask[:, :-1])
+
+
+def test_mixed_scene_is_finite_and_covered() -> None:
+    # (Speed is measured in benchmarks, never asserted here.)
+    cam = RayCamera(eye=(0, 2, 5), width=256, height=256)
+    objs = [RayObject("torus", rotate=((1, 0, 0), 60), opacity=0.5, cull="none"),
+            RayObject("sphere", {"radius": 0.5}, scale=(1, 2, 1)),
+            RayObject("plane", {"width": 6, "height": 6}, translate=(0, -1, 0), texture=("checker", 8, 8))]
+    img, mask = raycast_scene(cam, [RayLight(position=(3, 5, 4))], objs)
+    assert mask.mean() > 0.3 and np.isfinite(img).all()

@@ -83,6 +83,7 @@ class _Prepared:
     texture_set: object
     view_depth: float
     mirrored: bool
+    specialization: tuple[int, ...]    # light count, texture mode, affine: shader constants
 
 
 def _check_limits(scene: Scene) -> None:
@@ -258,11 +259,13 @@ class Renderer:
         data[32:48] = normal4.T.reshape(-1)
         data[48:51], data[52:55], data[56:59] = material.kd, material.ks, material.ka
         data[60], data[61] = material.shininess, material.opacity
-        data[64:68] = (texture_mode, *material.checker, 1.0 if material.interpolation == "affine" else 0.0)
+        data[65:67] = material.checker
         centre, _ = tessellation.world_bounding_sphere(surface, model)
         view_depth = -float((view @ np.append(centre, 1.0))[2])
+        specialization = (len(scene.lights), texture_mode, int(material.interpolation == "affine"))
         return _Prepared(obj=obj, mesh=mesh, object_data=data, texture_set=texture_set,
-                         view_depth=view_depth, mirrored=bool(np.linalg.det(model[:3, :3]) < 0))
+                         view_depth=view_depth, mirrored=bool(np.linalg.det(model[:3, :3]) < 0),
+                         specialization=specialization)
 
     @staticmethod
     def _draw_list(prepared: list[_Prepared], base: PipelineState) -> list[_Draw]:
@@ -279,7 +282,8 @@ class Renderer:
             vertex, fragment = SHADING_PROGRAMS[item.obj.material.shading]
             state = dataclasses.replace(base, vertex_shader=vertex, fragment_shader=fragment,
                                         # A mirroring model matrix reverses the winding on screen.
-                                        front_face_ccw=not item.mirrored)
+                                        front_face_ccw=not item.mirrored,
+                                        specialization=item.specialization)
             culls = [item.obj.cull]
             if item.obj.material.opacity < 1.0:
                 state = dataclasses.replace(state, blend=True, depth_write=False)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import vulkan as vk
 
 from ..errors import DeviceError
@@ -148,6 +149,7 @@ class PipelineState:
     depth_compare: str = "less"
     blend: bool = False                # src·α + dst·(1 − α)
     samples: int = 1
+    specialization: tuple[int, ...] = ()   # int32 values of constant_id 0, 1, … (both stages)
 
 
 class GraphicsPipeline:
@@ -155,13 +157,21 @@ class GraphicsPipeline:
                  vertex: ShaderModule, fragment: ShaderModule, cache=None) -> None:
         self.device = device
         self.state = state
+        specialization = None
+        if state.specialization:
+            self._constants = np.asarray(state.specialization, dtype=np.int32)
+            specialization = vk.VkSpecializationInfo(
+                mapEntryCount=len(self._constants),
+                pMapEntries=[vk.VkSpecializationMapEntry(constantID=i, offset=4 * i, size=4)
+                             for i in range(len(self._constants))],
+                dataSize=self._constants.nbytes, pData=vk.ffi.from_buffer(self._constants))
         stages = [
             vk.VkPipelineShaderStageCreateInfo(sType=vk.VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO,
                                                stage=vk.VK_SHADER_STAGE_VERTEX_BIT, module=vertex.handle,
-                                               pName="main"),
+                                               pName="main", pSpecializationInfo=specialization),
             vk.VkPipelineShaderStageCreateInfo(sType=vk.VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO,
                                                stage=vk.VK_SHADER_STAGE_FRAGMENT_BIT, module=fragment.handle,
-                                               pName="main"),
+                                               pName="main", pSpecializationInfo=specialization),
         ]
         vertex_input = vk.VkPipelineVertexInputStateCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_PIPELINE_VERTEX_INPUT_STATE_CREATE_INFO,
