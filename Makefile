@@ -12,7 +12,7 @@ SPIRV := $(patsubst shaders_glsl/%,spirv/%.spv,$(SHADERS))
 DEMO_SCENE ?= examples/sphere.toml
 DEMO_OUT ?= out/sphere.png
 
-.PHONY: demo test spirv system venv clean examples
+.PHONY: demo test spirv system venv clean examples goldens
 
 demo: venv
 	@mkdir -p out
@@ -58,5 +58,30 @@ examples: venv
 	  echo "docs/images/$$name.png"; \
 	done
 
+# Rewrite the goldens of tests/test_goldens.py that are missing or fail (look at them before committing).
+goldens: venv
+	VKPIPE_VALIDATION=1 $(PY) -m pytest -q tests/test_goldens.py --vkpipe-update-goldens
+
 clean:
 	rm -rf $(STAMPS) out
+
+# Benchmarks (issue 7): vkpipe against moderngl (EGL, GL llvmpipe) and wgpu-py (lavapipe),
+# interleaved in one run; writes benchmarks/results/latest.{json,md}. BENCH_ARGS=--quick for a smoke run.
+BENCH_APT_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libopengl0
+BENCH_ARGS ?=
+.PHONY: bench bench-deps
+
+bench: bench-deps
+	$(PY) benchmarks/run.py --check $(BENCH_ARGS)
+
+bench-deps: venv
+	@missing=$$(for p in $(BENCH_APT_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q "install ok installed" || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    echo "installing Debian packages for EGL: $$missing"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null || exit 1; \
+	  else \
+	    echo "the moderngl peer needs: sudo apt-get install $$missing"; exit 1; \
+	  fi; \
+	fi
+	$(PY) -m pip install -q -e '.[bench]'

@@ -37,14 +37,23 @@ def _parser() -> argparse.ArgumentParser:
     info = commands.add_parser("info", help="the Vulkan device in use, driver, limits")
     info.add_argument("--device", help="substring of the Vulkan device name")
 
-    diff = commands.add_parser("diff", help="compare two images")
-    diff.add_argument("a")
-    diff.add_argument("b")
-    diff.add_argument("--tolerance", type=float, default=3.0,
-                      help="per-channel difference (0-255 levels) a pixel may have (default 3)")
-    diff.add_argument("--max-fraction", type=float, default=0.0,
-                      help="fraction of pixels allowed over the tolerance (default 0)")
-    diff.add_argument("-o", "--output", help="write a difference picture (PNG)")
+    diff = commands.add_parser(
+        "diff", help="compare two images (exit 0 pass, 1 fail, 2 bad input)",
+        description="Compare image B against reference A: max per-channel difference, pixels over "
+                    "the tolerance, mean absolute difference, FLIP mean. Passes when the fraction "
+                    "of pixels over the tolerance is at most --max-fraction.")
+    diff.add_argument("a", help="reference image (e.g. the golden)")
+    diff.add_argument("b", help="image to check")
+    # Defaults (None) come from vkpipe.compare, imported only when `diff` runs.
+    diff.add_argument("--tolerance", type=float, metavar="LEVELS",
+                      help="per-channel difference in 0-255 levels a pixel may have (default 3)")
+    diff.add_argument("--max-fraction", type=float, metavar="F",
+                      help="fraction of pixels allowed over the tolerance (default 0.001 = 0.1%%)")
+    diff.add_argument("--window", type=int, default=0, choices=(0, 1),
+                      help="1: VK-GL-CTS edge rule, a pixel passes if one within +-1 px of the "
+                           "other image matches within the tolerance (default 0)")
+    diff.add_argument("-o", "--output", metavar="DIFF.png",
+                      help="write a picture: A | B | magnified difference map")
     return parser
 
 
@@ -94,26 +103,23 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _diff(args: argparse.Namespace) -> int:
-    import numpy as np
+    from .compare import DEFAULT_MAX_FRACTION, DEFAULT_TOLERANCE, compare_images, diff_picture
+    from .imageio import check_output_path, read_image, write_png
 
-    from .imageio import read_image, write_png
-
+    if args.output:
+        check_output_path(args.output)
     a, b = read_image(args.a), read_image(args.b)
     if a.shape[:2] != b.shape[:2]:
         raise SceneError(f"sizes differ: {args.a} is {a.shape[1]}x{a.shape[0]}, "
                          f"{args.b} is {b.shape[1]}x{b.shape[0]}")
-    channels = min(a.shape[2], b.shape[2])
-    delta = np.abs(a[..., :channels].astype(np.int16) - b[..., :channels].astype(np.int16))
-    per_pixel = delta.max(axis=2)
-    over = per_pixel > args.tolerance
-    fraction = float(over.mean())
-    print(f"max difference: {int(per_pixel.max())} levels; mean: {float(delta.mean()):.4f} levels; "
-          f"pixels over tolerance {args.tolerance:g}: {int(over.sum())} ({fraction:.4%})")
+    result = compare_images(
+        a, b, tolerance=DEFAULT_TOLERANCE if args.tolerance is None else args.tolerance,
+        max_fraction=DEFAULT_MAX_FRACTION if args.max_fraction is None else args.max_fraction,
+        window=args.window)
+    print(result.summary())
     if args.output:
-        scale = 255 // max(1, int(per_pixel.max()))
-        picture = np.minimum(per_pixel.astype(np.int32) * scale, 255).astype(np.uint8)
-        write_png(args.output, np.repeat(picture[:, :, None], 3, axis=2))
-    return 0 if fraction <= args.max_fraction else 1
+        write_png(args.output, diff_picture(a, b, result, labels=(args.a, args.b)))
+    return 0 if result.passed else 1
 
 
 def _raise_on_validation(renderer) -> None:

@@ -1,0 +1,235 @@
+"""pytest plugin: image regression tests against golden PNGs.
+
+Installed with vkpipe (entry point ``pytest11``), so every pytest run in an
+environment with vkpipe has it::
+
+    def test_my_scene(assert_render):
+        scene = vkpipe.load_scene("scenes/teapot.toml")
+        assert_render(scene, "teapot")              # compares with golden/teapot.png
+
+- ``assert_render(scene_or_image, name, *, tolerance=3, max_fraction=0.001, window=0)``
+  (also available as ``image_regression``): ``scene_or_image`` is a
+  ``vkpipe.Scene``, a path to a scene file (``.toml``), or uint8 pixels
+  (H, W, 3|4). Scenes are rendered by the session fixture ``vkpipe_renderer``
+  (one Vulkan device for the whole session; override the fixture in a
+  conftest.py to supply your own ``Renderer``). Returns the
+  :class:`vkpipe.compare.Comparison` (or ``None`` when a golden was written).
+- Goldens live beside the calling test file: ``golden/NAME.png``.
+- ``pytest --vkpipe-update-goldens`` writes the goldens that are missing or
+  that fail; goldens that pass are left byte for byte as they are.
+- On failure the actual image, the golden and the diff picture
+  (A | B | magnified difference map) are written to the failure folder, named
+  in the failure message: ``--vkpipe-failure-dir``, else ``$VKPIPE_FAILURE_DIR``,
+  else ``vkpipe-failures/`` under pytest's rootdir. CI uploads that folder.
+- With the Vulkan validation layer on (``VKPIPE_VALIDATION=1``), a message
+  from the layer during a render fails that test, and the session renderer
+  must end with none.
+
+This module imports nothing heavy (numpy, Vulkan) until a fixture is used,
+since pytest loads it in every session of the environment.
+"""
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
+_FAILURE_SUFFIXES = (".actual.png", ".golden.png", ".diff.png")
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    group = parser.getgroup("vkpipe", "vkpipe image regression")
+    group.addoption("--vkpipe-update-goldens", action="store_true", default=False,
+                    help="write golden/NAME.png for every assert_render whose golden is "
+                         "missing or fails (passing goldens are kept as they are)")
+    group.addoption("--vkpipe-failure-dir", default=None, metavar="DIR",
+                    help="where failing image comparisons write NAME.actual.png, "
+                         "NAME.golden.png and NAME.diff.png (default: $VKPIPE_FAILURE_DIR, "
+                         "else vkpipe-failures/ under the rootdir)")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config._vkpipe_written = []  # type: ignore[attr-defined]
+    config._vkpipe_goldens = {}  # type: ignore[attr-defined]  # golden path -> test nodeid
+
+
+def pytest_terminal_summary(terminalreporter, config: pytest.Config) -> None:
+    written = getattr(config, "_vkpipe_written", [])
+    if written:
+        terminalreporter.write_sep("-", f"vkpipe: {len(written)} golden image(s) written")
+        for path in written:
+            terminalreporter.write_line(f"  {path}")
+
+
+def failure_dir(config: pytest.Config) -> Path:
+    """The folder failing comparisons write to (see the module doc)."""
+    chosen = config.getoption("vkpipe_failure_dir") or os.environ.get("VKPIPE_FAILURE_DIR")
+    if chosen:
+        return Path(chosen).expanduser().resolve()
+    return Path(config.rootpath) / "vkpipe-failures"
+
+
+@pytest.fixture(scope="session")
+def vkpipe_renderer():
+    """One vkpipe Renderer for the session (validation from $VKPIPE_VALIDATION)."""
+    from vkpipe.renderer import Renderer
+
+    with Renderer() as renderer:
+        yield renderer
+    # After close: destroying the device can produce messages too.
+    assert renderer.validation_messages == [], (
+        "Vulkan validation messages in vkpipe_renderer:\n" + "\n".join(renderer.validation_messages))
+
+
+class ImageRegression:
+    """The callable behind the ``assert_render`` / ``image_regression`` fixtures."""
+
+    def __init__(self, request: pytest.FixtureRequest) -> None:
+        self._request = request
+        self._config = request.config
+        self.golden_dir = Path(request.path).parent / "golden"
+        self._names: set[str] = set()
+
+    def __call__(self, scene_or_image: Any, name: str, *, tolerance: float | None = None,
+                 max_fraction: float | None = None, window: int = 0):
+        __tracebackhide__ = True
+        from vkpipe import compare
+        from vkpipe.imageio import read_image
+
+        tolerance = compare.DEFAULT_TOLERANCE if tolerance is None else tolerance
+        max_fraction = compare.DEFAULT_MAX_FRACTION if max_fraction is None else max_fraction
+        if not isinstance(name, str) or not _NAME.match(name) or name.endswith(".png"):
+            raise ValueError(f"assert_render name must be a plain file stem like 'sphere-phong' "
+                             f"(letters, digits, _ . -), got {name!r}")
+        golden = self.golden_dir / f"{name}.png"
+        nodeid = self._request.node.nodeid
+        owner = self._config._vkpipe_goldens.setdefault(golden.resolve(), nodeid)  # type: ignore[attr-defined]
+        if owner != nodeid or name in self._names:
+            raise ValueError(f"assert_render name {name!r} ({self._show(golden)}) is already used "
+                             f"by {'this test' if owner == nodeid else owner}; "
+                             "each image needs its own name")
+        self._names.add(name)
+        actual = self._pixels(scene_or_image)
+        update = self._config.getoption("vkpipe_update_goldens")
+        self._clear_failure_files(name)
+
+        if not golden.exists():
+            if update:
+                return self._write_golden(golden, actual)
+            paths = self._write_failure(name, actual, None, None)
+            pytest.fail(f"vkpipe: golden {self._show(golden)} does not exist\n"
+                        f"  actual image: {paths['actual']}\n"
+                        f"  failure images in {paths['folder']}\n"
+                        "  (pytest --vkpipe-update-goldens creates it)", pytrace=False)
+        expected = read_image(golden)
+        if expected.shape[:2] != actual.shape[:2]:
+            if update:
+                return self._write_golden(golden, actual)
+            paths = self._write_failure(name, actual, expected, None)
+            pytest.fail(f"vkpipe: image {name!r} is {compare.size_text(actual)} but golden "
+                        f"{self._show(golden)} is {compare.size_text(expected)}\n"
+                        f"  failure images in {paths['folder']}\n"
+                        "  (pytest --vkpipe-update-goldens rewrites the golden)", pytrace=False)
+        result = compare.compare_images(expected, actual, tolerance=tolerance,
+                                        max_fraction=max_fraction, window=window, flip=False)
+        if result.passed:
+            return result
+        if update:
+            return self._write_golden(golden, actual)
+        # FLIP costs a few tens of ms: computed for the report only.
+        result = compare.compare_images(expected, actual, tolerance=tolerance,
+                                        max_fraction=max_fraction, window=window, flip=True)
+        paths = self._write_failure(name, actual, expected, result)
+        pytest.fail(f"vkpipe: image {name!r} differs from golden {self._show(golden)}:\n"
+                    f"  {result.summary()}\n"
+                    f"  diff picture: {paths['diff']}\n"
+                    f"  actual image: {paths['actual']}\n"
+                    f"  failure images in {paths['folder']}\n"
+                    "  (if the change is intended: pytest --vkpipe-update-goldens)", pytrace=False)
+
+    # -- helpers ----------------------------------------------------------------
+    def _pixels(self, scene_or_image: Any):
+        import numpy as np
+
+        from vkpipe.scene import Scene, load_scene
+
+        if isinstance(scene_or_image, (str, os.PathLike)):
+            scene_or_image = load_scene(scene_or_image)
+        if isinstance(scene_or_image, Scene):
+            renderer = self._request.getfixturevalue("vkpipe_renderer")
+            before = len(renderer.validation_messages)
+            pixels = renderer.render(scene_or_image)
+            new = renderer.validation_messages[before:]
+            if new:
+                pytest.fail("Vulkan validation messages while rendering:\n" + "\n".join(new),
+                            pytrace=False)
+            return pixels
+        pixels = np.asarray(scene_or_image)
+        if pixels.dtype != np.uint8 or pixels.ndim != 3 or pixels.shape[2] not in (3, 4):
+            raise TypeError("assert_render takes a vkpipe Scene, a scene file path, or uint8 "
+                            f"(H, W, 3|4) pixels; got {type(scene_or_image).__name__} "
+                            f"{getattr(pixels, 'dtype', '')} {getattr(pixels, 'shape', '')}")
+        return pixels
+
+    def _write_golden(self, golden: Path, pixels) -> None:
+        from vkpipe.imageio import write_png
+
+        golden.parent.mkdir(parents=True, exist_ok=True)
+        write_png(golden, pixels)
+        self._config._vkpipe_written.append(self._show(golden))  # type: ignore[attr-defined]
+        return None
+
+    def _failure_folder(self) -> Path:
+        base = failure_dir(self._config)
+        try:
+            relative = self.golden_dir.resolve().relative_to(Path(self._config.rootpath).resolve())
+        except ValueError:
+            relative = Path(self.golden_dir.name)
+        return base / relative
+
+    def _clear_failure_files(self, name: str) -> None:
+        folder = self._failure_folder()
+        for suffix in _FAILURE_SUFFIXES:
+            try:
+                (folder / f"{name}{suffix}").unlink()
+            except FileNotFoundError:
+                pass
+
+    def _write_failure(self, name: str, actual, expected, result) -> dict[str, Path]:
+        from vkpipe import compare
+        from vkpipe.imageio import write_png
+
+        folder = self._failure_folder()
+        folder.mkdir(parents=True, exist_ok=True)
+        paths = {"folder": folder, "actual": folder / f"{name}.actual.png"}
+        write_png(paths["actual"], actual)
+        if expected is not None:
+            paths["golden"] = write_png(folder / f"{name}.golden.png", expected)
+        if result is not None:
+            picture = compare.diff_picture(expected, actual, result,
+                                           labels=(f"golden {name}", "actual"))
+            paths["diff"] = write_png(folder / f"{name}.diff.png", picture)
+        return paths
+
+    def _show(self, path: Path) -> str:
+        try:
+            return str(path.resolve().relative_to(Path(self._config.rootpath).resolve()))
+        except ValueError:
+            return str(path)
+
+
+@pytest.fixture
+def assert_render(request: pytest.FixtureRequest) -> ImageRegression:
+    """``assert_render(scene_or_image, name, *, tolerance=3, max_fraction=0.001, window=0)``:
+    compare with ``golden/NAME.png`` beside the test file (see vkpipe.pytest_plugin)."""
+    return ImageRegression(request)
+
+
+@pytest.fixture
+def image_regression(assert_render: ImageRegression) -> ImageRegression:
+    """The same as ``assert_render``."""
+    return assert_render
