@@ -32,6 +32,7 @@ FRAME_UBO_BYTES = 32 + MAX_LIGHTS * 48
 OBJECT_UBO_BYTES = 272                # 3 mat4 + 5 vec4, std140
 MESH_CACHE_SIZE = 64
 TEXTURE_CACHE_SIZE = 32
+MAX_SPARE_BUFFERS = 16
 # shading -> (vertex shader, fragment shader)
 SHADING_PROGRAMS = {
     "phong": ("surface.vert", "phong.frag"),
@@ -53,10 +54,6 @@ class _MeshBuffers:
     vertices: Buffer
     indices: Buffer
     index_count: int
-
-    def close(self) -> None:
-        self.indices.close()
-        self.vertices.close()
 
 
 @dataclass
@@ -137,6 +134,9 @@ class Renderer:
         self.pipelines: dict[PipelineState, GraphicsPipeline] = {}
         self.targets: dict[tuple, OffscreenTarget] = {}
         self.meshes: OrderedDict[tuple, _MeshBuffers] = OrderedDict()
+        # Buffers of evicted meshes, by (usage, size), reused by the next mesh of that
+        # size: an animated surface re-tessellated every frame allocates nothing.
+        self.spare_buffers: dict[tuple[int, int], list[Buffer]] = {}
         self.textures: OrderedDict[tuple, _TextureEntry] = OrderedDict()
         self.texture_uploads = 0      # image files uploaded so far (the cache's misses)
         stack.callback(self._close_cached)
@@ -305,18 +305,36 @@ class Renderer:
                              "vertex memory cap", key_path=f"object[{obj.index}].tessellation")
         t0 = time.perf_counter()
         mesh = surfaces.tessellate(surface, m, n)
+        vertices = mesh.interleaved()
         t1 = time.perf_counter()
-        buffers = _MeshBuffers(
-            vertices=buffer_with_data(self.device, mesh.interleaved(), vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
-            indices=buffer_with_data(self.device, mesh.indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT),
-            index_count=int(mesh.indices.size))
+        buffers = _MeshBuffers(vertices=self._buffer(vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
+                               indices=self._buffer(mesh.indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT),
+                               index_count=int(mesh.indices.size))
         t2 = time.perf_counter()
         timing["tessellate_ms"] += (t1 - t0) * 1e3
         timing["upload_ms"] += (t2 - t1) * 1e3
         self.meshes[key] = buffers
         while len(self.meshes) > MESH_CACHE_SIZE:
-            self.meshes.popitem(last=False)[1].close()
+            evicted = self.meshes.popitem(last=False)[1]
+            for buffer, usage in ((evicted.vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
+                                  (evicted.indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT)):
+                if buffer.mapped is None:        # device-local (staged): not rewritable in place
+                    buffer.close()
+                else:
+                    self.spare_buffers.setdefault((usage, buffer.size), []).append(buffer)
+            while sum(map(len, self.spare_buffers.values())) > MAX_SPARE_BUFFERS:
+                oldest = next(key for key, spares in self.spare_buffers.items() if spares)
+                self.spare_buffers[oldest].pop(0).close()
         return buffers
+
+    def _buffer(self, data: np.ndarray, usage: int) -> Buffer:
+        spares = self.spare_buffers.get((usage, max(data.nbytes, 4)))
+        if spares:
+            # Safe to overwrite: every frame waits for its fence before the next starts.
+            buffer = spares.pop()
+            buffer.write(data)
+            return buffer
+        return buffer_with_data(self.device, data, usage)
 
     # -- textures -------------------------------------------------------------
     def _image_texture(self, scene: Scene, obj) -> _TextureEntry:
@@ -432,8 +450,13 @@ class Renderer:
     def _close_cached(self) -> None:
         self.device.wait_idle()
         for mesh in self.meshes.values():
-            mesh.close()
+            mesh.indices.close()
+            mesh.vertices.close()
         self.meshes.clear()
+        for spares in self.spare_buffers.values():
+            for buffer in spares:
+                buffer.close()
+        self.spare_buffers.clear()
         for entry in self.textures.values():
             self._close_texture_entry(entry)
         self.textures.clear()

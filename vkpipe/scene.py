@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping
 
 from .errors import SceneError
+from .expressions import ExpressionError, evaluate
 
 Vec3 = tuple[float, float, float]
 
@@ -126,6 +127,23 @@ class Scene:
     objects: tuple[SceneObject, ...]
     materials: dict[str, Material] = field(default_factory=dict)
     source: str | None = None
+    animation: "Animation | None" = None   # set when any value is an expression of frame / t
+
+
+@dataclass(frozen=True)
+class Animation:
+    """``[animation]``: the frame range and rate, and what is needed to re-evaluate
+    the scene's expressions at another frame (see ``scene_at``)."""
+    start: int = 0                # first frame (inclusive)
+    stop: int = 1                 # last frame + 1
+    fps: float = 30.0             # t = frame / fps
+    data: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    base_dir: str | None = None
+    text: str | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def frames(self) -> range:
+        return range(self.start, self.stop)
 
 
 # --------------------------------------------------------------------------
@@ -161,15 +179,21 @@ def parse_scene(text: str, source: str | None = None, base_dir: str | None = Non
 
 
 def scene_from_dict(data: Mapping[str, Any], source: str | None = None,
-                    base_dir: str | None = None, text: str | None = None) -> Scene:
+                    base_dir: str | None = None, text: str | None = None, *, frame: int | None = None) -> Scene:
     """Validate a scene given as nested dicts/lists (as tomllib returns it).
 
     ``text`` is the TOML source, used only to find line numbers for errors.
+    Numbers may be expressions of ``frame`` and ``t`` (strings such as
+    ``"0.1 * frame"``); they are evaluated at ``frame`` (default: the first
+    frame of ``[animation]``, else 0).
     """
-    r = _Reader(source, _Locator(text or ""), base_dir)
     if not isinstance(data, Mapping):
         raise SceneError(f"a scene must be a table, got {_show(data)}", file=source)
+    r = _Reader(source, _Locator(text or ""), base_dir)
     _check_keys(r, "", data, _TOP_LEVEL_KEYS)
+    start, stop, fps = _animation_table(r, data.get("animation", {}))
+    frame = start if frame is None else frame
+    r.variables = {"frame": float(frame), "t": frame / fps}
     image = ImageSettings(**_parse_table(r, "image", data.get("image", {}), _IMAGE_PARSERS))
     camera = _camera(r, data.get("camera", {}))
     materials = _materials(r, data.get("material", {}))
@@ -179,8 +203,42 @@ def scene_from_dict(data: Mapping[str, Any], source: str | None = None,
                     for i, t in enumerate(_array_of_tables(r, "object", data.get("object", []))))
     if not lights:
         lights = (Light(position=camera.eye, direction=None),)
+    animation = None
+    if r.animated or "animation" in data:
+        animation = Animation(start=start, stop=stop, fps=fps, data=data, base_dir=base_dir, text=text)
     return Scene(image=image, camera=camera, lights=lights, objects=objects,
-                 materials=materials, source=source)
+                 materials=materials, source=source, animation=animation)
+
+
+def scene_at(scene: Scene, frame: int) -> Scene:
+    """The scene with its expressions evaluated at ``frame`` (itself if not animated)."""
+    if scene.animation is None:
+        return scene
+    a = scene.animation
+    frame_scene = scene_from_dict(a.data, source=scene.source, base_dir=a.base_dir, text=a.text, frame=frame)
+    # Overrides applied to the first frame (the CLI's --width ...) hold for every frame.
+    return dataclasses.replace(frame_scene, image=scene.image)
+
+
+def parse_frame_range(text: str, *, key_path: str = "--frames") -> tuple[int, int]:
+    """``"0:120"`` -> (0, 120); ``"7"`` -> (7, 8)."""
+    r = _Reader(None, _Locator(""), None)
+    parts = text.split(":")
+    try:
+        numbers_ = [int(p) for p in parts]
+    except ValueError:
+        raise r.error(key_path, f"must be START:STOP or FRAME (integers), got {text!r}") from None
+    if len(numbers_) == 1:
+        numbers_.append(numbers_[0] + 1)
+    if len(numbers_) != 2 or numbers_[0] < 0 or numbers_[1] <= numbers_[0]:
+        raise r.error(key_path, f"must be START:STOP with 0 <= START < STOP, got {text!r}")
+    return numbers_[0], numbers_[1]
+
+
+def with_frames(scene: Scene, start: int, stop: int) -> Scene:
+    """Replace the scene's frame range (the CLI's --frames)."""
+    a = scene.animation or Animation(data={}, base_dir=None)
+    return dataclasses.replace(scene, animation=dataclasses.replace(a, start=start, stop=stop))
 
 
 def with_overrides(scene: Scene, *, width: int | None = None, height: int | None = None,
@@ -209,6 +267,17 @@ class _Reader:
         self.source = source
         self.locator = locator
         self.base_dir = base_dir
+        self.variables: dict[str, float] = {"frame": 0.0, "t": 0.0}
+        self.animated = False       # an expression of frame / t was seen
+
+    def expression(self, path: str, text: str) -> float:
+        try:
+            value = evaluate(text, self.variables)
+        except ExpressionError as error:
+            raise self.error(path, f"must be a number or an expression of frame and t, got {_show(text)}",
+                             hint=str(error)) from None
+        self.animated = True
+        return value
 
     def error(self, path: str, message: str, hint: str | None = None) -> SceneError:
         return SceneError(message, file=self.source, line=self.locator.line(path),
@@ -373,6 +442,8 @@ def _finite(value: Any) -> float | None:
 
 
 def _real(r: _Reader, path: str, value: Any) -> float:
+    if isinstance(value, str):
+        return r.expression(path, value)
     if not _is_real(value):
         raise r.error(path, f"must be a number, got {_show(value)}")
     x = _finite(value)
@@ -427,6 +498,8 @@ def _choices(options: tuple[str, ...]) -> Callable[[_Reader, str, Any], str]:
 
 
 def _vector(r: _Reader, path: str, value: Any) -> Vec3:
+    if isinstance(value, (list, tuple)) and len(value) == 3:
+        value = [r.expression(path, v) if isinstance(v, str) else v for v in value]
     if not (isinstance(value, (list, tuple)) and len(value) == 3 and all(map(_is_real, value))):
         raise r.error(path, f"must be a 3-vector of numbers [x, y, z], got {_show(value)}")
     components = [_finite(v) for v in value]
@@ -519,7 +592,31 @@ def _cross(a: Vec3, b: Vec3) -> Vec3:
 
 Parser = Callable[[_Reader, str, Any], Any]
 
-_TOP_LEVEL_KEYS = ("image", "camera", "light", "material", "object")
+_TOP_LEVEL_KEYS = ("image", "camera", "light", "material", "object", "animation")
+
+
+def _animation_table(r: _Reader, value: Any) -> tuple[int, int, float]:
+    """``[animation] frames = [start, stop], fps = 30`` -> (start, stop, fps)."""
+    if not isinstance(value, Mapping):
+        raise r.error("animation", f"must be a table, got {_show(value)}")
+    _check_keys(r, "animation", value, ("frames", "fps"))
+    start, stop = 0, 1
+    if "frames" in value:
+        frames = value["frames"]
+        if not (isinstance(frames, list) and len(frames) == 2):
+            raise r.error("animation.frames", f"must be [start, stop], got {_show(frames)}")
+        start = _integer(r, "animation.frames[0]", frames[0])
+        stop = _integer(r, "animation.frames[1]", frames[1])
+        if start < 0 or stop <= start:
+            raise r.error("animation.frames", f"must have 0 <= start < stop, got {_show(frames)}")
+    fps = 30.0
+    if "fps" in value:
+        if isinstance(value["fps"], str):
+            raise r.error("animation.fps", f"must be a number, got {_show(value['fps'])}")
+        fps = _real(r, "animation.fps", value["fps"])
+        if fps <= 0:
+            raise r.error("animation.fps", f"must be > 0, got {_show(value['fps'])}")
+    return start, stop, fps
 
 _IMAGE_PARSERS: dict[str, Parser] = {
     "width": _image_size, "height": _image_size, "background": _display_colour,

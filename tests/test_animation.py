@@ -1,0 +1,119 @@
+"""Animated scenes: safe expressions, per-frame evaluation, frame output, memory."""
+from __future__ import annotations
+
+import math
+import resource
+
+import numpy as np
+import pytest
+
+from vkpipe.animation import frame_path, render_animation
+from vkpipe.errors import SceneError
+from vkpipe.expressions import ExpressionError, evaluate
+from vkpipe.scene import parse_scene, scene_at, scene_from_dict
+
+
+@pytest.mark.parametrize("text, frame, expected", [
+    ("0.1 * frame", 7, 0.7), ("2 ** 3 - 1", 0, 7.0), ("-frame % 5", 3, 2.0), ("7 // 2", 0, 3.0),
+    ("4 * sin(t)", 15, 4 * math.sin(0.5)), ("max(1, frame) + pi", 0, 1 + math.pi),
+    ("atan2(1, 1) * 4", 0, math.pi), ("sqrt(abs(-16))", 0, 4.0),
+])
+def test_expressions_evaluate(text, frame, expected):
+    assert evaluate(text, {"frame": frame, "t": frame / 30}) == pytest.approx(expected, abs=1e-12)
+
+
+@pytest.mark.parametrize("text", [
+    "__import__('os')", "open('x')", "frame.real", "[1, 2]", "lambda: 1", "x", "'a' * 3", "1 if t else 2",
+    "frame < 3", "9 ** 9 ** 9", "sin(t=1)", "", "1 +", "sqrt(-1)", "1 / 0", "exp(1000)", "True",
+])
+def test_unsafe_or_bad_expressions_are_refused(text):
+    with pytest.raises(ExpressionError):
+        evaluate(text, {"frame": 1.0, "t": 0.5})
+
+
+ANIMATED = """
+[image]
+width = 64
+height = 48
+
+[animation]
+frames = [0, 12]
+fps = 10
+
+[camera]
+eye = ["4 * sin(t)", 0.5, "4 * cos(t)"]
+
+[[object]]
+surface = "flag"
+phase = "0.1 * frame"
+tessellation = [40, 10]
+rotate = { axis = [0.0, 1.0, 0.0], angle = "3 * frame" }
+"""
+
+
+def test_scene_at_evaluates_every_expression():
+    scene = parse_scene(ANIMATED)
+    assert scene.animation.frames == range(0, 12)
+    frame = scene_at(scene, 5)
+    assert frame.objects[0].params["phase"] == pytest.approx(0.5)
+    assert frame.objects[0].rotate.angle == pytest.approx(15.0)
+    assert frame.camera.eye == pytest.approx((4 * math.sin(0.5), 0.5, 4 * math.cos(0.5)))
+    assert scene.objects[0].params["phase"] == 0.0       # the scene itself is frame 0
+
+
+def test_a_bad_expression_names_its_key_and_line():
+    with pytest.raises(SceneError) as info:
+        parse_scene(ANIMATED.replace('"0.1 * frame"', '"0.1 * frme"'), source="a.toml")
+    assert info.value.key_path == "object[0].phase" and info.value.line == 15
+    assert "frme" in str(info.value)
+
+
+def test_static_scene_is_not_animated():
+    scene = scene_from_dict({"object": [{"surface": "sphere"}]})
+    assert scene.animation is None and scene_at(scene, 9) is scene
+
+
+def test_animation_frames_equal_single_renders(renderer, tmp_path):
+    scene = parse_scene(ANIMATED)
+    written = render_animation(renderer, scene, str(tmp_path / "f_###.png"), range(3, 6), progress=False)
+    assert [p.name for p in written] == ["f_003.png", "f_004.png", "f_005.png"]
+    from PIL import Image
+
+    for frame, path in zip(range(3, 6), written):
+        t = frame / 10
+        static = ANIMATED.replace('"0.1 * frame"', repr(0.1 * frame)).replace('"3 * frame"', repr(3.0 * frame))
+        static = static.replace('["4 * sin(t)", 0.5, "4 * cos(t)"]', f"[{4 * math.sin(t)!r}, 0.5, {4 * math.cos(t)!r}]")
+        single = renderer.render(parse_scene(static))
+        assert np.array_equal(np.asarray(Image.open(path)), single), frame
+    # Different frames really differ.
+    a, b = (np.asarray(Image.open(p)) for p in written[:2])
+    assert not np.array_equal(a, b)
+
+
+def test_gif_output(renderer, tmp_path):
+    from PIL import Image
+
+    out = render_animation(renderer, parse_scene(ANIMATED), str(tmp_path / "a.gif"), range(0, 4), progress=False)
+    with Image.open(out[0]) as gif:
+        assert gif.n_frames == 4 and gif.size == (64, 48)
+    assert [p.name for p in tmp_path.iterdir()] == ["a.gif"]
+
+
+def test_several_frames_need_a_pattern(renderer, tmp_path):
+    with pytest.raises(SceneError, match="####"):
+        render_animation(renderer, parse_scene(ANIMATED), str(tmp_path / "one.png"), range(0, 3))
+    assert frame_path("x_##.png", 7).name == "x_07.png"
+
+
+def test_rss_stays_flat_over_a_thousand_animated_renders(renderer):
+    """Every frame re-tessellates (the phase changes); buffers are recycled."""
+    scene = parse_scene(ANIMATED)
+    for frame in range(200):                   # warm up: fill the mesh cache and the spare pool
+        renderer.render(scene_at(scene, frame))
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    for frame in range(200, 1200):
+        renderer.render(scene_at(scene, frame))
+    grown_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
+    # Measured: 0 KiB growth after warm-up on lavapipe; 8 MiB leaves room for allocator noise.
+    assert grown_kib < 8 * 1024, grown_kib
+    assert len(renderer.meshes) <= 64
