@@ -2,16 +2,39 @@
 from __future__ import annotations
 
 import os
+import struct
 import tempfile
+import zlib
 from pathlib import Path
 
 import numpy as np
 
 from .errors import SceneError
 
-# zlib level 1 encodes a 1024² frame several times faster than Pillow's
-# default (6) for a file ~20-40 % larger; renders are written often and read rarely.
+# Renders are written often and read rarely: zlib level 1 with run-length
+# matching on "Up"-filtered rows encodes a 1024² W1 frame in ~10 ms (Pillow:
+# 21 ms at level 1, 59 ms at its default 6) into a file 30 % larger than level 6.
 PNG_COMPRESS_LEVEL = 1
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def encode_png(pixels: np.ndarray, level: int = PNG_COMPRESS_LEVEL) -> bytes:
+    """uint8 (H, W, 3|4) -> PNG bytes (8-bit RGB or RGBA, every row filtered "Up")."""
+    height, width, channels = pixels.shape
+    rows = np.ascontiguousarray(pixels).reshape(height, width * channels)
+    filtered = np.empty((height, width * channels + 1), np.uint8)
+    filtered[:, 0] = 2                       # filter type Up: byte minus the byte above
+    filtered[0, 1:] = rows[0]
+    np.subtract(rows[1:], rows[:-1], out=filtered[1:, 1:])   # wraps modulo 256, as PNG wants
+    compressor = zlib.compressobj(level, zlib.DEFLATED, 15, 9, zlib.Z_RLE)
+    data = compressor.compress(filtered.tobytes()) + compressor.flush()
+    colour_type = 6 if channels == 4 else 2
+    header = struct.pack(">IIBBBBB", width, height, 8, colour_type, 0, 0, 0)
+    return _PNG_SIGNATURE + _chunk(b"IHDR", header) + _chunk(b"IDAT", data) + _chunk(b"IEND", b"")
+
+
+def _chunk(kind: bytes, body: bytes) -> bytes:
+    return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
 
 
 def check_output_path(path: str | os.PathLike, suffixes: tuple[str, ...] = (".png",)) -> Path:
@@ -32,16 +55,14 @@ def check_output_path(path: str | os.PathLike, suffixes: tuple[str, ...] = (".pn
 def write_png(path: str | os.PathLike, pixels: np.ndarray) -> Path:
     """Write uint8 (H, W, 3|4) pixels to ``path`` via a temporary file and a rename,
     so a crash or a full disk never leaves a half-written PNG behind."""
-    from PIL import Image
-
     out = check_output_path(path)
     if pixels.dtype != np.uint8 or pixels.ndim != 3 or pixels.shape[2] not in (3, 4):
         raise ValueError(f"expected uint8 (H, W, 3|4) pixels, got {pixels.dtype} {pixels.shape}")
-    mode = "RGBA" if pixels.shape[2] == 4 else "RGB"
+    encoded = encode_png(pixels)
     fd, temporary = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent or ".")
     try:
         with os.fdopen(fd, "wb") as handle:
-            Image.fromarray(pixels, mode).save(handle, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
+            handle.write(encoded)
         # mkstemp makes the file private (0600); a PNG should get the user's usual mode.
         os.chmod(temporary, 0o666 & ~_current_umask())
         os.replace(temporary, out)

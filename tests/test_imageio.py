@@ -1,0 +1,30 @@
+"""PNG encoding: what vkpipe writes, Pillow (an independent decoder) reads back exactly."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from vkpipe.errors import SceneError
+from vkpipe.imageio import read_image, write_png
+
+
+@pytest.mark.parametrize("shape", [(1, 1, 3), (7, 5, 3), (64, 33, 4), (256, 256, 3)])
+def test_png_round_trip_through_pillow(tmp_path, shape):
+    rng = np.random.default_rng(sum(shape))
+    pixels = rng.integers(0, 256, shape, dtype=np.uint8)
+    pixels[: shape[0] // 2] = 17            # runs and noise both
+    path = write_png(tmp_path / "x.png", pixels)
+    with Image.open(path) as image:
+        assert image.mode == ("RGBA" if shape[2] == 4 else "RGB")
+        assert np.array_equal(np.asarray(image), pixels)
+    assert np.array_equal(read_image(path), pixels)
+
+
+def test_write_png_refuses_bad_paths(tmp_path):
+    pixels = np.zeros((2, 2, 3), np.uint8)
+    with pytest.raises(SceneError, match="does not exist"):
+        write_png(tmp_path / "missing" / "x.png", pixels)
+    with pytest.raises(SceneError, match=".png"):
+        write_png(tmp_path / "x.jpg", pixels)
+    assert list(tmp_path.iterdir()) == []
