@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -14,6 +15,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # tests/raycast.py
 # Every renderer the tests create (in this process or in CLI subprocesses)
 # runs with the validation layer on; `make test` sets it too.
 os.environ.setdefault("VKPIPE_VALIDATION", "1")
+# Pipeline caches go to a folder of this run, never the user's ~/.cache.
+os.environ["VKPIPE_CACHE_DIR"] = tempfile.mkdtemp(prefix="vkpipe-test-cache-")
 
 _validation_total = {"messages": 0}
 

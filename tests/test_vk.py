@@ -1,6 +1,7 @@
 """The thin Vulkan layer on its own: validation capture, memory, staging, timestamps."""
 from __future__ import annotations
 
+import pytest
 import numpy as np
 import vulkan as vk
 
@@ -59,3 +60,35 @@ def test_rgba_to_rgb_packing_equals_the_plain_slice():
         rgba = rng.integers(0, 256, shape + (4,), dtype=np.uint8)
         packed = rgba_to_rgb(rgba.reshape(-1).view("<u4")).reshape(shape + (3,))
         assert np.array_equal(packed, rgba[..., :3])
+
+
+def test_pipeline_cache_survives_corrupt_and_foreign_files(tmp_path, monkeypatch):
+    import warnings
+
+    from vkpipe.renderer import Renderer, pipeline_cache_path
+    from vkpipe.scene import scene_from_dict
+    from vkpipe.vk.pipeline import PipelineCache, VkpipeWarning
+
+    monkeypatch.setenv("VKPIPE_CACHE_DIR", str(tmp_path))
+    scene = scene_from_dict({"image": {"width": 32, "height": 32},
+                             "object": [{"surface": "sphere", "tessellation": [8, 4]}]})
+    with Renderer(validation=True) as first:
+        expected = first.render(scene)
+        path = pipeline_cache_path(first.device)
+    assert path.is_file() and path.stat().st_size >= 32       # saved on close
+    with Instance(validation=True) as instance, Device(instance, instance.choose_device()) as device:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")                    # a valid cache loads silently
+            with PipelineCache(device, path) as cache:
+                assert cache.loaded_bytes == path.stat().st_size
+        for garbage in (b"", b"\x00" * 7, path.read_bytes()[:16] + b"\xff" * 64, b"x" * 4096):
+            path.write_bytes(garbage)
+            with pytest.warns(VkpipeWarning, match="ignoring pipeline cache"):
+                with PipelineCache(device, path) as cache:
+                    assert cache.loaded_bytes == 0
+        assert instance.validation_errors() == []
+    path.write_bytes(b"corrupt" * 100)
+    with pytest.warns(VkpipeWarning):
+        with Renderer(validation=True) as second:
+            assert np.array_equal(second.render(scene), expected)
+    assert second.validation_messages == []

@@ -11,6 +11,7 @@ import json
 import os
 import sys
 import time
+import warnings
 from typing import Sequence
 
 from .errors import SceneError, VkpipeError
@@ -130,7 +131,12 @@ def _raise_on_validation(renderer) -> None:
         raise VkpipeError(f"{len(messages)} Vulkan validation message(s)")
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"vkpipe: warning: {message}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    warnings.showwarning = _one_line_warning
     args = _parser().parse_args(argv)
     handlers = {"render": _render, "info": _info, "diff": _diff}
     try:

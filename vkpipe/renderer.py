@@ -44,6 +44,23 @@ SHADERS = tuple(sorted({name for program in SHADING_PROGRAMS.values() for name i
 TEXTURE_MODES = {None: 0, "checker": 1}   # anything else is an image file (mode 2)
 
 
+def pipeline_cache_path(device: Device) -> Path | None:
+    """Where this device's pipeline cache persists between processes, or None
+    when disabled (``VKPIPE_PIPELINE_CACHE=0``). Keyed by device, driver
+    version and vkpipe version, so an upgrade never reads a stale cache."""
+    if os.environ.get("VKPIPE_PIPELINE_CACHE", "1") == "0":
+        return None
+    from . import __version__
+
+    base = os.environ.get("VKPIPE_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "vkpipe")
+    props = device.properties
+    uuid = bytes(vk.ffi.buffer(props.pipelineCacheUUID, 16)).hex()
+    name = (f"pipelines-{props.vendorID:04x}-{props.deviceID:04x}-{props.driverVersion:x}-{uuid}"
+            f"-vkpipe{__version__}.bin")
+    return Path(base) / name
+
+
 def spirv_dir() -> Path:
     override = os.environ.get("VKPIPE_SPIRV_DIR")
     return Path(override) if override else Path(__file__).resolve().parent.parent / "spirv"
@@ -119,7 +136,7 @@ class Renderer:
         self.shaders = {name: stack.enter_context(ShaderModule(self.device, self._read_spirv(name)))
                         for name in SHADERS}
         self.layout = stack.enter_context(DescriptorLayout(self.device))
-        self.pipeline_cache = stack.enter_context(PipelineCache(self.device))
+        self.pipeline_cache = stack.enter_context(PipelineCache(self.device, pipeline_cache_path(self.device)))
         self.frame_buffer = stack.enter_context(
             Buffer(self.device, FRAME_UBO_BYTES, vk.VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT))
         alignment = int(self.device.limits.minUniformBufferOffsetAlignment)

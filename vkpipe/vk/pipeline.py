@@ -1,7 +1,12 @@
 """Shader modules, the descriptor layout, and graphics pipelines keyed by state."""
 from __future__ import annotations
 
+import os
+import struct
+import tempfile
+import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import vulkan as vk
@@ -242,15 +247,80 @@ class GraphicsPipeline:
 
 
 class PipelineCache:
-    """A VkPipelineCache shared by every pipeline of a renderer (in memory)."""
+    """A VkPipelineCache shared by every pipeline of a renderer, optionally
+    loaded from and saved to ``path``.
 
-    def __init__(self, device: Device) -> None:
+    A file that is not a cache of this exact device and driver (header length,
+    version, vendor, device, pipelineCacheUUID) or that the driver refuses is
+    ignored with a warning, never trusted: some drivers crash on foreign data.
+    """
+
+    HEADER = struct.Struct("<IIII16s")   # length, version, vendorID, deviceID, UUID
+
+    def __init__(self, device: Device, path: str | os.PathLike | None = None) -> None:
         self.device = device
-        self.handle = vk.vkCreatePipelineCache(device.handle, vk.VkPipelineCacheCreateInfo(
-            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_CACHE_CREATE_INFO), None)
+        self.path = Path(path) if path is not None else None
+        self.loaded_bytes = 0
+        initial = self._read_initial_data()
+        info = dict(sType=vk.VK_STRUCTURE_TYPE_PIPELINE_CACHE_CREATE_INFO)
+        if initial:
+            self._initial = vk.ffi.from_buffer(initial)
+            info.update(initialDataSize=len(initial), pInitialData=self._initial)
+        try:
+            self.handle = vk.vkCreatePipelineCache(device.handle, vk.VkPipelineCacheCreateInfo(**info), None)
+            self.loaded_bytes = len(initial)
+        except vk.VkError:
+            _warn(f"ignoring pipeline cache {self.path}: the driver refused it")
+            self.handle = vk.vkCreatePipelineCache(device.handle, vk.VkPipelineCacheCreateInfo(
+                sType=vk.VK_STRUCTURE_TYPE_PIPELINE_CACHE_CREATE_INFO), None)
+
+    def _expected_header(self) -> tuple[int, int, bytes]:
+        props = self.device.properties
+        return int(props.vendorID), int(props.deviceID), bytes(vk.ffi.buffer(props.pipelineCacheUUID, 16))
+
+    def _read_initial_data(self) -> bytes:
+        if self.path is None or not self.path.exists():
+            return b""
+        try:
+            data = self.path.read_bytes()
+        except OSError as error:
+            _warn(f"ignoring pipeline cache {self.path}: {error.strerror}")
+            return b""
+        if len(data) < self.HEADER.size:
+            _warn(f"ignoring pipeline cache {self.path}: too short ({len(data)} bytes)")
+            return b""
+        length, version, vendor, device, uuid = self.HEADER.unpack_from(data)
+        if (length < self.HEADER.size or version != vk.VK_PIPELINE_CACHE_HEADER_VERSION_ONE
+                or (vendor, device, uuid) != self._expected_header()):
+            _warn(f"ignoring pipeline cache {self.path}: written by another device or driver, or corrupt")
+            return b""
+        return data
+
+    def data(self) -> bytes:
+        size = vk.ffi.new("size_t*")
+        if vk.lib.vkGetPipelineCacheData(self.device.handle, self.handle, size, vk.ffi.NULL) != vk.VK_SUCCESS:
+            return b""
+        buffer = vk.ffi.new("char[]", size[0])
+        if vk.lib.vkGetPipelineCacheData(self.device.handle, self.handle, size, buffer) != vk.VK_SUCCESS:
+            return b""
+        return bytes(vk.ffi.buffer(buffer, size[0]))
+
+    def save(self) -> None:
+        """Write the cache to ``path`` atomically (a temporary file and a rename)."""
+        if self.path is None:
+            return
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd, temporary = tempfile.mkstemp(prefix=".pipelines.", dir=self.path.parent)
+            with os.fdopen(fd, "wb") as handle:
+                handle.write(self.data())
+            os.replace(temporary, self.path)
+        except OSError as error:
+            _warn(f"cannot save pipeline cache {self.path}: {error.strerror or error}")
 
     def close(self) -> None:
         if self.handle is not None:
+            self.save()
             vk.vkDestroyPipelineCache(self.device.handle, self.handle, None)
             self.handle = None
 
@@ -259,3 +329,11 @@ class PipelineCache:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class VkpipeWarning(UserWarning):
+    """Something vkpipe worked around (a bad cache file, ...): worth a line, not a failure."""
+
+
+def _warn(message: str) -> None:
+    warnings.warn(message, VkpipeWarning, stacklevel=3)
