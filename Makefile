@@ -72,7 +72,7 @@ BENCH_ARGS ?=
 .PHONY: bench bench-deps
 
 bench: bench-deps
-	$(PY) benchmarks/run.py --check $(BENCH_ARGS)
+	$(PY) benchmarks/run.py --check --readme $(BENCH_ARGS)
 
 bench-deps: venv
 	@missing=$$(for p in $(BENCH_APT_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q "install ok installed" || echo $$p; done); \

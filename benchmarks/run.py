@@ -1,0 +1,558 @@
+#!/usr/bin/env python3
+"""Benchmark driver: vkpipe against its peers on the workloads W1–W3, in one run.
+
+    python benchmarks/run.py [--quick] [--check] [--rounds R] [--workloads w1,w2,w3]
+                             [--peers vkpipe,moderngl,wgpu] [--cold-runs N]
+
+For each workload the peers run interleaved, each round every peer in its own
+fresh subprocess (the order rotates per round), so slow drift of the machine
+hits every peer alike. Each subprocess does its warm-up, times its frames and
+prints JSON (benchmarks/peers/common.py). Then the cold start (a new process
+renders W1 once and writes a PNG) is timed the same interleaved way.
+
+Writes benchmarks/results/latest.json and latest.md; progress goes to stderr.
+A peer that cannot run is reported as "unavailable: reason"; the run goes on.
+With --check, the first frame of every peer is saved and compared with
+vkpipe's (max / mean difference, away from silhouette edges).
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import re
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+RESULTS = HERE / "results"
+PEERS_DIR = HERE / "peers"
+sys.path.insert(0, str(PEERS_DIR))
+
+from common import WORKLOADS  # noqa: E402
+
+ENTRIES = {
+    "vkpipe": HERE / "vkpipe_bench.py",
+    "moderngl": PEERS_DIR / "moderngl_peer.py",
+    "wgpu": PEERS_DIR / "wgpu_peer.py",
+}
+PEER_LABELS = {
+    "vkpipe": "vkpipe (Vulkan, lavapipe)",
+    "moderngl": "moderngl, EGL on GL llvmpipe",
+    "wgpu": "wgpu-py on lavapipe",
+}
+SHORT_NAMES = {"vkpipe": "vkpipe", "moderngl": "moderngl", "wgpu": "wgpu"}
+# Targets of issue 7: vkpipe's ratio to a peer must be at most this.
+TARGET_RATIO = 0.9
+COLD_TARGET_S = 0.25
+DEBIAN_PACKAGES = ("mesa-vulkan-drivers", "libgl1-mesa-dri", "libegl-mesa0", "libegl1",
+                   "libvulkan1", "libllvm15")
+PY_PACKAGES = ("vkpipe", "numpy", "Pillow", "vulkan", "cffi", "moderngl", "glcontext", "wgpu")
+
+FULL = {"rounds": 3, "cold_runs": 5,
+        "frames": {"w1": (60, 10), "w2": (20, 2), "w3": (120, 10)}}
+QUICK = {"rounds": 1, "cold_runs": 2,
+         "frames": {"w1": (20, 5), "w2": (5, 1), "w3": (30, 5)}}
+
+
+def log(message: str) -> None:
+    print(f"[bench {time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
+
+
+# -- subprocesses ---------------------------------------------------------------
+
+class Outcome:
+    def __init__(self, rc, wall_s, rss_mib, stdout, stderr, timed_out):
+        self.rc, self.wall_s, self.rss_mib = rc, wall_s, rss_mib
+        self.stdout, self.stderr, self.timed_out = stdout, stderr, timed_out
+
+    def reason(self) -> str:
+        if self.timed_out:
+            return "timed out"
+        lines = [line.strip() for line in self.stderr.splitlines() if line.strip()]
+        # Prefer the harness's own "unavailable: ..." line, else the last line (a traceback's end).
+        for line in reversed(lines):
+            if line.startswith("unavailable:"):
+                return line[len("unavailable:"):].strip()
+        return f"exit {self.rc}: {lines[-1] if lines else 'no output'}"[:300]
+
+
+def run_process(argv: list[str], timeout: float, env=None) -> Outcome:
+    """Run argv; wall time from spawn to exit, and the child's own peak RSS (wait4)."""
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        start = time.perf_counter()
+        proc = subprocess.Popen(argv, stdout=out, stderr=err, stdin=subprocess.DEVNULL, env=env,
+                                cwd=ROOT)
+        timed_out = threading.Event()
+
+        def kill():
+            timed_out.set()
+            proc.kill()
+        timer = threading.Timer(timeout, kill)
+        timer.start()
+        try:
+            _, status, usage = os.wait4(proc.pid, 0)
+        finally:
+            timer.cancel()
+        wall = time.perf_counter() - start
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        return Outcome(proc.returncode, wall, usage.ru_maxrss / 1024.0,
+                       out.read().decode(errors="replace"), err.read().decode(errors="replace"),
+                       timed_out.is_set())
+
+
+def bench_process(peer: str, workload: str, frames: int, warmup: int, save: Path | None,
+                  timeout: float) -> dict:
+    argv = [sys.executable, str(ENTRIES[peer]), "--workload", workload,
+            "--frames", str(frames), "--warmup", str(warmup)]
+    if save is not None:
+        argv += ["--save", str(save)]
+    outcome = run_process(argv, timeout)
+    if outcome.rc != 0:
+        return {"error": outcome.reason()}
+    try:
+        result = json.loads(outcome.stdout.strip().splitlines()[-1])
+    except (ValueError, IndexError):
+        return {"error": f"no JSON on stdout: {outcome.stdout[-200:]!r}"}
+    result["process_wall_s"] = round(outcome.wall_s, 3)
+    result["rss_mib_wait4"] = round(outcome.rss_mib, 1)
+    return result
+
+
+def cold_command(peer: str, png: Path) -> list[str]:
+    if peer == "vkpipe":
+        cli = Path(sys.executable).parent / "vkpipe"
+        head = [str(cli)] if cli.exists() else [sys.executable, "-m", "vkpipe"]
+        return head + ["render", str(HERE / "scenes" / WORKLOADS["w1"].scene_file), "-o", str(png)]
+    return [sys.executable, str(ENTRIES[peer]), "--cold", str(png)]
+
+
+# -- statistics -----------------------------------------------------------------
+
+def summarize(runs: list[dict]) -> dict:
+    ok = [r for r in runs if "error" not in r]
+    if not ok:
+        return {"available": False, "reason": runs[0]["error"] if runs else "not run"}
+    medians = [statistics.median(r["frame_ms"]) for r in ok]
+    frames = [t for r in ok for t in r["frame_ms"]]
+    summary = {
+        "available": True,
+        "median_ms": round(statistics.median(medians), 3),   # median of the per-process medians
+        "min_ms": round(min(frames), 3),
+        "max_ms": round(max(frames), 3),
+        "best_process_median_ms": round(min(medians), 3),
+        "process_medians_ms": [round(m, 3) for m in medians],
+        "cpu_ms_per_frame": round(statistics.median(r["cpu_ms_per_frame"] for r in ok), 3),
+        "process_cpu_ms_per_frame": [r["cpu_ms_per_frame"] for r in ok],
+        "frames_per_process": ok[0]["frames"],
+        "warmup_frames": ok[0]["warmup"],
+        "processes": len(ok),
+        # RSS varies between processes (llvmpipe's bins grow with the load): median and max.
+        "peak_rss_mib": round(statistics.median(r["rss_mib_wait4"] for r in ok), 1),
+        "peak_rss_mib_max": max(r["rss_mib_wait4"] for r in ok),
+        "init_ms": round(statistics.median(r["init_ms"] for r in ok), 1),
+        "first_frame_ms": round(statistics.median(r["first_frame_ms"] for r in ok), 1),
+        "info": ok[0].get("info", {}),
+    }
+    if ok[0].get("extra"):
+        summary["extra"] = ok[0]["extra"]
+    failed = [r["error"] for r in runs if "error" in r]
+    if failed:
+        summary["failed_processes"] = failed
+    return summary
+
+
+def pixel_diff(a_path: Path, b_path: Path) -> dict:
+    import numpy as np
+    from PIL import Image
+    a = np.asarray(Image.open(a_path).convert("RGB")).astype(np.int16)
+    b = np.asarray(Image.open(b_path).convert("RGB")).astype(np.int16)
+    if a.shape != b.shape:
+        return {"error": f"shapes differ: {a.shape} vs {b.shape}"}
+    diff = np.abs(a - b).max(axis=2)
+    # Silhouette edges: pixels within 1 px of where either image's coverage changes.
+    covered = (a.max(axis=2) > 0) | (b.max(axis=2) > 0)
+    pad = np.pad(covered, 1, mode="edge")
+    h, w = covered.shape
+    grown = np.zeros_like(covered)
+    shrunk = np.ones_like(covered)
+    for dy in (0, 1, 2):
+        for dx in (0, 1, 2):
+            window = pad[dy:dy + h, dx:dx + w]
+            grown |= window
+            shrunk &= window
+    edges = grown & ~shrunk | ((a.max(axis=2) > 0) != (b.max(axis=2) > 0))
+    interior = ~edges
+    result = {
+        "max": int(diff.max()), "mean": round(float(diff.mean()), 4),
+        "over_3_fraction": round(float((diff > 3).mean()), 6),
+        "interior_max": int(diff[interior].max()) if interior.any() else 0,
+        "interior_mean": round(float(diff[interior].mean()), 4) if interior.any() else 0.0,
+        "interior_over_3_fraction": round(float((diff[interior] > 3).mean()), 6) if interior.any() else 0.0,
+        "coverage_a": int((a.max(axis=2) > 0).sum()), "coverage_b": int((b.max(axis=2) > 0).sum()),
+    }
+    # "Agree within a few levels except at edges": interior within 4 levels, and the
+    # silhouettes cover the same pixels to within 0.5 %.
+    coverage_gap = abs(result["coverage_a"] - result["coverage_b"]) / max(result["coverage_a"], 1)
+    result["ok"] = result["interior_max"] <= 4 and coverage_gap <= 0.005
+    return result
+
+
+# -- environment ----------------------------------------------------------------
+
+def environment(device_infos: dict) -> dict:
+    from importlib.metadata import PackageNotFoundError, version
+    packages = {}
+    for name in PY_PACKAGES:
+        try:
+            packages[name] = version(name)
+        except PackageNotFoundError:
+            packages[name] = None
+    debian = {}
+    if shutil.which("dpkg-query"):
+        for name in DEBIAN_PACKAGES:
+            proc = subprocess.run(["dpkg-query", "-W", "-f=${Version}", name], capture_output=True, text=True)
+            debian[name] = proc.stdout.strip() if proc.returncode == 0 else None
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+        flags = next((line for line in Path("/proc/cpuinfo").read_text().splitlines()
+                      if line.startswith("flags")), "")
+        simd = [f for f in ("avx2", "avx512f") if f" {f}" in flags]
+    except OSError:
+        simd = []
+    vulkan_info = {}
+    cli = Path(sys.executable).parent / "vkpipe"
+    if cli.exists():
+        proc = subprocess.run([str(cli), "info"], capture_output=True, text=True, cwd=ROOT)
+        for line in proc.stdout.splitlines():
+            key, _, value = line.partition(":")
+            if value:
+                vulkan_info[key.strip()] = value.strip()
+    text = " ".join(json.dumps(d) for d in device_infos.values()) + " " + json.dumps(vulkan_info)
+    mesa = re.search(r"Mesa (\d+\.\d+\.\d+)", text)
+    llvm = re.search(r"LLVM (\d+\.\d+\.\d+)", text)
+    return {
+        "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+        "mesa": mesa.group(1) if mesa else None, "llvm": llvm.group(1) if llvm else None,
+        "vkpipe_info": vulkan_info,
+        "host": platform.node(), "platform": platform.platform(),
+        "cpu": cpu, "cpu_simd": simd, "cores": os.cpu_count(),
+        "python": platform.python_version(), "python_packages": packages, "debian_packages": debian,
+        "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS"),
+        "devices": device_infos,
+    }
+
+
+# -- report ---------------------------------------------------------------------
+
+def fmt_ms(summary: dict) -> str:
+    if not summary.get("available"):
+        return "unavailable"
+    return f"**{summary['median_ms']:.2f}** ({summary['min_ms']:.2f}–{summary['max_ms']:.2f})"
+
+
+def markdown(report: dict) -> str:
+    peers, workloads = report["peers"], report["workloads"]
+    res, cold = report["results"], report["cold"]
+    lines = [f"# vkpipe benchmark — {report['environment']['date']}", ""]
+    env = report["environment"]
+    lines.append(f"{env['cpu']} ({env['cores']} cores, {'/'.join(env['cpu_simd']) or 'no AVX2'}), "
+                 f"Python {env['python']}, Mesa {env['mesa']} (Debian {env['debian_packages'].get('mesa-vulkan-drivers')}), "
+                 f"LLVM {env['llvm']}; "
+                 f"load average {report['load_average_start']} → {report['load_average_end']}. "
+                 f"Mode: {report['mode']}, {report['rounds']} round(s) per workload, "
+                 f"peers interleaved in fresh processes.")
+    lines += ["", "Packages: " + ", ".join(f"{k} {v}" for k, v in env["python_packages"].items() if v) + "."]
+    lines += ["", "Frame ms: median of the per-process medians (min–max over every timed frame); "
+                  "frames × processes per peer: " + ", ".join(
+                      f"{w.upper()} {report['frames'][w][0]} (+{report['frames'][w][1]} warm-up) × {report['rounds']}"
+                      for w in workloads) + ".", ""]
+    header = "| peer | " + " | ".join(f"{w.upper()} {WORKLOADS[w].name} ms" for w in workloads)
+    header += " | W1 cold s | peak RSS MiB, median (" + " / ".join(w.upper() for w in workloads) + ") |"
+    lines += [header, "|---" * (len(workloads) + 3) + "|"]
+    for peer in peers:
+        row = [PEER_LABELS[peer]]
+        for w in workloads:
+            row.append(fmt_ms(res[w][peer]))
+        c = cold.get(peer)
+        row.append(f"{c['median_s']:.3f}" if c and c.get("available") else
+                   ("unavailable" if c else "–"))
+        row.append(" / ".join(f"{res[w][peer]['peak_rss_mib']:.0f}" if res[w][peer].get("available")
+                              else "–" for w in workloads))
+        lines.append("| " + " | ".join(row) + " |")
+    if "vkpipe" in peers and len(peers) > 1:
+        lines += ["", f"vkpipe ÷ peer (same run; the issue's target is ≤ {TARGET_RATIO}; "
+                      "< 1 means vkpipe is faster):", ""]
+        lines += ["| vkpipe ÷ | " + " | ".join(w.upper() for w in workloads) + " | W1 cold | W2 RSS |",
+                  "|---" * (len(workloads) + 3) + "|"]
+        for peer in peers:
+            if peer == "vkpipe":
+                continue
+            row = [PEER_LABELS[peer]]
+            for w in workloads:
+                ratio = report["ratios"][w].get(peer)
+                row.append("–" if ratio is None else f"{ratio:.2f} {'✓' if ratio <= TARGET_RATIO else '✗'}")
+            ratio = report["ratios"]["cold"].get(peer)
+            row.append("–" if ratio is None else f"{ratio:.2f}")
+            ratio = report["ratios"]["w2_rss"].get(peer)
+            row.append("–" if ratio is None else f"{ratio:.2f} {'✓' if ratio <= 1.0 else '✗'}")
+            lines.append("| " + " | ".join(row) + " |")
+        lines += ["", "The same ratio per round (vkpipe's process ÷ the peer's process of the same round), "
+                      "and in CPU time per frame (user + system, all threads; less disturbed by other "
+                      "load on the machine than wall time):", "",
+                  "| vkpipe ÷ | " + " | ".join(f"{w.upper()} per round" for w in workloads) + " | "
+                  + " | ".join(f"{w.upper()} CPU" for w in workloads) + " |",
+                  "|---" * (2 * len(workloads) + 1) + "|"]
+        for peer in peers:
+            if peer == "vkpipe":
+                continue
+            row = [PEER_LABELS[peer]]
+            for w in workloads:
+                per = report["ratios"]["per_round"].get(w, {}).get(peer)
+                row.append("–" if not per else ", ".join(f"{x:.2f}" for x in per))
+            for w in workloads:
+                ratio = report["ratios"]["cpu"].get(w, {}).get(peer)
+                row.append("–" if ratio is None else f"{ratio:.2f}")
+            lines.append("| " + " | ".join(row) + " |")
+        lines += ["", "CPU ms per frame: " + "; ".join(
+            f"{SHORT_NAMES[p]} " + " / ".join(
+                f"{res[w][p]['cpu_ms_per_frame']:.1f}" if res[w][p].get("available") else "–" for w in workloads)
+            for p in peers) + f" ({' / '.join(w.upper() for w in workloads)})."]
+    if "vkpipe" in cold and cold["vkpipe"].get("available"):
+        mark = "✓" if cold["vkpipe"]["median_s"] <= COLD_TARGET_S else "✗"
+        lines += ["", f"vkpipe cold start (`vkpipe render` CLI → PNG): median {cold['vkpipe']['median_s']:.3f} s "
+                      f"of {len(cold['vkpipe']['runs_s'])} (target ≤ {COLD_TARGET_S} s {mark}); "
+                      f"API script: {cold.get('vkpipe-api', {}).get('median_s', float('nan')):.3f} s."]
+    unavailable = [(w, p, res[w][p]["reason"]) for w in workloads for p in peers
+                   if not res[w][p].get("available")]
+    unavailable += [("cold", p, c["reason"]) for p, c in cold.items() if not c.get("available")]
+    if unavailable:
+        lines += ["", "Unavailable:"] + [f"- {p} on {w}: {reason}" for w, p, reason in unavailable]
+    if "vkpipe" in peers:
+        vk_lines = []
+        for w in workloads:
+            extra = res[w]["vkpipe"].get("extra")
+            if extra:
+                vk_lines.append(f"- {w.upper()}: " + ", ".join(f"{k.removeprefix('stats_')} {v}"
+                                                                for k, v in extra.items()))
+        if vk_lines:
+            lines += ["", "vkpipe's own `stats` (median of 5 extra frames):"] + vk_lines
+    if report.get("check"):
+        lines += ["", "Picture check (first frame vs vkpipe's; levels of 255; interior = away from "
+                      "silhouette edges):", "",
+                  "| workload | peer | max | mean | interior max | interior mean | pixels > 3 | ok |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for w, per_peer in report["check"].items():
+            for peer, d in per_peer.items():
+                if "error" in d:
+                    lines.append(f"| {w.upper()} | {peer} | {d['error']} | | | | | ✗ |")
+                else:
+                    lines.append(f"| {w.upper()} | {peer} | {d['max']} | {d['mean']:.3f} | {d['interior_max']} "
+                                 f"| {d['interior_mean']:.3f} | {100 * d['over_3_fraction']:.3f} % "
+                                 f"| {'✓' if d['ok'] else '✗'} |")
+    lines += ["", "The machine is noisy (±5–20 %): compare ratios within one run, not across runs.", ""]
+    return "\n".join(lines)
+
+
+README_BEGIN = "<!-- latest results: written by benchmarks/run.py --readme -->"
+README_END = "<!-- end of latest results -->"
+
+
+def update_readme(text: str) -> None:
+    readme = HERE / "README.md"
+    body = readme.read_text()
+    start, end = body.find(README_BEGIN), body.find(README_END)
+    if start < 0 or end < start:
+        log(f"{readme}: no results markers, not updated")
+        return
+    # The run's own title becomes a sub-heading under the README's section.
+    table = text.replace("# vkpipe benchmark — ", "### Run of ", 1).strip()
+    readme.write_text(body[:start + len(README_BEGIN)] + "\n" + table + "\n" + body[end:])
+    log(f"updated {readme}")
+
+
+# -- main -----------------------------------------------------------------------
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="a smoke run: 1 round, few frames")
+    parser.add_argument("--check", action="store_true", help="save first frames and compare the pictures")
+    parser.add_argument("--rounds", type=int, help="processes per peer and workload")
+    parser.add_argument("--cold-runs", type=int, help="cold-start processes per peer")
+    parser.add_argument("--workloads", default="w1,w2,w3")
+    parser.add_argument("--peers", default="vkpipe,moderngl,wgpu")
+    parser.add_argument("--out", type=Path, default=RESULTS, help="results folder")
+    parser.add_argument("--timeout", type=float, default=300.0, help="seconds per subprocess")
+    parser.add_argument("--readme", action="store_true",
+                        help="also put the tables into benchmarks/README.md (full runs only)")
+    args = parser.parse_args()
+
+    plan = QUICK if args.quick else FULL
+    rounds = args.rounds or plan["rounds"]
+    cold_runs = plan["cold_runs"] if args.cold_runs is None else args.cold_runs
+    workloads = [w.strip() for w in args.workloads.split(",") if w.strip()]
+    peers = [p.strip() for p in args.peers.split(",") if p.strip()]
+    for name in workloads:
+        if name not in WORKLOADS:
+            parser.error(f"unknown workload {name!r}")
+    for name in peers:
+        if name not in ENTRIES:
+            parser.error(f"unknown peer {name!r}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    images = args.out / "images"
+    if args.check:
+        images.mkdir(exist_ok=True)
+
+    started = time.perf_counter()
+    load_start = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    log(f"{'quick' if args.quick else 'full'} run: workloads {','.join(workloads)}, peers "
+        f"{','.join(peers)}, {rounds} round(s), {cold_runs} cold run(s); load average {load_start}")
+
+    results: dict = {}
+    for w in workloads:
+        frames, warmup = plan["frames"][w]
+        runs: dict[str, list] = {p: [] for p in peers}
+        for r in range(rounds):
+            order = peers[r % len(peers):] + peers[:r % len(peers)]
+            for peer in order:
+                if runs[peer] and all("error" in x for x in runs[peer]):
+                    continue   # unavailable: don't retry every round
+                save = images / f"{w}_{peer}.png" if args.check and r == 0 else None
+                result = bench_process(peer, w, frames, warmup, save, args.timeout)
+                runs[peer].append(result)
+                if "error" in result:
+                    log(f"{w} round {r + 1}/{rounds} {peer}: unavailable: {result['error']}")
+                else:
+                    log(f"{w} round {r + 1}/{rounds} {peer}: median "
+                        f"{statistics.median(result['frame_ms']):.2f} ms over {result['frames']} frames, "
+                        f"peak RSS {result['rss_mib_wait4']:.0f} MiB, process {result['process_wall_s']:.1f} s")
+        results[w] = {p: summarize(runs[p]) for p in peers}
+        results[w]["_runs"] = {p: [{k: v for k, v in x.items() if k != "info"} for x in runs[p]]
+                               for p in peers}
+
+    cold: dict = {}
+    if cold_runs > 0 and "w1" in workloads:
+        cold_peers = peers + (["vkpipe-api"] if "vkpipe" in peers else [])
+        times: dict[str, list] = {p: [] for p in cold_peers}
+        errors: dict[str, str] = {}
+        rss: dict[str, float] = {}
+        with tempfile.TemporaryDirectory() as tmp:
+            for i in range(cold_runs):
+                for peer in cold_peers:
+                    if peer in errors:
+                        continue
+                    png = Path(tmp) / f"cold_{peer}.png"
+                    if peer == "vkpipe-api":
+                        argv = [sys.executable, str(ENTRIES["vkpipe"]), "--cold", str(png)]
+                    else:
+                        argv = cold_command(peer, png)
+                    outcome = run_process(argv, args.timeout)
+                    if outcome.rc != 0 or not png.exists():
+                        errors[peer] = outcome.reason()
+                        log(f"cold {peer}: unavailable: {errors[peer]}")
+                        continue
+                    png.unlink()
+                    times[peer].append(outcome.wall_s)
+                    rss[peer] = max(rss.get(peer, 0.0), outcome.rss_mib)
+                    log(f"cold {i + 1}/{cold_runs} {peer}: {outcome.wall_s:.3f} s")
+        for peer in cold_peers:
+            if times[peer]:
+                cold[peer] = {"available": True, "median_s": round(statistics.median(times[peer]), 4),
+                              "min_s": round(min(times[peer]), 4), "max_s": round(max(times[peer]), 4),
+                              "runs_s": [round(t, 4) for t in times[peer]],
+                              "peak_rss_mib": round(rss[peer], 1),
+                              "command": " ".join(cold_command(peer, Path("OUT.png")))
+                              if peer != "vkpipe-api" else "benchmarks/vkpipe_bench.py --cold OUT.png"}
+            else:
+                cold[peer] = {"available": False, "reason": errors.get(peer, "not run")}
+
+    ratios: dict = {w: {} for w in workloads}
+    ratios["cold"], ratios["w2_rss"], ratios["cpu"], ratios["per_round"] = {}, {}, {}, {}
+    if "vkpipe" in peers:
+        for w in workloads:
+            vk = results[w]["vkpipe"]
+            ratios["cpu"][w], ratios["per_round"][w] = {}, {}
+            for peer in peers:
+                if peer != "vkpipe" and vk.get("available") and results[w][peer].get("available"):
+                    other = results[w][peer]
+                    ratios[w][peer] = round(vk["median_ms"] / other["median_ms"], 3)
+                    ratios["cpu"][w][peer] = round(vk["cpu_ms_per_frame"] / other["cpu_ms_per_frame"], 3)
+                    # Round r's two processes ran minutes apart at most: a paired view of the noise.
+                    ratios["per_round"][w][peer] = [
+                        round(a / b, 3) for a, b in zip(vk["process_medians_ms"], other["process_medians_ms"])]
+            if w == "w2":
+                for peer in peers:
+                    if peer != "vkpipe" and vk.get("available") and results[w][peer].get("available"):
+                        ratios["w2_rss"][peer] = round(vk["peak_rss_mib"] / results[w][peer]["peak_rss_mib"], 3)
+        for peer in peers:
+            if peer != "vkpipe" and cold.get("vkpipe", {}).get("available") and cold.get(peer, {}).get("available"):
+                ratios["cold"][peer] = round(cold["vkpipe"]["median_s"] / cold[peer]["median_s"], 3)
+
+    check: dict = {}
+    if args.check:
+        for w in workloads:
+            reference = images / f"{w}_vkpipe.png"
+            check[w] = {}
+            for peer in peers:
+                if peer == "vkpipe":
+                    continue
+                other = images / f"{w}_{peer}.png"
+                if reference.exists() and other.exists():
+                    check[w][peer] = pixel_diff(reference, other)
+                    d = check[w][peer]
+                    log(f"check {w} vkpipe vs {peer}: " + (d.get("error") or
+                        f"max {d['max']}, mean {d['mean']:.3f}, interior max {d['interior_max']} "
+                        f"-> {'ok' if d['ok'] else 'MISMATCH'}"))
+            if {"moderngl", "wgpu"} <= set(peers):
+                a, b = images / f"{w}_moderngl.png", images / f"{w}_wgpu.png"
+                if a.exists() and b.exists():
+                    check[w]["moderngl vs wgpu"] = pixel_diff(a, b)
+
+    device_infos = {p: results[w][p].get("info") for w in workloads for p in peers
+                    if results[w][p].get("available")}
+    report = {
+        "mode": "quick" if args.quick else "full", "rounds": rounds, "workloads": workloads, "peers": peers,
+        "frames": {w: plan["frames"][w] for w in workloads},
+        "load_average_start": load_start,
+        "load_average_end": " ".join(f"{x:.2f}" for x in os.getloadavg()),
+        "wall_s": round(time.perf_counter() - started, 1),
+        "environment": environment(device_infos),
+        "results": {w: {p: results[w][p] for p in peers} for w in workloads},
+        "runs": {w: results[w]["_runs"] for w in workloads},
+        "cold": cold, "ratios": ratios, "check": check,
+        "targets": {"frame_ratio": TARGET_RATIO, "cold_s": COLD_TARGET_S, "w2_rss_ratio": 1.0},
+    }
+    (args.out / "latest.json").write_text(json.dumps(report, indent=2) + "\n")
+    text = markdown(report)
+    (args.out / "latest.md").write_text(text)
+    print(text)
+    if args.readme:
+        if args.quick:
+            log("--readme ignored for a --quick run")
+        else:
+            update_readme(text)
+    log(f"done in {report['wall_s']:.0f} s: {args.out / 'latest.json'}, {args.out / 'latest.md'}")
+    if check and not all(d.get("ok") for per in check.values() for d in per.values()):
+        log("picture check FAILED: a peer renders a different picture")
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
