@@ -24,6 +24,7 @@ layout(std140, set = 0, binding = 0) uniform FrameData {
     vec4 eye;        // world-space camera position
     ivec4 counts;    // x = number of lights (the shaders use LIGHT_COUNT)
     Light lights[MAX_LIGHTS];
+    vec4 depth_peel; // x = one depth step (0 for d32f), y = +1 standard / -1 reversed (output.glsl)
 } frame;
 
 layout(std140, set = 0, binding = 1) uniform ObjectData {

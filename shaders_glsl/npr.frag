@@ -2,13 +2,12 @@
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 #include "texture.glsl"
+#include "output.glsl"
 
 layout(location = 0) in vec3 world_position;
 layout(location = 1) in vec3 world_normal;
 layout(location = 2) in vec2 uv;
 layout(location = 3) noperspective in vec2 uv_affine;
-
-layout(location = 0) out vec4 out_color;
 
 // The seed's toon shader: two tones from the first light, black silhouettes.
 void main() {
@@ -19,5 +18,5 @@ void main() {
     float tone = dot(N, L) > 0.5 ? 1.0 : 0.5;
     vec3 kd = object.kd.rgb * texture_colour(uv, uv_affine);
     vec3 color = abs(dot(N, V)) < 0.2 ? vec3(0.0) : tone * kd;
-    out_color = vec4(clamp(color, 0.0, 1.0), object.params.y);
+    write_fragment(clamp(color, 0.0, 1.0), object.params.y);
 }

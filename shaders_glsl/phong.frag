@@ -2,13 +2,12 @@
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 #include "texture.glsl"
+#include "output.glsl"
 
 layout(location = 0) in vec3 world_position;
 layout(location = 1) in vec3 world_normal;
 layout(location = 2) in vec2 uv;
 layout(location = 3) noperspective in vec2 uv_affine;
-
-layout(location = 0) out vec4 out_color;
 
 void main() {
     // Re-normalize: interpolation shortens the normal.
@@ -19,5 +18,5 @@ void main() {
     vec3 ambient_diffuse, specular;
     blinn_phong(N, world_position, V, ambient_diffuse, specular);
     vec3 color = texture_colour(uv, uv_affine) * ambient_diffuse + specular;
-    out_color = vec4(clamp(color, 0.0, 1.0), object.params.y);
+    write_fragment(clamp(color, 0.0, 1.0), object.params.y);
 }

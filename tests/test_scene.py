@@ -34,6 +34,8 @@ def test_minimal_scene_gets_every_default():
     assert scene.image == ImageSettings()
     assert (scene.image.width, scene.image.height, scene.image.samples) == (640, 480, 1)
     assert scene.image.depth == "d32f" and scene.image.depth_mode == "standard"
+    assert (scene.image.transparency, scene.image.peel_layers) == ("sorted", 8)
+    assert scene.image.normal_transform == "inverse_transpose"
     assert scene.camera == Camera()
     assert scene.camera.eye == (0.0, 0.0, 5.0) and scene.camera.far == 20.0
     assert scene.materials == {}
@@ -173,6 +175,22 @@ def test_all_image_keys():
     assert isinstance(image.tolerance, float)
 
 
+def test_transparency_depth_and_normal_keys():
+    image = parse('[image]\ntransparency = "peel"\npeel_layers = 3\ndepth_mode = "reversed_infinite"\n'
+                  'normal_transform = "model"\n').image
+    assert image == ImageSettings(transparency="peel", peel_layers=3, depth_mode="reversed_infinite",
+                                  normal_transform="model")
+    for mode in ("sorted", "unsorted", "oit", "peel"):
+        assert parse(f'[image]\ntransparency = "{mode}"\n').image.transparency == mode
+    # MSAA with the modes that composite in single-sample passes is refused, on the key that asks for them.
+    assert parse('[image]\nsamples = 4\ntransparency = "unsorted"\n').image.samples == 4
+    for mode in ("oit", "peel"):
+        e = error_of(f'[image]\nsamples = 4\ntransparency = "{mode}"\n')
+        assert (e.key_path, e.line) == ("image.transparency", 3)
+        assert e.message == f'transparency = "{mode}" is not supported with samples = 4'
+        assert "samples = 1" in e.hint
+
+
 def test_all_camera_keys_and_ints_become_floats():
     camera = parse('[camera]\neye = [1, 1, 1]\nlookat = [0, 1, 0]\nvup = [0, 0, 1]\n'
                    'fov = 90\nnear = 0.1\nfar = 100\n').camera
@@ -297,6 +315,30 @@ BAD_SCENES = [
     ('[image]\ndepth = "d32"\n', "image.depth", 2, "did you mean 'd32f'?"),
     ('[image]\ndepth = "d32"\n', "image.depth", 2, 'must be one of "d16", "d24", "d32f"'),
     ('[image]\ndepth_mode = "reverse"\n', "image.depth_mode", 2, "did you mean 'reversed'?"),
+    ('[image]\ndepth_mode = "reversed_infinte"\n', "image.depth_mode", 2,
+     "did you mean 'reversed_infinite'?"),
+    ('[image]\ndepth_mode = "infinite"\n', "image.depth_mode", 2,
+     'must be one of "standard", "reversed", "reversed_infinite"'),
+    ('[image]\ntransparency = "oti"\n', "image.transparency", 2, "did you mean 'oit'?"),
+    ('[image]\ntransparency = "sort"\n', "image.transparency", 2, "did you mean 'sorted'?"),
+    ('[image]\ntransparency = "peeling"\n', "image.transparency", 2, "did you mean 'peel'?"),
+    ('[image]\ntransparency = 1\n', "image.transparency", 2,
+     'must be one of "sorted", "unsorted", "oit", "peel", got 1'),
+    ("[image]\npeel_layers = 0\n", "image.peel_layers", 2, "must be in [1, 64], got 0"),
+    ("[image]\npeel_layers = 65\n", "image.peel_layers", 2, "must be in [1, 64], got 65"),
+    ("[image]\npeel_layers = 4.0\n", "image.peel_layers", 2, "must be an integer, got 4.0"),
+    ('[image]\nnormal_transform = "inverse_transposed"\n', "image.normal_transform", 2,
+     "did you mean 'inverse_transpose'?"),
+    ('[image]\nnormal_transform = "modle"\n', "image.normal_transform", 2, "did you mean 'model'?"),
+    ('[image]\nnormal_transform = "M"\n', "image.normal_transform", 2,
+     'must be one of "inverse_transpose", "model", got "M"'),
+    ('[image]\nnormals = "model"\n', "image.normals", 2, "did you mean 'normal_transform'?"),
+    ('[image]\ntransparancy = "oit"\n', "image.transparancy", 2, "did you mean 'transparency'?"),
+    ('[[object]]\nsurface = "cone"\nR = 1\n', "object[0].R", 3, "cone takes radius, height"),
+    ('[[object]]\nsurface = "cone"\ntessellation = [2, 1]\n', "object[0].tessellation", 3,
+     "must be at least [3, 1] for a cone"),
+    ('[[object]]\nsurface = "cone"\nheight = 0\n', "object[0].height", 3, "must be > 0, got 0"),
+    ('[[object]]\nsurface = "cones"\n', "object[0].surface", 2, "did you mean 'cone'?"),
     # camera
     ("[camera]\nnear = 0\n", "camera.near", 2, "must be > 0, got 0"),
     ("[camera]\nnear = -1\n", "camera.near", 2, "must be > 0, got -1"),
@@ -569,6 +611,17 @@ def test_bad_overrides(kwargs, key_path, needle):
         with_overrides(parse(SPHERE), **kwargs)
     assert info.value.key_path == key_path
     assert needle in str(info.value)
+
+
+@pytest.mark.parametrize("mode", ["oit", "peel"])
+def test_msaa_override_is_refused_for_single_sample_transparency(mode):
+    scene = parse(f'[image]\ntransparency = "{mode}"\n' + SPHERE)
+    with pytest.raises(SceneError) as info:
+        with_overrides(scene, samples=4)
+    assert info.value.key_path == "--samples"
+    assert f'transparency = "{mode}" is not supported with samples = 4' in str(info.value)
+    assert with_overrides(scene, samples=1).image.samples == 1
+    assert with_overrides(parse(SPHERE), samples=4).image.samples == 4
 
 
 # --------------------------------------------------------------------------

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from vkpipe.errors import SceneError
-from vkpipe.surfaces import (SURFACE_PARAMS, SURFACES, Cylinder, Flag, Mesh, Mobius, Plane,
+from vkpipe.surfaces import (SURFACE_PARAMS, SURFACES, Cone, Cylinder, Flag, Mesh, Mobius, Plane,
                              Sphere, Surface, Torus, make_surface, tessellate)
 
 ALL = [Sphere(1.3), Torus(1.0, 0.3), Flag(2.0, 1.2, 0.1, 10.0, 0.7), Plane(3.0, 2.0),
-       Cylinder(0.8, 2.5), Mobius(1.0, 0.4)]
-IDS = [s.name for s in ALL]
+       Cylinder(0.8, 2.5), Mobius(1.0, 0.4), Cone(0.9, 1.7), Cone(2.0, 0.5)]
+IDS = [s.name for s in ALL[:-1]] + ["cone-flat"]
 F32 = 4e-7   # relative float32 precision, a few ulps
 
 
@@ -29,6 +29,9 @@ def on_surface_residual(s: Surface, p: np.ndarray) -> np.ndarray:
         return z - s.D * np.sin(s.K * x / s.W + s.phase)
     if isinstance(s, Plane):
         return y
+    if isinstance(s, Cone):
+        # Radius R at the base z = −h/2 shrinking linearly to 0 at the apex z = +h/2.
+        return np.sqrt(x * x + y * y) - s.radius * (0.5 - z / s.height)
     raise AssertionError(s)
 
 
@@ -57,6 +60,11 @@ def test_vertices_on_surface(s):
         assert p[:, 2].min() == pytest.approx(-1.0) and p[:, 2].max() == pytest.approx(1.0)
     if isinstance(s, Cylinder):
         assert p[:, 2].min() == pytest.approx(-1.25) and p[:, 2].max() == pytest.approx(1.25)
+    if isinstance(s, Cone):
+        h = s.height
+        assert p[:, 2].min() == pytest.approx(-h / 2) and p[:, 2].max() == pytest.approx(h / 2)
+        apex = mesh.uvs[:, 1] == 1.0
+        np.testing.assert_allclose(p[apex], np.tile([0, 0, h / 2], (apex.sum(), 1)), atol=1e-7)
 
 
 @pytest.mark.parametrize("s", ALL, ids=IDS)
@@ -133,6 +141,38 @@ def test_outward_normals_closed_forms():
     np.testing.assert_allclose(tessellate(Plane(), 3, 3).normals, np.tile([0, 1, 0], (16, 1)))
     # Flag: normalize([−KD cos(Ku + phase), 0, W]) by hand at u = 0, phase 0: [−1, 0, 2]/√5.
     np.testing.assert_allclose(Flag().normal(0.0, 0.3), np.array([-1, 0, 2]) / math.sqrt(5))
+
+
+@pytest.mark.parametrize("m,n", [(3, 1), (3, 2), (7, 1), (64, 32), (1000, 3)])
+def test_cone_normals_closed_form_and_finite_at_the_apex(m, n):
+    s = Cone(0.9, 1.7)
+    mesh = tessellate(s, m, n)
+    assert np.all(np.isfinite(mesh.normals)) and np.all(np.isfinite(mesh.positions))
+    # n = [h cos 2πu, h sin 2πu, R] / √(h² + R²) along each generator, apex included:
+    # the limit along the generator, not NaN.
+    a = 2 * np.pi * mesh.uvs[:, 0].astype(float)
+    expected = np.stack([1.7 * np.cos(a), 1.7 * np.sin(a), np.full_like(a, 0.9)], axis=1) / math.hypot(1.7, 0.9)
+    np.testing.assert_allclose(mesh.normals, expected, atol=1e-6)
+    apex = mesh.uvs[:, 1] == 1.0
+    assert apex.sum() == m + 1
+    # Hand value: u = 0 is the generator in the xz plane, tilted up by atan(R/h).
+    np.testing.assert_allclose(s.normal(0.0, 1.0), [1.7 / math.hypot(1.7, 0.9), 0, 0.9 / math.hypot(1.7, 0.9)],
+                               atol=1e-15)
+    # The generic cross product vanishes at the apex; its limit fallback agrees.
+    u = np.linspace(0, 1, 9)
+    assert not np.any(np.linalg.norm(np.cross(*s.derivatives(u, 1.0)), axis=-1))
+    np.testing.assert_allclose(Surface.normal(s, u, 1.0), s.normal(u, 1.0), atol=1e-9)
+
+
+def test_cone_bounding_sphere_is_the_circumsphere():
+    # Tall cone: centre on the axis at z = −R²/(2h), through the base circle and the apex.
+    centre, radius = Cone(1.0, 2.0).bounding_sphere()
+    np.testing.assert_allclose(centre, [0, 0, -0.25])
+    assert radius == pytest.approx(1.25)
+    # Flat cone (R ≥ h): the base circle's own sphere already holds the apex.
+    centre, radius = Cone(2.0, 0.5).bounding_sphere()
+    np.testing.assert_allclose(centre, [0, 0, -0.25])
+    assert radius == pytest.approx(2.0)
 
 
 def test_generic_limit_normal_at_poles():
@@ -267,13 +307,15 @@ def test_mobius_seam_and_formula():
 
 
 def test_make_surface_names_params_defaults():
-    assert set(SURFACES) == {"sphere", "torus", "flag", "plane", "cylinder", "mobius"}
+    assert set(SURFACES) == {"sphere", "torus", "flag", "plane", "cylinder", "mobius", "cone"}
     assert dict(SURFACE_PARAMS["torus"]) == {"R": 1.0, "r": 0.3}
     assert dict(SURFACE_PARAMS["flag"]) == {"W": 2.0, "H": 1.2, "D": 0.1, "K": 10.0, "phase": 0.0}
     assert dict(SURFACE_PARAMS["sphere"]) == {"radius": 1.0}
     assert dict(SURFACE_PARAMS["plane"]) == {"width": 2.0, "height": 2.0}
     assert dict(SURFACE_PARAMS["cylinder"]) == {"radius": 1.0, "height": 2.0}
     assert dict(SURFACE_PARAMS["mobius"]) == {"radius": 1.0, "width": 0.4}
+    assert dict(SURFACE_PARAMS["cone"]) == {"radius": 1.0, "height": 2.0}
+    assert not make_surface("cone", {}).closed
     t = make_surface("torus", {"r": 0.5})
     assert isinstance(t, Torus) and (t.R, t.r) == (1.0, 0.5) and t.closed
     f = make_surface("flag", {"D": -0.2, "phase": -1.0, "K": 0})

@@ -195,3 +195,47 @@ def test_ndc_to_pixel():
 def test_perspective_rejects_bad_arguments(args):
     with pytest.raises(ValueError):
         perspective(*args)
+
+
+def test_perspective_infinite_far_literal():
+    # fov 90 -> f = 1; near 0.5; far ignored (None or any value).
+    # standard: z_clip = −z − n, w = −z, so z_ndc = 1 − n/d: A = −1, B = −n = −0.5
+    # reversed: z_clip = n, w = −z, so z_ndc = n/d: A = 0, B = n = 0.5
+    expected_std = [[1, 0, 0, 0], [0, -1, 0, 0], [0, 0, -1, -0.5], [0, 0, -1, 0]]
+    expected_rev = [[1, 0, 0, 0], [0, -1, 0, 0], [0, 0, 0, 0.5], [0, 0, -1, 0]]
+    np.testing.assert_allclose(perspective(90, 1, 0.5, infinite_far=True), expected_std, atol=1e-15)
+    np.testing.assert_allclose(perspective(90, 1, 0.5, 20, infinite_far=True), expected_std, atol=1e-15)
+    np.testing.assert_allclose(perspective(90, 1, 0.5, None, reversed_z=True, infinite_far=True),
+                               expected_rev, atol=1e-15)
+    # Hand values of the reversed infinite depth n/d: 1 at the near plane, ½ at 2n,
+    # 10⁻³ at 1000 n, and it stays > 0 (never clipped) however far.
+    rev = perspective(40, 1.5, 0.1, reversed_z=True, infinite_far=True)
+    for d, z in ((0.1, 1.0), (0.2, 0.5), (100.0, 1e-3), (1e12, 1e-13)):
+        assert apply(rev, [0.3, -0.2, -d])[2] == pytest.approx(z, rel=1e-12)
+    std = perspective(40, 1.5, 0.1, infinite_far=True)
+    assert apply(std, [0, 0, -0.1])[2] == pytest.approx(0.0, abs=1e-15)
+    assert apply(std, [0, 0, -0.4])[2] == pytest.approx(0.75)
+    # The infinite matrices are the limits of finite ones as far grows.
+    np.testing.assert_allclose(perspective(40, 1.5, 0.1, 1e12, reversed_z=True), rev, atol=1e-12)
+    np.testing.assert_allclose(perspective(40, 1.5, 0.1, 1e12), std, atol=1e-12)
+
+
+def test_reversed_infinite_depth_resolution_at_100m():
+    # Two planes 1 mm apart at 100 m, near 0.1: reversed infinite depths n/d are
+    # 1.00001e-3 and 1e-3, a relative gap of 1e-5, far above float32's step 2⁻²³ ≈ 1.2e-7.
+    rev = perspective(40, 1.0, 0.1, reversed_z=True, infinite_far=True)
+    near_z = np.float32(apply(rev, [0, 0, -99.999])[2])
+    far_z = np.float32(apply(rev, [0, 0, -100.0])[2])
+    assert near_z > far_z
+    # Standard d24 with far = 1000 cannot separate them: same 24-bit value.
+    std = perspective(40, 1.0, 0.1, 1000.0)
+    q = [round(apply(std, [0, 0, -d])[2] * (2 ** 24 - 1)) for d in (99.999, 100.0)]
+    assert q[1] - q[0] <= 1
+
+
+def test_perspective_infinite_far_rejects_bad_near():
+    for near in (0.0, -1.0, math.inf):
+        with pytest.raises(ValueError):
+            perspective(40, 1, near, infinite_far=True)
+    with pytest.raises(ValueError):
+        perspective(40, 1, 1.0)      # a finite projection needs far

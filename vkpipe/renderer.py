@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import math
 import os
 import time
 from collections import OrderedDict
@@ -20,15 +21,19 @@ import vulkan as vk
 
 from . import surfaces, tessellation, transforms
 from .errors import DeviceError, SceneError
-from .scene import MAX_VERTEX_BYTES, VERTEX_BYTES, Scene
+from .scene import MAX_PEEL_LAYERS, MAX_VERTEX_BYTES, SINGLE_SAMPLE_TRANSPARENCY, VERTEX_BYTES, Scene
 from .vk import Device, Instance
 from .vk.memory import Buffer, buffer_with_data
 from .vk.pipeline import DescriptorLayout, GraphicsPipeline, PipelineCache, PipelineState, ShaderModule
-from .vk.target import OffscreenTarget, Timestamps, depth_format
-from .vk.texture import Texture
+from .vk.target import (
+    COLOR_TARGET, COPY_DEST, COPY_SOURCE, DEPTH_TARGET, SHADER_INPUT, OffscreenTarget, Timestamps, attachment,
+    begin_rendering, depth_format, forget_uses, use,
+)
+from .vk.texture import Sampler, Texture
+from .vk.transparency import ACCUMULATION_FORMAT, REVEALAGE_FORMAT, OitTargets, PeelTargets
 
 MAX_LIGHTS = 16                       # matches shaders_glsl/common.glsl
-FRAME_UBO_BYTES = 32 + MAX_LIGHTS * 48
+FRAME_UBO_BYTES = 32 + MAX_LIGHTS * 48 + 16   # eye, counts, lights, depth_peel
 OBJECT_UBO_BYTES = 272                # 3 mat4 + 5 vec4, std140
 MESH_CACHE_SIZE = 64
 TEXTURE_CACHE_SIZE = 32
@@ -40,8 +45,17 @@ SHADING_PROGRAMS = {
     "npr": ("surface.vert", "npr.frag"),
     "gouraud": ("gouraud.vert", "gouraud.frag"),
 }
-SHADERS = tuple(sorted({name for program in SHADING_PROGRAMS.values() for name in program}))
+COMPOSITE_PROGRAM = ("fullscreen.vert", "composite.frag")
+SHADERS = tuple(sorted({name for program in SHADING_PROGRAMS.values() for name in program}
+                       | set(COMPOSITE_PROGRAM)))
 TEXTURE_MODES = {None: 0, "checker": 1}   # anything else is an image file (mode 2)
+# shaders_glsl/output.glsl's PASS (constant_id 3) and composite.frag's COMPOSITE (constant_id 0).
+PASS_OIT, PASS_PEEL = 1, 2
+COMPOSITE_COPY, COMPOSITE_OIT = 0, 1
+# One step of a UNORM depth format: the depth peel's tolerance (stored depth is rounded).
+DEPTH_STEP = {vk.VK_FORMAT_D16_UNORM: 1.0 / 65535, vk.VK_FORMAT_X8_D24_UNORM_PACK32: 1.0 / 16777215,
+              vk.VK_FORMAT_D24_UNORM_S8_UINT: 1.0 / 16777215}
+REVERSED_DEPTH_MODES = ("reversed", "reversed_infinite")
 
 
 def pipeline_cache_path(device: Device) -> Path | None:
@@ -89,6 +103,19 @@ class _Draw:
 
 
 @dataclass
+class _Frame:
+    """What one frame records: the target, the draws split by pass, the clears."""
+    target: OffscreenTarget
+    opaque: list[_Draw]
+    translucent: list[_Draw]
+    transparency: str
+    clear_color: tuple[float, float, float, float]
+    clear_depth: float
+    near_depth: float              # the depth of the near plane (0, or 1 reversed)
+    peel_layers: int
+
+
+@dataclass
 class _Prepared:
     """One visible object: what to draw and where its bounding sphere sits in view space."""
     obj: object
@@ -104,6 +131,15 @@ def _check_limits(scene: Scene) -> None:
     if len(scene.lights) > MAX_LIGHTS:
         raise SceneError(f"has {len(scene.lights)} lights; at most {MAX_LIGHTS} are supported",
                          file=scene.source, key_path="light")
+    # scene.py refuses this when loading; a Scene changed in code is checked here.
+    if scene.image.transparency in SINGLE_SAMPLE_TRANSPARENCY and scene.image.samples != 1:
+        raise SceneError(f'transparency = "{scene.image.transparency}" is not supported with '
+                         f"samples = {scene.image.samples}", file=scene.source, key_path="image.transparency")
+
+
+def _depth_layers():
+    return vk.VkImageSubresourceLayers(aspectMask=vk.VK_IMAGE_ASPECT_DEPTH_BIT, mipLevel=0, baseArrayLayer=0,
+                                       layerCount=1)
 
 
 def _material_path(obj) -> str:
@@ -137,6 +173,8 @@ class Renderer:
                         for name in SHADERS}
         self.layout = stack.enter_context(DescriptorLayout(self.device))
         self.pipeline_cache = stack.enter_context(PipelineCache(self.device, pipeline_cache_path(self.device)))
+        # Reads the transparency passes' inputs (closed after the sets that use it).
+        self.pass_sampler = stack.enter_context(Sampler(self.device))
         self.frame_buffer = stack.enter_context(
             Buffer(self.device, FRAME_UBO_BYTES, vk.VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT))
         alignment = int(self.device.limits.minUniformBufferOffsetAlignment)
@@ -150,6 +188,9 @@ class Renderer:
         # Closed before the pipelines' device goes away: the ExitStack unwinds in reverse.
         self.pipelines: dict[PipelineState, GraphicsPipeline] = {}
         self.targets: dict[tuple, OffscreenTarget] = {}
+        # The transparency modes' extra images, one set kept (like the target).
+        self.oit_targets: OitTargets | None = None
+        self.peel_targets: PeelTargets | None = None
         self.meshes: OrderedDict[tuple, _MeshBuffers] = OrderedDict()
         # Buffers of evicted meshes, by (usage, size), reused by the next mesh of that
         # size: an animated surface re-tessellated every frame allocates nothing.
@@ -203,29 +244,38 @@ class Renderer:
         start = time.perf_counter()
         _check_limits(scene)
         image, camera = scene.image, scene.camera
-        reversed_z = image.depth_mode == "reversed"
+        reversed_z = image.depth_mode in REVERSED_DEPTH_MODES
+        infinite_far = image.depth_mode == "reversed_infinite"
         color_format = vk.VK_FORMAT_R8G8B8A8_SRGB if image.srgb else vk.VK_FORMAT_R8G8B8A8_UNORM
         depth = depth_format(self.device, image.depth)
         view = transforms.look_at(camera.eye, camera.lookat, camera.vup)
         projection = transforms.perspective(camera.fov, image.width / image.height, camera.near,
-                                            camera.far, reversed_z=reversed_z)
+                                            camera.far, reversed_z=reversed_z, infinite_far=infinite_far)
+        # With an infinite far plane nothing is clipped at `far`: do not cull objects beyond it.
+        far = math.inf if infinite_far else camera.far
         timing = {"tessellate_ms": 0.0, "upload_ms": 0.0}
         per_object: list[dict] = []
         prepared = [item for obj in scene.objects
-                    if (item := self._prepare(scene, obj, view, projection, timing, per_object)) is not None]
+                    if (item := self._prepare(scene, obj, view, projection, far, timing, per_object)) is not None]
         base_state = PipelineState(
             vertex_shader="", fragment_shader="", color_format=color_format, depth_format=depth,
             depth_compare="greater" if reversed_z else "less", samples=image.samples)
-        draws = self._draw_list(prepared, base_state)
-        self._write_frame_data(scene)
+        opaque, translucent = self._draw_lists(prepared, base_state, image.transparency)
+        self._write_frame_data(scene, depth, reversed_z)
         self._ensure_object_capacity(len(prepared))
         for slot, item in enumerate(prepared):
             self.object_buffer.write(item.object_data, slot * self.object_stride)
         target = self._target(image.width, image.height, color_format, depth, image.samples)
-        clear = (*image.background, 0.0 if image.alpha else 1.0)
-        self._record(target, draws, clear, 0.0 if reversed_z else 1.0)
+        frame = _Frame(target=target, opaque=opaque, translucent=translucent, transparency=image.transparency,
+                       clear_color=(*image.background, 0.0 if image.alpha else 1.0),
+                       clear_depth=0.0 if reversed_z else 1.0, near_depth=1.0 if reversed_z else 0.0,
+                       peel_layers=image.peel_layers)
+        self._record(frame)
         self.device.submit_and_wait(self.command_buffer)
         gpu_ms = self.timestamps.elapsed_ms(0, 1)
+        peel_layers_drawn = None
+        if image.transparency == "peel" and translucent:
+            peel_layers_drawn = self.peel_targets.layers_drawn(image.peel_layers)
         read_start = time.perf_counter()
         result = target.read(4 if image.alpha else 3)
         end = time.perf_counter()
@@ -234,7 +284,9 @@ class Renderer:
                 "device": self.device_name,
                 "width": image.width, "height": image.height, "samples": image.samples,
                 "triangles": sum(o["triangles"] for o in per_object),
-                "draws": len(draws),
+                "draws": len(opaque) + len(translucent),
+                "transparency": image.transparency,
+                "peel_layers_drawn": peel_layers_drawn,
                 "tessellate_ms": round(timing["tessellate_ms"], 3),
                 "upload_ms": round(timing["upload_ms"], 3),
                 "gpu_ms": None if gpu_ms is None else round(gpu_ms, 3),
@@ -245,13 +297,13 @@ class Renderer:
             })
         return result
 
-    def _prepare(self, scene: Scene, obj, view, projection, timing, per_object) -> _Prepared | None:
+    def _prepare(self, scene: Scene, obj, view, projection, far, timing, per_object) -> _Prepared | None:
         surface = surfaces.make_surface(obj.surface, obj.params)
         model = transforms.model_matrix(obj.scale, obj.rotate.axis, obj.rotate.angle, obj.translate)
         if obj.tessellation == "auto":
             choice = tessellation.choose_tessellation(
                 surface, model, view, scene.camera.fov, scene.image.height, scene.camera.near,
-                scene.camera.far, scene.image.tolerance, max_vertices=MAX_VERTEX_BYTES // VERTEX_BYTES,
+                far, scene.image.tolerance, max_vertices=MAX_VERTEX_BYTES // VERTEX_BYTES,
                 aspect=scene.image.width / scene.image.height)
             m, n, reason, error_px = choice.m, choice.n, choice.reason, choice.estimated_error_px
         else:
@@ -268,7 +320,10 @@ class Renderer:
         texture_set = (self._image_texture(scene, obj).descriptor_set if texture_mode == 2
                        else self.white_texture.descriptor_set)
         normal4 = np.eye(4)
-        normal4[:3, :3] = transforms.normal_matrix(model)
+        # "model" is the seed's known failure, kept selectable to show it: under
+        # non-uniform scaling M itself tilts normals off the surface.
+        normal4[:3, :3] = (model[:3, :3] if scene.image.normal_transform == "model"
+                           else transforms.normal_matrix(model))
         data = np.zeros(OBJECT_UBO_BYTES // 4, np.float32)
         # GLSL matrices are column-major: upload the transpose of the row-major numpy matrix.
         data[0:16] = (projection @ view @ model).T.reshape(-1)
@@ -285,31 +340,63 @@ class Renderer:
                          specialization=specialization)
 
     @staticmethod
-    def _draw_list(prepared: list[_Prepared], base: PipelineState) -> list[_Draw]:
-        """Opaque objects in file order, then translucent ones back to front.
+    def _draw_lists(prepared: list[_Prepared], base: PipelineState,
+                    transparency: str) -> tuple[list[_Draw], list[_Draw]]:
+        """(opaque draws in file order, translucent draws in the order of the mode).
 
-        Translucent objects blend without writing depth; one with culling off
-        is drawn twice, back faces first, so a closed translucent surface
-        composites its far side under its near side (as three.js does)."""
+        - ``sorted``: back to front by bounding-sphere depth, blended without
+          writing depth; one with culling off is drawn twice, back faces
+          first, so a closed translucent surface composites its far side under
+          its near side (as three.js does).
+        - ``unsorted``: the same blending in file order, one draw per object
+          (the failure the sorting exists to avoid).
+        - ``oit``: file order (the result does not depend on it), one draw per
+          object into the accumulation and revealage targets.
+        - ``peel``: file order, one draw per object per layer, writing depth
+          into the layer's depth image: the nearest fragment behind the
+          previous layer wins. (A depth-only draw followed by shading only the
+          winner, depth EQUAL, measured 1.5x slower on lavapipe: fragments,
+          not shading, dominate its cost.)
+        """
         opaque = [(slot, p) for slot, p in enumerate(prepared) if p.obj.material.opacity >= 1.0]
-        translucent = sorted(((slot, p) for slot, p in enumerate(prepared) if p.obj.material.opacity < 1.0),
-                             key=lambda item: -item[1].view_depth)   # stable: ties keep file order
-        draws = []
-        for slot, item in opaque + translucent:
-            vertex, fragment = SHADING_PROGRAMS[item.obj.material.shading]
-            state = dataclasses.replace(base, vertex_shader=vertex, fragment_shader=fragment,
-                                        # A mirroring model matrix reverses the winding on screen.
-                                        front_face_ccw=not item.mirrored,
-                                        specialization=item.specialization)
-            culls = [item.obj.cull]
-            if item.obj.material.opacity < 1.0:
-                state = dataclasses.replace(state, blend=True, depth_write=False)
-                if item.obj.cull == "none":
-                    culls = ["front", "back"]
-            for cull in culls:
-                draws.append(_Draw(mesh=item.mesh, state=dataclasses.replace(state, cull=cull),
-                                   object_data=item.object_data, texture_set=item.texture_set, slot=slot))
-        return draws
+        translucent = [(slot, p) for slot, p in enumerate(prepared) if p.obj.material.opacity < 1.0]
+        if transparency == "sorted":
+            translucent.sort(key=lambda item: -item[1].view_depth)   # stable: ties keep file order
+
+        def draws(items, translucent_pass: bool) -> list[_Draw]:
+            out = []
+            for slot, item in items:
+                vertex, fragment = SHADING_PROGRAMS[item.obj.material.shading]
+                state = dataclasses.replace(base, vertex_shader=vertex, fragment_shader=fragment,
+                                            # A mirroring model matrix reverses the winding on screen.
+                                            front_face_ccw=not item.mirrored,
+                                            specialization=item.specialization)
+                culls = [item.obj.cull]
+                if translucent_pass:
+                    state = Renderer._translucent_state(state, transparency)
+                    if transparency == "sorted" and item.obj.cull == "none":
+                        culls = ["front", "back"]
+                for cull in culls:
+                    out.append(_Draw(mesh=item.mesh, state=dataclasses.replace(state, cull=cull),
+                                     object_data=item.object_data, texture_set=item.texture_set, slot=slot))
+            return out
+
+        return draws(opaque, False), draws(translucent, True)
+
+    @staticmethod
+    def _translucent_state(state: PipelineState, transparency: str) -> PipelineState:
+        if transparency in ("sorted", "unsorted"):
+            return dataclasses.replace(state, blend="alpha", depth_write=False)
+        if transparency == "oit":
+            # Depth-tested against the opaque depth, never written: every translucent
+            # fragment in front of the opaque surface counts.
+            return dataclasses.replace(
+                state, color_format=ACCUMULATION_FORMAT, blend="add", depth_write=False,
+                extra_attachments=((REVEALAGE_FORMAT, "revealage"),),
+                specialization=state.specialization + (PASS_OIT,))
+        # peel: no blending; the depth test keeps the nearest fragment behind the previous layer.
+        return dataclasses.replace(state, color_format=ACCUMULATION_FORMAT,
+                                   specialization=state.specialization + (PASS_PEEL,))
 
     def _mesh(self, obj, surface, m: int, n: int, timing: dict) -> _MeshBuffers:
         key = (obj.surface, tuple(sorted(obj.params.items())), m, n)
@@ -393,11 +480,13 @@ class Renderer:
         entry.texture.close()
 
     # -- per-frame data -------------------------------------------------------
-    def _write_frame_data(self, scene: Scene) -> None:
+    def _write_frame_data(self, scene: Scene, depth: int, reversed_z: bool) -> None:
         data = np.zeros(FRAME_UBO_BYTES // 4, np.float32)
         data[0:3] = scene.camera.eye
         data[4:8].view(np.int32)[0] = len(scene.lights)
-        lights = data[8:].reshape(MAX_LIGHTS, 12)
+        lights = data[8:8 + 12 * MAX_LIGHTS].reshape(MAX_LIGHTS, 12)
+        # depth_peel (shaders_glsl/output.glsl): the peel's tolerance and depth direction.
+        data[-4:-2] = DEPTH_STEP.get(depth, 0.0), -1.0 if reversed_z else 1.0
         for i, light in enumerate(scene.lights):
             if light.position is not None:
                 lights[i, 0:4] = (*light.position, 1.0)
@@ -439,15 +528,62 @@ class Renderer:
                                                          samples)
         return target
 
-    def _record(self, target: OffscreenTarget, draws: list[_Draw], clear, clear_depth: float) -> None:
-        cmd = self.command_buffer
+    def _pass_targets(self, target: OffscreenTarget, transparency: str):
+        """The OIT or peel images for this target's size (and depth format), kept
+        across frames (one of each, so a study alternating modes allocates nothing)."""
+        if transparency == "oit":
+            if self.oit_targets is None or self.oit_targets.key != (target.width, target.height):
+                self._close_pass_targets("oit_targets")
+                self.oit_targets = OitTargets(self.device, self.layout, self.pass_sampler, target.width,
+                                              target.height)
+            return self.oit_targets
+        key = (target.width, target.height, target.depth_format)
+        if self.peel_targets is None or self.peel_targets.key != key:
+            self._close_pass_targets("peel_targets")
+            self.peel_targets = PeelTargets(self.device, self.layout, self.pass_sampler, target.width,
+                                            target.height, target.depth_format, target.depth.aspect,
+                                            MAX_PEEL_LAYERS)
+        return self.peel_targets
+
+    def _close_pass_targets(self, *names: str) -> None:
+        self.device.wait_idle()
+        for name in names or ("oit_targets", "peel_targets"):
+            if getattr(self, name) is not None:
+                getattr(self, name).close()
+                setattr(self, name, None)
+
+    def _record(self, frame: _Frame) -> None:
+        cmd, target = self.command_buffer, frame.target
         vk.vkResetCommandBuffer(cmd, 0)
         vk.vkBeginCommandBuffer(cmd, vk.VkCommandBufferBeginInfo(
             sType=vk.VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO,
             flags=vk.VK_COMMAND_BUFFER_USAGE_ONE_TIME_SUBMIT_BIT))
         self.timestamps.reset(cmd)
         self.timestamps.write(cmd, 0, vk.VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT)
-        target.begin(cmd, clear, clear_depth)
+        if frame.transparency in ("sorted", "unsorted") or not frame.translucent:
+            # One pass: opaque draws, then the blended translucent ones.
+            target.begin(cmd, frame.clear_color, frame.clear_depth)
+            self._draw(cmd, frame.opaque + frame.translucent)
+            target.end(cmd)
+        else:
+            passes = self._pass_targets(target, frame.transparency)
+            forget_uses(*passes.images)
+            self._opaque_pass(cmd, frame)
+            if frame.transparency == "oit":
+                self._oit_accumulation_pass(cmd, frame, passes)
+                self._oit_resolve_pass(cmd, frame, passes)
+            else:
+                self._peel_start(cmd, frame, passes)
+                for layer in range(frame.peel_layers):
+                    self._peel_layer(cmd, frame, passes, layer)
+                self._peel_over_pass(cmd, frame, passes)
+            target.copy_to_readback(cmd)
+        self.timestamps.write(cmd, 1, vk.VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT)
+        vk.vkEndCommandBuffer(cmd)
+
+    def _draw(self, cmd, draws: list[_Draw], pass_set=None) -> None:
+        """Bind and draw each mesh; ``pass_set`` is set 2, the pass's input (a dummy if none)."""
+        pass_set = pass_set or self.white_texture.descriptor_set
         bound = None
         for draw in draws:
             pipeline = self._pipeline(draw.state)
@@ -455,14 +591,130 @@ class Renderer:
                 vk.vkCmdBindPipeline(cmd, vk.VK_PIPELINE_BIND_POINT_GRAPHICS, pipeline.handle)
                 bound = pipeline
             vk.vkCmdBindDescriptorSets(cmd, vk.VK_PIPELINE_BIND_POINT_GRAPHICS, self.layout.pipeline_layout,
-                                       0, 2, [self.layout.set, draw.texture_set], 1,
+                                       0, 3, [self.layout.set, draw.texture_set, pass_set], 1,
                                        [draw.slot * self.object_stride])
             vk.vkCmdBindVertexBuffers(cmd, 0, 1, [draw.mesh.vertices.handle], [0])
             vk.vkCmdBindIndexBuffer(cmd, draw.mesh.indices.handle, 0, vk.VK_INDEX_TYPE_UINT32)
             vk.vkCmdDrawIndexed(cmd, draw.mesh.index_count, 1, 0, 0, 0)
-        target.end(cmd)
-        self.timestamps.write(cmd, 1, vk.VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT)
-        vk.vkEndCommandBuffer(cmd)
+
+    def _composite(self, cmd, color_format: int, blend: str, mode: int, source_set, second_set=None) -> None:
+        """One full-screen triangle of composite.frag reading sets 1 and 2, blended with ``blend``."""
+        state = PipelineState(vertex_shader=COMPOSITE_PROGRAM[0], fragment_shader=COMPOSITE_PROGRAM[1],
+                              color_format=color_format, depth_format=vk.VK_FORMAT_UNDEFINED, cull="none",
+                              depth_test=False, depth_write=False, blend=blend, specialization=(mode,),
+                              vertex_input=False)
+        vk.vkCmdBindPipeline(cmd, vk.VK_PIPELINE_BIND_POINT_GRAPHICS, self._pipeline(state).handle)
+        vk.vkCmdBindDescriptorSets(cmd, vk.VK_PIPELINE_BIND_POINT_GRAPHICS, self.layout.pipeline_layout,
+                                   1, 2, [source_set, second_set or source_set], 0, None)
+        vk.vkCmdDraw(cmd, 3, 1, 0, 0)
+
+    # -- passes of the transparency modes ---------------------------------------
+    def _opaque_pass(self, cmd, frame: _Frame) -> None:
+        """Opaque objects into the target, keeping the depth for the passes after."""
+        frame.target.begin(cmd, frame.clear_color, frame.clear_depth, keep_depth=True)
+        self._draw(cmd, frame.opaque)
+        frame.target.end_rendering(cmd)
+
+    def _oit_accumulation_pass(self, cmd, frame: _Frame, oit: OitTargets) -> None:
+        """Every translucent fragment in front of the opaque depth adds w·α·(C, 1)
+        to the accumulation and multiplies the revealage by 1 − α (one pass, two outputs)."""
+        target = frame.target
+        use(cmd, oit.accumulation, COLOR_TARGET)
+        use(cmd, oit.revealage, COLOR_TARGET)
+        use(cmd, target.depth, DEPTH_TARGET)
+        begin_rendering(cmd, target.width, target.height,
+                        [attachment(oit.accumulation, (0.0, 0.0, 0.0, 0.0)),
+                         attachment(oit.revealage, (1.0, 1.0, 1.0, 1.0))],
+                        attachment(target.depth, store=False))
+        self._draw(cmd, frame.translucent)
+        vk.vkCmdEndRendering(cmd)
+
+    def _oit_resolve_pass(self, cmd, frame: _Frame, oit: OitTargets) -> None:
+        """The weighted average colour, with coverage 1 − revealage, over the opaque image."""
+        target = frame.target
+        use(cmd, oit.accumulation, SHADER_INPUT)
+        use(cmd, oit.revealage, SHADER_INPUT)
+        use(cmd, target.color, COLOR_TARGET)
+        begin_rendering(cmd, target.width, target.height, [attachment(target.color)])
+        self._composite(cmd, target.color_format, "alpha", COMPOSITE_OIT, oit.accumulation_set,
+                        oit.revealage_set)
+        vk.vkCmdEndRendering(cmd)
+
+    def _peel_start(self, cmd, frame: _Frame, peel: PeelTargets) -> None:
+        """Make the opaque depth copyable, and give layer 0 a "previous layer" at
+        the near plane (so it peels nothing away)."""
+        use(cmd, frame.target.depth, COPY_SOURCE)
+        previous = peel.depths[1]
+        use(cmd, previous, COPY_DEST)
+        vk.vkCmdClearDepthStencilImage(cmd, previous.handle, COPY_DEST.layout,
+                                       vk.VkClearDepthStencilValue(depth=frame.near_depth, stencil=0), 1,
+                                       [previous.subresource_range()])
+        vk.vkCmdResetQueryPool(cmd, peel.occlusion, 0, frame.peel_layers)
+
+    def _peel_layer(self, cmd, frame: _Frame, peel: PeelTargets, layer: int) -> None:
+        """Peel layer k and add it under the layers before. Once a layer draws
+        nothing, no later one can (each starts behind the last), so with
+        conditional rendering layer k's draws run only if layer k − 1 drew a
+        fragment (its occlusion count): `peel_layers` costs what the scene's
+        depth complexity needs, not the maximum."""
+        conditional = self.device.conditional_rendering if layer > 0 else None
+        if conditional:
+            conditional[0](cmd, vk.VkConditionalRenderingBeginInfoEXT(
+                sType=vk.VK_STRUCTURE_TYPE_CONDITIONAL_RENDERING_BEGIN_INFO_EXT,
+                buffer=peel.predicates.handle, offset=4 * (layer - 1)))
+        self._peel_layer_pass(cmd, frame, peel, layer)
+        self._peel_under_pass(cmd, frame, peel, layer)
+        if conditional:
+            conditional[1](cmd)
+        if self.device.conditional_rendering and layer + 1 < frame.peel_layers:
+            vk.vkCmdCopyQueryPoolResults(cmd, peel.occlusion, layer, 1, peel.predicates.handle, 4 * layer, 4,
+                                         vk.VK_QUERY_RESULT_WAIT_BIT)
+            vk.vkCmdPipelineBarrier(
+                cmd, vk.VK_PIPELINE_STAGE_TRANSFER_BIT, vk.VK_PIPELINE_STAGE_CONDITIONAL_RENDERING_BIT_EXT, 0,
+                0, None, 1, [vk.VkBufferMemoryBarrier(
+                    sType=vk.VK_STRUCTURE_TYPE_BUFFER_MEMORY_BARRIER, srcAccessMask=vk.VK_ACCESS_TRANSFER_WRITE_BIT,
+                    dstAccessMask=vk.VK_ACCESS_CONDITIONAL_RENDERING_READ_BIT_EXT,
+                    srcQueueFamilyIndex=vk.VK_QUEUE_FAMILY_IGNORED, dstQueueFamilyIndex=vk.VK_QUEUE_FAMILY_IGNORED,
+                    buffer=peel.predicates.handle, offset=4 * layer, size=4)], 0, None)
+
+    def _peel_layer_pass(self, cmd, frame: _Frame, peel: PeelTargets, layer: int) -> None:
+        """Layer k: starting from the opaque depth, the nearest translucent fragment
+        behind layer k − 1's depth (sampled) into the layer colour, premultiplied."""
+        target = frame.target
+        depth, previous = peel.depths[layer % 2], peel.depths[(layer + 1) % 2]
+        use(cmd, depth, COPY_DEST)
+        vk.vkCmdCopyImage(cmd, target.depth.handle, COPY_SOURCE.layout, depth.handle, COPY_DEST.layout, 1,
+                          [vk.VkImageCopy(
+                              srcSubresource=_depth_layers(), srcOffset=vk.VkOffset3D(x=0, y=0, z=0),
+                              dstSubresource=_depth_layers(), dstOffset=vk.VkOffset3D(x=0, y=0, z=0),
+                              extent=vk.VkExtent3D(width=target.width, height=target.height, depth=1))])
+        use(cmd, depth, DEPTH_TARGET)
+        use(cmd, previous, SHADER_INPUT)
+        use(cmd, peel.layer, COLOR_TARGET)
+        begin_rendering(cmd, target.width, target.height, [attachment(peel.layer, (0.0, 0.0, 0.0, 0.0))],
+                        attachment(depth))
+        vk.vkCmdBeginQuery(cmd, peel.occlusion, layer, 0)     # did this layer draw anything?
+        self._draw(cmd, frame.translucent, pass_set=peel.depth_sets[(layer + 1) % 2])
+        vk.vkCmdEndQuery(cmd, peel.occlusion, layer)
+        vk.vkCmdEndRendering(cmd)
+
+    def _peel_under_pass(self, cmd, frame: _Frame, peel: PeelTargets, layer: int) -> None:
+        """sum += (1 − sum.α)·layer: the "under" operator, front to back."""
+        use(cmd, peel.layer, SHADER_INPUT)
+        use(cmd, peel.sum, COLOR_TARGET)
+        begin_rendering(cmd, frame.target.width, frame.target.height,
+                        [attachment(peel.sum, (0.0, 0.0, 0.0, 0.0) if layer == 0 else None)])
+        self._composite(cmd, ACCUMULATION_FORMAT, "under", COMPOSITE_COPY, peel.layer_set)
+        vk.vkCmdEndRendering(cmd)
+
+    def _peel_over_pass(self, cmd, frame: _Frame, peel: PeelTargets) -> None:
+        """The premultiplied sum of the layers over the opaque image."""
+        target = frame.target
+        use(cmd, peel.sum, SHADER_INPUT)
+        use(cmd, target.color, COLOR_TARGET)
+        begin_rendering(cmd, target.width, target.height, [attachment(target.color)])
+        self._composite(cmd, target.color_format, "premultiplied", COMPOSITE_COPY, peel.sum_set)
+        vk.vkCmdEndRendering(cmd)
 
     def _close_cached(self) -> None:
         self.device.wait_idle()
@@ -477,6 +729,7 @@ class Renderer:
         for entry in self.textures.values():
             self._close_texture_entry(entry)
         self.textures.clear()
+        self._close_pass_targets()
         for target in self.targets.values():
             target.close()
         self.targets.clear()

@@ -37,22 +37,29 @@ SURFACE_PARAMETERS: dict[str, dict[str, float]] = {
     "plane": {"width": 2.0, "height": 2.0},
     "cylinder": {"radius": 1.0, "height": 2.0},
     "mobius": {"radius": 1.0, "width": 0.4},
+    "cone": {"radius": 1.0, "height": 2.0},
 }
 CLOSED_SURFACES = frozenset({"sphere", "torus"})
 # Smallest fixed tessellation [M, N]: 3 segments around every periodic direction
 # (fewer encloses nothing), as in surfaces.Surface.min_segments.
 MIN_TESSELLATION: dict[str, tuple[int, int]] = {
     "sphere": (3, 2), "torus": (3, 3), "flag": (1, 1),
-    "plane": (1, 1), "cylinder": (3, 1), "mobius": (3, 1),
+    "plane": (1, 1), "cylinder": (3, 1), "mobius": (3, 1), "cone": (3, 1),
 }
 # Lengths must be > 0; the flag's amplitude, frequency and phase may be anything finite.
 _SIZE_PARAMETERS = frozenset({"radius", "R", "r", "W", "H", "width", "height"})
 
 SHADINGS = ("phong", "gouraud", "npr", "flat")
 DEPTH_FORMATS = ("d16", "d24", "d32f")
-DEPTH_MODES = ("standard", "reversed")
+DEPTH_MODES = ("standard", "reversed", "reversed_infinite")
 CULL_MODES = ("back", "front", "none")
 INTERPOLATIONS = ("perspective", "affine")
+# How translucent objects are composited (see docs/scene-format.md, "Transparency").
+TRANSPARENCY_MODES = ("sorted", "unsorted", "oit", "peel")
+# Modes that composite in extra single-sample passes, so refuse MSAA.
+SINGLE_SAMPLE_TRANSPARENCY = ("oit", "peel")
+MAX_PEEL_LAYERS = 64
+NORMAL_TRANSFORMS = ("inverse_transpose", "model")
 
 
 @dataclass(frozen=True)
@@ -63,9 +70,12 @@ class ImageSettings:
     samples: int = 1            # 1 or 4
     tolerance: float = 0.5      # pixels, > 0
     depth: str = "d32f"         # "d16" | "d24" | "d32f"
-    depth_mode: str = "standard"  # "standard" | "reversed"
+    depth_mode: str = "standard"  # "standard" | "reversed" | "reversed_infinite"
     alpha: bool = False
     srgb: bool = False
+    transparency: str = "sorted"  # "sorted" | "unsorted" | "oit" | "peel"
+    peel_layers: int = 8          # depth-peeling layers, 1 … MAX_PEEL_LAYERS
+    normal_transform: str = "inverse_transpose"  # "inverse_transpose" | "model" (the known failure)
 
 
 @dataclass(frozen=True)
@@ -194,7 +204,7 @@ def scene_from_dict(data: Mapping[str, Any], source: str | None = None,
     start, stop, fps = _animation_table(r, data.get("animation", {}))
     frame = start if frame is None else frame
     r.variables = {"frame": float(frame), "t": frame / fps}
-    image = ImageSettings(**_parse_table(r, "image", data.get("image", {}), _IMAGE_PARSERS))
+    image = _image(r, data.get("image", {}))
     camera = _camera(r, data.get("camera", {}))
     materials = _materials(r, data.get("material", {}))
     lights = tuple(_light(r, f"light[{i}]", t)
@@ -252,6 +262,7 @@ def with_overrides(scene: Scene, *, width: int | None = None, height: int | None
         changes["height"] = _image_size(r, "--height", height)
     if samples is not None:
         changes["samples"] = _samples(r, "--samples", samples)
+        _check_transparency_samples(r, "--samples", scene.image.transparency, changes["samples"])
     if not changes:
         return scene
     return dataclasses.replace(scene, image=dataclasses.replace(scene.image, **changes))
@@ -549,6 +560,13 @@ def _samples(r: _Reader, path: str, value: Any) -> int:
     return n
 
 
+def _peel_layers(r: _Reader, path: str, value: Any) -> int:
+    n = _integer(r, path, value)
+    if not 1 <= n <= MAX_PEEL_LAYERS:
+        raise r.error(path, f"must be in [1, {MAX_PEEL_LAYERS}], got {n}")
+    return n
+
+
 def _checker(r: _Reader, path: str, value: Any) -> tuple[int, int]:
     if not (isinstance(value, (list, tuple)) and len(value) == 2):
         raise r.error(path, f"must be two integers [squares along u, along v], got {_show(value)}")
@@ -622,6 +640,8 @@ _IMAGE_PARSERS: dict[str, Parser] = {
     "width": _image_size, "height": _image_size, "background": _display_colour,
     "samples": _samples, "tolerance": _positive, "depth": _choices(DEPTH_FORMATS),
     "depth_mode": _choices(DEPTH_MODES), "alpha": _boolean, "srgb": _boolean,
+    "transparency": _choices(TRANSPARENCY_MODES), "peel_layers": _peel_layers,
+    "normal_transform": _choices(NORMAL_TRANSFORMS),
 }
 _CAMERA_PARSERS: dict[str, Parser] = {
     "eye": _vector, "lookat": _vector, "vup": _non_zero_vector,
@@ -651,6 +671,20 @@ def _parse_table(r: _Reader, path: str, value: Any, parsers: Mapping[str, Parser
     table = _table(r, path, value)
     _check_keys(r, path, table, parsers, hint_for)
     return {key: parsers[key](r, f"{path}.{key}", raw) for key, raw in table.items()}
+
+
+def _image(r: _Reader, value: Any) -> ImageSettings:
+    image = ImageSettings(**_parse_table(r, "image", value, _IMAGE_PARSERS))
+    _check_transparency_samples(r, "image.transparency", image.transparency, image.samples)
+    return image
+
+
+def _check_transparency_samples(r: _Reader, path: str, transparency: str, samples: int) -> None:
+    # OIT and depth peeling composite single-sample images in extra passes;
+    # multisampled versions of them are not implemented (documented).
+    if transparency in SINGLE_SAMPLE_TRANSPARENCY and samples != 1:
+        raise r.error(path, f'transparency = "{transparency}" is not supported with samples = {samples}',
+                      hint='use samples = 1, or transparency = "sorted" with MSAA')
 
 
 def _array_of_tables(r: _Reader, name: str, value: Any) -> list[Mapping[str, Any]]:

@@ -27,7 +27,7 @@ from numpy.typing import ArrayLike
 from .errors import SceneError
 
 __all__ = [
-    "Surface", "Sphere", "Torus", "Flag", "Plane", "Cylinder", "Mobius",
+    "Surface", "Sphere", "Torus", "Flag", "Plane", "Cylinder", "Mobius", "Cone",
     "SURFACES", "SURFACE_PARAMS", "make_surface", "Mesh", "tessellate",
 ]
 
@@ -358,8 +358,65 @@ class Mobius(Surface):
         return np.zeros(3), float(self.radius + self.width / 2)
 
 
+@dataclasses.dataclass(frozen=True)
+class Cone(Surface):
+    """[R (1 − v) cos 2πu, R (1 − v) sin 2πu, (v − ½) height], open base; r_u × r_v outward.
+
+    The cylinder tapered to a point: axis z, base circle of radius R at
+    z = −height/2 (v = 0, no cap), apex at z = +height/2 (v = 1). At the apex
+    r_u = 0 and r_u × r_v vanishes; the normal there is the limit along each
+    generator, which is the same as everywhere on that generator:
+    normalize([h cos 2πu, h sin 2πu, R]). The apex vertices are duplicated
+    per u, each with its own generator's normal (a cone has no single normal
+    at its tip).
+    """
+
+    radius: float = 1.0
+    height: float = 2.0
+    name: ClassVar[str] = "cone"
+    closed: ClassVar[bool] = False
+    orientation: ClassVar[int] = 1
+    min_segments: ClassVar[tuple[int, int]] = (3, 1)
+
+    def _position(self, u, v):
+        a, rho = TWO_PI * u, self.radius * (1.0 - v)
+        return _stack(rho * np.cos(a), rho * np.sin(a), (v - 0.5) * self.height)
+
+    def _derivatives(self, u, v):
+        a, R = TWO_PI * u, self.radius
+        ca, sa = np.cos(a), np.sin(a)
+        ru = (TWO_PI * R) * (1.0 - v)[..., None] * _stack(-sa, ca, 0.0 * u)
+        rv = _stack(-R * ca, -R * sa, self.height + 0.0 * u)
+        return ru, rv
+
+    def _second_derivatives(self, u, v):
+        a, R, zero = TWO_PI * u, self.radius, 0.0 * u
+        ca, sa = np.cos(a), np.sin(a)
+        ruu = (-TWO_PI * TWO_PI * R) * (1.0 - v)[..., None] * _stack(ca, sa, zero)
+        ruv = (TWO_PI * R) * _stack(sa, -ca, zero)
+        return ruu, ruv, _stack(zero, zero, zero)
+
+    def normal(self, u, v):
+        # r_u × r_v = 2πR(1 − v)·[h cos 2πu, h sin 2πu, R]: the direction does not
+        # depend on v, so this is exact everywhere and the limit at the apex.
+        u, v = _uv(u, v)
+        a = TWO_PI * u
+        h, R = self.height, self.radius
+        return _stack(h * np.cos(a), h * np.sin(a), R + 0.0 * v) / math.hypot(h, R)
+
+    def bounding_sphere(self):
+        # The smallest sphere through the base circle and the apex, centred on
+        # the axis at z = c: R² + (c + h/2)² = (h/2 − c)² gives c = −R²/(2h).
+        # A flat cone (R ≥ h) fits in the base circle's own sphere instead.
+        R, h = self.radius, self.height
+        if R >= h:
+            return np.array([0.0, 0.0, -h / 2.0]), float(R)
+        c = -R * R / (2.0 * h)
+        return np.array([0.0, 0.0, c]), float(h / 2.0 - c)
+
+
 SURFACES: Mapping[str, type[Surface]] = MappingProxyType({
-    cls.name: cls for cls in (Sphere, Torus, Flag, Plane, Cylinder, Mobius)
+    cls.name: cls for cls in (Sphere, Torus, Flag, Plane, Cylinder, Mobius, Cone)
 })
 
 # Parameter names and defaults per surface, as the scene file spells them.

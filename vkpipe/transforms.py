@@ -112,8 +112,8 @@ def look_at(eye: ArrayLike, lookat: ArrayLike, vup: ArrayLike) -> np.ndarray:
     return m
 
 
-def perspective(fov_degrees: float, aspect: float, near: float, far: float, *,
-                reversed_z: bool = False) -> np.ndarray:
+def perspective(fov_degrees: float, aspect: float, near: float, far: float | None = None, *,
+                reversed_z: bool = False, infinite_far: bool = False) -> np.ndarray:
     """Perspective projection to Vulkan clip space (see the module docstring).
 
     Derivation (view space right-handed, camera looking down −z, f = 1/tan(fov/2)):
@@ -135,17 +135,29 @@ def perspective(fov_degrees: float, aspect: float, near: float, far: float, *,
       −A·far + B = far, so A = −far/(far − n), B = −n·far/(far − n).
       Reversed-Z wants z_ndc(−n) = 1 and z_ndc(−far) = 0, i.e. −A·n + B = n
       and −A·far + B = 0, so A = n/(far − n), B = n·far/(far − n).
+    * ``infinite_far``: the limit far → ∞ (``far`` is then ignored and may be
+      None): standard A = −1, B = −n, so z_ndc = 1 − n/d at view distance d;
+      reversed A = 0, B = n, so z_ndc = n/d. Nothing is clipped at any
+      distance, and reversed with float depth keeps a relative precision of
+      about 2⁻²³ at every d (the float's exponent follows n/d).
     """
     fov = float(fov_degrees)
     if not 0.0 < fov < 180.0:
         raise ValueError(f"fov must be in (0, 180) degrees, got {fov}")
     if not aspect > 0.0:
         raise ValueError(f"aspect must be > 0, got {aspect}")
-    n, fa = float(near), float(far)
-    if not 0.0 < n < fa or not math.isfinite(fa):
-        raise ValueError(f"need 0 < near < far (finite), got near={n}, far={fa}")
+    n = float(near)
+    if infinite_far:
+        if not 0.0 < n < math.inf:
+            raise ValueError(f"need 0 < near (finite), got near={n}")
+    else:
+        fa = float("nan") if far is None else float(far)
+        if not 0.0 < n < fa or not math.isfinite(fa):
+            raise ValueError(f"need 0 < near < far (finite), got near={n}, far={fa}")
     f = 1.0 / math.tan(math.radians(fov) / 2.0)
-    if reversed_z:
+    if infinite_far:
+        a, b = (0.0, n) if reversed_z else (-1.0, -n)
+    elif reversed_z:
         a, b = n / (fa - n), n * fa / (fa - n)
     else:
         a, b = -fa / (fa - n), -n * fa / (fa - n)

@@ -1,4 +1,5 @@
-"""A thin Vulkan layer: instance, device, memory, pipelines, offscreen target.
+"""A thin Vulkan layer: instance, device, memory, pipelines, offscreen target,
+and the extra images of the order-independent transparency modes (transparency.py).
 
 It knows nothing about scenes: the renderer translates a scene into the
 buffers, pipelines and draw calls defined here. Every Vulkan object is owned

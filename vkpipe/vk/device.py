@@ -41,23 +41,45 @@ class Device:
             raise DeviceError(f"Vulkan device {physical.name!r} supports Vulkan "
                               f"{physical.api_version}; vkpipe needs 1.3 (dynamic rendering)")
 
+        extensions = {e.extensionName for e in vk.vkEnumerateDeviceExtensionProperties(handle, None)}
+        # Depth peeling skips the layers after the first empty one with conditional
+        # rendering on an occlusion count, where the device has it (lavapipe does).
+        enabled_extensions = []
+        conditional = None
+        if vk.VK_EXT_CONDITIONAL_RENDERING_EXTENSION_NAME in extensions:
+            enabled_extensions.append(vk.VK_EXT_CONDITIONAL_RENDERING_EXTENSION_NAME)
+            conditional = vk.VkPhysicalDeviceConditionalRenderingFeaturesEXT(
+                sType=vk.VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_CONDITIONAL_RENDERING_FEATURES_EXT,
+                conditionalRendering=vk.VK_TRUE)
         features13 = vk.VkPhysicalDeviceVulkan13Features(
-            sType=vk.VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_VULKAN_1_3_FEATURES, dynamicRendering=vk.VK_TRUE)
+            sType=vk.VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_VULKAN_1_3_FEATURES, dynamicRendering=vk.VK_TRUE,
+            pNext=conditional)
         features12 = vk.VkPhysicalDeviceVulkan12Features(
             sType=vk.VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_VULKAN_1_2_FEATURES, pNext=features13,
             hostQueryReset=vk.VK_TRUE)
         queue_info = vk.VkDeviceQueueCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_DEVICE_QUEUE_CREATE_INFO, queueFamilyIndex=self.queue_family,
             queueCount=1, pQueuePriorities=[1.0])
+        # Weighted blended OIT blends its two targets differently (sum and product).
+        self.independent_blend = bool(vk.vkGetPhysicalDeviceFeatures(handle).independentBlend)
         create_info = vk.VkDeviceCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_DEVICE_CREATE_INFO, pNext=features12,
-            queueCreateInfoCount=1, pQueueCreateInfos=[queue_info])
+            queueCreateInfoCount=1, pQueueCreateInfos=[queue_info],
+            enabledExtensionCount=len(enabled_extensions), ppEnabledExtensionNames=enabled_extensions or None,
+            pEnabledFeatures=vk.VkPhysicalDeviceFeatures(
+                independentBlend=vk.VK_TRUE if self.independent_blend else vk.VK_FALSE))
         try:
             self.handle = vk.vkCreateDevice(handle, create_info, None)
         except vk.VkError as error:
             raise DeviceError(f"cannot create a Vulkan device on {physical.name!r}: "
                               f"{type(error).__name__}") from None
         self.queue = vk.vkGetDeviceQueue(self.handle, self.queue_family, 0)
+        # (begin, end) of VK_EXT_conditional_rendering, or None without it.
+        self.conditional_rendering = None
+        if enabled_extensions:
+            self.conditional_rendering = (
+                vk.vkGetDeviceProcAddr(self.handle, "vkCmdBeginConditionalRenderingEXT"),
+                vk.vkGetDeviceProcAddr(self.handle, "vkCmdEndConditionalRenderingEXT"))
         self.command_pool = vk.vkCreateCommandPool(self.handle, vk.VkCommandPoolCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_COMMAND_POOL_CREATE_INFO,
             flags=vk.VK_COMMAND_POOL_CREATE_RESET_COMMAND_BUFFER_BIT,

@@ -108,14 +108,22 @@ def _has_host_visible_device_local(device: Device) -> bool:
 
 
 class Image:
-    """A 2D VkImage, its memory and one image view (over all mip levels)."""
+    """A 2D VkImage, its memory and one image view (over all mip levels).
+
+    ``view_aspect`` narrows the view (a depth-only view of a depth/stencil
+    image, for sampling) while barriers still cover ``aspect``. ``last_use``
+    is where ``vk.target.use`` records how the commands recorded so far left
+    the image (its layout, stage and access), so the next barrier knows its source.
+    """
 
     def __init__(self, device: Device, width: int, height: int, vk_format: int, usage: int,
-                 aspect: int, *, samples: int = vk.VK_SAMPLE_COUNT_1_BIT, mip_levels: int = 1) -> None:
+                 aspect: int, *, samples: int = vk.VK_SAMPLE_COUNT_1_BIT, mip_levels: int = 1,
+                 view_aspect: int | None = None) -> None:
         self.device = device
         self.width, self.height, self.format, self.aspect = width, height, vk_format, aspect
         self.mip_levels = mip_levels
         self.view = None
+        self.last_use = None
         self.handle = vk.vkCreateImage(device.handle, vk.VkImageCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_IMAGE_CREATE_INFO, imageType=vk.VK_IMAGE_TYPE_2D,
             format=vk_format, extent=vk.VkExtent3D(width=width, height=height, depth=1),
@@ -128,11 +136,11 @@ class Image:
         self.view = vk.vkCreateImageView(device.handle, vk.VkImageViewCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_IMAGE_VIEW_CREATE_INFO, image=self.handle,
             viewType=vk.VK_IMAGE_VIEW_TYPE_2D, format=vk_format,
-            subresourceRange=self.subresource_range()), None)
+            subresourceRange=self.subresource_range(view_aspect)), None)
 
-    def subresource_range(self):
-        return vk.VkImageSubresourceRange(aspectMask=self.aspect, baseMipLevel=0, levelCount=self.mip_levels,
-                                          baseArrayLayer=0, layerCount=1)
+    def subresource_range(self, aspect: int | None = None):
+        return vk.VkImageSubresourceRange(aspectMask=self.aspect if aspect is None else aspect, baseMipLevel=0,
+                                          levelCount=self.mip_levels, baseArrayLayer=0, layerCount=1)
 
     def close(self) -> None:
         if self.handle is None:

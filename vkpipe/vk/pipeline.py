@@ -22,6 +22,22 @@ VERTEX_ATTRIBUTES = ((0, vk.VK_FORMAT_R32G32B32_SFLOAT, 0),
 
 CULL_MODES = {"none": vk.VK_CULL_MODE_NONE, "back": vk.VK_CULL_MODE_BACK_BIT,
               "front": vk.VK_CULL_MODE_FRONT_BIT}
+_SRC_ALPHA, _ONE_MINUS_SRC_ALPHA = vk.VK_BLEND_FACTOR_SRC_ALPHA, vk.VK_BLEND_FACTOR_ONE_MINUS_SRC_ALPHA
+_ONE, _ZERO = vk.VK_BLEND_FACTOR_ONE, vk.VK_BLEND_FACTOR_ZERO
+# name -> (src colour, dst colour, src alpha, dst alpha) factors, all with BLEND_OP_ADD.
+BLEND_MODES = {
+    "none": None,
+    # Straight alpha "over": src·α + dst·(1 − α); alpha α + dst_α·(1 − α) (sorted transparency).
+    "alpha": (_SRC_ALPHA, _ONE_MINUS_SRC_ALPHA, _ONE, _ONE_MINUS_SRC_ALPHA),
+    # Premultiplied "over": src + dst·(1 − src_α) (a peeled sum over the opaque image).
+    "premultiplied": (_ONE, _ONE_MINUS_SRC_ALPHA, _ONE, _ONE_MINUS_SRC_ALPHA),
+    # Premultiplied "under": dst + src·(1 − dst_α) (front-to-back peeled layers).
+    "under": (vk.VK_BLEND_FACTOR_ONE_MINUS_DST_ALPHA, _ONE, vk.VK_BLEND_FACTOR_ONE_MINUS_DST_ALPHA, _ONE),
+    # Sum (the OIT accumulation).
+    "add": (_ONE, _ONE, _ONE, _ONE),
+    # dst·(1 − src): the OIT revealage, a product of (1 − α) over fragments.
+    "revealage": (_ZERO, vk.VK_BLEND_FACTOR_ONE_MINUS_SRC_COLOR, _ZERO, _ONE_MINUS_SRC_ALPHA),
+}
 COMPARE_OPS = {"less": vk.VK_COMPARE_OP_LESS, "greater": vk.VK_COMPARE_OP_GREATER,
                "less_or_equal": vk.VK_COMPARE_OP_LESS_OR_EQUAL,
                "greater_or_equal": vk.VK_COMPARE_OP_GREATER_OR_EQUAL,
@@ -52,7 +68,11 @@ class ShaderModule:
 class DescriptorLayout:
     """Set 0: binding 0 a uniform buffer (per frame), binding 1 a dynamic uniform
     buffer (per object, selected by a dynamic offset per draw). Set 1: one
-    combined image sampler (the object's texture), one set per texture."""
+    combined image sampler (the object's texture), one set per texture.
+    Set 2: one combined image sampler with the same layout as set 1, the
+    input of a transparency pass (the previous peeled layer's depth; the
+    composite passes read their inputs from sets 1 and 2); a dummy texture
+    where a pass has none. Every pipeline shares this one layout."""
 
     STAGES = vk.VK_SHADER_STAGE_VERTEX_BIT | vk.VK_SHADER_STAGE_FRAGMENT_BIT
     MAX_TEXTURE_SETS = 256
@@ -75,8 +95,8 @@ class DescriptorLayout:
                 binding=0, descriptorType=vk.VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER, descriptorCount=1,
                 stageFlags=vk.VK_SHADER_STAGE_FRAGMENT_BIT)]), None)
         self.pipeline_layout = vk.vkCreatePipelineLayout(device.handle, vk.VkPipelineLayoutCreateInfo(
-            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_LAYOUT_CREATE_INFO, setLayoutCount=2,
-            pSetLayouts=[self.set_layout, self.texture_layout]), None)
+            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_LAYOUT_CREATE_INFO, setLayoutCount=3,
+            pSetLayouts=[self.set_layout, self.texture_layout, self.texture_layout]), None)
         sizes = [vk.VkDescriptorPoolSize(type=vk.VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER, descriptorCount=1),
                  vk.VkDescriptorPoolSize(type=vk.VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER_DYNAMIC,
                                          descriptorCount=1),
@@ -152,9 +172,13 @@ class PipelineState:
     depth_test: bool = True
     depth_write: bool = True
     depth_compare: str = "less"
-    blend: bool = False                # src·α + dst·(1 − α)
+    blend: str = "none"                # a BLEND_MODES name, for colour attachment 0
     samples: int = 1
     specialization: tuple[int, ...] = ()   # int32 values of constant_id 0, 1, … (both stages)
+    # Further colour attachments as (format, blend): the OIT revealage target.
+    extra_attachments: tuple[tuple[int, str], ...] = ()
+    # False for full-screen passes: no vertex buffer, the triangle comes from gl_VertexIndex.
+    vertex_input: bool = True
 
 
 class GraphicsPipeline:
@@ -178,14 +202,7 @@ class GraphicsPipeline:
                                                stage=vk.VK_SHADER_STAGE_FRAGMENT_BIT, module=fragment.handle,
                                                pName="main", pSpecializationInfo=specialization),
         ]
-        vertex_input = vk.VkPipelineVertexInputStateCreateInfo(
-            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_VERTEX_INPUT_STATE_CREATE_INFO,
-            vertexBindingDescriptionCount=1,
-            pVertexBindingDescriptions=[vk.VkVertexInputBindingDescription(
-                binding=0, stride=VERTEX_STRIDE, inputRate=vk.VK_VERTEX_INPUT_RATE_VERTEX)],
-            vertexAttributeDescriptionCount=len(VERTEX_ATTRIBUTES),
-            pVertexAttributeDescriptions=[vk.VkVertexInputAttributeDescription(
-                location=loc, binding=0, format=fmt, offset=off) for loc, fmt, off in VERTEX_ATTRIBUTES])
+        vertex_input = _vertex_input(state.vertex_input)
         input_assembly = vk.VkPipelineInputAssemblyStateCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_PIPELINE_INPUT_ASSEMBLY_STATE_CREATE_INFO,
             topology=vk.VK_PRIMITIVE_TOPOLOGY_TRIANGLE_LIST)
@@ -204,24 +221,18 @@ class GraphicsPipeline:
             depthTestEnable=vk.VK_TRUE if state.depth_test else vk.VK_FALSE,
             depthWriteEnable=vk.VK_TRUE if state.depth_write else vk.VK_FALSE,
             depthCompareOp=COMPARE_OPS[state.depth_compare], minDepthBounds=0.0, maxDepthBounds=1.0)
-        rgba = (vk.VK_COLOR_COMPONENT_R_BIT | vk.VK_COLOR_COMPONENT_G_BIT
-                | vk.VK_COLOR_COMPONENT_B_BIT | vk.VK_COLOR_COMPONENT_A_BIT)
-        attachment = vk.VkPipelineColorBlendAttachmentState(
-            blendEnable=vk.VK_TRUE if state.blend else vk.VK_FALSE,
-            srcColorBlendFactor=vk.VK_BLEND_FACTOR_SRC_ALPHA,
-            dstColorBlendFactor=vk.VK_BLEND_FACTOR_ONE_MINUS_SRC_ALPHA, colorBlendOp=vk.VK_BLEND_OP_ADD,
-            srcAlphaBlendFactor=vk.VK_BLEND_FACTOR_ONE,
-            dstAlphaBlendFactor=vk.VK_BLEND_FACTOR_ONE_MINUS_SRC_ALPHA, alphaBlendOp=vk.VK_BLEND_OP_ADD,
-            colorWriteMask=rgba)
+        formats = [state.color_format] + [fmt for fmt, _ in state.extra_attachments]
+        attachments = [_blend_attachment(mode)
+                       for mode in [state.blend] + [mode for _, mode in state.extra_attachments]]
         blend = vk.VkPipelineColorBlendStateCreateInfo(
-            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_COLOR_BLEND_STATE_CREATE_INFO, attachmentCount=1,
-            pAttachments=[attachment])
+            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_COLOR_BLEND_STATE_CREATE_INFO,
+            attachmentCount=len(attachments), pAttachments=attachments)
         dynamic = vk.VkPipelineDynamicStateCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_PIPELINE_DYNAMIC_STATE_CREATE_INFO, dynamicStateCount=2,
             pDynamicStates=[vk.VK_DYNAMIC_STATE_VIEWPORT, vk.VK_DYNAMIC_STATE_SCISSOR])
         rendering = vk.VkPipelineRenderingCreateInfo(
-            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_RENDERING_CREATE_INFO, colorAttachmentCount=1,
-            pColorAttachmentFormats=[state.color_format], depthAttachmentFormat=state.depth_format)
+            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_RENDERING_CREATE_INFO, colorAttachmentCount=len(formats),
+            pColorAttachmentFormats=formats, depthAttachmentFormat=state.depth_format)
         create_info = vk.VkGraphicsPipelineCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_GRAPHICS_PIPELINE_CREATE_INFO, pNext=rendering, stageCount=2,
             pStages=stages, pVertexInputState=vertex_input, pInputAssemblyState=input_assembly,
@@ -244,6 +255,33 @@ class GraphicsPipeline:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _vertex_input(with_vertices: bool):
+    if not with_vertices:
+        return vk.VkPipelineVertexInputStateCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_VERTEX_INPUT_STATE_CREATE_INFO)
+    return vk.VkPipelineVertexInputStateCreateInfo(
+        sType=vk.VK_STRUCTURE_TYPE_PIPELINE_VERTEX_INPUT_STATE_CREATE_INFO,
+        vertexBindingDescriptionCount=1,
+        pVertexBindingDescriptions=[vk.VkVertexInputBindingDescription(
+            binding=0, stride=VERTEX_STRIDE, inputRate=vk.VK_VERTEX_INPUT_RATE_VERTEX)],
+        vertexAttributeDescriptionCount=len(VERTEX_ATTRIBUTES),
+        pVertexAttributeDescriptions=[vk.VkVertexInputAttributeDescription(
+            location=loc, binding=0, format=fmt, offset=off) for loc, fmt, off in VERTEX_ATTRIBUTES])
+
+
+def _blend_attachment(mode: str):
+    rgba = (vk.VK_COLOR_COMPONENT_R_BIT | vk.VK_COLOR_COMPONENT_G_BIT
+            | vk.VK_COLOR_COMPONENT_B_BIT | vk.VK_COLOR_COMPONENT_A_BIT)
+    factors = BLEND_MODES[mode]
+    if factors is None:
+        return vk.VkPipelineColorBlendAttachmentState(blendEnable=vk.VK_FALSE, colorWriteMask=rgba)
+    src, dst, src_alpha, dst_alpha = factors
+    return vk.VkPipelineColorBlendAttachmentState(
+        blendEnable=vk.VK_TRUE, srcColorBlendFactor=src, dstColorBlendFactor=dst,
+        colorBlendOp=vk.VK_BLEND_OP_ADD, srcAlphaBlendFactor=src_alpha, dstAlphaBlendFactor=dst_alpha,
+        alphaBlendOp=vk.VK_BLEND_OP_ADD, colorWriteMask=rgba)
 
 
 class PipelineCache:

@@ -1,5 +1,8 @@
-"""The offscreen render target: colour + depth images, readback, timestamps."""
+"""The offscreen render target: colour + depth images, readback, timestamps;
+and the helpers the extra passes share (image use tracking, dynamic rendering)."""
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import vulkan as vk
@@ -34,6 +37,75 @@ def _barrier(image: Image, old_layout: int, new_layout: int, src_access: int, ds
         dstAccessMask=dst_access, oldLayout=old_layout, newLayout=new_layout,
         srcQueueFamilyIndex=vk.VK_QUEUE_FAMILY_IGNORED, dstQueueFamilyIndex=vk.VK_QUEUE_FAMILY_IGNORED,
         image=image.handle, subresourceRange=image.subresource_range())
+
+
+@dataclass(frozen=True)
+class Usage:
+    """One way a pass uses an image: the layout it needs, and the stage and
+    access of that use (the source or destination scope of a barrier)."""
+    layout: int
+    stage: int
+    access: int
+
+
+UNUSED = Usage(vk.VK_IMAGE_LAYOUT_UNDEFINED, vk.VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT, 0)
+COLOR_TARGET = Usage(vk.VK_IMAGE_LAYOUT_COLOR_ATTACHMENT_OPTIMAL, vk.VK_PIPELINE_STAGE_COLOR_ATTACHMENT_OUTPUT_BIT,
+                     vk.VK_ACCESS_COLOR_ATTACHMENT_READ_BIT | vk.VK_ACCESS_COLOR_ATTACHMENT_WRITE_BIT)
+DEPTH_TARGET = Usage(vk.VK_IMAGE_LAYOUT_DEPTH_STENCIL_ATTACHMENT_OPTIMAL,
+                     vk.VK_PIPELINE_STAGE_EARLY_FRAGMENT_TESTS_BIT | vk.VK_PIPELINE_STAGE_LATE_FRAGMENT_TESTS_BIT,
+                     vk.VK_ACCESS_DEPTH_STENCIL_ATTACHMENT_READ_BIT
+                     | vk.VK_ACCESS_DEPTH_STENCIL_ATTACHMENT_WRITE_BIT)
+SHADER_INPUT = Usage(vk.VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL, vk.VK_PIPELINE_STAGE_FRAGMENT_SHADER_BIT,
+                     vk.VK_ACCESS_SHADER_READ_BIT)
+COPY_SOURCE = Usage(vk.VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, vk.VK_PIPELINE_STAGE_TRANSFER_BIT,
+                    vk.VK_ACCESS_TRANSFER_READ_BIT)
+COPY_DEST = Usage(vk.VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, vk.VK_PIPELINE_STAGE_TRANSFER_BIT,
+                  vk.VK_ACCESS_TRANSFER_WRITE_BIT)
+
+
+def use(cmd, image: Image, usage: Usage) -> None:
+    """Record the barrier from the image's previous use in this command buffer
+    (``image.last_use``; None means not yet used this frame: contents discarded)
+    to ``usage``. A use after the same use (two passes blending into one image)
+    still gets a barrier: the second pass reads what the first wrote."""
+    before = image.last_use or UNUSED
+    vk.vkCmdPipelineBarrier(cmd, before.stage, usage.stage, 0, 0, None, 0, None, 1,
+                            [_barrier(image, before.layout, usage.layout, before.access, usage.access)])
+    image.last_use = usage
+
+
+def forget_uses(*images: Image) -> None:
+    """Start a new frame: every image's contents are rewritten, so none is kept."""
+    for image in images:
+        image.last_use = None
+
+
+def attachment(image: Image, clear: tuple[float, ...] | float | None = None, *, store: bool = True):
+    """A dynamic-rendering attachment of ``image`` in its tracked layout: cleared
+    to ``clear`` (a colour 4-tuple or a depth number), else loaded."""
+    depth = bool(image.aspect & vk.VK_IMAGE_ASPECT_DEPTH_BIT)
+    info = dict(sType=vk.VK_STRUCTURE_TYPE_RENDERING_ATTACHMENT_INFO, imageView=image.view,
+                imageLayout=(image.last_use or UNUSED).layout,
+                loadOp=vk.VK_ATTACHMENT_LOAD_OP_LOAD if clear is None else vk.VK_ATTACHMENT_LOAD_OP_CLEAR,
+                storeOp=vk.VK_ATTACHMENT_STORE_OP_STORE if store else vk.VK_ATTACHMENT_STORE_OP_DONT_CARE)
+    if clear is not None:
+        info["clearValue"] = (vk.VkClearValue(depthStencil=vk.VkClearDepthStencilValue(depth=clear, stencil=0))
+                              if depth else vk.VkClearValue(color=vk.VkClearColorValue(float32=list(clear))))
+    return vk.VkRenderingAttachmentInfo(**info)
+
+
+def begin_rendering(cmd, width: int, height: int, colors: list, depth=None) -> None:
+    """vkCmdBeginRendering over the whole image with these attachments, plus
+    the full-size viewport and scissor every pipeline takes as dynamic state."""
+    area = vk.VkRect2D(offset=vk.VkOffset2D(x=0, y=0), extent=vk.VkExtent2D(width=width, height=height))
+    info = dict(sType=vk.VK_STRUCTURE_TYPE_RENDERING_INFO, renderArea=area, layerCount=1,
+                colorAttachmentCount=len(colors), pColorAttachments=colors)
+    if depth is not None:
+        info["pDepthAttachment"] = depth
+    vk.vkCmdBeginRendering(cmd, vk.VkRenderingInfo(**info))
+    vk.vkCmdSetViewport(cmd, 0, 1, [vk.VkViewport(x=0.0, y=0.0, width=float(width), height=float(height),
+                                                  minDepth=0.0, maxDepth=1.0)])
+    vk.vkCmdSetScissor(cmd, 0, 1, [area])
 
 
 def rgba_to_rgb(rgba_words: np.ndarray) -> np.ndarray:
@@ -90,6 +162,10 @@ class OffscreenTarget:
     rendering; that image is what is read back.
 
     Usage per frame: ``begin(cmd, ...)``, draws, ``end(cmd)``, submit, ``read()``.
+    Passes that follow the first (transparency compositing) use
+    ``begin(..., keep_depth=True)``, ``end_rendering``, their own passes,
+    then ``copy_to_readback``. The depth image can be a copy source (depth
+    peeling copies the opaque depth into each layer's depth).
     """
 
     def __init__(self, device: Device, width: int, height: int, color_format: int,
@@ -117,7 +193,8 @@ class OffscreenTarget:
                 self.color = Image(device, width, height, color_format,
                                    attachment_usage | vk.VK_IMAGE_USAGE_TRANSFER_SRC_BIT, COLOR_ASPECT)
             self.depth = Image(device, width, height, depth_format_,
-                               vk.VK_IMAGE_USAGE_DEPTH_STENCIL_ATTACHMENT_BIT, depth_aspect, samples=samples)
+                               vk.VK_IMAGE_USAGE_DEPTH_STENCIL_ATTACHMENT_BIT | vk.VK_IMAGE_USAGE_TRANSFER_SRC_BIT,
+                               depth_aspect, samples=samples)
             self.readback = Buffer(device, width * height * 4, vk.VK_BUFFER_USAGE_TRANSFER_DST_BIT,
                                    host_visible=True, host_cached=True)
         except Exception:
@@ -129,7 +206,10 @@ class OffscreenTarget:
         """The single-sample image that holds the finished frame."""
         return self.resolve if self.resolve is not None else self.color
 
-    def begin(self, cmd, clear_color: tuple[float, float, float, float], clear_depth: float) -> None:
+    def begin(self, cmd, clear_color: tuple[float, float, float, float], clear_depth: float, *,
+              keep_depth: bool = False) -> None:
+        """Clear and start rendering into colour and depth; ``keep_depth`` stores
+        the depth for later passes (else it is discarded when rendering ends)."""
         barriers = [
             _barrier(self.color, vk.VK_IMAGE_LAYOUT_UNDEFINED, vk.VK_IMAGE_LAYOUT_COLOR_ATTACHMENT_OPTIMAL,
                      0, vk.VK_ACCESS_COLOR_ATTACHMENT_WRITE_BIT),
@@ -161,7 +241,8 @@ class OffscreenTarget:
         depth_attachment = vk.VkRenderingAttachmentInfo(
             sType=vk.VK_STRUCTURE_TYPE_RENDERING_ATTACHMENT_INFO, imageView=self.depth.view,
             imageLayout=vk.VK_IMAGE_LAYOUT_DEPTH_STENCIL_ATTACHMENT_OPTIMAL,
-            loadOp=vk.VK_ATTACHMENT_LOAD_OP_CLEAR, storeOp=vk.VK_ATTACHMENT_STORE_OP_DONT_CARE,
+            loadOp=vk.VK_ATTACHMENT_LOAD_OP_CLEAR,
+            storeOp=vk.VK_ATTACHMENT_STORE_OP_STORE if keep_depth else vk.VK_ATTACHMENT_STORE_OP_DONT_CARE,
             clearValue=vk.VkClearValue(depthStencil=vk.VkClearDepthStencilValue(depth=clear_depth,
                                                                                 stencil=0)))
         area = vk.VkRect2D(offset=vk.VkOffset2D(x=0, y=0),
@@ -174,9 +255,19 @@ class OffscreenTarget:
                                                       height=float(self.height), minDepth=0.0,
                                                       maxDepth=1.0)])
         vk.vkCmdSetScissor(cmd, 0, 1, [area])
+        self.color.last_use, self.depth.last_use = COLOR_TARGET, DEPTH_TARGET
+        if self.resolve is not None:
+            self.resolve.last_use = COLOR_TARGET
 
     def end(self, cmd) -> None:
+        self.end_rendering(cmd)
+        self.copy_to_readback(cmd)
+
+    def end_rendering(self, cmd) -> None:
         vk.vkCmdEndRendering(cmd)
+
+    def copy_to_readback(self, cmd) -> None:
+        """Copy the finished frame (left as a colour attachment) into the readback buffer."""
         vk.vkCmdPipelineBarrier(
             cmd, vk.VK_PIPELINE_STAGE_COLOR_ATTACHMENT_OUTPUT_BIT, vk.VK_PIPELINE_STAGE_TRANSFER_BIT,
             0, 0, None, 0, None, 1,

@@ -31,6 +31,33 @@ def mip_chain(pixels: np.ndarray) -> list[np.ndarray]:
     return levels
 
 
+class Sampler:
+    """Nearest filtering, clamped, one mip level: for the transparency passes'
+    inputs, which are read texel for texel (``texelFetch``); nearest also
+    keeps depth formats legal, which need not support linear filtering."""
+
+    def __init__(self, device: Device) -> None:
+        self.device = device
+        self.handle = vk.vkCreateSampler(device.handle, vk.VkSamplerCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_SAMPLER_CREATE_INFO, magFilter=vk.VK_FILTER_NEAREST,
+            minFilter=vk.VK_FILTER_NEAREST, mipmapMode=vk.VK_SAMPLER_MIPMAP_MODE_NEAREST,
+            addressModeU=vk.VK_SAMPLER_ADDRESS_MODE_CLAMP_TO_EDGE,
+            addressModeV=vk.VK_SAMPLER_ADDRESS_MODE_CLAMP_TO_EDGE,
+            addressModeW=vk.VK_SAMPLER_ADDRESS_MODE_CLAMP_TO_EDGE, minLod=0.0, maxLod=0.0,
+            borderColor=vk.VK_BORDER_COLOR_FLOAT_OPAQUE_WHITE), None)
+
+    def close(self) -> None:
+        if self.handle is not None:
+            vk.vkDestroySampler(self.device.handle, self.handle, None)
+            self.handle = None
+
+    def __enter__(self) -> "Sampler":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 class Texture:
     """A sampled RGBA8 texture with mipmaps, linear filtering and repeat addressing."""
 
