@@ -117,3 +117,36 @@ def test_rss_stays_flat_over_a_thousand_animated_renders(renderer):
     # Measured: 0 KiB growth after warm-up on lavapipe; 8 MiB leaves room for allocator noise.
     assert grown_kib < 8 * 1024, grown_kib
     assert len(renderer.meshes) <= 64
+
+
+def test_steady_frames_reuse_the_recorded_commands(renderer):
+    a = scene_from_dict({"image": {"width": 48, "height": 48}, "object": [{"surface": "sphere", "tessellation": [12, 6]}]})
+    b = scene_from_dict({"image": {"width": 48, "height": 48},
+                         "object": [{"surface": "torus", "tessellation": [12, 6]}]})
+    first = renderer.render(a)
+    count = renderer.recordings
+    assert np.array_equal(renderer.render(a), first)
+    assert renderer.recordings == count                  # resubmitted as recorded
+    other = renderer.render(b)
+    assert renderer.recordings == count + 1 and not np.array_equal(other, first)
+    assert np.array_equal(renderer.render(a), first)     # and back again
+
+
+def test_animated_meshes_are_rewritten_in_place(renderer):
+    """An animated object keeps one mesh, rewritten each frame, and every frame
+    equals a render of that frame by a fresh renderer."""
+    from vkpipe.renderer import Renderer
+
+    scene = parse_scene(ANIMATED)
+
+    def flag_meshes() -> int:
+        return sum(1 for key in renderer.meshes if key[0] == "flag" and key[2:] == (40, 10))
+
+    renderer.render(scene_at(scene, 100))
+    before = flag_meshes()
+    warm = [renderer.render(scene_at(scene, frame)) for frame in range(6)]
+    assert flag_meshes() == before          # six new surfaces, no new mesh
+    with Renderer(validation=True) as fresh:
+        for frame in (0, 3, 5):
+            assert np.array_equal(fresh.render(scene_at(scene, frame)), warm[frame]), frame
+    assert fresh.validation_messages == []

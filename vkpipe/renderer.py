@@ -80,11 +80,12 @@ def spirv_dir() -> Path:
     return Path(override) if override else Path(__file__).resolve().parent.parent / "spirv"
 
 
-@dataclass
+@dataclass(eq=False)
 class _MeshBuffers:
     vertices: Buffer
     indices: Buffer
     index_count: int
+    grid: tuple[int, int, int]     # (m, n, orientation): equal grids have equal indices
 
 
 @dataclass
@@ -192,6 +193,10 @@ class Renderer:
         self.oit_targets: OitTargets | None = None
         self.peel_targets: PeelTargets | None = None
         self.meshes: OrderedDict[tuple, _MeshBuffers] = OrderedDict()
+        self.object_meshes: dict[int, tuple] = {}    # object index -> its mesh key last frame
+        self.frame_mesh_keys: set[tuple] = set()     # mesh keys drawn by the frame being built
+        self._recorded = None                        # what the command buffer holds (see _record)
+        self.recordings = 0                          # command buffers recorded so far
         # Buffers of evicted meshes, by (usage, size), reused by the next mesh of that
         # size: an animated surface re-tessellated every frame allocates nothing.
         self.spare_buffers: dict[tuple[int, int], list[Buffer]] = {}
@@ -254,6 +259,7 @@ class Renderer:
         # With an infinite far plane nothing is clipped at `far`: do not cull objects beyond it.
         far = math.inf if infinite_far else camera.far
         timing = {"tessellate_ms": 0.0, "upload_ms": 0.0}
+        self.frame_mesh_keys = set()
         per_object: list[dict] = []
         prepared = [item for obj in scene.objects
                     if (item := self._prepare(scene, obj, view, projection, far, timing, per_object)) is not None]
@@ -272,7 +278,7 @@ class Renderer:
                        peel_layers=image.peel_layers)
         self._record(frame)
         self.device.submit_and_wait(self.command_buffer)
-        gpu_ms = self.timestamps.elapsed_ms(0, 1)
+        gpu_ms = self.timestamps.elapsed_ms(0, 1) if stats is not None else None
         peel_layers_drawn = None
         if image.transparency == "peel" and translucent:
             peel_layers_drawn = self.peel_targets.layers_drawn(image.peel_layers)
@@ -400,9 +406,12 @@ class Renderer:
 
     def _mesh(self, obj, surface, m: int, n: int, timing: dict) -> _MeshBuffers:
         key = (obj.surface, tuple(sorted(obj.params.items())), m, n)
+        previous_key = self.object_meshes.get(obj.index)
+        self.object_meshes[obj.index] = key
         cached = self.meshes.get(key)
         if cached is not None:
             self.meshes.move_to_end(key)
+            self.frame_mesh_keys.add(key)
             return cached
         if (m + 1) * (n + 1) * VERTEX_BYTES > MAX_VERTEX_BYTES:
             raise SceneError(f"tessellation [{m}, {n}] exceeds the {MAX_VERTEX_BYTES >> 20} MiB "
@@ -411,25 +420,43 @@ class Renderer:
         mesh = surfaces.tessellate(surface, m, n)
         vertices = mesh.interleaved()
         t1 = time.perf_counter()
-        buffers = _MeshBuffers(vertices=self._buffer(vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
-                               indices=self._buffer(mesh.indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT),
-                               index_count=int(mesh.indices.size))
+        grid = (m, n, surface.orientation)
+        buffers = self._rewrite_animated(previous_key, grid, vertices)
+        self.frame_mesh_keys.add(key)
+        if buffers is None:
+            buffers = _MeshBuffers(vertices=self._buffer(vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
+                                   indices=self._buffer(mesh.indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT),
+                                   index_count=int(mesh.indices.size), grid=grid)
         t2 = time.perf_counter()
         timing["tessellate_ms"] += (t1 - t0) * 1e3
         timing["upload_ms"] += (t2 - t1) * 1e3
         self.meshes[key] = buffers
         while len(self.meshes) > MESH_CACHE_SIZE:
-            evicted = self.meshes.popitem(last=False)[1]
-            for buffer, usage in ((evicted.vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
-                                  (evicted.indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT)):
-                if buffer.mapped is None:        # device-local (staged): not rewritable in place
-                    buffer.close()
-                else:
-                    self.spare_buffers.setdefault((usage, buffer.size), []).append(buffer)
-            while sum(map(len, self.spare_buffers.values())) > MAX_SPARE_BUFFERS:
-                oldest = next(key for key, spares in self.spare_buffers.items() if spares)
-                self.spare_buffers[oldest].pop(0).close()
+            self._retire(self.meshes.popitem(last=False)[1])
         return buffers
+
+    def _rewrite_animated(self, previous_key, grid, vertices: np.ndarray) -> _MeshBuffers | None:
+        """An object whose surface changed since the last frame (an animation)
+        rewrites its previous mesh in place: same grid, so the indices stay, and
+        the cache holds one mesh per animated object instead of one per frame."""
+        previous = self.meshes.get(previous_key) if previous_key is not None else None
+        if (previous is None or previous.grid != grid or previous.vertices.mapped is None
+                or previous_key in self.frame_mesh_keys):
+            return None
+        del self.meshes[previous_key]
+        previous.vertices.write(vertices)
+        return previous
+
+    def _retire(self, evicted: _MeshBuffers) -> None:
+        for buffer, usage in ((evicted.vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
+                              (evicted.indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT)):
+            if buffer.mapped is None:        # device-local (staged): not rewritable in place
+                buffer.close()
+            else:
+                self.spare_buffers.setdefault((usage, buffer.size), []).append(buffer)
+        while sum(map(len, self.spare_buffers.values())) > MAX_SPARE_BUFFERS:
+            oldest = next(key for key, spares in self.spare_buffers.items() if spares)
+            self.spare_buffers[oldest].pop(0).close()
 
     def _buffer(self, data: np.ndarray, usage: int) -> Buffer:
         spares = self.spare_buffers.get((usage, max(data.nbytes, 4)))
@@ -505,6 +532,7 @@ class Renderer:
         self.object_buffer = Buffer(self.device, capacity * self.object_stride,
                                     vk.VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT)
         self.object_capacity = capacity
+        self._recorded = None    # updating a bound descriptor set invalidates recorded commands
         self.layout.bind_buffers(self.frame_buffer.handle, FRAME_UBO_BYTES, self.object_buffer.handle,
                                  OBJECT_UBO_BYTES)
 
@@ -553,11 +581,22 @@ class Renderer:
                 setattr(self, name, None)
 
     def _record(self, frame: _Frame) -> None:
+        """Record the frame's commands, unless the command buffer already holds them.
+
+        A frame that draws the same meshes with the same pipelines into the same
+        target as the last one (a steady-state render; an animation that rewrites
+        its meshes in place) is resubmitted as recorded: its per-object data live
+        in the object buffer, rewritten every frame. Re-recording costs more Python
+        time than lavapipe needs for a small frame."""
+        key = self._recording_key(frame)
+        if key is not None and key == self._recorded:
+            return
+        self._recorded = key
+        self.recordings += 1
         cmd, target = self.command_buffer, frame.target
         vk.vkResetCommandBuffer(cmd, 0)
         vk.vkBeginCommandBuffer(cmd, vk.VkCommandBufferBeginInfo(
-            sType=vk.VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO,
-            flags=vk.VK_COMMAND_BUFFER_USAGE_ONE_TIME_SUBMIT_BIT))
+            sType=vk.VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO))
         self.timestamps.reset(cmd)
         self.timestamps.write(cmd, 0, vk.VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT)
         if frame.transparency in ("sorted", "unsorted") or not frame.translucent:
@@ -580,6 +619,15 @@ class Renderer:
             target.copy_to_readback(cmd)
         self.timestamps.write(cmd, 1, vk.VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT)
         vk.vkEndCommandBuffer(cmd)
+
+    @staticmethod
+    def _recording_key(frame: _Frame):
+        """Everything the recorded commands depend on (None: always re-record)."""
+        if frame.transparency in ("oit", "peel") and frame.translucent:
+            return None          # multi-pass frames: pass targets come and go
+        draws = tuple((d.mesh.vertices, d.mesh.indices, d.mesh.index_count, d.state, d.texture_set, d.slot)
+                      for d in frame.opaque + frame.translucent)
+        return (frame.target, frame.clear_color, frame.clear_depth, draws)
 
     def _draw(self, cmd, draws: list[_Draw], pass_set=None) -> None:
         """Bind and draw each mesh; ``pass_set`` is set 2, the pass's input (a dummy if none)."""

@@ -102,13 +102,20 @@ class Surface(ABC):
 
     def _cross(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ru, rv = self._derivatives(u, v)
-        c = self.orientation * np.cross(ru, rv)
-        length = np.linalg.norm(c, axis=-1)
-        scale = np.linalg.norm(ru, axis=-1) * np.linalg.norm(rv, axis=-1)
-        bad = ~(length > _DEGENERATE * scale) | (scale == 0.0)
+        # Written out (and with squared lengths) because np.cross and np.linalg.norm
+        # dominate re-tessellating an animated surface every frame.
+        c = np.empty(np.broadcast_shapes(ru.shape, rv.shape))
+        c[..., 0] = ru[..., 1] * rv[..., 2] - ru[..., 2] * rv[..., 1]
+        c[..., 1] = ru[..., 2] * rv[..., 0] - ru[..., 0] * rv[..., 2]
+        c[..., 2] = ru[..., 0] * rv[..., 1] - ru[..., 1] * rv[..., 0]
+        if self.orientation < 0:
+            np.negative(c, out=c)
+        length2 = np.einsum("...k,...k->...", c, c)
+        scale2 = np.einsum("...k,...k->...", ru, ru) * np.einsum("...k,...k->...", rv, rv)
+        bad = ~(length2 > (_DEGENERATE * _DEGENERATE) * scale2) | (scale2 == 0.0)
         with np.errstate(invalid="ignore", divide="ignore"):
-            n = c / length[..., None]
-        return n, bad
+            c /= np.sqrt(length2)[..., None]
+        return c, bad
 
     @abstractmethod
     def bounding_sphere(self) -> tuple[np.ndarray, float]:
@@ -486,6 +493,10 @@ class Mesh:
 
     def interleaved(self) -> np.ndarray:
         """(V, 8) float32 rows px, py, pz, nx, ny, nz, u, v: the 32-byte vertex layout."""
+        base = self.positions.base
+        if (base is not None and base.shape == (self.vertex_count, 8) and self.normals.base is base
+                and self.uvs.base is base):
+            return base          # tessellate() already wrote the attributes interleaved
         out = np.empty((self.vertex_count, 8), dtype=np.float32)
         out[:, 0:3] = self.positions
         out[:, 3:6] = self.normals
@@ -516,12 +527,24 @@ def tessellate(surface: Surface, m: int, n: int) -> Mesh:
         raise ValueError(f"tessellation needs m, n >= 1, got {m} x {n}")
     if (m + 1) * (n + 1) > 2 ** 32:
         raise ValueError(f"tessellation {m} x {n} has too many vertices for uint32 indices")
-    u = np.linspace(0.0, 1.0, m + 1)
-    v = np.linspace(0.0, 1.0, n + 1)
-    uu, vv = np.meshgrid(u, v)   # (n+1, m+1): u varies fastest
-    uu, vv = uu.ravel(), vv.ravel()
-    positions = surface.position(uu, vv).astype(np.float32)
-    normals = surface.normal(uu, vv).astype(np.float32)
-    uvs = np.stack([uu, vv], axis=-1).astype(np.float32)
+    uu, vv, uvs = _grid(m, n)
+    # Attributes go straight into the interleaved vertex layout (float64 -> float32
+    # on assignment), so uploading needs no further copy.
+    vertices = np.empty((uu.size, 8), dtype=np.float32)
+    vertices[:, 0:3] = surface.position(uu, vv)
+    vertices[:, 3:6] = surface.normal(uu, vv)
+    vertices[:, 6:8] = uvs
     indices = _grid_indices(m, n, surface.orientation < 0)
-    return Mesh(positions, normals, uvs, indices, m, n)
+    return Mesh(vertices[:, 0:3], vertices[:, 3:6], vertices[:, 6:8], indices, m, n)
+
+
+@functools.lru_cache(maxsize=64)
+def _grid(m: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(u, v) of every vertex (u varies fastest) and the same as float32 pairs."""
+    uu, vv = np.meshgrid(np.linspace(0.0, 1.0, m + 1), np.linspace(0.0, 1.0, n + 1))
+    uu, vv = uu.ravel(), vv.ravel()
+    for array in (uu, vv):
+        array.flags.writeable = False
+    uvs = np.stack([uu, vv], axis=-1).astype(np.float32)
+    uvs.flags.writeable = False
+    return uu, vv, uvs
