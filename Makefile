@@ -8,7 +8,11 @@ STAMPS := .stamps
 APT_PACKAGES := mesa-vulkan-drivers libvulkan1 glslang-tools vulkan-validationlayers
 GLSLANG ?= glslangValidator
 SHADERS := $(wildcard shaders_glsl/*.vert shaders_glsl/*.frag)
-SPIRV := $(patsubst shaders_glsl/%,spirv/%.spv,$(SHADERS))
+# Shaders that sample textures also compile with -DTEXTURED into spirv/textured/
+# (untextured pipelines then interpolate no texture coordinates).
+TEXTURED_SHADERS := $(shell grep -lE 'TEXTURED|texture\.glsl' $(SHADERS))
+SPIRV := $(patsubst shaders_glsl/%,spirv/%.spv,$(SHADERS)) \
+         $(patsubst shaders_glsl/%,spirv/textured/%.spv,$(TEXTURED_SHADERS))
 DEMO_SCENE ?= examples/sphere.toml
 DEMO_OUT ?= out/sphere.png
 
@@ -45,6 +49,9 @@ $(STAMPS)/venv: $(STAMPS)/system pyproject.toml
 
 # Recompile the SPIR-V (needs glslangValidator); the .spv files are committed.
 spirv: $(SPIRV)
+spirv/textured/%.spv: shaders_glsl/% $(wildcard shaders_glsl/*.glsl)
+	@mkdir -p spirv/textured
+	$(GLSLANG) -V --target-env vulkan1.3 -DTEXTURED -o $@ $<
 spirv/%.spv: shaders_glsl/% $(wildcard shaders_glsl/*.glsl)
 	@mkdir -p spirv
 	$(GLSLANG) -V --target-env vulkan1.3 -o $@ $<
@@ -85,3 +92,16 @@ bench-deps: venv
 	  fi; \
 	fi
 	$(PY) -m pip install -q -e '.[bench]'
+
+# Accuracy against speed (issue 5, docs/accuracy.md): sweep tessellation, shading and MSAA for the
+# examples and the 64-sphere scene; writes benchmarks/results/accuracy/{NAME.csv,NAME.png,summary.md}
+# and copies the three charts of the docs to docs/images/accuracy/. ACCURACY_ARGS=--quick for a smoke run.
+ACCURACY_SCENES := $(wildcard examples/*.toml) benchmarks/accuracy/spheres64_depths.toml
+ACCURACY_ARGS ?=
+.PHONY: bench-accuracy
+
+bench-accuracy: venv
+	$(VENV)/bin/vkpipe bench $(ACCURACY_SCENES) -o benchmarks/results/accuracy --versus 256,128 $(ACCURACY_ARGS)
+	@mkdir -p docs/images/accuracy
+	cp benchmarks/results/accuracy/sphere.png benchmarks/results/accuracy/flag.png \
+	  benchmarks/results/accuracy/spheres64_depths.png docs/images/accuracy/

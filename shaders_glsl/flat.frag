@@ -1,13 +1,12 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#define UV_LOCATION 2
 #include "texture.glsl"
 #include "output.glsl"
 
 layout(location = 0) in vec3 world_position;
 layout(location = 1) in vec3 world_normal;
-layout(location = 2) in vec2 uv;
-layout(location = 3) noperspective in vec2 uv_affine;
 
 void main() {
     // The triangle's own normal: its world-space tangents are the screen-space
@@ -19,6 +18,6 @@ void main() {
     if (dot(N, V) < 0.0) N = -N;
     vec3 ambient_diffuse, specular;
     blinn_phong(N, world_position, V, ambient_diffuse, specular);
-    vec3 color = texture_colour(uv, uv_affine) * ambient_diffuse + specular;
+    vec3 color = surface_texture() * ambient_diffuse + specular;
     write_fragment(clamp(color, 0.0, 1.0), object.params.y);
 }

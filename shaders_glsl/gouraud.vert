@@ -13,8 +13,10 @@ layout(location = 0) out vec3 front_ambient_diffuse;
 layout(location = 1) out vec3 front_specular;
 layout(location = 2) out vec3 back_ambient_diffuse;
 layout(location = 3) out vec3 back_specular;
+#ifdef TEXTURED
 layout(location = 4) out vec2 uv;
 layout(location = 5) noperspective out vec2 uv_affine;
+#endif
 
 void main() {
     vec3 P = (object.model * vec4(in_position, 1.0)).xyz;
@@ -22,7 +24,9 @@ void main() {
     vec3 V = normalize(frame.eye.xyz - P);
     blinn_phong(N, P, V, front_ambient_diffuse, front_specular);
     blinn_phong(-N, P, V, back_ambient_diffuse, back_specular);
+#ifdef TEXTURED
     uv = in_uv;
     uv_affine = in_uv;
+#endif
     gl_Position = object.mvp * vec4(in_position, 1.0);
 }

@@ -1,13 +1,12 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#define UV_LOCATION 2
 #include "texture.glsl"
 #include "output.glsl"
 
 layout(location = 0) in vec3 world_position;
 layout(location = 1) in vec3 world_normal;
-layout(location = 2) in vec2 uv;
-layout(location = 3) noperspective in vec2 uv_affine;
 
 // The seed's toon shader: two tones from the first light, black silhouettes.
 void main() {
@@ -16,7 +15,7 @@ void main() {
     vec3 V = normalize(frame.eye.xyz - world_position);
     vec3 L = light_direction(0, world_position);
     float tone = dot(N, L) > 0.5 ? 1.0 : 0.5;
-    vec3 kd = object.kd.rgb * texture_colour(uv, uv_affine);
+    vec3 kd = object.kd.rgb * surface_texture();
     vec3 color = abs(dot(N, V)) < 0.2 ? vec3(0.0) : tone * kd;
     write_fragment(clamp(color, 0.0, 1.0), object.params.y);
 }

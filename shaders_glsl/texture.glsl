@@ -1,5 +1,12 @@
 // Texture lookup for fragment shaders: procedural checker or a sampled image.
+// Only the textured variants (compiled with -DTEXTURED into spirv/textured/)
+// interpolate texture coordinates: llvmpipe pays per varying per vertex and
+// per triangle, so untextured pipelines do not carry them. UV_LOCATION is the
+// first of the two input locations, set by the including shader.
+#ifdef TEXTURED
 layout(set = 1, binding = 0) uniform sampler2D material_texture;
+layout(location = UV_LOCATION) in vec2 uv;
+layout(location = UV_LOCATION + 1) noperspective in vec2 uv_affine;
 
 // Checker colours (documented in docs/scene-format.md).
 const vec3 CHECKER_EVEN = vec3(1.0);
@@ -16,3 +23,8 @@ vec3 texture_colour(vec2 uv_perspective, vec2 uv_affine) {
     }
     return texture(material_texture, uv).rgb;
 }
+
+vec3 surface_texture() { return texture_colour(uv, uv_affine); }
+#else
+vec3 surface_texture() { return vec3(1.0); }
+#endif

@@ -45,9 +45,13 @@ SHADING_PROGRAMS = {
     "npr": ("surface.vert", "npr.frag"),
     "gouraud": ("gouraud.vert", "gouraud.frag"),
 }
+# Textured materials use the variants compiled with -DTEXTURED (spirv/textured/),
+# the only ones that interpolate texture coordinates.
+TEXTURED_PROGRAMS = {shading: tuple(f"textured/{name}" for name in program)
+                     for shading, program in SHADING_PROGRAMS.items()}
 COMPOSITE_PROGRAM = ("fullscreen.vert", "composite.frag")
-SHADERS = tuple(sorted({name for program in SHADING_PROGRAMS.values() for name in program}
-                       | set(COMPOSITE_PROGRAM)))
+SHADERS = tuple(sorted({name for programs in (SHADING_PROGRAMS, TEXTURED_PROGRAMS)
+                        for program in programs.values() for name in program} | set(COMPOSITE_PROGRAM)))
 TEXTURE_MODES = {None: 0, "checker": 1}   # anything else is an image file (mode 2)
 # shaders_glsl/output.glsl's PASS (constant_id 3) and composite.frag's COMPOSITE (constant_id 0).
 PASS_OIT, PASS_PEEL = 1, 2
@@ -372,7 +376,8 @@ class Renderer:
         def draws(items, translucent_pass: bool) -> list[_Draw]:
             out = []
             for slot, item in items:
-                vertex, fragment = SHADING_PROGRAMS[item.obj.material.shading]
+                programs = TEXTURED_PROGRAMS if item.specialization[1] else SHADING_PROGRAMS
+                vertex, fragment = programs[item.obj.material.shading]
                 state = dataclasses.replace(base, vertex_shader=vertex, fragment_shader=fragment,
                                             # A mirroring model matrix reverses the winding on screen.
                                             front_face_ccw=not item.mirrored,
