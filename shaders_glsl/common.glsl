@@ -40,8 +40,10 @@ layout(std140, set = 0, binding = 1) uniform ObjectData {
 
 // Light vector toward light i from world point P.
 vec3 light_direction(int i, vec3 P) {
-    Light light = frame.lights[i];
-    return light.position.w > 0.5 ? normalize(light.position.xyz - P) : normalize(light.position.xyz);
+    // w is 1 for a point light, 0 for a direction: one normalize serves both
+    // (a select between two would evaluate both on a SIMD rasterizer).
+    vec4 light = frame.lights[i].position;
+    return normalize(light.xyz - P * light.w);
 }
 
 // The contract's Blinn-Phong sum over lights, split so a texture can scale
