@@ -45,6 +45,8 @@ $(STAMPS)/venv: $(STAMPS)/system pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[test]'
+	@# Byte-compile now: with PYTHONDONTWRITEBYTECODE set, every start would recompile the sources.
+	$(PY) -m compileall -q vkpipe
 	@touch $@
 
 # Recompile the SPIR-V (needs glslangValidator); the .spv files are committed.
