@@ -2,6 +2,9 @@
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import os
+import sys
 from typing import Iterator
 
 import vulkan as vk
@@ -10,6 +13,27 @@ from ..errors import DeviceError
 from .instance import Instance, PhysicalDeviceInfo
 
 FENCE_TIMEOUT_NS = 60 * 1_000_000_000
+# glibc returns freed memory at the top of the heap to the kernel once more
+# than 128 KiB are free there. llvmpipe frees its binning memory after every
+# frame and allocates it again for the next, so each frame page-faults
+# megabytes back in (perf: 28 % of W3's CPU time in the kernel, clear_page).
+# Keeping up to this much free memory in the heap removes that.
+CPU_DRIVER_TRIM_THRESHOLD = 256 << 20
+_M_TRIM_THRESHOLD = -1
+
+
+def keep_freed_memory_for_cpu_driver() -> bool:
+    """mallopt(M_TRIM_THRESHOLD) for software Vulkan (process-wide; glibc only).
+
+    Measured on W3 (640×480, 40,000 triangles, lavapipe): 22 → 15 ms per frame.
+    ``VKPIPE_MALLOC_TRIM=0`` leaves malloc alone. Returns whether it was set."""
+    if os.environ.get("VKPIPE_MALLOC_TRIM", "1") == "0" or not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        return bool(libc.mallopt(_M_TRIM_THRESHOLD, CPU_DRIVER_TRIM_THRESHOLD))
+    except (OSError, AttributeError):   # not glibc
+        return False
 
 
 class Device:
@@ -26,6 +50,8 @@ class Device:
         self.command_pool = None
         self._fence = None
         handle = physical.handle
+        if physical.device_type == "CPU":
+            keep_freed_memory_for_cpu_driver()
         self.properties = vk.vkGetPhysicalDeviceProperties(handle)
         self.limits = self.properties.limits
         self.memory_properties = vk.vkGetPhysicalDeviceMemoryProperties(handle)
