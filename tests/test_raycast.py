@@ -1,15 +1,12 @@
-"""The reference ray caster checked against closed-form values."""
+"""The reference ray caster (vkpipe.reference) checked against closed-form values."""
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-from raycast import (  # noqa: E402
+from vkpipe.reference.raycast import (
     RayCamera, RayLight, RayMaterial, camera_rays, compare, intersect_flag,
     raycast_flag, raycast_sphere, shade_phong,
 )
@@ -246,7 +243,7 @@ def _band(m: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------
 # Transforms, more surfaces, scenes (raycast_scene), npr, textures, transparency
 
-from raycast import (  # noqa: E402
+from vkpipe.reference.raycast import (  # noqa: E402
     CHECKER_A, CHECKER_B, RayObject, Transform, checker_colour, checker_index, checker_interior,
     flag_roots, intersect_surface, model_matrix, raycast_scene, rotation_matrix, shade_npr,
 )

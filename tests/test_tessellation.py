@@ -1,4 +1,4 @@
-"""Automatic tessellation: counts, measured chord error, frustum, clamping."""
+"""Automatic tessellation: counts, measured screen-space chord error, frustum, clamping."""
 from __future__ import annotations
 
 import math
@@ -8,12 +8,13 @@ import pytest
 
 from vkpipe.surfaces import Cylinder, Flag, Mobius, Plane, Sphere, Surface, Torus, tessellate
 from vkpipe.tessellation import (TessellationChoice, choose_tessellation,
-                                 chord_error_coefficients, error_bound_px)
+                                 chord_error_coefficients, error_bound_px, screen_error_coefficients)
 from vkpipe.transforms import look_at, model_matrix, normal_matrix, translation
 
 FOV, H, NEAR, FAR = 40.0, 1024, 1.0, 20.0
 BIG = 1 << 25
 VIEW = look_at([0, 0, 4], [0, 0, 0], [0, 1, 0])
+FOCAL = (H / 2) / math.tan(math.radians(FOV / 2))   # pixels per unit at depth 1
 # The measured chord error may exceed the (leading-order) bound by this much.
 MEASURED_FACTOR = 1.1
 
@@ -30,8 +31,15 @@ def vertices(c: TessellationChoice) -> int:
 
 def test_pixels_per_unit_and_sphere_coefficients():
     c = choose(Sphere())
-    # Nearest depth of the unit sphere seen from distance 4 is 3.
-    assert c.pixels_per_unit == pytest.approx(512 / (math.tan(math.radians(20)) * 3))
+    # The largest screen scale G, checked by finite differences: how far a point's
+    # image moves when it moves along its normal, on a dense grid over the sphere.
+    u, v = (g.ravel() for g in np.meshgrid(np.linspace(0, 1, 721), np.linspace(0, 1, 361)))
+    pts = Sphere().position(u, v)
+    eps = 1e-7
+    g_fd = np.linalg.norm(project(pts * (1 + eps)) - project(pts), axis=1) / eps
+    assert c.pixels_per_unit == pytest.approx(g_fd.max(), rel=2e-3)
+    # ... which lies between the scale at the silhouette depth (3.75) and at the nearest point (3).
+    assert FOCAL / 3.75 < c.pixels_per_unit < FOCAL / 3.0
     assert c.reason == "auto"
     # Normal components by hand: |n·r_uu| ≤ 4π²R (equator), n·r_uv = 0, |n·r_vv| = π²R.
     a, b, cc = chord_error_coefficients(Sphere(1.5), np.eye(4))
@@ -45,11 +53,39 @@ def test_pixels_per_unit_and_sphere_coefficients():
     # Cylinder: only the circle bends, 4π²R.
     assert chord_error_coefficients(Cylinder(0.5, 3), np.eye(4)) == pytest.approx(
         (4 * math.pi ** 2 * 0.5, 0.0, 0.0), abs=1e-9)
+    # Screen coefficients: the world ones times G, at most G_max.
+    (sa, sb, sc), g = screen_error_coefficients(Sphere(), np.eye(4), VIEW, FOV, H, NEAR, FAR)
+    assert g == c.pixels_per_unit
+    wa, _, wc = chord_error_coefficients(Sphere(), np.eye(4))
+    assert 0.9 * wa * g <= sa <= wa * g and 0.9 * wc * g <= sc <= wc * g and sb < 1e-6 * sa
 
 
-def test_object_through_near_plane_is_sized_at_near():
-    c = choose(Sphere(), view=look_at([0, 0, 1.2], [0, 0, 0], [0, 1, 0]))
-    assert c.pixels_per_unit == pytest.approx(512 / (math.tan(math.radians(20)) * NEAR))
+def test_object_through_near_plane_is_sized_by_what_is_drawn():
+    # The eye 0.2 from the surface: nothing nearer than the near plane is drawn, so
+    # G is at most f/near times the off-axis factor, and the count stays moderate.
+    # The magnification is clamped at the frustum's corner (tan of the half angles).
+    corner = math.hypot(1.0, math.hypot(1.0, 1.0) * math.tan(math.radians(FOV / 2)))
+    c = choose(Sphere(), view=look_at([0, 0, 1.2], [0, 0, 0], [0, 1, 0]), aspect=1.0)
+    assert c.pixels_per_unit <= FOCAL / NEAR * corner
+    assert c.reason == "auto" and 2 * c.m * c.n < 200_000
+    assert c.estimated_error_px <= 0.5
+    # The eye inside the sphere: the same, for the far wall.
+    inside = choose(Sphere(2.0), view=look_at([0, 0, 0.5], [0, 0, -1], [0, 1, 0]), aspect=1.0)
+    assert inside.reason == "auto" and inside.pixels_per_unit <= FOCAL / NEAR * corner
+
+
+def test_deviation_along_the_view_ray_costs_nothing():
+    # A wavy flag seen face-on (its waves along the view ray) needs fewer segments
+    # than the same flag seen at a grazing angle (waves across the view).
+    flag = Flag(W=2.0, H=1.2, D=0.1, K=10.0)
+    centred = translation([-1.0, -0.6, 0.0])
+    face_on = choose(flag, model=centred, view=look_at([0, 0, 3], [0, 0, 0], [0, 1, 0]))
+    grazing = choose(flag, model=centred, view=look_at([2.9, 0, 0.75], [0, 0, 0], [0, 1, 0]))
+    assert face_on.m < grazing.m
+    # Off the optical axis the screen magnification 1/cos grows the count.
+    on_axis = choose(Sphere(0.5), model=translation([0, 0, -4]))
+    off_axis = choose(Sphere(0.5), model=translation([0, 2.6, -4]))
+    assert vertices(off_axis) > vertices(on_axis)
 
 
 def test_sagitta_sanity_unit_sphere():
@@ -88,20 +124,27 @@ def test_small_distant_object_gets_few_triangles():
 
 def test_choice_is_minimal_for_its_bound():
     c = choose(Torus(), tol=0.5)
-    coeffs = chord_error_coefficients(Torus(), np.eye(4))
+    coeffs, _ = screen_error_coefficients(Torus(), np.eye(4), VIEW, FOV, H, NEAR, FAR)
     m = np.arange(3, 2 * c.m + 1)[:, None]
     n = np.arange(3, 2 * c.n + 1)[None, :]
-    feasible = error_bound_px(coeffs, m, n, c.pixels_per_unit) <= 0.5
+    feasible = error_bound_px(coeffs, m, n, 1.0) <= 0.5
     cost = (m + 1) * (n + 1)
     assert cost[feasible].min() == vertices(c)
 
 
-def measured_chord_error_px(surface: Surface, model: np.ndarray, c: TessellationChoice) -> float:
-    """Distance from the flat triangles to the surface, in pixels (world units × ppu).
+def project(points: np.ndarray, view=VIEW) -> np.ndarray:
+    """Screen position in pixels (relative to the centre) of world points."""
+    q = points @ view[:3, :3].T + view[:3, 3]
+    return FOCAL * q[:, :2] / -q[:, 2:3]
 
-    Sampled at each triangle's edge midpoints and centroid: the distance of the
-    flat point to the surface, taken along the world normal at the surface
-    point with the same (u, v) (exact to second order).
+
+def measured_chord_error_px(surface: Surface, model: np.ndarray, c: TessellationChoice,
+                            view=VIEW) -> float:
+    """How far the flat triangles sit from the surface on screen, in pixels.
+
+    Sampled at each triangle's edge midpoints and centroid: the deviation of the
+    flat point from the surface point with the same (u, v), taken along the
+    world normal there (exact to second order), and both projected exactly.
     """
     mesh = tessellate(surface, c.m, c.n)
     lin, t = model[:3, :3], model[:3, 3]
@@ -116,8 +159,12 @@ def measured_chord_error_px(surface: Surface, model: np.ndarray, c: Tessellation
         surf = surface.position(uvs[:, 0], uvs[:, 1]) @ lin.T + t
         nrm = surface.normal(uvs[:, 0], uvs[:, 1]) @ normal_matrix(model).T
         nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-        worst = max(worst, float(np.max(np.abs(np.sum((flat - surf) * nrm, axis=1)))))
-    return worst * c.pixels_per_unit
+        off = np.sum((flat - surf) * nrm, axis=1)[:, None] * nrm
+        q = surf @ view[:3, :3].T + view[:3, 3]
+        drawn = (-q[:, 2] >= NEAR) & (-q[:, 2] <= FAR)
+        moved = np.linalg.norm(project(surf + off, view) - project(surf, view), axis=1)
+        worst = max(worst, float(np.max(moved[drawn])))
+    return worst
 
 
 CASES = [
@@ -144,14 +191,19 @@ def test_measured_chord_error_within_tolerance(surface, model, tol):
 
 
 def test_sphere_exact_distance_within_tolerance():
-    # Independent of the normal-projection measure: exact distance to the sphere.
+    # Independent of the normal-projection measure: the exact radial deviation of
+    # the chord midpoints from the sphere, both ends projected to the screen.
     c = choose(Sphere(), tol=0.5)
     mesh = tessellate(Sphere(), c.m, c.n)
     p = mesh.positions.astype(np.float64)
     tri = mesh.indices.reshape(-1, 3)
     mids = [(p[tri[:, i]] + p[tri[:, j]]) / 2 for i, j in ((0, 1), (1, 2), (2, 0))]
     mids.append(p[tri].mean(axis=1))
-    err = max(float(np.max(1 - np.linalg.norm(q, axis=1))) for q in mids) * c.pixels_per_unit
+    err = 0.0
+    for q in mids:
+        q = q[np.linalg.norm(q, axis=1) > 1e-9]
+        on_sphere = q / np.linalg.norm(q, axis=1, keepdims=True)
+        err = max(err, float(np.max(np.linalg.norm(project(q) - project(on_sphere), axis=1))))
     assert 0.25 < err <= MEASURED_FACTOR * 0.5
 
 
@@ -191,8 +243,8 @@ def test_clamping():
     assert vertices(c) > 4000          # uses the budget
     assert c.estimated_error_px > 0.1
     assert c.estimated_error_px == pytest.approx(
-        error_bound_px(chord_error_coefficients(Sphere(), np.eye(4)), c.m, c.n,
-                       c.pixels_per_unit))
+        error_bound_px(screen_error_coefficients(Sphere(), np.eye(4), VIEW, FOV, H, NEAR, FAR)[0],
+                       c.m, c.n, 1.0))
     # Tight cap: still at least the minimum grid.
     tiny = choose(Sphere(), tol=0.1, max_vertices=12)
     assert (tiny.m, tiny.n, tiny.reason) == (3, 2, "clamped")

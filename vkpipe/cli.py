@@ -34,6 +34,10 @@ def _parser() -> argparse.ArgumentParser:
     render.add_argument("--samples", type=int, help="override [image] samples (1 or 4)")
     render.add_argument("--stats", action="store_true", help="print timings and tessellation as JSON")
     render.add_argument("--device", help="substring of the Vulkan device name")
+    render.add_argument("--reference", action="store_true",
+                        help="render with the exact ray-cast reference (vkpipe.reference), not Vulkan")
+    render.add_argument("--supersample", type=int, metavar="K",
+                        help="with --reference: K x K rays per pixel, box filtered (default 1)")
 
     info = commands.add_parser("info", help="the Vulkan device in use, driver, limits")
     info.add_argument("--device", help="substring of the Vulkan device name")
@@ -55,7 +59,49 @@ def _parser() -> argparse.ArgumentParser:
                            "other image matches within the tolerance (default 0)")
     diff.add_argument("-o", "--output", metavar="DIFF.png",
                       help="write a picture: A | B | magnified difference map")
+    bench = commands.add_parser(
+        "bench", help="accuracy against speed: sweep tessellation, shading and MSAA, chart the error",
+        description="For each scene: fixed [M, N] tessellations and auto at tolerances 4..0.25 px, "
+                    "shading gouraud, flat, phong, samples 1 and 4; triangles, frame time and the error "
+                    "against the exact reference. Writes NAME.csv, NAME.png per scene and summary.md "
+                    "(the Pareto proof). See docs/accuracy.md.")
+    bench.add_argument("scenes", nargs="+", metavar="SCENE", help="scene file(s) (TOML)")
+    bench.add_argument("-o", "--output", default="bench-accuracy", metavar="DIR",
+                       help="output folder (default: bench-accuracy)")
+    bench.add_argument("--quick", action="store_true", help="fewer points (a smoke run)")
+    bench.add_argument("--frames", type=int, default=10, metavar="N",
+                       help="timed renders per point, the median is reported (default 10)")
+    bench.add_argument("--width", type=int, help="override [image] width")
+    bench.add_argument("--height", type=int, help="override [image] height")
+    bench.add_argument("--versus", metavar="M,N",
+                       help="also time auto at 0.5 px against fixed [M, N] per object, frames interleaved")
+    bench.add_argument("--device", help="substring of the Vulkan device name")
     return parser
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from .scene import load_scene
+
+    if args.frames < 1:
+        raise SceneError(f"--frames must be >= 1, got {args.frames}")
+    versus = None
+    if args.versus:
+        try:
+            versus = tuple(int(x) for x in args.versus.split(","))
+            if len(versus) != 2 or min(versus) < 1:
+                raise ValueError
+        except ValueError:
+            raise SceneError(f"--versus must be M,N with positive integers, got {args.versus!r}") from None
+    for path in args.scenes:
+        load_scene(path)            # bad input fails before any rendering
+    out = os.path.abspath(args.output)
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise SceneError(f"output {args.output!r} is not a folder")
+    from .accuracy import run
+
+    run(args.scenes, out, quick=args.quick, frames=args.frames, width=args.width, height=args.height,
+        device=args.device, versus_grid=versus)
+    return 0
 
 
 def _render(args: argparse.Namespace) -> int:
@@ -66,12 +112,25 @@ def _render(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene)
     scene = with_overrides(scene, width=args.width, height=args.height, samples=args.samples)
     check_output_path(args.output)
-    from .renderer import Renderer
-
+    if args.supersample is not None and not args.reference:
+        raise SceneError("--supersample needs --reference (for MSAA use --samples)")
+    if args.supersample is not None and not 1 <= args.supersample <= 64:
+        raise SceneError(f"--supersample must be between 1 and 64, got {args.supersample}")
     stats: dict = {}
-    with Renderer(args.device) as renderer:
-        pixels = renderer.render(scene, stats=stats if args.stats else None)
-    _raise_on_validation(renderer)
+    if args.reference:
+        from .reference import to_uint8, trace_scene
+
+        traced = trace_scene(scene, args.supersample or 1)
+        pixels = to_uint8(traced.image)
+        stats.update({"reference": True, "supersample": traced.supersample,
+                      "width": scene.image.width, "height": scene.image.height,
+                      "total_ms": round(traced.seconds * 1e3, 3)})
+    else:
+        from .renderer import Renderer
+
+        with Renderer(args.device) as renderer:
+            pixels = renderer.render(scene, stats=stats if args.stats else None)
+        _raise_on_validation(renderer)
     write_start = time.perf_counter()
     write_png(args.output, pixels)
     if args.stats:
@@ -138,7 +197,7 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 def main(argv: Sequence[str] | None = None) -> int:
     warnings.showwarning = _one_line_warning
     args = _parser().parse_args(argv)
-    handlers = {"render": _render, "info": _info, "diff": _diff}
+    handlers = {"render": _render, "info": _info, "diff": _diff, "bench": _bench}
     try:
         return handlers[args.command](args)
     except VkpipeError as error:

@@ -1,17 +1,32 @@
 """Automatic tessellation: the coarsest grid whose chord deviation on screen is ≤ tolerance.
 
-The rule (docs/surfaces.md has the full statement):
+The rule (docs/accuracy.md has the full statement and its measurements):
 
-    e(M, N) = ⅛ (Δu²·A + 2·Δu·Δv·B + Δv²·C) · pixels_per_unit,   Δu = 1/M, Δv = 1/N
+    e(M, N) = ⅛ (Δu²·A + 2·Δu·Δv·B + Δv²·C),   Δu = 1/M, Δv = 1/N
 
-with A, B, C the maxima over a sample grid of |n·r_uu|, |n·r_uv|, |n·r_vv|,
-the normal components of the WORLD-space second derivatives (the model's
-linear part applied, n the world normal). Only the normal component moves
-a point off the surface; the tangential part (e.g. r_uv at the sphere's
-poles) merely slides it within the surface, which is no chord deviation.
-pixels_per_unit = (height_px/2) / (tan(fov/2)·z_min), z_min the nearest
-view-space depth of the world bounding sphere, clamped to ≥ near.
+with A, B, C the maxima over a sample grid of the surface of
+
+    |n·r_uu|·G,  |n·r_uv|·G,  |n·r_vv|·G          (pixels per parameter²)
+
+where n·r_uu, … are the normal components of the WORLD-space second
+derivatives (the model's linear part applied, n the world normal; only the
+normal component moves a point off the surface, the tangential part slides
+it within it) and G is the exact first-order screen displacement, in pixels,
+of a unit displacement along n at that point:
+
+    G = f/z · |(m_x + t_x m_z, m_y + t_y m_z)|,   f = (height/2)/tan(fov/2),
+
+z the point's view depth, m its normal in view space, (t_x, t_y) = (x, y)/z
+clamped to the frustum's half-extents (a point outside the view is not seen;
+no drawn pixel is magnified more than one at the frustum's edge).
+So a chord deviation along the view ray (which moves nothing on screen)
+costs nothing, one across it costs f/z, magnified by 1/cos of the angle off
+the optical axis; each point is scaled by its own depth, not the object's
+nearest one. Points behind the near plane (not drawn) or beyond the far plane
+are left out, so an object reaching through the near plane is sized by what
+is drawn: G ≤ f/near·(1/cos), and the count stays finite (the "clamp").
 (M, N) minimizes the vertex count (M+1)(N+1) subject to e ≤ tolerance.
+
 """
 from __future__ import annotations
 
@@ -24,7 +39,7 @@ import numpy as np
 from .surfaces import Surface
 
 __all__ = ["TessellationChoice", "choose_tessellation", "chord_error_coefficients",
-           "world_bounding_sphere", "error_bound_px"]
+           "screen_error_coefficients", "world_bounding_sphere", "error_bound_px"]
 
 # Sample grid for the second-derivative maxima (surfaces with faster
 # oscillation, the flag with a large K, ask for more via sample_counts()).
@@ -42,41 +57,90 @@ class TessellationChoice:
     m: int
     n: int
     estimated_error_px: float     # the bound e(m, n) at the chosen grid
-    pixels_per_unit: float        # projected scale used (0 for an object outside the frustum)
+    pixels_per_unit: float        # the largest screen scale G over the drawn samples (0 outside the frustum)
     reason: str                   # "auto", "clamped" or "outside frustum"
 
 
 def world_bounding_sphere(surface: Surface, model: np.ndarray) -> tuple[np.ndarray, float]:
-    """World (centre, radius): the model sphere scaled by the largest singular value."""
+    """World (centre, radius): the model sphere scaled by the largest singular value.
+    (Cached by its inputs: the renderer asks for every object every frame.)"""
+    centre, radius = _world_bounding_sphere(surface, np.asarray(model, dtype=np.float64).tobytes())
+    return centre.copy(), radius
+
+
+@functools.lru_cache(maxsize=4096)
+def _world_bounding_sphere(surface: Surface, model_bytes: bytes) -> tuple[np.ndarray, float]:
+    model = np.frombuffer(model_bytes, dtype=np.float64).reshape(4, 4)
     centre, radius = surface.bounding_sphere()
-    model = np.asarray(model, dtype=np.float64)
     centre_w = model[:3, :3] @ centre + model[:3, 3]
     return centre_w, float(radius * np.linalg.norm(model[:3, :3], 2))
 
 
 def chord_error_coefficients(surface: Surface, model: np.ndarray) -> tuple[float, float, float]:
-    """(A, B, C): max over a grid of |n·r_uu|, |n·r_uv|, |n·r_vv| in world space."""
-    linear = np.array(model, dtype=np.float64)[:3, :3]
-    return _coefficients(surface, linear.tobytes())
+    """(A, B, C): max over a grid of |n·r_uu|, |n·r_uv|, |n·r_vv| in world space (no projection)."""
+    _, _, k, _ = _samples(surface, np.asarray(model, dtype=np.float64).tobytes())
+    return float(k[:, 0].max()), float(k[:, 1].max()), float(k[:, 2].max())
 
 
-@functools.lru_cache(maxsize=256)
-def _coefficients(surface: Surface, linear_bytes: bytes) -> tuple[float, float, float]:
-    # Cached: a scene re-rendered with the same objects asks again every frame.
-    linear = np.frombuffer(linear_bytes, dtype=np.float64).reshape(3, 3)
+@functools.lru_cache(maxsize=128)
+def _samples(surface: Surface, model_bytes: bytes
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[int, int]]:
+    """World positions (S, 3), unit world normals (S, 3) and |n·r_uu|, |n·r_uv|, |n·r_vv|
+    (S, 3) on the sample grid, and its shape (rows along v, columns along u); S =
+    rows × columns, u fastest. Cached: a scene re-rendered asks again every frame."""
+    model = np.frombuffer(model_bytes, dtype=np.float64).reshape(4, 4)
+    linear = model[:3, :3]
     su, sv = surface.sample_counts(_SAMPLES_U, _SAMPLES_V)
-    u, v = np.meshgrid(np.linspace(0.0, 1.0, su), np.linspace(0.0, 1.0, sv))
+    u, v = (g.ravel() for g in np.meshgrid(np.linspace(0.0, 1.0, su), np.linspace(0.0, 1.0, sv)))
     n = surface.normal(u, v) @ np.linalg.inv(linear)
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
-    coeffs = []
-    for d2 in surface.second_derivatives(u, v):
-        coeffs.append(float(np.max(np.abs(np.sum((d2 @ linear.T) * n, axis=-1)))))
-    return coeffs[0], coeffs[1], coeffs[2]
+    k = np.stack([np.abs(np.sum((d2 @ linear.T) * n, axis=-1)) for d2 in surface.second_derivatives(u, v)],
+                 axis=1)
+    p = surface.position(u, v) @ linear.T + model[:3, 3]
+    for a in (p, n, k):
+        a.setflags(write=False)
+    return p, n, k, (sv, su)
+
+
+def screen_scale(points_view: np.ndarray, normals_view: np.ndarray, focal_px: float,
+                 t_max: tuple[float, float] = (math.inf, math.inf)) -> np.ndarray:
+    """G: pixels moved on screen per world unit of displacement along the normal, to
+    first order: points and unit normals in view space (depth z = −z_view; module
+    doc). (t_x, t_y) = (x, y)/z is clamped to ±t_max, the frustum's half-extents:
+    a point outside the view is not seen, and the largest magnification any
+    drawn pixel has is that at the frustum's edge."""
+    z = -points_view[:, 2]
+    tx = np.clip(points_view[:, 0] / z, -t_max[0], t_max[0])
+    ty = np.clip(points_view[:, 1] / z, -t_max[1], t_max[1])
+    m = normals_view
+    return focal_px / z * np.hypot(m[:, 0] + tx * m[:, 2], m[:, 1] + ty * m[:, 2])
+
+
+def screen_error_coefficients(surface: Surface, model: np.ndarray, view: np.ndarray, fov_degrees: float,
+                              height_px: int, near: float, far: float, aspect: float | None = None
+                              ) -> tuple[tuple[float, float, float], float]:
+    """((A, B, C) in pixels per parameter², G_max) over the samples with view depth in
+    [near, far]; ((0, 0, 0), 0) if there are none. ``aspect`` (width/height)
+    bounds the horizontal magnification; without it only the vertical one is."""
+    p, n, k, _ = _samples(surface, np.asarray(model, dtype=np.float64).tobytes())
+    view = np.asarray(view, dtype=np.float64)
+    rot, shift = view[:3, :3], view[:3, 3]
+    q = p @ rot.T + shift
+    z = -q[:, 2]
+    drawn = (z >= near) & (z <= far)
+    if not drawn.any():
+        return (0.0, 0.0, 0.0), 0.0
+    half = math.tan(math.radians(fov_degrees) / 2.0)
+    focal = (height_px / 2.0) / half
+    t_max = (math.inf if aspect is None else half * aspect, half)
+    g = screen_scale(q[drawn], n[drawn] @ rot.T, focal, t_max)
+    kg = k[drawn] * g[:, None]
+    return (float(kg[:, 0].max()), float(kg[:, 1].max()), float(kg[:, 2].max())), float(g.max())
 
 
 def error_bound_px(coeffs: tuple[float, float, float], m: float, n: float,
                    pixels_per_unit: float) -> float:
-    """e(m, n) = ⅛(A/m² + 2B/(mn) + C/n²)·pixels_per_unit."""
+    """e(m, n) = ⅛(A/m² + 2B/(mn) + C/n²)·pixels_per_unit (1 for screen coefficients)."""
     a, b, c = coeffs
     return 0.125 * (a / (m * m) + 2.0 * b / (m * n) + c / (n * n)) * pixels_per_unit
 
@@ -103,11 +167,16 @@ def _cost(m: np.ndarray, n: np.ndarray) -> np.ndarray:
 
 
 def _m_candidates(lo: int, hi: float) -> np.ndarray:
+    """Every integer in [lo, hi] if there are few, else the first _DENSE ones and
+    _GEOMETRIC geometrically spaced ones (duplicates are harmless to an argmin,
+    so no sort: this runs per object per frame)."""
     hi = max(float(lo), min(hi, 1e12))
+    if hi - lo < _DENSE + _GEOMETRIC:
+        return np.arange(lo, math.floor(hi) + 1, dtype=np.float64)
     dense = np.arange(lo, lo + _DENSE, dtype=np.float64)
     geometric = np.round(np.geomspace(lo, hi, _GEOMETRIC))
-    cand = np.unique(np.concatenate([dense, geometric]))
-    return cand[cand <= max(hi, lo)]
+    cand = np.concatenate([dense, geometric])
+    return cand[cand <= hi]
 
 
 def _optimal_grid(a: float, b: float, c: float, tol: float,
@@ -155,27 +224,43 @@ def choose_tessellation(surface: Surface, model: np.ndarray, view: np.ndarray,
     ``aspect`` (width/height) is an optional extra: with it the left and right
     frustum planes are tested too, without it only near, far, top and bottom.
     Raises ValueError if even the minimum grid exceeds ``max_vertices``.
+    The answer is cached by its inputs: a scene re-rendered from the same
+    camera (every frame of a benchmark) asks again for every object.
     """
     if not tolerance_px > 0.0:
         raise ValueError(f"tolerance must be > 0 pixels, got {tolerance_px}")
+    return _choose_cached(surface, np.asarray(model, dtype=np.float64).tobytes(),
+                          np.asarray(view, dtype=np.float64).tobytes(), float(fov_degrees),
+                          int(height_px), float(near), float(far), float(tolerance_px),
+                          int(max_vertices), None if aspect is None else float(aspect))
+
+
+@functools.lru_cache(maxsize=4096)
+def _choose_cached(surface: Surface, model_bytes: bytes, view_bytes: bytes, fov_degrees: float,
+                   height_px: int, near: float, far: float, tolerance_px: float, max_vertices: int,
+                   aspect: float | None) -> TessellationChoice:
+    model = np.frombuffer(model_bytes, dtype=np.float64).reshape(4, 4)
+    view = np.frombuffer(view_bytes, dtype=np.float64).reshape(4, 4)
     mmin, nmin = surface.min_segments
     if (mmin + 1) * (nmin + 1) > max_vertices:
         raise ValueError(f"max_vertices={max_vertices} is below the minimum "
                          f"{mmin} x {nmin} grid of a {surface.name}")
     centre_w, radius_w = world_bounding_sphere(surface, model)
-    centre_v = (np.asarray(view, dtype=np.float64) @ np.append(centre_w, 1.0))[:3]
+    centre_v = (view @ np.append(centre_w, 1.0))[:3]
     if _outside_frustum(centre_v, radius_w, fov_degrees, near, far, aspect):
         return TessellationChoice(mmin, nmin, 0.0, 0.0, "outside frustum")
 
-    # An object reaching through the near plane is sized as if at the near plane:
-    # nothing closer than that is drawn.
-    z_min = max(-float(centre_v[2]) - radius_w, near)
-    ppu = (height_px / 2.0) / (math.tan(math.radians(fov_degrees) / 2.0) * z_min)
-    coeffs = chord_error_coefficients(surface, model)
-    a, b, c = (0.125 * ppu * k for k in coeffs)
+    coeffs, g_max = screen_error_coefficients(surface, model, view, fov_degrees, height_px, near, far,
+                                              aspect)
+    if g_max == 0.0:
+        # No sample lies between the planes, but the bounding sphere reaches in:
+        # size the surface as if all of it were at the near plane.
+        g_max = (height_px / 2.0) / (math.tan(math.radians(fov_degrees) / 2.0) * near)
+        coeffs = tuple(g_max * k for k in chord_error_coefficients(surface, model))
+    a, b, c = (0.125 * k for k in coeffs)
     m, n = _optimal_grid(a, b, c, float(tolerance_px), mmin, nmin)
     reason = "auto"
     if (m + 1) * (n + 1) > max_vertices:
-        m, n = _clamped_grid(coeffs, ppu, mmin, nmin, max_vertices)
+        m, n = _clamped_grid(coeffs, 1.0, mmin, nmin, max_vertices)
         reason = "clamped"
-    return TessellationChoice(m, n, float(error_bound_px(coeffs, m, n, ppu)), float(ppu), reason)
+    return TessellationChoice(m, n, float(error_bound_px(coeffs, m, n, 1.0)), float(g_max), reason)

@@ -1,0 +1,597 @@
+"""Exact analytic reference renderer (numpy ray casting): the truth for image tests
+and accuracy benchmarks.
+
+Written from the scene contract only, deliberately sharing no code with
+vkpipe's surfaces, transforms, tessellation or renderer, so that agreement
+between the two is evidence rather than a tautology. One ray per pixel
+through the pixel centre (or through a sub-pixel offset, for supersampling),
+near/far planes clip on view depth like a rasterizer, contract Phong and NPR
+shading with two-sided lighting, colour clamped to [0, 1].
+
+Single surfaces: raycast_sphere, raycast_flag. Whole scenes: raycast_scene
+(and cast_scene, which also returns alpha) with RayObject (any surface of
+vkpipe.reference.geometry, model transform T R S, culling, phong or npr,
+checker or image texture, opacity composited back to front in exact ray
+order). Surfaces, transforms and all-hit intersections live in geometry.py;
+whole contract Scenes are rendered by vkpipe.reference.render_reference.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Sequence
+
+import numpy as np
+
+from .geometry import (  # noqa: F401  (re-exported)
+    CLOSED, Hits, Transform, bounding_sphere, flag_roots, intersect_surface, model_matrix,
+    rotation_matrix,
+)
+
+Vec = Sequence[float]
+
+
+@dataclass
+class RayCamera:
+    eye: Vec = (0.0, 0.0, 5.0)
+    lookat: Vec = (0.0, 0.0, 0.0)
+    vup: Vec = (0.0, 1.0, 0.0)
+    fov: float = 40.0  # vertical, degrees
+    near: float = 1.0
+    far: float = 20.0
+    width: int = 640
+    height: int = 480
+
+
+@dataclass
+class RayLight:
+    position: Vec | None = None
+    direction: Vec | None = None  # toward the light
+    Le: Vec = (1.0, 1.0, 1.0)
+    La: Vec = (0.1, 0.1, 0.1)
+
+
+@dataclass
+class RayMaterial:
+    kd: Vec = (0.8, 0.3, 0.2)
+    ks: Vec = (0.5, 0.5, 0.5)
+    ka: Vec = (0.2, 0.2, 0.2)
+    shininess: float = 50.0
+    texture: tuple | None = None  # ("checker", nu, nv) or ("image", texels (h, w, 3) float)
+
+
+def _normalize(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    # A zero vector (e.g. L + V = 0) stays zero instead of becoming NaN.
+    return np.divide(v, n, out=np.zeros_like(v, dtype=np.float64), where=n > 0)
+
+
+def camera_basis(cam: RayCamera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(u, v, w): right, up, backward (w points from lookat to the eye)."""
+    w = _normalize(np.asarray(cam.eye, float) - np.asarray(cam.lookat, float))
+    u = _normalize(np.cross(np.asarray(cam.vup, float), w))
+    return u, np.cross(w, u), w
+
+
+def camera_rays(cam: RayCamera, offset: tuple[float, float] = (0.0, 0.0)
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Origins (H,W,3) and unit directions (H,W,3) through pixel centres, row 0 on top.
+
+    ``offset`` (dx, dy) in pixels moves every ray off the centre: right and down."""
+    u, v, w = camera_basis(cam)
+    t = np.tan(np.radians(cam.fov) / 2.0)
+    aspect = cam.width / cam.height
+    x = 2.0 * (np.arange(cam.width) + 0.5 + offset[0]) / cam.width - 1.0
+    y = 1.0 - 2.0 * (np.arange(cam.height) + 0.5 + offset[1]) / cam.height
+    d = (-w + (x[None, :, None] * t * aspect) * u
+         + (y[:, None, None] * t) * v)
+    d = _normalize(d)
+    o = np.broadcast_to(np.asarray(cam.eye, float), d.shape).copy()
+    return o, d
+
+
+def _depth_range(cam: RayCamera, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ray-parameter interval whose view depth (along -w) lies in [near, far]."""
+    _, _, w = camera_basis(cam)
+    dz = dirs @ -w  # > 0 for every camera ray since fov < 180
+    return cam.near / dz, cam.far / dz
+
+
+def _lights(lights: Sequence[RayLight] | None, eye: Vec) -> list[RayLight]:
+    # Mirrors the scene contract: no lights means one point light at the eye.
+    if not lights:
+        return [RayLight(position=tuple(eye))]
+    for li in lights:
+        if (li.position is None) == (li.direction is None):
+            raise ValueError("RayLight needs exactly one of position / direction")
+    return list(lights)
+
+
+CHECKER_A = (1.0, 1.0, 1.0)      # (floor(u nu) + floor(v nv)) even
+CHECKER_B = (0.25, 0.25, 0.25)   # odd
+
+
+def checker_cells(uv: np.ndarray, nu: int, nv: int) -> tuple[np.ndarray, np.ndarray]:
+    """Square indices (iu, iv) of texture coordinates uv (..., 2) in [0, 1];
+    u = 1 (v = 1) is clamped into the last square."""
+    uv = np.asarray(uv, float)
+    iu = np.clip(np.floor(uv[..., 0] * nu), 0, nu - 1).astype(np.int64)
+    iv = np.clip(np.floor(uv[..., 1] * nv), 0, nv - 1).astype(np.int64)
+    return iu, iv
+
+
+def checker_colour(uv: np.ndarray, nu: int, nv: int) -> np.ndarray:
+    """The procedural checker's colour (..., 3): CHECKER_A on even iu + iv, CHECKER_B on odd."""
+    iu, iv = checker_cells(uv, nu, nv)
+    return np.where(((iu + iv) % 2 == 0)[..., None], np.asarray(CHECKER_A), np.asarray(CHECKER_B))
+
+
+def checker_index(uv: np.ndarray, nu: int, nv: int) -> np.ndarray:
+    """Square number iv * nu + iu per pixel of a uv image (H,W,2); -1 where uv is NaN."""
+    uv = np.asarray(uv, float)
+    ok = np.all(np.isfinite(uv), axis=-1)
+    iu, iv = checker_cells(np.where(ok[..., None], uv, 0.0), nu, nv)
+    return np.where(ok, iv * nu + iu, -1)
+
+
+def checker_interior(index: np.ndarray) -> np.ndarray:
+    """Pixels away from square edges: covered (index >= 0) and the whole 3x3
+    neighbourhood (image borders padded by edge) has the same index."""
+    Hh, Ww = index.shape
+    pad = np.pad(index, 1, mode="edge")
+    same = index >= 0
+    for dy in range(3):
+        for dx in range(3):
+            same &= pad[dy:dy + Hh, dx:dx + Ww] == index
+    return same
+
+
+def bilinear(texels: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Sample float texels (h, w, C) at uv (..., 2) bilinearly, repeat addressing.
+
+    Texel (i, j) has its centre at u = (i + ½)/w, v = (j + ½)/h; row 0 of the
+    image is v = 0 (as Vulkan samples an image uploaded top row first). This
+    is the exact value of the bilinearly reconstructed texture at (u, v): no
+    mip level, no filter footprint."""
+    texels = np.asarray(texels, float)
+    h, w = texels.shape[:2]
+    x = np.asarray(uv[..., 0], float) * w - 0.5
+    y = np.asarray(uv[..., 1], float) * h - 0.5
+    x0, y0 = np.floor(x), np.floor(y)
+    fx, fy = (x - x0)[..., None], (y - y0)[..., None]
+    i0, j0 = np.mod(x0.astype(np.int64), w), np.mod(y0.astype(np.int64), h)
+    i1, j1 = np.mod(i0 + 1, w), np.mod(j0 + 1, h)
+    top = texels[j0, i0] * (1 - fx) + texels[j0, i1] * fx
+    bottom = texels[j1, i0] * (1 - fx) + texels[j1, i1] * fx
+    return top * (1 - fy) + bottom * fy
+
+
+def texture_colour(material: RayMaterial, uv: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray:
+    """Per-point texture colour multiplying kd and ka (ones without a texture).
+
+    Textures: ("checker", nu, nv), or ("image", texels) with float RGB texels
+    (h, w, 3) in [0, 1], sampled by :func:`bilinear`."""
+    if material.texture is None:
+        return np.ones(shape)
+    if uv is None:
+        raise ValueError("a textured material needs uv")
+    kind = material.texture[0]
+    if kind == "checker":
+        _, nu, nv = material.texture
+        return checker_colour(uv, int(nu), int(nv))
+    if kind == "image":
+        return bilinear(material.texture[1], np.asarray(uv, float))[..., :3]
+    raise ValueError(f"unknown texture {kind!r}")
+
+
+def _viewer_side(normals: np.ndarray, front_facing: np.ndarray) -> np.ndarray:
+    n = _normalize(np.asarray(normals, float))
+    return np.where(np.asarray(front_facing)[..., None], n, -n)
+
+
+def _light_dir(li: RayLight, p: np.ndarray) -> np.ndarray:
+    if li.position is not None:
+        return _normalize(np.asarray(li.position, float) - p)
+    return np.broadcast_to(_normalize(np.asarray(li.direction, float)), p.shape)
+
+
+def shade_phong(points: np.ndarray, normals: np.ndarray, eye: Vec,
+                lights: Sequence[RayLight] | None, material: RayMaterial,
+                front_facing: np.ndarray, uv: np.ndarray | None = None) -> np.ndarray:
+    """Contract Phong formula summed over lights, two-sided, clamped to [0, 1].
+
+    `normals` are the surface's oriented normals; where `front_facing` is
+    False the flipped normal is used. With a textured material, kd and ka are
+    multiplied by the texture colour at `uv`.
+    """
+    p = np.asarray(points, float)
+    n = _viewer_side(normals, front_facing)
+    V = _normalize(np.asarray(eye, float) - p)
+    tex = texture_colour(material, uv, p.shape)
+    kd, ks, ka = (np.asarray(c, float) for c in (material.kd, material.ks, material.ka))
+    kd, ka = kd * tex, ka * tex
+    col = np.zeros(p.shape, float)
+    for li in _lights(lights, eye):
+        L = _light_dir(li, p)
+        Hv = _normalize(L + V)
+        ndl = np.maximum(np.sum(n * L, axis=-1, keepdims=True), 0.0)
+        ndh = np.maximum(np.sum(n * Hv, axis=-1, keepdims=True), 0.0)
+        col += ka * np.asarray(li.La, float) + (kd * ndl + ks * ndh ** material.shininess) * np.asarray(li.Le, float)
+    return np.clip(col, 0.0, 1.0)
+
+
+def shade_npr(points: np.ndarray, normals: np.ndarray, eye: Vec,
+              lights: Sequence[RayLight] | None, material: RayMaterial,
+              front_facing: np.ndarray, uv: np.ndarray | None = None) -> np.ndarray:
+    """The contract's toon shader, first light only (default: at the eye).
+
+    N flipped on back faces; black where |N.V| < 0.2, else y kd (kd times the
+    texture colour if textured) with y = 1 if N.L > 0.5 else 0.5.
+    """
+    p = np.asarray(points, float)
+    n = _viewer_side(normals, front_facing)
+    V = _normalize(np.asarray(eye, float) - p)
+    L = _light_dir(_lights(lights, eye)[0], p)
+    kd = np.asarray(material.kd, float) * texture_colour(material, uv, p.shape)
+    y = np.where(np.sum(n * L, axis=-1, keepdims=True) > 0.5, 1.0, 0.5)
+    sil = np.abs(np.sum(n * V, axis=-1, keepdims=True)) < 0.2
+    return np.clip(np.where(sil, 0.0, y * kd), 0.0, 1.0)
+
+
+SHADERS = {"phong": shade_phong, "npr": shade_npr}
+
+
+def _compose(cam: RayCamera, hit: np.ndarray, colours: np.ndarray,
+             background: Vec) -> tuple[np.ndarray, np.ndarray]:
+    img = np.empty((cam.height * cam.width, 3))
+    img[:] = np.clip(np.asarray(background, float), 0.0, 1.0)
+    img[hit] = colours
+    return img.reshape(cam.height, cam.width, 3), hit.reshape(cam.height, cam.width)
+
+
+def raycast_sphere(cam: RayCamera, lights: Sequence[RayLight] | None,
+                   material: RayMaterial, centre: Vec = (0.0, 0.0, 0.0),
+                   radius: float = 1.0, background: Vec = (0.0, 0.0, 0.0)
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Image (H,W,3) and coverage mask (H,W) of a sphere, closed form."""
+    o, d = (a.reshape(-1, 3) for a in camera_rays(cam))
+    tmin, tmax = _depth_range(cam, d)
+    c = np.asarray(centre, float)
+    b = np.sum(d * (o - c), axis=1)
+    disc = b * b - (np.sum((o - c) ** 2, axis=1) - radius * radius)
+    s = np.sqrt(np.maximum(disc, 0.0))
+    t1, t2 = -b - s, -b + s
+    ok1 = (disc >= 0) & (t1 >= tmin) & (t1 <= tmax)
+    # If the near hit is clipped (near plane or eye inside), the far one may show.
+    ok2 = (disc >= 0) & (t2 >= tmin) & (t2 <= tmax)
+    t = np.where(ok1, t1, t2)
+    hit = ok1 | ok2
+    p = o[hit] + t[hit, None] * d[hit]
+    n = (p - c) / radius
+    front = np.sum(n * (o[hit] - p), axis=1) > 0
+    return _compose(cam, hit, shade_phong(p, n, cam.eye, lights, material, front), background)
+
+
+def intersect_flag(o: np.ndarray, d: np.ndarray, tmin: np.ndarray, tmax: np.ndarray,
+                   W: float = 2.0, H: float = 1.2, D: float = 0.1, K: float = 10.0,
+                   phase: float = 0.0, translate: Vec = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """Smallest t in [tmin, tmax] where ray (N,3) o + t d hits the flag; NaN on a miss.
+
+    The first of `raycast_surfaces.flag_roots` (every root, each bisected to
+    double precision on a piece where f is monotone, so none can be missed).
+    """
+    return flag_roots(o, d, tmin, tmax, W, H, D, K, phase, translate)[:, 0]
+
+
+def raycast_flag(cam: RayCamera, lights: Sequence[RayLight] | None,
+                 material: RayMaterial, W: float = 2.0, H: float = 1.2,
+                 D: float = 0.1, K: float = 10.0, phase: float = 0.0,
+                 translate: Vec = (0.0, 0.0, 0.0), background: Vec = (0.0, 0.0, 0.0)
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Image and mask of the flag r(u,v) = [uW, vH, D sin(Ku + phase)] + translate."""
+    o, d = (a.reshape(-1, 3) for a in camera_rays(cam))
+    tmin, tmax = _depth_range(cam, d)
+    t = intersect_flag(o, d, tmin, tmax, W, H, D, K, phase, translate)
+    hit = np.isfinite(t)
+    p = o[hit] + t[hit, None] * d[hit]
+    uu = (p[:, 0] - float(translate[0])) / W
+    # dr/du x dr/dv direction: the flag's front faces +z.
+    n = np.stack([-K * D * np.cos(K * uu + phase), np.zeros_like(uu), np.full_like(uu, W)], axis=1)
+    front = np.sum(n * (o[hit] - p), axis=1) > 0
+    return _compose(cam, hit, shade_phong(p, n, cam.eye, lights, material, front), background)
+
+
+@dataclass
+class RayObject:
+    """One scene object, as the contract's [[object]] (M = T R S).
+
+    cull None means the contract's default: "back" for closed surfaces,
+    "none" for open ones. texture, if given, replaces material.texture.
+    """
+    surface: str
+    params: dict = field(default_factory=dict)
+    material: RayMaterial = field(default_factory=RayMaterial)
+    cull: str | None = None  # "back" | "front" | "none"
+    opacity: float = 1.0
+    shading: str = "phong"  # "phong" | "npr"
+    texture: tuple | None = None
+    scale: float | Vec = (1.0, 1.0, 1.0)
+    rotate: tuple[Vec, float] = ((0.0, 1.0, 0.0), 0.0)
+    translate: Vec = (0.0, 0.0, 0.0)
+
+    def culling(self) -> str:
+        c = self.cull or ("back" if self.surface in CLOSED else "none")
+        if c not in ("back", "front", "none"):
+            raise ValueError(f"cull must be back, front or none, got {c!r}")
+        return c
+
+    def shade_material(self) -> RayMaterial:
+        return self.material if self.texture is None else replace(self.material, texture=tuple(self.texture))
+
+    def transform(self) -> Transform:
+        return Transform.from_srt(self.scale, self.rotate, self.translate)
+
+    def world_bounds(self) -> tuple[np.ndarray, float]:
+        """World (centre, radius) of a sphere containing the object."""
+        centre, radius = bounding_sphere(self.surface, self.params)
+        tr = self.transform()
+        return tr.point_to_world(centre), float(radius * np.linalg.norm(tr.linear, 2))
+
+
+def object_hits(obj: RayObject, o: np.ndarray, d: np.ndarray, tmin: np.ndarray,
+                tmax: np.ndarray, eye: Vec) -> Hits:
+    """Every hit of rays (N,3) on obj within [tmin, tmax] that survives its culling."""
+    h = intersect_surface(obj.surface, obj.params, o, d, tmin, tmax, obj.transform(), eye)
+    cull = obj.culling()
+    if cull == "back":
+        return h.keep(h.front)
+    if cull == "front":
+        return h.keep(~h.front)
+    return h
+
+
+def shade_hits(obj: RayObject, cam: RayCamera, lights: Sequence[RayLight] | None,
+               p: np.ndarray, n: np.ndarray, uv: np.ndarray, front: np.ndarray) -> np.ndarray:
+    """obj's shader (phong or npr) at world points p with oriented normals n."""
+    if obj.shading not in SHADERS:
+        raise ValueError(f"shading must be one of {sorted(SHADERS)}, got {obj.shading!r}")
+    return SHADERS[obj.shading](p, n, cam.eye, lights, obj.shade_material(), front, uv)
+
+
+def screen_rect(cam: RayCamera, obj: RayObject, offset: tuple[float, float] = (0.0, 0.0)
+                ) -> tuple[int, int, int, int] | None:
+    """Pixel rectangle (i0, i1, j0, j1), inclusive, whose rays (moved by ``offset``)
+    can meet obj: its bounding sphere's projection plus a pixel of margin; the
+    whole image if the sphere reaches the eye plane, None if it is empty or
+    lies beyond the near or far plane."""
+    centre, radius = obj.world_bounds()
+    u, v, w = camera_basis(cam)
+    rel = centre - np.asarray(cam.eye, float)
+    xv, yv, depth = float(rel @ u), float(rel @ v), float(-(rel @ w))
+    W, H = cam.width, cam.height
+    if depth + radius < cam.near or depth - radius > cam.far:
+        return None
+    if depth - radius <= 1e-9 * max(1.0, radius):
+        return 0, W - 1, 0, H - 1
+    t = np.tan(np.radians(cam.fov) / 2.0)
+
+    def extent(c: float, scale: float) -> tuple[float, float]:
+        alpha, beta = np.arctan2(c, depth), np.arcsin(radius / np.hypot(c, depth))
+        return np.tan(alpha - beta) / scale, np.tan(alpha + beta) / scale
+
+    x_lo, x_hi = extent(xv, t * W / H)
+    y_lo, y_hi = extent(yv, t)
+    i0 = max(0, int(np.floor((x_lo + 1) * W / 2 - 0.5 - offset[0])) - 1)
+    i1 = min(W - 1, int(np.ceil((x_hi + 1) * W / 2 - 0.5 - offset[0])) + 1)
+    j0 = max(0, int(np.floor((1 - y_hi) * H / 2 - 0.5 - offset[1])) - 1)
+    j1 = min(H - 1, int(np.ceil((1 - y_lo) * H / 2 - 0.5 - offset[1])) + 1)
+    if i0 > i1 or j0 > j1:
+        return None
+    return i0, i1, j0, j1
+
+
+def screen_rows(cam: RayCamera, obj: RayObject, offset: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """Flat pixel indices (sorted) of :func:`screen_rect`."""
+    rect = screen_rect(cam, obj, offset)
+    if rect is None:
+        return np.zeros(0, np.int64)
+    i0, i1, j0, j1 = rect
+    return (np.arange(j0, j1 + 1)[:, None] * cam.width + np.arange(i0, i1 + 1)[None, :]).ravel()
+
+
+def rays_at(cam: RayCamera, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+    """Unit ray directions (N,3) through image points (px, py) in pixels from the
+    top-left corner (pixel (i, j) has its centre at (i + ½, j + ½))."""
+    u, v, w = camera_basis(cam)
+    t = np.tan(np.radians(cam.fov) / 2.0)
+    x = (2.0 * np.asarray(px, float) / cam.width - 1.0) * t * cam.width / cam.height
+    y = (1.0 - 2.0 * np.asarray(py, float) / cam.height) * t
+    return _normalize(-w + x[:, None] * u + y[:, None] * v)
+
+
+def covered_at(cam: RayCamera, objects: Sequence[RayObject], px: np.ndarray, py: np.ndarray) -> np.ndarray:
+    """Whether the ray through each image point (px, py) (pixels) hits any object
+    (within near/far, after culling): the exact coverage, at any sub-pixel point."""
+    px, py = np.asarray(px, float).ravel(), np.asarray(py, float).ravel()
+    out = np.zeros(px.size, bool)
+    eye = np.asarray(cam.eye, float)
+    for ob in objects:
+        rect = screen_rect(cam, ob)
+        if rect is None:
+            continue
+        i0, i1, j0, j1 = rect
+        sel = np.nonzero(~out & (px >= i0) & (px < i1 + 1) & (py >= j0) & (py < j1 + 1))[0]
+        if not sel.size:
+            continue
+        d = rays_at(cam, px[sel], py[sel])
+        tmin, tmax = _depth_range(cam, d)
+        h = object_hits(ob, np.broadcast_to(eye, d.shape), d, tmin, tmax, cam.eye)
+        out[sel] = h.valid.any(axis=1)
+    return out
+
+
+@dataclass
+class SceneCast:
+    """One ray per pixel: colour (H,W,3), alpha (H,W), mask (H,W) any surviving
+    hit, uv (H,W,2) of the nearest opaque hit (NaN elsewhere)."""
+    colour: np.ndarray
+    alpha: np.ndarray
+    mask: np.ndarray
+    uv: np.ndarray
+
+
+def cast_scene(cam: RayCamera, lights: Sequence[RayLight] | None, objects: Sequence[RayObject],
+               background: Vec = (0.0, 0.0, 0.0), *, offset: tuple[float, float] = (0.0, 0.0),
+               background_alpha: float = 1.0) -> SceneCast:
+    """Ray cast a scene through pixel centres moved by ``offset`` (pixels).
+
+    Near/far clip on view depth, per-object culling ("back" drops hits seen
+    from the back, "front" those seen from the front). The nearest surviving
+    opaque hit (opacity >= 1) is shaded; every surviving translucent hit
+    nearer than it is composited over it back to front in exact t order,
+    c = src a + dst (1 - a), and alpha = a + alpha_dst (1 - a) (the blend of
+    the renderer: src alpha ONE, dst ONE_MINUS_SRC_ALPHA). Opaque hits have
+    alpha 1, the background ``background_alpha``. Back-face hits are lit with
+    the flipped normal. Each object is intersected only with the rays of its
+    screen rectangle (:func:`screen_rows`).
+    """
+    _, d = camera_rays(cam, offset)
+    d = d.reshape(-1, 3)
+    tmin, tmax = _depth_range(cam, d)
+    eye = np.asarray(cam.eye, float)
+    N = len(d)
+    near_t, near_obj, near_k = np.full(N, np.inf), np.full(N, -1), np.zeros(N, np.int64)
+    cast: list[tuple[np.ndarray, Hits] | None] = []
+    for i, ob in enumerate(objects):
+        rows = screen_rows(cam, ob, offset)
+        if not rows.size:
+            cast.append(None)
+            continue
+        h = object_hits(ob, np.broadcast_to(eye, (rows.size, 3)), d[rows], tmin[rows], tmax[rows], cam.eye)
+        cast.append((rows, h))
+        if ob.opacity >= 1.0:
+            tt = np.where(h.valid, h.t, np.inf)
+            k = np.argmin(tt, axis=1)
+            best = tt[np.arange(rows.size), k]
+            better = best < near_t[rows]  # ties: the earlier object wins
+            near_t[rows[better]] = best[better]
+            near_obj[rows[better]] = i
+            near_k[rows[better]] = k[better]
+
+    col = np.empty((N, 3))
+    col[:] = np.clip(np.asarray(background, float), 0.0, 1.0)
+    alpha = np.full(N, float(background_alpha))
+    uv_img = np.full((N, 2), np.nan)
+    for i, item in enumerate(cast):
+        if item is None or objects[i].opacity < 1.0:
+            continue
+        rows, h = item
+        local = np.nonzero(near_obj[rows] == i)[0]
+        if local.size:
+            g, k = rows[local], near_k[rows[local]]
+            col[g] = shade_hits(objects[i], cam, lights, h.p[local, k], h.n[local, k],
+                                h.uv[local, k], h.front[local, k])
+            uv_img[g] = h.uv[local, k]
+            alpha[g] = 1.0
+    mask = near_obj >= 0
+
+    # Translucent layers: (pixel, t, colour, alpha) per hit, composited far to near.
+    g_all, t_all, c_all, a_all = [], [], [], []
+    for i, item in enumerate(cast):
+        if item is None or objects[i].opacity >= 1.0:
+            continue
+        rows, h = item
+        sel = h.valid & (h.t < near_t[rows][:, None])
+        local, k = np.nonzero(sel)
+        if not local.size:
+            continue
+        g_all.append(rows[local])
+        t_all.append(h.t[local, k])
+        c_all.append(shade_hits(objects[i], cam, lights, h.p[local, k], h.n[local, k],
+                                h.uv[local, k], h.front[local, k]))
+        a_all.append(np.full(local.size, float(objects[i].opacity)))
+    if g_all:
+        g, t, c, a = (np.concatenate(x) for x in (g_all, t_all, c_all, a_all))
+        order = np.lexsort((-t, g))  # per pixel, far first; stable for equal t
+        g, c, a = g[order], c[order], a[order]
+        mask[g] = True
+        start = np.r_[0, np.nonzero(np.diff(g))[0] + 1]
+        rank = np.arange(g.size) - np.repeat(start, np.diff(np.r_[start, g.size]))
+        for j in range(int(rank.max()) + 1):
+            s = rank == j
+            gj, aj = g[s], a[s]
+            col[gj] = c[s] * aj[:, None] + col[gj] * (1.0 - aj[:, None])
+            alpha[gj] = aj + alpha[gj] * (1.0 - aj)
+
+    shape = (cam.height, cam.width)
+    return SceneCast(col.reshape(shape + (3,)), alpha.reshape(shape), mask.reshape(shape),
+                     uv_img.reshape(shape + (2,)))
+
+
+def raycast_scene(cam: RayCamera, lights: Sequence[RayLight] | None, objects: Sequence[RayObject],
+                  background: Vec = (0.0, 0.0, 0.0), return_uv: bool = False):
+    """Image (H,W,3) and mask (H,W) of a scene; with return_uv also uv (H,W,2).
+
+    See :func:`cast_scene` (one ray through each pixel centre). mask: any
+    surviving hit. uv: the nearest opaque hit's (u, v), NaN elsewhere.
+    """
+    res = cast_scene(cam, lights, objects, background)
+    return (res.colour, res.mask, res.uv) if return_uv else (res.colour, res.mask)
+
+
+def compare(render_rgb_uint8: np.ndarray, ref_image: np.ndarray, ref_mask: np.ndarray,
+            *, band: int = 1, background: Vec | None = None,
+            render_mask: np.ndarray | None = None) -> dict:
+    """Compare a rendered image with a reference (image, mask).
+
+    The render may be uint8 (divided by 255) or float in [0, 1]; RGBA drops A.
+    Render coverage: pixels differing from the background by > 1/255 in any
+    channel (so a surface shaded exactly the background colour reads as
+    uncovered). `background` defaults to the reference's colour outside its
+    mask, else black. `render_mask` (H,W), if given, is the render's coverage
+    instead (e.g. from an alpha channel). The silhouette band: pixels whose (2 band + 1)^2
+    neighbourhood in ref_mask is not uniform (image borders padded by edge).
+
+    Returns: mean_abs_error / max_abs_error (per channel, [0, 1] units) over
+    pixels covered in both and outside the band (0.0 if none), iou of render
+    coverage vs ref_mask (1.0 if both empty), and the counts n_compared,
+    n_ref, n_render, n_band, n_intersection, n_union.
+    """
+    r = np.asarray(render_rgb_uint8)[..., :3]
+    r = r.astype(np.float64) / 255.0 if r.dtype == np.uint8 else r.astype(np.float64)
+    ref = np.asarray(ref_image, float)[..., :3]
+    m = np.asarray(ref_mask, bool)
+    if r.shape != ref.shape or m.shape != ref.shape[:2]:
+        raise ValueError(f"shape mismatch: render {r.shape}, ref {ref.shape}, mask {m.shape}")
+    if background is None:
+        background = ref[~m][0] if (~m).any() else (0.0, 0.0, 0.0)
+    if render_mask is not None:
+        covered = np.asarray(render_mask, bool)
+        if covered.shape != m.shape:
+            raise ValueError(f"shape mismatch: render_mask {covered.shape}, mask {m.shape}")
+    else:
+        covered = np.any(np.abs(r - np.asarray(background, float)) > 1.0 / 255.0, axis=-1)
+
+    Hh, Ww = m.shape
+    pad = np.pad(m, band, mode="edge")
+    lo, hi = m.copy(), m.copy()
+    for dy in range(2 * band + 1):
+        for dx in range(2 * band + 1):
+            win = pad[dy:dy + Hh, dx:dx + Ww]
+            lo &= win
+            hi |= win
+    in_band = lo != hi
+
+    sel = covered & m & ~in_band
+    err = np.abs(r - ref)[sel]
+    inter, union = int((covered & m).sum()), int((covered | m).sum())
+    return {
+        "mean_abs_error": float(err.mean()) if err.size else 0.0,
+        "max_abs_error": float(err.max()) if err.size else 0.0,
+        "iou": inter / union if union else 1.0,
+        "n_compared": int(sel.sum()),
+        "n_ref": int(m.sum()),
+        "n_render": int(covered.sum()),
+        "n_band": int(in_band.sum()),
+        "n_intersection": inter,
+        "n_union": union,
+    }
