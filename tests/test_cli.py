@@ -165,3 +165,47 @@ def test_diff_command(tmp_path):
     differs = run_cli("diff", str(tmp_path / "a.png"), str(tmp_path / "b.png"))
     assert differs.returncode == 1 and "200" in differs.stdout
     assert_one_line_error(run_cli("diff", str(tmp_path / "a.png"), str(tmp_path / "c.png")), 2, "8x8", "8x4")
+
+
+ANIMATED_SCENE = """
+[image]
+width = 48
+height = 32
+[animation]
+frames = [0, 3]
+[[object]]
+surface = "flag"
+tessellation = [20, 4]
+phase = "0.5 * frame"
+"""
+
+
+def test_render_frames_to_a_pattern_and_a_gif(tmp_path):
+    from PIL import Image
+
+    scene = tmp_path / "anim.toml"
+    scene.write_text(ANIMATED_SCENE)
+    result = run_cli("render", str(scene), "--frames", "1:3", "-o", str(tmp_path / "f_##.png"))
+    assert result.returncode == 0, result.stderr
+    assert sorted(p.name for p in tmp_path.glob("f_*.png")) == ["f_01.png", "f_02.png"]
+    result = run_cli("render", str(scene), "-o", str(tmp_path / "a.gif"))   # the [animation] range
+    assert result.returncode == 0, result.stderr
+    with Image.open(tmp_path / "a.gif") as gif:
+        assert gif.n_frames == 3
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--frames", "4:2", "-o", "x_#.png"], "--frames"),
+    (["--frames", "a:b", "-o", "x_#.png"], "--frames"),
+    (["--frames", "0:3", "-o", "one.png"], "####"),
+])
+def test_bad_frame_requests_are_exit_2(tmp_path, args, needle):
+    scene = tmp_path / "anim.toml"
+    scene.write_text(ANIMATED_SCENE)
+    args = [a if not a.endswith(".png") else str(tmp_path / a) for a in args]
+    assert_one_line_error(run_cli("render", str(scene), *args), 2, needle)
+    assert [p.name for p in tmp_path.iterdir()] == ["anim.toml"]
+
+
+def test_unknown_study_is_exit_2_with_a_hint():
+    assert_one_line_error(run_cli("study", "zfigth"), 2, "did you mean 'zfight'")

@@ -101,6 +101,7 @@ def _write_mp4(output: str, rendered, fps: float) -> Path:
         if writer is not None:
             writer.close()
             writer = None
+        os.chmod(temporary, 0o644)
         os.replace(temporary, out)
     finally:
         if writer is not None:

@@ -16,6 +16,10 @@ from typing import Sequence
 
 from .errors import SceneError, VkpipeError
 
+# numpy starts one OpenBLAS thread per core when it is imported (~60 ms of a
+# cold start here); vkpipe does no BLAS work. A user's own setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit 2, as for every bad input
@@ -28,7 +32,11 @@ def _parser() -> argparse.ArgumentParser:
 
     render = commands.add_parser("render", help="render a scene file to a PNG")
     render.add_argument("scene", help="scene file (TOML)")
-    render.add_argument("-o", "--output", required=True, help="output PNG")
+    render.add_argument("-o", "--output", required=True,
+                        help="output PNG; for several frames out_####.png, out.gif or out.mp4")
+    render.add_argument("--frames", metavar="START:STOP",
+                        help="render frames START..STOP-1 of an animated scene (default: its [animation] "
+                             "range when the output is a pattern, GIF or MP4)")
     render.add_argument("--width", type=int, help="override [image] width")
     render.add_argument("--height", type=int, help="override [image] height")
     render.add_argument("--samples", type=int, help="override [image] samples (1 or 4)")
@@ -59,6 +67,15 @@ def _parser() -> argparse.ArgumentParser:
                            "other image matches within the tolerance (default 0)")
     diff.add_argument("-o", "--output", metavar="DIFF.png",
                       help="write a picture: A | B | magnified difference map")
+    study = commands.add_parser(
+        "study", help="a stability study: measure where a method fails (docs/stability.md)",
+        description="zfight, gouraud, faceting, affine, behind, degenerate, normals, translucency, "
+                    "culling, or all: each writes NAME.csv and NAME.png")
+    study.add_argument("name", help="the study, or all")
+    study.add_argument("-o", "--output", metavar="DIR",
+                       help="output folder (default benchmarks/results/stability)")
+    study.add_argument("--quick", action="store_true", help="a small sweep at a small size")
+    study.add_argument("--size", type=int, help="image width and height (default per study)")
     bench = commands.add_parser(
         "bench", help="accuracy against speed: sweep tessellation, shading and MSAA, chart the error",
         description="For each scene: fixed [M, N] tessellations and auto at tolerances 4..0.25 px, "
@@ -111,11 +128,14 @@ def _render(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     scene = load_scene(args.scene)
     scene = with_overrides(scene, width=args.width, height=args.height, samples=args.samples)
-    check_output_path(args.output)
+    if args.frames is None and not _is_sequence_output(args.output):
+        check_output_path(args.output)
     if args.supersample is not None and not args.reference:
         raise SceneError("--supersample needs --reference (for MSAA use --samples)")
     if args.supersample is not None and not 1 <= args.supersample <= 64:
         raise SceneError(f"--supersample must be between 1 and 64, got {args.supersample}")
+    if args.frames is not None or _is_sequence_output(args.output):
+        return _render_frames(args, scene)
     stats: dict = {}
     if args.reference:
         from .reference import to_uint8, trace_scene
@@ -137,6 +157,47 @@ def _render(args: argparse.Namespace) -> int:
         stats["write_ms"] = round((time.perf_counter() - write_start) * 1e3, 3)
         stats["process_ms"] = round((time.perf_counter() - started) * 1e3, 3)
         print(json.dumps(stats))
+    return 0
+
+
+def _is_sequence_output(output: str) -> bool:
+    return "#" in os.path.basename(output) or output.lower().endswith((".gif", ".mp4"))
+
+
+def _render_frames(args: argparse.Namespace, scene) -> int:
+    """Several frames of an animated scene: numbered PNGs, a GIF or an MP4."""
+    from .animation import check_animation_output, render_animation
+    from .scene import parse_frame_range
+
+    if args.reference:
+        raise SceneError("--reference renders one frame; drop --frames or the frame pattern")
+    if args.frames is not None:
+        start, stop = parse_frame_range(args.frames)
+    elif scene.animation is not None:
+        start, stop = scene.animation.start, scene.animation.stop
+    else:
+        start, stop = 0, 1
+    check_animation_output(args.output, stop - start)
+    from .renderer import Renderer
+
+    started = time.perf_counter()
+    with Renderer(args.device) as renderer:
+        written = render_animation(renderer, scene, args.output, range(start, stop),
+                                   progress=sys.stderr.isatty())
+    _raise_on_validation(renderer)
+    if args.stats:
+        print(json.dumps({"frames": stop - start, "files": [str(p) for p in written],
+                          "total_ms": round((time.perf_counter() - started) * 1e3, 3)}))
+    return 0
+
+
+def _study(args: argparse.Namespace) -> int:
+    from .studies import DEFAULT_OUT, resolve, run
+
+    resolve(args.name)           # an unknown name fails before any work
+    if args.size is not None and not 8 <= args.size <= 4096:
+        raise SceneError(f"--size must be in [8, 4096], got {args.size}")
+    run([args.name], args.output or DEFAULT_OUT, quick=args.quick, size=args.size)
     return 0
 
 
@@ -197,7 +258,7 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 def main(argv: Sequence[str] | None = None) -> int:
     warnings.showwarning = _one_line_warning
     args = _parser().parse_args(argv)
-    handlers = {"render": _render, "info": _info, "diff": _diff, "bench": _bench}
+    handlers = {"render": _render, "info": _info, "diff": _diff, "bench": _bench, "study": _study}
     try:
         return handlers[args.command](args)
     except VkpipeError as error:
