@@ -200,6 +200,7 @@ class Renderer:
         self.object_meshes: dict[int, tuple] = {}    # object index -> its mesh key last frame
         self.frame_mesh_keys: set[tuple] = set()     # mesh keys drawn by the frame being built
         self._recorded = None                        # what the command buffer holds (see _record)
+        self._last_frame = None                      # (scene, prepared, per_object, opaque, translucent)
         self.recordings = 0                          # command buffers recorded so far
         # Buffers of evicted meshes, by (usage, size), reused by the next mesh of that
         # size: an animated surface re-tessellated every frame allocates nothing.
@@ -252,29 +253,29 @@ class Renderer:
     def _render(self, scene: Scene, stats: dict | None) -> np.ndarray:
         start = time.perf_counter()
         _check_limits(scene)
-        image, camera = scene.image, scene.camera
+        image = scene.image
         reversed_z = image.depth_mode in REVERSED_DEPTH_MODES
-        infinite_far = image.depth_mode == "reversed_infinite"
         color_format = vk.VK_FORMAT_R8G8B8A8_SRGB if image.srgb else vk.VK_FORMAT_R8G8B8A8_UNORM
         depth = depth_format(self.device, image.depth)
-        view = transforms.look_at(camera.eye, camera.lookat, camera.vup)
-        projection = transforms.perspective(camera.fov, image.width / image.height, camera.near,
-                                            camera.far, reversed_z=reversed_z, infinite_far=infinite_far)
-        # With an infinite far plane nothing is clipped at `far`: do not cull objects beyond it.
-        far = math.inf if infinite_far else camera.far
         timing = {"tessellate_ms": 0.0, "upload_ms": 0.0}
-        self.frame_mesh_keys = set()
-        per_object: list[dict] = []
-        prepared = [item for obj in scene.objects
-                    if (item := self._prepare(scene, obj, view, projection, far, timing, per_object)) is not None]
-        base_state = PipelineState(
-            vertex_shader="", fragment_shader="", color_format=color_format, depth_format=depth,
-            depth_compare="greater" if reversed_z else "less", samples=image.samples)
-        opaque, translucent = self._draw_lists(prepared, base_state, image.transparency)
-        self._write_frame_data(scene, depth, reversed_z)
-        self._ensure_object_capacity(len(prepared))
-        for slot, item in enumerate(prepared):
-            self.object_buffer.write(item.object_data, slot * self.object_stride)
+        if (self._last_frame is not None and self._last_frame[0] is scene
+                and all(TEXTURE_MODES.get(o.material.texture) is not None for o in scene.objects)):
+            # The same (immutable) scene as the previous render: its draw list,
+            # uniform data and meshes are all still in place. (Image textures
+            # are re-checked every render: the file may have changed.)
+            _, prepared, per_object, opaque, translucent = self._last_frame
+        else:
+            self._last_frame = None
+            prepared, per_object = self._prepare_all(scene, timing)
+            base_state = PipelineState(
+                vertex_shader="", fragment_shader="", color_format=color_format, depth_format=depth,
+                depth_compare="greater" if reversed_z else "less", samples=image.samples)
+            opaque, translucent = self._draw_lists(prepared, base_state, image.transparency)
+            self._write_frame_data(scene, depth, reversed_z)
+            self._ensure_object_capacity(len(prepared))
+            for slot, item in enumerate(prepared):
+                self.object_buffer.write(item.object_data, slot * self.object_stride)
+            self._last_frame = (scene, prepared, per_object, opaque, translucent)
         target = self._target(image.width, image.height, color_format, depth, image.samples)
         frame = _Frame(target=target, opaque=opaque, translucent=translucent, transparency=image.transparency,
                        clear_color=(*image.background, 0.0 if image.alpha else 1.0),
@@ -306,6 +307,21 @@ class Renderer:
                 "objects": per_object,
             })
         return result
+
+    def _prepare_all(self, scene: Scene, timing: dict) -> tuple[list[_Prepared], list[dict]]:
+        image, camera = scene.image, scene.camera
+        reversed_z = image.depth_mode in REVERSED_DEPTH_MODES
+        infinite_far = image.depth_mode == "reversed_infinite"
+        view = transforms.look_at(camera.eye, camera.lookat, camera.vup)
+        projection = transforms.perspective(camera.fov, image.width / image.height, camera.near,
+                                            camera.far, reversed_z=reversed_z, infinite_far=infinite_far)
+        # With an infinite far plane nothing is clipped at `far`: do not cull objects beyond it.
+        far = math.inf if infinite_far else camera.far
+        self.frame_mesh_keys = set()
+        per_object: list[dict] = []
+        prepared = [item for obj in scene.objects
+                    if (item := self._prepare(scene, obj, view, projection, far, timing, per_object)) is not None]
+        return prepared, per_object
 
     def _prepare(self, scene: Scene, obj, view, projection, far, timing, per_object) -> _Prepared | None:
         surface = surfaces.make_surface(obj.surface, obj.params)
