@@ -19,11 +19,16 @@ FENCE_TIMEOUT_NS = 60 * 1_000_000_000
 # megabytes back in (perf: 28 % of W3's CPU time in the kernel, clear_page).
 # Keeping up to this much free memory in the heap removes that.
 CPU_DRIVER_TRIM_THRESHOLD = 256 << 20
-_M_TRIM_THRESHOLD = -1
+# Setting the trim threshold turns off glibc's sliding mmap threshold, so
+# frame-sized arrays (a 1024² RGB image is 3 MiB) would each be a fresh mmap,
+# page-faulted in and unmapped every frame (readback 0.5 -> 2 ms): set it too,
+# to glibc's maximum.
+CPU_DRIVER_MMAP_THRESHOLD = 32 << 20
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
 
 
 def keep_freed_memory_for_cpu_driver() -> bool:
-    """mallopt(M_TRIM_THRESHOLD) for software Vulkan (process-wide; glibc only).
+    """mallopt(M_TRIM_THRESHOLD, M_MMAP_THRESHOLD) for software Vulkan (process-wide; glibc only).
 
     Measured on W3 (640×480, 40,000 triangles, lavapipe): 22 → 15 ms per frame.
     ``VKPIPE_MALLOC_TRIM=0`` leaves malloc alone. Returns whether it was set."""
@@ -31,7 +36,8 @@ def keep_freed_memory_for_cpu_driver() -> bool:
         return False
     try:
         libc = ctypes.CDLL("libc.so.6")
-        return bool(libc.mallopt(_M_TRIM_THRESHOLD, CPU_DRIVER_TRIM_THRESHOLD))
+        return bool(libc.mallopt(_M_TRIM_THRESHOLD, CPU_DRIVER_TRIM_THRESHOLD)
+                    and libc.mallopt(_M_MMAP_THRESHOLD, CPU_DRIVER_MMAP_THRESHOLD))
     except (OSError, AttributeError):   # not glibc
         return False
 
