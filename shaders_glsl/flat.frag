@@ -16,8 +16,7 @@ void main() {
     // A visible face, front or back, is lit from the side the eye sees: the
     // flipped normal for back faces (two-sided lighting).
     if (dot(N, V) < 0.0) N = -N;
-    vec3 ambient_diffuse, specular;
-    blinn_phong(N, world_position, V, ambient_diffuse, specular);
-    vec3 color = surface_texture() * ambient_diffuse + specular;
+    vec3 texture_rgb = surface_texture();
+    vec3 color = blinn_phong(N, world_position, V, object.kd.rgb * texture_rgb, object.ka.rgb * texture_rgb);
     write_fragment(clamp(color, 0.0, 1.0), object.params.y);
 }

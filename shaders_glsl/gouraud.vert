@@ -22,8 +22,8 @@ void main() {
     vec3 P = (object.model * vec4(in_position, 1.0)).xyz;
     vec3 N = normalize(mat3(object.normal_matrix) * in_normal);
     vec3 V = normalize(frame.eye.xyz - P);
-    blinn_phong(N, P, V, front_ambient_diffuse, front_specular);
-    blinn_phong(-N, P, V, back_ambient_diffuse, back_specular);
+    blinn_phong_split(N, P, V, front_ambient_diffuse, front_specular);
+    blinn_phong_split(-N, P, V, back_ambient_diffuse, back_specular);
 #ifdef TEXTURED
     uv = in_uv;
     uv_affine = in_uv;

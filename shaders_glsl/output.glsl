@@ -1,12 +1,12 @@
 // What a surface fragment shader writes, chosen per pipeline by the PASS
-// specialization constant (constant_id 3; the renderer sets it only for the
+// specialization constant (constant_id 4; the renderer sets it only for the
 // oit and peel transparency modes, so every other pipeline keeps PASS_COLOUR
 // and compiles to exactly the plain colour write).
 #define PASS_COLOUR 0      // colour and opacity, for the fixed-function blend (sorted, unsorted, opaque)
 #define PASS_OIT 1         // weighted blended OIT: accumulation (location 0) + revealage (location 1)
 #define PASS_PEEL 2        // depth peeling: the nearest fragment behind the previous layer, premultiplied
 
-layout(constant_id = 3) const int PASS = PASS_COLOUR;
+layout(constant_id = 4) const int PASS = PASS_COLOUR;
 
 layout(location = 0) out vec4 out_color;
 // Only the OIT pass has a second colour attachment; elsewhere this is never written.

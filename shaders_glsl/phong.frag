@@ -14,8 +14,7 @@ void main() {
     // Two-sided lighting: a visible back face is lit with the flipped normal.
     if (!gl_FrontFacing) N = -N;
     vec3 V = normalize(frame.eye.xyz - world_position);
-    vec3 ambient_diffuse, specular;
-    blinn_phong(N, world_position, V, ambient_diffuse, specular);
-    vec3 color = surface_texture() * ambient_diffuse + specular;
+    vec3 texture_rgb = surface_texture();
+    vec3 color = blinn_phong(N, world_position, V, object.kd.rgb * texture_rgb, object.ka.rgb * texture_rgb);
     write_fragment(clamp(color, 0.0, 1.0), object.params.y);
 }

@@ -53,7 +53,7 @@ COMPOSITE_PROGRAM = ("fullscreen.vert", "composite.frag")
 SHADERS = tuple(sorted({name for programs in (SHADING_PROGRAMS, TEXTURED_PROGRAMS)
                         for program in programs.values() for name in program} | set(COMPOSITE_PROGRAM)))
 TEXTURE_MODES = {None: 0, "checker": 1}   # anything else is an image file (mode 2)
-# shaders_glsl/output.glsl's PASS (constant_id 3) and composite.frag's COMPOSITE (constant_id 0).
+# shaders_glsl/output.glsl's PASS (constant_id 4) and composite.frag's COMPOSITE (constant_id 0).
 PASS_OIT, PASS_PEEL = 1, 2
 COMPOSITE_COPY, COMPOSITE_OIT = 0, 1
 # One step of a UNORM depth format: the depth peel's tolerance (stored depth is rounded).
@@ -129,7 +129,7 @@ class _Prepared:
     texture_set: object
     view_depth: float
     mirrored: bool
-    specialization: tuple[int, ...]    # light count, texture mode, affine: shader constants
+    specialization: tuple[int, ...]    # light count, texture mode, affine, directional-light mask
 
 
 def _check_limits(scene: Scene) -> None:
@@ -360,7 +360,8 @@ class Renderer:
         data[65:67] = material.checker
         centre, _ = tessellation.world_bounding_sphere(surface, model)
         view_depth = -float((view @ np.append(centre, 1.0))[2])
-        specialization = (len(scene.lights), texture_mode, int(material.interpolation == "affine"))
+        directional = sum(1 << i for i, light in enumerate(scene.lights) if light.position is None)
+        specialization = (len(scene.lights), texture_mode, int(material.interpolation == "affine"), directional)
         return _Prepared(obj=obj, mesh=mesh, object_data=data, texture_set=texture_set,
                          view_depth=view_depth, mirrored=bool(np.linalg.det(model[:3, :3]) < 0),
                          specialization=specialization)
