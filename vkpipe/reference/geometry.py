@@ -26,19 +26,12 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-Vec = Sequence[float]
+# The contract's parameter table is data, not rasterizer code: sharing it keeps
+# the reference independent of vkpipe.surfaces while the two cannot drift apart.
+from ..scene import CLOSED_SURFACES as CLOSED
+from ..scene import SURFACE_PARAMETERS as SURFACE_DEFAULTS
 
-# Contract parameters and their defaults, per surface.
-SURFACE_DEFAULTS: dict[str, dict[str, float]] = {
-    "sphere": {"radius": 1.0},
-    "torus": {"R": 1.0, "r": 0.3},
-    "flag": {"W": 2.0, "H": 1.2, "D": 0.1, "K": 10.0, "phase": 0.0},
-    "plane": {"width": 2.0, "height": 2.0},
-    "cylinder": {"radius": 1.0, "height": 2.0},
-    "mobius": {"radius": 1.0, "width": 0.4},
-    "cone": {"radius": 1.0, "height": 2.0},
-}
-CLOSED = {"sphere", "torus"}
+Vec = Sequence[float]
 
 BISECT_STEPS = 80  # an interval <= 40 halved 80 times is far below 1e-12
 NEWTON_STEPS = 100  # cap for the bracketed Newton iteration (bisection steps included)
