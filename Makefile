@@ -44,7 +44,10 @@ venv: $(STAMPS)/venv
 $(STAMPS)/venv: $(STAMPS)/system pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	@# "compat" editable mode puts the checkout on sys.path with a .pth line; the default
+	@# import-hook finder costs ~12 ms of every start.
+	$(PY) -m pip install -q -e '.[test]' --config-settings editable_mode=compat 2>/dev/null \
+	  || $(PY) -m pip install -q -e '.[test]'
 	@# Byte-compile now: with PYTHONDONTWRITEBYTECODE set, every start would recompile the sources.
 	$(PY) -m compileall -q vkpipe
 	@touch $@

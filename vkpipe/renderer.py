@@ -174,8 +174,10 @@ class Renderer:
         stack = self._stack
         self.instance = stack.enter_context(Instance(validation=validation))
         self.device = stack.enter_context(Device(self.instance, self.instance.choose_device(device_name)))
-        self.shaders = {name: stack.enter_context(ShaderModule(self.device, self._read_spirv(name)))
-                        for name in SHADERS}
+        # Shader modules are made when a pipeline first needs them (a cold start
+        # uses two of the fourteen), and destroyed after every pipeline.
+        self.shaders: dict[str, ShaderModule] = {}
+        stack.callback(self._close_shaders)
         self.layout = stack.enter_context(DescriptorLayout(self.device))
         self.pipeline_cache = stack.enter_context(PipelineCache(self.device, pipeline_cache_path(self.device)))
         # Reads the transparency passes' inputs (closed after the sets that use it).
@@ -561,8 +563,8 @@ class Renderer:
     def _pipeline(self, state: PipelineState) -> GraphicsPipeline:
         pipeline = self.pipelines.get(state)
         if pipeline is None:
-            pipeline = GraphicsPipeline(self.device, state, self.layout, self.shaders[state.vertex_shader],
-                                        self.shaders[state.fragment_shader], self.pipeline_cache.handle)
+            pipeline = GraphicsPipeline(self.device, state, self.layout, self._shader(state.vertex_shader),
+                                        self._shader(state.fragment_shader), self.pipeline_cache.handle)
             self.pipelines[state] = pipeline
         return pipeline
 
@@ -785,6 +787,19 @@ class Renderer:
         begin_rendering(cmd, target.width, target.height, [attachment(target.color)])
         self._composite(cmd, target.color_format, "premultiplied", COMPOSITE_COPY, peel.sum_set)
         vk.vkCmdEndRendering(cmd)
+
+    def _shader(self, name: str) -> ShaderModule:
+        module = self.shaders.get(name)
+        if module is None:
+            if name not in SHADERS:
+                raise ValueError(f"unknown shader {name!r}")
+            module = self.shaders[name] = ShaderModule(self.device, self._read_spirv(name))
+        return module
+
+    def _close_shaders(self) -> None:
+        for module in reversed(list(self.shaders.values())):
+            module.close()
+        self.shaders.clear()
 
     def _close_cached(self) -> None:
         self.device.wait_idle()
