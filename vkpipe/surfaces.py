@@ -242,6 +242,18 @@ class Flag(Surface):
         ruu = _stack(zero, zero, -self.K * self.K * self.D * np.sin(self.K * u + self.phase))
         return ruu, _stack(zero, zero, zero), _stack(zero, zero, zero)
 
+    def normal(self, u, v):
+        # Closed form of normalize(r_u × r_v) = normalize([−K D cos(K u + φ), 0, W]) · H/H:
+        # never degenerate (W > 0), and the animated flag is re-tessellated every frame.
+        u, v = _uv(u, v)
+        slope = -self.K * self.D * np.cos(self.K * u + self.phase)
+        inverse_length = 1.0 / np.sqrt(slope * slope + self.W * self.W)
+        n = np.empty(u.shape + (3,))
+        n[..., 0] = slope * inverse_length
+        n[..., 1] = 0.0
+        n[..., 2] = self.W * inverse_length
+        return n
+
     def bounding_sphere(self):
         centre = np.array([self.W / 2.0, self.H / 2.0, 0.0])
         return centre, float(math.sqrt((self.W / 2) ** 2 + (self.H / 2) ** 2 + self.D ** 2))
