@@ -49,7 +49,7 @@ import numpy as np
 
 from .errors import SceneError
 from .reference import trace_scene
-from .reference.raycast import cast_scene, compare
+from .reference.raycast import cast_scene, compare, silhouette_band
 from .reference.render import scene_to_rays
 from .scene import scene_from_dict
 
@@ -78,18 +78,6 @@ def error_vs_reference(image: np.ndarray, scene, ref=None) -> dict:
     result = compare(image, ref_image, ref_mask, background=tuple(scene.image.background))
     return {"mean_255": result["mean_abs_error"] * 255.0, "max_255": result["max_abs_error"] * 255.0,
             "iou": result["iou"], "n_compared": result["n_compared"]}
-
-
-def _band(mask: np.ndarray, band: int = 1) -> np.ndarray:
-    h, w = mask.shape
-    pad = np.pad(mask, band, mode="edge")
-    lo, hi = mask.copy(), mask.copy()
-    for dy in range(2 * band + 1):
-        for dx in range(2 * band + 1):
-            win = pad[dy:dy + h, dx:dx + w]
-            lo &= win
-            hi |= win
-    return lo != hi
 
 
 def _timed_render(renderer, scene, frames: int) -> tuple[np.ndarray, float]:
@@ -606,7 +594,7 @@ def study_degenerate(renderer, out_dir: Path, quick: bool = False, size: int | N
         image = renderer.render(scene)
         mask = cast.mask
         covered = np.any(np.abs(image.astype(float) / 255.0 - np.asarray(BACKGROUND)) > 1 / 255, axis=-1)
-        keep = mask & covered & ~_band(mask)
+        keep = mask & covered & ~silhouette_band(mask)
         region = np.zeros_like(mask)
         finite = np.isfinite(cast.uv).all(axis=-1)
         region[finite] = region_of(cast.uv[finite])

@@ -538,6 +538,20 @@ def raycast_scene(cam: RayCamera, lights: Sequence[RayLight] | None, objects: Se
     return (res.colour, res.mask, res.uv) if return_uv else (res.colour, res.mask)
 
 
+def silhouette_band(mask: np.ndarray, band: int = 1) -> np.ndarray:
+    """Pixels whose (2·band + 1)² neighbourhood in ``mask`` is not uniform
+    (image borders padded by edge): the silhouette band comparisons leave out."""
+    h, w = mask.shape
+    pad = np.pad(mask, band, mode="edge")
+    lo, hi = mask.copy(), mask.copy()
+    for dy in range(2 * band + 1):
+        for dx in range(2 * band + 1):
+            window = pad[dy:dy + h, dx:dx + w]
+            lo &= window
+            hi |= window
+    return lo != hi
+
+
 def compare(render_rgb_uint8: np.ndarray, ref_image: np.ndarray, ref_mask: np.ndarray,
             *, band: int = 1, background: Vec | None = None,
             render_mask: np.ndarray | None = None) -> dict:
@@ -571,15 +585,7 @@ def compare(render_rgb_uint8: np.ndarray, ref_image: np.ndarray, ref_mask: np.nd
     else:
         covered = np.any(np.abs(r - np.asarray(background, float)) > 1.0 / 255.0, axis=-1)
 
-    Hh, Ww = m.shape
-    pad = np.pad(m, band, mode="edge")
-    lo, hi = m.copy(), m.copy()
-    for dy in range(2 * band + 1):
-        for dx in range(2 * band + 1):
-            win = pad[dy:dy + Hh, dx:dx + Ww]
-            lo &= win
-            hi |= win
-    in_band = lo != hi
+    in_band = silhouette_band(m, band)
 
     sel = covered & m & ~in_band
     err = np.abs(r - ref)[sel]
