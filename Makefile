@@ -13,6 +13,19 @@ SHADERS := $(wildcard shaders_glsl/*.vert shaders_glsl/*.frag)
 TEXTURED_SHADERS := $(shell grep -lE 'TEXTURED|texture\.glsl' $(SHADERS))
 SPIRV := $(patsubst shaders_glsl/%,spirv/%.spv,$(SHADERS)) \
          $(patsubst shaders_glsl/%,spirv/textured/%.spv,$(TEXTURED_SHADERS))
+# $(call apt_ensure,PACKAGES,WHO): install the missing Debian packages with apt-get
+# as root; otherwise print the one apt command to run and fail.
+define apt_ensure
+missing=$$(for p in $(1); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q "install ok installed" || echo $$p; done); \
+if [ -n "$$missing" ]; then \
+  if [ "$$(id -u)" = 0 ]; then \
+    echo "installing Debian packages for $(2): $$missing"; \
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null || exit 1; \
+  else \
+    echo "$(2) needs Debian packages: sudo apt-get install $$missing"; exit 1; \
+  fi; \
+fi
+endef
 DEMO_SCENE ?= examples/sphere.toml
 DEMO_OUT ?= out/sphere.png
 
@@ -29,15 +42,7 @@ test: venv
 system: $(STAMPS)/system
 $(STAMPS)/system:
 	@mkdir -p $(STAMPS)
-	@missing=$$(for p in $(APT_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q "install ok installed" || echo $$p; done); \
-	if [ -n "$$missing" ]; then \
-	  if [ "$$(id -u)" = 0 ]; then \
-	    echo "installing Debian packages: $$missing"; \
-	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null || exit 1; \
-	  else \
-	    echo "vkpipe needs Debian packages: sudo apt-get install $$missing"; exit 1; \
-	  fi; \
-	fi
+	@$(call apt_ensure,$(APT_PACKAGES),vkpipe)
 	@touch $@
 
 venv: $(STAMPS)/venv
@@ -87,15 +92,7 @@ bench: bench-deps
 	$(PY) benchmarks/run.py --check --readme $(BENCH_ARGS)
 
 bench-deps: venv
-	@missing=$$(for p in $(BENCH_APT_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q "install ok installed" || echo $$p; done); \
-	if [ -n "$$missing" ]; then \
-	  if [ "$$(id -u)" = 0 ]; then \
-	    echo "installing Debian packages for EGL: $$missing"; \
-	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null || exit 1; \
-	  else \
-	    echo "the moderngl peer needs: sudo apt-get install $$missing"; exit 1; \
-	  fi; \
-	fi
+	@$(call apt_ensure,$(BENCH_APT_PACKAGES),the moderngl peer (EGL))
 	$(PY) -m pip install -q -e '.[bench]'
 
 # Accuracy against speed (issue 5, docs/accuracy.md): sweep tessellation, shading and MSAA for the

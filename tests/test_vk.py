@@ -49,7 +49,8 @@ def test_gpu_time_is_measured(renderer):
     renderer.render(scene_from_dict({"image": {"width": 64, "height": 64},
                                      "object": [{"surface": "sphere", "tessellation": [8, 4]}]}),
                     stats=stats)
-    assert 0 < stats["gpu_ms"] < stats["total_ms"] + 1000
+    # The frame's GPU work happens inside the render call it is reported by.
+    assert 0 < stats["gpu_ms"] <= stats["total_ms"]
 
 
 def test_rgba_to_rgb_packing_equals_the_plain_slice():

@@ -28,8 +28,10 @@ import numpy as np
 
 # The contract's parameter table is data, not rasterizer code: sharing it keeps
 # the reference independent of vkpipe.surfaces while the two cannot drift apart.
-from ..scene import CLOSED_SURFACES as CLOSED
-from ..scene import SURFACE_PARAMETERS as SURFACE_DEFAULTS
+from ..scene import CLOSED_SURFACES, SURFACE_PARAMETERS
+
+SURFACE_DEFAULTS = SURFACE_PARAMETERS
+CLOSED = CLOSED_SURFACES        # used by raycast.py's cull defaults
 
 Vec = Sequence[float]
 
