@@ -15,5 +15,5 @@ void main() {
     vec3 specular = gl_FrontFacing ? front_specular : back_specular;
     // Clamped after interpolation (the per-vertex sums may exceed 1).
     vec3 color = surface_texture() * ambient_diffuse + specular;
-    write_fragment(clamp(color, 0.0, 1.0), object.params.y);
+    write_fragment(clamp(color, 0.0, 1.0), material_opacity());
 }

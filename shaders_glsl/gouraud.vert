@@ -21,7 +21,7 @@ layout(location = 5) noperspective out vec2 uv_affine;
 void main() {
     vec3 P = (object.model * vec4(in_position, 1.0)).xyz;
     vec3 N = normalize(mat3(object.normal_matrix) * in_normal);
-    vec3 V = normalize(frame.eye.xyz - P);
+    vec3 V = normalize(eye_position() - P);
     blinn_phong_split(N, P, V, front_ambient_diffuse, front_specular);
     blinn_phong_split(-N, P, V, back_ambient_diffuse, back_specular);
 #ifdef TEXTURED

@@ -13,8 +13,8 @@ void main() {
     vec3 N = normalize(world_normal);
     // Two-sided lighting: a visible back face is lit with the flipped normal.
     if (!gl_FrontFacing) N = -N;
-    vec3 V = normalize(frame.eye.xyz - world_position);
+    vec3 V = normalize(eye_position() - world_position);
     vec3 texture_rgb = surface_texture();
-    vec3 color = blinn_phong(N, world_position, V, object.kd.rgb * texture_rgb, object.ka.rgb * texture_rgb);
-    write_fragment(clamp(color, 0.0, 1.0), object.params.y);
+    vec3 color = blinn_phong(N, world_position, V, material_kd() * texture_rgb, material_ka() * texture_rgb);
+    write_fragment(clamp(color, 0.0, 1.0), material_opacity());
 }

@@ -24,7 +24,7 @@ if TYPE_CHECKING:
 
 COMPOSITE_PROGRAM = ("fullscreen.vert", "composite.frag")
 # shaders_glsl/output.glsl's PASS (constant_id 4) and composite.frag's COMPOSITE (constant_id 0).
-PASS_OIT, PASS_PEEL = 1, 2
+PASS_COLOUR, PASS_OIT, PASS_PEEL = 0, 1, 2
 COMPOSITE_COPY, COMPOSITE_OIT = 0, 1
 
 

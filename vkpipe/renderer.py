@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import vulkan as vk
 
-from . import surfaces, tessellation, transforms
+from . import folding, surfaces, tessellation, transforms
 from .errors import DeviceError, SceneError
 from .scene import MAX_VERTEX_BYTES, SINGLE_SAMPLE_TRANSPARENCY, VERTEX_BYTES, Scene
 from .vk import Device, Instance
@@ -28,7 +28,7 @@ from .vk.pipeline import DescriptorLayout, GraphicsPipeline, PipelineCache, Pipe
 from .vk.target import OffscreenTarget, Timestamps, depth_format, forget_uses
 from .vk.texture import Sampler, Texture
 from .vk.transparency import ACCUMULATION_FORMAT, REVEALAGE_FORMAT, OitTargets, PeelTargets
-from .passes import COMPOSITE_PROGRAM, PASS_OIT, PASS_PEEL, TransparencyPasses
+from .passes import COMPOSITE_PROGRAM, PASS_COLOUR, PASS_OIT, PASS_PEEL, TransparencyPasses
 
 MAX_LIGHTS = 16                       # matches shaders_glsl/common.glsl
 FRAME_UBO_BYTES = 32 + MAX_LIGHTS * 48 + 16   # eye, counts, lights, depth_peel
@@ -123,7 +123,12 @@ class _Prepared:
     texture_set: object
     view_depth: float
     mirrored: bool
-    specialization: tuple[int, ...]    # light count, texture mode, affine, directional-light mask
+    specialization: tuple[int, ...]    # constant_id 0, 1, …: see folding.specialization
+
+
+def _with_pass(specialization: tuple[int, ...], pass_kind: int) -> tuple[int, ...]:
+    """The same constants with PASS (constant_id 4) replaced."""
+    return specialization[:4] + (pass_kind,) + specialization[5:]
 
 
 def _check_limits(scene: Scene) -> None:
@@ -146,10 +151,15 @@ class Renderer(TransparencyPasses):
     ``device`` is a substring of the Vulkan device name (default: lavapipe,
     else the first device); ``validation`` turns the Khronos validation layer
     on (default: the ``VKPIPE_VALIDATION`` environment variable).
+    ``fold_constants`` compiles values that stay put across renders (material,
+    lights, eye) into the pipelines (vkpipe/folding.py); False reads them all
+    from uniform buffers.
     """
 
-    def __init__(self, device: str | None = None, *, validation: bool | None = None) -> None:
+    def __init__(self, device: str | None = None, *, validation: bool | None = None,
+                 fold_constants: bool = True) -> None:
         self._stack = contextlib.ExitStack()
+        self.folding = folding.ConstantFolding(fold_constants)
         try:
             self._open(device, validation)
         except vk.VkError as error:
@@ -310,11 +320,14 @@ class Renderer(TransparencyPasses):
         far = math.inf if infinite_far else camera.far
         self.frame_mesh_keys = set()
         per_object: list[dict] = []
+        frame_constants = self.folding.frame_constants(scene)
         prepared = [item for obj in scene.objects
-                    if (item := self._prepare(scene, obj, view, projection, far, timing, per_object)) is not None]
+                    if (item := self._prepare(scene, obj, view, projection, far, timing, per_object,
+                                              frame_constants)) is not None]
         return prepared, per_object
 
-    def _prepare(self, scene: Scene, obj, view, projection, far, timing, per_object) -> _Prepared | None:
+    def _prepare(self, scene: Scene, obj, view, projection, far, timing, per_object,
+                 frame_constants) -> _Prepared | None:
         surface = surfaces.make_surface(obj.surface, obj.params)
         model = transforms.model_matrix(obj.scale, obj.rotate.axis, obj.rotate.angle, obj.translate)
         if obj.tessellation == "auto":
@@ -352,7 +365,9 @@ class Renderer(TransparencyPasses):
         centre, _ = tessellation.world_bounding_sphere(surface, model)
         view_depth = -float((view @ np.append(centre, 1.0))[2])
         directional = sum(1 << i for i, light in enumerate(scene.lights) if light.position is None)
-        specialization = (len(scene.lights), texture_mode, int(material.interpolation == "affine"), directional)
+        specialization = folding.specialization(
+            (len(scene.lights), texture_mode, int(material.interpolation == "affine"), directional),
+            PASS_COLOUR, frame_constants, self.folding.material_constants(obj))
         return _Prepared(obj=obj, mesh=mesh, object_data=data, texture_set=texture_set,
                          view_depth=view_depth, mirrored=bool(np.linalg.det(model[:3, :3]) < 0),
                          specialization=specialization)
@@ -412,10 +427,10 @@ class Renderer(TransparencyPasses):
             return dataclasses.replace(
                 state, color_format=ACCUMULATION_FORMAT, blend="add", depth_write=False,
                 extra_attachments=((REVEALAGE_FORMAT, "revealage"),),
-                specialization=state.specialization + (PASS_OIT,))
+                specialization=_with_pass(state.specialization, PASS_OIT))
         # peel: no blending; the depth test keeps the nearest fragment behind the previous layer.
         return dataclasses.replace(state, color_format=ACCUMULATION_FORMAT,
-                                   specialization=state.specialization + (PASS_PEEL,))
+                                   specialization=_with_pass(state.specialization, PASS_PEEL))
 
     def _mesh(self, obj, surface, m: int, n: int, timing: dict) -> _MeshBuffers:
         key = (obj.surface, tuple(sorted(obj.params.items())), m, n)

@@ -1,0 +1,129 @@
+"""Constant folding (vkpipe/folding.py): which values a pipeline compiles in,
+and that compiling them in changes no bit of any image."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vkpipe.folding import (FOLD_EYE, FOLD_LIGHTS, FOLD_MATERIAL, FOLD_LIMIT, MAX_FOLDED_MATERIALS,
+                            ConstantFolding, float_bits, specialization)
+from vkpipe.scene import load_scene, scene_from_dict
+
+ROOT = Path(__file__).resolve().parent.parent
+ALL_SCENES = sorted((ROOT / "tests" / "scenes").glob("*.toml")) + sorted((ROOT / "examples").glob("*.toml"))
+
+
+def _scene(eye=(0.0, 0.0, 4.0), materials=((0.8, 0.3, 0.2),), lights=None):
+    return scene_from_dict({
+        "image": {"width": 48, "height": 32},
+        "camera": {"eye": list(eye), "lookat": [0.0, 0.0, 0.0], "vup": [0.0, 1.0, 0.0]},
+        "light": lights or [{"position": [5.0, 5.0, 5.0]}],
+        "object": [{"surface": "sphere", "radius": 0.3, "translate": [0.7 * i - 1.0, 0.0, 0.0],
+                    "tessellation": [12, 6], "material": {"kd": list(kd)}}
+                   for i, kd in enumerate(materials)],
+    })
+
+
+def test_float_bits_are_float32_words():
+    assert float_bits([1.0, -2.0, 0.5]) == (0x3F800000, -0x40000000, 0x3F000000)
+
+
+def test_a_static_scene_folds_everything():
+    folding = ConstantFolding()
+    scene = _scene()
+    for _ in range(10):
+        flags, words = folding.frame_constants(scene)
+        assert flags == FOLD_EYE | FOLD_LIGHTS
+        assert words[:3] == float_bits(scene.camera.eye)
+        assert words[3:6] == float_bits(scene.lights[0].position)
+        assert folding.material_constants(scene.objects[0])[0] == FOLD_MATERIAL
+
+
+def test_a_changing_eye_goes_back_to_the_uniforms_but_the_rest_stays_folded():
+    folding = ConstantFolding()
+    flags = []
+    for k in range(FOLD_LIMIT + 3):
+        scene = _scene(eye=(0.1 * k, 0.0, 4.0))
+        flags.append(folding.frame_constants(scene)[0])
+        assert folding.material_constants(scene.objects[0])[0] == FOLD_MATERIAL
+    assert flags[:FOLD_LIMIT] == [FOLD_EYE | FOLD_LIGHTS] * FOLD_LIMIT
+    assert flags[FOLD_LIMIT:] == [FOLD_LIGHTS] * 3
+    # Once a group has changed too often it stays unfolded, even for a value seen before.
+    assert folding.frame_constants(_scene(eye=(0.0, 0.0, 4.0)))[0] == FOLD_LIGHTS
+
+
+def test_one_frame_folds_a_bounded_number_of_materials():
+    count = MAX_FOLDED_MATERIALS + 3
+    scene = _scene(materials=[(0.05 * i, 0.3, 0.2) for i in range(count)])
+    folding = ConstantFolding()
+    folding.frame_constants(scene)
+    folded = [folding.material_constants(obj)[0] for obj in scene.objects]
+    assert folded == [FOLD_MATERIAL] * MAX_FOLDED_MATERIALS + [0] * 3
+
+
+def test_more_lights_than_the_shader_declares_are_not_folded():
+    lights = [{"position": [float(i), 5.0, 5.0]} for i in range(5)]
+    assert ConstantFolding().frame_constants(_scene(lights=lights))[0] == FOLD_EYE
+
+
+def test_disabled_folding_folds_nothing():
+    folding = ConstantFolding(enabled=False)
+    scene = _scene()
+    assert folding.frame_constants(scene)[0] == 0
+    assert folding.material_constants(scene.objects[0]) == (0, (0,) * 11)
+
+
+def test_specialization_orders_constants_by_id():
+    frame = (FOLD_EYE, tuple(range(100, 139)))          # eye (3) + 4 lights (36)
+    material = (FOLD_MATERIAL, tuple(range(200, 211)))
+    constants = specialization((1, 0, 0, 0), 2, frame, material)
+    assert len(constants) == 56                         # constant_id 0 … 55 in common.glsl
+    assert constants[:6] == (1, 0, 0, 0, 2, FOLD_EYE | FOLD_MATERIAL)
+    assert constants[6:9] == (100, 101, 102)            # 6–8 eye
+    assert constants[9:20] == tuple(range(200, 211))    # 9–19 material
+    assert constants[20:] == tuple(range(103, 139))     # 20–55 lights
+
+
+def test_folded_and_uniform_pipelines_draw_bit_identical_images():
+    """Every test scene and example, each drawn by pipelines with its material,
+    lights and eye compiled in and by pipelines reading them from uniform
+    buffers. Folding depends on what a renderer drew before, so this identity
+    is what keeps renders independent of their history."""
+    from vkpipe.renderer import Renderer
+
+    with Renderer(validation=True) as folded, Renderer(validation=True, fold_constants=False) as uniform:
+        folded.folding.limit = 10 ** 6            # never stop folding: every scene folded
+        differing = []
+        for path in ALL_SCENES:
+            scene = load_scene(path)
+            a, b = folded.render(scene), uniform.render(scene)
+            if not np.array_equal(a, b):
+                delta = np.abs(a.astype(int) - b.astype(int)).max(axis=-1)
+                differing.append(f"{path.name}: {int((delta > 0).sum())} px up to {int(delta.max())}")
+        folded_states = [state for state in folded.pipelines if len(state.specialization) > 5]
+        assert {state.specialization[5] for state in folded_states} >= {FOLD_EYE | FOLD_LIGHTS | FOLD_MATERIAL}
+        assert all(state.specialization[5] == 0 for state in uniform.pipelines if len(state.specialization) > 5)
+    assert folded.validation_messages == [] and uniform.validation_messages == []
+    assert not differing, differing
+    assert len(ALL_SCENES) >= 40
+
+
+@pytest.mark.parametrize("shading", ["phong", "gouraud", "flat", "npr"])
+def test_folding_is_invisible_for_every_shading(shading):
+    from vkpipe.renderer import Renderer
+
+    scene = scene_from_dict({
+        "image": {"width": 96, "height": 64, "background": [0.1, 0.1, 0.1]},
+        "camera": {"eye": [0.3, 1.1, 3.0], "lookat": [0.0, 0.0, 0.0], "vup": [0.0, 1.0, 0.0]},
+        "light": [{"position": [4.0, 2.0, 3.0], "Le": [1.0, 0.9, 0.8], "La": [0.2, 0.1, 0.1]},
+                  {"direction": [-1.0, 0.5, 0.25], "Le": [0.3, 0.4, 0.6]}],
+        "object": [{"surface": "torus", "R": 1.0, "r": 0.4, "tessellation": [40, 20], "cull": "none",
+                    "material": {"shading": shading, "shininess": 30.0, "opacity": 0.7, "texture": "checker"}}],
+    })
+    with Renderer(validation=True) as folded, Renderer(validation=True, fold_constants=False) as uniform:
+        a, b = folded.render(scene), uniform.render(scene)
+        assert any(state.specialization[5] for state in folded.pipelines if len(state.specialization) > 5)
+    assert a.std() > 5.0
+    assert np.array_equal(a, b)

@@ -1,0 +1,100 @@
+"""Which shading values a pipeline compiles in as constants ("folding").
+
+On lavapipe a fragment shader that reads the material, the lights and the eye
+from uniform buffers costs ~35 % more per pixel than the same shader with
+those values as literals: the compiler can then fold whole products (ka·La,
+kd·Le, ks·Le) and every uniform load disappears (docs/performance.md). So the
+renderer passes them as specialization constants (shaders_glsl/common.glsl,
+constant_id 5 on) — but every distinct value is a pipeline compiled with LLVM
+(~20 ms), so a value that keeps changing between renders (an animated camera,
+light or material) must stay in the uniform buffers.
+
+The rule: a group (the eye; the lights; one object's material) is folded until
+it has taken more than ``FOLD_LIMIT`` distinct values in this renderer, and
+read from the uniform buffers from then on. A static scene, or an animation
+that moves only geometry (the W3 flag), stays folded; an animated camera costs
+at most ``FOLD_LIMIT`` extra compiles before its eye goes back to the uniforms.
+One frame folds at most ``MAX_FOLDED_MATERIALS`` distinct materials (a scene of
+64 materials compiles 8 pipelines, not 64); the other objects read theirs.
+
+The uniform buffers are always written, and the shaders are written so that
+folding changes no bit of the image (``precise`` arithmetic, no normalize of a
+constant; tests/test_determinism.py renders every test scene both ways):
+whether a value was folded depends on what the renderer drew before.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+FOLD_MATERIAL, FOLD_LIGHTS, FOLD_EYE = 1, 2, 4     # the FOLDED bits in common.glsl
+MAX_FOLDED_LIGHTS = 4                              # common.glsl declares constants for 4
+MATERIAL_CONSTANTS = 11                            # kd, ks, ka, shininess, opacity
+LIGHT_CONSTANTS = 9                                # position or direction, Le, La
+FOLD_LIMIT = 3
+MAX_FOLDED_MATERIALS = 8
+
+
+def float_bits(values) -> tuple[int, ...]:
+    """float32 values as the int32 words a VkSpecializationInfo carries."""
+    return tuple(int(x) for x in np.asarray(values, np.float32).reshape(-1).view(np.int32))
+
+
+class ConstantFolding:
+    """Decides, render by render, which groups are compiled in (see the module docstring)."""
+
+    def __init__(self, enabled: bool = True, limit: int = FOLD_LIMIT) -> None:
+        self.enabled = enabled
+        self.limit = limit
+        self._seen: dict[object, set] = {}
+        self._changing: set = set()      # groups that took more than `limit` values
+        self._frame_materials: set = set()   # material values folded in the frame being built
+
+    def _fold(self, group, values: tuple) -> bool:
+        if not self.enabled or group in self._changing:
+            return False
+        seen = self._seen.setdefault(group, set())
+        if values not in seen:
+            if len(seen) >= self.limit:
+                self._changing.add(group)
+                del self._seen[group]
+                return False
+            seen.add(values)
+        return True
+
+    def frame_constants(self, scene) -> tuple[int, tuple[int, ...]]:
+        """(FOLDED bits for the eye and lights, constant_id 6–8 and 20–55 as int32 words).
+
+        Called once per frame, before ``material_constants`` for its objects."""
+        eye = float_bits(scene.camera.eye)
+        lights = float_bits([v for light in scene.lights
+                             for v in (*(light.position if light.position is not None else light.direction),
+                                       *light.Le, *light.La)])
+        self._frame_materials = set()
+        flags = FOLD_EYE if self._fold("eye", eye) else 0
+        if len(scene.lights) <= MAX_FOLDED_LIGHTS and self._fold("lights", lights):
+            flags |= FOLD_LIGHTS
+        else:
+            lights = ()
+        if not flags & FOLD_EYE:
+            eye = (0, 0, 0)
+        return flags, eye + lights + (0,) * (MAX_FOLDED_LIGHTS * LIGHT_CONSTANTS - len(lights))
+
+    def material_constants(self, obj) -> tuple[int, tuple[int, ...]]:
+        """(FOLD_MATERIAL or 0, constant_id 9–19 as int32 words) for one object."""
+        material = obj.material
+        values = float_bits([*material.kd, *material.ks, *material.ka, material.shininess, material.opacity])
+        within_budget = (values in self._frame_materials
+                         or len(self._frame_materials) < MAX_FOLDED_MATERIALS)
+        if within_budget and self._fold(("material", obj.index), values):
+            self._frame_materials.add(values)
+            return FOLD_MATERIAL, values
+        return 0, (0,) * MATERIAL_CONSTANTS
+
+
+def specialization(base: tuple[int, ...], pass_kind: int, frame: tuple[int, tuple[int, ...]],
+                   material: tuple[int, tuple[int, ...]]) -> tuple[int, ...]:
+    """constant_id 0–3 (``base``), 4 (PASS), 5 (FOLDED) and the folded values, in id order."""
+    frame_flags, frame_words = frame
+    material_flag, material_words = material
+    return (*base, pass_kind, frame_flags | material_flag,
+            *frame_words[:3], *material_words, *frame_words[3:])
