@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 STAMPS := .stamps
 APT_PACKAGES := mesa-vulkan-drivers libvulkan1 glslang-tools vulkan-validationlayers
 GLSLANG ?= glslangValidator
-SHADERS := $(wildcard shaders_glsl/*.vert shaders_glsl/*.frag)
+SHADERS := $(wildcard shaders_glsl/*.vert shaders_glsl/*.frag shaders_glsl/*.comp)
 # Shaders that sample textures also compile with -DTEXTURED into spirv/textured/
 # (untextured pipelines then interpolate no texture coordinates).
 TEXTURED_SHADERS := $(shell grep -lE 'TEXTURED|texture\.glsl' $(SHADERS))

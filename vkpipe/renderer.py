@@ -19,10 +19,11 @@ from pathlib import Path
 import numpy as np
 import vulkan as vk
 
-from . import folding, surfaces, tessellation, transforms
+from . import evaluation, folding, surfaces, tessellation, transforms
 from .errors import DeviceError, SceneError
 from .scene import MAX_VERTEX_BYTES, SINGLE_SAMPLE_TRANSPARENCY, VERTEX_BYTES, Scene
 from .vk import Device, Instance
+from .vk.compute import ComputeKernel
 from .vk.memory import Buffer, buffer_with_data
 from .vk.pipeline import DescriptorLayout, GraphicsPipeline, PipelineCache, PipelineState, ShaderModule
 from .vk.target import OffscreenTarget, Timestamps, depth_format, forget_uses
@@ -48,7 +49,8 @@ SHADING_PROGRAMS = {
 TEXTURED_PROGRAMS = {shading: tuple(f"textured/{name}" for name in program)
                      for shading, program in SHADING_PROGRAMS.items()}
 SHADERS = tuple(sorted({name for programs in (SHADING_PROGRAMS, TEXTURED_PROGRAMS)
-                        for program in programs.values() for name in program} | set(COMPOSITE_PROGRAM)))
+                        for program in programs.values() for name in program}
+                       | set(COMPOSITE_PROGRAM) | set(evaluation.KERNELS.values())))
 TEXTURE_MODES = {None: 0, "checker": 1}   # anything else is an image file (mode 2)
 # One step of a UNORM depth format: the depth peel's tolerance (stored depth is rounded).
 DEPTH_STEP = {vk.VK_FORMAT_D16_UNORM: 1.0 / 65535, vk.VK_FORMAT_X8_D24_UNORM_PACK32: 1.0 / 16777215,
@@ -79,11 +81,21 @@ def spirv_dir() -> Path:
 
 
 @dataclass(eq=False)
+class _Evaluation:
+    """A mesh whose vertices a compute kernel writes (vkpipe/evaluation.py)."""
+    kernel: ComputeKernel
+    parameters: Buffer
+    descriptor_set: object
+    vertex_count: int
+
+
+@dataclass(eq=False)
 class _MeshBuffers:
     vertices: Buffer
     indices: Buffer
     index_count: int
     grid: tuple[int, int, int]     # (m, n, orientation): equal grids have equal indices
+    evaluation: _Evaluation | None = None
 
 
 @dataclass
@@ -107,6 +119,7 @@ class _Frame:
     target: OffscreenTarget
     opaque: list[_Draw]
     translucent: list[_Draw]
+    evaluations: list[_Evaluation]     # kernels that write vertex buffers before the draws
     transparency: str
     clear_color: tuple[float, float, float, float]
     clear_depth: float
@@ -153,13 +166,15 @@ class Renderer(TransparencyPasses):
     on (default: the ``VKPIPE_VALIDATION`` environment variable).
     ``fold_constants`` compiles values that stay put across renders (material,
     lights, eye) into the pipelines (vkpipe/folding.py); False reads them all
-    from uniform buffers.
+    from uniform buffers. ``gpu_tessellation`` evaluates the surfaces that
+    have a compute kernel (vkpipe/evaluation.py) on the device; False uses numpy.
     """
 
     def __init__(self, device: str | None = None, *, validation: bool | None = None,
-                 fold_constants: bool = True) -> None:
+                 fold_constants: bool = True, gpu_tessellation: bool = True) -> None:
         self._stack = contextlib.ExitStack()
         self.folding = folding.ConstantFolding(fold_constants)
+        self.gpu_tessellation = gpu_tessellation
         try:
             self._open(device, validation)
         except vk.VkError as error:
@@ -200,6 +215,8 @@ class Renderer(TransparencyPasses):
         self.meshes: OrderedDict[tuple, _MeshBuffers] = OrderedDict()
         self.object_meshes: dict[int, tuple] = {}    # object index -> its mesh key last frame
         self.frame_mesh_keys: set[tuple] = set()     # mesh keys drawn by the frame being built
+        self.frame_evaluations: list[_Evaluation] = []   # meshes the frame being built evaluates
+        self.kernels: dict[str, ComputeKernel] = {}
         self._recorded = None                        # what the command buffer holds (see _record)
         self._last_frame = None                      # (scene, prepared, per_object, opaque, translucent)
         self.recordings = 0                          # command buffers recorded so far
@@ -265,9 +282,11 @@ class Renderer(TransparencyPasses):
             # uniform data and meshes are all still in place. (Image textures
             # are re-checked every render: the file may have changed.)
             _, prepared, per_object, opaque, translucent = self._last_frame
+            evaluations = []
         else:
             self._last_frame = None
             prepared, per_object = self._prepare_all(scene, timing)
+            evaluations = self.frame_evaluations
             base_state = PipelineState(
                 vertex_shader="", fragment_shader="", color_format=color_format, depth_format=depth,
                 depth_compare="greater" if reversed_z else "less", samples=image.samples)
@@ -278,7 +297,8 @@ class Renderer(TransparencyPasses):
                 self.object_buffer.write(item.object_data, slot * self.object_stride)
             self._last_frame = (scene, prepared, per_object, opaque, translucent)
         target = self._target(image.width, image.height, color_format, depth, image.samples)
-        frame = _Frame(target=target, opaque=opaque, translucent=translucent, transparency=image.transparency,
+        frame = _Frame(target=target, opaque=opaque, translucent=translucent, evaluations=evaluations,
+                       transparency=image.transparency,
                        clear_color=(*image.background, 0.0 if image.alpha else 1.0),
                        clear_depth=0.0 if reversed_z else 1.0, near_depth=1.0 if reversed_z else 0.0,
                        peel_layers=image.peel_layers)
@@ -319,6 +339,7 @@ class Renderer(TransparencyPasses):
         # With an infinite far plane nothing is clipped at `far`: do not cull objects beyond it.
         far = math.inf if infinite_far else camera.far
         self.frame_mesh_keys = set()
+        self.frame_evaluations = []
         per_object: list[dict] = []
         frame_constants = self.folding.frame_constants(scene)
         prepared = [item for obj in scene.objects
@@ -345,6 +366,7 @@ class Renderer(TransparencyPasses):
         if not visible:
             return None
         mesh = self._mesh(obj, surface, m, n, timing)
+        per_object[-1]["evaluated_on"] = "device" if mesh.evaluation is not None else "host"
         material = obj.material
         texture_mode = TEXTURE_MODES.get(material.texture, 2)
         texture_set = (self._image_texture(scene, obj).descriptor_set if texture_mode == 2
@@ -445,16 +467,25 @@ class Renderer(TransparencyPasses):
             raise SceneError(f"tessellation [{m}, {n}] exceeds the {MAX_VERTEX_BYTES >> 20} MiB "
                              "vertex memory cap", key_path=f"object[{obj.index}].tessellation")
         t0 = time.perf_counter()
-        mesh = surfaces.tessellate(surface, m, n)
-        vertices = mesh.interleaved()
-        t1 = time.perf_counter()
         grid = (m, n, surface.orientation)
-        buffers = self._rewrite_animated(previous_key, grid, vertices)
+        kernel = evaluation.kernel_for(surface) if self.gpu_tessellation else None
+        if kernel is not None:
+            # The vertices are written by the frame's commands (see _record).
+            t1 = t0
+            buffers = (self._rewrite_animated(previous_key, grid, None, kernel)
+                       or self._evaluated_mesh(kernel, grid))
+            buffers.evaluation.parameters.write(evaluation.parameters(surface, m, n))
+            self.frame_evaluations.append(buffers.evaluation)
+        else:
+            mesh = surfaces.tessellate(surface, m, n)
+            vertices = mesh.interleaved()
+            t1 = time.perf_counter()
+            buffers = self._rewrite_animated(previous_key, grid, vertices, None)
+            if buffers is None:
+                buffers = _MeshBuffers(vertices=self._buffer(vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
+                                       indices=self._buffer(mesh.indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT),
+                                       index_count=int(mesh.indices.size), grid=grid)
         self.frame_mesh_keys.add(key)
-        if buffers is None:
-            buffers = _MeshBuffers(vertices=self._buffer(vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
-                                   indices=self._buffer(mesh.indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT),
-                                   index_count=int(mesh.indices.size), grid=grid)
         t2 = time.perf_counter()
         timing["tessellate_ms"] += (t1 - t0) * 1e3
         timing["upload_ms"] += (t2 - t1) * 1e3
@@ -463,19 +494,63 @@ class Renderer(TransparencyPasses):
             self._retire(self.meshes.popitem(last=False)[1])
         return buffers
 
-    def _rewrite_animated(self, previous_key, grid, vertices: np.ndarray) -> _MeshBuffers | None:
+    def _rewrite_animated(self, previous_key, grid, vertices: np.ndarray | None,
+                          kernel: str | None) -> _MeshBuffers | None:
         """An object whose surface changed since the last frame (an animation)
         rewrites its previous mesh in place: same grid, so the indices stay, and
-        the cache holds one mesh per animated object instead of one per frame."""
+        the cache holds one mesh per animated object instead of one per frame.
+        A mesh evaluated on the device is rewritten by its kernel (``vertices``
+        None), one from numpy by writing ``vertices`` into its mapped buffer."""
         previous = self.meshes.get(previous_key) if previous_key is not None else None
-        if (previous is None or previous.grid != grid or previous.vertices.mapped is None
-                or previous_key in self.frame_mesh_keys):
+        if (previous is None or previous.grid != grid or previous_key in self.frame_mesh_keys
+                or (previous.evaluation is None) != (kernel is None)
+                or (kernel is None and previous.vertices.mapped is None)
+                or (kernel is not None and previous.evaluation.kernel is not self._kernel(kernel))):
             return None
         del self.meshes[previous_key]
-        previous.vertices.write(vertices)
+        if vertices is not None:
+            previous.vertices.write(vertices)
         return previous
 
+    def _evaluated_mesh(self, kernel_name: str, grid: tuple[int, int, int]) -> _MeshBuffers:
+        """Buffers for a mesh written by ``kernel_name``: only its indices come from the host."""
+        kernel = self._kernel(kernel_name)
+        m, n, orientation = grid
+        vertex_count = (m + 1) * (n + 1)
+        indices = surfaces.grid_indices(m, n, orientation < 0)
+        with contextlib.ExitStack() as stack:
+            vertices = stack.enter_context(Buffer(
+                self.device, vertex_count * VERTEX_BYTES,
+                (vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT | vk.VK_BUFFER_USAGE_STORAGE_BUFFER_BIT
+                              | vk.VK_BUFFER_USAGE_TRANSFER_SRC_BIT),     # readable by copy (tests)
+                host_visible=False))
+            parameters = stack.enter_context(Buffer(self.device, evaluation.PARAMETER_BYTES,
+                                                    vk.VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT))
+            index_buffer = self._buffer(indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT)
+            stack.pop_all()
+        descriptor_set = kernel.descriptor_set(vertices.handle, vertices.size, parameters.handle,
+                                               evaluation.PARAMETER_BYTES)
+        return _MeshBuffers(vertices=vertices, indices=index_buffer, index_count=int(indices.size),
+                            grid=grid, evaluation=_Evaluation(kernel, parameters, descriptor_set, vertex_count))
+
+    def _kernel(self, name: str) -> ComputeKernel:
+        kernel = self.kernels.get(name)
+        if kernel is None:
+            kernel = self.kernels[name] = ComputeKernel(self.device, self._shader(name), evaluation.LOCAL_SIZE,
+                                                        self.pipeline_cache.handle)
+        return kernel
+
+    def _close_mesh(self, mesh: _MeshBuffers) -> None:
+        if mesh.evaluation is not None:
+            mesh.evaluation.kernel.free_set(mesh.evaluation.descriptor_set)
+            mesh.evaluation.parameters.close()
+        mesh.indices.close()
+        mesh.vertices.close()
+
     def _retire(self, evicted: _MeshBuffers) -> None:
+        if evicted.evaluation is not None:
+            self._close_mesh(evicted)
+            return
         for buffer, usage in ((evicted.vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
                               (evicted.indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT)):
             if buffer.mapped is None:        # device-local (staged): not rewritable in place
@@ -603,6 +678,10 @@ class Renderer(TransparencyPasses):
             sType=vk.VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO))
         self.timestamps.reset(cmd)
         self.timestamps.write(cmd, 0, vk.VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT)
+        for item in frame.evaluations:
+            item.kernel.dispatch(cmd, item.descriptor_set, item.vertex_count)
+        if frame.evaluations:
+            ComputeKernel.barrier_before_vertex_input(cmd)
         if frame.transparency in ("sorted", "unsorted") or not frame.translucent:
             # One pass: opaque draws, then the blended translucent ones.
             target.begin(cmd, frame.clear_color, frame.clear_depth)
@@ -631,7 +710,7 @@ class Renderer(TransparencyPasses):
             return None          # multi-pass frames: pass targets come and go
         draws = tuple((d.mesh.vertices, d.mesh.indices, d.mesh.index_count, d.state, d.texture_set, d.slot)
                       for d in frame.opaque + frame.translucent)
-        return (frame.target, frame.clear_color, frame.clear_depth, draws)
+        return (frame.target, frame.clear_color, frame.clear_depth, tuple(frame.evaluations), draws)
 
     def _draw(self, cmd, draws: list[_Draw], pass_set=None) -> None:
         """Bind and draw each mesh; ``pass_set`` is set 2, the pass's input (a dummy if none)."""
@@ -665,8 +744,7 @@ class Renderer(TransparencyPasses):
     def _close_cached(self) -> None:
         self.device.wait_idle()
         for mesh in self.meshes.values():
-            mesh.indices.close()
-            mesh.vertices.close()
+            self._close_mesh(mesh)
         self.meshes.clear()
         for spares in self.spare_buffers.values():
             for buffer in spares:
@@ -682,6 +760,9 @@ class Renderer(TransparencyPasses):
         for pipeline in self.pipelines.values():
             pipeline.close()
         self.pipelines.clear()
+        for kernel in self.kernels.values():
+            kernel.close()
+        self.kernels.clear()
         if self.object_buffer is not None:
             self.object_buffer.close()
             self.object_buffer = None

@@ -517,7 +517,7 @@ class Mesh:
 
 
 @functools.lru_cache(maxsize=64)
-def _grid_indices(m: int, n: int, flip: bool) -> np.ndarray:
+def grid_indices(m: int, n: int, flip: bool) -> np.ndarray:
     # Re-tessellating an animated surface reuses the same topology every frame.
     i = np.arange(m, dtype=np.uint32)
     j = np.arange(n, dtype=np.uint32)
@@ -546,7 +546,7 @@ def tessellate(surface: Surface, m: int, n: int) -> Mesh:
     vertices[:, 0:3] = surface.position(uu, vv)
     vertices[:, 3:6] = surface.normal(uu, vv)
     vertices[:, 6:8] = uvs
-    indices = _grid_indices(m, n, surface.orientation < 0)
+    indices = grid_indices(m, n, surface.orientation < 0)
     return Mesh(vertices[:, 0:3], vertices[:, 3:6], vertices[:, 6:8], indices, m, n)
 
 

@@ -85,7 +85,8 @@ class Device:
                 conditionalRendering=vk.VK_TRUE)
         features13 = vk.VkPhysicalDeviceVulkan13Features(
             sType=vk.VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_VULKAN_1_3_FEATURES, dynamicRendering=vk.VK_TRUE,
-            pNext=conditional)
+            # Required of every Vulkan 1.3 device; glslang's vulkan1.3 compute shaders use LocalSizeId.
+            maintenance4=vk.VK_TRUE, pNext=conditional)
         features12 = vk.VkPhysicalDeviceVulkan12Features(
             sType=vk.VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_VULKAN_1_2_FEATURES, pNext=features13,
             hostQueryReset=vk.VK_TRUE)
