@@ -55,6 +55,16 @@ FOLDED_LIGHT(0, 20)
 FOLDED_LIGHT(1, 29)
 FOLDED_LIGHT(2, 38)
 FOLDED_LIGHT(3, 47)
+// FrameData.window_to_world, column c at constant_id 56 + 4c (folded with the eye).
+#define FOLDED_COLUMN(c, id) \
+    layout(constant_id = id) const float WINDOW_TO_WORLD##c##_X = 0.0; \
+    layout(constant_id = id + 1) const float WINDOW_TO_WORLD##c##_Y = 0.0; \
+    layout(constant_id = id + 2) const float WINDOW_TO_WORLD##c##_Z = 0.0; \
+    layout(constant_id = id + 3) const float WINDOW_TO_WORLD##c##_W = 0.0;
+FOLDED_COLUMN(0, 56)
+FOLDED_COLUMN(1, 60)
+FOLDED_COLUMN(2, 64)
+FOLDED_COLUMN(3, 68)
 
 struct Light {
     vec4 position;   // xyz; w = 1 for a point light, 0 for a direction toward the light
@@ -67,6 +77,7 @@ layout(std140, set = 0, binding = 0) uniform FrameData {
     ivec4 counts;    // x = number of lights (the shaders use LIGHT_COUNT)
     Light lights[MAX_LIGHTS];
     vec4 depth_peel; // x = one depth step (0 for d32f), y = +1 standard / -1 reversed (output.glsl)
+    mat4 window_to_world;   // (gl_FragCoord.xyz, 1) -> homogeneous world position (position.glsl)
 } frame;
 
 layout(std140, set = 0, binding = 1) uniform ObjectData {

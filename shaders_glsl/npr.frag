@@ -4,12 +4,13 @@
 #define UV_LOCATION 2
 #include "texture.glsl"
 #include "output.glsl"
+#include "position.glsl"
 
-layout(location = 0) in vec3 world_position;
 layout(location = 1) in vec3 world_normal;
 
 // The seed's toon shader: two tones from the first light, black silhouettes.
 void main() {
+    vec3 world_position = fragment_world_position();
     vec3 N = normalize(world_normal);
     if (!gl_FrontFacing) N = -N;
     vec3 V = normalize(eye_position() - world_position);

@@ -4,11 +4,12 @@
 #define UV_LOCATION 2
 #include "texture.glsl"
 #include "output.glsl"
+#include "position.glsl"
 
-layout(location = 0) in vec3 world_position;
 layout(location = 1) in vec3 world_normal;
 
 void main() {
+    vec3 world_position = fragment_world_position();
     // Re-normalize: interpolation shortens the normal.
     vec3 N = normalize(world_normal);
     // Two-sided lighting: a visible back face is lit with the flipped normal.

@@ -12,6 +12,7 @@ from vkpipe.folding import (FOLD_EYE, FOLD_LIGHTS, FOLD_MATERIAL, FOLD_LIMIT, MA
 from vkpipe.scene import load_scene, scene_from_dict
 
 ROOT = Path(__file__).resolve().parent.parent
+WINDOW_TO_WORLD = np.arange(16.0).reshape(4, 4)     # any matrix: only its words matter here
 ALL_SCENES = sorted((ROOT / "tests" / "scenes").glob("*.toml")) + sorted((ROOT / "examples").glob("*.toml"))
 
 
@@ -34,10 +35,11 @@ def test_a_static_scene_folds_everything():
     folding = ConstantFolding()
     scene = _scene()
     for _ in range(10):
-        flags, words = folding.frame_constants(scene)
+        flags, words = folding.frame_constants(scene, WINDOW_TO_WORLD)
         assert flags == FOLD_EYE | FOLD_LIGHTS
         assert words[:3] == float_bits(scene.camera.eye)
         assert words[3:6] == float_bits(scene.lights[0].position)
+        assert words[39:] == float_bits(WINDOW_TO_WORLD.T)      # column-major, constant_id 56–71
         assert folding.material_constants(scene.objects[0])[0] == FOLD_MATERIAL
 
 
@@ -46,44 +48,45 @@ def test_a_changing_eye_goes_back_to_the_uniforms_but_the_rest_stays_folded():
     flags = []
     for k in range(FOLD_LIMIT + 3):
         scene = _scene(eye=(0.1 * k, 0.0, 4.0))
-        flags.append(folding.frame_constants(scene)[0])
+        flags.append(folding.frame_constants(scene, WINDOW_TO_WORLD)[0])
         assert folding.material_constants(scene.objects[0])[0] == FOLD_MATERIAL
     assert flags[:FOLD_LIMIT] == [FOLD_EYE | FOLD_LIGHTS] * FOLD_LIMIT
     assert flags[FOLD_LIMIT:] == [FOLD_LIGHTS] * 3
     # Once a group has changed too often it stays unfolded, even for a value seen before.
-    assert folding.frame_constants(_scene(eye=(0.0, 0.0, 4.0)))[0] == FOLD_LIGHTS
+    assert folding.frame_constants(_scene(eye=(0.0, 0.0, 4.0)), WINDOW_TO_WORLD)[0] == FOLD_LIGHTS
 
 
 def test_one_frame_folds_a_bounded_number_of_materials():
     count = MAX_FOLDED_MATERIALS + 3
     scene = _scene(materials=[(0.05 * i, 0.3, 0.2) for i in range(count)])
     folding = ConstantFolding()
-    folding.frame_constants(scene)
+    folding.frame_constants(scene, WINDOW_TO_WORLD)
     folded = [folding.material_constants(obj)[0] for obj in scene.objects]
     assert folded == [FOLD_MATERIAL] * MAX_FOLDED_MATERIALS + [0] * 3
 
 
 def test_more_lights_than_the_shader_declares_are_not_folded():
     lights = [{"position": [float(i), 5.0, 5.0]} for i in range(5)]
-    assert ConstantFolding().frame_constants(_scene(lights=lights))[0] == FOLD_EYE
+    assert ConstantFolding().frame_constants(_scene(lights=lights), WINDOW_TO_WORLD)[0] == FOLD_EYE
 
 
 def test_disabled_folding_folds_nothing():
     folding = ConstantFolding(enabled=False)
     scene = _scene()
-    assert folding.frame_constants(scene)[0] == 0
     assert folding.material_constants(scene.objects[0]) == (0, (0,) * 11)
+    assert folding.frame_constants(scene, WINDOW_TO_WORLD) == (0, (0,) * 55)
 
 
 def test_specialization_orders_constants_by_id():
-    frame = (FOLD_EYE, tuple(range(100, 139)))          # eye (3) + 4 lights (36)
+    frame = (FOLD_EYE, tuple(range(100, 155)))          # eye (3) + 4 lights (36) + window_to_world (16)
     material = (FOLD_MATERIAL, tuple(range(200, 211)))
     constants = specialization((1, 0, 0, 0), 2, frame, material)
-    assert len(constants) == 56                         # constant_id 0 … 55 in common.glsl
+    assert len(constants) == 72                         # constant_id 0 … 71 in common.glsl
     assert constants[:6] == (1, 0, 0, 0, 2, FOLD_EYE | FOLD_MATERIAL)
     assert constants[6:9] == (100, 101, 102)            # 6–8 eye
     assert constants[9:20] == tuple(range(200, 211))    # 9–19 material
-    assert constants[20:] == tuple(range(103, 139))     # 20–55 lights
+    assert constants[20:56] == tuple(range(103, 139))   # 20–55 lights
+    assert constants[56:] == tuple(range(139, 155))     # 56–71 window_to_world
 
 
 def test_folded_and_uniform_pipelines_draw_bit_identical_images():

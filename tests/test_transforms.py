@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from vkpipe import transforms
 from vkpipe.transforms import (look_at, model_matrix, ndc_to_pixel, normal_matrix,
                                perspective, rotation, scaling, translation)
 
@@ -239,3 +240,32 @@ def test_perspective_infinite_far_rejects_bad_near():
             perspective(40, 1, near, infinite_far=True)
     with pytest.raises(ValueError):
         perspective(40, 1, 1.0)      # a finite projection needs far
+
+
+def test_window_to_world_hand_computed():
+    # Camera at the origin looking down -z (view = identity), fov 90 deg (f = 1), square,
+    # near 1, far 3: A = B = -1.5, so view depth z = -2 is z_ndc = (3 - 1.5) / 2 = 0.75.
+    view = transforms.look_at((0.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0))
+    projection = transforms.perspective(90.0, 1.0, 1.0, 3.0)
+    matrix = transforms.window_to_world(view, projection, 200, 200)
+
+    def world(x, y, depth):
+        h = matrix @ np.array([x, y, depth, 1.0])
+        return h[:3] / h[3]
+
+    np.testing.assert_allclose(world(100.0, 100.0, 0.75), [0.0, 0.0, -2.0], atol=1e-12)
+    # Window (0, 0) is the top-left corner: x_ndc = y_ndc = -1, i.e. x = -2 and (y down) y = +2.
+    np.testing.assert_allclose(world(0.0, 0.0, 0.75), [-2.0, 2.0, -2.0], atol=1e-12)
+    np.testing.assert_allclose(world(200.0, 100.0, 0.0), [1.0, 0.0, -1.0], atol=1e-12)   # near plane
+
+
+def test_window_to_world_inverts_the_projection():
+    view = transforms.look_at((1.0, 2.0, 5.0), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0))
+    for reversed_z, infinite in ((False, False), (True, False), (True, True)):
+        projection = transforms.perspective(50.0, 4 / 3, 0.5, 30.0, reversed_z=reversed_z, infinite_far=infinite)
+        matrix = transforms.window_to_world(view, projection, 640, 480)
+        point = np.array([0.3, -0.4, 0.2, 1.0])
+        clip = projection @ view @ point
+        ndc = clip[:3] / clip[3]
+        back = matrix @ np.array([(ndc[0] + 1) * 320, (ndc[1] + 1) * 240, ndc[2], 1.0])
+        np.testing.assert_allclose(back[:3] / back[3], point[:3], atol=1e-12)

@@ -61,11 +61,13 @@ class ConstantFolding:
             seen.add(values)
         return True
 
-    def frame_constants(self, scene) -> tuple[int, tuple[int, ...]]:
-        """(FOLDED bits for the eye and lights, constant_id 6–8 and 20–55 as int32 words).
+    def frame_constants(self, scene, window_to_world: np.ndarray) -> tuple[int, tuple[int, ...]]:
+        """(FOLDED bits for the camera and lights, constant_id 6–8, 20–55 and 56–71 as int32 words).
 
+        The camera group is the eye and ``window_to_world`` (transforms.window_to_world).
         Called once per frame, before ``material_constants`` for its objects."""
-        eye = float_bits(scene.camera.eye)
+        # Column-major, as GLSL reads a mat4.
+        eye = float_bits(scene.camera.eye) + float_bits(np.asarray(window_to_world).T)
         lights = float_bits([v for light in scene.lights
                              for v in (*(light.position if light.position is not None else light.direction),
                                        *light.Le, *light.La)])
@@ -76,8 +78,9 @@ class ConstantFolding:
         else:
             lights = ()
         if not flags & FOLD_EYE:
-            eye = (0, 0, 0)
-        return flags, eye + lights + (0,) * (MAX_FOLDED_LIGHTS * LIGHT_CONSTANTS - len(lights))
+            eye = (0,) * 19
+        padding = (0,) * (MAX_FOLDED_LIGHTS * LIGHT_CONSTANTS - len(lights))
+        return flags, eye[:3] + lights + padding + eye[3:]
 
     def material_constants(self, obj) -> tuple[int, tuple[int, ...]]:
         """(FOLD_MATERIAL or 0, constant_id 9–19 as int32 words) for one object."""
@@ -93,7 +96,7 @@ class ConstantFolding:
 
 def specialization(base: tuple[int, ...], pass_kind: int, frame: tuple[int, tuple[int, ...]],
                    material: tuple[int, tuple[int, ...]]) -> tuple[int, ...]:
-    """constant_id 0–3 (``base``), 4 (PASS), 5 (FOLDED) and the folded values, in id order."""
+    """constant_id 0–3 (``base``), 4 (PASS), 5 (FOLDED) and the folded values (6–71), in id order."""
     frame_flags, frame_words = frame
     material_flag, material_words = material
     return (*base, pass_kind, frame_flags | material_flag,

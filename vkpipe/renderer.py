@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import vulkan as vk
 
-from . import evaluation, folding, surfaces, tessellation, transforms
+from . import clusters, evaluation, folding, surfaces, tessellation, transforms
 from .errors import DeviceError, SceneError
 from .scene import MAX_VERTEX_BYTES, SINGLE_SAMPLE_TRANSPARENCY, VERTEX_BYTES, Scene
 from .vk import Device, Instance
@@ -32,7 +32,7 @@ from .vk.transparency import ACCUMULATION_FORMAT, REVEALAGE_FORMAT, OitTargets, 
 from .passes import COMPOSITE_PROGRAM, PASS_COLOUR, PASS_OIT, PASS_PEEL, TransparencyPasses
 
 MAX_LIGHTS = 16                       # matches shaders_glsl/common.glsl
-FRAME_UBO_BYTES = 32 + MAX_LIGHTS * 48 + 16   # eye, counts, lights, depth_peel
+FRAME_UBO_BYTES = 32 + MAX_LIGHTS * 48 + 16 + 64   # eye, counts, lights, depth_peel, window_to_world
 OBJECT_UBO_BYTES = 272                # 3 mat4 + 5 vec4, std140
 MESH_CACHE_SIZE = 64
 TEXTURE_CACHE_SIZE = 32
@@ -56,6 +56,7 @@ TEXTURE_MODES = {None: 0, "checker": 1}   # anything else is an image file (mode
 DEPTH_STEP = {vk.VK_FORMAT_D16_UNORM: 1.0 / 65535, vk.VK_FORMAT_X8_D24_UNORM_PACK32: 1.0 / 16777215,
               vk.VK_FORMAT_D24_UNORM_S8_UINT: 1.0 / 16777215}
 REVERSED_DEPTH_MODES = ("reversed", "reversed_infinite")
+COMMAND_BYTES = 4 * clusters.DRAW_COMMAND_WORDS    # one VkDrawIndexedIndirectCommand
 
 
 def pipeline_cache_path(device: Device) -> Path | None:
@@ -94,8 +95,9 @@ class _MeshBuffers:
     vertices: Buffer
     indices: Buffer
     index_count: int
-    grid: tuple[int, int, int]     # (m, n, orientation): equal grids have equal indices
+    grid: tuple                    # (m, n, orientation, clustered): equal grids have equal indices
     evaluation: _Evaluation | None = None
+    clusters: clusters.Clusters | None = None   # bounds for cluster culling (None: drawn whole)
 
 
 @dataclass
@@ -111,6 +113,11 @@ class _Draw:
     object_data: np.ndarray        # (68,) float32, the ObjectData block
     texture_set: object
     slot: int = 0                  # index of its ObjectData in the object buffer
+    # Cluster culling: the runs of kept clusters as indirect draw commands (None:
+    # the whole mesh) and where they sit in the indirect buffer (set per frame).
+    draw_commands: np.ndarray | None = None
+    indirect_slot: int = 0
+    count_slot: int = 0
 
 
 @dataclass
@@ -137,6 +144,7 @@ class _Prepared:
     view_depth: float
     mirrored: bool
     specialization: tuple[int, ...]    # constant_id 0, 1, …: see folding.specialization
+    draw_commands: np.ndarray | None   # cluster culling's indirect draws (None: the whole mesh)
 
 
 def _with_pass(specialization: tuple[int, ...], pass_kind: int) -> tuple[int, ...]:
@@ -168,13 +176,17 @@ class Renderer(TransparencyPasses):
     lights, eye) into the pipelines (vkpipe/folding.py); False reads them all
     from uniform buffers. ``gpu_tessellation`` evaluates the surfaces that
     have a compute kernel (vkpipe/evaluation.py) on the device; False uses numpy.
+    ``cluster_culling`` skips blocks of triangles that all face the culled way
+    (vkpipe/clusters.py); False draws every triangle of a culled object.
     """
 
     def __init__(self, device: str | None = None, *, validation: bool | None = None,
-                 fold_constants: bool = True, gpu_tessellation: bool = True) -> None:
+                 fold_constants: bool = True, gpu_tessellation: bool = True,
+                 cluster_culling: bool = True) -> None:
         self._stack = contextlib.ExitStack()
         self.folding = folding.ConstantFolding(fold_constants)
         self.gpu_tessellation = gpu_tessellation
+        self.cluster_culling = cluster_culling
         try:
             self._open(device, validation)
         except vk.VkError as error:
@@ -217,6 +229,10 @@ class Renderer(TransparencyPasses):
         self.frame_mesh_keys: set[tuple] = set()     # mesh keys drawn by the frame being built
         self.frame_evaluations: list[_Evaluation] = []   # meshes the frame being built evaluates
         self.kernels: dict[str, ComputeKernel] = {}
+        # Cluster culling's indirect draw commands and their counts (grown on demand).
+        self.indirect_buffer: Buffer | None = None
+        self.count_buffer: Buffer | None = None
+        self.cluster_culling = self.cluster_culling and self.device.indirect_count
         self._recorded = None                        # what the command buffer holds (see _record)
         self._last_frame = None                      # (scene, prepared, per_object, opaque, translucent)
         self.recordings = 0                          # command buffers recorded so far
@@ -285,13 +301,14 @@ class Renderer(TransparencyPasses):
             evaluations = []
         else:
             self._last_frame = None
-            prepared, per_object = self._prepare_all(scene, timing)
+            prepared, per_object, window_to_world = self._prepare_all(scene, timing)
             evaluations = self.frame_evaluations
             base_state = PipelineState(
                 vertex_shader="", fragment_shader="", color_format=color_format, depth_format=depth,
                 depth_compare="greater" if reversed_z else "less", samples=image.samples)
             opaque, translucent = self._draw_lists(prepared, base_state, image.transparency)
-            self._write_frame_data(scene, depth, reversed_z)
+            self._write_draw_commands(opaque + translucent)
+            self._write_frame_data(scene, depth, reversed_z, window_to_world)
             self._ensure_object_capacity(len(prepared))
             for slot, item in enumerate(prepared):
                 self.object_buffer.write(item.object_data, slot * self.object_stride)
@@ -329,7 +346,7 @@ class Renderer(TransparencyPasses):
             })
         return result
 
-    def _prepare_all(self, scene: Scene, timing: dict) -> tuple[list[_Prepared], list[dict]]:
+    def _prepare_all(self, scene: Scene, timing: dict) -> tuple[list[_Prepared], list[dict], np.ndarray]:
         image, camera = scene.image, scene.camera
         reversed_z = image.depth_mode in REVERSED_DEPTH_MODES
         infinite_far = image.depth_mode == "reversed_infinite"
@@ -341,11 +358,12 @@ class Renderer(TransparencyPasses):
         self.frame_mesh_keys = set()
         self.frame_evaluations = []
         per_object: list[dict] = []
-        frame_constants = self.folding.frame_constants(scene)
+        window_to_world = transforms.window_to_world(view, projection, image.width, image.height)
+        frame_constants = self.folding.frame_constants(scene, window_to_world)
         prepared = [item for obj in scene.objects
                     if (item := self._prepare(scene, obj, view, projection, far, timing, per_object,
                                               frame_constants)) is not None]
-        return prepared, per_object
+        return prepared, per_object, window_to_world
 
     def _prepare(self, scene: Scene, obj, view, projection, far, timing, per_object,
                  frame_constants) -> _Prepared | None:
@@ -386,13 +404,20 @@ class Renderer(TransparencyPasses):
         data[65:67] = material.checker
         centre, _ = tessellation.world_bounding_sphere(surface, model)
         view_depth = -float((view @ np.append(centre, 1.0))[2])
+        draw_commands = None
+        if mesh.clusters is not None:
+            eye_object = np.linalg.solve(model, np.append(scene.camera.eye, 1.0))[:3]
+            dropped = clusters.facing_away(mesh.clusters, eye_object, obj.cull)
+            if dropped.any():
+                draw_commands = clusters.draw_commands(mesh.clusters, dropped)
+                per_object[-1]["triangles_drawn"] = int(draw_commands[:, 0].sum()) // 3
         directional = sum(1 << i for i, light in enumerate(scene.lights) if light.position is None)
         specialization = folding.specialization(
             (len(scene.lights), texture_mode, int(material.interpolation == "affine"), directional),
             PASS_COLOUR, frame_constants, self.folding.material_constants(obj))
         return _Prepared(obj=obj, mesh=mesh, object_data=data, texture_set=texture_set,
                          view_depth=view_depth, mirrored=bool(np.linalg.det(model[:3, :3]) < 0),
-                         specialization=specialization)
+                         specialization=specialization, draw_commands=draw_commands)
 
     @staticmethod
     def _draw_lists(prepared: list[_Prepared], base: PipelineState,
@@ -433,8 +458,11 @@ class Renderer(TransparencyPasses):
                     if transparency == "sorted" and item.obj.cull == "none":
                         culls = ["front", "back"]
                 for cull in culls:
+                    # The kept clusters are those facing the object's own culled side away.
+                    commands = item.draw_commands if cull == item.obj.cull else None
                     out.append(_Draw(mesh=item.mesh, state=dataclasses.replace(state, cull=cull),
-                                     object_data=item.object_data, texture_set=item.texture_set, slot=slot))
+                                     object_data=item.object_data, texture_set=item.texture_set, slot=slot,
+                                     draw_commands=commands))
             return out
 
         return draws(opaque, False), draws(translucent, True)
@@ -455,7 +483,8 @@ class Renderer(TransparencyPasses):
                                    specialization=_with_pass(state.specialization, PASS_PEEL))
 
     def _mesh(self, obj, surface, m: int, n: int, timing: dict) -> _MeshBuffers:
-        key = (obj.surface, tuple(sorted(obj.params.items())), m, n)
+        clustered = self.cluster_culling and obj.cull != "none" and clusters.cluster_shape(m, n) is not None
+        key = (obj.surface, tuple(sorted(obj.params.items())), m, n, clustered)
         previous_key = self.object_meshes.get(obj.index)
         self.object_meshes[obj.index] = key
         cached = self.meshes.get(key)
@@ -467,8 +496,10 @@ class Renderer(TransparencyPasses):
             raise SceneError(f"tessellation [{m}, {n}] exceeds the {MAX_VERTEX_BYTES >> 20} MiB "
                              "vertex memory cap", key_path=f"object[{obj.index}].tessellation")
         t0 = time.perf_counter()
-        grid = (m, n, surface.orientation)
         kernel = evaluation.kernel_for(surface) if self.gpu_tessellation else None
+        # Device-evaluated vertices never reach the host: no cluster bounds for them.
+        clustered = clustered and kernel is None
+        grid = (m, n, surface.orientation, clustered)
         if kernel is not None:
             # The vertices are written by the frame's commands (see _record).
             t1 = t0
@@ -481,10 +512,16 @@ class Renderer(TransparencyPasses):
             vertices = mesh.interleaved()
             t1 = time.perf_counter()
             buffers = self._rewrite_animated(previous_key, grid, vertices, None)
-            if buffers is None:
+            if buffers is not None:
+                buffers.clusters = None   # bounds of the old shape: an animated mesh is drawn whole
+            else:
+                indices, bounds = mesh.indices, None
+                if clustered:
+                    indices, triangles = clusters.cluster_order(mesh.indices, m, n)
+                    bounds = clusters.build(mesh.positions, indices, triangles)
                 buffers = _MeshBuffers(vertices=self._buffer(vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
-                                       indices=self._buffer(mesh.indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT),
-                                       index_count=int(mesh.indices.size), grid=grid)
+                                       indices=self._buffer(indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT),
+                                       index_count=int(indices.size), grid=grid, clusters=bounds)
         self.frame_mesh_keys.add(key)
         t2 = time.perf_counter()
         timing["tessellate_ms"] += (t1 - t0) * 1e3
@@ -515,7 +552,7 @@ class Renderer(TransparencyPasses):
     def _evaluated_mesh(self, kernel_name: str, grid: tuple[int, int, int]) -> _MeshBuffers:
         """Buffers for a mesh written by ``kernel_name``: only its indices come from the host."""
         kernel = self._kernel(kernel_name)
-        m, n, orientation = grid
+        m, n, orientation, _ = grid
         vertex_count = (m + 1) * (n + 1)
         indices = surfaces.grid_indices(m, n, orientation < 0)
         with contextlib.ExitStack() as stack:
@@ -610,13 +647,14 @@ class Renderer(TransparencyPasses):
         entry.texture.close()
 
     # -- per-frame data -------------------------------------------------------
-    def _write_frame_data(self, scene: Scene, depth: int, reversed_z: bool) -> None:
+    def _write_frame_data(self, scene: Scene, depth: int, reversed_z: bool, window_to_world: np.ndarray) -> None:
         data = np.zeros(FRAME_UBO_BYTES // 4, np.float32)
         data[0:3] = scene.camera.eye
         data[4:8].view(np.int32)[0] = len(scene.lights)
         lights = data[8:8 + 12 * MAX_LIGHTS].reshape(MAX_LIGHTS, 12)
         # depth_peel (shaders_glsl/output.glsl): the peel's tolerance and depth direction.
-        data[-4:-2] = DEPTH_STEP.get(depth, 0.0), -1.0 if reversed_z else 1.0
+        data[-20:-18] = DEPTH_STEP.get(depth, 0.0), -1.0 if reversed_z else 1.0
+        data[-16:] = window_to_world.T.reshape(-1)      # column-major for GLSL
         for i, light in enumerate(scene.lights):
             if light.position is not None:
                 lights[i, 0:4] = (*light.position, 1.0)
@@ -625,6 +663,37 @@ class Renderer(TransparencyPasses):
             lights[i, 4:7] = light.Le
             lights[i, 8:11] = light.La
         self.frame_buffer.write(data)
+
+    def _write_draw_commands(self, draws: list[_Draw]) -> None:
+        """Give each cluster-culled draw its slots and write its commands and count.
+
+        Each draw owns ``max_runs`` command slots, so the slots (and the recorded
+        commands) depend only on the frame's structure, not on what is kept."""
+        culled = [d for d in draws if d.draw_commands is not None]
+        if not culled:
+            return
+        capacity = sum(d.mesh.clusters.max_runs for d in culled)
+        if self.indirect_buffer is None or self.indirect_buffer.size < capacity * COMMAND_BYTES:
+            self._grow_indirect(capacity, len(culled))
+        elif self.count_buffer.size < 4 * len(culled):
+            self._grow_indirect(capacity, len(culled))
+        commands = self.indirect_buffer.array(np.uint32)
+        counts = self.count_buffer.array(np.uint32)
+        base = 0
+        for index, draw in enumerate(culled):
+            draw.indirect_slot, draw.count_slot = base, index
+            rows = draw.draw_commands
+            commands[base * 5:(base + len(rows)) * 5] = rows.reshape(-1)
+            counts[index] = len(rows)
+            base += draw.mesh.clusters.max_runs
+
+    def _grow_indirect(self, commands: int, counts: int) -> None:
+        for buffer in (self.indirect_buffer, self.count_buffer):
+            if buffer is not None:
+                buffer.close()
+        self.indirect_buffer = Buffer(self.device, 2 * commands * COMMAND_BYTES, vk.VK_BUFFER_USAGE_INDIRECT_BUFFER_BIT)
+        self.count_buffer = Buffer(self.device, 8 * counts, vk.VK_BUFFER_USAGE_INDIRECT_BUFFER_BIT)
+        self._recorded = None     # the recorded commands name the old buffers
 
     def _ensure_object_capacity(self, count: int) -> None:
         if count <= self.object_capacity:
@@ -708,7 +777,8 @@ class Renderer(TransparencyPasses):
         """Everything the recorded commands depend on (None: always re-record)."""
         if frame.transparency in ("oit", "peel") and frame.translucent:
             return None          # multi-pass frames: pass targets come and go
-        draws = tuple((d.mesh.vertices, d.mesh.indices, d.mesh.index_count, d.state, d.texture_set, d.slot)
+        draws = tuple((d.mesh.vertices, d.mesh.indices, d.mesh.index_count, d.state, d.texture_set, d.slot,
+                       d.draw_commands is None, d.indirect_slot, d.count_slot)
                       for d in frame.opaque + frame.translucent)
         return (frame.target, frame.clear_color, frame.clear_depth, tuple(frame.evaluations), draws)
 
@@ -726,7 +796,13 @@ class Renderer(TransparencyPasses):
                                        [draw.slot * self.object_stride])
             vk.vkCmdBindVertexBuffers(cmd, 0, 1, [draw.mesh.vertices.handle], [0])
             vk.vkCmdBindIndexBuffer(cmd, draw.mesh.indices.handle, 0, vk.VK_INDEX_TYPE_UINT32)
-            vk.vkCmdDrawIndexed(cmd, draw.mesh.index_count, 1, 0, 0, 0)
+            if draw.draw_commands is None:
+                vk.vkCmdDrawIndexed(cmd, draw.mesh.index_count, 1, 0, 0, 0)
+            else:
+                # The count is read from the buffer: the recording stays valid as the runs change.
+                vk.vkCmdDrawIndexedIndirectCount(
+                    cmd, self.indirect_buffer.handle, draw.indirect_slot * COMMAND_BYTES,
+                    self.count_buffer.handle, draw.count_slot * 4, draw.mesh.clusters.max_runs, COMMAND_BYTES)
 
     def _shader(self, name: str) -> ShaderModule:
         module = self.shaders.get(name)
@@ -766,3 +842,7 @@ class Renderer(TransparencyPasses):
         if self.object_buffer is not None:
             self.object_buffer.close()
             self.object_buffer = None
+        for buffer in (self.indirect_buffer, self.count_buffer):
+            if buffer is not None:
+                buffer.close()
+        self.indirect_buffer = self.count_buffer = None

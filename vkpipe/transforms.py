@@ -179,3 +179,18 @@ def ndc_to_pixel(ndc_xy: ArrayLike, width: int, height: int) -> np.ndarray:
         raise ValueError(f"ndc_xy must have a last axis of length 2, got shape {p.shape}")
     size = np.array([float(width), float(height)])
     return (p + 1.0) * 0.5 * size
+
+
+def window_to_world(view: np.ndarray, projection: np.ndarray, width: int, height: int) -> np.ndarray:
+    """The matrix taking (x, y, depth, 1), with x, y in pixels of a width × height
+    viewport at the origin and depth in [0, 1], to the homogeneous world point
+    that ``projection @ view`` maps there (divide by the last coordinate).
+
+    Vulkan's viewport transform is x_window = (x_ndc + 1)·width/2, likewise y,
+    and depth = z_ndc, so this is inverse(projection @ view) @ S with S taking
+    window coordinates back to NDC."""
+    to_ndc = np.array([[2.0 / width, 0.0, 0.0, -1.0],
+                       [0.0, 2.0 / height, 0.0, -1.0],
+                       [0.0, 0.0, 1.0, 0.0],
+                       [0.0, 0.0, 0.0, 1.0]])
+    return np.linalg.inv(projection @ view) @ to_ndc

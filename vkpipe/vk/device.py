@@ -87,20 +87,28 @@ class Device:
             sType=vk.VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_VULKAN_1_3_FEATURES, dynamicRendering=vk.VK_TRUE,
             # Required of every Vulkan 1.3 device; glslang's vulkan1.3 compute shaders use LocalSizeId.
             maintenance4=vk.VK_TRUE, pNext=conditional)
+        # Cluster culling (vkpipe/clusters.py) draws the kept runs of a mesh with one
+        # vkCmdDrawIndexedIndirectCount: it needs drawIndirectCount and multiDrawIndirect.
+        supported12 = vk.VkPhysicalDeviceVulkan12Features(sType=vk.VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_VULKAN_1_2_FEATURES)
+        vk.vkGetPhysicalDeviceFeatures2(handle, vk.VkPhysicalDeviceFeatures2(
+            sType=vk.VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_FEATURES_2, pNext=supported12))
+        core_features = vk.vkGetPhysicalDeviceFeatures(handle)
+        self.indirect_count = bool(supported12.drawIndirectCount and core_features.multiDrawIndirect)
         features12 = vk.VkPhysicalDeviceVulkan12Features(
             sType=vk.VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_VULKAN_1_2_FEATURES, pNext=features13,
-            hostQueryReset=vk.VK_TRUE)
+            hostQueryReset=vk.VK_TRUE, drawIndirectCount=vk.VK_TRUE if self.indirect_count else vk.VK_FALSE)
         queue_info = vk.VkDeviceQueueCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_DEVICE_QUEUE_CREATE_INFO, queueFamilyIndex=self.queue_family,
             queueCount=1, pQueuePriorities=[1.0])
         # Weighted blended OIT blends its two targets differently (sum and product).
-        self.independent_blend = bool(vk.vkGetPhysicalDeviceFeatures(handle).independentBlend)
+        self.independent_blend = bool(core_features.independentBlend)
         create_info = vk.VkDeviceCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_DEVICE_CREATE_INFO, pNext=features12,
             queueCreateInfoCount=1, pQueueCreateInfos=[queue_info],
             enabledExtensionCount=len(enabled_extensions), ppEnabledExtensionNames=enabled_extensions or None,
             pEnabledFeatures=vk.VkPhysicalDeviceFeatures(
-                independentBlend=vk.VK_TRUE if self.independent_blend else vk.VK_FALSE))
+                independentBlend=vk.VK_TRUE if self.independent_blend else vk.VK_FALSE,
+                multiDrawIndirect=vk.VK_TRUE if self.indirect_count else vk.VK_FALSE))
         try:
             self.handle = vk.vkCreateDevice(handle, create_info, None)
         except vk.VkError as error:

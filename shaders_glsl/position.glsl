@@ -1,0 +1,21 @@
+// The world position of a fragment, from its window position and depth alone.
+//
+// The inverse of viewport . projection . view maps (gl_FragCoord.xyz, 1) back
+// to the homogeneous world point the fragment samples, so the shaders that
+// need only the position (phong, npr) interpolate no position varying: on
+// llvmpipe every varying costs per vertex, per triangle set-up and per pixel,
+// and W2 (4.2 M small triangles) draws ~10 % faster with one vec3 fewer
+// (docs/performance.md). lavapipe drops the vertex shader's then unread
+// output when it links the stages. Error: the depth's float32 rounding, about
+// 1e-6 of the view distance (tests/test_position.py checks it against the
+// interpolated position).
+vec3 fragment_world_position() {
+    mat4 window_to_world = (FOLDED & FOLD_EYE) != 0
+        ? mat4(WINDOW_TO_WORLD0_X, WINDOW_TO_WORLD0_Y, WINDOW_TO_WORLD0_Z, WINDOW_TO_WORLD0_W,
+               WINDOW_TO_WORLD1_X, WINDOW_TO_WORLD1_Y, WINDOW_TO_WORLD1_Z, WINDOW_TO_WORLD1_W,
+               WINDOW_TO_WORLD2_X, WINDOW_TO_WORLD2_Y, WINDOW_TO_WORLD2_Z, WINDOW_TO_WORLD2_W,
+               WINDOW_TO_WORLD3_X, WINDOW_TO_WORLD3_Y, WINDOW_TO_WORLD3_Z, WINDOW_TO_WORLD3_W)
+        : frame.window_to_world;
+    precise vec4 world = window_to_world * vec4(gl_FragCoord.xyz, 1.0);
+    return world.xyz / world.w;
+}

@@ -1,0 +1,154 @@
+"""Cluster culling: whole blocks of triangles that face away are not drawn.
+
+A culled object (``cull = "back"`` or ``"front"``) still sends every triangle
+through the vertex shader, clipping and triangle set-up before the
+rasterizer discards the ones facing the wrong way. On lavapipe that front
+end is one thread and it bounds W2 (4.2 M triangles: ~55 % of the frame's
+CPU time is that thread). So a tessellated grid is split into clusters of a
+few hundred triangles (``cluster_shape``), its index buffer is written cluster by cluster, and each
+cluster carries a bounding sphere and a cone that holds all its face normals.
+Per frame, in numpy, a cluster whose every triangle provably faces the culled
+way from the eye is dropped, and the runs of the remaining clusters become
+indirect draws (vkCmdDrawIndexedIndirectCount: the recorded commands stay
+valid when the camera moves).
+
+The test is exact-conservative (below), done in object space with the eye
+mapped by the inverse model matrix: for an affine model with linear part L,
+``dot(N_world, P_world − E_world) = det(L)·dot(N_obj, P_obj − E_obj)`` and the
+renderer flips the front face when det(L) < 0, so in object space a triangle
+is back-facing exactly when ``dot(n, E − a) < 0`` for its face normal n and
+any of its vertices a. Dropping a cluster therefore never removes a pixel:
+the image is bit-identical, only the triangle order within a mesh (cluster by
+cluster instead of row by row) differs, which matters only for a translucent
+surface whose front faces overlap each other (documented in docs/performance.md).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+# A grid is cut into at most CLUSTERS_PER_SIDE² clusters of at least MIN_CLUSTER_QUADS
+# quads a side: small enough for a tight normal cone on a smooth surface (a W2 sphere,
+# 256 x 128, gets 16 x 8-quad clusters spanning 22.5 x 11 degrees), few enough that
+# the indirect draws stay cheap (at most 128 runs per object).
+CLUSTERS_PER_SIDE = 16
+MIN_CLUSTER_QUADS = 4
+MIN_TRIANGLES = 2048             # fewer: the whole mesh costs less than the test
+# Margin (radians) on the cone test: a cluster within ~1 degree of edge-on is drawn.
+# The rasterizer decides facing from vertices snapped to 1/256 pixel, which can turn
+# a 0.1-pixel triangle by ~0.02 rad; W2 then draws 57.8 % of its triangles (57.2 %
+# with a margin of 1e-3).
+ANGLE_MARGIN = 0.02
+DRAW_COMMAND_WORDS = 5           # VkDrawIndexedIndirectCommand: 5 uint32
+
+
+@dataclass(frozen=True, eq=False)
+class Clusters:
+    """Per cluster: its index range and bounds, in object space."""
+    first_index: np.ndarray      # (C,) uint32
+    index_count: np.ndarray      # (C,) uint32
+    centre: np.ndarray           # (C, 3) bounding-sphere centre
+    radius: np.ndarray           # (C,)
+    axis: np.ndarray             # (C, 3) unit axis of the normal cone
+    half_angle: np.ndarray       # (C,) radians; >= pi/2 means never culled
+
+    @property
+    def count(self) -> int:
+        return int(self.first_index.size)
+
+    @property
+    def max_runs(self) -> int:
+        """The most indirect draws a frame can need (alternating kept and dropped clusters)."""
+        return (self.count + 1) // 2
+
+
+def cluster_shape(m: int, n: int) -> tuple[int, int] | None:
+    """Quads per cluster along u and v for an m × n grid, or None: not worth clustering."""
+    if 2 * m * n < MIN_TRIANGLES:
+        return None
+    return max(MIN_CLUSTER_QUADS, -(-m // CLUSTERS_PER_SIDE)), max(MIN_CLUSTER_QUADS, -(-n // CLUSTERS_PER_SIDE))
+
+
+def cluster_order(indices: np.ndarray, m: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The grid's triangles (two per quad, quads row by row as surfaces.grid_indices
+    writes them) regrouped cluster by cluster (``cluster_shape``), and each
+    cluster's triangle count. Within a cluster the quads keep their row-by-row order."""
+    bu, bv = cluster_shape(m, n) or (m, n)
+    quad_i = np.tile(np.arange(m), n)
+    quad_j = np.repeat(np.arange(n), m)
+    blocks_u = -(-m // bu)
+    block = (quad_j // bv) * blocks_u + quad_i // bu
+    order = np.argsort(block, kind="stable")
+    reordered = indices.reshape(m * n, 6)[order].reshape(-1)
+    quads_per_cluster = np.bincount(block, minlength=blocks_u * -(-n // bv))
+    return np.ascontiguousarray(reordered), 2 * quads_per_cluster
+
+
+def build(positions: np.ndarray, indices: np.ndarray, triangles_per_cluster: np.ndarray) -> Clusters:
+    """Bounds of each cluster of consecutive triangles of ``indices`` (in cluster order)."""
+    count = triangles_per_cluster.size
+    tri = indices.reshape(-1, 3)
+    a, b, c = (positions[tri[:, k]].astype(np.float64) for k in range(3))
+    normal = np.cross(b - a, c - a)
+    length = np.linalg.norm(normal, axis=1)
+    nondegenerate = length > 0      # a zero-area triangle (at a pole) is never rasterized
+    unit = np.where(nondegenerate[:, None], normal / np.where(length > 0, length, 1.0)[:, None], 0.0)
+    owner = np.repeat(np.arange(count), triangles_per_cluster)
+    # Bounding sphere: centre of the vertices' box, radius to the farthest vertex.
+    corners = np.stack([a, b, c], axis=1)                              # (T, 3, 3)
+    low = np.full((count, 3), np.inf)
+    high = np.full((count, 3), -np.inf)
+    np.minimum.at(low, owner, corners.min(axis=1))
+    np.maximum.at(high, owner, corners.max(axis=1))
+    centre = 0.5 * (low + high)
+    distance = np.linalg.norm(corners - centre[owner][:, None, :], axis=2).max(axis=1)
+    radius = np.zeros(count)
+    np.maximum.at(radius, owner, distance)
+    # Normal cone: the mean direction, opened to the farthest face normal.
+    summed = np.zeros((count, 3))
+    np.add.at(summed, owner, unit)
+    summed_length = np.linalg.norm(summed, axis=1)
+    axis = summed / np.where(summed_length > 0, summed_length, 1.0)[:, None]
+    cosine = np.where(nondegenerate, np.einsum("ij,ij->i", unit, axis[owner]), 1.0)
+    lowest = np.ones(count)
+    np.minimum.at(lowest, owner, cosine)
+    half_angle = np.arccos(np.clip(lowest, -1.0, 1.0))
+    half_angle[summed_length <= 1e-9] = math.pi      # normals cancel out: no cone
+    first = np.concatenate([[0], np.cumsum(triangles_per_cluster)[:-1]]) * 3
+    return Clusters(first_index=first.astype(np.uint32), index_count=(3 * triangles_per_cluster).astype(np.uint32),
+                    centre=centre, radius=radius, axis=axis, half_angle=half_angle)
+
+
+def facing_away(clusters: Clusters, eye_object: np.ndarray, cull: str) -> np.ndarray:
+    """(C,) bool: every triangle of the cluster faces the way ``cull`` discards,
+    seen from ``eye_object`` (the eye in the object's own coordinates).
+
+    For a triangle with unit normal n and a vertex a = c + r (|r| <= rho) of a
+    cluster centred at c: dot(n, a − E) >= dot(n, d) − rho with d = c − E, and
+    dot(n, d) >= |d|·cos(angle(axis, d) + half_angle). So when
+    angle(axis, d) + half_angle < arccos(rho / |d|), dot(n, a − E) > 0: the
+    triangle faces away (back-facing). ``cull = "front"`` tests −axis."""
+    axis = clusters.axis if cull == "back" else -clusters.axis
+    d = clusters.centre - eye_object
+    distance = np.linalg.norm(d, axis=1)
+    outside = distance > clusters.radius
+    safe = np.where(distance > 0, distance, 1.0)
+    angle = np.arccos(np.clip(np.einsum("ij,ij->i", axis, d) / safe, -1.0, 1.0))
+    limit = np.arccos(np.clip(clusters.radius / safe, 0.0, 1.0))
+    return outside & (clusters.half_angle < math.pi / 2) & (angle + clusters.half_angle < limit - ANGLE_MARGIN)
+
+
+def draw_commands(clusters: Clusters, dropped: np.ndarray) -> np.ndarray:
+    """(R, 5) uint32 VkDrawIndexedIndirectCommand rows, one per run of kept clusters."""
+    kept = ~dropped
+    edges = np.diff(np.concatenate([[False], kept, [False]]).astype(np.int8))
+    starts = np.flatnonzero(edges == 1)
+    stops = np.flatnonzero(edges == -1)          # one past the run's last cluster
+    commands = np.zeros((starts.size, DRAW_COMMAND_WORDS), np.uint32)
+    ends = clusters.first_index[stops - 1] + clusters.index_count[stops - 1] if starts.size else starts
+    commands[:, 0] = ends - clusters.first_index[starts]      # indexCount
+    commands[:, 1] = 1                                        # instanceCount
+    commands[:, 2] = clusters.first_index[starts]             # firstIndex
+    return commands
