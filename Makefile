@@ -29,14 +29,14 @@ endef
 DEMO_SCENE ?= examples/sphere.toml
 DEMO_OUT ?= out/sphere.png
 
-.PHONY: demo test spirv system venv clean examples goldens
+.PHONY: demo test spirv system venv bytecode clean examples goldens
 
-demo: venv
+demo: bytecode
 	@mkdir -p out
 	$(VENV)/bin/vkpipe render $(DEMO_SCENE) -o $(DEMO_OUT)
 	@echo "wrote $(abspath $(DEMO_OUT))"
 
-test: venv
+test: bytecode
 	VKPIPE_VALIDATION=1 $(PY) -m pytest -q
 
 system: $(STAMPS)/system
@@ -53,9 +53,13 @@ $(STAMPS)/venv: $(STAMPS)/system pyproject.toml
 	@# import-hook finder costs ~12 ms of every start.
 	$(PY) -m pip install -q -e '.[test]' --config-settings editable_mode=compat 2>/dev/null \
 	  || $(PY) -m pip install -q -e '.[test]'
-	@# Byte-compile now: with PYTHONDONTWRITEBYTECODE set, every start would recompile the sources.
-	$(PY) -m compileall -q vkpipe
 	@touch $@
+
+# With PYTHONDONTWRITEBYTECODE set (as on these machines) Python never caches bytecode
+# itself, so every start would recompile an edited module (~10 ms per module; cold
+# start). compileall rewrites only the stale .pyc files.
+bytecode: venv
+	@$(PY) -m compileall -q vkpipe
 
 # Recompile the SPIR-V (needs glslangValidator); the .spv files are committed.
 spirv: $(SPIRV)
@@ -91,7 +95,7 @@ BENCH_ARGS ?=
 bench: bench-deps
 	$(PY) benchmarks/run.py --check --readme $(BENCH_ARGS)
 
-bench-deps: venv
+bench-deps: bytecode
 	@$(call apt_ensure,$(BENCH_APT_PACKAGES),the moderngl peer (EGL))
 	$(PY) -m pip install -q -e '.[bench]'
 

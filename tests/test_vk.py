@@ -93,3 +93,26 @@ def test_pipeline_cache_survives_corrupt_and_foreign_files(tmp_path, monkeypatch
         with Renderer(validation=True) as second:
             assert np.array_equal(second.render(scene), expected)
     assert second.validation_messages == []
+
+
+def test_lavapipe_only_instance_loads_one_driver_and_restores_the_environment(monkeypatch, tmp_path):
+    import os
+
+    from vkpipe.vk import instance as instance_module
+
+    monkeypatch.delenv("VK_DRIVER_FILES", raising=False)
+    monkeypatch.delenv("VK_ICD_FILENAMES", raising=False)
+    manifest = instance_module.lavapipe_driver_file()
+    assert manifest is not None and "lvp_icd" in manifest
+    with Instance(validation=False, lavapipe_only=True) as only:
+        names = [d.name for d in only.physical_devices()]
+    assert names and all("llvmpipe" in name for name in names)
+    assert "VK_DRIVER_FILES" not in os.environ
+    # A manifest that loads nothing falls back to every driver, with no error.
+    bogus = tmp_path / "lvp_icd.x86_64.json"
+    bogus.write_text('{"file_format_version": "1.0.0", "ICD": {"library_path": "/nonexistent.so", '
+                     '"api_version": "1.3.0"}}')
+    monkeypatch.setattr(instance_module, "lavapipe_driver_file", lambda: str(bogus))
+    with Instance(validation=False, lavapipe_only=True) as fallback:
+        assert any("llvmpipe" in d.name for d in fallback.physical_devices())
+    assert "VK_DRIVER_FILES" not in os.environ

@@ -198,7 +198,7 @@ class Renderer(TransparencyPasses):
 
     def _open(self, device_name: str | None, validation: bool | None) -> None:
         stack = self._stack
-        self.instance = stack.enter_context(Instance(validation=validation))
+        self.instance = stack.enter_context(Instance(validation=validation, lavapipe_only=device_name is None))
         self.device = stack.enter_context(Device(self.instance, self.instance.choose_device(device_name)))
         # Shader modules are made when a pipeline first needs them (a cold start
         # uses two of the fourteen), and destroyed after every pipeline.

@@ -1,6 +1,8 @@
 """Vulkan instance, optional validation layer, and physical-device choice."""
 from __future__ import annotations
 
+import contextlib
+import glob
 import os
 from dataclasses import dataclass
 
@@ -14,6 +16,35 @@ API_VERSION = vk.VK_MAKE_VERSION(1, 3, 0)
 
 def validation_requested() -> bool:
     return os.environ.get("VKPIPE_VALIDATION", "") not in ("", "0")
+
+
+def lavapipe_driver_file() -> str | None:
+    """lavapipe's ICD manifest in the directories the Vulkan loader searches, or None."""
+    home = os.path.expanduser("~")
+    config = [os.environ.get("XDG_CONFIG_HOME") or os.path.join(home, ".config")]
+    config += (os.environ.get("XDG_CONFIG_DIRS") or "/etc/xdg").split(":") + ["/etc"]
+    data = [os.environ.get("XDG_DATA_HOME") or os.path.join(home, ".local", "share")]
+    data += (os.environ.get("XDG_DATA_DIRS") or "/usr/local/share:/usr/share").split(":")
+    for base in config + data:
+        found = sorted(glob.glob(os.path.join(base, "vulkan", "icd.d", "lvp_icd*.json")))
+        if found:
+            return found[0]
+    return None
+
+
+@contextlib.contextmanager
+def _only_driver(manifest: str | None):
+    """Point the loader at one ICD manifest while an instance is created (the
+    loader reads the variable then), unless the user chose drivers themselves."""
+    names = ("VK_DRIVER_FILES", "VK_ICD_FILENAMES")
+    if manifest is None or any(name in os.environ for name in names):
+        yield
+        return
+    os.environ["VK_DRIVER_FILES"] = manifest
+    try:
+        yield
+    finally:
+        os.environ.pop("VK_DRIVER_FILES", None)
 
 
 @dataclass(frozen=True)
@@ -47,7 +78,11 @@ class Instance:
     one), so two instances never overwrite each other's collector.
     """
 
-    def __init__(self, *, validation: bool | None = None) -> None:
+    def __init__(self, *, validation: bool | None = None, lavapipe_only: bool = False) -> None:
+        """``lavapipe_only`` loads only lavapipe's driver where it is installed
+        (the default device choice takes it anyway): the loader otherwise loads
+        and initializes every installed driver (radv, anv, …), ~15 ms of a cold
+        start and ~6 MiB. Without a lavapipe device it falls back to all drivers."""
         self.validation = validation_requested() if validation is None else validation
         self.messages: list[tuple[str, str]] = []
         self.handle = None
@@ -70,13 +105,28 @@ class Instance:
             sType=vk.VK_STRUCTURE_TYPE_INSTANCE_CREATE_INFO, pApplicationInfo=app_info,
             enabledLayerCount=len(layers), ppEnabledLayerNames=layers or None,
             enabledExtensionCount=len(extensions), ppEnabledExtensionNames=extensions or None)
+        manifest = lavapipe_driver_file() if lavapipe_only else None
+        if manifest is not None:
+            try:
+                self.handle = self._create(create_info, manifest)
+            except DeviceError:
+                self.handle = None
+            if self.handle is not None and not vk.vkEnumeratePhysicalDevices(self.handle):
+                vk.vkDestroyInstance(self.handle, None)
+                self.handle = None
+        if self.handle is None:
+            self.handle = self._create(create_info, None)
+        if self.validation:
+            self._create_messenger()
+
+    @staticmethod
+    def _create(create_info, manifest: str | None):
         try:
-            self.handle = vk.vkCreateInstance(create_info, None)
+            with _only_driver(manifest):
+                return vk.vkCreateInstance(create_info, None)
         except (vk.VkError, OSError) as error:
             raise DeviceError(f"cannot create a Vulkan instance: {type(error).__name__} "
                               "(hint: apt-get install mesa-vulkan-drivers libvulkan1)") from None
-        if self.validation:
-            self._create_messenger()
 
     def _create_messenger(self) -> None:
         ffi = vk.ffi
