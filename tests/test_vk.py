@@ -116,3 +116,23 @@ def test_lavapipe_only_instance_loads_one_driver_and_restores_the_environment(mo
     with Instance(validation=False, lavapipe_only=True) as fallback:
         assert any("llvmpipe" in d.name for d in fallback.physical_devices())
     assert "VK_DRIVER_FILES" not in os.environ
+
+
+@pytest.mark.parametrize("name", ["alpha", "srgb", "texture-image", "depth-d16-reversed"])
+def test_reading_the_colour_image_in_place_equals_copying_it(name):
+    """lavapipe renders into a linear host-mapped image read in place; the
+    copy into a readback buffer (the GPU path) must give the same bytes."""
+    from pathlib import Path
+
+    from vkpipe.renderer import Renderer
+    from vkpipe.scene import load_scene, with_overrides
+
+    scene = load_scene(Path(__file__).parent / "scenes" / f"{name}.toml")
+    scene = with_overrides(scene, width=scene.image.width + 3)     # rows not a multiple of 16 bytes
+    with Renderer(validation=True) as direct, Renderer(validation=True) as copied:
+        copied.direct_readback = False
+        a, b = direct.render(scene), copied.render(scene)
+        assert next(iter(direct.targets.values())).direct
+        assert not next(iter(copied.targets.values())).direct
+    assert direct.validation_messages == [] and copied.validation_messages == []
+    assert a.std() > 1.0 and np.array_equal(a, b)

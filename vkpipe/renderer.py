@@ -221,6 +221,7 @@ class Renderer(TransparencyPasses):
         # Closed before the pipelines' device goes away: the ExitStack unwinds in reverse.
         self.pipelines: dict[PipelineState, GraphicsPipeline] = {}
         self.targets: dict[tuple, OffscreenTarget] = {}
+        self.direct_readback: bool | None = None     # OffscreenTarget's choice (None: where it is faster)
         # The transparency modes' extra images, one set kept (like the target).
         self.oit_targets: OitTargets | None = None
         self.peel_targets: PeelTargets | None = None
@@ -725,7 +726,7 @@ class Renderer(TransparencyPasses):
                 old.close()
             self.targets.clear()
             target = self.targets[key] = OffscreenTarget(self.device, width, height, color_format, depth,
-                                                         samples)
+                                                         samples, direct=self.direct_readback)
         return target
 
     def _record(self, frame: _Frame) -> None:

@@ -114,29 +114,48 @@ class Image:
     image, for sampling) while barriers still cover ``aspect``. ``last_use``
     is where ``vk.target.use`` records how the commands recorded so far left
     the image (its layout, stage and access), so the next barrier knows its source.
+    ``host_mapped`` makes a linearly tiled image in host-visible (preferably
+    cached) memory, persistently mapped: ``pixels()`` reads it in place.
     """
 
     def __init__(self, device: Device, width: int, height: int, vk_format: int, usage: int,
                  aspect: int, *, samples: int = vk.VK_SAMPLE_COUNT_1_BIT, mip_levels: int = 1,
-                 view_aspect: int | None = None) -> None:
+                 view_aspect: int | None = None, host_mapped: bool = False) -> None:
         self.device = device
         self.width, self.height, self.format, self.aspect = width, height, vk_format, aspect
         self.mip_levels = mip_levels
         self.view = None
         self.last_use = None
+        self.mapped = None
         self.handle = vk.vkCreateImage(device.handle, vk.VkImageCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_IMAGE_CREATE_INFO, imageType=vk.VK_IMAGE_TYPE_2D,
             format=vk_format, extent=vk.VkExtent3D(width=width, height=height, depth=1),
-            mipLevels=mip_levels, arrayLayers=1, samples=samples, tiling=vk.VK_IMAGE_TILING_OPTIMAL,
+            mipLevels=mip_levels, arrayLayers=1, samples=samples,
+            tiling=vk.VK_IMAGE_TILING_LINEAR if host_mapped else vk.VK_IMAGE_TILING_OPTIMAL,
             usage=usage, sharingMode=vk.VK_SHARING_MODE_EXCLUSIVE,
             initialLayout=vk.VK_IMAGE_LAYOUT_UNDEFINED), None)
         requirements = vk.vkGetImageMemoryRequirements(device.handle, self.handle)
-        self.memory, _ = _allocate(device, requirements, 0, DEVICE_LOCAL)
+        if host_mapped:
+            self.memory, _ = _allocate(device, requirements, HOST_VISIBLE,
+                                       HOST_VISIBLE | vk.VK_MEMORY_PROPERTY_HOST_CACHED_BIT)
+        else:
+            self.memory, _ = _allocate(device, requirements, 0, DEVICE_LOCAL)
         vk.vkBindImageMemory(device.handle, self.handle, self.memory, 0)
+        if host_mapped:
+            self.mapped = vk.vkMapMemory(device.handle, self.memory, 0, requirements.size, 0)
+            layout = vk.vkGetImageSubresourceLayout(device.handle, self.handle, vk.VkImageSubresource(
+                aspectMask=aspect, mipLevel=0, arrayLayer=0))
+            self.offset, self.row_pitch = int(layout.offset), int(layout.rowPitch)
         self.view = vk.vkCreateImageView(device.handle, vk.VkImageViewCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_IMAGE_VIEW_CREATE_INFO, image=self.handle,
             viewType=vk.VK_IMAGE_VIEW_TYPE_2D, format=vk_format,
             subresourceRange=self.subresource_range(view_aspect)), None)
+
+    def pixels(self, dtype, per_pixel: int = 1) -> np.ndarray:
+        """A (height, width * per_pixel) view of a ``host_mapped`` image's rows, in place."""
+        item = np.dtype(dtype).itemsize
+        rows = np.frombuffer(self.mapped, dtype=np.uint8, count=self.row_pitch * self.height, offset=self.offset)
+        return rows.reshape(self.height, self.row_pitch)[:, :self.width * per_pixel * item].view(dtype)
 
     def subresource_range(self, aspect: int | None = None):
         return vk.VkImageSubresourceRange(aspectMask=self.aspect if aspect is None else aspect, baseMipLevel=0,
@@ -147,6 +166,9 @@ class Image:
             return
         vk.vkDestroyImageView(self.device.handle, self.view, None)
         vk.vkDestroyImage(self.device.handle, self.handle, None)
+        if self.mapped is not None:
+            vk.vkUnmapMemory(self.device.handle, self.memory)
+            self.mapped = None
         vk.vkFreeMemory(self.device.handle, self.memory, None)
         self.handle = None
 
