@@ -147,6 +147,64 @@ class _Prepared:
     draw_commands: np.ndarray | None   # cluster culling's indirect draws (None: the whole mesh)
 
 
+class _Memo:
+    """A bounded cache of values derived from immutable scene parts (camera and
+    object matrices): an animation that moves only some things does not
+    recompute the rest every frame. Oldest entries go first."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.entries: OrderedDict = OrderedDict()
+
+    def get(self, key, make):
+        value = self.entries.get(key)
+        if value is None:
+            value = self.entries[key] = make()
+            if len(self.entries) > self.size:
+                self.entries.popitem(last=False)
+        return value
+
+
+@dataclass(frozen=True)
+class _CameraMatrices:
+    view: np.ndarray
+    projection: np.ndarray
+    view_projection: np.ndarray
+    window_to_world: np.ndarray
+    far: float                   # where objects stop being drawn (inf with an infinite far plane)
+
+
+@dataclass(frozen=True)
+class _ObjectMatrices:
+    model: np.ndarray
+    normal: np.ndarray           # the ObjectData normal_matrix (mat4)
+    inverse: np.ndarray          # the model's inverse (cluster culling's eye in object space)
+    mirrored: bool               # det < 0: the winding flips on screen
+
+
+def _camera_matrices(scene: Scene) -> _CameraMatrices:
+    image, camera = scene.image, scene.camera
+    reversed_z = image.depth_mode in REVERSED_DEPTH_MODES
+    infinite_far = image.depth_mode == "reversed_infinite"
+    view = transforms.look_at(camera.eye, camera.lookat, camera.vup)
+    projection = transforms.perspective(camera.fov, image.width / image.height, camera.near,
+                                        camera.far, reversed_z=reversed_z, infinite_far=infinite_far)
+    # With an infinite far plane nothing is clipped at `far`: do not cull objects beyond it.
+    return _CameraMatrices(view=view, projection=projection, view_projection=projection @ view,
+                           window_to_world=transforms.window_to_world(view, projection, image.width, image.height),
+                           far=math.inf if infinite_far else camera.far)
+
+
+def _object_matrices(obj, normal_transform: str) -> _ObjectMatrices:
+    model = transforms.model_matrix(obj.scale, obj.rotate.axis, obj.rotate.angle, obj.translate)
+    normal = np.eye(4)
+    # "model" is the seed's known failure, kept selectable to show it: under
+    # non-uniform scaling M itself tilts normals off the surface.
+    normal[:3, :3] = model[:3, :3] if normal_transform == "model" else transforms.normal_matrix(model)
+    return _ObjectMatrices(model=model, normal=normal, inverse=np.linalg.inv(model),
+                           mirrored=bool(np.linalg.det(model[:3, :3]) < 0))
+
+
 def _with_pass(specialization: tuple[int, ...], pass_kind: int) -> tuple[int, ...]:
     """The same constants with PASS (constant_id 4) replaced."""
     return specialization[:4] + (pass_kind,) + specialization[5:]
@@ -221,6 +279,8 @@ class Renderer(TransparencyPasses):
         # Closed before the pipelines' device goes away: the ExitStack unwinds in reverse.
         self.pipelines: dict[PipelineState, GraphicsPipeline] = {}
         self.targets: dict[tuple, OffscreenTarget] = {}
+        self.camera_matrices = _Memo(8)
+        self.object_matrices = _Memo(256)
         self.direct_readback: bool | None = None     # OffscreenTarget's choice (None: where it is faster)
         # The transparency modes' extra images, one set kept (like the target).
         self.oit_targets: OitTargets | None = None
@@ -348,28 +408,24 @@ class Renderer(TransparencyPasses):
         return result
 
     def _prepare_all(self, scene: Scene, timing: dict) -> tuple[list[_Prepared], list[dict], np.ndarray]:
-        image, camera = scene.image, scene.camera
-        reversed_z = image.depth_mode in REVERSED_DEPTH_MODES
-        infinite_far = image.depth_mode == "reversed_infinite"
-        view = transforms.look_at(camera.eye, camera.lookat, camera.vup)
-        projection = transforms.perspective(camera.fov, image.width / image.height, camera.near,
-                                            camera.far, reversed_z=reversed_z, infinite_far=infinite_far)
-        # With an infinite far plane nothing is clipped at `far`: do not cull objects beyond it.
-        far = math.inf if infinite_far else camera.far
+        image = scene.image
+        camera = self.camera_matrices.get((scene.camera, image.width, image.height, image.depth_mode),
+                                          lambda: _camera_matrices(scene))
         self.frame_mesh_keys = set()
         self.frame_evaluations = []
         per_object: list[dict] = []
-        window_to_world = transforms.window_to_world(view, projection, image.width, image.height)
-        frame_constants = self.folding.frame_constants(scene, window_to_world)
+        frame_constants = self.folding.frame_constants(scene, camera.window_to_world)
         prepared = [item for obj in scene.objects
-                    if (item := self._prepare(scene, obj, view, projection, far, timing, per_object,
-                                              frame_constants)) is not None]
-        return prepared, per_object, window_to_world
+                    if (item := self._prepare(scene, obj, camera, timing, per_object, frame_constants)) is not None]
+        return prepared, per_object, camera.window_to_world
 
-    def _prepare(self, scene: Scene, obj, view, projection, far, timing, per_object,
+    def _prepare(self, scene: Scene, obj, camera: _CameraMatrices, timing, per_object,
                  frame_constants) -> _Prepared | None:
         surface = surfaces.make_surface(obj.surface, obj.params)
-        model = transforms.model_matrix(obj.scale, obj.rotate.axis, obj.rotate.angle, obj.translate)
+        matrices = self.object_matrices.get(
+            (obj.scale, obj.rotate, obj.translate, scene.image.normal_transform),
+            lambda: _object_matrices(obj, scene.image.normal_transform))
+        model, view, far = matrices.model, camera.view, camera.far
         if obj.tessellation == "auto":
             choice = tessellation.choose_tessellation(
                 surface, model, view, scene.camera.fov, scene.image.height, scene.camera.near,
@@ -390,16 +446,11 @@ class Renderer(TransparencyPasses):
         texture_mode = TEXTURE_MODES.get(material.texture, 2)
         texture_set = (self._image_texture(scene, obj).descriptor_set if texture_mode == 2
                        else self.white_texture.descriptor_set)
-        normal4 = np.eye(4)
-        # "model" is the seed's known failure, kept selectable to show it: under
-        # non-uniform scaling M itself tilts normals off the surface.
-        normal4[:3, :3] = (model[:3, :3] if scene.image.normal_transform == "model"
-                           else transforms.normal_matrix(model))
         data = np.zeros(OBJECT_UBO_BYTES // 4, np.float32)
         # GLSL matrices are column-major: upload the transpose of the row-major numpy matrix.
-        data[0:16] = (projection @ view @ model).T.reshape(-1)
+        data[0:16] = (camera.view_projection @ model).T.reshape(-1)
         data[16:32] = model.T.reshape(-1)
-        data[32:48] = normal4.T.reshape(-1)
+        data[32:48] = matrices.normal.T.reshape(-1)
         data[48:51], data[52:55], data[56:59] = material.kd, material.ks, material.ka
         data[60], data[61] = material.shininess, material.opacity
         data[65:67] = material.checker
@@ -407,7 +458,7 @@ class Renderer(TransparencyPasses):
         view_depth = -float((view @ np.append(centre, 1.0))[2])
         draw_commands = None
         if mesh.clusters is not None:
-            eye_object = np.linalg.solve(model, np.append(scene.camera.eye, 1.0))[:3]
+            eye_object = matrices.inverse[:3, :3] @ scene.camera.eye + matrices.inverse[:3, 3]
             dropped = clusters.facing_away(mesh.clusters, eye_object, obj.cull)
             if dropped.any():
                 draw_commands = clusters.draw_commands(mesh.clusters, dropped)
@@ -417,7 +468,7 @@ class Renderer(TransparencyPasses):
             (len(scene.lights), texture_mode, int(material.interpolation == "affine"), directional),
             PASS_COLOUR, frame_constants, self.folding.material_constants(obj))
         return _Prepared(obj=obj, mesh=mesh, object_data=data, texture_set=texture_set,
-                         view_depth=view_depth, mirrored=bool(np.linalg.det(model[:3, :3]) < 0),
+                         view_depth=view_depth, mirrored=matrices.mirrored,
                          specialization=specialization, draw_commands=draw_commands)
 
     @staticmethod
