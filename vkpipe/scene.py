@@ -324,10 +324,16 @@ class _Locator:
     the current path (counting ``[[object]]`` occurrences for the index) and
     ``key = value`` lines add keys under it. It need not be a full TOML parser:
     the text has already parsed, and a miss only costs the line number.
+    The scan runs on the first lookup, i.e. only for an error message: an
+    animation re-validates its scene every frame.
     """
 
     def __init__(self, text: str) -> None:
-        self._lines: dict[str, int] = {}
+        self._text = text
+        self._lines: dict[str, int] | None = None
+
+    def _scan(self, text: str) -> dict[str, int]:
+        self._lines = {}
         counts: dict[str, int] = {}   # array-of-tables path -> occurrences so far
         prefix = ""
         depth = 0                     # open brackets of a value spanning lines
@@ -352,9 +358,12 @@ class _Locator:
                 open_string = next((q for q in ('"""', "'''") if value.count(q) % 2), None)
                 if not open_string:
                     depth = _bracket_balance(value)
+        return self._lines
 
     def line(self, path: str) -> int | None:
         """Line of the key, else of the nearest enclosing table/key found."""
+        if self._lines is None:
+            self._scan(self._text)
         while path:
             if path in self._lines:
                 return self._lines[path]
