@@ -90,10 +90,14 @@ clean:
 # interleaved in one run; writes benchmarks/results/latest.{json,md}. BENCH_ARGS=--quick for a smoke run.
 BENCH_APT_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libopengl0
 BENCH_ARGS ?=
-.PHONY: bench bench-deps
+.PHONY: bench bench-deps bench-steady
 
 bench: bench-deps
 	$(PY) benchmarks/run.py --check --readme $(BENCH_ARGS)
+
+# Each steady-state optimization switched off in turn beside the default (benchmarks/steady.py).
+bench-steady: bytecode
+	$(PY) benchmarks/steady.py
 
 bench-deps: bytecode
 	@$(call apt_ensure,$(BENCH_APT_PACKAGES),the moderngl peer (EGL))

@@ -66,6 +66,14 @@ FOLDED_COLUMN(1, 60)
 FOLDED_COLUMN(2, 64)
 FOLDED_COLUMN(3, 68)
 
+// Where a vertex comes from (constant_id 72): the vertex buffer, or a surface
+// evaluated in the vertex shader from the vertex's (u, v) and
+// ObjectData.surface_shape (vkpipe/evaluation.py; an animated surface then
+// needs no per-frame tessellation or upload).
+#define VERTEX_FROM_BUFFER 0
+#define VERTEX_FROM_FLAG 1
+layout(constant_id = 72) const int VERTEX_SOURCE = VERTEX_FROM_BUFFER;
+
 struct Light {
     vec4 position;   // xyz; w = 1 for a point light, 0 for a direction toward the light
     vec4 Le;         // emitted radiance
@@ -87,8 +95,9 @@ layout(std140, set = 0, binding = 1) uniform ObjectData {
     vec4 kd;
     vec4 ks;
     vec4 ka;
-    vec4 params;         // x = shininess, y = opacity
+    vec4 params;         // x = shininess, y = opacity, z = the surface's phase (VERTEX_FROM_FLAG)
     vec4 texture_params; // y, z = checker squares along u, v (x, w unused)
+    vec4 surface_shape;  // VERTEX_FROM_FLAG: W, H, D, K
 } object;
 
 // The values the shading reads, folded or from the uniform blocks. After the

@@ -1,10 +1,7 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
-
-layout(location = 0) in vec3 in_position;
-layout(location = 1) in vec3 in_normal;
-layout(location = 2) in vec2 in_uv;
+#include "vertex.glsl"
 
 // The formula evaluated per vertex, for both sides (the fragment shader picks
 // one with gl_FrontFacing: two-sided lighting). Ambient + diffuse is kept
@@ -19,8 +16,10 @@ layout(location = 5) noperspective out vec2 uv_affine;
 #endif
 
 void main() {
-    vec3 P = (object.model * vec4(in_position, 1.0)).xyz;
-    vec3 N = normalize(mat3(object.normal_matrix) * in_normal);
+    vec3 position, normal;
+    object_vertex(position, normal);
+    vec3 P = (object.model * vec4(position, 1.0)).xyz;
+    vec3 N = normalize(mat3(object.normal_matrix) * normal);
     vec3 V = normalize(eye_position() - P);
     blinn_phong_split(N, P, V, front_ambient_diffuse, front_specular);
     blinn_phong_split(-N, P, V, back_ambient_diffuse, back_specular);
@@ -28,5 +27,5 @@ void main() {
     uv = in_uv;
     uv_affine = in_uv;
 #endif
-    gl_Position = object.mvp * vec4(in_position, 1.0);
+    gl_Position = object.mvp * vec4(position, 1.0);
 }

@@ -1,5 +1,6 @@
-"""Surfaces evaluated on the device by a compute kernel (vkpipe/evaluation.py)
-against numpy's evaluation of the same surface."""
+"""Surfaces evaluated on the device (vkpipe/evaluation.py) against numpy's
+evaluation of the same surface: the compute kernel's buffer read back, and the
+pictures of all three evaluations (vertex shader, compute, numpy)."""
 from __future__ import annotations
 
 import numpy as np
@@ -43,8 +44,19 @@ def _device_vertices(renderer, mesh) -> np.ndarray:
         return host.array(np.float32).reshape(-1, 8).copy()
 
 
+@pytest.fixture(scope="module")
+def compute_renderer():
+    from vkpipe.renderer import Renderer
+
+    with Renderer(validation=True, surface_evaluation="compute") as renderer:
+        yield renderer
+    assert renderer.validation_messages == []
+
+
 @pytest.mark.parametrize("frame", [0, 13, 39])
-def test_device_evaluated_flag_equals_numpy(renderer, frame):
+def test_device_evaluated_flag_equals_numpy(compute_renderer, frame):
+    """flag.comp runs the same flag.glsl as the vertex shaders' evaluation."""
+    renderer = compute_renderer
     scene = scene_at(parse_scene(FLAG_SCENE), frame)
     renderer.render(scene)
     obj = scene.objects[0]
@@ -65,19 +77,32 @@ def test_device_evaluated_flag_equals_numpy(renderer, frame):
         assert np.abs(first[:, 2] - device[:, 2]).max() > 0.01
 
 
-def test_device_and_numpy_evaluation_draw_the_same_picture():
+@pytest.mark.parametrize("shading", ["phong", "gouraud", "flat"])
+def test_vertex_compute_and_numpy_evaluation_draw_the_same_picture(shading):
     from vkpipe.renderer import Renderer
 
-    animated = parse_scene(FLAG_SCENE)
-    with Renderer(validation=True) as device, Renderer(validation=True, gpu_tessellation=False) as host:
+    animated = parse_scene(FLAG_SCENE.replace('cull = "none"', f'cull = "none"\nmaterial = {{ shading = "{shading}" }}'))
+    modes = ("vertex", "compute", "host")
+    renderers = [Renderer(validation=True, surface_evaluation=mode) for mode in modes]
+    try:
         for frame in (0, 7, 21):
             scene = scene_at(animated, frame)
-            a, b = device.render(scene), host.render(scene)
-            delta = np.abs(a.astype(int) - b.astype(int)).max(axis=-1)
-            # Rounding differences move a few edge pixels by one level.
-            assert delta.max() <= 2 and (delta > 0).mean() < 0.002, (frame, delta.max(), (delta > 0).sum())
-            assert a.std() > 10
-        assert all(m.evaluation is None for m in host.meshes.values())
-        # One evaluated mesh, rewritten in place each frame; the commands recorded once.
-        assert len(device.meshes) == 1 and device.recordings == 1
-    assert device.validation_messages == [] and host.validation_messages == []
+            stats: dict = {}
+            images = [r.render(scene, stats=stats if r is renderers[0] else None) for r in renderers]
+            assert stats["objects"][0]["evaluated_on"] == "vertex"
+            assert stats["tessellate_ms"] == 0 or frame == 0
+            for mode, image in zip(modes[1:], images[1:]):
+                delta = np.abs(images[0].astype(int) - image.astype(int)).max(axis=-1)
+                # float32 evaluation against float64: a few pixels move by a level or two.
+                assert delta.max() <= 2 and (delta > 0).mean() < 0.002, (mode, frame, delta.max())
+            assert images[0].std() > 10
+        vertex, compute, host = renderers
+        # The vertex shader's flag: one static grid, commands recorded once for every frame.
+        assert len(vertex.meshes) == 1 and vertex.recordings == 1
+        assert all(m.evaluation is None and m.vertex_source for m in vertex.meshes.values())
+        assert all(m.evaluation is not None for m in compute.meshes.values())
+        assert all(m.evaluation is None and not m.vertex_source for m in host.meshes.values())
+        assert all(r.validation_messages == [] for r in renderers)
+    finally:
+        for r in renderers:
+            r.close()

@@ -1,13 +1,20 @@
-"""Surfaces evaluated on the device: a compute kernel per surface writes the
-interleaved vertex buffer (px py pz nx ny nz u v) that surfaces.tessellate
-would have written, from the surface's parameters alone.
+"""Surfaces evaluated on the device instead of tessellated by numpy.
 
-Measured on W3 (the animated 200 x 100 flag, docs/performance.md): numpy
-evaluation plus the write into the mapped vertex buffer takes ~2.5 ms of a
-frame, the kernel ~0.1 ms of device time and no Python work, so the renderer
-evaluates every surface that has a kernel on the device (``Renderer(
-gpu_tessellation=False)`` keeps numpy, for comparison). Positions agree with
-numpy's float64 evaluation to float32 rounding (tests/test_evaluation.py).
+An animated surface changes every frame. Three ways to get its vertices, all
+selectable (``Renderer(evaluation=...)``) and measured on W3, the animated
+200 x 100 flag (docs/performance.md, benchmarks/evaluation.py):
+
+- ``"vertex"`` (default): the vertex shader evaluates r(u, v) and its normal
+  from each vertex's (u, v) and the object's parameters (shaders_glsl/flag.glsl
+  via vertex.glsl); the vertex buffer is a static grid, so a frame needs no
+  tessellation, no upload and no re-recording — only a uniform changes.
+- ``"compute"``: a compute kernel (shaders_glsl/flag.comp, the same flag.glsl)
+  writes the interleaved vertex buffer before the draws; a dispatch and a
+  barrier per frame.
+- ``"host"``: numpy (surfaces.tessellate) writes the mapped vertex buffer.
+
+Both device paths agree with numpy's float64 evaluation to float32 rounding
+(tests/test_evaluation.py reads the kernel's buffer back).
 """
 from __future__ import annotations
 
@@ -15,22 +22,25 @@ import numpy as np
 
 from .surfaces import Surface
 
+MODES = ("vertex", "compute", "host")
 KERNELS = {"flag": "flag.comp"}     # surface name -> compute shader (shaders_glsl/)
-LOCAL_SIZE = 256                    # local_size_x of every kernel
+VERTEX_SOURCES = {"flag": 1}        # surface name -> common.glsl VERTEX_SOURCE (VERTEX_FROM_FLAG)
+LOCAL_SIZE = 64                     # local_size_x of every kernel
 PARAMETER_BYTES = 48                # the kernels' std140 parameter block
 
 
-def kernel_for(surface: Surface) -> str | None:
-    return KERNELS.get(surface.name)
+def device_evaluable(surface: Surface) -> bool:
+    return surface.name in KERNELS
 
 
 def parameters(surface: Surface, m: int, n: int) -> np.ndarray:
-    """The kernel's parameter block for ``surface`` on an (m + 1) × (n + 1) grid."""
+    """The parameter block for ``surface`` on an (m + 1) × (n + 1) grid: shape
+    (4 floats), motion (phase first), grid (M, N, vertex count as uint32)."""
     block = np.zeros(PARAMETER_BYTES // 4, np.float32)
     if surface.name == "flag":
         block[0:4] = surface.W, surface.H, surface.D, surface.K     # shape
         block[4] = surface.phase                                    # motion.x
     else:
-        raise ValueError(f"no device kernel for surface {surface.name!r}")
+        raise ValueError(f"no device evaluation for surface {surface.name!r}")
     block[8:11].view(np.uint32)[:] = m, n, (m + 1) * (n + 1)       # grid
     return block

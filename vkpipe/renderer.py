@@ -33,7 +33,7 @@ from .passes import COMPOSITE_PROGRAM, PASS_COLOUR, PASS_OIT, PASS_PEEL, Transpa
 
 MAX_LIGHTS = 16                       # matches shaders_glsl/common.glsl
 FRAME_UBO_BYTES = 32 + MAX_LIGHTS * 48 + 16 + 64   # eye, counts, lights, depth_peel, window_to_world
-OBJECT_UBO_BYTES = 272                # 3 mat4 + 5 vec4, std140
+OBJECT_UBO_BYTES = 288                # 3 mat4 + 6 vec4, std140
 MESH_CACHE_SIZE = 64
 TEXTURE_CACHE_SIZE = 32
 MAX_SPARE_BUFFERS = 16
@@ -96,8 +96,9 @@ class _MeshBuffers:
     indices: Buffer
     index_count: int
     grid: tuple                    # (m, n, orientation, clustered): equal grids have equal indices
-    evaluation: _Evaluation | None = None
+    evaluation: _Evaluation | None = None       # written by a compute kernel each frame
     clusters: clusters.Clusters | None = None   # bounds for cluster culling (None: drawn whole)
+    vertex_source: int = 0        # common.glsl VERTEX_SOURCE: 0 the buffer, else the surface the shader evaluates
 
 
 @dataclass
@@ -232,18 +233,22 @@ class Renderer(TransparencyPasses):
     on (default: the ``VKPIPE_VALIDATION`` environment variable).
     ``fold_constants`` compiles values that stay put across renders (material,
     lights, eye) into the pipelines (vkpipe/folding.py); False reads them all
-    from uniform buffers. ``gpu_tessellation`` evaluates the surfaces that
-    have a compute kernel (vkpipe/evaluation.py) on the device; False uses numpy.
+    from uniform buffers. ``surface_evaluation`` is where the surfaces that can
+    be evaluated on the device get their vertices: "vertex" (in the vertex
+    shader), "compute" (a kernel writes the vertex buffer) or "host" (numpy);
+    see vkpipe/evaluation.py.
     ``cluster_culling`` skips blocks of triangles that all face the culled way
     (vkpipe/clusters.py); False draws every triangle of a culled object.
     """
 
     def __init__(self, device: str | None = None, *, validation: bool | None = None,
-                 fold_constants: bool = True, gpu_tessellation: bool = True,
+                 fold_constants: bool = True, surface_evaluation: str = "vertex",
                  cluster_culling: bool = True) -> None:
+        if surface_evaluation not in evaluation.MODES:
+            raise ValueError(f"surface_evaluation must be one of {evaluation.MODES}, got {surface_evaluation!r}")
         self._stack = contextlib.ExitStack()
         self.folding = folding.ConstantFolding(fold_constants)
-        self.gpu_tessellation = gpu_tessellation
+        self.surface_evaluation = surface_evaluation
         self.cluster_culling = cluster_culling
         try:
             self._open(device, validation)
@@ -441,7 +446,8 @@ class Renderer(TransparencyPasses):
         if not visible:
             return None
         mesh = self._mesh(obj, surface, m, n, timing)
-        per_object[-1]["evaluated_on"] = "device" if mesh.evaluation is not None else "host"
+        per_object[-1]["evaluated_on"] = ("vertex" if mesh.vertex_source else
+                                          "compute" if mesh.evaluation is not None else "host")
         material = obj.material
         texture_mode = TEXTURE_MODES.get(material.texture, 2)
         texture_set = (self._image_texture(scene, obj).descriptor_set if texture_mode == 2
@@ -454,6 +460,9 @@ class Renderer(TransparencyPasses):
         data[48:51], data[52:55], data[56:59] = material.kd, material.ks, material.ka
         data[60], data[61] = material.shininess, material.opacity
         data[65:67] = material.checker
+        if mesh.vertex_source:
+            block = evaluation.parameters(surface, m, n)
+            data[62], data[68:72] = block[4], block[0:4]     # params.z = phase, surface_shape
         centre, _ = tessellation.world_bounding_sphere(surface, model)
         view_depth = -float((view @ np.append(centre, 1.0))[2])
         draw_commands = None
@@ -466,7 +475,7 @@ class Renderer(TransparencyPasses):
         directional = sum(1 << i for i, light in enumerate(scene.lights) if light.position is None)
         specialization = folding.specialization(
             (len(scene.lights), texture_mode, int(material.interpolation == "affine"), directional),
-            PASS_COLOUR, frame_constants, self.folding.material_constants(obj))
+            PASS_COLOUR, frame_constants, self.folding.material_constants(obj)) + (mesh.vertex_source,)
         return _Prepared(obj=obj, mesh=mesh, object_data=data, texture_set=texture_set,
                          view_depth=view_depth, mirrored=matrices.mirrored,
                          specialization=specialization, draw_commands=draw_commands)
@@ -535,8 +544,15 @@ class Renderer(TransparencyPasses):
                                    specialization=_with_pass(state.specialization, PASS_PEEL))
 
     def _mesh(self, obj, surface, m: int, n: int, timing: dict) -> _MeshBuffers:
-        clustered = self.cluster_culling and obj.cull != "none" and clusters.cluster_shape(m, n) is not None
-        key = (obj.surface, tuple(sorted(obj.params.items())), m, n, clustered)
+        mode = self.surface_evaluation if evaluation.device_evaluable(surface) else "host"
+        # Cluster bounds need the vertices on the host, and fixed ones.
+        clustered = (mode == "host" and self.cluster_culling and obj.cull != "none"
+                     and clusters.cluster_shape(m, n) is not None)
+        if mode == "vertex":
+            # The vertex shader evaluates the surface: every parameter set shares one static grid.
+            key = (obj.surface, "grid", m, n)
+        else:
+            key = (obj.surface, tuple(sorted(obj.params.items())), m, n, clustered)
         previous_key = self.object_meshes.get(obj.index)
         self.object_meshes[obj.index] = key
         cached = self.meshes.get(key)
@@ -548,11 +564,9 @@ class Renderer(TransparencyPasses):
             raise SceneError(f"tessellation [{m}, {n}] exceeds the {MAX_VERTEX_BYTES >> 20} MiB "
                              "vertex memory cap", key_path=f"object[{obj.index}].tessellation")
         t0 = time.perf_counter()
-        kernel = evaluation.kernel_for(surface) if self.gpu_tessellation else None
-        # Device-evaluated vertices never reach the host: no cluster bounds for them.
-        clustered = clustered and kernel is None
         grid = (m, n, surface.orientation, clustered)
-        if kernel is not None:
+        if mode == "compute":
+            kernel = evaluation.KERNELS[surface.name]
             # The vertices are written by the frame's commands (see _record).
             t1 = t0
             buffers = (self._rewrite_animated(previous_key, grid, None, kernel)
@@ -563,7 +577,8 @@ class Renderer(TransparencyPasses):
             mesh = surfaces.tessellate(surface, m, n)
             vertices = mesh.interleaved()
             t1 = time.perf_counter()
-            buffers = self._rewrite_animated(previous_key, grid, vertices, None)
+            # (mode "vertex": the grid's positions and normals are ignored, its (u, v) used.)
+            buffers = None if mode == "vertex" else self._rewrite_animated(previous_key, grid, vertices, None)
             if buffers is not None:
                 buffers.clusters = None   # bounds of the old shape: an animated mesh is drawn whole
             else:
@@ -573,7 +588,9 @@ class Renderer(TransparencyPasses):
                     bounds = clusters.build(mesh.positions, indices, triangles)
                 buffers = _MeshBuffers(vertices=self._buffer(vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
                                        indices=self._buffer(indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT),
-                                       index_count=int(indices.size), grid=grid, clusters=bounds)
+                                       index_count=int(indices.size), grid=grid, clusters=bounds,
+                                       vertex_source=evaluation.VERTEX_SOURCES[surface.name] if mode == "vertex"
+                                       else 0)
         self.frame_mesh_keys.add(key)
         t2 = time.perf_counter()
         timing["tessellate_ms"] += (t1 - t0) * 1e3
