@@ -150,3 +150,23 @@ def test_animated_meshes_are_rewritten_in_place(renderer):
         for frame in (0, 3, 5):
             assert np.array_equal(fresh.render(scene_at(scene, frame)), warm[frame]), frame
     assert fresh.validation_messages == []
+
+
+def test_a_failing_frame_write_stops_the_animation_with_its_error(renderer, tmp_path, monkeypatch):
+    """PNGs are written on a second thread while the next frame renders; an error
+    there still reaches the caller, and no frame after it is written."""
+    from vkpipe import animation
+
+    real = animation.write_png
+
+    def failing(path, pixels):
+        if path.name == "f_002.png":
+            raise OSError("disk full")
+        return real(path, pixels)
+
+    monkeypatch.setattr(animation, "write_png", failing)
+    with pytest.raises(OSError, match="disk full"):
+        render_animation(renderer, parse_scene(ANIMATED), str(tmp_path / "f_###.png"), range(0, 6), progress=False)
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names[:2] == ["f_000.png", "f_001.png"] and "f_002.png" not in names
+    assert len(names) <= 3          # at most the one frame already in hand when the error surfaced

@@ -68,10 +68,32 @@ def render_animation(renderer, scene: Scene, output: str, frame_range: range, *,
         return [_write_gif(output, [pixels for _, pixels in rendered], fps)]
     if suffix == ".mp4":
         return [_write_mp4(output, rendered, fps)]
-    written = []
-    for frame, pixels in rendered:
-        path = frame_path(output, frame) if _HASHES.search(Path(output).name) else Path(output)
-        written.append(write_png(path, pixels))
+    return _write_pngs(output, rendered)
+
+
+def _write_pngs(output: str, rendered) -> list[Path]:
+    """Numbered PNGs, each encoded and written on a second thread while the next
+    frame renders (zlib and numpy release the GIL): encoding a 1024² frame costs
+    ~10 ms, twice a W1 render. At most one frame waits, so memory stays flat."""
+    from concurrent.futures import ThreadPoolExecutor, wait
+
+    pattern = bool(_HASHES.search(Path(output).name))
+    written: list[Path] = []
+    pending = None
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="vkpipe-png") as writer:
+        try:
+            for frame, pixels in rendered:
+                path = frame_path(output, frame) if pattern else Path(output)
+                if pending is not None:
+                    done, pending = pending, None
+                    written.append(done.result())
+                pending = writer.submit(write_png, path, pixels)
+            if pending is not None:
+                done, pending = pending, None
+                written.append(done.result())
+        finally:
+            if pending is not None:      # stopped by a render error or ^C: let the frame in hand finish
+                wait([pending])
     return written
 
 
