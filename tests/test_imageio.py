@@ -9,7 +9,9 @@ from vkpipe.errors import SceneError
 from vkpipe.imageio import read_image, write_png
 
 
-@pytest.mark.parametrize("shape", [(1, 1, 3), (7, 5, 3), (64, 33, 4), (256, 256, 3)])
+# (640, 700, 4) and (1024, 1024, 3) are deflated in parallel slices (imageio.PARALLEL_DEFLATE_BYTES).
+@pytest.mark.parametrize("shape", [(1, 1, 3), (7, 5, 3), (64, 33, 4), (256, 256, 3), (640, 700, 4),
+                                   (1024, 1024, 3)])
 def test_png_round_trip_through_pillow(tmp_path, shape):
     rng = np.random.default_rng(sum(shape))
     pixels = rng.integers(0, 256, shape, dtype=np.uint8)
@@ -28,3 +30,15 @@ def test_write_png_refuses_bad_paths(tmp_path):
     with pytest.raises(SceneError, match=".png"):
         write_png(tmp_path / "x.jpg", pixels)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_parallel_deflate_is_one_valid_zlib_stream():
+    import zlib
+
+    from vkpipe.imageio import PARALLEL_DEFLATE_BYTES, _zlib_stream
+
+    rng = np.random.default_rng(3)
+    data = rng.integers(0, 4, 3 * PARALLEL_DEFLATE_BYTES + 12345, dtype=np.uint8)   # compressible noise
+    stream = _zlib_stream(data, 1)
+    assert zlib.decompress(stream) == data.tobytes()          # zlib checks the header and the Adler-32
+    assert len(stream) < data.size // 2
