@@ -90,7 +90,7 @@ clean:
 # interleaved in one run; writes benchmarks/results/latest.{json,md}. BENCH_ARGS=--quick for a smoke run.
 BENCH_APT_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libopengl0
 BENCH_ARGS ?=
-.PHONY: bench bench-deps bench-steady
+.PHONY: bench bench-deps bench-steady bench-profile
 
 bench: bench-deps
 	$(PY) benchmarks/run.py --check --readme $(BENCH_ARGS)
@@ -99,9 +99,15 @@ bench: bench-deps
 bench-steady: bytecode
 	$(PY) benchmarks/steady.py
 
+# Host phases and device stages of W1-W3 frames, and the phases of a cold start (benchmarks/breakdown.py).
+bench-profile: bytecode
+	$(PY) benchmarks/breakdown.py
+
 bench-deps: bytecode
 	@$(call apt_ensure,$(BENCH_APT_PACKAGES),the moderngl peer (EGL))
-	$(PY) -m pip install -q -e '.[bench]'
+	@# The same "compat" editable mode as the venv: the default finder would add ~14 ms to every start.
+	$(PY) -m pip install -q -e '.[test,bench]' --config-settings editable_mode=compat 2>/dev/null \
+	  || $(PY) -m pip install -q -e '.[test,bench]'
 
 # Accuracy against speed (issue 5, docs/accuracy.md): sweep tessellation, shading and MSAA for the
 # examples and the 64-sphere scene; writes benchmarks/results/accuracy/{NAME.csv,NAME.png,summary.md}

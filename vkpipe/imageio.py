@@ -49,18 +49,30 @@ def _zlib_stream(data: np.ndarray, level: int) -> bytes:
     if slices == 1:
         compressor = zlib.compressobj(level, zlib.DEFLATED, 15, 9, zlib.Z_RLE)
         return compressor.compress(data) + compressor.flush()
-    from concurrent.futures import ThreadPoolExecutor
+    import threading      # not concurrent.futures: its import costs a cold start ~7 ms
 
     bounds = np.linspace(0, data.size, slices + 1).astype(int)
     parts = [data[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+    bodies: list[bytes | BaseException | None] = [None] * slices
 
-    def deflate(index: int) -> bytes:
-        compressor = zlib.compressobj(level, zlib.DEFLATED, -15, 9, zlib.Z_RLE)
-        last = index == len(parts) - 1
-        return compressor.compress(parts[index]) + compressor.flush(zlib.Z_FINISH if last else zlib.Z_FULL_FLUSH)
+    def deflate(index: int) -> None:
+        try:
+            compressor = zlib.compressobj(level, zlib.DEFLATED, -15, 9, zlib.Z_RLE)
+            last = index == slices - 1
+            bodies[index] = (compressor.compress(parts[index])
+                             + compressor.flush(zlib.Z_FINISH if last else zlib.Z_FULL_FLUSH))
+        except BaseException as error:      # handed to the calling thread
+            bodies[index] = error
 
-    with ThreadPoolExecutor(max_workers=slices) as pool:
-        bodies = list(pool.map(deflate, range(slices)))
+    workers = [threading.Thread(target=deflate, args=(index,)) for index in range(1, slices)]
+    for worker in workers:
+        worker.start()
+    deflate(0)
+    for worker in workers:
+        worker.join()
+    for body in bodies:
+        if isinstance(body, BaseException):
+            raise body
     header = bytes([0x78, 0x01])             # deflate, 32 KiB window, fastest-level flag, check bits
     return header + b"".join(bodies) + struct.pack(">I", zlib.adler32(data))
 

@@ -277,7 +277,8 @@ class Renderer(TransparencyPasses):
         self.object_stride = -(-OBJECT_UBO_BYTES // alignment) * alignment
         self.object_buffer: Buffer | None = None
         self.object_capacity = 0
-        self.timestamps = Timestamps(self.device, 2)
+        # Frame start, passes start (after device evaluation), passes end, frame end.
+        self.timestamps = Timestamps(self.device, 4)
         stack.callback(self.timestamps.close)
         self.command_buffer = self.device.allocate_command_buffer()
         stack.callback(self.device.free_command_buffer, self.command_buffer)
@@ -386,8 +387,10 @@ class Renderer(TransparencyPasses):
                        clear_depth=0.0 if reversed_z else 1.0, near_depth=1.0 if reversed_z else 0.0,
                        peel_layers=image.peel_layers)
         self._record(frame)
+        submit_start = time.perf_counter()
         self.device.submit_and_wait(self.command_buffer)
-        gpu_ms = self.timestamps.elapsed_ms(0, 1) if stats is not None else None
+        submit_end = time.perf_counter()
+        offsets = self.timestamps.offsets_ms() if stats is not None else None
         peel_layers_drawn = None
         if image.transparency == "peel" and translucent:
             peel_layers_drawn = self.peel_targets.layers_drawn(image.peel_layers)
@@ -404,7 +407,13 @@ class Renderer(TransparencyPasses):
                 "peel_layers_drawn": peel_layers_drawn,
                 "tessellate_ms": round(timing["tessellate_ms"], 3),
                 "upload_ms": round(timing["upload_ms"], 3),
-                "gpu_ms": None if gpu_ms is None else round(gpu_ms, 3),
+                "prepare_ms": round((submit_start - start) * 1e3, 3),
+                "wait_ms": round((submit_end - submit_start) * 1e3, 3),
+                "gpu_ms": None if offsets is None else round(offsets[3], 3),
+                # Device time by stage (lavapipe: the queue thread's clock between the commands).
+                "gpu_stages_ms": None if offsets is None else {
+                    "evaluate": round(offsets[1], 3), "passes": round(offsets[2] - offsets[1], 3),
+                    "readback": round(offsets[3] - offsets[2], 3)},
                 "readback_ms": round((end - read_start) * 1e3, 3),
                 "total_ms": round((end - start) * 1e3, 3),
                 "texture_uploads": self.texture_uploads,
@@ -820,11 +829,12 @@ class Renderer(TransparencyPasses):
             item.kernel.dispatch(cmd, item.descriptor_set, item.vertex_count)
         if frame.evaluations:
             ComputeKernel.barrier_before_vertex_input(cmd)
+        self.timestamps.write(cmd, 1, vk.VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT)
         if frame.transparency in ("sorted", "unsorted") or not frame.translucent:
             # One pass: opaque draws, then the blended translucent ones.
             target.begin(cmd, frame.clear_color, frame.clear_depth)
             self._draw(cmd, frame.opaque + frame.translucent)
-            target.end(cmd)
+            target.end_rendering(cmd)
         else:
             passes = self._pass_targets(target, frame.transparency)
             forget_uses(*passes.images)
@@ -837,8 +847,9 @@ class Renderer(TransparencyPasses):
                 for layer in range(frame.peel_layers):
                     self._peel_layer(cmd, frame, passes, layer)
                 self._peel_over_pass(cmd, frame, passes)
-            target.copy_to_readback(cmd)
-        self.timestamps.write(cmd, 1, vk.VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT)
+        self.timestamps.write(cmd, 2, vk.VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT)
+        target.copy_to_readback(cmd)
+        self.timestamps.write(cmd, 3, vk.VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT)
         vk.vkEndCommandBuffer(cmd)
 
     @staticmethod

@@ -140,13 +140,18 @@ class Timestamps:
         vk.vkCmdWriteTimestamp(cmd, stage, self.handle, index)
 
     def elapsed_ms(self, first: int, last: int) -> float | None:
+        offsets = self.offsets_ms()
+        return None if offsets is None else offsets[last] - offsets[first]
+
+    def offsets_ms(self) -> list[float] | None:
+        """Every timestamp in ms after the first (None: the queue has no timestamps)."""
         if self.device.timestamp_valid_bits == 0:
             return None
         vk.vkGetQueryPoolResults(self.device.handle, self.handle, 0, self.count, 8 * self.count,
                                  self._results, 8,
                                  vk.VK_QUERY_RESULT_64_BIT | vk.VK_QUERY_RESULT_WAIT_BIT)
-        ticks = int(self._results[last]) - int(self._results[first])
-        return ticks * self.device.timestamp_period_ns / 1e6
+        first = int(self._results[0])
+        return [(int(self._results[i]) - first) * self.device.timestamp_period_ns / 1e6 for i in range(self.count)]
 
     def close(self) -> None:
         if self.handle is not None:
