@@ -92,6 +92,7 @@ class _Evaluation:
 
 @dataclass(eq=False)
 class _MeshBuffers:
+    """An uploaded mesh: its buffers and how its vertices are made."""
     vertices: Buffer
     indices: Buffer
     index_count: int
@@ -101,14 +102,16 @@ class _MeshBuffers:
     vertex_source: int = 0        # common.glsl VERTEX_SOURCE: 0 the buffer, else the surface the shader evaluates
 
 
-@dataclass
+@dataclass(eq=False)
 class _TextureEntry:
+    """An uploaded texture and the descriptor set that samples it."""
     texture: Texture
     descriptor_set: object
 
 
-@dataclass
+@dataclass(eq=False)
 class _Draw:
+    """One draw call: a mesh with a pipeline state and its object data."""
     mesh: _MeshBuffers
     state: PipelineState
     object_data: np.ndarray        # (68,) float32, the ObjectData block
@@ -121,7 +124,7 @@ class _Draw:
     count_slot: int = 0
 
 
-@dataclass
+@dataclass(eq=False)
 class _Frame:
     """What one frame records: the target, the draws split by pass, the clears."""
     target: OffscreenTarget
@@ -135,7 +138,7 @@ class _Frame:
     peel_layers: int
 
 
-@dataclass
+@dataclass(eq=False)
 class _Prepared:
     """One visible object: what to draw and where its bounding sphere sits in view space."""
     obj: object
@@ -166,8 +169,9 @@ class _Memo:
         return value
 
 
-@dataclass(frozen=True)
+@dataclass(eq=False)
 class _CameraMatrices:
+    """The matrices of one camera and image size (memoized, never modified)."""
     view: np.ndarray
     projection: np.ndarray
     view_projection: np.ndarray
@@ -175,8 +179,9 @@ class _CameraMatrices:
     far: float                   # where objects stop being drawn (inf with an infinite far plane)
 
 
-@dataclass(frozen=True)
+@dataclass(eq=False)
 class _ObjectMatrices:
+    """The matrices of one object transform (memoized, never modified)."""
     model: np.ndarray
     normal: np.ndarray           # the ObjectData normal_matrix (mat4)
     inverse: np.ndarray          # the model's inverse (cluster culling's eye in object space)

@@ -64,6 +64,7 @@ NORMAL_TRANSFORMS = ("inverse_transpose", "model")
 
 @dataclass(frozen=True)
 class ImageSettings:
+    """``[image]``: the output picture and how it is drawn."""
     width: int = 640
     height: int = 480
     background: Vec3 = (0.0, 0.0, 0.0)
@@ -80,6 +81,7 @@ class ImageSettings:
 
 @dataclass(frozen=True)
 class Camera:
+    """``[camera]``: a pinhole camera (lookAt, vertical field of view in degrees, clip planes)."""
     eye: Vec3 = (0.0, 0.0, 5.0)
     lookat: Vec3 = (0.0, 0.0, 0.0)
     vup: Vec3 = (0.0, 1.0, 0.0)
@@ -90,6 +92,7 @@ class Camera:
 
 @dataclass(frozen=True)
 class Light:
+    """One ``[[light]]``: a point light or a directional one, with emitted and ambient radiance."""
     position: Vec3 | None       # exactly one of position / direction is set
     direction: Vec3 | None      # toward the light, unit length
     Le: Vec3 = (1.0, 1.0, 1.0)
@@ -98,6 +101,7 @@ class Light:
 
 @dataclass(frozen=True)
 class Material:
+    """A material: Blinn-Phong coefficients, shading method, texture, opacity."""
     kd: Vec3 = (0.8, 0.3, 0.2)
     ks: Vec3 = (0.5, 0.5, 0.5)
     ka: Vec3 = (0.2, 0.2, 0.2)
@@ -112,12 +116,14 @@ class Material:
 
 @dataclass(frozen=True)
 class Rotation:
+    """A rotation by ``angle`` degrees about ``axis`` (right-handed)."""
     axis: Vec3 = (0.0, 1.0, 0.0)  # non-zero; transforms normalizes it
     angle: float = 0.0            # degrees
 
 
 @dataclass(frozen=True)
 class SceneObject:
+    """One ``[[object]]``: a parametric surface, its tessellation, material and T·R·S transform."""
     surface: str
     params: dict[str, float]      # every parameter of the surface, defaults filled in
     tessellation: str | tuple[int, int]  # "auto" or (M, N)
@@ -131,6 +137,7 @@ class SceneObject:
 
 @dataclass(frozen=True)
 class Scene:
+    """A validated scene: what ``load_scene`` returns and ``Renderer.render`` draws."""
     image: ImageSettings
     camera: Camera
     lights: tuple[Light, ...]     # never empty once loaded: the default light is filled in

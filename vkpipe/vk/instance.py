@@ -49,6 +49,7 @@ def _only_driver(manifest: str | None):
 
 @dataclass(frozen=True)
 class PhysicalDeviceInfo:
+    """A Vulkan physical device as vkpipe reports and chooses it."""
     handle: object
     name: str
     api_version: str
