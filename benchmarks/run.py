@@ -373,17 +373,41 @@ README_BEGIN = "<!-- latest results: written by benchmarks/run.py --readme -->"
 README_END = "<!-- end of latest results -->"
 
 
-def update_readme(text: str) -> None:
-    readme = HERE / "README.md"
+def _replace_between_markers(readme: Path, table: str) -> None:
     body = readme.read_text()
     start, end = body.find(README_BEGIN), body.find(README_END)
     if start < 0 or end < start:
         log(f"{readme}: no results markers, not updated")
         return
-    # The run's own title becomes a sub-heading under the README's section.
-    table = text.replace("# vkpipe benchmark — ", "### Run of ", 1).strip()
     readme.write_text(body[:start + len(README_BEGIN)] + "\n" + table + "\n" + body[end:])
     log(f"updated {readme}")
+
+
+def _first_tables(text: str, count: int) -> str:
+    """The first ``count`` Markdown tables of ``text`` with the line before each."""
+    lines, out, tables, previous = text.splitlines(), [], 0, ""
+    i = 0
+    while i < len(lines) and tables < count:
+        if lines[i].startswith("|"):
+            out += ["", previous, ""] if previous else [""]
+            while i < len(lines) and lines[i].startswith("|"):
+                out.append(lines[i])
+                i += 1
+            tables += 1
+        else:
+            if lines[i].strip():
+                previous = lines[i]
+            i += 1
+    return "\n".join(out).strip()
+
+
+def update_readme(text: str) -> None:
+    # The run's own title becomes a sub-heading under the README's section.
+    _replace_between_markers(HERE / "README.md", text.replace("# vkpipe benchmark — ", "### Run of ", 1).strip())
+    # The project README shows the frame table and the ratios of the same run.
+    title = text.splitlines()[0].replace("# vkpipe benchmark — ", "")
+    summary = f"Latest `make bench` ({title}; details in benchmarks/results/latest.md):\n\n" + _first_tables(text, 2)
+    _replace_between_markers(HERE.parent / "README.md", summary)
 
 
 # -- main -----------------------------------------------------------------------
