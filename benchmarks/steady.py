@@ -40,12 +40,7 @@ FRAMES = {"W1": 120, "W2": 16, "W3": 120}
 def _renderer(options: dict):
     from vkpipe.renderer import Renderer
 
-    options = dict(options)
-    direct = options.pop("direct_readback", None)
-    renderer = Renderer(**options)
-    if direct is not None:
-        renderer.direct_readback = direct
-    return renderer
+    return Renderer(**options)
 
 
 def measure(scene_file: str, options: dict, frames: int) -> dict:

@@ -130,7 +130,7 @@ vec3 light_La(int i) {
 // Light vector toward light i from world point P. Which lights are directional
 // is a specialization constant, so the test folds away and each light costs
 // one normalize (llvmpipe shades every pixel of a 4x4 stamp: ALU is the frame).
-// A direction arrives normalized by the renderer: normalize() of a folded
+// A direction arrives normalized by the renderer (folding.light_vector): normalize() of a folded
 // constant would be evaluated exactly by the compiler but approximately at
 // run time, and folded and unfolded pipelines must draw identical images.
 vec3 light_direction(int i, vec3 P) {
@@ -139,14 +139,19 @@ vec3 light_direction(int i, vec3 P) {
 }
 
 // max(N·H, 0)^shininess; pow(0, 0) is undefined in GLSL, the formula's x^0 is 1.
+// precise: a folded exponent of 1, 2 or 4 would otherwise become multiplies,
+// which round differently from the uniform pipeline's exp2(log2(x)·y).
 float highlight(float cos_delta) {
     float shininess = material_shininess();
-    return shininess > 0.0 ? pow(cos_delta, shininess) : 1.0;
+    precise float value = pow(cos_delta, shininess);
+    return shininess > 0.0 ? value : 1.0;
 }
 
 // The contract's Blinn-Phong sum over lights, with the material's kd and ka
 // already multiplied by the texture:
 //     colour = Σ ka·La + (kd·max(N·L, 0) + ks·max(N·H, 0)^shininess)·Le
+// The sums are precise (no fused or reordered operations): folded constants
+// must round exactly as the same values read from the uniform buffers.
 vec3 blinn_phong(vec3 N, vec3 P, vec3 V, vec3 kd, vec3 ka) {
     precise vec3 colour = vec3(0.0);
     for (int i = 0; i < LIGHT_COUNT; ++i) {
@@ -162,13 +167,15 @@ vec3 blinn_phong(vec3 N, vec3 P, vec3 V, vec3 kd, vec3 ka) {
 // The same sum split in two for Gouraud, whose texture is sampled per pixel
 // after interpolation: colour = texture · ambient_diffuse + specular.
 void blinn_phong_split(vec3 N, vec3 P, vec3 V, out vec3 ambient_diffuse, out vec3 specular) {
-    ambient_diffuse = vec3(0.0);
-    specular = vec3(0.0);
+    precise vec3 ambient_diffuse_sum = vec3(0.0);
+    precise vec3 specular_sum = vec3(0.0);
     for (int i = 0; i < LIGHT_COUNT; ++i) {
         vec3 L = light_direction(i, P);
         vec3 H = normalize(L + V);
-        ambient_diffuse += material_ka() * light_La(i)
-                         + material_kd() * max(dot(N, L), 0.0) * light_Le(i);
-        specular += material_ks() * highlight(max(dot(N, H), 0.0)) * light_Le(i);
+        ambient_diffuse_sum += material_ka() * light_La(i)
+                             + material_kd() * max(dot(N, L), 0.0) * light_Le(i);
+        specular_sum += material_ks() * highlight(max(dot(N, H), 0.0)) * light_Le(i);
     }
+    ambient_diffuse = ambient_diffuse_sum;
+    specular = specular_sum;
 }

@@ -1,7 +1,7 @@
 // What a surface fragment shader writes, chosen per pipeline by the PASS
-// specialization constant (constant_id 4; the renderer sets it only for the
-// oit and peel transparency modes, so every other pipeline keeps PASS_COLOUR
-// and compiles to exactly the plain colour write).
+// specialization constant (constant_id 4: PASS_COLOUR except in the oit and
+// peel transparency passes, so every other pipeline compiles to exactly the
+// plain colour write).
 #define PASS_COLOUR 0      // colour and opacity, for the fixed-function blend (sorted, unsorted, opaque)
 #define PASS_OIT 1         // weighted blended OIT: accumulation (location 0) + revealage (location 1)
 #define PASS_PEEL 2        // depth peeling: the nearest fragment behind the previous layer, premultiplied

@@ -6,9 +6,11 @@
 // llvmpipe every varying costs per vertex, per triangle set-up and per pixel,
 // and W2 (4.2 M small triangles) draws ~10 % faster with one vec3 fewer
 // (docs/performance.md). lavapipe drops the vertex shader's then unread
-// output when it links the stages. Error: the depth's float32 rounding, about
-// 1e-6 of the view distance (tests/test_position.py checks it against the
-// interpolated position).
+// output when it links the stages. Error: the float32 depth's rounding. With
+// standard depth a depth step is ~6e-8 and dz/d(depth) ~ z²/near, so the
+// position is off by ~6e-8·z/near of the view distance (2e-6 for W2, z/near =
+// 30); with reversed depth ~1e-7. The exact-reference tests (test_accuracy.py,
+// test_modes_reference.py) hold phong and npr renders to the analytic ray caster.
 vec3 fragment_world_position() {
     mat4 window_to_world = (FOLDED & FOLD_EYE) != 0
         ? mat4(WINDOW_TO_WORLD0_X, WINDOW_TO_WORLD0_Y, WINDOW_TO_WORLD0_Z, WINDOW_TO_WORLD0_W,

@@ -155,11 +155,15 @@ def test_animated_meshes_are_rewritten_in_place(renderer):
 def test_a_failing_frame_write_stops_the_animation_with_its_error(renderer, tmp_path, monkeypatch):
     """PNGs are written on a second thread while the next frame renders; an error
     there still reaches the caller, and no frame after it is written."""
+    import threading
+
     from vkpipe import animation
 
     real = animation.write_png
+    writers = []
 
     def failing(path, pixels):
+        writers.append(threading.current_thread())
         if path.name == "f_002.png":
             raise OSError("disk full")
         return real(path, pixels)
@@ -170,3 +174,4 @@ def test_a_failing_frame_write_stops_the_animation_with_its_error(renderer, tmp_
     names = sorted(p.name for p in tmp_path.iterdir())
     assert names[:2] == ["f_000.png", "f_001.png"] and "f_002.png" not in names
     assert len(names) <= 3          # at most the one frame already in hand when the error surfaced
+    assert writers and all(thread is not threading.main_thread() for thread in writers)

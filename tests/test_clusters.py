@@ -123,3 +123,16 @@ def test_an_orbiting_camera_keeps_the_recorded_commands_and_the_image():
         assert np.array_equal(a, b), k
         assert all(o.get("triangles_drawn", o["triangles"]) < o["triangles"] for o in stats["objects"]), k
     assert recordings[FOLD_LIMIT:] == [FOLD_LIMIT + 1] * 6, recordings
+
+
+def test_the_margin_widens_for_triangles_small_on_screen():
+    """A triangle a fraction of a pixel across can flip its facing when the
+    rasterizer snaps it: the farther (smaller on screen), the fewer clusters dropped."""
+    _, _, bounds = _clustered("sphere", {"radius": 1.0}, 256, 128)
+    eye = np.array([0.3, 0.2, 6.0])
+    dropped = [int(clusters.facing_away(bounds, eye, "back", pixels_per_unit=focal).sum())
+               for focal in (np.inf, 5000.0, 500.0, 50.0)]
+    assert dropped[0] >= dropped[1] >= dropped[2] >= dropped[3]
+    assert dropped[0] > dropped[3] and dropped[1] > 0
+    # Pole clusters hold slivers (tiny altitude): from close up they are still kept longest.
+    assert np.isfinite(bounds.min_altitude).all() and bounds.min_altitude.min() < 1e-3

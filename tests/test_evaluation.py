@@ -106,3 +106,30 @@ def test_vertex_compute_and_numpy_evaluation_draw_the_same_picture(shading):
     finally:
         for r in renderers:
             r.close()
+
+
+@pytest.mark.parametrize("surface_evaluation", ["host", "compute"])
+def test_a_frame_of_more_meshes_than_the_cache_holds(surface_evaluation, monkeypatch):
+    """80 distinct meshes in one frame: none may be evicted (and its buffers
+    reused) while the frame still draws it; the compute kernel's descriptor
+    sets outgrow one pool."""
+    from vkpipe import renderer as renderer_module
+    from vkpipe.renderer import MESH_CACHE_SIZE, Renderer
+    from vkpipe.scene import scene_from_dict
+
+    count = MESH_CACHE_SIZE + 16
+    surface = ({"surface": "sphere", "tessellation": [12, 6]} if surface_evaluation == "host"
+               else {"surface": "flag", "W": 0.2, "H": 0.15, "D": 0.02, "tessellation": [12, 6], "cull": "none"})
+    objects = [{**surface, **({"radius": 0.05 + 0.001 * i} if surface_evaluation == "host" else {"phase": 0.1 * i}),
+                "translate": [(i % 10) * 0.25 - 1.2, (i // 10) * 0.25 - 1.0, 0.0]} for i in range(count)]
+    scene = scene_from_dict({"image": {"width": 160, "height": 120}, "camera": {"eye": [0.0, 0.0, 4.0]},
+                             "object": objects})
+    with Renderer(validation=True, surface_evaluation=surface_evaluation) as bounded:
+        image = bounded.render(scene)
+        assert len(bounded.meshes) == count
+        again = bounded.render(scene)       # a second frame, the cache over its size: still right
+    monkeypatch.setattr(renderer_module, "MESH_CACHE_SIZE", 10 * count)
+    with Renderer(validation=True, surface_evaluation=surface_evaluation) as roomy:
+        expected = roomy.render(scene)
+    assert bounded.validation_messages == [] and roomy.validation_messages == []
+    assert np.array_equal(image, expected) and np.array_equal(again, expected)

@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vkpipe.folding import (FOLD_EYE, FOLD_LIGHTS, FOLD_MATERIAL, FOLD_LIMIT, MAX_FOLDED_MATERIALS,
-                            ConstantFolding, float_bits, specialization)
+from vkpipe.folding import (CONSTANT_COUNT, EYE_ID, FOLD_EYE, FOLD_LIGHTS, FOLD_LIMIT, FOLD_MATERIAL,
+                            FOLDED_ID, LIGHTS_ID, MATERIAL_ID, MAX_FOLDED_MATERIALS, PASS_ID,
+                            WINDOW_TO_WORLD_ID, ConstantFolding, float_bits, specialization)
 from vkpipe.scene import load_scene, scene_from_dict
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -77,6 +78,39 @@ def test_disabled_folding_folds_nothing():
     assert folding.frame_constants(scene, WINDOW_TO_WORLD) == (0, (0,) * 55)
 
 
+def _spec_ids(spirv_path: Path) -> dict[str, int]:
+    """Name -> SpecId of every specialization constant in a SPIR-V module."""
+    words = np.frombuffer(spirv_path.read_bytes(), dtype="<u4")
+    names, spec_ids, at = {}, {}, 5
+    while at < len(words):
+        count, opcode = int(words[at]) >> 16, int(words[at]) & 0xFFFF
+        operands = words[at + 1:at + count]
+        if opcode == 5:                                   # OpName
+            names[int(operands[0])] = operands[1:].tobytes().split(b"\0", 1)[0].decode()
+        elif opcode == 71 and int(operands[1]) == 1:     # OpDecorate ... SpecId
+            spec_ids[int(operands[0])] = int(operands[2])
+        at += count
+    return {names[target]: spec_id for target, spec_id in spec_ids.items() if target in names}
+
+
+def test_folding_ids_match_the_compiled_shaders():
+    """vkpipe/folding.py's layout of the constants against the SpecIds glslang
+    wrote into the committed SPIR-V (common.glsl is their only declaration)."""
+    fragment = _spec_ids(ROOT / "spirv" / "phong.frag.spv")
+    vertex = _spec_ids(ROOT / "spirv" / "surface.vert.spv")
+    expected = {"PASS": PASS_ID, "FOLDED": FOLDED_ID, "EYE_X": EYE_ID, "EYE_Z": EYE_ID + 2,
+                "KD_R": MATERIAL_ID, "KS_R": MATERIAL_ID + 3, "KA_R": MATERIAL_ID + 6,
+                "SHININESS": MATERIAL_ID + 9, "OPACITY": MATERIAL_ID + 10,
+                "LIGHT0_X": LIGHTS_ID, "LIGHT0_LE_R": LIGHTS_ID + 3, "LIGHT0_LA_R": LIGHTS_ID + 6,
+                "LIGHT1_X": LIGHTS_ID + 9, "LIGHT3_LA_B": LIGHTS_ID + 35,
+                "WINDOW_TO_WORLD0_X": WINDOW_TO_WORLD_ID, "WINDOW_TO_WORLD1_X": WINDOW_TO_WORLD_ID + 4,
+                "WINDOW_TO_WORLD3_W": CONSTANT_COUNT - 1}
+    for name, spec_id in expected.items():
+        assert fragment.get(name) == spec_id, (name, fragment.get(name), spec_id)
+    assert vertex["VERTEX_SOURCE"] == CONSTANT_COUNT          # the renderer appends it after the 72
+    assert max(fragment.values()) == CONSTANT_COUNT       # every declared id, none beyond
+
+
 def test_specialization_orders_constants_by_id():
     frame = (FOLD_EYE, tuple(range(100, 155)))          # eye (3) + 4 lights (36) + window_to_world (16)
     material = (FOLD_MATERIAL, tuple(range(200, 211)))
@@ -113,8 +147,11 @@ def test_folded_and_uniform_pipelines_draw_bit_identical_images():
     assert len(ALL_SCENES) >= 40
 
 
-@pytest.mark.parametrize("shading", ["phong", "gouraud", "flat", "npr"])
-def test_folding_is_invisible_for_every_shading(shading):
+# Shininess 1, 2 and 4: a compiler may turn pow(x, constant) into multiplies.
+@pytest.mark.parametrize("shading, shininess", [("phong", 30.0), ("phong", 1.0), ("phong", 2.0), ("phong", 4.0),
+                                                ("gouraud", 30.0), ("gouraud", 2.0), ("gouraud", 4.0),
+                                                ("flat", 30.0), ("npr", 30.0)])
+def test_folding_is_invisible_for_every_shading(shading, shininess):
     from vkpipe.renderer import Renderer
 
     scene = scene_from_dict({
@@ -123,7 +160,8 @@ def test_folding_is_invisible_for_every_shading(shading):
         "light": [{"position": [4.0, 2.0, 3.0], "Le": [1.0, 0.9, 0.8], "La": [0.2, 0.1, 0.1]},
                   {"direction": [-1.0, 0.5, 0.25], "Le": [0.3, 0.4, 0.6]}],
         "object": [{"surface": "torus", "R": 1.0, "r": 0.4, "tessellation": [40, 20], "cull": "none",
-                    "material": {"shading": shading, "shininess": 30.0, "opacity": 0.7, "texture": "checker"}}],
+                    "material": {"shading": shading, "shininess": shininess, "opacity": 0.7,
+                                 "texture": "checker"}}],
     })
     with Renderer(validation=True) as folded, Renderer(validation=True, fold_constants=False) as uniform:
         a, b = folded.render(scene), uniform.render(scene)

@@ -12,7 +12,8 @@ from vkpipe.imageio import read_image, write_png
 # (640, 700, 4) and (1024, 1024, 3) are deflated in parallel slices (imageio.PARALLEL_DEFLATE_BYTES).
 @pytest.mark.parametrize("shape", [(1, 1, 3), (7, 5, 3), (64, 33, 4), (256, 256, 3), (640, 700, 4),
                                    (1024, 1024, 3)])
-def test_png_round_trip_through_pillow(tmp_path, shape):
+def test_png_round_trip_through_pillow(tmp_path, shape, monkeypatch):
+    monkeypatch.setattr("os.cpu_count", lambda: 4)    # the parallel slices also on a 1-core runner
     rng = np.random.default_rng(sum(shape))
     pixels = rng.integers(0, 256, shape, dtype=np.uint8)
     pixels[: shape[0] // 2] = 17            # runs and noise both
@@ -32,11 +33,12 @@ def test_write_png_refuses_bad_paths(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_parallel_deflate_is_one_valid_zlib_stream():
+def test_parallel_deflate_is_one_valid_zlib_stream(monkeypatch):
     import zlib
 
     from vkpipe.imageio import PARALLEL_DEFLATE_BYTES, _zlib_stream
 
+    monkeypatch.setattr("os.cpu_count", lambda: 4)    # the parallel path even on a 1-core runner
     rng = np.random.default_rng(3)
     data = rng.integers(0, 4, 3 * PARALLEL_DEFLATE_BYTES + 12345, dtype=np.uint8)   # compressible noise
     stream = _zlib_stream(data, 1)

@@ -104,10 +104,25 @@ def test_lavapipe_only_instance_loads_one_driver_and_restores_the_environment(mo
     monkeypatch.delenv("VK_ICD_FILENAMES", raising=False)
     manifest = instance_module.lavapipe_driver_file()
     assert manifest is not None and "lvp_icd" in manifest
+    seen = []                       # the loader's view of the environment at each vkCreateInstance
+    real_create = vk.vkCreateInstance
+
+    def create(*args):
+        seen.append(os.environ.get("VK_DRIVER_FILES"))
+        return real_create(*args)
+
+    monkeypatch.setattr(vk, "vkCreateInstance", create)
     with Instance(validation=False, lavapipe_only=True) as only:
         names = [d.name for d in only.physical_devices()]
+    assert seen == [manifest]
     assert names and all("llvmpipe" in name for name in names)
     assert "VK_DRIVER_FILES" not in os.environ
+    # A driver choice of the user's own is left alone.
+    monkeypatch.setenv("VK_ICD_FILENAMES", manifest)
+    with Instance(validation=False, lavapipe_only=True):
+        pass
+    assert seen[-1] is None and os.environ["VK_ICD_FILENAMES"] == manifest
+    monkeypatch.delenv("VK_ICD_FILENAMES")
     # A manifest that loads nothing falls back to every driver, with no error.
     bogus = tmp_path / "lvp_icd.x86_64.json"
     bogus.write_text('{"file_format_version": "1.0.0", "ICD": {"library_path": "/nonexistent.so", '
@@ -115,6 +130,7 @@ def test_lavapipe_only_instance_loads_one_driver_and_restores_the_environment(mo
     monkeypatch.setattr(instance_module, "lavapipe_driver_file", lambda: str(bogus))
     with Instance(validation=False, lavapipe_only=True) as fallback:
         assert any("llvmpipe" in d.name for d in fallback.physical_devices())
+    assert seen[-2:] == [str(bogus), None]          # tried the manifest, then every driver
     assert "VK_DRIVER_FILES" not in os.environ
 
 
@@ -129,10 +145,11 @@ def test_reading_the_colour_image_in_place_equals_copying_it(name):
 
     scene = load_scene(Path(__file__).parent / "scenes" / f"{name}.toml")
     scene = with_overrides(scene, width=scene.image.width + 3)     # rows not a multiple of 16 bytes
-    with Renderer(validation=True) as direct, Renderer(validation=True) as copied:
-        copied.direct_readback = False
+    with Renderer(validation=True) as direct, Renderer(validation=True, direct_readback=False) as copied:
         a, b = direct.render(scene), copied.render(scene)
-        assert next(iter(direct.targets.values())).direct
-        assert not next(iter(copied.targets.values())).direct
+        target = next(iter(direct.targets.values()))
+        assert target.direct and not next(iter(copied.targets.values())).direct
+        # lavapipe pads linear rows (to 64 bytes): the padded-row read is the one tested.
+        assert target.color.row_pitch > 4 * scene.image.width
     assert direct.validation_messages == [] and copied.validation_messages == []
     assert a.std() > 1.0 and np.array_equal(a, b)

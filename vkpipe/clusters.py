@@ -36,11 +36,15 @@ import numpy as np
 CLUSTERS_PER_SIDE = 16
 MIN_CLUSTER_QUADS = 4
 MIN_TRIANGLES = 2048             # fewer: the whole mesh costs less than the test
-# Margin (radians) on the cone test: a cluster within ~1 degree of edge-on is drawn.
-# The rasterizer decides facing from vertices snapped to 1/256 pixel, which can turn
-# a 0.1-pixel triangle by ~0.02 rad; W2 then draws 57.8 % of its triangles (57.2 %
-# with a margin of 1e-3).
+# Margins on the cone test. The rasterizer decides facing from the sign of the
+# screen area of vertices snapped to its sub-pixel grid (llvmpipe: 1/256 px), so a
+# triangle seen within an angle θ of edge-on can flip when sin θ · its area is
+# below the snapping error, about (perimeter · 1/512 px): θ < ~6/512 px divided by
+# its smallest altitude in pixels. A cluster is dropped only if it faces away by
+# more than max(ANGLE_MARGIN, SNAP_PIXELS / its smallest projected altitude),
+# SNAP_PIXELS ~1.3× that bound. W2 then draws 57.8 % of its triangles.
 ANGLE_MARGIN = 0.02
+SNAP_PIXELS = 1.0 / 64.0
 DRAW_COMMAND_WORDS = 5           # VkDrawIndexedIndirectCommand: 5 uint32
 
 
@@ -53,6 +57,7 @@ class Clusters:
     radius: np.ndarray           # (C,)
     axis: np.ndarray             # (C, 3) unit axis of the normal cone
     half_angle: np.ndarray       # (C,) radians; >= pi/2 means never culled
+    min_altitude: np.ndarray     # (C,) smallest altitude of its triangles (inf: none has an area)
 
     @property
     def count(self) -> int:
@@ -116,14 +121,25 @@ def build(positions: np.ndarray, indices: np.ndarray, triangles_per_cluster: np.
     np.minimum.at(lowest, owner, cosine)
     half_angle = np.arccos(np.clip(lowest, -1.0, 1.0))
     half_angle[summed_length <= 1e-9] = math.pi      # normals cancel out: no cone
+    # Altitude onto the longest edge = 2 · area / longest edge = |normal| / longest edge.
+    longest = np.max(np.stack([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1),
+                               np.linalg.norm(a - c, axis=1)]), axis=0)
+    altitude = np.where(nondegenerate, length / np.where(longest > 0, longest, 1.0), np.inf)
+    min_altitude = np.full(count, np.inf)
+    np.minimum.at(min_altitude, owner, altitude)
     first = np.concatenate([[0], np.cumsum(triangles_per_cluster)[:-1]]) * 3
     return Clusters(first_index=first.astype(np.uint32), index_count=(3 * triangles_per_cluster).astype(np.uint32),
-                    centre=centre, radius=radius, axis=axis, half_angle=half_angle)
+                    centre=centre, radius=radius, axis=axis, half_angle=half_angle, min_altitude=min_altitude)
 
 
-def facing_away(clusters: Clusters, eye_object: np.ndarray, cull: str) -> np.ndarray:
+def facing_away(clusters: Clusters, eye_object: np.ndarray, cull: str, *,
+                pixels_per_unit: float = math.inf, scale_range: tuple[float, float] = (1.0, 1.0)) -> np.ndarray:
     """(C,) bool: every triangle of the cluster faces the way ``cull`` discards,
-    seen from ``eye_object`` (the eye in the object's own coordinates).
+    seen from ``eye_object`` (the eye in the object's own coordinates), by more
+    than the margins above. ``pixels_per_unit`` is the focal length in pixels
+    (a world length L at distance z spans L · pixels_per_unit / z pixels) and
+    ``scale_range`` the model's smallest and largest singular values, which
+    bound how object-space lengths and distances map to world ones.
 
     For a triangle with unit normal n and a vertex a = c + r (|r| <= rho) of a
     cluster centred at c: dot(n, a − E) >= dot(n, d) − rho with d = c − E, and
@@ -137,7 +153,14 @@ def facing_away(clusters: Clusters, eye_object: np.ndarray, cull: str) -> np.nda
     safe = np.where(distance > 0, distance, 1.0)
     angle = np.arccos(np.clip(np.einsum("ij,ij->i", axis, d) / safe, -1.0, 1.0))
     limit = np.arccos(np.clip(clusters.radius / safe, 0.0, 1.0))
-    return outside & (clusters.half_angle < math.pi / 2) & (angle + clusters.half_angle < limit - ANGLE_MARGIN)
+    smallest, largest = scale_range
+    # Smallest altitude on screen: world altitude >= smallest · object one, world
+    # distance <= largest · (object distance + radius).
+    altitude_pixels = (smallest * clusters.min_altitude * pixels_per_unit
+                       / (largest * (distance + clusters.radius)))
+    with np.errstate(divide="ignore"):
+        margin = np.maximum(ANGLE_MARGIN, SNAP_PIXELS / altitude_pixels)
+    return outside & (clusters.half_angle < math.pi / 2) & (angle + clusters.half_angle < limit - margin)
 
 
 def draw_commands(clusters: Clusters, dropped: np.ndarray) -> np.ndarray:

@@ -1,8 +1,8 @@
 """Surfaces evaluated on the device instead of tessellated by numpy.
 
 An animated surface changes every frame. Three ways to get its vertices, all
-selectable (``Renderer(evaluation=...)``) and measured on W3, the animated
-200 x 100 flag (docs/performance.md, benchmarks/evaluation.py):
+selectable (``Renderer(surface_evaluation=...)``) and measured on W3, the
+animated 200 x 100 flag (docs/performance.md, `make bench-steady`):
 
 - ``"vertex"`` (default): the vertex shader evaluates r(u, v) and its normal
   from each vertex's (u, v) and the object's parameters (shaders_glsl/flag.glsl
@@ -24,12 +24,14 @@ from .surfaces import Surface
 
 MODES = ("vertex", "compute", "host")
 KERNELS = {"flag": "flag.comp"}     # surface name -> compute shader (shaders_glsl/)
-VERTEX_SOURCES = {"flag": 1}        # surface name -> common.glsl VERTEX_SOURCE (VERTEX_FROM_FLAG)
+VERTEX_FROM_FLAG = 1                # common.glsl's VERTEX_SOURCE values
+VERTEX_SOURCES = {"flag": VERTEX_FROM_FLAG}     # surface name -> VERTEX_SOURCE
 LOCAL_SIZE = 64                     # local_size_x of every kernel
 PARAMETER_BYTES = 48                # the kernels' std140 parameter block
 
 
 def device_evaluable(surface: Surface) -> bool:
+    """Whether the device can evaluate this surface (the vertex shader and a kernel know it)."""
     return surface.name in KERNELS
 
 

@@ -9,22 +9,29 @@ constant_id 5 on) — but every distinct value is a pipeline compiled with LLVM
 (~20 ms), so a value that keeps changing between renders (an animated camera,
 light or material) must stay in the uniform buffers.
 
-The rule: a group (the eye; the lights; one object's material) is folded until
+The rule: a group (the camera: eye and window-to-world matrix; the lights; one
+object's material) is folded until
 it has taken more than ``FOLD_LIMIT`` distinct values in this renderer, and
 read from the uniform buffers from then on. A static scene, or an animation
 that moves only geometry (the W3 flag), stays folded; an animated camera costs
 at most ``FOLD_LIMIT`` extra compiles before its eye goes back to the uniforms.
 One frame folds at most ``MAX_FOLDED_MATERIALS`` distinct materials (a scene of
-64 materials compiles 8 pipelines, not 64); the other objects read theirs.
+64 materials compiles at most 9 pipelines per shading program, 8 folded and one
+reading the uniforms, not 64); the other objects read theirs.
 
 The uniform buffers are always written, and the shaders are written so that
 folding changes no bit of the image (``precise`` arithmetic, no normalize of a
-constant; tests/test_determinism.py renders every test scene both ways):
-whether a value was folded depends on what the renderer drew before.
+constant; tests/test_folding.py renders every test scene both ways): whether
+a value was folded depends on what the renderer drew before.
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Iterable
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from .scene import Scene, SceneObject
 
 FOLD_MATERIAL, FOLD_LIGHTS, FOLD_EYE = 1, 2, 4     # the FOLDED bits in common.glsl
 MAX_FOLDED_LIGHTS = 4                              # common.glsl declares constants for 4
@@ -32,9 +39,23 @@ MATERIAL_CONSTANTS = 11                            # kd, ks, ka, shininess, opac
 LIGHT_CONSTANTS = 9                                # position or direction, Le, La
 FOLD_LIMIT = 3
 MAX_FOLDED_MATERIALS = 8
+# Where each folded group starts (constant_id, common.glsl; tests/test_folding.py
+# reads them back from the compiled SPIR-V).
+PASS_ID, FOLDED_ID, EYE_ID, MATERIAL_ID, LIGHTS_ID, WINDOW_TO_WORLD_ID = 4, 5, 6, 9, 20, 56
+CONSTANT_COUNT = 72                                 # constant_id 0 … 71
 
 
-def float_bits(values) -> tuple[int, ...]:
+def light_vector(light) -> tuple[float, float, float]:
+    """A light's position, or its direction toward the light normalized: the
+    shaders never normalize a direction (a folded one would be normalized
+    exactly by the compiler, a uniform one approximately on the device)."""
+    if light.position is not None:
+        return tuple(float(x) for x in light.position)
+    direction = np.asarray(light.direction, np.float64)
+    return tuple(float(x) for x in direction / np.linalg.norm(direction))
+
+
+def float_bits(values: Iterable[float] | np.ndarray) -> tuple[int, ...]:
     """float32 values as the int32 words a VkSpecializationInfo carries."""
     return tuple(int(x) for x in np.asarray(values, np.float32).reshape(-1).view(np.int32))
 
@@ -61,16 +82,14 @@ class ConstantFolding:
             seen.add(values)
         return True
 
-    def frame_constants(self, scene, window_to_world: np.ndarray) -> tuple[int, tuple[int, ...]]:
+    def frame_constants(self, scene: "Scene", window_to_world: np.ndarray) -> tuple[int, tuple[int, ...]]:
         """(FOLDED bits for the camera and lights, constant_id 6–8, 20–55 and 56–71 as int32 words).
 
         The camera group is the eye and ``window_to_world`` (transforms.window_to_world).
         Called once per frame, before ``material_constants`` for its objects."""
         # Column-major, as GLSL reads a mat4.
         eye = float_bits(scene.camera.eye) + float_bits(np.asarray(window_to_world).T)
-        lights = float_bits([v for light in scene.lights
-                             for v in (*(light.position if light.position is not None else light.direction),
-                                       *light.Le, *light.La)])
+        lights = float_bits([v for light in scene.lights for v in (*light_vector(light), *light.Le, *light.La)])
         self._frame_materials = set()
         flags = FOLD_EYE if self._fold("eye", eye) else 0
         if len(scene.lights) <= MAX_FOLDED_LIGHTS and self._fold("lights", lights):
@@ -82,7 +101,7 @@ class ConstantFolding:
         padding = (0,) * (MAX_FOLDED_LIGHTS * LIGHT_CONSTANTS - len(lights))
         return flags, eye[:3] + lights + padding + eye[3:]
 
-    def material_constants(self, obj) -> tuple[int, tuple[int, ...]]:
+    def material_constants(self, obj: "SceneObject") -> tuple[int, tuple[int, ...]]:
         """(FOLD_MATERIAL or 0, constant_id 9–19 as int32 words) for one object."""
         material = obj.material
         values = float_bits([*material.kd, *material.ks, *material.ka, material.shininess, material.opacity])
@@ -99,5 +118,7 @@ def specialization(base: tuple[int, ...], pass_kind: int, frame: tuple[int, tupl
     """constant_id 0–3 (``base``), 4 (PASS), 5 (FOLDED) and the folded values (6–71), in id order."""
     frame_flags, frame_words = frame
     material_flag, material_words = material
-    return (*base, pass_kind, frame_flags | material_flag,
-            *frame_words[:3], *material_words, *frame_words[3:])
+    constants = (*base, pass_kind, frame_flags | material_flag,
+                 *frame_words[:3], *material_words, *frame_words[3:])
+    assert len(constants) == CONSTANT_COUNT and constants[MATERIAL_ID:LIGHTS_ID] == material_words
+    return constants

@@ -114,7 +114,7 @@ class _Draw:
     """One draw call: a mesh with a pipeline state and its object data."""
     mesh: _MeshBuffers
     state: PipelineState
-    object_data: np.ndarray        # (68,) float32, the ObjectData block
+    object_data: np.ndarray        # (72,) float32, the ObjectData block
     texture_set: object
     slot: int = 0                  # index of its ObjectData in the object buffer
     # Cluster culling: the runs of kept clusters as indirect draw commands (None:
@@ -177,6 +177,7 @@ class _CameraMatrices:
     view_projection: np.ndarray
     window_to_world: np.ndarray
     far: float                   # where objects stop being drawn (inf with an infinite far plane)
+    pixels_per_unit: float       # focal length in pixels: a length L at view distance z spans L·this/z
 
 
 @dataclass(eq=False)
@@ -186,6 +187,7 @@ class _ObjectMatrices:
     normal: np.ndarray           # the ObjectData normal_matrix (mat4)
     inverse: np.ndarray          # the model's inverse (cluster culling's eye in object space)
     mirrored: bool               # det < 0: the winding flips on screen
+    scale_range: tuple[float, float]   # smallest and largest singular value of the linear part
 
 
 def _camera_matrices(scene: Scene) -> _CameraMatrices:
@@ -196,9 +198,10 @@ def _camera_matrices(scene: Scene) -> _CameraMatrices:
     projection = transforms.perspective(camera.fov, image.width / image.height, camera.near,
                                         camera.far, reversed_z=reversed_z, infinite_far=infinite_far)
     # With an infinite far plane nothing is clipped at `far`: do not cull objects beyond it.
-    return _CameraMatrices(view=view, projection=projection, view_projection=projection @ view,
+    return _frozen(_CameraMatrices(view=view, projection=projection, view_projection=projection @ view,
                            window_to_world=transforms.window_to_world(view, projection, image.width, image.height),
-                           far=math.inf if infinite_far else camera.far)
+                           far=math.inf if infinite_far else camera.far,
+                           pixels_per_unit=abs(float(projection[1, 1])) * image.height / 2))
 
 
 def _object_matrices(obj, normal_transform: str) -> _ObjectMatrices:
@@ -207,8 +210,18 @@ def _object_matrices(obj, normal_transform: str) -> _ObjectMatrices:
     # "model" is the seed's known failure, kept selectable to show it: under
     # non-uniform scaling M itself tilts normals off the surface.
     normal[:3, :3] = model[:3, :3] if normal_transform == "model" else transforms.normal_matrix(model)
-    return _ObjectMatrices(model=model, normal=normal, inverse=np.linalg.inv(model),
-                           mirrored=bool(np.linalg.det(model[:3, :3]) < 0))
+    singular = np.linalg.svd(model[:3, :3], compute_uv=False)
+    return _frozen(_ObjectMatrices(model=model, normal=normal, inverse=np.linalg.inv(model),
+                                   mirrored=bool(np.linalg.det(model[:3, :3]) < 0),
+                                   scale_range=(float(singular.min()), float(singular.max()))))
+
+
+def _frozen(record):
+    """The record with its arrays made read-only: memoized values are shared by every frame."""
+    for value in vars(record).values():
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = False
+    return record
 
 
 def _with_pass(specialization: tuple[int, ...], pass_kind: int) -> tuple[int, ...]:
@@ -244,17 +257,20 @@ class Renderer(TransparencyPasses):
     see vkpipe/evaluation.py.
     ``cluster_culling`` skips blocks of triangles that all face the culled way
     (vkpipe/clusters.py); False draws every triangle of a culled object.
+    ``direct_readback`` reads the colour image in place (True) or copies it to
+    a readback buffer (False); default: in place on a CPU device (lavapipe).
     """
 
     def __init__(self, device: str | None = None, *, validation: bool | None = None,
                  fold_constants: bool = True, surface_evaluation: str = "vertex",
-                 cluster_culling: bool = True) -> None:
+                 cluster_culling: bool = True, direct_readback: bool | None = None) -> None:
         if surface_evaluation not in evaluation.MODES:
             raise ValueError(f"surface_evaluation must be one of {evaluation.MODES}, got {surface_evaluation!r}")
         self._stack = contextlib.ExitStack()
         self.folding = folding.ConstantFolding(fold_constants)
         self.surface_evaluation = surface_evaluation
         self.cluster_culling = cluster_culling
+        self.direct_readback = direct_readback
         try:
             self._open(device, validation)
         except vk.VkError as error:
@@ -269,7 +285,7 @@ class Renderer(TransparencyPasses):
         self.instance = stack.enter_context(Instance(validation=validation, lavapipe_only=device_name is None))
         self.device = stack.enter_context(Device(self.instance, self.instance.choose_device(device_name)))
         # Shader modules are made when a pipeline first needs them (a cold start
-        # uses two of the fourteen), and destroyed after every pipeline.
+        # uses two of the fifteen), and destroyed after every pipeline.
         self.shaders: dict[str, ShaderModule] = {}
         stack.callback(self._close_shaders)
         self.layout = stack.enter_context(DescriptorLayout(self.device))
@@ -292,7 +308,6 @@ class Renderer(TransparencyPasses):
         self.targets: dict[tuple, OffscreenTarget] = {}
         self.camera_matrices = _Memo(8)
         self.object_matrices = _Memo(256)
-        self.direct_readback: bool | None = None     # OffscreenTarget's choice (None: where it is faster)
         # The transparency modes' extra images, one set kept (like the target).
         self.oit_targets: OitTargets | None = None
         self.peel_targets: PeelTargets | None = None
@@ -306,10 +321,10 @@ class Renderer(TransparencyPasses):
         self.count_buffer: Buffer | None = None
         self.cluster_culling = self.cluster_culling and self.device.indirect_count
         self._recorded = None                        # what the command buffer holds (see _record)
-        self._last_frame = None                      # (scene, prepared, per_object, opaque, translucent)
+        self._last_frame = None      # (scene, prepared, per_object, opaque, translucent, evaluations)
         self.recordings = 0                          # command buffers recorded so far
         # Buffers of evicted meshes, by (usage, size), reused by the next mesh of that
-        # size: an animated surface re-tessellated every frame allocates nothing.
+        # size: an animated surface re-tessellated by numpy every frame allocates nothing.
         self.spare_buffers: dict[tuple[int, int], list[Buffer]] = {}
         self.textures: OrderedDict[tuple, _TextureEntry] = OrderedDict()
         self.texture_uploads = 0      # image files uploaded so far (the cache's misses)
@@ -369,8 +384,8 @@ class Renderer(TransparencyPasses):
             # The same (immutable) scene as the previous render: its draw list,
             # uniform data and meshes are all still in place. (Image textures
             # are re-checked every render: the file may have changed.)
-            _, prepared, per_object, opaque, translucent = self._last_frame
-            evaluations = []
+            # Re-dispatching the same kernels keeps the recorded commands valid.
+            _, prepared, per_object, opaque, translucent, evaluations = self._last_frame
         else:
             self._last_frame = None
             prepared, per_object, window_to_world = self._prepare_all(scene, timing)
@@ -384,7 +399,7 @@ class Renderer(TransparencyPasses):
             self._ensure_object_capacity(len(prepared))
             for slot, item in enumerate(prepared):
                 self.object_buffer.write(item.object_data, slot * self.object_stride)
-            self._last_frame = (scene, prepared, per_object, opaque, translucent)
+            self._last_frame = (scene, prepared, per_object, opaque, translucent, evaluations)
         target = self._target(image.width, image.height, color_format, depth, image.samples)
         frame = _Frame(target=target, opaque=opaque, translucent=translucent, evaluations=evaluations,
                        transparency=image.transparency,
@@ -482,7 +497,8 @@ class Renderer(TransparencyPasses):
         draw_commands = None
         if mesh.clusters is not None:
             eye_object = matrices.inverse[:3, :3] @ scene.camera.eye + matrices.inverse[:3, 3]
-            dropped = clusters.facing_away(mesh.clusters, eye_object, obj.cull)
+            dropped = clusters.facing_away(mesh.clusters, eye_object, obj.cull,
+                                           pixels_per_unit=camera.pixels_per_unit, scale_range=matrices.scale_range)
             if dropped.any():
                 draw_commands = clusters.draw_commands(mesh.clusters, dropped)
                 per_object[-1]["triangles_drawn"] = int(draw_commands[:, 0].sum()) // 3
@@ -573,6 +589,9 @@ class Renderer(TransparencyPasses):
         if cached is not None:
             self.meshes.move_to_end(key)
             self.frame_mesh_keys.add(key)
+            if cached.evaluation is not None and cached.evaluation not in self.frame_evaluations:
+                # Its vertices are still right; dispatching again keeps the frame's commands the same.
+                self.frame_evaluations.append(cached.evaluation)
             return cached
         if (m + 1) * (n + 1) * VERTEX_BYTES > MAX_VERTEX_BYTES:
             raise SceneError(f"tessellation [{m}, {n}] exceeds the {MAX_VERTEX_BYTES >> 20} MiB "
@@ -610,9 +629,19 @@ class Renderer(TransparencyPasses):
         timing["tessellate_ms"] += (t1 - t0) * 1e3
         timing["upload_ms"] += (t2 - t1) * 1e3
         self.meshes[key] = buffers
-        while len(self.meshes) > MESH_CACHE_SIZE:
-            self._retire(self.meshes.popitem(last=False)[1])
+        self._evict_meshes()
         return buffers
+
+    def _evict_meshes(self) -> None:
+        """Drop the least recently used meshes beyond MESH_CACHE_SIZE — never one
+        the frame being built draws (its buffers would be reused under it): a
+        frame of more distinct meshes than that keeps them all until it is done."""
+        excess = len(self.meshes) - MESH_CACHE_SIZE
+        if excess <= 0:
+            return
+        idle = [key for key in self.meshes if key not in self.frame_mesh_keys][:excess]
+        for key in idle:
+            self._retire(self.meshes.pop(key))
 
     def _rewrite_animated(self, previous_key, grid, vertices: np.ndarray | None,
                           kernel: str | None) -> _MeshBuffers | None:
@@ -632,7 +661,7 @@ class Renderer(TransparencyPasses):
             previous.vertices.write(vertices)
         return previous
 
-    def _evaluated_mesh(self, kernel_name: str, grid: tuple[int, int, int]) -> _MeshBuffers:
+    def _evaluated_mesh(self, kernel_name: str, grid: tuple[int, int, int, bool]) -> _MeshBuffers:
         """Buffers for a mesh written by ``kernel_name``: only its indices come from the host."""
         kernel = self._kernel(kernel_name)
         m, n, orientation, _ = grid
@@ -646,10 +675,10 @@ class Renderer(TransparencyPasses):
                 host_visible=False))
             parameters = stack.enter_context(Buffer(self.device, evaluation.PARAMETER_BYTES,
                                                     vk.VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT))
-            index_buffer = self._buffer(indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT)
+            index_buffer = stack.enter_context(self._buffer(indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT))
+            descriptor_set = kernel.descriptor_set(vertices.handle, vertices.size, parameters.handle,
+                                                   evaluation.PARAMETER_BYTES)
             stack.pop_all()
-        descriptor_set = kernel.descriptor_set(vertices.handle, vertices.size, parameters.handle,
-                                               evaluation.PARAMETER_BYTES)
         return _MeshBuffers(vertices=vertices, indices=index_buffer, index_count=int(indices.size),
                             grid=grid, evaluation=_Evaluation(kernel, parameters, descriptor_set, vertex_count))
 
@@ -739,10 +768,7 @@ class Renderer(TransparencyPasses):
         data[-20:-18] = DEPTH_STEP.get(depth, 0.0), -1.0 if reversed_z else 1.0
         data[-16:] = window_to_world.T.reshape(-1)      # column-major for GLSL
         for i, light in enumerate(scene.lights):
-            if light.position is not None:
-                lights[i, 0:4] = (*light.position, 1.0)
-            else:
-                lights[i, 0:4] = (*light.direction, 0.0)
+            lights[i, 0:4] = (*folding.light_vector(light), 1.0 if light.position is not None else 0.0)
             lights[i, 4:7] = light.Le
             lights[i, 8:11] = light.La
         self.frame_buffer.write(data)
@@ -766,7 +792,8 @@ class Renderer(TransparencyPasses):
         for index, draw in enumerate(culled):
             draw.indirect_slot, draw.count_slot = base, index
             rows = draw.draw_commands
-            commands[base * 5:(base + len(rows)) * 5] = rows.reshape(-1)
+            words = clusters.DRAW_COMMAND_WORDS
+            commands[base * words:(base + len(rows)) * words] = rows.reshape(-1)
             counts[index] = len(rows)
             base += draw.mesh.clusters.max_runs
 
@@ -834,7 +861,8 @@ class Renderer(TransparencyPasses):
             item.kernel.dispatch(cmd, item.descriptor_set, item.vertex_count)
         if frame.evaluations:
             ComputeKernel.barrier_before_vertex_input(cmd)
-        self.timestamps.write(cmd, 1, vk.VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT)
+        # Bottom of pipe: written once the kernels before it have finished (on a GPU too).
+        self.timestamps.write(cmd, 1, vk.VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT)
         if frame.transparency in ("sorted", "unsorted") or not frame.translucent:
             # One pass: opaque draws, then the blended translucent ones.
             target.begin(cmd, frame.clear_color, frame.clear_depth)

@@ -339,8 +339,9 @@ class _Locator:
         self._text = text
         self._lines: dict[str, int] | None = None
 
-    def _scan(self, text: str) -> dict[str, int]:
-        self._lines = {}
+    def _scan(self) -> dict[str, int]:
+        lines: dict[str, int] = {}
+        text = self._text
         counts: dict[str, int] = {}   # array-of-tables path -> occurrences so far
         prefix = ""
         depth = 0                     # open brackets of a value spanning lines
@@ -355,22 +356,22 @@ class _Locator:
                 continue
             if header := _HEADER_RE.match(line):
                 prefix = _table_path(_key_parts(header.group(2)), header.group(1) == "[[", counts)
-                self._lines.setdefault(prefix, number)
+                lines.setdefault(prefix, number)
             elif key := _KEY_LINE_RE.match(line):
                 path = prefix
                 for part in _key_parts(key.group(1)):
                     path = _join(path, part)
-                    self._lines.setdefault(path, number)
+                    lines.setdefault(path, number)
                 value = key.group(2)
                 open_string = next((q for q in ('"""', "'''") if value.count(q) % 2), None)
                 if not open_string:
                     depth = _bracket_balance(value)
-        return self._lines
+        return lines
 
     def line(self, path: str) -> int | None:
         """Line of the key, else of the nearest enclosing table/key found."""
         if self._lines is None:
-            self._scan(self._text)
+            self._lines = self._scan()
         while path:
             if path in self._lines:
                 return self._lines[path]

@@ -244,7 +244,8 @@ class Flag(Surface):
 
     def normal(self, u, v):
         # Closed form of normalize(r_u × r_v) = normalize([−K D cos(K u + φ), 0, W]) · H/H:
-        # never degenerate (W > 0), and the animated flag is re-tessellated every frame.
+        # never degenerate (W > 0); the same formula as shaders_glsl/flag.glsl, which the
+        # vertex shader evaluates for an animated flag.
         u, v = _uv(u, v)
         slope = -self.K * self.D * np.cos(self.K * u + self.phase)
         inverse_length = 1.0 / np.sqrt(slope * slope + self.W * self.W)

@@ -15,12 +15,14 @@ from .pipeline import ShaderModule
 
 
 class ComputeKernel:
-    MAX_SETS = 64
+    SETS_PER_POOL = 64          # one set per mesh it writes; another pool when they run out
 
-    def __init__(self, device: Device, shader: ShaderModule, local_size: int, cache=None) -> None:
+    def __init__(self, device: Device, shader: ShaderModule, local_size: int, cache: object | None = None) -> None:
         self.device = device
         self.local_size = local_size
-        self.set_layout = self.pipeline_layout = self.pool = self.handle = None
+        self.set_layout = self.pipeline_layout = self.handle = None
+        self.pools: list = []
+        self._pool_of: dict = {}         # descriptor set -> the pool it came from
         stage = vk.VK_SHADER_STAGE_COMPUTE_BIT
         bindings = [vk.VkDescriptorSetLayoutBinding(binding=0, descriptorCount=1, stageFlags=stage,
                                                     descriptorType=vk.VK_DESCRIPTOR_TYPE_STORAGE_BUFFER),
@@ -33,12 +35,7 @@ class ComputeKernel:
             self.pipeline_layout = vk.vkCreatePipelineLayout(device.handle, vk.VkPipelineLayoutCreateInfo(
                 sType=vk.VK_STRUCTURE_TYPE_PIPELINE_LAYOUT_CREATE_INFO, setLayoutCount=1,
                 pSetLayouts=[self.set_layout]), None)
-            sizes = [vk.VkDescriptorPoolSize(type=vk.VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, descriptorCount=self.MAX_SETS),
-                     vk.VkDescriptorPoolSize(type=vk.VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER, descriptorCount=self.MAX_SETS)]
-            self.pool = vk.vkCreateDescriptorPool(device.handle, vk.VkDescriptorPoolCreateInfo(
-                sType=vk.VK_STRUCTURE_TYPE_DESCRIPTOR_POOL_CREATE_INFO,
-                flags=vk.VK_DESCRIPTOR_POOL_CREATE_FREE_DESCRIPTOR_SET_BIT, maxSets=self.MAX_SETS,
-                poolSizeCount=len(sizes), pPoolSizes=sizes), None)
+            self._add_pool()
             # Kept in a local: the bindings free a temporary's "main" string before the call.
             stage_info = vk.VkPipelineShaderStageCreateInfo(
                 sType=vk.VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO, stage=stage,
@@ -52,11 +49,30 @@ class ComputeKernel:
             self.close()
             raise DeviceError(f"cannot create a compute pipeline: {type(error).__name__}") from None
 
-    def descriptor_set(self, output, output_size: int, parameters, parameters_size: int):
+    def _add_pool(self) -> None:
+        sizes = [vk.VkDescriptorPoolSize(type=kind, descriptorCount=self.SETS_PER_POOL)
+                 for kind in (vk.VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, vk.VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER)]
+        self.pools.append(vk.vkCreateDescriptorPool(self.device.handle, vk.VkDescriptorPoolCreateInfo(
+            sType=vk.VK_STRUCTURE_TYPE_DESCRIPTOR_POOL_CREATE_INFO,
+            flags=vk.VK_DESCRIPTOR_POOL_CREATE_FREE_DESCRIPTOR_SET_BIT, maxSets=self.SETS_PER_POOL,
+            poolSizeCount=len(sizes), pPoolSizes=sizes), None))
+
+    def _allocate_set(self):
+        for pool in reversed(self.pools):
+            try:
+                descriptor_set = vk.vkAllocateDescriptorSets(self.device.handle, vk.VkDescriptorSetAllocateInfo(
+                    sType=vk.VK_STRUCTURE_TYPE_DESCRIPTOR_SET_ALLOCATE_INFO, descriptorPool=pool,
+                    descriptorSetCount=1, pSetLayouts=[self.set_layout]))[0]
+            except (vk.VkErrorOutOfPoolMemory, vk.VkErrorFragmentedPool):
+                continue
+            self._pool_of[descriptor_set] = pool
+            return descriptor_set
+        self._add_pool()
+        return self._allocate_set()
+
+    def descriptor_set(self, output: object, output_size: int, parameters: object, parameters_size: int) -> object:
         """A set binding ``output`` (storage) and ``parameters`` (uniform); free it with ``free_set``."""
-        descriptor_set = vk.vkAllocateDescriptorSets(self.device.handle, vk.VkDescriptorSetAllocateInfo(
-            sType=vk.VK_STRUCTURE_TYPE_DESCRIPTOR_SET_ALLOCATE_INFO, descriptorPool=self.pool,
-            descriptorSetCount=1, pSetLayouts=[self.set_layout]))[0]
+        descriptor_set = self._allocate_set()
         writes = [vk.VkWriteDescriptorSet(
             sType=vk.VK_STRUCTURE_TYPE_WRITE_DESCRIPTOR_SET, dstSet=descriptor_set, dstBinding=binding,
             descriptorCount=1, descriptorType=kind,
@@ -67,17 +83,17 @@ class ComputeKernel:
         vk.vkUpdateDescriptorSets(self.device.handle, 2, writes, 0, None)
         return descriptor_set
 
-    def free_set(self, descriptor_set) -> None:
-        vk.vkFreeDescriptorSets(self.device.handle, self.pool, 1, [descriptor_set])
+    def free_set(self, descriptor_set: object) -> None:
+        vk.vkFreeDescriptorSets(self.device.handle, self._pool_of.pop(descriptor_set), 1, [descriptor_set])
 
-    def dispatch(self, cmd, descriptor_set, invocations: int) -> None:
+    def dispatch(self, cmd: object, descriptor_set: object, invocations: int) -> None:
         vk.vkCmdBindPipeline(cmd, vk.VK_PIPELINE_BIND_POINT_COMPUTE, self.handle)
         vk.vkCmdBindDescriptorSets(cmd, vk.VK_PIPELINE_BIND_POINT_COMPUTE, self.pipeline_layout, 0, 1,
                                    [descriptor_set], 0, None)
         vk.vkCmdDispatch(cmd, -(-invocations // self.local_size), 1, 1)
 
     @staticmethod
-    def barrier_before_vertex_input(cmd) -> None:
+    def barrier_before_vertex_input(cmd: object) -> None:
         """Make the kernels' writes visible to the vertex fetch of the draws that follow."""
         vk.vkCmdPipelineBarrier(
             cmd, vk.VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT, vk.VK_PIPELINE_STAGE_VERTEX_INPUT_BIT, 0,
@@ -90,13 +106,15 @@ class ComputeKernel:
         handle = self.device.handle
         if self.handle is not None:
             vk.vkDestroyPipeline(handle, self.handle, None)
-        if self.pool is not None:
-            vk.vkDestroyDescriptorPool(handle, self.pool, None)
+        for pool in self.pools:
+            vk.vkDestroyDescriptorPool(handle, pool, None)
+        self.pools.clear()
+        self._pool_of.clear()
         if self.pipeline_layout is not None:
             vk.vkDestroyPipelineLayout(handle, self.pipeline_layout, None)
         if self.set_layout is not None:
             vk.vkDestroyDescriptorSetLayout(handle, self.set_layout, None)
-        self.handle = self.pool = self.pipeline_layout = self.set_layout = None
+        self.handle = self.pipeline_layout = self.set_layout = None
 
     def __enter__(self) -> "ComputeKernel":
         return self

@@ -4,6 +4,7 @@ from __future__ import annotations
 import contextlib
 import glob
 import os
+import threading
 from dataclasses import dataclass
 
 import vulkan as vk
@@ -19,32 +20,42 @@ def validation_requested() -> bool:
 
 
 def lavapipe_driver_file() -> str | None:
-    """lavapipe's ICD manifest in the directories the Vulkan loader searches, or None."""
+    """lavapipe's ICD manifests in the directories the Vulkan loader searches
+    (joined with os.pathsep: on a multiarch system the loader skips the ones
+    of the other architecture), or None."""
     home = os.path.expanduser("~")
     config = [os.environ.get("XDG_CONFIG_HOME") or os.path.join(home, ".config")]
     config += (os.environ.get("XDG_CONFIG_DIRS") or "/etc/xdg").split(":") + ["/etc"]
     data = [os.environ.get("XDG_DATA_HOME") or os.path.join(home, ".local", "share")]
     data += (os.environ.get("XDG_DATA_DIRS") or "/usr/local/share:/usr/share").split(":")
-    for base in config + data:
-        found = sorted(glob.glob(os.path.join(base, "vulkan", "icd.d", "lvp_icd*.json")))
-        if found:
-            return found[0]
-    return None
+    # An empty or relative entry would make the loader (and this search) look in the current directory.
+    found = [path for base in config + data if os.path.isabs(base)
+             for path in sorted(glob.glob(os.path.join(base, "vulkan", "icd.d", "lvp_icd*.json")))]
+    return os.pathsep.join(dict.fromkeys(found)) or None
+
+
+# The loader reads VK_DRIVER_FILES from the process environment when an instance
+# is created, so vkpipe sets it for that call only, under this lock (two vkpipe
+# instances made at once in two threads do not see each other's setting). Code
+# outside vkpipe that creates an instance or starts a process in that window
+# would see it too: a few milliseconds, once per Renderer.
+_ENVIRONMENT_LOCK = threading.Lock()
 
 
 @contextlib.contextmanager
 def _only_driver(manifest: str | None):
-    """Point the loader at one ICD manifest while an instance is created (the
-    loader reads the variable then), unless the user chose drivers themselves."""
+    """Point the loader at these ICD manifests while an instance is created,
+    unless the user chose drivers themselves."""
     names = ("VK_DRIVER_FILES", "VK_ICD_FILENAMES")
-    if manifest is None or any(name in os.environ for name in names):
-        yield
-        return
-    os.environ["VK_DRIVER_FILES"] = manifest
-    try:
-        yield
-    finally:
-        os.environ.pop("VK_DRIVER_FILES", None)
+    with _ENVIRONMENT_LOCK:
+        if manifest is None or any(name in os.environ for name in names):
+            yield
+            return
+        os.environ["VK_DRIVER_FILES"] = manifest
+        try:
+            yield
+        finally:
+            os.environ.pop("VK_DRIVER_FILES", None)
 
 
 @dataclass(frozen=True)
@@ -112,13 +123,19 @@ class Instance:
                 self.handle = self._create(create_info, manifest)
             except DeviceError:
                 self.handle = None
-            if self.handle is not None and not vk.vkEnumeratePhysicalDevices(self.handle):
+            if self.handle is not None and not self._has_devices():
                 vk.vkDestroyInstance(self.handle, None)
                 self.handle = None
         if self.handle is None:
             self.handle = self._create(create_info, None)
         if self.validation:
             self._create_messenger()
+
+    def _has_devices(self) -> bool:
+        try:
+            return bool(vk.vkEnumeratePhysicalDevices(self.handle))
+        except vk.VkError:
+            return False
 
     @staticmethod
     def _create(create_info, manifest: str | None):

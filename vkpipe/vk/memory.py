@@ -151,7 +151,7 @@ class Image:
             viewType=vk.VK_IMAGE_VIEW_TYPE_2D, format=vk_format,
             subresourceRange=self.subresource_range(view_aspect)), None)
 
-    def pixels(self, dtype, per_pixel: int = 1) -> np.ndarray:
+    def pixels(self, dtype: str | type | np.dtype, per_pixel: int = 1) -> np.ndarray:
         """A (height, width * per_pixel) view of a ``host_mapped`` image's rows, in place."""
         item = np.dtype(dtype).itemsize
         rows = np.frombuffer(self.mapped, dtype=np.uint8, count=self.row_pitch * self.height, offset=self.offset)

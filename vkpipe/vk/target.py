@@ -123,7 +123,7 @@ def rgba_to_rgb(rgba_words: np.ndarray) -> np.ndarray:
 
 
 class Timestamps:
-    """A timestamp query pool; ``elapsed_ms(a, b)`` after the submission has finished."""
+    """A timestamp query pool; ``offsets_ms()`` after the submission has finished."""
 
     def __init__(self, device: Device, count: int) -> None:
         self.device = device
@@ -138,10 +138,6 @@ class Timestamps:
 
     def write(self, cmd, index: int, stage: int) -> None:
         vk.vkCmdWriteTimestamp(cmd, stage, self.handle, index)
-
-    def elapsed_ms(self, first: int, last: int) -> float | None:
-        offsets = self.offsets_ms()
-        return None if offsets is None else offsets[last] - offsets[first]
 
     def offsets_ms(self) -> list[float] | None:
         """Every timestamp in ms after the first (None: the queue has no timestamps)."""
@@ -166,7 +162,8 @@ class OffscreenTarget:
     colour is resolved (averaged) into a single-sample image at the end of
     rendering; that image is what is read back.
 
-    Usage per frame: ``begin(cmd, ...)``, draws, ``end(cmd)``, submit, ``read()``.
+    Usage per frame: ``begin(cmd, ...)``, draws, ``end_rendering(cmd)``,
+    ``copy_to_readback(cmd)``, submit, ``read()``.
     Passes that follow the first (transparency compositing) use
     ``begin(..., keep_depth=True)``, ``end_rendering``, their own passes,
     then ``copy_to_readback``. The depth image can be a copy source (depth
@@ -278,10 +275,6 @@ class OffscreenTarget:
         self.color.last_use, self.depth.last_use = COLOR_TARGET, DEPTH_TARGET
         if self.resolve is not None:
             self.resolve.last_use = COLOR_TARGET
-
-    def end(self, cmd) -> None:
-        self.end_rendering(cmd)
-        self.copy_to_readback(cmd)
 
     def end_rendering(self, cmd) -> None:
         vk.vkCmdEndRendering(cmd)
