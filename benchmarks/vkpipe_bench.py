@@ -66,7 +66,7 @@ class VkpipeBench:
         out = {f"stats_{key}": round(statistics.median(v), 3) for key, v in samples.items() if v}
         if self.build_ms:
             out["scene_build_ms"] = round(statistics.median(self.build_ms), 3)
-        out["mesh_cache_entries"] = len(getattr(self.renderer, "meshes", ()))
+        out["mesh_cache_entries"] = len(self.renderer.mesh_cache.meshes)
         return out
 
     def close(self):

@@ -116,7 +116,7 @@ def test_rss_stays_flat_over_a_thousand_animated_renders(renderer):
     grown_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
     # Measured: 0 KiB growth after warm-up on lavapipe; 8 MiB leaves room for allocator noise.
     assert grown_kib < 8 * 1024, grown_kib
-    assert len(renderer.meshes) <= 64
+    assert len(renderer.mesh_cache.meshes) <= 64
 
 
 def test_steady_frames_reuse_the_recorded_commands(renderer):
@@ -140,7 +140,7 @@ def test_animated_meshes_are_rewritten_in_place(renderer):
     scene = parse_scene(ANIMATED)
 
     def flag_meshes() -> int:
-        return sum(1 for key in renderer.meshes if key[0] == "flag" and key[2:] == (40, 10))
+        return sum(1 for key in renderer.mesh_cache.meshes if key[0] == "flag" and key[2:] == (40, 10))
 
     renderer.render(scene_at(scene, 100))
     before = flag_meshes()

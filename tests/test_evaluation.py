@@ -60,7 +60,7 @@ def test_device_evaluated_flag_equals_numpy(compute_renderer, frame):
     scene = scene_at(parse_scene(FLAG_SCENE), frame)
     renderer.render(scene)
     obj = scene.objects[0]
-    mesh = renderer.meshes[renderer.object_meshes[obj.index]]
+    mesh = renderer.mesh_cache.meshes[renderer.mesh_cache.object_meshes[obj.index]]
     assert mesh.evaluation is not None, "the flag was not evaluated on the device"
     device = _device_vertices(renderer, mesh)
     expected = surfaces.tessellate(surfaces.make_surface("flag", obj.params), 60, 30).interleaved()
@@ -98,10 +98,10 @@ def test_vertex_compute_and_numpy_evaluation_draw_the_same_picture(shading):
             assert images[0].std() > 10
         vertex, compute, host = renderers
         # The vertex shader's flag: one static grid, commands recorded once for every frame.
-        assert len(vertex.meshes) == 1 and vertex.recordings == 1
-        assert all(m.evaluation is None and m.vertex_source for m in vertex.meshes.values())
-        assert all(m.evaluation is not None for m in compute.meshes.values())
-        assert all(m.evaluation is None and not m.vertex_source for m in host.meshes.values())
+        assert len(vertex.mesh_cache.meshes) == 1 and vertex.recordings == 1
+        assert all(m.evaluation is None and m.vertex_source for m in vertex.mesh_cache.meshes.values())
+        assert all(m.evaluation is not None for m in compute.mesh_cache.meshes.values())
+        assert all(m.evaluation is None and not m.vertex_source for m in host.mesh_cache.meshes.values())
         assert all(r.validation_messages == [] for r in renderers)
     finally:
         for r in renderers:
@@ -109,12 +109,12 @@ def test_vertex_compute_and_numpy_evaluation_draw_the_same_picture(shading):
 
 
 @pytest.mark.parametrize("surface_evaluation", ["host", "compute"])
-def test_a_frame_of_more_meshes_than_the_cache_holds(surface_evaluation, monkeypatch):
+def test_a_frame_of_more_meshes_than_the_cache_holds(surface_evaluation):
     """80 distinct meshes in one frame: none may be evicted (and its buffers
     reused) while the frame still draws it; the compute kernel's descriptor
     sets outgrow one pool."""
-    from vkpipe import renderer as renderer_module
-    from vkpipe.renderer import MESH_CACHE_SIZE, Renderer
+    from vkpipe.meshes import MESH_CACHE_SIZE
+    from vkpipe.renderer import Renderer
     from vkpipe.scene import scene_from_dict
 
     count = MESH_CACHE_SIZE + 16
@@ -126,10 +126,10 @@ def test_a_frame_of_more_meshes_than_the_cache_holds(surface_evaluation, monkeyp
                              "object": objects})
     with Renderer(validation=True, surface_evaluation=surface_evaluation) as bounded:
         image = bounded.render(scene)
-        assert len(bounded.meshes) == count
+        assert len(bounded.mesh_cache.meshes) == count
         again = bounded.render(scene)       # a second frame, the cache over its size: still right
-    monkeypatch.setattr(renderer_module, "MESH_CACHE_SIZE", 10 * count)
     with Renderer(validation=True, surface_evaluation=surface_evaluation) as roomy:
+        roomy.mesh_cache.size = 10 * count
         expected = roomy.render(scene)
     assert bounded.validation_messages == [] and roomy.validation_messages == []
     assert np.array_equal(image, expected) and np.array_equal(again, expected)

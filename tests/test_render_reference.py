@@ -133,10 +133,10 @@ def test_background_colour_and_alpha(renderer):
 def test_renderer_reuses_pipelines_and_meshes(renderer):
     scene = _scene(SPHERE_CAMERA, [{"surface": "sphere", "tessellation": [20, 10]}])
     first = renderer.render(scene)
-    pipelines, meshes = len(renderer.pipelines), len(renderer.meshes)
+    pipelines, meshes = len(renderer.pipelines), len(renderer.mesh_cache.meshes)
     second = renderer.render(scene)
     assert np.array_equal(first, second)
-    assert (len(renderer.pipelines), len(renderer.meshes)) == (pipelines, meshes)
+    assert (len(renderer.pipelines), len(renderer.mesh_cache.meshes)) == (pipelines, meshes)
 
 
 def test_mirroring_scale_keeps_culling_right(renderer):

@@ -23,8 +23,9 @@ from . import clusters, evaluation, folding, surfaces, tessellation, transforms
 from .errors import DeviceError, SceneError
 from .scene import MAX_VERTEX_BYTES, SINGLE_SAMPLE_TRANSPARENCY, VERTEX_BYTES, Scene
 from .vk import Device, Instance
+from .meshes import DeviceEvaluation, MeshBuffers, MeshCache
 from .vk.compute import ComputeKernel
-from .vk.memory import Buffer, buffer_with_data
+from .vk.memory import Buffer
 from .vk.pipeline import DescriptorLayout, GraphicsPipeline, PipelineCache, PipelineState, ShaderModule
 from .vk.target import OffscreenTarget, Timestamps, depth_format, forget_uses
 from .vk.texture import Sampler, Texture
@@ -34,9 +35,7 @@ from .passes import COMPOSITE_PROGRAM, PASS_COLOUR, PASS_OIT, PASS_PEEL, Transpa
 MAX_LIGHTS = 16                       # matches shaders_glsl/common.glsl
 FRAME_UBO_BYTES = 32 + MAX_LIGHTS * 48 + 16 + 64   # eye, counts, lights, depth_peel, window_to_world
 OBJECT_UBO_BYTES = 288                # 3 mat4 + 6 vec4, std140
-MESH_CACHE_SIZE = 64
 TEXTURE_CACHE_SIZE = 32
-MAX_SPARE_BUFFERS = 16
 # shading -> (vertex shader, fragment shader)
 SHADING_PROGRAMS = {
     "phong": ("surface.vert", "phong.frag"),
@@ -82,27 +81,6 @@ def spirv_dir() -> Path:
 
 
 @dataclass(eq=False)
-class _Evaluation:
-    """A mesh whose vertices a compute kernel writes (vkpipe/evaluation.py)."""
-    kernel: ComputeKernel
-    parameters: Buffer
-    descriptor_set: object
-    vertex_count: int
-
-
-@dataclass(eq=False)
-class _MeshBuffers:
-    """An uploaded mesh: its buffers and how its vertices are made."""
-    vertices: Buffer
-    indices: Buffer
-    index_count: int
-    grid: tuple                    # (m, n, orientation, clustered): equal grids have equal indices
-    evaluation: _Evaluation | None = None       # written by a compute kernel each frame
-    clusters: clusters.Clusters | None = None   # bounds for cluster culling (None: drawn whole)
-    vertex_source: int = 0        # common.glsl VERTEX_SOURCE: 0 the buffer, else the surface the shader evaluates
-
-
-@dataclass(eq=False)
 class _TextureEntry:
     """An uploaded texture and the descriptor set that samples it."""
     texture: Texture
@@ -112,7 +90,7 @@ class _TextureEntry:
 @dataclass(eq=False)
 class _Draw:
     """One draw call: a mesh with a pipeline state and its object data."""
-    mesh: _MeshBuffers
+    mesh: MeshBuffers
     state: PipelineState
     object_data: np.ndarray        # (72,) float32, the ObjectData block
     texture_set: object
@@ -130,7 +108,7 @@ class _Frame:
     target: OffscreenTarget
     opaque: list[_Draw]
     translucent: list[_Draw]
-    evaluations: list[_Evaluation]     # kernels that write vertex buffers before the draws
+    evaluations: list[DeviceEvaluation]   # kernels that write vertex buffers before the draws
     transparency: str
     clear_color: tuple[float, float, float, float]
     clear_depth: float
@@ -142,7 +120,7 @@ class _Frame:
 class _Prepared:
     """One visible object: what to draw and where its bounding sphere sits in view space."""
     obj: object
-    mesh: _MeshBuffers
+    mesh: MeshBuffers
     object_data: np.ndarray
     texture_set: object
     view_depth: float
@@ -311,21 +289,16 @@ class Renderer(TransparencyPasses):
         # The transparency modes' extra images, one set kept (like the target).
         self.oit_targets: OitTargets | None = None
         self.peel_targets: PeelTargets | None = None
-        self.meshes: OrderedDict[tuple, _MeshBuffers] = OrderedDict()
-        self.object_meshes: dict[int, tuple] = {}    # object index -> its mesh key last frame
-        self.frame_mesh_keys: set[tuple] = set()     # mesh keys drawn by the frame being built
-        self.frame_evaluations: list[_Evaluation] = []   # meshes the frame being built evaluates
-        self.kernels: dict[str, ComputeKernel] = {}
         # Cluster culling's indirect draw commands and their counts (grown on demand).
         self.indirect_buffer: Buffer | None = None
         self.count_buffer: Buffer | None = None
         self.cluster_culling = self.cluster_culling and self.device.indirect_count
+        self.mesh_cache = MeshCache(self.device, self._shader, self.pipeline_cache.handle,
+                                    surface_evaluation=self.surface_evaluation,
+                                    cluster_culling=self.cluster_culling)
         self._recorded = None                        # what the command buffer holds (see _record)
         self._last_frame = None      # (scene, prepared, per_object, opaque, translucent, evaluations)
         self.recordings = 0                          # command buffers recorded so far
-        # Buffers of evicted meshes, by (usage, size), reused by the next mesh of that
-        # size: an animated surface re-tessellated by numpy every frame allocates nothing.
-        self.spare_buffers: dict[tuple[int, int], list[Buffer]] = {}
         self.textures: OrderedDict[tuple, _TextureEntry] = OrderedDict()
         self.texture_uploads = 0      # image files uploaded so far (the cache's misses)
         stack.callback(self._close_cached)
@@ -389,7 +362,7 @@ class Renderer(TransparencyPasses):
         else:
             self._last_frame = None
             prepared, per_object, window_to_world = self._prepare_all(scene, timing)
-            evaluations = self.frame_evaluations
+            evaluations = self.mesh_cache.frame_evaluations
             base_state = PipelineState(
                 vertex_shader="", fragment_shader="", color_format=color_format, depth_format=depth,
                 depth_compare="greater" if reversed_z else "less", samples=image.samples)
@@ -445,8 +418,7 @@ class Renderer(TransparencyPasses):
         image = scene.image
         camera = self.camera_matrices.get((scene.camera, image.width, image.height, image.depth_mode),
                                           lambda: _camera_matrices(scene))
-        self.frame_mesh_keys = set()
-        self.frame_evaluations = []
+        self.mesh_cache.begin_frame()
         per_object: list[dict] = []
         frame_constants = self.folding.frame_constants(scene, camera.window_to_world)
         prepared = [item for obj in scene.objects
@@ -474,7 +446,7 @@ class Renderer(TransparencyPasses):
                            "estimated_error_px": None if error_px is None else round(float(error_px), 4)})
         if not visible:
             return None
-        mesh = self._mesh(obj, surface, m, n, timing)
+        mesh = self.mesh_cache.mesh(obj, surface, m, n, timing)
         per_object[-1]["evaluated_on"] = ("vertex" if mesh.vertex_source else
                                           "compute" if mesh.evaluation is not None else "host")
         material = obj.material
@@ -572,152 +544,6 @@ class Renderer(TransparencyPasses):
         # peel: no blending; the depth test keeps the nearest fragment behind the previous layer.
         return dataclasses.replace(state, color_format=ACCUMULATION_FORMAT,
                                    specialization=_with_pass(state.specialization, PASS_PEEL))
-
-    def _mesh(self, obj, surface, m: int, n: int, timing: dict) -> _MeshBuffers:
-        mode = self.surface_evaluation if evaluation.device_evaluable(surface) else "host"
-        # Cluster bounds need the vertices on the host, and fixed ones.
-        clustered = (mode == "host" and self.cluster_culling and obj.cull != "none"
-                     and clusters.cluster_shape(m, n) is not None)
-        if mode == "vertex":
-            # The vertex shader evaluates the surface: every parameter set shares one static grid.
-            key = (obj.surface, "grid", m, n)
-        else:
-            key = (obj.surface, tuple(sorted(obj.params.items())), m, n, clustered)
-        previous_key = self.object_meshes.get(obj.index)
-        self.object_meshes[obj.index] = key
-        cached = self.meshes.get(key)
-        if cached is not None:
-            self.meshes.move_to_end(key)
-            self.frame_mesh_keys.add(key)
-            if cached.evaluation is not None and cached.evaluation not in self.frame_evaluations:
-                # Its vertices are still right; dispatching again keeps the frame's commands the same.
-                self.frame_evaluations.append(cached.evaluation)
-            return cached
-        if (m + 1) * (n + 1) * VERTEX_BYTES > MAX_VERTEX_BYTES:
-            raise SceneError(f"tessellation [{m}, {n}] exceeds the {MAX_VERTEX_BYTES >> 20} MiB "
-                             "vertex memory cap", key_path=f"object[{obj.index}].tessellation")
-        t0 = time.perf_counter()
-        grid = (m, n, surface.orientation, clustered)
-        if mode == "compute":
-            kernel = evaluation.KERNELS[surface.name]
-            # The vertices are written by the frame's commands (see _record).
-            t1 = t0
-            buffers = (self._rewrite_animated(previous_key, grid, None, kernel)
-                       or self._evaluated_mesh(kernel, grid))
-            buffers.evaluation.parameters.write(evaluation.parameters(surface, m, n))
-            self.frame_evaluations.append(buffers.evaluation)
-        else:
-            mesh = surfaces.tessellate(surface, m, n)
-            vertices = mesh.interleaved()
-            t1 = time.perf_counter()
-            # (mode "vertex": the grid's positions and normals are ignored, its (u, v) used.)
-            buffers = None if mode == "vertex" else self._rewrite_animated(previous_key, grid, vertices, None)
-            if buffers is not None:
-                buffers.clusters = None   # bounds of the old shape: an animated mesh is drawn whole
-            else:
-                indices, bounds = mesh.indices, None
-                if clustered:
-                    indices, triangles = clusters.cluster_order(mesh.indices, m, n)
-                    bounds = clusters.build(mesh.positions, indices, triangles)
-                buffers = _MeshBuffers(vertices=self._buffer(vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
-                                       indices=self._buffer(indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT),
-                                       index_count=int(indices.size), grid=grid, clusters=bounds,
-                                       vertex_source=evaluation.VERTEX_SOURCES[surface.name] if mode == "vertex"
-                                       else 0)
-        self.frame_mesh_keys.add(key)
-        t2 = time.perf_counter()
-        timing["tessellate_ms"] += (t1 - t0) * 1e3
-        timing["upload_ms"] += (t2 - t1) * 1e3
-        self.meshes[key] = buffers
-        self._evict_meshes()
-        return buffers
-
-    def _evict_meshes(self) -> None:
-        """Drop the least recently used meshes beyond MESH_CACHE_SIZE — never one
-        the frame being built draws (its buffers would be reused under it): a
-        frame of more distinct meshes than that keeps them all until it is done."""
-        excess = len(self.meshes) - MESH_CACHE_SIZE
-        if excess <= 0:
-            return
-        idle = [key for key in self.meshes if key not in self.frame_mesh_keys][:excess]
-        for key in idle:
-            self._retire(self.meshes.pop(key))
-
-    def _rewrite_animated(self, previous_key, grid, vertices: np.ndarray | None,
-                          kernel: str | None) -> _MeshBuffers | None:
-        """An object whose surface changed since the last frame (an animation)
-        rewrites its previous mesh in place: same grid, so the indices stay, and
-        the cache holds one mesh per animated object instead of one per frame.
-        A mesh evaluated on the device is rewritten by its kernel (``vertices``
-        None), one from numpy by writing ``vertices`` into its mapped buffer."""
-        previous = self.meshes.get(previous_key) if previous_key is not None else None
-        if (previous is None or previous.grid != grid or previous_key in self.frame_mesh_keys
-                or (previous.evaluation is None) != (kernel is None)
-                or (kernel is None and previous.vertices.mapped is None)
-                or (kernel is not None and previous.evaluation.kernel is not self._kernel(kernel))):
-            return None
-        del self.meshes[previous_key]
-        if vertices is not None:
-            previous.vertices.write(vertices)
-        return previous
-
-    def _evaluated_mesh(self, kernel_name: str, grid: tuple[int, int, int, bool]) -> _MeshBuffers:
-        """Buffers for a mesh written by ``kernel_name``: only its indices come from the host."""
-        kernel = self._kernel(kernel_name)
-        m, n, orientation, _ = grid
-        vertex_count = (m + 1) * (n + 1)
-        indices = surfaces.grid_indices(m, n, orientation < 0)
-        with contextlib.ExitStack() as stack:
-            vertices = stack.enter_context(Buffer(
-                self.device, vertex_count * VERTEX_BYTES,
-                (vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT | vk.VK_BUFFER_USAGE_STORAGE_BUFFER_BIT
-                              | vk.VK_BUFFER_USAGE_TRANSFER_SRC_BIT),     # readable by copy (tests)
-                host_visible=False))
-            parameters = stack.enter_context(Buffer(self.device, evaluation.PARAMETER_BYTES,
-                                                    vk.VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT))
-            index_buffer = stack.enter_context(self._buffer(indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT))
-            descriptor_set = kernel.descriptor_set(vertices.handle, vertices.size, parameters.handle,
-                                                   evaluation.PARAMETER_BYTES)
-            stack.pop_all()
-        return _MeshBuffers(vertices=vertices, indices=index_buffer, index_count=int(indices.size),
-                            grid=grid, evaluation=_Evaluation(kernel, parameters, descriptor_set, vertex_count))
-
-    def _kernel(self, name: str) -> ComputeKernel:
-        kernel = self.kernels.get(name)
-        if kernel is None:
-            kernel = self.kernels[name] = ComputeKernel(self.device, self._shader(name), evaluation.LOCAL_SIZE,
-                                                        self.pipeline_cache.handle)
-        return kernel
-
-    def _close_mesh(self, mesh: _MeshBuffers) -> None:
-        if mesh.evaluation is not None:
-            mesh.evaluation.kernel.free_set(mesh.evaluation.descriptor_set)
-            mesh.evaluation.parameters.close()
-        mesh.indices.close()
-        mesh.vertices.close()
-
-    def _retire(self, evicted: _MeshBuffers) -> None:
-        if evicted.evaluation is not None:
-            self._close_mesh(evicted)
-            return
-        for buffer, usage in ((evicted.vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
-                              (evicted.indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT)):
-            if buffer.mapped is None:        # device-local (staged): not rewritable in place
-                buffer.close()
-            else:
-                self.spare_buffers.setdefault((usage, buffer.size), []).append(buffer)
-        while sum(map(len, self.spare_buffers.values())) > MAX_SPARE_BUFFERS:
-            oldest = next(key for key, spares in self.spare_buffers.items() if spares)
-            self.spare_buffers[oldest].pop(0).close()
-
-    def _buffer(self, data: np.ndarray, usage: int) -> Buffer:
-        spares = self.spare_buffers.get((usage, max(data.nbytes, 4)))
-        if spares:
-            # Safe to overwrite: every frame waits for its fence before the next starts.
-            buffer = spares.pop()
-            buffer.write(data)
-            return buffer
-        return buffer_with_data(self.device, data, usage)
 
     # -- textures -------------------------------------------------------------
     def _image_texture(self, scene: Scene, obj) -> _TextureEntry:
@@ -932,13 +758,7 @@ class Renderer(TransparencyPasses):
 
     def _close_cached(self) -> None:
         self.device.wait_idle()
-        for mesh in self.meshes.values():
-            self._close_mesh(mesh)
-        self.meshes.clear()
-        for spares in self.spare_buffers.values():
-            for buffer in spares:
-                buffer.close()
-        self.spare_buffers.clear()
+        self.mesh_cache.close()
         for entry in self.textures.values():
             self._close_texture_entry(entry)
         self.textures.clear()
@@ -949,9 +769,6 @@ class Renderer(TransparencyPasses):
         for pipeline in self.pipelines.values():
             pipeline.close()
         self.pipelines.clear()
-        for kernel in self.kernels.values():
-            kernel.close()
-        self.kernels.clear()
         if self.object_buffer is not None:
             self.object_buffer.close()
             self.object_buffer = None

@@ -1,0 +1,243 @@
+"""The mesh cache: tessellated surfaces uploaded once and reused across frames.
+
+Meshes are keyed by (surface, parameters, M, N, clustered); a surface the
+vertex shader evaluates (vkpipe/evaluation.py, mode "vertex") is one static
+grid for every parameter set. An object whose parameters change between
+frames (an animation) rewrites its previous mesh in place: numpy writes the
+mapped buffer, or a compute kernel writes it from the frame's commands.
+Evicted meshes give their buffers to the next mesh of the same size, so an
+animated surface allocates nothing per frame. Knows nothing of pipelines or
+scenes beyond the object it is asked for.
+"""
+from __future__ import annotations
+
+import contextlib
+import time
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Callable
+
+import numpy as np
+import vulkan as vk
+
+from . import clusters, evaluation, surfaces
+from .errors import SceneError
+from .scene import MAX_VERTEX_BYTES, VERTEX_BYTES
+from .surfaces import Surface
+from .vk import Device
+from .vk.compute import ComputeKernel
+from .vk.memory import Buffer, buffer_with_data
+from .vk.pipeline import ShaderModule
+
+if TYPE_CHECKING:
+    from .scene import SceneObject
+
+MESH_CACHE_SIZE = 64
+MAX_SPARE_BUFFERS = 16
+
+
+@dataclass(eq=False)
+class DeviceEvaluation:
+    """A mesh whose vertices a compute kernel writes (vkpipe/evaluation.py)."""
+    kernel: ComputeKernel
+    parameters: Buffer
+    descriptor_set: object
+    vertex_count: int
+
+
+@dataclass(eq=False)
+class MeshBuffers:
+    """An uploaded mesh: its buffers and how its vertices are made."""
+    vertices: Buffer
+    indices: Buffer
+    index_count: int
+    grid: tuple                    # (m, n, orientation, clustered): equal grids have equal indices
+    evaluation: DeviceEvaluation | None = None       # written by a compute kernel each frame
+    clusters: clusters.Clusters | None = None   # bounds for cluster culling (None: drawn whole)
+    vertex_source: int = 0        # common.glsl VERTEX_SOURCE: 0 the buffer, else the surface the shader evaluates
+
+
+class MeshCache:
+    """``mesh(obj, surface, m, n, timing)`` per object per frame, after ``begin_frame()``."""
+
+    def __init__(self, device: Device, shader: Callable[[str], ShaderModule], pipeline_cache: object, *,
+                 surface_evaluation: str, cluster_culling: bool, size: int = MESH_CACHE_SIZE) -> None:
+        self.device = device
+        self._shader = shader
+        self._pipeline_cache = pipeline_cache
+        self.surface_evaluation = surface_evaluation
+        self.cluster_culling = cluster_culling
+        self.size = size
+        self.meshes: OrderedDict[tuple, MeshBuffers] = OrderedDict()
+        self.object_meshes: dict[int, tuple] = {}          # object index -> its mesh key last frame
+        self.frame_keys: set[tuple] = set()                # mesh keys drawn by the frame being built
+        self.frame_evaluations: list[DeviceEvaluation] = []   # kernels the frame being built runs
+        self.kernels: dict[str, ComputeKernel] = {}
+        # Buffers of evicted meshes, by (usage, size), reused by the next mesh of that size.
+        self.spare_buffers: dict[tuple[int, int], list[Buffer]] = {}
+
+    def begin_frame(self) -> None:
+        self.frame_keys = set()
+        self.frame_evaluations = []
+
+    def mesh(self, obj: "SceneObject", surface: Surface, m: int, n: int, timing: dict) -> MeshBuffers:
+        """The buffers of ``obj``'s surface on an m × n grid for the frame being built:
+        cached, rewritten in place (an animation), or made; adds the time spent to
+        ``timing`` (tessellate_ms, upload_ms)."""
+        mode = self.surface_evaluation if evaluation.device_evaluable(surface) else "host"
+        # Cluster bounds need the vertices on the host, and fixed ones.
+        clustered = (mode == "host" and self.cluster_culling and obj.cull != "none"
+                     and clusters.cluster_shape(m, n) is not None)
+        if mode == "vertex":
+            # The vertex shader evaluates the surface: every parameter set shares one static grid.
+            key = (obj.surface, "grid", m, n)
+        else:
+            key = (obj.surface, tuple(sorted(obj.params.items())), m, n, clustered)
+        previous_key = self.object_meshes.get(obj.index)
+        self.object_meshes[obj.index] = key
+        cached = self.meshes.get(key)
+        if cached is not None:
+            self.meshes.move_to_end(key)
+            self.frame_keys.add(key)
+            if cached.evaluation is not None and cached.evaluation not in self.frame_evaluations:
+                # Its vertices are still right; dispatching again keeps the frame's commands the same.
+                self.frame_evaluations.append(cached.evaluation)
+            return cached
+        if (m + 1) * (n + 1) * VERTEX_BYTES > MAX_VERTEX_BYTES:
+            raise SceneError(f"tessellation [{m}, {n}] exceeds the {MAX_VERTEX_BYTES >> 20} MiB "
+                             "vertex memory cap", key_path=f"object[{obj.index}].tessellation")
+        t0 = time.perf_counter()
+        grid = (m, n, surface.orientation, clustered)
+        if mode == "compute":
+            kernel = evaluation.KERNELS[surface.name]
+            # The vertices are written by the frame's commands (see _record).
+            t1 = t0
+            buffers = (self._rewrite_animated(previous_key, grid, None, kernel)
+                       or self._evaluated_mesh(kernel, grid))
+            buffers.evaluation.parameters.write(evaluation.parameters(surface, m, n))
+            self.frame_evaluations.append(buffers.evaluation)
+        else:
+            mesh = surfaces.tessellate(surface, m, n)
+            vertices = mesh.interleaved()
+            t1 = time.perf_counter()
+            # (mode "vertex": the grid's positions and normals are ignored, its (u, v) used.)
+            buffers = None if mode == "vertex" else self._rewrite_animated(previous_key, grid, vertices, None)
+            if buffers is not None:
+                buffers.clusters = None   # bounds of the old shape: an animated mesh is drawn whole
+            else:
+                indices, bounds = mesh.indices, None
+                if clustered:
+                    indices, triangles = clusters.cluster_order(mesh.indices, m, n)
+                    bounds = clusters.build(mesh.positions, indices, triangles)
+                buffers = MeshBuffers(vertices=self.buffer(vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
+                                       indices=self.buffer(indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT),
+                                       index_count=int(indices.size), grid=grid, clusters=bounds,
+                                       vertex_source=evaluation.VERTEX_SOURCES[surface.name] if mode == "vertex"
+                                       else 0)
+        self.frame_keys.add(key)
+        t2 = time.perf_counter()
+        timing["tessellate_ms"] += (t1 - t0) * 1e3
+        timing["upload_ms"] += (t2 - t1) * 1e3
+        self.meshes[key] = buffers
+        self._evict()
+        return buffers
+
+    def _evict(self) -> None:
+        """Drop the least recently used meshes beyond MESH_CACHE_SIZE — never one
+        the frame being built draws (its buffers would be reused under it): a
+        frame of more distinct meshes than that keeps them all until it is done."""
+        excess = len(self.meshes) - self.size
+        if excess <= 0:
+            return
+        idle = [key for key in self.meshes if key not in self.frame_keys][:excess]
+        for key in idle:
+            self._retire(self.meshes.pop(key))
+
+    def _rewrite_animated(self, previous_key, grid, vertices: np.ndarray | None,
+                          kernel: str | None) -> MeshBuffers | None:
+        """An object whose surface changed since the last frame (an animation)
+        rewrites its previous mesh in place: same grid, so the indices stay, and
+        the cache holds one mesh per animated object instead of one per frame.
+        A mesh evaluated on the device is rewritten by its kernel (``vertices``
+        None), one from numpy by writing ``vertices`` into its mapped buffer."""
+        previous = self.meshes.get(previous_key) if previous_key is not None else None
+        if (previous is None or previous.grid != grid or previous_key in self.frame_keys
+                or (previous.evaluation is None) != (kernel is None)
+                or (kernel is None and previous.vertices.mapped is None)
+                or (kernel is not None and previous.evaluation.kernel is not self._kernel(kernel))):
+            return None
+        del self.meshes[previous_key]
+        if vertices is not None:
+            previous.vertices.write(vertices)
+        return previous
+
+    def _evaluated_mesh(self, kernel_name: str, grid: tuple[int, int, int, bool]) -> MeshBuffers:
+        """Buffers for a mesh written by ``kernel_name``: only its indices come from the host."""
+        kernel = self._kernel(kernel_name)
+        m, n, orientation, _ = grid
+        vertex_count = (m + 1) * (n + 1)
+        indices = surfaces.grid_indices(m, n, orientation < 0)
+        with contextlib.ExitStack() as stack:
+            vertices = stack.enter_context(Buffer(
+                self.device, vertex_count * VERTEX_BYTES,
+                (vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT | vk.VK_BUFFER_USAGE_STORAGE_BUFFER_BIT
+                              | vk.VK_BUFFER_USAGE_TRANSFER_SRC_BIT),     # readable by copy (tests)
+                host_visible=False))
+            parameters = stack.enter_context(Buffer(self.device, evaluation.PARAMETER_BYTES,
+                                                    vk.VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT))
+            index_buffer = stack.enter_context(self.buffer(indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT))
+            descriptor_set = kernel.descriptor_set(vertices.handle, vertices.size, parameters.handle,
+                                                   evaluation.PARAMETER_BYTES)
+            stack.pop_all()
+        return MeshBuffers(vertices=vertices, indices=index_buffer, index_count=int(indices.size),
+                            grid=grid, evaluation=DeviceEvaluation(kernel, parameters, descriptor_set, vertex_count))
+
+    def _kernel(self, name: str) -> ComputeKernel:
+        kernel = self.kernels.get(name)
+        if kernel is None:
+            kernel = self.kernels[name] = ComputeKernel(self.device, self._shader(name), evaluation.LOCAL_SIZE,
+                                                        self._pipeline_cache)
+        return kernel
+
+    def close_mesh(self, mesh: MeshBuffers) -> None:
+        if mesh.evaluation is not None:
+            mesh.evaluation.kernel.free_set(mesh.evaluation.descriptor_set)
+            mesh.evaluation.parameters.close()
+        mesh.indices.close()
+        mesh.vertices.close()
+
+    def _retire(self, evicted: MeshBuffers) -> None:
+        if evicted.evaluation is not None:
+            self.close_mesh(evicted)
+            return
+        for buffer, usage in ((evicted.vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
+                              (evicted.indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT)):
+            if buffer.mapped is None:        # device-local (staged): not rewritable in place
+                buffer.close()
+            else:
+                self.spare_buffers.setdefault((usage, buffer.size), []).append(buffer)
+        while sum(map(len, self.spare_buffers.values())) > MAX_SPARE_BUFFERS:
+            oldest = next(key for key, spares in self.spare_buffers.items() if spares)
+            self.spare_buffers[oldest].pop(0).close()
+
+    def buffer(self, data: np.ndarray, usage: int) -> Buffer:
+        spares = self.spare_buffers.get((usage, max(data.nbytes, 4)))
+        if spares:
+            # Safe to overwrite: every frame waits for its fence before the next starts.
+            buffer = spares.pop()
+            buffer.write(data)
+            return buffer
+        return buffer_with_data(self.device, data, usage)
+
+    def close(self) -> None:
+        """Destroy every mesh, spare buffer and kernel (the device must be idle)."""
+        for mesh in self.meshes.values():
+            self.close_mesh(mesh)
+        self.meshes.clear()
+        for spares in self.spare_buffers.values():
+            for buffer in spares:
+                buffer.close()
+        self.spare_buffers.clear()
+        for kernel in self.kernels.values():
+            kernel.close()
+        self.kernels.clear()
