@@ -73,12 +73,16 @@ def test_draw_commands_cover_exactly_the_kept_clusters():
     assert len(clusters.draw_commands(bounds, np.ones(bounds.count, bool))) == 0
 
 
-def _render_both(scenes):
+def _render_both(scenes, *, warm: bool = False):
+    """Each scene with and without cluster culling. A mesh's cluster bounds are
+    made on its second frame; ``warm`` renders each scene once before."""
     from vkpipe.renderer import Renderer
 
     with Renderer(validation=True) as culling, Renderer(validation=True, cluster_culling=False) as whole:
         results, recordings = [], []
         for scene in scenes:
+            if warm:
+                culling.render(scene)
             stats: dict = {}
             a = culling.render(scene, stats=stats)
             b = whole.render(scene)
@@ -91,7 +95,7 @@ def _render_both(scenes):
 
 def test_cluster_culling_draws_bit_identical_images_of_every_test_scene():
     paths = sorted((ROOT / "tests" / "scenes").glob("*.toml")) + sorted((ROOT / "examples").glob("*.toml"))
-    results, _ = _render_both([load_scene(p) for p in paths])
+    results, _ = _render_both([load_scene(p) for p in paths], warm=True)
     differing = [p.name for p, (a, b, _) in zip(paths, results) if not np.array_equal(a, b)]
     assert not differing
     drawn = sum(o.get("triangles_drawn", o["triangles"]) for _, _, s in results for o in s["objects"])
@@ -103,7 +107,8 @@ def test_an_orbiting_camera_keeps_the_recorded_commands_and_the_image():
     """The kept runs change every frame; the draw count is read from a buffer,
     so the commands are not re-recorded for them (only while constant folding
     still compiles the moving eye into new pipelines, the first FOLD_LIMIT + 1
-    frames) — and each frame equals drawing every triangle."""
+    frames, and once when the cluster bounds arrive on the second frame) —
+    and each frame equals drawing every triangle."""
     def scene(angle):
         eye = [6.0 * np.sin(angle), 1.5, 6.0 * np.cos(angle)]
         return scene_from_dict({
@@ -121,7 +126,8 @@ def test_an_orbiting_camera_keeps_the_recorded_commands_and_the_image():
     results, recordings = _render_both([scene(0.4 * k) for k in range(FOLD_LIMIT + 6)])
     for k, (a, b, stats) in enumerate(results):
         assert np.array_equal(a, b), k
-        assert all(o.get("triangles_drawn", o["triangles"]) < o["triangles"] for o in stats["objects"]), k
+        # Frame 0 draws every triangle: the meshes' cluster bounds are made when they are drawn again.
+        assert all(o.get("triangles_drawn", o["triangles"]) < o["triangles"] for o in stats["objects"]) == (k > 0), k
     assert recordings[FOLD_LIMIT:] == [FOLD_LIMIT + 1] * 6, recordings
 
 

@@ -92,43 +92,38 @@ def cluster_order(indices: np.ndarray, m: int, n: int) -> tuple[np.ndarray, np.n
 
 
 def build(positions: np.ndarray, indices: np.ndarray, triangles_per_cluster: np.ndarray) -> Clusters:
-    """Bounds of each cluster of consecutive triangles of ``indices`` (in cluster order)."""
+    """Bounds of each cluster of consecutive triangles of ``indices`` (in cluster order).
+
+    Each cluster is a contiguous run of triangles, so every per-cluster
+    minimum, maximum and sum is one ``reduceat`` over the runs' starts."""
     count = triangles_per_cluster.size
+    starts = np.concatenate([[0], np.cumsum(triangles_per_cluster)[:-1]])
     tri = indices.reshape(-1, 3)
     a, b, c = (positions[tri[:, k]].astype(np.float64) for k in range(3))
-    normal = np.cross(b - a, c - a)
-    length = np.linalg.norm(normal, axis=1)
+    ab, bc, ca = b - a, c - b, a - c
+    normal = np.cross(ab, -ca)
+    length = np.sqrt(np.einsum("ij,ij->i", normal, normal))
     nondegenerate = length > 0      # a zero-area triangle (at a pole) is never rasterized
-    unit = np.where(nondegenerate[:, None], normal / np.where(length > 0, length, 1.0)[:, None], 0.0)
-    owner = np.repeat(np.arange(count), triangles_per_cluster)
+    unit = normal / np.where(nondegenerate, length, 1.0)[:, None]
     # Bounding sphere: centre of the vertices' box, radius to the farthest vertex.
-    corners = np.stack([a, b, c], axis=1)                              # (T, 3, 3)
-    low = np.full((count, 3), np.inf)
-    high = np.full((count, 3), -np.inf)
-    np.minimum.at(low, owner, corners.min(axis=1))
-    np.maximum.at(high, owner, corners.max(axis=1))
+    low = np.minimum.reduceat(np.minimum(np.minimum(a, b), c), starts, axis=0)
+    high = np.maximum.reduceat(np.maximum(np.maximum(a, b), c), starts, axis=0)
     centre = 0.5 * (low + high)
-    distance = np.linalg.norm(corners - centre[owner][:, None, :], axis=2).max(axis=1)
-    radius = np.zeros(count)
-    np.maximum.at(radius, owner, distance)
+    owner_centre = np.repeat(centre, triangles_per_cluster, axis=0)
+    farthest = np.max([np.einsum("ij,ij->i", p - owner_centre, p - owner_centre) for p in (a, b, c)], axis=0)
+    radius = np.sqrt(np.maximum.reduceat(farthest, starts))
     # Normal cone: the mean direction, opened to the farthest face normal.
-    summed = np.zeros((count, 3))
-    np.add.at(summed, owner, unit)
+    summed = np.add.reduceat(unit, starts, axis=0)
     summed_length = np.linalg.norm(summed, axis=1)
     axis = summed / np.where(summed_length > 0, summed_length, 1.0)[:, None]
-    cosine = np.where(nondegenerate, np.einsum("ij,ij->i", unit, axis[owner]), 1.0)
-    lowest = np.ones(count)
-    np.minimum.at(lowest, owner, cosine)
-    half_angle = np.arccos(np.clip(lowest, -1.0, 1.0))
+    cosine = np.where(nondegenerate, np.einsum("ij,ij->i", unit, np.repeat(axis, triangles_per_cluster, axis=0)), 1.0)
+    half_angle = np.arccos(np.clip(np.minimum.reduceat(cosine, starts), -1.0, 1.0))
     half_angle[summed_length <= 1e-9] = math.pi      # normals cancel out: no cone
     # Altitude onto the longest edge = 2 · area / longest edge = |normal| / longest edge.
-    longest = np.max(np.stack([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1),
-                               np.linalg.norm(a - c, axis=1)]), axis=0)
+    longest = np.sqrt(np.max([np.einsum("ij,ij->i", e, e) for e in (ab, bc, ca)], axis=0))
     altitude = np.where(nondegenerate, length / np.where(longest > 0, longest, 1.0), np.inf)
-    min_altitude = np.full(count, np.inf)
-    np.minimum.at(min_altitude, owner, altitude)
-    first = np.concatenate([[0], np.cumsum(triangles_per_cluster)[:-1]]) * 3
-    return Clusters(first_index=first.astype(np.uint32), index_count=(3 * triangles_per_cluster).astype(np.uint32),
+    min_altitude = np.minimum.reduceat(altitude, starts)
+    return Clusters(first_index=(3 * starts).astype(np.uint32), index_count=(3 * triangles_per_cluster).astype(np.uint32),
                     centre=centre, radius=radius, axis=axis, half_angle=half_angle, min_altitude=min_altitude)
 
 

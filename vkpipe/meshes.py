@@ -54,6 +54,9 @@ class MeshBuffers:
     grid: tuple                    # (m, n, orientation, clustered): equal grids have equal indices
     evaluation: DeviceEvaluation | None = None       # written by a compute kernel each frame
     clusters: clusters.Clusters | None = None   # bounds for cluster culling (None: drawn whole)
+    # Cluster order but no bounds yet: they are built when the mesh is drawn again
+    # (one render of a mesh gains less from culling than building its bounds costs).
+    cluster_triangles: np.ndarray | None = None
     vertex_source: int = 0        # common.glsl VERTEX_SOURCE: 0 the buffer, else the surface the shader evaluates
 
 
@@ -99,6 +102,8 @@ class MeshCache:
         if cached is not None:
             self.meshes.move_to_end(key)
             self.frame_keys.add(key)
+            if cached.cluster_triangles is not None:
+                self._build_clusters(cached, m, n)
             if cached.evaluation is not None and cached.evaluation not in self.frame_evaluations:
                 # Its vertices are still right; dispatching again keeps the frame's commands the same.
                 self.frame_evaluations.append(cached.evaluation)
@@ -123,17 +128,21 @@ class MeshCache:
             # (mode "vertex": the grid's positions and normals are ignored, its (u, v) used.)
             buffers = None if mode == "vertex" else self._rewrite_animated(previous_key, grid, vertices, None)
             if buffers is not None:
-                buffers.clusters = None   # bounds of the old shape: an animated mesh is drawn whole
+                # Bounds of the old shape: an animated mesh is drawn whole.
+                buffers.clusters = buffers.cluster_triangles = None
             else:
-                indices, bounds = mesh.indices, None
+                indices, triangles = mesh.indices, None
                 if clustered:
                     indices, triangles = clusters.cluster_order(mesh.indices, m, n)
-                    bounds = clusters.build(mesh.positions, indices, triangles)
                 buffers = MeshBuffers(vertices=self.buffer(vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
-                                       indices=self.buffer(indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT),
-                                       index_count=int(indices.size), grid=grid, clusters=bounds,
-                                       vertex_source=evaluation.VERTEX_SOURCES[surface.name] if mode == "vertex"
-                                       else 0)
+                                      indices=self.buffer(indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT),
+                                      index_count=int(indices.size), grid=grid, cluster_triangles=triangles,
+                                      vertex_source=evaluation.VERTEX_SOURCES[surface.name] if mode == "vertex"
+                                      else 0)
+                if clustered and (buffers.vertices.mapped is None or buffers.indices.mapped is None):
+                    # Staged into device memory: the bounds cannot be built later from the buffers.
+                    buffers.clusters = clusters.build(mesh.positions, indices, triangles)
+                    buffers.cluster_triangles = None
         self.frame_keys.add(key)
         t2 = time.perf_counter()
         timing["tessellate_ms"] += (t1 - t0) * 1e3
@@ -141,6 +150,14 @@ class MeshCache:
         self.meshes[key] = buffers
         self._evict()
         return buffers
+
+    @staticmethod
+    def _build_clusters(mesh: MeshBuffers, m: int, n: int) -> None:
+        """Cluster bounds from the mesh's own mapped buffers (its second frame)."""
+        positions = mesh.vertices.array(np.float32, (m + 1) * (n + 1) * 8).reshape(-1, 8)[:, :3]
+        indices = mesh.indices.array(np.uint32, mesh.index_count)
+        mesh.clusters = clusters.build(positions, indices, mesh.cluster_triangles)
+        mesh.cluster_triangles = None
 
     def _evict(self) -> None:
         """Drop the least recently used meshes beyond MESH_CACHE_SIZE — never one

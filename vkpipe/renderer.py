@@ -353,9 +353,11 @@ class Renderer(TransparencyPasses):
         depth = depth_format(self.device, image.depth)
         timing = {"tessellate_ms": 0.0, "upload_ms": 0.0}
         if (self._last_frame is not None and self._last_frame[0] is scene
-                and all(TEXTURE_MODES.get(o.material.texture) is not None for o in scene.objects)):
+                and all(TEXTURE_MODES.get(o.material.texture) is not None for o in scene.objects)
+                and not any(item.mesh.cluster_triangles is not None for item in self._last_frame[1])):
             # The same (immutable) scene as the previous render: its draw list,
-            # uniform data and meshes are all still in place. (Image textures
+            # uniform data and meshes are all still in place (unless a mesh's
+            # cluster bounds are due: made on its second frame). (Image textures
             # are re-checked every render: the file may have changed.)
             # Re-dispatching the same kernels keeps the recorded commands valid.
             _, prepared, per_object, opaque, translucent, evaluations = self._last_frame
