@@ -139,12 +139,12 @@ vec3 light_direction(int i, vec3 P) {
 }
 
 // max(N·H, 0)^shininess; pow(0, 0) is undefined in GLSL, the formula's x^0 is 1.
-// precise: a folded exponent of 1, 2 or 4 would otherwise become multiplies,
-// which round differently from the uniform pipeline's exp2(log2(x)·y).
+// Not precise: that cost 3-5 % of W1 and W3, and lavapipe draws folded exponents
+// of 1, 2 and 4 (where a compiler may use multiplies) bit-identically anyway
+// (tests/test_folding.py checks them).
 float highlight(float cos_delta) {
     float shininess = material_shininess();
-    precise float value = pow(cos_delta, shininess);
-    return shininess > 0.0 ? value : 1.0;
+    return shininess > 0.0 ? pow(cos_delta, shininess) : 1.0;
 }
 
 // The contract's Blinn-Phong sum over lights, with the material's kd and ka
