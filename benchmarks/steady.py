@@ -37,19 +37,15 @@ VARIANTS = [
 FRAMES = {"W1": 120, "W2": 16, "W3": 120}
 
 
-def _renderer(options: dict):
-    from vkpipe.renderer import Renderer
-
-    return Renderer(**options)
-
-
 def measure(scene_file: str, options: dict, frames: int) -> dict:
     import vkpipe
     from vkpipe.scene import scene_at
 
     scene = vkpipe.load_scene(SCENES / scene_file)
     frame_scene = (lambda k: scene_at(scene, k)) if scene.animation is not None else (lambda k: scene)
-    pair = {"default": _renderer({}), "variant": _renderer(options)}
+    from vkpipe.renderer import Renderer
+
+    pair = {"default": Renderer(), "variant": Renderer(**options)}
     try:
         times = {name: [] for name in pair}
         images = {}
