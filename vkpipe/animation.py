@@ -10,14 +10,13 @@ from __future__ import annotations
 import os
 import re
 import sys
-import tempfile
 from pathlib import Path
 from typing import Iterator
 
 import numpy as np
 
 from .errors import SceneError
-from .imageio import check_output_path, write_png
+from .imageio import check_output_path, create_temporary, write_png
 from .scene import Scene, scene_at
 
 VIDEO_SUFFIXES = (".gif", ".mp4")
@@ -108,6 +107,9 @@ def _write_gif(output: str, images: list[np.ndarray], fps: float) -> Path:
 def _write_mp4(output: str, rendered, fps: float) -> Path:
     ffmpeg = _imageio_ffmpeg()
     out = Path(output)
+    import tempfile     # here: a cold single-frame render does not need it
+
+    # ffmpeg picks the container from the suffix, so the temporary file ends in .mp4.
     fd, temporary = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".mp4", dir=out.parent or ".")
     os.close(fd)
     writer = None
@@ -135,11 +137,10 @@ def _write_mp4(output: str, rendered, fps: float) -> Path:
 
 def _atomic(output: str, save) -> Path:
     out = Path(output)
-    fd, temporary = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent or ".")
+    fd, temporary = create_temporary(out.parent or Path("."), out.name)
     try:
         with os.fdopen(fd, "wb") as handle:
             save(handle)
-        os.chmod(temporary, 0o644)
         os.replace(temporary, out)
     except BaseException:
         if os.path.exists(temporary):

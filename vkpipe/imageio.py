@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import os
 import struct
-import tempfile
 import zlib
 from pathlib import Path
 
@@ -103,12 +102,10 @@ def write_png(path: str | os.PathLike, pixels: np.ndarray) -> Path:
     if pixels.dtype != np.uint8 or pixels.ndim != 3 or pixels.shape[2] not in (3, 4):
         raise ValueError(f"expected uint8 (H, W, 3|4) pixels, got {pixels.dtype} {pixels.shape}")
     encoded = encode_png(pixels)
-    fd, temporary = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent or ".")
+    fd, temporary = create_temporary(out.parent or Path("."), out.name)
     try:
         with os.fdopen(fd, "wb") as handle:
             handle.write(encoded)
-        # mkstemp makes the file private (0600); a PNG should get the user's usual mode.
-        os.chmod(temporary, 0o666 & ~_current_umask())
         os.replace(temporary, out)
     except OSError as error:
         _remove_quietly(temporary)
@@ -135,10 +132,21 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
         raise SceneError(f"cannot read image {str(path)!r}: {error}") from None
 
 
-def _current_umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
+def create_temporary(directory: str | os.PathLike, name: str) -> tuple[int, str]:
+    """(fd, path) of a new file ``.NAME.RANDOM.tmp`` in ``directory``, opened for
+    writing, for an atomic write (write, then os.replace onto the real name).
+    Created with mode 0o666 so the user's umask gives it the usual mode (unlike
+    tempfile.mkstemp's 0600, and without changing the process umask, which
+    another thread might be relying on); not via tempfile, whose import costs a
+    cold start ~4 ms."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
+    for _ in range(100):
+        path = os.path.join(os.fspath(directory), f".{name}.{os.urandom(6).hex()}.tmp")
+        try:
+            return os.open(path, flags, 0o666), path
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"cannot create a temporary file in {directory}")
 
 
 def _remove_quietly(path: str) -> None:

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import os
 import struct
-import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -300,6 +299,7 @@ class PipelineCache:
         self.path = Path(path) if path is not None else None
         self.loaded_bytes = 0
         initial = self._read_initial_data()
+        self._initial_data = bytes(initial)
         info = dict(sType=vk.VK_STRUCTURE_TYPE_PIPELINE_CACHE_CREATE_INFO)
         if initial:
             self._initial = vk.ffi.from_buffer(initial)
@@ -344,16 +344,26 @@ class PipelineCache:
         return bytes(vk.ffi.buffer(buffer, size[0]))
 
     def save(self) -> None:
-        """Write the cache to ``path`` atomically (a temporary file and a rename)."""
+        """Write the cache to ``path`` atomically (a temporary file and a rename),
+        unless it holds exactly what was loaded (lavapipe 22.3's is a bare header
+        every time: nothing to write on every run)."""
         if self.path is None:
             return
+        data = self.data()
+        if data == self._initial_data:
+            return
+        from ..imageio import create_temporary
+
+        temporary = None
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            fd, temporary = tempfile.mkstemp(prefix=".pipelines.", dir=self.path.parent)
+            fd, temporary = create_temporary(self.path.parent, self.path.name)
             with os.fdopen(fd, "wb") as handle:
-                handle.write(self.data())
+                handle.write(data)
             os.replace(temporary, self.path)
         except OSError as error:
+            if temporary is not None and os.path.exists(temporary):
+                os.unlink(temporary)
             _warn(f"cannot save pipeline cache {self.path}: {error.strerror or error}")
 
     def close(self) -> None:
