@@ -44,3 +44,17 @@ def test_parallel_deflate_is_one_valid_zlib_stream(monkeypatch):
     stream = _zlib_stream(data, 1)
     assert zlib.decompress(stream) == data.tobytes()          # zlib checks the header and the Adler-32
     assert len(stream) < data.size // 2
+
+
+def test_written_files_get_the_users_umask(tmp_path):
+    """Atomic writes create their temporary file with 0o666 minus the umask
+    (the mode any other new file would get), and leave no temporary behind."""
+    import os
+
+    previous = os.umask(0o027)
+    try:
+        path = write_png(tmp_path / "x.png", np.zeros((2, 2, 3), np.uint8))
+    finally:
+        os.umask(previous)
+    assert path.stat().st_mode & 0o777 == 0o640
+    assert [p.name for p in tmp_path.iterdir()] == ["x.png"]

@@ -93,6 +93,16 @@ def test_pipeline_cache_survives_corrupt_and_foreign_files(tmp_path, monkeypatch
         with Renderer(validation=True) as second:
             assert np.array_equal(second.render(scene), expected)
     assert second.validation_messages == []
+    # The corrupt file was replaced by a valid one; a renderer that changes nothing
+    # in it leaves it alone (no write per run), and no temporary file is left.
+    saved = path.read_bytes()
+    assert saved != b"corrupt" * 100 and len(saved) >= 32
+    path.touch()
+    before = path.stat().st_mtime_ns
+    with Renderer(validation=True) as third:
+        third.render(scene)
+    assert path.stat().st_mtime_ns == before and path.read_bytes() == saved
+    assert [p.name for p in path.parent.iterdir() if p.name.startswith(".")] == []
 
 
 def test_lavapipe_only_instance_loads_one_driver_and_restores_the_environment(monkeypatch, tmp_path):
