@@ -57,13 +57,30 @@ def test_a_changing_eye_goes_back_to_the_uniforms_but_the_rest_stays_folded():
     assert folding.frame_constants(_scene(eye=(0.0, 0.0, 4.0)), WINDOW_TO_WORLD)[0] == FOLD_LIGHTS
 
 
-def test_one_frame_folds_a_bounded_number_of_materials():
+def test_materials_sharing_a_pipeline_fold_from_their_second_frame_and_at_most_a_few():
+    """Several materials on objects that would share a pipeline: folding them in
+    their first frame would compile one pipeline each for a single render."""
     count = MAX_FOLDED_MATERIALS + 3
     scene = _scene(materials=[(0.05 * i, 0.3, 0.2) for i in range(count)])
     folding = ConstantFolding()
     folding.frame_constants(scene, WINDOW_TO_WORLD)
+    assert [folding.material_constants(obj)[0] for obj in scene.objects] == [0] * count
+    folding.frame_constants(scene, WINDOW_TO_WORLD)
     folded = [folding.material_constants(obj)[0] for obj in scene.objects]
     assert folded == [FOLD_MATERIAL] * MAX_FOLDED_MATERIALS + [0] * 3
+
+
+def test_a_single_render_compiles_no_more_pipelines_for_folding():
+    from vkpipe.renderer import Renderer
+
+    scene = load_scene(ROOT / "examples" / "surfaces.toml")
+    with Renderer(validation=True) as folded, Renderer(validation=True, fold_constants=False) as uniform:
+        folded.render(scene)
+        uniform.render(scene)
+        assert len(folded.pipelines) == len(uniform.pipelines)
+        again = folded.render(load_scene(ROOT / "examples" / "surfaces.toml"))    # its second frame
+        assert any(state.specialization[5] & FOLD_MATERIAL for state in folded.pipelines)
+        assert np.array_equal(again, uniform.render(scene))
 
 
 def test_more_lights_than_the_shader_declares_are_not_folded():
@@ -135,7 +152,8 @@ def test_folded_and_uniform_pipelines_draw_bit_identical_images():
         differing = []
         for path in ALL_SCENES:
             scene = load_scene(path)
-            a, b = folded.render(scene), uniform.render(scene)
+            folded.render(scene)            # several materials per pipeline fold from the second frame
+            a, b = folded.render(load_scene(path)), uniform.render(scene)
             if not np.array_equal(a, b):
                 delta = np.abs(a.astype(int) - b.astype(int)).max(axis=-1)
                 differing.append(f"{path.name}: {int((delta > 0).sum())} px up to {int(delta.max())}")

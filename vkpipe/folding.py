@@ -15,9 +15,14 @@ it has taken more than ``FOLD_LIMIT`` distinct values in this renderer, and
 read from the uniform buffers from then on. A static scene, or an animation
 that moves only geometry (the W3 flag), stays folded; an animated camera costs
 at most ``FOLD_LIMIT`` extra compiles before its eye goes back to the uniforms.
-One frame folds at most ``MAX_FOLDED_MATERIALS`` distinct materials (a scene of
-64 materials compiles at most 9 pipelines per shading program, 8 folded and one
-reading the uniforms, not 64); the other objects read theirs.
+A material is folded at once only where that compiles nothing extra: when it
+is the only material among the frame's objects that would share a pipeline
+(W1, W2's 64 spheres). Several materials sharing one are folded from the
+next frame that shows them again, so a single render of a many-material
+scene compiles no more pipelines than without folding (measured: the
+`surfaces` example's first render 62–70 ms with 3 pipelines, 75–77 ms with 7
+when every material was folded at once). One frame folds at most
+``MAX_FOLDED_MATERIALS`` distinct materials; the other objects read theirs.
 
 The uniform buffers are always written, and the shaders are written so that
 folding changes no bit of the image (``precise`` arithmetic, no normalize of a
@@ -69,6 +74,7 @@ class ConstantFolding:
         self._seen: dict[object, set] = {}
         self._changing: set = set()      # groups that took more than `limit` values
         self._frame_materials: set = set()   # material values folded in the frame being built
+        self._lonely_families: set = set()   # pipeline families of the frame with a single material
 
     def _fold(self, group, values: tuple) -> bool:
         if not self.enabled or group in self._changing:
@@ -91,6 +97,10 @@ class ConstantFolding:
         eye = float_bits(scene.camera.eye) + float_bits(np.asarray(window_to_world).T)
         lights = float_bits([v for light in scene.lights for v in (*light_vector(light), *light.Le, *light.La)])
         self._frame_materials = set()
+        materials_by_family: dict = {}
+        for obj in scene.objects:
+            materials_by_family.setdefault(_family(obj), set()).add(material_words(obj.material))
+        self._lonely_families = {family for family, values in materials_by_family.items() if len(values) == 1}
         flags = FOLD_EYE if self._fold("eye", eye) else 0
         if len(scene.lights) <= MAX_FOLDED_LIGHTS and self._fold("lights", lights):
             flags |= FOLD_LIGHTS
@@ -103,14 +113,32 @@ class ConstantFolding:
 
     def material_constants(self, obj: "SceneObject") -> tuple[int, tuple[int, ...]]:
         """(FOLD_MATERIAL or 0, constant_id 9–19 as int32 words) for one object."""
-        material = obj.material
-        values = float_bits([*material.kd, *material.ks, *material.ka, material.shininess, material.opacity])
+        values = material_words(obj.material)
+        group = ("material", obj.index)
+        if (self.enabled and _family(obj) not in self._lonely_families
+                and values not in self._seen.get(group, ())):
+            # Shares its pipeline with other materials this frame: remembered now, folded
+            # when it is drawn again, so one render compiles nothing for it.
+            self._fold(group, values)
+            return 0, (0,) * MATERIAL_CONSTANTS
         within_budget = (values in self._frame_materials
                          or len(self._frame_materials) < MAX_FOLDED_MATERIALS)
-        if within_budget and self._fold(("material", obj.index), values):
+        if within_budget and self._fold(group, values):
             self._frame_materials.add(values)
             return FOLD_MATERIAL, values
         return 0, (0,) * MATERIAL_CONSTANTS
+
+
+def material_words(material) -> tuple[int, ...]:
+    """A material's folded values (constant_id 9–19) as int32 words."""
+    return float_bits([*material.kd, *material.ks, *material.ka, material.shininess, material.opacity])
+
+
+def _family(obj) -> tuple:
+    """What decides an object's pipeline apart from its folded values (an
+    approximation: the winding of a mirrored model is left out)."""
+    material = obj.material
+    return (material.shading, material.texture, material.interpolation, obj.cull, material.opacity < 1.0)
 
 
 def specialization(base: tuple[int, ...], pass_kind: int, frame: tuple[int, tuple[int, ...]],
