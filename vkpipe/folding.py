@@ -10,9 +10,9 @@ constant_id 5 on) — but every distinct value is a pipeline compiled with LLVM
 light or material) must stay in the uniform buffers.
 
 The rule: a group (the camera: eye and window-to-world matrix; the lights; one
-object's material) is folded until
-it has taken more than ``FOLD_LIMIT`` distinct values in this renderer, and
-read from the uniform buffers from then on. A static scene, or an animation
+object's material) is folded until it has taken more than ``FOLD_LIMIT``
+distinct values in this renderer, and read from the uniform buffers from
+then on. A static scene, or an animation
 that moves only geometry (the W3 flag), stays folded; an animated camera costs
 at most ``FOLD_LIMIT`` extra compiles before its eye goes back to the uniforms.
 A material is folded at once only where that compiles nothing extra: when it
