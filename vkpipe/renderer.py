@@ -203,8 +203,9 @@ def _frozen(record):
 
 
 def _with_pass(specialization: tuple[int, ...], pass_kind: int) -> tuple[int, ...]:
-    """The same constants with PASS (constant_id 4) replaced."""
-    return specialization[:4] + (pass_kind,) + specialization[5:]
+    """The same constants with PASS (constant_id folding.PASS_ID) replaced."""
+    at = folding.PASS_ID
+    return specialization[:at] + (pass_kind,) + specialization[at + 1:]
 
 
 def _check_limits(scene: Scene) -> None:
@@ -466,7 +467,9 @@ class Renderer(TransparencyPasses):
         if mesh.vertex_source:
             block = evaluation.parameters(surface, m, n)
             data[62], data[68:72] = block[4], block[0:4]     # params.z = phase, surface_shape
-        centre, _ = tessellation.world_bounding_sphere(surface, model)
+        # Only the centre is needed here (sorting translucent objects): the world
+        # radius would cost an SVD per frame for an animated surface.
+        centre = model[:3, :3] @ surface.bounding_sphere()[0] + model[:3, 3]
         view_depth = -float((view @ np.append(centre, 1.0))[2])
         draw_commands = None
         if mesh.clusters is not None:
