@@ -5,6 +5,7 @@ Each test runs an inner pytest session in a temporary folder with pytester.
 from __future__ import annotations
 
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +38,13 @@ def expected_square(offset=0, level=200):
 def inner(pytester, monkeypatch):
     monkeypatch.delenv("VKPIPE_FAILURE_DIR", raising=False)
     return pytester
+
+
+def _without_pytest_regressions(monkeypatch) -> tuple[str, ...]:
+    """Make the inner session see no pytest-regressions, installed or not; returns the
+    arguments that keep its entry point from loading."""
+    monkeypatch.setitem(sys.modules, "pytest_regressions", None)    # find_spec now finds nothing
+    return ("-p", "no:regressions")
 
 
 def _failure_path(result, label: str) -> Path:
@@ -102,7 +110,8 @@ def test_update_leaves_a_passing_golden_byte_for_byte(inner):
     assert golden.read_bytes() == before
 
 
-def test_tolerance_and_max_fraction_arguments(inner):
+def test_tolerance_and_max_fraction_arguments(inner, monkeypatch):
+    no_regressions = _without_pytest_regressions(monkeypatch)     # the alias image_regression
     inner.makepyfile(test_it="""
 import numpy as np
 
@@ -128,7 +137,7 @@ def test_max_fraction_exceeded(image_regression):
     (inner.path / "golden").mkdir()
     for name in ("flat", "flat-tight", "flat-fraction", "flat-fraction-over"):
         write_png(inner.path / "golden" / f"{name}.png", np.full((20, 50, 3), 100, np.uint8))
-    result = inner.runpytest("-v")
+    result = inner.runpytest("-v", *no_regressions)
     result.assert_outcomes(passed=2, failed=2)
     result.stdout.fnmatch_lines(["*test_default_tolerance PASSED*", "*test_tight_tolerance FAILED*",
                                  "*test_max_fraction PASSED*", "*test_max_fraction_exceeded FAILED*"])
@@ -190,6 +199,102 @@ def test_bad_name(assert_render):
     result.stdout.fnmatch_lines(["*'same'*already used by test_it.py::test_one*",
                                  "*'again'*already used by this test*",
                                  "*name must be a plain file stem*"])
+    # test_one passed and its golden was missing, yet nothing is written: 'same' is shared.
+    assert not (inner.path / "golden").exists()
+
+
+def test_update_writes_no_golden_when_two_tests_share_a_name(inner):
+    inner.makepyfile(test_it="""
+import numpy as np
+
+def test_unique(assert_render):
+    assert_render(np.full((4, 4, 3), 10, np.uint8), "unique")
+
+def test_first(assert_render):
+    assert_render(np.full((4, 4, 3), 20, np.uint8), "shared")
+
+def test_second(assert_render):
+    assert_render(np.full((4, 4, 3), 30, np.uint8), "shared")
+""")
+    golden = inner.path / "golden"
+    golden.mkdir()
+    write_png(golden / "unique.png", np.full((4, 4, 3), 99, np.uint8))    # fails: would be rewritten
+    before = {p.name: p.read_bytes() for p in golden.iterdir()}
+
+    result = inner.runpytest("--vkpipe-update-goldens")
+    result.assert_outcomes(passed=2, failed=1)
+    result.stdout.fnmatch_lines([
+        "*vkpipe: no golden image written (2 to write): a golden name is used more than once*",
+        "*'shared' (golden/shared.png) is already used by test_it.py::test_first "
+        "(and by test_it.py::test_second)*"])
+    assert "golden image(s) written" not in result.stdout.str()
+    assert {p.name: p.read_bytes() for p in golden.iterdir()} == before
+
+    # With the names made distinct, the same run writes all three.
+    source = inner.path / "test_it.py"
+    source.write_text(source.read_text().replace('30, np.uint8), "shared"', '30, np.uint8), "other"'))
+    inner.runpytest("--vkpipe-update-goldens").assert_outcomes(passed=3)
+    assert sorted(p.name for p in golden.iterdir()) == ["other.png", "shared.png", "unique.png"]
+    assert np.array_equal(read_image(golden / "unique.png"), np.full((4, 4, 3), 10, np.uint8))
+    assert np.array_equal(read_image(golden / "other.png"), np.full((4, 4, 3), 30, np.uint8))
+
+
+def test_update_writes_the_pixels_compared_even_if_the_array_changes_later(inner):
+    inner.makepyfile(test_it="""
+import numpy as np
+
+def test_it(assert_render):
+    pixels = np.full((4, 4, 3), 40, np.uint8)
+    assert_render(pixels, "reused")
+    pixels[:] = 0                     # as a buffer the next render writes into would be
+""")
+    inner.runpytest("--vkpipe-update-goldens").assert_outcomes(passed=1)
+    assert np.array_equal(read_image(inner.path / "golden" / "reused.png"),
+                          np.full((4, 4, 3), 40, np.uint8))
+
+
+# pytest-regressions' fixture, reduced to its call style: check(PNG bytes, ...).
+FAKE_REGRESSIONS = """
+import pytest
+
+class ImageRegressionFixture:
+    def check(self, image_data, diff_threshold=0.1, expect_equal=True, basename=None):
+        assert isinstance(image_data, bytes)
+
+@pytest.fixture
+def image_regression():
+    return ImageRegressionFixture()
+"""
+
+
+def test_image_regression_of_pytest_regressions_is_not_shadowed(inner):
+    package = inner.mkpydir("pytest_regressions")
+    (package / "plugin.py").write_text(FAKE_REGRESSIONS)
+    inner.syspathinsert()
+    inner.makepyfile(test_it="""
+import numpy as np
+
+def test_theirs(image_regression):
+    image_regression.check(b"png bytes", diff_threshold=1.0)
+
+def test_ours_still_there(assert_render):
+    assert_render(np.zeros((4, 4, 3), np.uint8), "ours")
+""")
+    result = inner.runpytest("-p", "pytest_regressions.plugin", "--vkpipe-update-goldens")
+    result.assert_outcomes(passed=2)
+
+
+def test_image_regression_alias_without_pytest_regressions(inner, monkeypatch):
+    no_regressions = _without_pytest_regressions(monkeypatch)
+    inner.makepyfile(test_it="""
+import numpy as np
+
+def test_alias(image_regression, assert_render):
+    assert type(image_regression) is type(assert_render)
+    image_regression(np.zeros((4, 4, 3), np.uint8), "alias")
+""")
+    inner.runpytest("--vkpipe-update-goldens", *no_regressions).assert_outcomes(passed=1)
+    assert (inner.path / "golden" / "alias.png").is_file()
 
 
 def test_renders_scenes_with_the_session_renderer(inner):

@@ -8,15 +8,19 @@ environment with vkpipe has it::
         assert_render(scene, "teapot")              # compares with golden/teapot.png
 
 - ``assert_render(scene_or_image, name, *, tolerance=3, max_fraction=0.001, window=0)``
-  (also available as ``image_regression``): ``scene_or_image`` is a
+  (also available as ``image_regression`` where pytest-regressions is not
+  installed: its own ``image_regression`` fixture, ``.check(png_bytes)``, is
+  left alone): ``scene_or_image`` is a
   ``vkpipe.Scene``, a path to a scene file (``.toml``), or uint8 pixels
   (H, W, 3|4). Scenes are rendered by the session fixture ``vkpipe_renderer``
   (one Vulkan device for the whole session; override the fixture in a
   conftest.py to supply your own ``Renderer``). Returns the
-  :class:`vkpipe.compare.Comparison` (or ``None`` when a golden was written).
+  :class:`vkpipe.compare.Comparison` (or ``None`` when a golden is to be written).
 - Goldens live beside the calling test file: ``golden/NAME.png``.
 - ``pytest --vkpipe-update-goldens`` writes the goldens that are missing or
-  that fail; goldens that pass are left byte for byte as they are.
+  that fail; goldens that pass are left byte for byte as they are. The files
+  are written when the session ends, and none at all when a golden name was
+  used twice (two tests, or one test twice): that run writes nothing.
 - On failure the actual image, the golden and the diff picture
   (A | B | magnified difference map) are written to the failure folder, named
   in the failure message: ``--vkpipe-failure-dir``, else ``$VKPIPE_FAILURE_DIR``,
@@ -30,6 +34,7 @@ since pytest loads it in every session of the environment.
 """
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 from pathlib import Path
@@ -55,6 +60,39 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 def pytest_configure(config: pytest.Config) -> None:
     config._vkpipe_written = []  # type: ignore[attr-defined]
     config._vkpipe_goldens = {}  # type: ignore[attr-defined]  # golden path -> test nodeid
+    # --vkpipe-update-goldens: golden path -> (pixels, shown path), written at the session's end
+    # unless a name was shared, which is only known once every test has run.
+    config._vkpipe_pending = {}  # type: ignore[attr-defined]
+    config._vkpipe_shared = []  # type: ignore[attr-defined]  # messages of reused names
+    config._vkpipe_unwritten = []  # type: ignore[attr-defined]  # (shown path, OSError text)
+    if not _regressions_installed(config):
+        config.pluginmanager.register(_ImageRegressionAlias(), "vkpipe-image-regression-alias")
+
+
+def _regressions_installed(config: pytest.Config) -> bool:
+    return (config.pluginmanager.has_plugin("regressions")
+            or importlib.util.find_spec("pytest_regressions") is not None)
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    config = session.config
+    pending = getattr(config, "_vkpipe_pending", {})
+    if not pending or config._vkpipe_shared:  # type: ignore[attr-defined]
+        return
+    from vkpipe.errors import VkpipeError
+    from vkpipe.imageio import write_png
+
+    for golden, (pixels, shown) in pending.items():
+        try:
+            golden.parent.mkdir(parents=True, exist_ok=True)
+            write_png(golden, pixels)
+        except (OSError, VkpipeError) as error:
+            config._vkpipe_unwritten.append((shown, str(error)))  # type: ignore[attr-defined]
+            continue
+        config._vkpipe_written.append(shown)  # type: ignore[attr-defined]
+    pending.clear()
+    if config._vkpipe_unwritten:  # type: ignore[attr-defined]
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
 def pytest_terminal_summary(terminalreporter, config: pytest.Config) -> None:
@@ -63,6 +101,21 @@ def pytest_terminal_summary(terminalreporter, config: pytest.Config) -> None:
         terminalreporter.write_sep("-", f"vkpipe: {len(written)} golden image(s) written")
         for path in written:
             terminalreporter.write_line(f"  {path}")
+    unwritten = getattr(config, "_vkpipe_unwritten", [])
+    if unwritten:
+        terminalreporter.write_sep("-", f"vkpipe: {len(unwritten)} golden image(s) could not be "
+                                        "written", red=True)
+        for path, reason in unwritten:
+            terminalreporter.write_line(f"  {path}: {reason}")
+    shared = getattr(config, "_vkpipe_shared", [])
+    pending = getattr(config, "_vkpipe_pending", {})
+    if shared and pending:
+        terminalreporter.write_sep("-", f"vkpipe: no golden image written ({len(pending)} to "
+                                        "write): a golden name is used more than once", red=True)
+        for message in shared:
+            terminalreporter.write_line(f"  {message}")
+        terminalreporter.write_line("  give each image its own name, then run "
+                                    "--vkpipe-update-goldens again")
 
 
 def failure_dir(config: pytest.Config) -> Path:
@@ -109,9 +162,11 @@ class ImageRegression:
         nodeid = self._request.node.nodeid
         owner = self._config._vkpipe_goldens.setdefault(golden.resolve(), nodeid)  # type: ignore[attr-defined]
         if owner != nodeid or name in self._names:
-            raise ValueError(f"assert_render name {name!r} ({self._show(golden)}) is already used "
-                             f"by {'this test' if owner == nodeid else owner}; "
-                             "each image needs its own name")
+            message = (f"assert_render name {name!r} ({self._show(golden)}) is already used "
+                       f"by {'this test' if owner == nodeid else owner}")
+            self._config._vkpipe_shared.append(  # type: ignore[attr-defined]
+                f"{message} (and by {nodeid})" if owner != nodeid else f"{message} ({nodeid})")
+            raise ValueError(f"{message}; each image needs its own name")
         self._names.add(name)
         actual = self._pixels(scene_or_image)
         update = self._config.getoption("vkpipe_update_goldens")
@@ -176,11 +231,11 @@ class ImageRegression:
         return pixels
 
     def _write_golden(self, golden: Path, pixels) -> None:
-        from vkpipe.imageio import write_png
+        import numpy as np
 
-        golden.parent.mkdir(parents=True, exist_ok=True)
-        write_png(golden, pixels)
-        self._config._vkpipe_written.append(self._show(golden))  # type: ignore[attr-defined]
+        # A copy: the caller may reuse its array before the session ends.
+        self._config._vkpipe_pending[golden] = (  # type: ignore[attr-defined]
+            np.array(pixels, copy=True), self._show(golden))
         return None
 
     def _failure_folder(self) -> Path:
@@ -229,7 +284,12 @@ def assert_render(request: pytest.FixtureRequest) -> ImageRegression:
     return ImageRegression(request)
 
 
-@pytest.fixture
-def image_regression(assert_render: ImageRegression) -> ImageRegression:
-    """The same as ``assert_render``."""
-    return assert_render
+class _ImageRegressionAlias:
+    """Registered by pytest_configure only where pytest-regressions is not installed: its
+    fixture of the same name has another call style (``image_regression.check(png_bytes)``),
+    and whichever plugin registers last would shadow the other."""
+
+    @pytest.fixture
+    def image_regression(self, assert_render: ImageRegression) -> ImageRegression:
+        """The same as ``assert_render``."""
+        return assert_render
