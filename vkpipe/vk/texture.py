@@ -4,31 +4,57 @@ from __future__ import annotations
 import numpy as np
 import vulkan as vk
 
-from ..errors import DeviceError
 from .device import Device
 from .memory import Buffer, Image
 
 
-def mip_chain(pixels: np.ndarray) -> list[np.ndarray]:
-    """Box-filtered mip levels of uint8 (H, W, 4) pixels, down to 1×1.
+def mip_level_count(width: int, height: int) -> int:
+    """Vulkan's full mip chain length, floor(log2(max(width, height))) + 1."""
+    return max(int(width), int(height), 1).bit_length()
 
-    Built with numpy rather than vkCmdBlitImage so the result does not depend
-    on the driver's blit filter (and needs no format-feature checks)."""
+
+def mip_chain(pixels: np.ndarray) -> list[np.ndarray]:
+    """Box-filtered mip levels of uint8 (H, W, C) pixels, down to 1×1, in Vulkan's
+    sizes: level l is max(1, size >> l) per axis.
+
+    Each level is the area average of the level above (kept in float32, so
+    rounding does not accumulate) over each new texel's footprint; built with
+    numpy rather than vkCmdBlitImage so the result does not depend on the
+    driver's blit filter (and needs no format-feature checks)."""
+    height, width = pixels.shape[:2]
     levels = [pixels]
-    current = pixels.astype(np.float32)
-    while current.shape[0] > 1 or current.shape[1] > 1:
-        height, width = current.shape[:2]
-        # Odd sizes: repeat the last row/column so every output texel averages 2×2.
-        if height > 1 and height % 2:
-            current = np.concatenate([current, current[-1:]], axis=0)
-        if width > 1 and width % 2:
-            current = np.concatenate([current, current[:, -1:]], axis=1)
-        rows = 2 if current.shape[0] > 1 else 1
-        cols = 2 if current.shape[1] > 1 else 1
-        h2, w2 = current.shape[0] // rows, current.shape[1] // cols
-        current = current.reshape(h2, rows, w2, cols, 4).mean(axis=(1, 3))
-        levels.append(np.round(current).astype(np.uint8))
+    current = pixels
+    for level in range(1, mip_level_count(width, height)):
+        current = np.ascontiguousarray(_halve(_halve(current, 0), 1))
+        levels.append(np.rint(current).astype(np.uint8))
     return levels
+
+
+def _halve(values: np.ndarray, axis: int) -> np.ndarray:
+    """The box filter from n samples to max(1, n // 2) along ``axis``, as float32.
+
+    An even n averages pairs. An odd n = 2m + 1 cannot: output k covers input
+    [k·n/m, (k+1)·n/m], which takes part of texel 2k, all of 2k+1 and part of
+    2k+2, so the weights are ((m−k)/n, m/n, (k+1)/n): the exact area
+    average, summing to 1. (Padding to n + 1 by repeating the last texel
+    weights that edge twice and gives (n + 1) / 2 texels, where Vulkan's
+    level has n // 2.)"""
+    n = values.shape[axis]
+    if n == 1:
+        return values.astype(np.float32, copy=False)
+    along = np.moveaxis(values, axis, 0)
+    m = n // 2
+    if n % 2 == 0:
+        out = np.add(along[0::2], along[1::2], dtype=np.float32)
+        out *= np.float32(0.5)
+    else:
+        k = np.arange(m, dtype=np.float64)
+        shape = (m,) + (1,) * (along.ndim - 1)
+        out = np.multiply(along[0:2 * m:2], ((m - k) / n).astype(np.float32).reshape(shape), dtype=np.float32)
+        out += np.multiply(along[1:2 * m:2], np.float32(m / n), dtype=np.float32)
+        out += np.multiply(along[2:2 * m + 1:2], ((k + 1) / n).astype(np.float32).reshape(shape),
+                           dtype=np.float32)
+    return np.moveaxis(out, 0, axis)
 
 
 class Sampler:
@@ -70,7 +96,8 @@ class Texture:
         height, width = pixels.shape[:2]
         limit = int(device.limits.maxImageDimension2D)
         if max(width, height) > limit:
-            raise DeviceError(f"texture of {width}x{height} exceeds the device limit {limit}")
+            # Callers refuse such images as bad input (renderer._image_texture); here it is a bug.
+            raise ValueError(f"texture of {width}x{height} exceeds the device limit {limit}")
         levels = mip_chain(np.ascontiguousarray(pixels))
         self.image = Image(device, width, height, vk_format,
                            vk.VK_IMAGE_USAGE_SAMPLED_BIT | vk.VK_IMAGE_USAGE_TRANSFER_DST_BIT,
@@ -81,7 +108,7 @@ class Texture:
                 sType=vk.VK_STRUCTURE_TYPE_SAMPLER_CREATE_INFO, magFilter=vk.VK_FILTER_LINEAR,
                 minFilter=vk.VK_FILTER_LINEAR, mipmapMode=vk.VK_SAMPLER_MIPMAP_MODE_LINEAR,
                 addressModeU=vk.VK_SAMPLER_ADDRESS_MODE_REPEAT, addressModeV=vk.VK_SAMPLER_ADDRESS_MODE_REPEAT,
-                addressModeW=vk.VK_SAMPLER_ADDRESS_MODE_REPEAT, minLod=0.0, maxLod=float(len(levels)),
+                addressModeW=vk.VK_SAMPLER_ADDRESS_MODE_REPEAT, minLod=0.0, maxLod=float(len(levels) - 1),
                 borderColor=vk.VK_BORDER_COLOR_FLOAT_OPAQUE_WHITE), None)
         except Exception:
             self.close()
