@@ -1,10 +1,14 @@
-"""PNG reading and atomic writing."""
+"""Image reading (capped, non-blocking) and atomic PNG writing."""
 from __future__ import annotations
 
 import os
+import re
+import stat
 import struct
+import warnings
 import zlib
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -116,20 +120,143 @@ def write_png(path: str | os.PathLike, pixels: np.ndarray) -> Path:
     return out
 
 
-def read_image(path: str | os.PathLike) -> np.ndarray:
-    """Any image Pillow reads, as uint8 (H, W, 3) or (H, W, 4)."""
-    from PIL import Image, UnidentifiedImageError
+# Caps on the image files vkpipe reads (textures, `vkpipe diff` inputs), checked
+# before decoding so that a mistaken or hostile file costs neither memory nor
+# time: the file size from its inode, the pixel count from its header.
+MAX_IMAGE_FILE_BYTES = 512 << 20
+MAX_IMAGE_PIXELS = 1 << 26            # 8192 x 8192: 256 MiB as RGBA8, 341 MiB with mipmaps
+_FILE_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+               (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
 
+
+class ImageFileError(SceneError):
+    """An image file that cannot be read: ``path`` and ``reason`` kept apart so a
+    caller can name the file under its own key path."""
+
+    def __init__(self, path: str | os.PathLike, reason: str) -> None:
+        self.path = os.fspath(path)
+        self.reason = reason
+        super().__init__(f"cannot read image {self.path}: {reason}")
+
+
+def open_image_file(path: str | os.PathLike, *, max_bytes: int = MAX_IMAGE_FILE_BYTES) -> BinaryIO:
+    """``path`` opened for binary reading, if it is a regular file of at most
+    ``max_bytes``; otherwise ImageFileError, without blocking: a FIFO is never
+    opened for reading (that waits for a writer), and the open itself is
+    non-blocking, so a FIFO swapped in after the check is refused as well."""
     try:
-        with Image.open(path) as image:
-            image.load()
-            if image.mode not in ("RGB", "RGBA"):
-                image = image.convert("RGBA" if "A" in image.getbands() else "RGB")
-            return np.asarray(image, dtype=np.uint8).copy()
+        info = os.stat(path)
     except FileNotFoundError:
-        raise SceneError(f"{str(path)!r} not found") from None
-    except (UnidentifiedImageError, OSError) as error:
-        raise SceneError(f"cannot read image {str(path)!r}: {error}") from None
+        raise ImageFileError(path, "not found") from None
+    except OSError as error:
+        raise ImageFileError(path, error.strerror or str(error)) from None
+    _check_regular(path, info, max_bytes)
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
+    try:
+        fd = os.open(path, flags)
+    except OSError as error:
+        raise ImageFileError(path, error.strerror or str(error)) from None
+    try:
+        _check_regular(path, os.fstat(fd), max_bytes)
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def _check_regular(path: str | os.PathLike, info: os.stat_result, max_bytes: int) -> None:
+    if not stat.S_ISREG(info.st_mode):
+        kind = next((name for test, name in _FILE_KINDS if test(info.st_mode)), "a special file")
+        raise ImageFileError(path, f"{kind}, not a regular file")
+    if info.st_size > max_bytes:
+        raise ImageFileError(path, f"the file is {_mib(info.st_size)}, over the cap of {_mib(max_bytes)} "
+                                   "on image files")
+
+
+def _mib(size: int) -> str:
+    return f"{size / (1 << 20):.1f} MiB" if size % (1 << 20) else f"{size >> 20} MiB"
+
+
+def read_image(path: str | os.PathLike, *, max_dimension: int | None = None,
+               max_pixels: int = MAX_IMAGE_PIXELS, max_bytes: int = MAX_IMAGE_FILE_BYTES) -> np.ndarray:
+    """Any image Pillow reads, as uint8 (H, W, 3) or (H, W, 4) (the first frame).
+
+    Refused with ImageFileError (exit 2), before any pixel is decoded: a file
+    that is not a regular file or is over ``max_bytes``; an image over
+    ``max_pixels`` pixels or with a side over ``max_dimension`` (a device's
+    maxImageDimension2D); a decompression bomb. Pillow's warnings are handled
+    here, never printed."""
+    from PIL import Image
+
+    with open_image_file(path, max_bytes=max_bytes) as handle:
+        # Pillow warns (DecompressionBombWarning) before it raises, and other
+        # warnings (odd EXIF, palette transparency) say nothing about a file
+        # that decoded: the first is made an error, the rest are dropped, so
+        # no stderr line appears on a successful render or diff.
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            try:
+                image = Image.open(handle)
+            except (Image.DecompressionBombError, Image.DecompressionBombWarning) as error:
+                raise ImageFileError(path, _bomb_reason(error, max_pixels)) from None
+            except Exception as error:      # Pillow reports a malformed header many ways
+                raise ImageFileError(path, _decoder_reason(error)) from None
+            with image:
+                _check_size(path, image.size, max_dimension, max_pixels)
+                try:
+                    return _pixels(image)
+                except (Image.DecompressionBombError, Image.DecompressionBombWarning) as error:
+                    raise ImageFileError(path, _bomb_reason(error, max_pixels)) from None
+                except MemoryError:
+                    raise ImageFileError(path, "out of memory while decoding it") from None
+                except Exception as error:
+                    raise ImageFileError(path, _decoder_reason(error)) from None
+
+
+def _check_size(path: str | os.PathLike, size: tuple[int, int], max_dimension: int | None,
+                max_pixels: int) -> None:
+    width, height = size
+    if width < 1 or height < 1:
+        raise ImageFileError(path, f"the image is {width}x{height} pixels")
+    if max_dimension is not None and max(width, height) > max_dimension:
+        raise ImageFileError(path, f"the image is {width}x{height} pixels; the device's largest 2D image "
+                                   f"side (maxImageDimension2D) is {max_dimension}")
+    if width * height > max_pixels:
+        raise ImageFileError(path, f"the image is {width}x{height} = {width * height} pixels, over the cap "
+                                   f"of {max_pixels} pixels (a possible decompression bomb)")
+
+
+def _pixels(image) -> np.ndarray:
+    image.load()
+    if image.mode.startswith("I;16"):
+        # 16-bit grey: the top byte (convert("RGB") would clip every value over 255).
+        grey = (np.asarray(image).astype(np.uint16) >> 8).astype(np.uint8)
+        return np.repeat(grey[:, :, None], 3, axis=2)
+    if image.mode not in ("RGB", "RGBA"):
+        alpha = "A" in image.getbands() or "transparency" in image.info
+        image = image.convert("RGBA" if alpha else "RGB")
+    return np.asarray(image, dtype=np.uint8).copy()
+
+
+def _bomb_reason(error: Exception, max_pixels: int) -> str:
+    # Pillow checks its own limit (Image.MAX_IMAGE_PIXELS, by default above
+    # MAX_IMAGE_PIXELS) while opening, before _check_size sees the header:
+    # the same refusal, worded as the cap vkpipe documents where it applies.
+    found = re.search(r"\((\d+) pixels\)", str(error))
+    if found and int(found.group(1)) > max_pixels:
+        return (f"the image has {int(found.group(1))} pixels, over the cap of {max_pixels} pixels "
+                "(a possible decompression bomb)")
+    return "a possible decompression bomb: " + str(error).split(", could be")[0]
+
+
+def _decoder_reason(error: Exception) -> str:
+    from PIL import UnidentifiedImageError
+
+    if isinstance(error, UnidentifiedImageError):
+        return "not in an image format Pillow reads"
+    text = " ".join(str(error).split())
+    return text or type(error).__name__
 
 
 def create_temporary(directory: str | os.PathLike, name: str) -> tuple[int, str]:
