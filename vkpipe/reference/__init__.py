@@ -11,4 +11,7 @@ from .raycast import (  # noqa: F401
     RayCamera, RayLight, RayMaterial, RayObject, SceneCast, camera_rays, cast_scene, compare,
     raycast_scene,
 )
-from .render import ReferenceImage, render_reference, scene_to_rays, to_uint8, trace_scene  # noqa: F401
+from .render import (  # noqa: F401
+    TILE, ReferenceImage, reference_bands, render_reference, scene_to_rays, to_uint8, trace_scene,
+    write_reference_png,
+)

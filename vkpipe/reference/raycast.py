@@ -72,16 +72,28 @@ def camera_basis(cam: RayCamera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return u, np.cross(w, u), w
 
 
-def camera_rays(cam: RayCamera, offset: tuple[float, float] = (0.0, 0.0)
+Window = tuple[int, int, int, int]   # (row0, row1, col0, col1), half-open, in pixels
+
+
+def full_window(cam: RayCamera) -> Window:
+    return 0, cam.height, 0, cam.width
+
+
+def camera_rays(cam: RayCamera, offset: tuple[float, float] = (0.0, 0.0), window: Window | None = None
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Origins (H,W,3) and unit directions (H,W,3) through pixel centres, row 0 on top.
 
-    ``offset`` (dx, dy) in pixels moves every ray off the centre: right and down."""
+    ``offset`` (dx, dy) in pixels moves every ray off the centre: right and down.
+    ``window`` (row0, row1, col0, col1) limits them to those rows and columns
+    (the arrays are then (row1 - row0, col1 - col0, 3)); each ray is computed by
+    the same element-wise arithmetic as in the whole image, so a tile's rays are
+    bit-identical to the whole image's."""
+    r0, r1, c0, c1 = full_window(cam) if window is None else window
     u, v, w = camera_basis(cam)
     t = np.tan(np.radians(cam.fov) / 2.0)
     aspect = cam.width / cam.height
-    x = 2.0 * (np.arange(cam.width) + 0.5 + offset[0]) / cam.width - 1.0
-    y = 1.0 - 2.0 * (np.arange(cam.height) + 0.5 + offset[1]) / cam.height
+    x = 2.0 * (np.arange(c0, c1) + 0.5 + offset[0]) / cam.width - 1.0
+    y = 1.0 - 2.0 * (np.arange(r0, r1) + 0.5 + offset[1]) / cam.height
     d = (-w + (x[None, :, None] * t * aspect) * u
          + (y[:, None, None] * t) * v)
     d = _normalize(d)
@@ -391,11 +403,19 @@ def screen_rect(cam: RayCamera, obj: RayObject, offset: tuple[float, float] = (0
 
 def screen_rows(cam: RayCamera, obj: RayObject, offset: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """Flat pixel indices (sorted) of :func:`screen_rect`."""
-    rect = screen_rect(cam, obj, offset)
+    return window_rows(screen_rect(cam, obj, offset), full_window(cam))
+
+
+def window_rows(rect: tuple[int, int, int, int] | None, window: Window) -> np.ndarray:
+    """Flat indices (sorted) within ``window`` (row-major, its own width) of the
+    pixels of ``rect`` (i0, i1, j0, j1 inclusive, as :func:`screen_rect`) inside it."""
     if rect is None:
         return np.zeros(0, np.int64)
-    i0, i1, j0, j1 = rect
-    return (np.arange(j0, j1 + 1)[:, None] * cam.width + np.arange(i0, i1 + 1)[None, :]).ravel()
+    r0, r1, c0, c1 = window
+    i0, i1, j0, j1 = max(rect[0], c0), min(rect[1], c1 - 1), max(rect[2], r0), min(rect[3], r1 - 1)
+    if i0 > i1 or j0 > j1:
+        return np.zeros(0, np.int64)
+    return (np.arange(j0 - r0, j1 - r0 + 1)[:, None] * (c1 - c0) + np.arange(i0 - c0, i1 - c0 + 1)[None, :]).ravel()
 
 
 def rays_at(cam: RayCamera, px: np.ndarray, py: np.ndarray) -> np.ndarray:
@@ -441,8 +461,15 @@ class SceneCast:
 
 def cast_scene(cam: RayCamera, lights: Sequence[RayLight] | None, objects: Sequence[RayObject],
                background: Vec = (0.0, 0.0, 0.0), *, offset: tuple[float, float] = (0.0, 0.0),
-               background_alpha: float = 1.0) -> SceneCast:
+               background_alpha: float = 1.0, window: Window | None = None,
+               rects: Sequence[tuple[int, int, int, int] | None] | None = None) -> SceneCast:
     """Ray cast a scene through pixel centres moved by ``offset`` (pixels).
+
+    ``window`` (row0, row1, col0, col1) casts only the rays of that tile (the
+    result is the tile's shape): every ray is traced on its own, so a tile is
+    bit-identical to the same pixels of the whole image, and memory scales with
+    the tile, not the image. ``rects`` are the objects' :func:`screen_rect` for
+    this ``offset``, when the caller has them (one per object, for many tiles).
 
     Near/far clip on view depth, per-object culling ("back" drops hits seen
     from the back, "front" those seen from the front). The nearest surviving
@@ -454,7 +481,10 @@ def cast_scene(cam: RayCamera, lights: Sequence[RayLight] | None, objects: Seque
     the flipped normal. Each object is intersected only with the rays of its
     screen rectangle (:func:`screen_rows`).
     """
-    _, d = camera_rays(cam, offset)
+    window = full_window(cam) if window is None else window
+    if rects is None:
+        rects = [screen_rect(cam, ob, offset) for ob in objects]
+    _, d = camera_rays(cam, offset, window)
     d = d.reshape(-1, 3)
     tmin, tmax = _depth_range(cam, d)
     eye = np.asarray(cam.eye, float)
@@ -462,7 +492,7 @@ def cast_scene(cam: RayCamera, lights: Sequence[RayLight] | None, objects: Seque
     near_t, near_obj, near_k = np.full(N, np.inf), np.full(N, -1), np.zeros(N, np.int64)
     cast: list[tuple[np.ndarray, Hits] | None] = []
     for i, ob in enumerate(objects):
-        rows = screen_rows(cam, ob, offset)
+        rows = window_rows(rects[i], window)
         if not rows.size:
             cast.append(None)
             continue
@@ -522,7 +552,7 @@ def cast_scene(cam: RayCamera, lights: Sequence[RayLight] | None, objects: Seque
             col[gj] = c[s] * aj[:, None] + col[gj] * (1.0 - aj[:, None])
             alpha[gj] = aj + alpha[gj] * (1.0 - aj)
 
-    shape = (cam.height, cam.width)
+    shape = (window[1] - window[0], window[3] - window[2])
     return SceneCast(col.reshape(shape + (3,)), alpha.reshape(shape), mask.reshape(shape),
                      uv_img.reshape(shape + (2,)))
 
