@@ -76,8 +76,11 @@ def pipeline_cache_path(device: Device) -> Path | None:
 
 
 def spirv_dir() -> Path:
-    override = os.environ.get("VKPIPE_SPIRV_DIR")
-    return Path(override) if override else Path(__file__).resolve().parent.parent / "spirv"
+    """The folder the shaders are read from (vkpipe.shaders: $VKPIPE_SPIRV_DIR, the
+    package data, or a checkout's spirv/); a Path for any package on disk."""
+    from .shaders import spirv_dir as locate
+
+    return locate()  # type: ignore[return-value]
 
 
 @dataclass(eq=False)
@@ -310,11 +313,9 @@ class Renderer(TransparencyPasses):
 
     @staticmethod
     def _read_spirv(name: str) -> bytes:
-        path = spirv_dir() / f"{name}.spv"
-        try:
-            return path.read_bytes()
-        except OSError:
-            raise DeviceError(f"missing SPIR-V {path} (hint: run `make spirv`)") from None
+        from .shaders import read_spirv
+
+        return read_spirv(name)
 
     # -- public ---------------------------------------------------------------
     @property
