@@ -421,9 +421,9 @@ def write_chart(rows: Sequence[dict], path: Path, *, title: str = "") -> Path:
     one colour per shading, circles 1 sample, squares 4 (MSAA), filled 1 sample,
     hollow 4; stars auto (labelled with the tolerance); the Pareto front over
     all timed points."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .extras import pyplot
+
+    plt = pyplot(purpose="vkpipe bench (charts)")
     from matplotlib.ticker import NullFormatter
 
     timed = [r for r in rows if r["kind"] in ("fixed", "auto") and r["frame_ms"] is not None]
@@ -523,9 +523,12 @@ def run(scene_paths: Sequence[str], out_dir: str, *, quick: bool = False, frames
         versus_grid: tuple[int, int] | None = None, echo: Callable[[str], None] = print) -> dict:
     """``vkpipe bench``: sweep each scene, write <name>.csv and <name>.png per scene and
     summary.md (the Pareto proof) in ``out_dir``; returns {"rows", "proof", "versus"}."""
+    from .extras import check
     from .renderer import Renderer
     from .scene import load_scene, with_overrides
 
+    # Before the sweep, which takes minutes: it ends in charts and reports FLIP.
+    check("matplotlib", "flip_evaluator", purpose="vkpipe bench")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     config = SweepConfig.quick(frames) if quick else SweepConfig.full(frames)

@@ -104,10 +104,9 @@ def write_csv(rows: Sequence[dict], path: Path) -> Path:
 
 
 def _pyplot():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
+    from .extras import pyplot
+
+    return pyplot(purpose="vkpipe study (charts)")
 
 
 def _save(fig, path: Path) -> Path:
@@ -840,6 +839,10 @@ def run(names: Sequence[str], out_dir: str | Path = DEFAULT_OUT, *, quick: bool 
         size: int | None = None, renderer=None) -> dict[str, dict]:
     """Run the named studies on one warm Renderer (made here unless given)."""
     selected = [s for name in names for s in resolve(name)]
+    from .extras import check
+
+    # Before the first study renders anything: each ends in a chart.
+    check("matplotlib", purpose="vkpipe study")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, dict] = {}
