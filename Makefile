@@ -51,9 +51,17 @@ $(STAMPS)/venv: $(STAMPS)/system pyproject.toml
 	$(PY) -m pip install -q --upgrade pip
 	@# "compat" editable mode puts the checkout on sys.path with a .pth line; the default
 	@# import-hook finder costs ~12 ms of every start.
+	@# .[test] brings the tools extra (charts, FLIP) and a setuptools that builds wheels without
+	@# build isolation (tests/test_wheel.py).
 	$(PY) -m pip install -q -e '.[test]' --config-settings editable_mode=compat 2>/dev/null \
 	  || $(PY) -m pip install -q -e '.[test]'
 	@touch $@
+
+# Build a wheel from the files git would commit, install it into a new venv that cannot see
+# the checkout, and render every example with it, byte for byte as here (part of `make test`).
+.PHONY: wheel-check
+wheel-check: bytecode
+	VKPIPE_VALIDATION=1 $(PY) -m pytest -q tests/test_wheel.py
 
 # With PYTHONDONTWRITEBYTECODE set (as on these machines) Python never caches bytecode
 # itself, so every start would recompile an edited module (~10 ms per module; cold
