@@ -4,6 +4,11 @@ A scene is animated when any number in it is an expression of ``frame`` or
 ``t`` (``t = frame / fps``, see ``[animation]``). Each frame re-evaluates the
 scene (``scene_at``) and renders it on one warm Renderer, so meshes whose
 parameters change are re-tessellated and the rest stay cached.
+
+Every output streams: a frame is written (PNG, on a second thread), appended
+to the GIF or piped to ffmpeg as it comes, and nothing per frame is kept, so
+memory does not grow with the frame count. A GIF holds at most
+``GIF_MAX_FRAMES`` frames (refused before anything is rendered).
 """
 from __future__ import annotations
 
@@ -11,7 +16,7 @@ import os
 import re
 import sys
 from pathlib import Path
-from typing import Iterator
+from typing import Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -20,6 +25,10 @@ from .imageio import check_output_path, create_temporary, write_png
 from .scene import Scene, scene_at
 
 VIDEO_SUFFIXES = (".gif", ".mp4")
+# Streaming keeps a GIF's memory flat at any length, but a GIF of more frames
+# (55 minutes at 30 fps) is no use to any viewer, and its file size is
+# unbounded: longer animations belong in an MP4 or numbered PNGs.
+GIF_MAX_FRAMES = 100_000
 _HASHES = re.compile(r"#+")
 
 
@@ -32,6 +41,9 @@ def frame_path(pattern: str, frame: int) -> Path:
 def check_animation_output(output: str, frame_count: int) -> None:
     """Fail before rendering on an output that cannot hold these frames."""
     suffix = Path(output).suffix.lower()
+    if suffix == ".gif" and frame_count > GIF_MAX_FRAMES:
+        raise SceneError(f"a GIF holds at most {GIF_MAX_FRAMES:,} frames, got {frame_count:,} "
+                         "(hint: write an .mp4 or out_####.png)")
     if suffix in VIDEO_SUFFIXES:
         check_output_path(output, VIDEO_SUFFIXES)
         if suffix == ".mp4":
@@ -57,27 +69,43 @@ def frames(renderer, scene: Scene, frame_range: range, *, progress: bool = True)
 
 
 def render_animation(renderer, scene: Scene, output: str, frame_range: range, *,
-                     progress: bool = True) -> list[Path]:
-    """Render ``frame_range`` of ``scene`` to ``output``; returns the files written."""
+                     progress: bool = True) -> Sequence[Path]:
+    """Render ``frame_range`` of ``scene`` to ``output``; returns the files written
+    (for numbered PNGs a lazy sequence: a million paths are not held in memory)."""
     check_animation_output(output, len(frame_range))
     suffix = Path(output).suffix.lower()
     fps = scene.animation.fps if scene.animation else 30.0
     rendered = frames(renderer, scene, frame_range, progress=progress)
     if suffix == ".gif":
-        return [_write_gif(output, [pixels for _, pixels in rendered], fps)]
+        return [write_gif(output, (pixels for _, pixels in rendered), fps)]
     if suffix == ".mp4":
         return [_write_mp4(output, rendered, fps)]
-    return _write_pngs(output, rendered)
+    return _write_pngs(output, rendered, frame_range)
 
 
-def _write_pngs(output: str, rendered) -> list[Path]:
+class FramePaths(Sequence):
+    """The numbered files of ``frame_range`` (``frame_path(pattern, frame)``), made
+    on demand."""
+
+    def __init__(self, pattern: str, frame_range: range) -> None:
+        self.pattern, self.frame_range = pattern, frame_range
+
+    def __len__(self) -> int:
+        return len(self.frame_range)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return [frame_path(self.pattern, frame) for frame in self.frame_range[index]]
+        return frame_path(self.pattern, self.frame_range[index])
+
+
+def _write_pngs(output: str, rendered, frame_range: range) -> Sequence[Path]:
     """Numbered PNGs, each encoded and written on a second thread while the next
     frame renders (zlib and numpy release the GIL): encoding a 1024² frame costs
     ~10 ms, twice a W1 render. At most one frame waits, so memory stays flat."""
     from concurrent.futures import ThreadPoolExecutor, wait
 
     pattern = bool(_HASHES.search(Path(output).name))
-    written: list[Path] = []
     pending = None
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="vkpipe-png") as writer:
         try:
@@ -85,23 +113,89 @@ def _write_pngs(output: str, rendered) -> list[Path]:
                 path = frame_path(output, frame) if pattern else Path(output)
                 if pending is not None:
                     done, pending = pending, None
-                    written.append(done.result())
+                    done.result()
                 pending = writer.submit(write_png, path, pixels)
             if pending is not None:
                 done, pending = pending, None
-                written.append(done.result())
+                done.result()
         finally:
             if pending is not None:      # stopped by a render error or ^C: let the frame in hand finish
                 wait([pending])
-    return written
+    return FramePaths(output, frame_range) if pattern else [Path(output)]
 
 
-def _write_gif(output: str, images: list[np.ndarray], fps: float) -> Path:
-    from PIL import Image
+def write_gif(output: str | os.PathLike, images: Iterable[np.ndarray], fps: float) -> Path:
+    """Write uint8 (H, W, 3|4) frames (alpha dropped) to an animated GIF (looping,
+    1000 / fps ms a frame), each appended as it comes: one frame is held, never
+    the animation. Encoded as Pillow's GIF writer does (an adaptive palette per
+    frame, trimmed to the colours used; after the first frame only the rectangle
+    that changed, with its own palette; a frame identical to the one before
+    lengthens it), so a viewer shows the same frames as a Pillow
+    ``save(save_all=True)`` of the whole list. Atomic, as write_png."""
+    duration = round(1000 / fps)
 
-    pictures = [Image.fromarray(np.ascontiguousarray(p[..., :3])) for p in images]
-    return _atomic(output, lambda handle: pictures[0].save(
-        handle, format="GIF", save_all=True, append_images=pictures[1:], duration=round(1000 / fps), loop=0))
+    def save(handle) -> None:
+        stream = _GifStream(handle, duration)
+        for pixels in images:
+            stream.add(pixels)
+        stream.close()
+
+    return _atomic(str(output), save)
+
+
+class _GifStream:
+    # A frame's delay is a 16-bit count of centiseconds: a longer still frame is
+    # written again (one pixel) rather than overflowing it.
+    MAX_DELAY_MS = 65535 * 10
+
+    def __init__(self, handle, duration: int) -> None:
+        self.handle, self.duration = handle, int(duration)
+        self.previous: np.ndarray | None = None      # the last frame as a viewer shows it (RGB)
+        self.pending = None                           # (image, offset, ms, local palette) not yet written
+        self.count = 0
+
+    def add(self, pixels: np.ndarray) -> None:
+        from PIL import GifImagePlugin, Image
+
+        rgb = np.ascontiguousarray(np.asarray(pixels)[..., :3], dtype=np.uint8)
+        picture = Image.fromarray(rgb).convert("P", palette=Image.Palette.ADAPTIVE)
+        info = {"optimize": True, "loop": 0, "duration": self.duration}
+        header, _ = GifImagePlugin.getheader(picture, None, info)   # trims the palette in place
+        palette = np.frombuffer(bytes(picture.getpalette("RGB")), np.uint8).reshape(-1, 3)
+        shown = palette[np.asarray(picture)]
+        if self.previous is None:
+            if rgb.shape[0] > 0xFFFF or rgb.shape[1] > 0xFFFF:
+                raise SceneError(f"a GIF is at most 65535 px a side, got {rgb.shape[1]}x{rgb.shape[0]}")
+            self.handle.write(b"".join(header))
+            self.pending = (picture, (0, 0), self.duration, False)
+        else:
+            changed = np.any(shown != self.previous, axis=2)
+            rows, cols = np.nonzero(np.any(changed, axis=1))[0], np.nonzero(np.any(changed, axis=0))[0]
+            if not rows.size and self.pending[2] + self.duration <= self.MAX_DELAY_MS:
+                image, offset, ms, local = self.pending
+                self.pending = (image, offset, ms + self.duration, local)
+                return
+            if rows.size:
+                box = (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1)
+            else:
+                box = (0, 0, 1, 1)
+            self._flush()
+            self.pending = (picture.crop(box), box[:2], self.duration, True)
+        self.previous = shown
+        self.count += 1
+
+    def _flush(self) -> None:
+        from PIL import GifImagePlugin
+
+        image, offset, ms, local = self.pending
+        self.handle.write(b"".join(GifImagePlugin.getdata(image, offset, duration=ms, include_color_table=local)))
+        self.pending = None
+
+    def close(self) -> None:
+        if self.pending is None:
+            raise SceneError("no frames to write to the GIF")
+        self._flush()
+        self.handle.write(b";")
 
 
 def _write_mp4(output: str, rendered, fps: float) -> Path:
