@@ -554,7 +554,7 @@ class Renderer(TransparencyPasses):
     # -- textures -------------------------------------------------------------
     def _image_texture(self, scene: Scene, obj) -> _TextureEntry:
         """The uploaded texture for an image file, cached by path, size and mtime."""
-        from .imageio import read_image
+        from .imageio import ImageFileError, read_image
 
         path = obj.material.texture
         where = f"{_material_path(obj)}.texture"
@@ -568,11 +568,13 @@ class Renderer(TransparencyPasses):
         if entry is not None:
             self.textures.move_to_end(key)
             return entry
+        # The device's limit is checked from the file's header, before decoding:
+        # an image the device cannot hold is bad input (exit 2), not a driver failure.
         try:
-            pixels = read_image(path)
-        except SceneError as error:
+            pixels = read_image(path, max_dimension=int(self.device.limits.maxImageDimension2D))
+        except ImageFileError as error:
             raise SceneError(f"cannot be read as an image: {path}", file=scene.source, key_path=where,
-                             hint=error.message) from None
+                             hint=error.reason) from None
         if pixels.shape[2] == 3:
             pixels = np.concatenate([pixels, np.full(pixels.shape[:2] + (1,), 255, np.uint8)], axis=2)
         entry = self.textures[key] = self._texture_entry(pixels)
