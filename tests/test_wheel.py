@@ -44,6 +44,13 @@ def _clean_env(**extra: str) -> dict[str, str]:
     return env
 
 
+def _pip_env() -> dict[str, str]:
+    """No pip configuration of this machine (extra indexes, find-links, constraints)."""
+    env = {k: v for k, v in _clean_env().items() if not k.startswith("PIP_")}
+    env.update(PIP_CONFIG_FILE=os.devnull, PIP_DISABLE_PIP_VERSION_CHECK="1", PIP_NO_INPUT="1")
+    return env
+
+
 def _run(args: list, *, cwd: Path, env: dict | None = None, timeout: float = 300) -> str:
     result = subprocess.run([str(a) for a in args], cwd=cwd, env=env or _clean_env(),
                             capture_output=True, text=True, timeout=timeout)
@@ -117,7 +124,7 @@ def wheel(tmp_path_factory) -> Path:
     source = _source_tree(tmp_path_factory.mktemp("source"))
     out = tmp_path_factory.mktemp("dist")
     _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index",
-          "--disable-pip-version-check", "-q", "-w", out, source], cwd=out, timeout=300)
+          "-q", "-w", out, source], cwd=out, env=_pip_env())
     (built,) = out.glob("vkpipe-*.whl")
     return built
 
@@ -132,8 +139,8 @@ def installed(wheel, tmp_path_factory) -> Path:
                               cwd=venv).strip())
     for dist in _dependency_closure(metadata.PathDistribution(_wheel_metadata(wheel, venv))):
         _link_distribution(dist, site_packages)
-    _run([sys.executable, "-m", "pip", "--python", python, "install", "--no-index",
-          "--disable-pip-version-check", "-q", wheel], cwd=venv, timeout=300)
+    _run([sys.executable, "-m", "pip", "--python", python, "install", "--no-index", "-q", wheel],
+         cwd=venv, env=_pip_env())
     return venv / "bin"
 
 
