@@ -110,6 +110,11 @@ def test_special_files_are_refused(tmp_path, kind):
     assert str(path) in str(info.value)
 
 
+def test_a_path_with_a_nul_character_is_refused():
+    with pytest.raises(ImageFileError, match="null byte"):
+        read_image("a\0b.png")
+
+
 def test_a_file_over_the_size_cap_is_refused_before_reading(tmp_path):
     path = tmp_path / "huge.png"
     png_header_only(path, 8, 8)

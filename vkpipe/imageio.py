@@ -150,6 +150,8 @@ def open_image_file(path: str | os.PathLike, *, max_bytes: int = MAX_IMAGE_FILE_
         raise ImageFileError(path, "not found") from None
     except OSError as error:
         raise ImageFileError(path, error.strerror or str(error)) from None
+    except ValueError as error:             # a NUL character in the path
+        raise ImageFileError(path, str(error)) from None
     _check_regular(path, info, max_bytes)
     flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
     try:
@@ -220,11 +222,11 @@ def _check_size(path: str | os.PathLike, size: tuple[int, int], max_dimension: i
     if width < 1 or height < 1:
         raise ImageFileError(path, f"the image is {width}x{height} pixels")
     if max_dimension is not None and max(width, height) > max_dimension:
-        raise ImageFileError(path, f"the image is {width}x{height} pixels; the device's largest 2D image "
-                                   f"side (maxImageDimension2D) is {max_dimension}")
+        raise ImageFileError(path, f"the image is {width}x{height} pixels, over the device's "
+                                   f"maxImageDimension2D of {max_dimension}")
     if width * height > max_pixels:
         raise ImageFileError(path, f"the image is {width}x{height} = {width * height} pixels, over the cap "
-                                   f"of {max_pixels} pixels (a possible decompression bomb)")
+                                   f"of {max_pixels} pixels; a possible decompression bomb")
 
 
 def _pixels(image) -> np.ndarray:
@@ -245,8 +247,8 @@ def _bomb_reason(error: Exception, max_pixels: int) -> str:
     # the same refusal, worded as the cap vkpipe documents where it applies.
     found = re.search(r"\((\d+) pixels\)", str(error))
     if found and int(found.group(1)) > max_pixels:
-        return (f"the image has {int(found.group(1))} pixels, over the cap of {max_pixels} pixels "
-                "(a possible decompression bomb)")
+        return (f"the image has {int(found.group(1))} pixels, over the cap of {max_pixels} pixels; "
+                "a possible decompression bomb")
     return "a possible decompression bomb: " + str(error).split(", could be")[0]
 
 
