@@ -129,3 +129,12 @@ bench-accuracy: venv
 	@mkdir -p docs/images/accuracy
 	cp benchmarks/results/accuracy/sphere.png benchmarks/results/accuracy/flag.png \
 	  benchmarks/results/accuracy/spheres64_depths.png docs/images/accuracy/
+
+# Reliability figures (docs/reliability.md): memory and time of extreme inputs, each in a fresh
+# process with a timeout; writes benchmarks/results/reliability.{json,md}. RELIABILITY_ARGS=--quick
+# for a smoke run. MP4 rows need the video extra (pip install -e '.[video]').
+RELIABILITY_ARGS ?=
+.PHONY: bench-reliability
+
+bench-reliability: bytecode
+	$(PY) benchmarks/reliability.py $(RELIABILITY_ARGS)

@@ -1,0 +1,533 @@
+"""Reliability figures: the memory and time of the inputs that used to exhaust the machine.
+
+    .venv/bin/python benchmarks/reliability.py [--quick] [--cases a,b,c,d,e]   (or: make bench-reliability)
+
+Every measurement runs in a fresh Python process (``--worker``) that reads its
+own /proc/self/status (VmRSS: resident now; VmHWM: the peak) and prints one
+JSON line; each process has a timeout, and a case that fails, is refused or
+times out is reported as such with its message. The cases (docs/reliability.md
+explains the guarantees behind them):
+
+  a  peak RSS of a 96x72 render of one `auto` sphere at tolerance 1e-9, and at fov 1e-7
+  b  RSS of one Renderer: before, after a [4096, 2048] sphere, after later small
+     renders, after close()
+  c  load time and first-frame time of 1, 100, 10k, 100k small objects (median of
+     3 processes, after one untimed process that warms the pipeline cache)
+  d  peak RSS of the exact reference at large sizes: streamed to a PNG
+     (vkpipe.reference.write_reference_png), and through `vkpipe render --reference`
+  e  RSS sampled while a long animation is written: GIF (streamed), numbered PNGs,
+     MP4 (when imageio-ffmpeg is installed), and for comparison the same frames
+     held in a list and saved by Pillow at the end (how GIFs were written before)
+
+Writes benchmarks/results/reliability.{json,md}.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results"
+
+
+# -- worker side: one measurement per process -----------------------------------------------
+
+def memory() -> dict:
+    """VmRSS and VmHWM of this process in MiB."""
+    values = {}
+    with open("/proc/self/status") as status:
+        for line in status:
+            key, _, rest = line.partition(":")
+            if key in ("VmRSS", "VmHWM"):
+                values[key] = round(int(rest.split()[0]) / 1024, 1)
+    return {"rss_mib": values["VmRSS"], "peak_mib": values["VmHWM"]}
+
+
+def _sphere_scene(width: int, height: int, *, tessellation, tolerance: float = 0.5, fov: float = 40.0):
+    from vkpipe.scene import scene_from_dict
+
+    return scene_from_dict({"image": {"width": width, "height": height, "tolerance": tolerance},
+                            "camera": {"eye": [0.0, 0.0, 4.0], "fov": fov},
+                            "object": [{"surface": "sphere", "tessellation": tessellation}]})
+
+
+def work_auto(tolerance: float, fov: float) -> dict:
+    from vkpipe.renderer import Renderer
+
+    start = time.perf_counter()
+    scene = _sphere_scene(96, 72, tessellation="auto", tolerance=tolerance, fov=fov)
+    loaded = time.perf_counter()
+    stats: dict = {}
+    with Renderer() as renderer:
+        renderer.render(scene, stats=stats)
+        rendered = time.perf_counter()
+        during = memory()
+    objects = stats.get("objects") or [{}]
+    return {"load_s": round(loaded - start, 3), "render_s": round(rendered - loaded, 3),
+            "triangles": stats.get("triangles"),
+            "grid": [objects[0].get("m"), objects[0].get("n")], "reason": objects[0].get("reason"),
+            "peak_mib": during["peak_mib"], "rss_after_close_mib": memory()["rss_mib"]}
+
+
+def work_release() -> dict:
+    import gc
+
+    from vkpipe.renderer import Renderer
+
+    small = _sphere_scene(256, 256, tessellation=[32, 16])
+    others = [_sphere_scene(256, 256, tessellation=[24 + 2 * k, 12 + k]) for k in range(12)]
+    big = _sphere_scene(256, 256, tessellation=[4096, 2048])
+    figures = {"baseline_mib": memory()["rss_mib"]}
+    renderer = Renderer()
+    renderer.render(small)
+    figures["before_mib"] = memory()["rss_mib"]
+    start = time.perf_counter()
+    renderer.render(big)
+    figures["big_render_s"] = round(time.perf_counter() - start, 3)
+    figures["after_big_mib"] = memory()["rss_mib"]
+    figures["peak_mib"] = memory()["peak_mib"]
+    for scene in others:
+        renderer.render(scene)
+    renderer.render(small)
+    figures["after_small_renders_mib"] = memory()["rss_mib"]
+    renderer.close()
+    del renderer
+    gc.collect()
+    figures["after_close_mib"] = memory()["rss_mib"]
+    figures["close_minus_before_mib"] = round(figures["after_close_mib"] - figures["before_mib"], 1)
+    figures["small_minus_before_mib"] = round(figures["after_small_renders_mib"] - figures["before_mib"], 1)
+    return figures
+
+
+def many_objects_toml(count: int) -> str:
+    """``count`` small spheres ([8, 4]: 64 triangles each) on a square grid filling the view."""
+    side = max(1, int(count ** 0.5 + 0.999999))
+    spacing = 3.0 / side
+    radius = 0.4 * spacing
+    lines = ["[image]", "width = 512", "height = 512", "", "[camera]", "eye = [0.0, 0.0, 4.0]", "fov = 50.0",
+             "", "[[light]]", "position = [4.0, 4.0, 6.0]", ""]
+    for k in range(count):
+        x = (k % side + 0.5) * spacing - 1.5
+        y = (k // side + 0.5) * spacing - 1.5
+        lines += ["[[object]]", 'surface = "sphere"', f"radius = {radius:.6g}", "tessellation = [8, 4]",
+                  f"translate = [{x:.6g}, {y:.6g}, 0.0]", ""]
+    return "\n".join(lines)
+
+
+def work_objects(count: int, path: str) -> dict:
+    start = time.perf_counter()
+    import numpy as np
+
+    import vkpipe
+    from vkpipe.renderer import Renderer
+
+    imported = time.perf_counter()
+    scene = vkpipe.load_scene(path)
+    loaded = time.perf_counter()
+    with Renderer() as renderer:
+        created = time.perf_counter()
+        image = renderer.render(scene)
+        rendered = time.perf_counter()
+        peak = memory()["peak_mib"]
+    return {"objects": len(scene.objects), "import_s": round(imported - start, 3),
+            "load_s": round(loaded - imported, 3), "renderer_s": round(created - loaded, 3),
+            "first_frame_s": round(rendered - created, 3),
+            "load_plus_first_frame_s": round(loaded - imported + rendered - created, 3),
+            "covered_fraction": round(float(np.any(image > 0, axis=2).mean()), 3), "peak_mib": peak}
+
+
+def _reference_scene(size: int, radius: float):
+    from vkpipe.scene import scene_from_dict
+
+    return scene_from_dict({"image": {"width": size, "height": size},
+                            "camera": {"eye": [0.0, 0.0, 4.0]},
+                            "light": [{"position": [4.0, 4.0, 6.0]}],
+                            "object": [{"surface": "torus", "R": radius, "r": 0.4 * radius,
+                                        "rotate": {"axis": [1.0, 0.0, 0.0], "angle": 60.0}}]})
+
+
+def work_reference(size: int, radius: float, out: str) -> dict:
+    from vkpipe.reference import TILE, write_reference_png
+
+    scene = _reference_scene(size, radius)
+    start = time.perf_counter()
+    write_reference_png(scene, out)
+    seconds = time.perf_counter() - start
+    figures = {"seconds": round(seconds, 2), "tile": TILE, "png_mib": round(os.path.getsize(out) / 2**20, 2),
+               **memory()}
+    os.unlink(out)
+    return figures
+
+
+def work_reference_cli(size: int, radius: float, out: str) -> dict:
+    """`vkpipe render --reference` in this process, on the same scene as work_reference."""
+    from vkpipe.cli import main
+
+    scene = Path(out).with_suffix(".toml")
+    scene.write_text(f"""[image]
+width = {size}
+height = {size}
+[camera]
+eye = [0.0, 0.0, 4.0]
+[[light]]
+position = [4.0, 4.0, 6.0]
+[[object]]
+surface = "torus"
+R = {radius}
+r = {0.4 * radius}
+rotate = {{ axis = [1.0, 0.0, 0.0], angle = 60.0 }}
+""")
+    start = time.perf_counter()
+    code = main(["render", str(scene), "--reference", "-o", out])
+    seconds = time.perf_counter() - start
+    figures = {"exit_code": code, "seconds": round(seconds, 2), **memory()}
+    scene.unlink()
+    if os.path.exists(out):
+        os.unlink(out)
+    return figures
+
+
+ANIMATED = """[image]
+width = 160
+height = 120
+[camera]
+eye = [0.0, 0.0, 4.0]
+[[light]]
+position = [4.0, 4.0, 6.0]
+[[object]]
+surface = "torus"
+tessellation = [48, 16]
+rotate = { axis = [1.0, 1.0, 0.0], angle = "3 * frame" }
+[[object]]
+surface = "flag"
+tessellation = [40, 10]
+phase = "0.2 * frame"
+translate = [-1.0, -1.4, -0.5]
+"""
+
+
+class _Sampling:
+    """A Renderer that records this process's RSS at the given frame counts."""
+
+    def __init__(self, renderer, at: set[int]) -> None:
+        self.renderer, self.at, self.count, self.samples = renderer, at, 0, []
+
+    def render(self, scene, **options):
+        image = self.renderer.render(scene, **options)
+        self.count += 1
+        if self.count in self.at:
+            self.samples.append({"frames": self.count, **memory()})
+        return image
+
+
+def work_animation(kind: str, frames: int, folder: str) -> dict:
+    import numpy as np
+
+    from vkpipe.animation import render_animation
+    from vkpipe.renderer import Renderer
+    from vkpipe.scene import parse_scene, scene_at
+
+    scene = parse_scene(ANIMATED)
+    at = {1, 10} | {int(frames * f) for f in (0.1, 0.25, 0.5, 0.75, 1.0)}
+    start = time.perf_counter()
+    with Renderer() as real:
+        renderer = _Sampling(real, at)
+        if kind == "gif-pillow-list":            # the frames in a list, saved at the end
+            from PIL import Image
+
+            pictures = [Image.fromarray(np.ascontiguousarray(renderer.render(scene_at(scene, k))[..., :3]))
+                        for k in range(frames)]
+            pictures[0].save(os.path.join(folder, "a.gif"), save_all=True, append_images=pictures[1:],
+                             duration=33, loop=0)
+            del pictures
+        else:
+            output = {"gif": "a.gif", "png": "f_######.png", "mp4": "a.mp4"}[kind]
+            render_animation(renderer, scene, os.path.join(folder, output), range(frames), progress=False)
+        end = memory()
+    seconds = time.perf_counter() - start
+    import resource
+
+    children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024     # ffmpeg, for an MP4
+    samples = renderer.samples
+    growth = round(samples[-1]["rss_mib"] - samples[1]["rss_mib"], 1) if len(samples) > 1 else None
+    return {"frames": frames, "seconds": round(seconds, 2), "ms_per_frame": round(1e3 * seconds / frames, 2),
+            "samples": samples, "rss_growth_after_frame_10_mib": growth, "peak_mib": end["peak_mib"],
+            "child_peak_mib": round(children, 1) if children else None}
+
+
+WORKERS = {"auto": work_auto, "release": work_release, "objects": work_objects, "reference": work_reference,
+           "reference-cli": work_reference_cli, "animation": work_animation}
+
+
+# -- driver side ------------------------------------------------------------------------------
+
+def run_worker(name: str, timeout: float, **arguments) -> dict:
+    """One measurement in a fresh process; {"status": "ok", ...} or why not."""
+    env = dict(os.environ)
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    env.pop("VKPIPE_VALIDATION", None)          # the validation layer's own memory is not vkpipe's
+    command = [sys.executable, str(Path(__file__).resolve()), "--worker", name, json.dumps(arguments)]
+    start = time.perf_counter()
+    try:
+        done = subprocess.run(command, capture_output=True, text=True, timeout=timeout, env=env, cwd=ROOT)
+    except subprocess.TimeoutExpired:
+        return {"status": "timeout", "timeout_s": timeout}
+    wall = round(time.perf_counter() - start, 2)
+    for line in done.stdout.splitlines():
+        if line.startswith("RESULT "):
+            result = json.loads(line[len("RESULT "):])
+            if "refused" in result:
+                return {"status": "refused", "message": result["refused"], "process_s": wall}
+            return {"status": "ok", "process_s": wall, **result}
+    lines = [line for line in done.stderr.splitlines() if line.strip()]
+    return {"status": "refused" if done.returncode == 2 else "failed", "returncode": done.returncode,
+            "message": lines[-1] if lines else "", "process_s": wall}
+
+
+def _progress(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+def case_a(quick: bool) -> list[dict]:
+    rows = []
+    # The extremes asked for, then the smallest values the scene format accepts.
+    for label, tolerance, fov in (("tolerance 1e-9", 1e-9, 40.0), ("fov 1e-7", 0.5, 1e-7),
+                                  ("tolerance 0.001", 1e-3, 40.0), ("fov 0.001", 0.5, 1e-3)):
+        result = run_worker("auto", 300, tolerance=tolerance, fov=fov)
+        rows.append({"case": label, "tolerance": tolerance, "fov": fov, **result})
+        _progress(f"a {label}: {result}")
+    return rows
+
+
+def case_b(quick: bool) -> list[dict]:
+    result = run_worker("release", 300)
+    _progress(f"b: {result}")
+    return [result]
+
+
+def case_c(quick: bool) -> list[dict]:
+    counts = [1, 100, 10_000] if quick else [1, 100, 10_000, 100_000]
+    runs = 1 if quick else 3
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="vkpipe-reliability-") as folder:
+        for count in counts:
+            path = Path(folder) / f"objects_{count}.toml"
+            path.write_text(many_objects_toml(count))
+            timeout = 120 if count <= 10_000 else 480
+            warm = run_worker("objects", timeout, count=count, path=str(path))      # fills the pipeline cache
+            results = [warm] if warm["status"] != "ok" else [run_worker("objects", timeout, count=count, path=str(path))
+                                                              for _ in range(runs)]
+            ok = [r for r in results if r["status"] == "ok"]
+            row = {"objects": count, "runs": len(ok), "scene_bytes": path.stat().st_size}
+            if ok:
+                for key in ("load_s", "renderer_s", "first_frame_s", "load_plus_first_frame_s", "peak_mib",
+                            "process_s"):
+                    row[key] = round(statistics.median(r[key] for r in ok), 3)
+                row["covered_fraction"] = ok[0]["covered_fraction"]
+                row["status"] = "ok"
+            else:
+                row.update({"status": results[0]["status"], "message": results[0].get("message", "")})
+            rows.append(row)
+            _progress(f"c {count}: {row}")
+    return rows
+
+
+def case_d(quick: bool) -> list[dict]:
+    # (size, torus radius, streamed or CLI, timeout): the CLI row at the largest size
+    # it is run at; 16384² through a path that keeps float images would need ~25 GB.
+    plan = [(1024, 1.0, "reference", 300), (4096, 1.0, "reference", 600), (4096, 1.0, "reference-cli", 600),
+            (16384, 0.05, "reference", 600), (1024, 1.0, "reference-cli", 300)]
+    if quick:
+        plan = [(1024, 1.0, "reference", 300), (1024, 1.0, "reference-cli", 300), (4096, 0.05, "reference", 300)]
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="vkpipe-reliability-") as folder:
+        for size, radius, worker, timeout in plan:
+            result = run_worker(worker, timeout, size=size, radius=radius, out=str(Path(folder) / f"ref{size}.png"))
+            row = {"size": size, "torus_R": radius,
+                   "path": "write_reference_png" if worker == "reference" else "vkpipe render --reference",
+                   **result}
+            rows.append(row)
+            _progress(f"d {size} {worker}: {result}")
+    return rows
+
+
+def case_e(quick: bool) -> list[dict]:
+    frames = 300 if quick else 3000
+    rows = []
+    try:
+        import imageio_ffmpeg  # noqa: F401
+        kinds = ["gif", "png", "mp4", "gif-pillow-list"]
+    except ImportError:
+        kinds = ["gif", "png", "gif-pillow-list"]
+        rows.append({"kind": "mp4", "status": "skipped", "message": "imageio-ffmpeg is not installed"})
+    for kind in kinds:
+        with tempfile.TemporaryDirectory(prefix="vkpipe-reliability-") as folder:
+            result = run_worker("animation", 600, kind=kind, frames=frames, folder=folder)
+            size = sum(p.stat().st_size for p in Path(folder).iterdir())
+        rows.append({"kind": kind, "output_mib": round(size / 2**20, 2), **result})
+        _progress(f"e {kind}: {({k: v for k, v in result.items() if k != 'samples'})}")
+    return rows
+
+
+CASES = {"a": case_a, "b": case_b, "c": case_c, "d": case_d, "e": case_e}
+
+
+def machine() -> dict:
+    info = {"cores": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()}
+    try:
+        with open("/proc/cpuinfo") as cpu:
+            info["cpu"] = next(line.split(":", 1)[1].strip() for line in cpu if line.startswith("model name"))
+        with open("/proc/meminfo") as mem:
+            info["memory_gib"] = round(int(mem.readline().split()[1]) / 2**20, 1)
+    except (OSError, StopIteration):
+        pass
+    try:
+        out = subprocess.run([sys.executable, "-m", "vkpipe", "info"], capture_output=True, text=True, timeout=60,
+                             cwd=ROOT, env={k: v for k, v in os.environ.items() if k != "VKPIPE_VALIDATION"}).stdout
+        info.update({k.strip(): v.strip() for k, v in (line.split(":", 1) for line in out.splitlines()[:3])})
+    except (OSError, subprocess.SubprocessError, ValueError):
+        pass
+    try:
+        info["commit"] = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                        cwd=ROOT).stdout.strip()
+    except OSError:
+        pass
+    import numpy
+    info["numpy"] = numpy.__version__
+    try:
+        import imageio_ffmpeg
+        info["imageio_ffmpeg"] = imageio_ffmpeg.__version__
+    except ImportError:
+        info["imageio_ffmpeg"] = None
+    return info
+
+
+# -- report ---------------------------------------------------------------------------------
+
+def _fmt(value, unit: str = "") -> str:
+    if value is None:
+        return "–"
+    return f"{value}{unit}"
+
+
+def _status(row: dict) -> str:
+    if row.get("status") == "ok":
+        return ""
+    text = row.get("status", "?")
+    if row.get("message"):
+        text += f": {row['message']}"
+    if row.get("timeout_s"):
+        text += f" after {row['timeout_s']} s"
+    return text.replace("|", "\\|")
+
+
+def markdown(report: dict) -> str:
+    m = report["machine"]
+    out = ["# Reliability figures", "",
+           f"`{report['command']}` on {report['finished']} (commit {m.get('commit', '?')}).",
+           f"Machine: {m.get('cores')} cores ({m.get('cpu', '?')}), {m.get('memory_gib', '?')} GiB, "
+           f"{m.get('device', '?')} ({m.get('driver', '?')}), Python {m.get('python')}, numpy {m.get('numpy')}, "
+           f"imageio-ffmpeg {m.get('imageio_ffmpeg') or 'not installed'}; "
+           "the cores are shared with other work, so times are indicative. Every figure comes from a fresh "
+           "process reading /proc/self/status: RSS = VmRSS (resident now), peak = VmHWM. MiB throughout.", ""]
+    cases = report["cases"]
+    if "a" in cases:
+        out += ["## a. `auto` tessellation at extreme settings (96×72, one sphere)", "",
+                "| case | triangles | grid | reason | load s | render s | peak MiB | status |", "|---|---|---|---|---|---|---|---|"]
+        for r in cases["a"]:
+            grid = "×".join(str(g) for g in r.get("grid", [])) if r.get("grid") and None not in r["grid"] else "–"
+            out.append(f"| {r['case']} | {_fmt(r.get('triangles'))} | {grid} | {_fmt(r.get('reason'))} | "
+                       f"{_fmt(r.get('load_s'))} | {_fmt(r.get('render_s'))} | {_fmt(r.get('peak_mib'))} | {_status(r)} |")
+        out.append("")
+    if "b" in cases:
+        r = cases["b"][0]
+        out += ["## b. Memory given back: one Renderer, a [4096, 2048] sphere (16.8 M triangles), then small renders", "",
+                "| before (after one small render) | after the big render | peak | after 13 small renders | after close() | close() − before | status |",
+                "|---|---|---|---|---|---|---|",
+                f"| {_fmt(r.get('before_mib'))} | {_fmt(r.get('after_big_mib'))} | {_fmt(r.get('peak_mib'))} | "
+                f"{_fmt(r.get('after_small_renders_mib'))} | {_fmt(r.get('after_close_mib'))} | "
+                f"{_fmt(r.get('close_minus_before_mib'))} | {_status(r)} |", "",
+                f"The process before creating the Renderer: {_fmt(r.get('baseline_mib'))} MiB; the big render took "
+                f"{_fmt(r.get('big_render_s'))} s. Target: after close() within 100 MiB of before.", ""]
+    if "c" in cases:
+        out += ["## c. Many small objects (spheres [8, 4], 64 triangles each, 512×512)", "",
+                "Median of the timed processes (each: load_scene, Renderer(), one render), after one untimed "
+                "process that warmed the pipeline cache. Target: 10k objects load + first frame ≤ 2 s.", "",
+                "| objects | scene file | load s | Renderer() s | first frame s | load + first frame s | peak MiB | runs | status |",
+                "|---|---|---|---|---|---|---|---|---|"]
+        for r in cases["c"]:
+            out.append(f"| {r['objects']:,} | {r['scene_bytes'] / 2**20:.2f} MiB | {_fmt(r.get('load_s'))} | "
+                       f"{_fmt(r.get('renderer_s'))} | {_fmt(r.get('first_frame_s'))} | "
+                       f"{_fmt(r.get('load_plus_first_frame_s'))} | {_fmt(r.get('peak_mib'))} | {r['runs']} | {_status(r)} |")
+        out.append("")
+    if "d" in cases:
+        tile = next((r["tile"] for r in cases["d"] if r.get("tile")), None)
+        out += ["## d. The exact reference at large sizes (a torus, R = 1 or 0.05)", "",
+                f"`write_reference_png` traces {tile}×{tile} px tiles and holds one band of {tile} rows of 8-bit "
+                "pixels (W × " f"{tile} × 3 bytes: 12 MiB at 16384 wide) plus one tile's work.", "",
+                "| size | torus R | path | seconds | peak MiB | PNG MiB | status |", "|---|---|---|---|---|---|---|"]
+        for r in cases["d"]:
+            out.append(f"| {r['size']}² | {r['torus_R']} | `{r['path']}` | {_fmt(r.get('seconds'))} | "
+                       f"{_fmt(r.get('peak_mib'))} | {_fmt(r.get('png_mib'))} | {_status(r)} |")
+        out.append("")
+    if "e" in cases:
+        out += ["## e. RSS while a long animation is written (160×120, a torus and a flag, re-tessellated every frame)", "",
+                "RSS sampled after the given number of frames; growth = RSS at the last sample − RSS after frame 10. "
+                "ffmpeg (MP4) runs in its own process: its peak is the last column. `gif-pillow-list` is how GIFs "
+                "were written before: every frame kept in a list and saved by Pillow at the end.", "",
+                "| output | frames | ms/frame | RSS at frames (MiB) | growth MiB | peak MiB | ffmpeg peak MiB | file MiB | status |",
+                "|---|---|---|---|---|---|---|---|---|"]
+        for r in cases["e"]:
+            samples = ", ".join(f"{s['frames']}: {s['rss_mib']}" for s in r.get("samples", []))
+            child = r.get("child_peak_mib") if r["kind"] == "mp4" else None
+            out.append(f"| {r['kind']} | {_fmt(r.get('frames'))} | {_fmt(r.get('ms_per_frame'))} | {samples or '–'} | "
+                       f"{_fmt(r.get('rss_growth_after_frame_10_mib'))} | {_fmt(r.get('peak_mib'))} | {_fmt(child)} | "
+                       f"{_fmt(r.get('output_mib'))} | {_status(r)} |")
+        out.append("")
+    return "\n".join(out)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="smaller sizes and counts, one run each")
+    parser.add_argument("--cases", default="a,b,c,d,e", help="which cases, comma-separated (default all)")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--worker", nargs=2, metavar=("NAME", "JSON"), help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.worker:
+        name, arguments = args.worker
+        from vkpipe.errors import VkpipeError
+
+        try:
+            result = WORKERS[name](**json.loads(arguments))
+        except VkpipeError as error:            # bad input refused, as the CLI's exit 2 (or 3)
+            result = {"refused": f"{type(error).__name__}: {error}"}
+        print("RESULT " + json.dumps(result), flush=True)
+        return
+    chosen = [c.strip() for c in args.cases.split(",") if c.strip()]
+    unknown = [c for c in chosen if c not in CASES]
+    if unknown:
+        parser.error(f"unknown case(s) {unknown}; known: {sorted(CASES)}")
+    started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    report = {"command": "make bench-reliability" if not args.quick and args.cases == "a,b,c,d,e"
+              else "benchmarks/reliability.py " + " ".join(sys.argv[1:]),
+              "started": started, "machine": machine(), "cases": {}}
+    for case in chosen:
+        report["cases"][case] = CASES[case](args.quick)
+    report["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "reliability.json").write_text(json.dumps(report, indent=1) + "\n")
+    (args.out / "reliability.md").write_text(markdown(report))
+    print(markdown(report))
+
+
+if __name__ == "__main__":
+    main()
