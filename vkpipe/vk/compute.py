@@ -48,6 +48,9 @@ class ComputeKernel:
         except vk.VkError as error:
             self.close()
             raise DeviceError(f"cannot create a compute pipeline: {type(error).__name__}") from None
+        except BaseException:
+            self.close()
+            raise
 
     def _add_pool(self) -> None:
         sizes = [vk.VkDescriptorPoolSize(type=kind, descriptorCount=self.SETS_PER_POOL)

@@ -42,11 +42,31 @@ def keep_freed_memory_for_cpu_driver() -> bool:
         return False
 
 
+def release_freed_memory() -> None:
+    """malloc_trim(0): hand free heap pages back to the kernel (glibc only).
+
+    The trim threshold above keeps freed memory in the process on purpose, so
+    after a large mesh or image is released (hundreds of MiB, much of it in
+    allocations under the mmap threshold) nothing would return it. Called only
+    after releasing large buffers and on close, never per frame."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):   # not glibc
+        pass
+
+
 class Device:
     """A VkDevice with one graphics queue.
 
     ``submit_and_wait`` is the only way work reaches the queue: vkpipe renders
     offscreen and reads every frame back, so a single fence suffices.
+
+    ``lost`` is None while the device can be trusted, else one line saying why
+    not: a submission or fence wait that failed (or was interrupted) leaves
+    the queue, the fence and every resource the commands wrote in an unknown
+    state, so nothing may be submitted again.
     """
 
     def __init__(self, instance: Instance, physical: PhysicalDeviceInfo) -> None:
@@ -55,6 +75,7 @@ class Device:
         self.handle = None
         self.command_pool = None
         self._fence = None
+        self.lost: str | None = None
         handle = physical.handle
         if physical.device_type == "CPU":
             keep_freed_memory_for_cpu_driver()
@@ -159,15 +180,22 @@ class Device:
         vk.vkFreeCommandBuffers(self.handle, self.command_pool, 1, [command_buffer])
 
     def submit_and_wait(self, command_buffer) -> None:
+        """Submit and wait for the fence; any failure marks the device ``lost``."""
+        if self.lost is not None:
+            raise DeviceError(self.lost)
         submit = vk.VkSubmitInfo(sType=vk.VK_STRUCTURE_TYPE_SUBMIT_INFO,
                                  commandBufferCount=1, pCommandBuffers=[command_buffer])
         try:
             vk.vkQueueSubmit(self.queue, 1, [submit], self._fence)
             vk.vkWaitForFences(self.handle, 1, [self._fence], vk.VK_TRUE, FENCE_TIMEOUT_NS)
-        except vk.VkError as error:
-            raise DeviceError(f"Vulkan queue submission failed: {type(error).__name__}") from None
-        finally:
-            vk.vkResetFences(self.handle, 1, [self._fence])
+        except BaseException as error:
+            # The fence may still be pending: resetting it, or submitting again, is not allowed.
+            self.lost = (f"the Vulkan device is unusable after a failed submission "
+                         f"({type(error).__name__}); create a new Renderer")
+            if isinstance(error, (vk.VkError, vk.VkException)):
+                raise DeviceError(f"Vulkan queue submission failed: {type(error).__name__}") from None
+            raise
+        vk.vkResetFences(self.handle, 1, [self._fence])
 
     @contextlib.contextmanager
     def one_time_commands(self) -> Iterator[object]:
@@ -181,16 +209,32 @@ class Device:
             vk.vkEndCommandBuffer(command_buffer)
             self.submit_and_wait(command_buffer)
         finally:
+            self.settle()
             self.free_command_buffer(command_buffer)
 
+    def settle(self) -> None:
+        """Once ``lost``: wait until nothing runs any more (a timed-out frame may still
+        be executing), so what it uses can be destroyed. A no-op otherwise."""
+        if self.lost is not None and self.handle is not None:
+            with contextlib.suppress(vk.VkError):
+                vk.vkDeviceWaitIdle(self.handle)
+
     def wait_idle(self) -> None:
-        if self.handle is not None:
+        """vkDeviceWaitIdle; a failure marks the device ``lost`` (and raises)."""
+        if self.handle is None:
+            return
+        try:
             vk.vkDeviceWaitIdle(self.handle)
+        except BaseException as error:
+            self.lost = self.lost or (f"the Vulkan device is unusable ({type(error).__name__} while "
+                                      f"waiting for it); create a new Renderer")
+            raise
 
     def close(self) -> None:
         if self.handle is None:
             return
-        vk.vkDeviceWaitIdle(self.handle)
+        with contextlib.suppress(vk.VkError):     # a lost device is destroyed all the same
+            vk.vkDeviceWaitIdle(self.handle)
         vk.vkDestroyFence(self.handle, self._fence, None)
         vk.vkDestroyCommandPool(self.handle, self.command_pool, None)
         vk.vkDestroyDevice(self.handle, None)

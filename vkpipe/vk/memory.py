@@ -38,16 +38,20 @@ class Buffer:
         self.handle = vk.vkCreateBuffer(device.handle, vk.VkBufferCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_BUFFER_CREATE_INFO, size=self.size, usage=usage,
             sharingMode=vk.VK_SHARING_MODE_EXCLUSIVE), None)
-        requirements = vk.vkGetBufferMemoryRequirements(device.handle, self.handle)
-        if host_visible:
-            preferred = HOST_VISIBLE | (vk.VK_MEMORY_PROPERTY_HOST_CACHED_BIT if host_cached else 0)
-            self.memory, type_index = _allocate(device, requirements, HOST_VISIBLE, preferred)
-        else:
-            self.memory, type_index = _allocate(device, requirements, 0, DEVICE_LOCAL)
-        self.memory_flags = device.memory_properties.memoryTypes[type_index].propertyFlags
-        vk.vkBindBufferMemory(device.handle, self.handle, self.memory, 0)
-        if host_visible:
-            self.mapped = vk.vkMapMemory(device.handle, self.memory, 0, self.size, 0)
+        try:
+            requirements = vk.vkGetBufferMemoryRequirements(device.handle, self.handle)
+            if host_visible:
+                preferred = HOST_VISIBLE | (vk.VK_MEMORY_PROPERTY_HOST_CACHED_BIT if host_cached else 0)
+                self.memory, type_index = _allocate(device, requirements, HOST_VISIBLE, preferred)
+            else:
+                self.memory, type_index = _allocate(device, requirements, 0, DEVICE_LOCAL)
+            self.memory_flags = device.memory_properties.memoryTypes[type_index].propertyFlags
+            vk.vkBindBufferMemory(device.handle, self.handle, self.memory, 0)
+            if host_visible:
+                self.mapped = vk.vkMapMemory(device.handle, self.memory, 0, self.size, 0)
+        except BaseException:
+            self.close()     # a failed allocation leaks no buffer
+            raise
 
     def array(self, dtype=np.uint8, count: int | None = None, offset: int = 0) -> np.ndarray:
         if self.mapped is None:
@@ -62,11 +66,14 @@ class Buffer:
     def close(self) -> None:
         if self.handle is None:
             return
+        self.device.settle()     # after a failed submission, commands may still read it
         if self.mapped is not None:
             vk.vkUnmapMemory(self.device.handle, self.memory)
             self.mapped = None
         vk.vkDestroyBuffer(self.device.handle, self.handle, None)
-        vk.vkFreeMemory(self.device.handle, self.memory, None)
+        if self.memory is not None:
+            vk.vkFreeMemory(self.device.handle, self.memory, None)
+            self.memory = None
         self.handle = None
 
     def __enter__(self) -> "Buffer":
@@ -89,15 +96,21 @@ def buffer_with_data(device: Device, data: np.ndarray, usage: int, *,
         staging = not _has_host_visible_device_local(device)
     if not staging:
         buffer = Buffer(device, raw.size, usage, host_visible=True)
-        buffer.write(raw)
+    else:
+        buffer = Buffer(device, raw.size, usage | vk.VK_BUFFER_USAGE_TRANSFER_DST_BIT, host_visible=False)
+    try:
+        if not staging:
+            buffer.write(raw)
+            return buffer
+        with Buffer(device, raw.size, vk.VK_BUFFER_USAGE_TRANSFER_SRC_BIT) as stage:
+            stage.write(raw)
+            with device.one_time_commands() as cmd:
+                vk.vkCmdCopyBuffer(cmd, stage.handle, buffer.handle, 1,
+                                   [vk.VkBufferCopy(srcOffset=0, dstOffset=0, size=raw.size)])
         return buffer
-    buffer = Buffer(device, raw.size, usage | vk.VK_BUFFER_USAGE_TRANSFER_DST_BIT, host_visible=False)
-    with Buffer(device, raw.size, vk.VK_BUFFER_USAGE_TRANSFER_SRC_BIT) as stage:
-        stage.write(raw)
-        with device.one_time_commands() as cmd:
-            vk.vkCmdCopyBuffer(cmd, stage.handle, buffer.handle, 1,
-                               [vk.VkBufferCopy(srcOffset=0, dstOffset=0, size=raw.size)])
-    return buffer
+    except BaseException:
+        buffer.close()
+        raise
 
 
 def _has_host_visible_device_local(device: Device) -> bool:
@@ -127,6 +140,7 @@ class Image:
         self.view = None
         self.last_use = None
         self.mapped = None
+        self.memory = None
         self.handle = vk.vkCreateImage(device.handle, vk.VkImageCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_IMAGE_CREATE_INFO, imageType=vk.VK_IMAGE_TYPE_2D,
             format=vk_format, extent=vk.VkExtent3D(width=width, height=height, depth=1),
@@ -134,22 +148,26 @@ class Image:
             tiling=vk.VK_IMAGE_TILING_LINEAR if host_mapped else vk.VK_IMAGE_TILING_OPTIMAL,
             usage=usage, sharingMode=vk.VK_SHARING_MODE_EXCLUSIVE,
             initialLayout=vk.VK_IMAGE_LAYOUT_UNDEFINED), None)
-        requirements = vk.vkGetImageMemoryRequirements(device.handle, self.handle)
-        if host_mapped:
-            self.memory, _ = _allocate(device, requirements, HOST_VISIBLE,
-                                       HOST_VISIBLE | vk.VK_MEMORY_PROPERTY_HOST_CACHED_BIT)
-        else:
-            self.memory, _ = _allocate(device, requirements, 0, DEVICE_LOCAL)
-        vk.vkBindImageMemory(device.handle, self.handle, self.memory, 0)
-        if host_mapped:
-            self.mapped = vk.vkMapMemory(device.handle, self.memory, 0, requirements.size, 0)
-            layout = vk.vkGetImageSubresourceLayout(device.handle, self.handle, vk.VkImageSubresource(
-                aspectMask=aspect, mipLevel=0, arrayLayer=0))
-            self.offset, self.row_pitch = int(layout.offset), int(layout.rowPitch)
-        self.view = vk.vkCreateImageView(device.handle, vk.VkImageViewCreateInfo(
-            sType=vk.VK_STRUCTURE_TYPE_IMAGE_VIEW_CREATE_INFO, image=self.handle,
-            viewType=vk.VK_IMAGE_VIEW_TYPE_2D, format=vk_format,
-            subresourceRange=self.subresource_range(view_aspect)), None)
+        try:
+            requirements = vk.vkGetImageMemoryRequirements(device.handle, self.handle)
+            if host_mapped:
+                self.memory, _ = _allocate(device, requirements, HOST_VISIBLE,
+                                           HOST_VISIBLE | vk.VK_MEMORY_PROPERTY_HOST_CACHED_BIT)
+            else:
+                self.memory, _ = _allocate(device, requirements, 0, DEVICE_LOCAL)
+            vk.vkBindImageMemory(device.handle, self.handle, self.memory, 0)
+            if host_mapped:
+                self.mapped = vk.vkMapMemory(device.handle, self.memory, 0, requirements.size, 0)
+                layout = vk.vkGetImageSubresourceLayout(device.handle, self.handle, vk.VkImageSubresource(
+                    aspectMask=aspect, mipLevel=0, arrayLayer=0))
+                self.offset, self.row_pitch = int(layout.offset), int(layout.rowPitch)
+            self.view = vk.vkCreateImageView(device.handle, vk.VkImageViewCreateInfo(
+                sType=vk.VK_STRUCTURE_TYPE_IMAGE_VIEW_CREATE_INFO, image=self.handle,
+                viewType=vk.VK_IMAGE_VIEW_TYPE_2D, format=vk_format,
+                subresourceRange=self.subresource_range(view_aspect)), None)
+        except BaseException:
+            self.close()     # a failed allocation leaks no image
+            raise
 
     def pixels(self, dtype: str | type | np.dtype, per_pixel: int = 1) -> np.ndarray:
         """A (height, width * per_pixel) view of a ``host_mapped`` image's rows, in place."""
@@ -164,12 +182,17 @@ class Image:
     def close(self) -> None:
         if self.handle is None:
             return
-        vk.vkDestroyImageView(self.device.handle, self.view, None)
+        self.device.settle()     # after a failed submission, commands may still use it
+        if self.view is not None:
+            vk.vkDestroyImageView(self.device.handle, self.view, None)
+            self.view = None
         vk.vkDestroyImage(self.device.handle, self.handle, None)
         if self.mapped is not None:
             vk.vkUnmapMemory(self.device.handle, self.memory)
             self.mapped = None
-        vk.vkFreeMemory(self.device.handle, self.memory, None)
+        if self.memory is not None:
+            vk.vkFreeMemory(self.device.handle, self.memory, None)
+            self.memory = None
         self.handle = None
 
     def __enter__(self) -> "Image":

@@ -214,7 +214,7 @@ class OffscreenTarget:
             if not self.direct:
                 self.readback = Buffer(device, width * height * 4, vk.VK_BUFFER_USAGE_TRANSFER_DST_BIT,
                                        host_visible=True, host_cached=True)
-        except Exception:
+        except BaseException:
             self.close()
             raise
 

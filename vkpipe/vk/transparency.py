@@ -92,7 +92,7 @@ class OitTargets(_PassImages):
             self.revealage = self._image(width, height, REVEALAGE_FORMAT, _SAMPLED_TARGET, COLOR)
             self.accumulation_set = self._sampling_set(self.accumulation)
             self.revealage_set = self._sampling_set(self.revealage)
-        except Exception:
+        except BaseException:
             self.close()
             raise
 
@@ -130,7 +130,7 @@ class PeelTargets(_PassImages):
                                      | vk.VK_BUFFER_USAGE_CONDITIONAL_RENDERING_BIT_EXT, host_visible=False)
             self._closers.append(self.predicates.close)
             self._results = vk.ffi.new("uint32_t[]", max_layers)
-        except Exception:
+        except BaseException:
             self.close()
             raise
 
