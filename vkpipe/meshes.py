@@ -8,6 +8,13 @@ mapped buffer, or a compute kernel writes it from the frame's commands.
 Evicted meshes give their buffers to the next mesh of the same size, so an
 animated surface allocates nothing per frame. Knows nothing of pipelines or
 scenes beyond the object it is asked for.
+
+Memory: beyond MESH_CACHE_SIZE meshes, or MAX_IDLE_BYTES of meshes the last
+frame did not draw, the least recently used go at the end of a frame; spare
+buffers are kept up to MAX_SPARE_BYTES, so a large mesh is freed (and the
+heap trimmed) as soon as a frame no longer draws it. After a failed frame
+``abandon_frame()`` drops every mesh that frame touched: its contents may be
+half-written.
 """
 from __future__ import annotations
 
@@ -26,6 +33,7 @@ from .scene import MAX_VERTEX_BYTES, VERTEX_BYTES
 from .surfaces import Surface
 from .vk import Device
 from .vk.compute import ComputeKernel
+from .vk.device import release_freed_memory
 from .vk.memory import Buffer, buffer_with_data
 from .vk.pipeline import ShaderModule
 
@@ -34,6 +42,15 @@ if TYPE_CHECKING:
 
 MESH_CACHE_SIZE = 64
 MAX_SPARE_BUFFERS = 16
+# Meshes a frame does not draw are kept up to this many bytes (an alternating
+# pair of W2-sized scenes stays cached); a larger one is freed when not drawn.
+MAX_IDLE_BYTES = 128 << 20
+MAX_SPARE_BYTES = 32 << 20
+# Freeing this much at once is worth a malloc_trim (vk/device.py keeps freed memory otherwise).
+TRIM_BYTES = 16 << 20
+# surfaces caches the (u, v) grid and indices of recent tessellations; a grid this
+# large is dropped from those caches at once (it would pin ~48 bytes a vertex).
+LARGE_GRID_VERTICES = 1 << 20
 
 
 @dataclass(eq=False)
@@ -59,18 +76,26 @@ class MeshBuffers:
     cluster_triangles: np.ndarray | None = None
     vertex_source: int = 0        # common.glsl VERTEX_SOURCE: 0 the buffer, else the surface the shader evaluates
 
+    @property
+    def nbytes(self) -> int:
+        extra = self.evaluation.parameters.size if self.evaluation is not None else 0
+        return self.vertices.size + self.indices.size + extra
+
 
 class MeshCache:
-    """``mesh(obj, surface, m, n, timing)`` per object per frame, after ``begin_frame()``."""
+    """``mesh(obj, surface, m, n, timing)`` per object per frame, between
+    ``begin_frame()`` and ``end_frame()``; ``abandon_frame()`` if the frame failed."""
 
     def __init__(self, device: Device, shader: Callable[[str], ShaderModule], pipeline_cache: object, *,
-                 surface_evaluation: str, cluster_culling: bool, size: int = MESH_CACHE_SIZE) -> None:
+                 surface_evaluation: str, cluster_culling: bool, size: int = MESH_CACHE_SIZE,
+                 max_idle_bytes: int = MAX_IDLE_BYTES) -> None:
         self.device = device
         self._shader = shader
         self._pipeline_cache = pipeline_cache
         self.surface_evaluation = surface_evaluation
         self.cluster_culling = cluster_culling
         self.size = size
+        self.max_idle_bytes = max_idle_bytes
         self.meshes: OrderedDict[tuple, MeshBuffers] = OrderedDict()
         self.object_meshes: dict[int, tuple] = {}          # object index -> its mesh key last frame
         self.frame_keys: set[tuple] = set()                # mesh keys drawn by the frame being built
@@ -78,10 +103,40 @@ class MeshCache:
         self.kernels: dict[str, ComputeKernel] = {}
         # Buffers of evicted meshes, by (usage, size), reused by the next mesh of that size.
         self.spare_buffers: dict[tuple[int, int], list[Buffer]] = {}
+        self._released = 0        # bytes freed since the heap was last trimmed
 
     def begin_frame(self) -> None:
         self.frame_keys = set()
         self.frame_evaluations = []
+
+    def end_frame(self) -> None:
+        """Evict the least recently used meshes this frame does not draw, beyond
+        ``size`` meshes or ``max_idle_bytes`` of them (never one the frame draws:
+        its buffers would be reused under it, so a frame of more distinct meshes
+        keeps them all until a later frame)."""
+        excess = len(self.meshes) - self.size
+        idle = [key for key in self.meshes if key not in self.frame_keys]
+        idle_bytes = sum(self.meshes[key].nbytes for key in idle)
+        for key in idle:
+            if excess <= 0 and idle_bytes <= self.max_idle_bytes:
+                break
+            mesh = self.meshes.pop(key)
+            excess -= 1
+            idle_bytes -= mesh.nbytes
+            self._retire(mesh)
+        self._trim()
+
+    def abandon_frame(self) -> None:
+        """After a frame failed (the device idle): close every mesh it touched and
+        forget which object drew which mesh, so nothing half-written is drawn again."""
+        for key in self.frame_keys:
+            mesh = self.meshes.pop(key, None)
+            if mesh is not None:
+                self.close_mesh(mesh)
+        self.frame_keys = set()
+        self.frame_evaluations = []
+        self.object_meshes.clear()
+        self._trim()
 
     def mesh(self, obj: "SceneObject", surface: Surface, m: int, n: int, timing: dict) -> MeshBuffers:
         """The buffers of ``obj``'s surface on an m × n grid for the frame being built:
@@ -111,14 +166,31 @@ class MeshCache:
         if (m + 1) * (n + 1) * VERTEX_BYTES > MAX_VERTEX_BYTES:
             raise SceneError(f"tessellation [{m}, {n}] exceeds the {MAX_VERTEX_BYTES >> 20} MiB "
                              "vertex memory cap", key_path=f"object[{obj.index}].tessellation")
+        # What this call made or took out of the cache: closed if it fails half-way.
+        pending: list = []
+        try:
+            buffers = self._make(surface, m, n, mode, clustered, previous_key, timing, pending)
+        except BaseException:
+            del self.object_meshes[obj.index]
+            for item in reversed(pending):
+                self.close_mesh(item) if isinstance(item, MeshBuffers) else item.close()
+            raise
+        self.frame_keys.add(key)
+        self.meshes[key] = buffers
+        return buffers
+
+    def _make(self, surface: Surface, m: int, n: int, mode: str, clustered: bool, previous_key,
+              timing: dict, pending: list) -> MeshBuffers:
         t0 = time.perf_counter()
         grid = (m, n, surface.orientation, clustered)
         if mode == "compute":
             kernel = evaluation.KERNELS[surface.name]
             # The vertices are written by the frame's commands (see _record).
             t1 = t0
-            buffers = (self._rewrite_animated(previous_key, grid, None, kernel)
-                       or self._evaluated_mesh(kernel, grid))
+            buffers = self._take_animated(previous_key, grid, kernel)
+            if buffers is None:
+                buffers = self._evaluated_mesh(kernel, grid)
+            pending.append(buffers)
             buffers.evaluation.parameters.write(evaluation.parameters(surface, m, n))
             self.frame_evaluations.append(buffers.evaluation)
         else:
@@ -126,16 +198,21 @@ class MeshCache:
             vertices = mesh.interleaved()
             t1 = time.perf_counter()
             # (mode "vertex": the grid's positions and normals are ignored, its (u, v) used.)
-            buffers = None if mode == "vertex" else self._rewrite_animated(previous_key, grid, vertices, None)
+            buffers = None if mode == "vertex" else self._take_animated(previous_key, grid, None)
             if buffers is not None:
+                pending.append(buffers)
+                buffers.vertices.write(vertices)
                 # Bounds of the old shape: an animated mesh is drawn whole.
                 buffers.clusters = buffers.cluster_triangles = None
             else:
                 indices, triangles = mesh.indices, None
                 if clustered:
                     indices, triangles = clusters.cluster_order(mesh.indices, m, n)
-                buffers = MeshBuffers(vertices=self.buffer(vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
-                                      indices=self.buffer(indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT),
+                vertex_buffer = self.buffer(vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT)
+                pending.append(vertex_buffer)
+                index_buffer = self.buffer(indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT)
+                pending.append(index_buffer)
+                buffers = MeshBuffers(vertices=vertex_buffer, indices=index_buffer,
                                       index_count=int(indices.size), grid=grid, cluster_triangles=triangles,
                                       vertex_source=evaluation.VERTEX_SOURCES[surface.name] if mode == "vertex"
                                       else 0)
@@ -143,12 +220,12 @@ class MeshCache:
                     # Staged into device memory: the bounds cannot be built later from the buffers.
                     buffers.clusters = clusters.build(mesh.positions, indices, triangles)
                     buffers.cluster_triangles = None
-        self.frame_keys.add(key)
+            del mesh, vertices
+            if (m + 1) * (n + 1) >= LARGE_GRID_VERTICES:
+                _forget_large_grids()
         t2 = time.perf_counter()
         timing["tessellate_ms"] += (t1 - t0) * 1e3
         timing["upload_ms"] += (t2 - t1) * 1e3
-        self.meshes[key] = buffers
-        self._evict()
         return buffers
 
     @staticmethod
@@ -159,24 +236,12 @@ class MeshCache:
         mesh.clusters = clusters.build(positions, indices, mesh.cluster_triangles)
         mesh.cluster_triangles = None
 
-    def _evict(self) -> None:
-        """Drop the least recently used meshes beyond MESH_CACHE_SIZE — never one
-        the frame being built draws (its buffers would be reused under it): a
-        frame of more distinct meshes than that keeps them all until it is done."""
-        excess = len(self.meshes) - self.size
-        if excess <= 0:
-            return
-        idle = [key for key in self.meshes if key not in self.frame_keys][:excess]
-        for key in idle:
-            self._retire(self.meshes.pop(key))
-
-    def _rewrite_animated(self, previous_key, grid, vertices: np.ndarray | None,
-                          kernel: str | None) -> MeshBuffers | None:
+    def _take_animated(self, previous_key, grid, kernel: str | None) -> MeshBuffers | None:
         """An object whose surface changed since the last frame (an animation)
         rewrites its previous mesh in place: same grid, so the indices stay, and
         the cache holds one mesh per animated object instead of one per frame.
-        A mesh evaluated on the device is rewritten by its kernel (``vertices``
-        None), one from numpy by writing ``vertices`` into its mapped buffer."""
+        Returns that mesh, taken out of the cache (the caller rewrites it: by
+        its kernel if ``kernel`` is set, else by writing its mapped vertices)."""
         previous = self.meshes.get(previous_key) if previous_key is not None else None
         if (previous is None or previous.grid != grid or previous_key in self.frame_keys
                 or (previous.evaluation is None) != (kernel is None)
@@ -184,8 +249,6 @@ class MeshCache:
                 or (kernel is not None and previous.evaluation.kernel is not self._kernel(kernel))):
             return None
         del self.meshes[previous_key]
-        if vertices is not None:
-            previous.vertices.write(vertices)
         return previous
 
     def _evaluated_mesh(self, kernel_name: str, grid: tuple[int, int, int, bool]) -> MeshBuffers:
@@ -206,6 +269,8 @@ class MeshCache:
             descriptor_set = kernel.descriptor_set(vertices.handle, vertices.size, parameters.handle,
                                                    evaluation.PARAMETER_BYTES)
             stack.pop_all()
+        if vertex_count >= LARGE_GRID_VERTICES:
+            _forget_large_grids()
         return MeshBuffers(vertices=vertices, indices=index_buffer, index_count=int(indices.size),
                             grid=grid, evaluation=DeviceEvaluation(kernel, parameters, descriptor_set, vertex_count))
 
@@ -217,6 +282,7 @@ class MeshCache:
         return kernel
 
     def close_mesh(self, mesh: MeshBuffers) -> None:
+        self._released += mesh.nbytes
         if mesh.evaluation is not None:
             mesh.evaluation.kernel.free_set(mesh.evaluation.descriptor_set)
             mesh.evaluation.parameters.close()
@@ -229,20 +295,44 @@ class MeshCache:
             return
         for buffer, usage in ((evicted.vertices, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT),
                               (evicted.indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT)):
-            if buffer.mapped is None:        # device-local (staged): not rewritable in place
-                buffer.close()
+            if buffer.mapped is None or buffer.size > MAX_SPARE_BYTES:
+                # Device-local (staged) buffers are not rewritable in place; large ones not worth keeping.
+                self._close_buffer(buffer)
             else:
                 self.spare_buffers.setdefault((usage, buffer.size), []).append(buffer)
-        while sum(map(len, self.spare_buffers.values())) > MAX_SPARE_BUFFERS:
+        spare_bytes = sum(buffer.size for spares in self.spare_buffers.values() for buffer in spares)
+        count = sum(map(len, self.spare_buffers.values()))
+        while count > MAX_SPARE_BUFFERS or spare_bytes > MAX_SPARE_BYTES:
             oldest = next(key for key, spares in self.spare_buffers.items() if spares)
-            self.spare_buffers[oldest].pop(0).close()
+            buffer = self.spare_buffers[oldest].pop(0)
+            if not self.spare_buffers[oldest]:
+                del self.spare_buffers[oldest]
+            count -= 1
+            spare_bytes -= buffer.size
+            self._close_buffer(buffer)
+
+    def _close_buffer(self, buffer: Buffer) -> None:
+        self._released += buffer.size
+        buffer.close()
+
+    def _trim(self) -> None:
+        if self._released >= TRIM_BYTES:
+            release_freed_memory()
+        self._released = 0
 
     def buffer(self, data: np.ndarray, usage: int) -> Buffer:
-        spares = self.spare_buffers.get((usage, max(data.nbytes, 4)))
+        key = (usage, max(data.nbytes, 4))
+        spares = self.spare_buffers.get(key)
         if spares:
             # Safe to overwrite: every frame waits for its fence before the next starts.
             buffer = spares.pop()
-            buffer.write(data)
+            if not spares:
+                del self.spare_buffers[key]
+            try:
+                buffer.write(data)
+            except BaseException:
+                buffer.close()
+                raise
             return buffer
         return buffer_with_data(self.device, data, usage)
 
@@ -258,3 +348,14 @@ class MeshCache:
         for kernel in self.kernels.values():
             kernel.close()
         self.kernels.clear()
+        self.object_meshes.clear()
+        self.frame_keys = set()
+        self.frame_evaluations = []
+
+
+def _forget_large_grids() -> None:
+    """Drop surfaces' cached (u, v) grids and indices, which would otherwise keep a
+    large grid's arrays alive after its mesh is freed (the caches are keyed by grid
+    size, not bounded by bytes; small grids are cheap to make again)."""
+    surfaces.grid_indices.cache_clear()
+    surfaces._grid.cache_clear()

@@ -54,7 +54,7 @@ class TransparencyPasses:
         return self.peel_targets
 
     def _close_pass_targets(self, *names: str) -> None:
-        self.device.wait_idle()
+        self._wait_idle()
         for name in names or ("oit_targets", "peel_targets"):
             if getattr(self, name) is not None:
                 getattr(self, name).close()

@@ -11,6 +11,7 @@ import contextlib
 import dataclasses
 import math
 import os
+import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -25,6 +26,7 @@ from .scene import MAX_VERTEX_BYTES, SINGLE_SAMPLE_TRANSPARENCY, VERTEX_BYTES, S
 from .vk import Device, Instance
 from .meshes import DeviceEvaluation, MeshBuffers, MeshCache
 from .vk.compute import ComputeKernel
+from .vk.device import release_freed_memory
 from .vk.memory import Buffer
 from .vk.pipeline import DescriptorLayout, GraphicsPipeline, PipelineCache, PipelineState, ShaderModule
 from .vk.target import OffscreenTarget, Timestamps, depth_format, forget_uses
@@ -36,6 +38,7 @@ MAX_LIGHTS = 16                       # matches shaders_glsl/common.glsl
 FRAME_UBO_BYTES = 32 + MAX_LIGHTS * 48 + 16 + 64   # eye, counts, lights, depth_peel, window_to_world
 OBJECT_UBO_BYTES = 288                # 3 mat4 + 6 vec4, std140
 TEXTURE_CACHE_SIZE = 32
+SURFACE_CACHE_SIZE = 4096
 # shading -> (vertex shader, fragment shader)
 SHADING_PROGRAMS = {
     "phong": ("surface.vert", "phong.frag"),
@@ -56,6 +59,13 @@ DEPTH_STEP = {vk.VK_FORMAT_D16_UNORM: 1.0 / 65535, vk.VK_FORMAT_X8_D24_UNORM_PAC
               vk.VK_FORMAT_D24_UNORM_S8_UINT: 1.0 / 16777215}
 REVERSED_DEPTH_MODES = ("reversed", "reversed_infinite")
 COMMAND_BYTES = 4 * clusters.DRAW_COMMAND_WORDS    # one VkDrawIndexedIndirectCommand
+INDEX_BYTES = 4                                     # uint32 indices, 6 per quad of a grid
+# An m × n grid has (m + 1)(n + 1) vertices and fewer quads: at most this many bytes a vertex.
+GRID_BYTES_PER_VERTEX = VERTEX_BYTES + 6 * INDEX_BYTES
+# An `auto` grid is also held to this many vertices per image pixel (part of its
+# memory budget): a tolerance or field of view that asks for more (1e-9 px) would
+# make triangles far below the rasterizer's 1/256-pixel grid, changing nothing seen.
+AUTO_VERTICES_PER_PIXEL = 16
 
 
 def pipeline_cache_path(device: Device) -> Path | None:
@@ -120,11 +130,22 @@ class _Frame:
 
 
 @dataclass(eq=False)
+class _LastFrame:
+    """What the previous render drew, kept to resubmit when the same scene comes again."""
+    scene: Scene
+    reusable: bool                 # no image texture to re-check, no cluster bounds due
+    per_object: list[dict]
+    opaque: list[_Draw]
+    translucent: list[_Draw]
+    evaluations: list[DeviceEvaluation]
+
+
+@dataclass(eq=False)
 class _Prepared:
     """One visible object: what to draw and where its bounding sphere sits in view space."""
     obj: object
     mesh: MeshBuffers
-    object_data: np.ndarray
+    object_data: np.ndarray | None     # its (72,) ObjectData row (set with every object's, in one stack)
     texture_set: object
     view_depth: float
     mirrored: bool
@@ -162,13 +183,14 @@ class _CameraMatrices:
 
 
 @dataclass(eq=False)
-class _ObjectMatrices:
-    """The matrices of one object transform (memoized, never modified)."""
-    model: np.ndarray
-    normal: np.ndarray           # the ObjectData normal_matrix (mat4)
-    inverse: np.ndarray          # the model's inverse (cluster culling's eye in object space)
-    mirrored: bool               # det < 0: the winding flips on screen
-    scale_range: tuple[float, float]   # smallest and largest singular value of the linear part
+class _ObjectBatch:
+    """The matrices of every object of a scene, stacked (memoized, never modified).
+    Made with elementwise numpy over the stack: 10,000 objects cost what a few
+    did one by one, and an object's matrices do not depend on its neighbours."""
+    model: np.ndarray            # (N, 4, 4)
+    normal: np.ndarray           # (N, 4, 4): the ObjectData normal_matrix
+    linear_inverse: np.ndarray   # (N, 3, 3): inverse of the model's linear part
+    mirrored: np.ndarray         # (N,) bool: det < 0, the winding flips on screen
 
 
 def _camera_matrices(scene: Scene) -> _CameraMatrices:
@@ -185,16 +207,65 @@ def _camera_matrices(scene: Scene) -> _CameraMatrices:
                            pixels_per_unit=abs(float(projection[1, 1])) * image.height / 2))
 
 
-def _object_matrices(obj, normal_transform: str) -> _ObjectMatrices:
-    model = transforms.model_matrix(obj.scale, obj.rotate.axis, obj.rotate.angle, obj.translate)
-    normal = np.eye(4)
+def _object_batch(objects, normal_transform: str) -> _ObjectBatch:
+    """M = T · R · S for every object (Rodrigues, as transforms.rotation), its
+    normal matrix (the inverse transpose of M's linear part) and winding."""
+    count = len(objects)
+    scale = np.array([o.scale for o in objects], np.float64).reshape(count, 3)
+    axis = np.array([o.rotate.axis for o in objects], np.float64).reshape(count, 3)
+    translate = np.array([o.translate for o in objects], np.float64).reshape(count, 3)
+    radians = [math.radians(o.rotate.angle) for o in objects]
+    cos = np.array([math.cos(phi) for phi in radians], np.float64)[:, None, None]
+    sin = np.array([math.sin(phi) for phi in radians], np.float64)[:, None, None]
+    # Scaled by its largest component first, so a tiny or huge axis neither underflows nor overflows.
+    largest = np.abs(axis).max(axis=1)
+    with np.errstate(all="ignore"):
+        scaled = axis / largest[:, None]
+        length = np.sqrt(scaled[:, 0] * scaled[:, 0] + scaled[:, 1] * scaled[:, 1] + scaled[:, 2] * scaled[:, 2])
+    for what, bad in (("rotate.axis", ~(largest > 0) | ~np.isfinite(largest)),
+                      ("scale", ~np.isfinite(scale).all(axis=1) | (scale == 0).any(axis=1)),
+                      ("translate", ~np.isfinite(translate).all(axis=1))):
+        if bad.any():     # scene.py refuses these; a Scene changed in code is checked here
+            obj = objects[int(np.flatnonzero(bad)[0])]
+            raise SceneError("must be finite and non-zero", key_path=f"object[{obj.index}].{what}")
+    d = scaled / length[:, None]
+    cross = np.zeros((count, 3, 3))
+    cross[:, 0, 1], cross[:, 0, 2] = -d[:, 2], d[:, 1]
+    cross[:, 1, 0], cross[:, 1, 2] = d[:, 2], -d[:, 0]
+    cross[:, 2, 0], cross[:, 2, 1] = -d[:, 1], d[:, 0]
+    rotation = cos * np.eye(3) + (1.0 - cos) * (d[:, :, None] * d[:, None, :]) + sin * cross
+    linear = rotation * scale[:, None, :]        # R · S: column j scaled by s_j
+    model = np.zeros((count, 4, 4))
+    model[:, :3, :3], model[:, :3, 3], model[:, 3, 3] = linear, translate, 1.0
+    inverse = np.linalg.inv(linear)
+    normal = np.zeros((count, 4, 4))
     # "model" is the seed's known failure, kept selectable to show it: under
     # non-uniform scaling M itself tilts normals off the surface.
-    normal[:3, :3] = model[:3, :3] if normal_transform == "model" else transforms.normal_matrix(model)
-    singular = np.linalg.svd(model[:3, :3], compute_uv=False)
-    return _frozen(_ObjectMatrices(model=model, normal=normal, inverse=np.linalg.inv(model),
-                                   mirrored=bool(np.linalg.det(model[:3, :3]) < 0),
-                                   scale_range=(float(singular.min()), float(singular.max()))))
+    normal[:, :3, :3] = linear if normal_transform == "model" else inverse.transpose(0, 2, 1)
+    normal[:, 3, 3] = 1.0
+    det = (linear[:, 0, 0] * (linear[:, 1, 1] * linear[:, 2, 2] - linear[:, 1, 2] * linear[:, 2, 1])
+           - linear[:, 0, 1] * (linear[:, 1, 0] * linear[:, 2, 2] - linear[:, 1, 2] * linear[:, 2, 0])
+           + linear[:, 0, 2] * (linear[:, 1, 0] * linear[:, 2, 1] - linear[:, 1, 1] * linear[:, 2, 0]))
+    return _frozen(_ObjectBatch(model=model, normal=normal, linear_inverse=inverse, mirrored=det < 0))
+
+
+def _matmul4(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a @ b for (…, 4, 4) stacks, as a fixed sum of four products, so every
+    matrix of a stack gets the same bits whatever the stack's size."""
+    return (a[..., :, 0:1] * b[..., 0:1, :] + a[..., :, 1:2] * b[..., 1:2, :]
+            + a[..., :, 2:3] * b[..., 2:3, :] + a[..., :, 3:4] * b[..., 3:4, :])
+
+
+def _grid_bytes(m: int, n: int) -> int:
+    """Vertex and index bytes of an m × n grid: what the memory budget counts."""
+    return (m + 1) * (n + 1) * VERTEX_BYTES + 6 * m * n * INDEX_BYTES
+
+
+def _format_bytes(count: float) -> str:
+    for unit, size in (("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
+        if count >= size:
+            return f"{count / size:.3g} {unit}"
+    return f"{int(count)} bytes"
 
 
 def _frozen(record):
@@ -241,6 +312,17 @@ class Renderer(TransparencyPasses):
     (vkpipe/clusters.py); False draws every triangle of a culled object.
     ``direct_readback`` reads the colour image in place (True) or copies it to
     a readback buffer (False); default: in place on a CPU device (lavapipe).
+
+    Threads: one Renderer may be shared; its renders take turns (a lock held
+    for the whole render, and by ``close()``, which waits for a render in
+    flight), so each returns its own scene's image. Renderers of their own
+    render in parallel (each has its device and queue).
+
+    Errors: after an exception from ``render()`` (a shader that cannot be
+    loaded, memory that cannot be allocated, ...) the next render is right;
+    if a submission, the wait for it or the device itself failed, every later
+    call raises DeviceError. The grids of a scene are chosen within
+    ``[image] memory_budget`` before anything is allocated.
     """
 
     def __init__(self, device: str | None = None, *, validation: bool | None = None,
@@ -249,6 +331,10 @@ class Renderer(TransparencyPasses):
         if surface_evaluation not in evaluation.MODES:
             raise ValueError(f"surface_evaluation must be one of {evaluation.MODES}, got {surface_evaluation!r}")
         self._stack = contextlib.ExitStack()
+        # Held by every render and by close(): a renderer's command buffer, fence,
+        # buffers and caches are one frame's state, so threads take turns.
+        self._lock = threading.Lock()
+        self._unusable: str | None = None     # why every render raises (closed, device lost)
         self.folding = folding.ConstantFolding(fold_constants)
         self.surface_evaluation = surface_evaluation
         self.cluster_culling = cluster_culling
@@ -289,7 +375,8 @@ class Renderer(TransparencyPasses):
         self.pipelines: dict[PipelineState, GraphicsPipeline] = {}
         self.targets: dict[tuple, OffscreenTarget] = {}
         self.camera_matrices = _Memo(8)
-        self.object_matrices = _Memo(256)
+        self.object_matrices = _Memo(4)      # _ObjectBatch by the objects' transforms
+        self._surfaces: dict[tuple, surfaces.Surface] = {}
         # The transparency modes' extra images, one set kept (like the target).
         self.oit_targets: OitTargets | None = None
         self.peel_targets: PeelTargets | None = None
@@ -301,7 +388,7 @@ class Renderer(TransparencyPasses):
                                     surface_evaluation=self.surface_evaluation,
                                     cluster_culling=self.cluster_culling)
         self._recorded = None                        # what the command buffer holds (see _record)
-        self._last_frame = None      # (scene, prepared, per_object, opaque, translucent, evaluations)
+        self._last_frame: _LastFrame | None = None
         self.recordings = 0                          # command buffers recorded so far
         self.textures: OrderedDict[tuple, _TextureEntry] = OrderedDict()
         self.texture_uploads = 0      # image files uploaded so far (the cache's misses)
@@ -330,14 +417,51 @@ class Renderer(TransparencyPasses):
         """Render ``scene``; returns uint8 (H, W, 3), or (H, W, 4) with ``[image] alpha``.
 
         If ``stats`` is a dict it is filled with the timings and the
-        tessellation chosen per object (the CLI's ``--stats``)."""
-        try:
-            return self._render(scene, stats)
-        except vk.VkError as error:
-            raise DeviceError(f"Vulkan driver failure while rendering: {type(error).__name__}") from None
+        tessellation chosen per object (the CLI's ``--stats``). Renders from
+        several threads take turns. After an exception the next render is
+        right again, or, when the device can no longer be trusted, every
+        later call raises DeviceError."""
+        with self._lock:
+            if self._unusable is not None:
+                raise DeviceError(self._unusable)
+            try:
+                return self._render(scene, stats)
+            except BaseException as error:
+                self._recover(error)
+                if isinstance(error, (vk.VkError, vk.VkException)):
+                    raise DeviceError(f"Vulkan driver failure while rendering: {type(error).__name__}") from None
+                raise
+
+    def _recover(self, error: BaseException) -> None:
+        """Drop every piece of cross-frame state the failed render may have left
+        half-updated, so the next render starts from what a fresh renderer knows
+        (pipelines, shaders, textures and untouched meshes are kept: each is
+        stored only once complete). If the device is lost, or a submission or
+        the wait for it failed, nothing can be trusted: every later call raises."""
+        self._last_frame = None
+        self._recorded = None
+        self.camera_matrices.entries.clear()
+        self.object_matrices.entries.clear()
+        self.folding = folding.ConstantFolding(self.folding.enabled, self.folding.limit)
+        if isinstance(error, vk.VkErrorDeviceLost) and self.device.lost is None:
+            self.device.lost = "the Vulkan device was lost (VkErrorDeviceLost); create a new Renderer"
+        if self.device.lost is None:
+            try:
+                self.device.wait_idle()
+            except BaseException:
+                pass         # wait_idle has marked the device lost
+        if self.device.lost is not None:
+            self._unusable = self.device.lost
+            return
+        self.mesh_cache.abandon_frame()
 
     def close(self) -> None:
-        self._stack.close()
+        """Release the device and everything on it; waits for a render in another
+        thread to finish first. Later renders raise DeviceError."""
+        with self._lock:
+            self._unusable = "this Renderer is closed"
+            self._stack.close()
+        release_freed_memory()
 
     def __enter__(self) -> "Renderer":
         return self
@@ -354,15 +478,15 @@ class Renderer(TransparencyPasses):
         color_format = vk.VK_FORMAT_R8G8B8A8_SRGB if image.srgb else vk.VK_FORMAT_R8G8B8A8_UNORM
         depth = depth_format(self.device, image.depth)
         timing = {"tessellate_ms": 0.0, "upload_ms": 0.0}
-        if (self._last_frame is not None and self._last_frame[0] is scene
-                and all(TEXTURE_MODES.get(o.material.texture) is not None for o in scene.objects)
-                and not any(item.mesh.cluster_triangles is not None for item in self._last_frame[1])):
+        last = self._last_frame
+        if last is not None and last.scene is scene and last.reusable:
             # The same (immutable) scene as the previous render: its draw list,
-            # uniform data and meshes are all still in place (unless a mesh's
-            # cluster bounds are due: made on its second frame). (Image textures
-            # are re-checked every render: the file may have changed.)
+            # uniform data and meshes are all still in place. (Not with image
+            # textures, re-checked every render: the file may have changed; nor
+            # while a mesh's cluster bounds are due: made on its second frame.)
             # Re-dispatching the same kernels keeps the recorded commands valid.
-            _, prepared, per_object, opaque, translucent, evaluations = self._last_frame
+            per_object, opaque, translucent, evaluations = (last.per_object, last.opaque, last.translucent,
+                                                            last.evaluations)
         else:
             self._last_frame = None
             prepared, per_object, window_to_world = self._prepare_all(scene, timing)
@@ -373,10 +497,10 @@ class Renderer(TransparencyPasses):
             opaque, translucent = self._draw_lists(prepared, base_state, image.transparency)
             self._write_draw_commands(opaque + translucent)
             self._write_frame_data(scene, depth, reversed_z, window_to_world)
-            self._ensure_object_capacity(len(prepared))
-            for slot, item in enumerate(prepared):
-                self.object_buffer.write(item.object_data, slot * self.object_stride)
-            self._last_frame = (scene, prepared, per_object, opaque, translucent, evaluations)
+            self._write_object_data(prepared)
+            reusable = (all(TEXTURE_MODES.get(m) is not None for m in {o.material.texture for o in scene.objects})
+                        and not any(item.mesh.cluster_triangles is not None for item in prepared))
+            self._last_frame = _LastFrame(scene, reusable, per_object, opaque, translucent, evaluations)
         target = self._target(image.width, image.height, color_format, depth, image.samples)
         frame = _Frame(target=target, opaque=opaque, translucent=translucent, evaluations=evaluations,
                        transparency=image.transparency,
@@ -419,77 +543,208 @@ class Renderer(TransparencyPasses):
         return result
 
     def _prepare_all(self, scene: Scene, timing: dict) -> tuple[list[_Prepared], list[dict], np.ndarray]:
+        """Every visible object's mesh, texture, constants and ObjectData block.
+
+        The grids are all chosen (and checked against the memory budget) before
+        anything is allocated; the matrices and ObjectData blocks are computed for
+        all objects at once. What is left per object is choosing its mesh and
+        pipeline constants."""
         image = scene.image
+        objects = scene.objects
         camera = self.camera_matrices.get((scene.camera, image.width, image.height, image.depth_mode),
                                           lambda: _camera_matrices(scene))
+        transform_key = (tuple((o.scale, o.rotate, o.translate) for o in objects), image.normal_transform)
+        batch = self.object_matrices.get(transform_key, lambda: _object_batch(objects, image.normal_transform))
+        shapes = [self._surface(obj) for obj in objects]
+        grids = self._choose_grids(scene, camera, shapes, batch)
         self.mesh_cache.begin_frame()
-        per_object: list[dict] = []
         frame_constants = self.folding.frame_constants(scene, camera.window_to_world)
-        prepared = [item for obj in scene.objects
-                    if (item := self._prepare(scene, obj, camera, timing, per_object, frame_constants)) is not None]
+        directional = sum(1 << i for i, light in enumerate(scene.lights) if light.position is None)
+        base_constants = (len(scene.lights), directional)
+        specializations: dict = {}
+        textures: dict = {}
+        per_object: list[dict] = []
+        prepared: list[_Prepared] = []
+        rows: list[int] = []
+        for row, (obj, surface, (m, n, reason, error_px)) in enumerate(zip(objects, shapes, grids)):
+            visible = reason != "outside frustum"
+            stats = {"index": obj.index, "surface": obj.surface, "m": m, "n": n,
+                     "triangles": 2 * m * n if visible else 0, "reason": reason,
+                     # (None where the rule gives no finite bound: JSON has no infinity.)
+                     "estimated_error_px": (round(float(error_px), 4) if error_px is not None
+                                            and math.isfinite(error_px) else None)}
+            per_object.append(stats)
+            if not visible:
+                continue
+            mesh = self.mesh_cache.mesh(obj, surface, m, n, timing)
+            stats["evaluated_on"] = ("vertex" if mesh.vertex_source else
+                                     "compute" if mesh.evaluation is not None else "host")
+            material = obj.material
+            texture_mode = TEXTURE_MODES.get(material.texture, 2)
+            if texture_mode == 2:
+                texture_set = textures.get(material.texture)
+                if texture_set is None:
+                    texture_set = textures[material.texture] = self._image_texture(scene, obj).descriptor_set
+            else:
+                texture_set = self.white_texture.descriptor_set
+            draw_commands = None
+            if mesh.clusters is not None:
+                draw_commands = self._kept_clusters(scene, camera, batch, row, mesh, obj)
+                if draw_commands is not None:
+                    stats["triangles_drawn"] = int(draw_commands[:, 0].sum()) // 3
+            key = (texture_mode, material.interpolation == "affine", self.folding.material_constants(obj),
+                   mesh.vertex_source)
+            specialization = specializations.get(key)
+            if specialization is None:
+                specialization = specializations[key] = folding.specialization(
+                    (base_constants[0], texture_mode, int(key[1]), base_constants[1]),
+                    PASS_COLOUR, frame_constants, key[2]) + (mesh.vertex_source,)
+            rows.append(row)
+            prepared.append(_Prepared(obj=obj, mesh=mesh, object_data=None, texture_set=texture_set,
+                                      view_depth=0.0, mirrored=bool(batch.mirrored[row]),
+                                      specialization=specialization, draw_commands=draw_commands))
+        self.mesh_cache.end_frame()
+        self._object_blocks(prepared, rows, shapes, grids, batch, camera)
         return prepared, per_object, camera.window_to_world
 
-    def _prepare(self, scene: Scene, obj, camera: _CameraMatrices, timing, per_object,
-                 frame_constants) -> _Prepared | None:
-        surface = surfaces.make_surface(obj.surface, obj.params)
-        matrices = self.object_matrices.get(
-            (obj.scale, obj.rotate, obj.translate, scene.image.normal_transform),
-            lambda: _object_matrices(obj, scene.image.normal_transform))
-        model, view, far = matrices.model, camera.view, camera.far
-        if obj.tessellation == "auto":
-            choice = tessellation.choose_tessellation(
-                surface, model, view, scene.camera.fov, scene.image.height, scene.camera.near,
-                far, scene.image.tolerance, max_vertices=MAX_VERTEX_BYTES // VERTEX_BYTES,
-                aspect=scene.image.width / scene.image.height)
-            m, n, reason, error_px = choice.m, choice.n, choice.reason, choice.estimated_error_px
-        else:
-            (m, n), reason, error_px = obj.tessellation, "fixed", None
-        visible = reason != "outside frustum"
-        per_object.append({"index": obj.index, "surface": obj.surface, "m": m, "n": n,
-                           "triangles": 2 * m * n if visible else 0, "reason": reason,
-                           "estimated_error_px": None if error_px is None else round(float(error_px), 4)})
-        if not visible:
-            return None
-        mesh = self.mesh_cache.mesh(obj, surface, m, n, timing)
-        per_object[-1]["evaluated_on"] = ("vertex" if mesh.vertex_source else
-                                          "compute" if mesh.evaluation is not None else "host")
-        material = obj.material
-        texture_mode = TEXTURE_MODES.get(material.texture, 2)
-        texture_set = (self._image_texture(scene, obj).descriptor_set if texture_mode == 2
-                       else self.white_texture.descriptor_set)
-        data = np.zeros(OBJECT_UBO_BYTES // 4, np.float32)
+    def _surface(self, obj) -> surfaces.Surface:
+        key = (obj.surface, tuple(sorted(obj.params.items())))
+        surface = self._surfaces.get(key)
+        if surface is None:
+            surface = self._surfaces[key] = surfaces.make_surface(obj.surface, obj.params)
+            if len(self._surfaces) > SURFACE_CACHE_SIZE:
+                self._surfaces.pop(next(iter(self._surfaces)))
+        return surface
+
+    def _object_blocks(self, prepared: list[_Prepared], rows: list[int], shapes, grids, batch: _ObjectBatch,
+                       camera: _CameraMatrices) -> None:
+        """The ObjectData blocks (one (72,) float32 row each) and view depths of the
+        visible objects, computed as one stack."""
+        count = len(prepared)
+        if count == 0:
+            return
+        index = np.asarray(rows, np.intp)
+        model = batch.model[index]
+        materials: dict[int, int] = {}
+        templates: list[np.ndarray] = []
+        which = []
+        for item in prepared:
+            material = item.obj.material
+            slot = materials.get(id(material))
+            if slot is None:
+                slot = materials[id(material)] = len(templates)
+                block = np.zeros(OBJECT_UBO_BYTES // 4, np.float32)
+                block[48:51], block[52:55], block[56:59] = material.kd, material.ks, material.ka
+                block[60], block[61] = material.shininess, material.opacity
+                block[65:67] = material.checker
+                templates.append(block)
+            which.append(slot)
+        data = np.stack(templates)[np.asarray(which, np.intp)]
         # GLSL matrices are column-major: upload the transpose of the row-major numpy matrix.
-        data[0:16] = (camera.view_projection @ model).T.reshape(-1)
-        data[16:32] = model.T.reshape(-1)
-        data[32:48] = matrices.normal.T.reshape(-1)
-        data[48:51], data[52:55], data[56:59] = material.kd, material.ks, material.ka
-        data[60], data[61] = material.shininess, material.opacity
-        data[65:67] = material.checker
-        if mesh.vertex_source:
-            block = evaluation.parameters(surface, m, n)
-            data[62], data[68:72] = block[4], block[0:4]     # params.z = phase, surface_shape
+        data[:, 0:16] = _matmul4(camera.view_projection, model).transpose(0, 2, 1).reshape(count, 16)
+        data[:, 16:32] = model.transpose(0, 2, 1).reshape(count, 16)
+        data[:, 32:48] = batch.normal[index].transpose(0, 2, 1).reshape(count, 16)
         # Only the centre is needed here (sorting translucent objects): the world
         # radius would cost an SVD per frame for an animated surface.
-        centre = model[:3, :3] @ surface.bounding_sphere()[0] + model[:3, 3]
-        view_depth = -float((view @ np.append(centre, 1.0))[2])
-        draw_commands = None
-        if mesh.clusters is not None:
-            eye_object = matrices.inverse[:3, :3] @ scene.camera.eye + matrices.inverse[:3, 3]
-            dropped = clusters.facing_away(mesh.clusters, eye_object, obj.cull,
-                                           pixels_per_unit=camera.pixels_per_unit, scale_range=matrices.scale_range)
-            if dropped.any():
-                draw_commands = clusters.draw_commands(mesh.clusters, dropped)
-                per_object[-1]["triangles_drawn"] = int(draw_commands[:, 0].sum()) // 3
-        directional = sum(1 << i for i, light in enumerate(scene.lights) if light.position is None)
-        specialization = folding.specialization(
-            (len(scene.lights), texture_mode, int(material.interpolation == "affine"), directional),
-            PASS_COLOUR, frame_constants, self.folding.material_constants(obj)) + (mesh.vertex_source,)
-        return _Prepared(obj=obj, mesh=mesh, object_data=data, texture_set=texture_set,
-                         view_depth=view_depth, mirrored=matrices.mirrored,
-                         specialization=specialization, draw_commands=draw_commands)
+        centres = np.array([shapes[row].bounding_sphere()[0] for row in rows], np.float64).reshape(count, 3)
+        world = (model[:, :3, 0] * centres[:, 0:1] + model[:, :3, 1] * centres[:, 1:2]
+                 + model[:, :3, 2] * centres[:, 2:3] + model[:, :3, 3])
+        view = camera.view
+        depths = -(view[2, 0] * world[:, 0] + view[2, 1] * world[:, 1] + view[2, 2] * world[:, 2] + view[2, 3])
+        for slot, (item, row, depth) in enumerate(zip(prepared, rows, depths.tolist())):
+            item.object_data, item.view_depth = data[slot], depth
+            if item.mesh.vertex_source:
+                m, n = grids[row][:2]
+                block = evaluation.parameters(shapes[row], m, n)
+                data[slot, 62], data[slot, 68:72] = block[4], block[0:4]     # params.z = phase, surface_shape
+
+    def _kept_clusters(self, scene: Scene, camera: _CameraMatrices, batch: _ObjectBatch, row: int,
+                       mesh: MeshBuffers, obj) -> np.ndarray | None:
+        """Cluster culling's indirect draws for one object (None: every cluster is kept)."""
+        linear_inverse = batch.linear_inverse[row]
+        eye_object = linear_inverse @ (np.asarray(scene.camera.eye, np.float64) - batch.model[row, :3, 3])
+        singular = np.linalg.svd(batch.model[row, :3, :3], compute_uv=False)
+        dropped = clusters.facing_away(mesh.clusters, eye_object, obj.cull, pixels_per_unit=camera.pixels_per_unit,
+                                       scale_range=(float(singular.min()), float(singular.max())))
+        return clusters.draw_commands(mesh.clusters, dropped) if dropped.any() else None
+
+    def _choose_grids(self, scene: Scene, camera: _CameraMatrices, shapes, batch: _ObjectBatch
+                      ) -> list[tuple[int, int, str, float | None]]:
+        """(m, n, reason, estimated error) per object, within the scene's memory budget.
+
+        Fixed grids count once per distinct mesh; if they alone exceed the budget
+        the scene is refused (SceneError, naming the largest). What is left is
+        shared by the `auto` objects: each gets its own choice if all fit, else
+        the budget is split max-min fairly (objects asking for less than an even
+        share keep their choice, the rest share what remains evenly) and those
+        get the finest grid that fits their share, reason "budget". An auto grid
+        is also held to AUTO_VERTICES_PER_PIXEL vertices per image pixel."""
+        image = scene.image
+        budget = int(getattr(image, "memory_budget", 1 << 30))
+        grids: list = [None] * len(shapes)
+        fixed: dict[tuple, tuple[int, int]] = {}      # distinct mesh -> (bytes, first object row)
+        autos: list[int] = []
+        for row, obj in enumerate(scene.objects):
+            if obj.tessellation == "auto":
+                autos.append(row)
+                continue
+            m, n = obj.tessellation
+            grids[row] = (m, n, "fixed", None)
+            fixed.setdefault((obj.surface, tuple(sorted(obj.params.items())), m, n), (_grid_bytes(m, n), row))
+        fixed_bytes = sum(size for size, _ in fixed.values())
+        if fixed_bytes > budget:
+            largest = sorted(fixed.values(), key=lambda item: -item[0])[:3]
+            names = ", ".join(f"object[{scene.objects[row].index}] {list(scene.objects[row].tessellation)} "
+                              f"{_format_bytes(size)}" for size, row in largest)
+            raise SceneError(f"is {_format_bytes(budget)}, but the fixed tessellations need an estimated "
+                             f"{_format_bytes(fixed_bytes)} of vertex and index memory (largest: {names})",
+                             file=scene.source, key_path="image.memory_budget",
+                             hint='use fewer segments, tessellation = "auto", or a larger memory_budget')
+        if not autos:
+            return grids
+        left = budget - fixed_bytes
+        pixel_cap = AUTO_VERTICES_PER_PIXEL * image.width * image.height
+        cap = min(MAX_VERTEX_BYTES // VERTEX_BYTES, pixel_cap, left // GRID_BYTES_PER_VERTEX)
+        demands: dict[int, int] = {}
+        for row in autos:
+            grids[row] = self._auto_grid(scene, camera, shapes[row], batch.model[row], cap, pixel_cap)
+            m, n, reason, _ = grids[row]
+            if reason != "outside frustum":
+                demands[row] = _grid_bytes(m, n)
+        if sum(demands.values()) <= left:
+            return grids
+        minimum = sum(_grid_bytes(*shapes[row].min_segments) for row in demands)
+        if minimum > left:
+            raise SceneError(f"is {_format_bytes(budget)}, but even the smallest grids of the {len(demands)} "
+                             f"auto objects need {_format_bytes(minimum)} beside the fixed ones' "
+                             f"{_format_bytes(fixed_bytes)}", file=scene.source, key_path="image.memory_budget",
+                             hint="use fewer objects or a larger memory_budget")
+        # Max-min fair shares: the smallest demands are met first.
+        order = sorted(demands, key=demands.__getitem__)
+        for position, row in enumerate(order):
+            share = left // (len(order) - position)
+            if demands[row] <= share:
+                left -= demands[row]
+                continue
+            for capped in order[position:]:
+                grids[capped] = self._auto_grid(scene, camera, shapes[capped], batch.model[capped],
+                                                min(cap, share // GRID_BYTES_PER_VERTEX), pixel_cap)
+            break
+        return grids
 
     @staticmethod
-    def _draw_lists(prepared: list[_Prepared], base: PipelineState,
+    def _auto_grid(scene: Scene, camera: _CameraMatrices, surface, model: np.ndarray, max_vertices: int,
+                   pixel_cap: int) -> tuple[int, int, str, float]:
+        mmin, nmin = surface.min_segments
+        choice = tessellation.choose_tessellation(
+            surface, model, camera.view, scene.camera.fov, scene.image.height, scene.camera.near,
+            camera.far, scene.image.tolerance, max_vertices=max(max_vertices, (mmin + 1) * (nmin + 1)),
+            aspect=scene.image.width / scene.image.height)
+        # The renderer's vertex caps are all the memory budget (its share, the pixel cap).
+        reason = "budget" if choice.reason == "clamped" else choice.reason
+        return choice.m, choice.n, reason, choice.estimated_error_px
+
+    def _draw_lists(self, prepared: list[_Prepared], base: PipelineState,
                     transparency: str) -> tuple[list[_Draw], list[_Draw]]:
         """(opaque draws in file order, translucent draws in the order of the mode).
 
@@ -512,26 +767,37 @@ class Renderer(TransparencyPasses):
         if transparency == "sorted":
             translucent.sort(key=lambda item: -item[1].view_depth)   # stable: ties keep file order
 
+        # Objects that share their constants share their states (the constants are
+        # one tuple object per distinct value in a frame, see _prepare_all).
+        states: dict = {}
+
+        def state_pairs(item: _Prepared, translucent_pass: bool) -> list[tuple[str, PipelineState]]:
+            programs = TEXTURED_PROGRAMS if item.specialization[1] else SHADING_PROGRAMS
+            vertex, fragment = programs[item.obj.material.shading]
+            state = dataclasses.replace(base, vertex_shader=vertex, fragment_shader=fragment,
+                                        # A mirroring model matrix reverses the winding on screen.
+                                        front_face_ccw=not item.mirrored,
+                                        specialization=item.specialization)
+            culls = [item.obj.cull]
+            if translucent_pass:
+                state = Renderer._translucent_state(state, transparency)
+                if transparency == "sorted" and item.obj.cull == "none":
+                    culls = ["front", "back"]
+            return [(cull, dataclasses.replace(state, cull=cull)) for cull in culls]
+
         def draws(items, translucent_pass: bool) -> list[_Draw]:
             out = []
             for slot, item in items:
-                programs = TEXTURED_PROGRAMS if item.specialization[1] else SHADING_PROGRAMS
-                vertex, fragment = programs[item.obj.material.shading]
-                state = dataclasses.replace(base, vertex_shader=vertex, fragment_shader=fragment,
-                                            # A mirroring model matrix reverses the winding on screen.
-                                            front_face_ccw=not item.mirrored,
-                                            specialization=item.specialization)
-                culls = [item.obj.cull]
-                if translucent_pass:
-                    state = Renderer._translucent_state(state, transparency)
-                    if transparency == "sorted" and item.obj.cull == "none":
-                        culls = ["front", "back"]
-                for cull in culls:
+                obj = item.obj
+                key = (id(item.specialization), obj.material.shading, item.mirrored, obj.cull, translucent_pass)
+                pairs = states.get(key)
+                if pairs is None:
+                    pairs = states[key] = state_pairs(item, translucent_pass)
+                for cull, state in pairs:
                     # The kept clusters are those facing the object's own culled side away.
-                    commands = item.draw_commands if cull == item.obj.cull else None
-                    out.append(_Draw(mesh=item.mesh, state=dataclasses.replace(state, cull=cull),
-                                     object_data=item.object_data, texture_set=item.texture_set, slot=slot,
-                                     draw_commands=commands))
+                    commands = item.draw_commands if cull == obj.cull else None
+                    out.append(_Draw(mesh=item.mesh, state=state, object_data=item.object_data,
+                                     texture_set=item.texture_set, slot=slot, draw_commands=commands))
             return out
 
         return draws(opaque, False), draws(translucent, True)
@@ -588,7 +854,7 @@ class Renderer(TransparencyPasses):
         return _TextureEntry(texture, self.layout.texture_set(texture.image.view, texture.sampler))
 
     def _close_texture_entry(self, entry: _TextureEntry) -> None:
-        self.device.wait_idle()
+        self._wait_idle()
         self.layout.free_texture_set(entry.descriptor_set)
         entry.texture.close()
 
@@ -632,25 +898,38 @@ class Renderer(TransparencyPasses):
             base += draw.mesh.clusters.max_runs
 
     def _grow_indirect(self, commands: int, counts: int) -> None:
+        # The new buffers first: if one cannot be made, the old ones stay in place.
+        with contextlib.ExitStack() as stack:
+            indirect = stack.enter_context(
+                Buffer(self.device, 2 * commands * COMMAND_BYTES, vk.VK_BUFFER_USAGE_INDIRECT_BUFFER_BIT))
+            count = stack.enter_context(Buffer(self.device, 8 * counts, vk.VK_BUFFER_USAGE_INDIRECT_BUFFER_BIT))
+            stack.pop_all()
+        self._recorded = None     # the recorded commands name the old buffers
         for buffer in (self.indirect_buffer, self.count_buffer):
             if buffer is not None:
                 buffer.close()
-        self.indirect_buffer = Buffer(self.device, 2 * commands * COMMAND_BYTES, vk.VK_BUFFER_USAGE_INDIRECT_BUFFER_BIT)
-        self.count_buffer = Buffer(self.device, 8 * counts, vk.VK_BUFFER_USAGE_INDIRECT_BUFFER_BIT)
-        self._recorded = None     # the recorded commands name the old buffers
+        self.indirect_buffer, self.count_buffer = indirect, count
+
+    def _write_object_data(self, prepared: list[_Prepared]) -> None:
+        """Every visible object's ObjectData block into its slot (one strided copy)."""
+        self._ensure_object_capacity(len(prepared))
+        if not prepared:
+            return
+        words = self.object_stride // 4
+        slots = self.object_buffer.array(np.float32, self.object_capacity * words).reshape(-1, words)
+        slots[:len(prepared), :OBJECT_UBO_BYTES // 4] = np.stack([item.object_data for item in prepared])
 
     def _ensure_object_capacity(self, count: int) -> None:
         if count <= self.object_capacity:
             return
         capacity = max(16, 1 << (count - 1).bit_length())
+        # The new buffer first: if it cannot be made, the old one stays bound and valid.
+        buffer = Buffer(self.device, capacity * self.object_stride, vk.VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT)
+        self._recorded = None    # updating a bound descriptor set invalidates recorded commands
+        self.layout.bind_buffers(self.frame_buffer.handle, FRAME_UBO_BYTES, buffer.handle, OBJECT_UBO_BYTES)
         if self.object_buffer is not None:
             self.object_buffer.close()
-        self.object_buffer = Buffer(self.device, capacity * self.object_stride,
-                                    vk.VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT)
-        self.object_capacity = capacity
-        self._recorded = None    # updating a bound descriptor set invalidates recorded commands
-        self.layout.bind_buffers(self.frame_buffer.handle, FRAME_UBO_BYTES, self.object_buffer.handle,
-                                 OBJECT_UBO_BYTES)
+        self.object_buffer, self.object_capacity = buffer, capacity
 
     def _pipeline(self, state: PipelineState) -> GraphicsPipeline:
         pipeline = self.pipelines.get(state)
@@ -683,7 +962,8 @@ class Renderer(TransparencyPasses):
         key = self._recording_key(frame)
         if key is not None and key == self._recorded:
             return
-        self._recorded = key
+        # Only a finished recording is one to resubmit (an exception may stop this one half-way).
+        self._recorded = None
         self.recordings += 1
         cmd, target = self.command_buffer, frame.target
         vk.vkResetCommandBuffer(cmd, 0)
@@ -718,6 +998,7 @@ class Renderer(TransparencyPasses):
         target.copy_to_readback(cmd)
         self.timestamps.write(cmd, 3, vk.VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT)
         vk.vkEndCommandBuffer(cmd)
+        self._recorded = key
 
     @staticmethod
     def _recording_key(frame: _Frame):
@@ -730,26 +1011,41 @@ class Renderer(TransparencyPasses):
         return (frame.target, frame.clear_color, frame.clear_depth, tuple(frame.evaluations), draws)
 
     def _draw(self, cmd, draws: list[_Draw], pass_set=None) -> None:
-        """Bind and draw each mesh; ``pass_set`` is set 2, the pass's input (a dummy if none)."""
-        pass_set = pass_set or self.white_texture.descriptor_set
-        bound = None
+        """Bind and draw each mesh; ``pass_set`` is set 2, the pass's input (a dummy if none).
+
+        The per-draw commands call the driver's entry points directly (vk.lib):
+        the bindings' Python wrappers convert every argument on each call, which
+        made recording 10,000 draws take ~1 s. A mesh drawn again right after
+        itself is not bound again."""
+        lib, ffi = vk.lib, vk.ffi
+        graphics = vk.VK_PIPELINE_BIND_POINT_GRAPHICS
+        layout, stride = self.layout.pipeline_layout, self.object_stride
+        sets = ffi.new("VkDescriptorSet[3]", [self.layout.set, ffi.NULL,
+                                              pass_set or self.white_texture.descriptor_set])
+        offset = ffi.new("uint32_t[1]")
+        vertex_buffer, vertex_offset = ffi.new("VkBuffer[1]"), ffi.new("VkDeviceSize[1]")
+        bound = bound_mesh = None
         for draw in draws:
             pipeline = self._pipeline(draw.state)
             if pipeline is not bound:
-                vk.vkCmdBindPipeline(cmd, vk.VK_PIPELINE_BIND_POINT_GRAPHICS, pipeline.handle)
+                lib.vkCmdBindPipeline(cmd, graphics, pipeline.handle)
                 bound = pipeline
-            vk.vkCmdBindDescriptorSets(cmd, vk.VK_PIPELINE_BIND_POINT_GRAPHICS, self.layout.pipeline_layout,
-                                       0, 3, [self.layout.set, draw.texture_set, pass_set], 1,
-                                       [draw.slot * self.object_stride])
-            vk.vkCmdBindVertexBuffers(cmd, 0, 1, [draw.mesh.vertices.handle], [0])
-            vk.vkCmdBindIndexBuffer(cmd, draw.mesh.indices.handle, 0, vk.VK_INDEX_TYPE_UINT32)
+            sets[1] = draw.texture_set
+            offset[0] = draw.slot * stride
+            lib.vkCmdBindDescriptorSets(cmd, graphics, layout, 0, 3, sets, 1, offset)
+            mesh = draw.mesh
+            if mesh is not bound_mesh:
+                vertex_buffer[0] = mesh.vertices.handle
+                lib.vkCmdBindVertexBuffers(cmd, 0, 1, vertex_buffer, vertex_offset)
+                lib.vkCmdBindIndexBuffer(cmd, mesh.indices.handle, 0, vk.VK_INDEX_TYPE_UINT32)
+                bound_mesh = mesh
             if draw.draw_commands is None:
-                vk.vkCmdDrawIndexed(cmd, draw.mesh.index_count, 1, 0, 0, 0)
+                lib.vkCmdDrawIndexed(cmd, mesh.index_count, 1, 0, 0, 0)
             else:
                 # The count is read from the buffer: the recording stays valid as the runs change.
                 vk.vkCmdDrawIndexedIndirectCount(
                     cmd, self.indirect_buffer.handle, draw.indirect_slot * COMMAND_BYTES,
-                    self.count_buffer.handle, draw.count_slot * 4, draw.mesh.clusters.max_runs, COMMAND_BYTES)
+                    self.count_buffer.handle, draw.count_slot * 4, mesh.clusters.max_runs, COMMAND_BYTES)
 
     def _shader(self, name: str) -> ShaderModule:
         module = self.shaders.get(name)
@@ -764,8 +1060,14 @@ class Renderer(TransparencyPasses):
             module.close()
         self.shaders.clear()
 
+    def _wait_idle(self) -> None:
+        """Wait for the device before destroying what it may use; a lost device
+        (marked by the failure) is torn down all the same."""
+        with contextlib.suppress(vk.VkError):
+            self.device.wait_idle()
+
     def _close_cached(self) -> None:
-        self.device.wait_idle()
+        self._wait_idle()
         self.mesh_cache.close()
         for entry in self.textures.values():
             self._close_texture_entry(entry)
