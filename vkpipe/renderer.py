@@ -191,6 +191,24 @@ class _ObjectBatch:
     normal: np.ndarray           # (N, 4, 4): the ObjectData normal_matrix
     linear_inverse: np.ndarray   # (N, 3, 3): inverse of the model's linear part
     mirrored: np.ndarray         # (N,) bool: det < 0, the winding flips on screen
+    # The first 48 words of each ObjectData block for the last camera seen (an
+    # animation that moves nothing but a surface reuses them every frame).
+    _blocks: tuple | None = None
+
+    def blocks(self, camera: _CameraMatrices) -> np.ndarray:
+        """(N, 48) float32: view-projection · model, model and normal matrix,
+        each column-major as GLSL reads a mat4."""
+        if self._blocks is not None and self._blocks[0] is camera:
+            return self._blocks[1]
+        count = len(self.model)
+        blocks = np.empty((count, 48), np.float32)
+        # GLSL matrices are column-major: the transpose of the row-major numpy matrix.
+        blocks[:, 0:16] = _matmul4(camera.view_projection, self.model).transpose(0, 2, 1).reshape(count, 16)
+        blocks[:, 16:32] = self.model.transpose(0, 2, 1).reshape(count, 16)
+        blocks[:, 32:48] = self.normal.transpose(0, 2, 1).reshape(count, 16)
+        blocks.flags.writeable = False
+        self._blocks = (camera, blocks)
+        return blocks
 
 
 def _camera_matrices(scene: Scene) -> _CameraMatrices:
@@ -604,7 +622,7 @@ class Renderer(TransparencyPasses):
                                       view_depth=0.0, mirrored=bool(batch.mirrored[row]),
                                       specialization=specialization, draw_commands=draw_commands))
         self.mesh_cache.end_frame()
-        self._object_blocks(prepared, rows, shapes, grids, batch, camera)
+        self._object_blocks(prepared, rows, shapes, grids, batch, camera, image.transparency)
         return prepared, per_object, camera.window_to_world
 
     def _surface(self, obj) -> surfaces.Surface:
@@ -617,14 +635,13 @@ class Renderer(TransparencyPasses):
         return surface
 
     def _object_blocks(self, prepared: list[_Prepared], rows: list[int], shapes, grids, batch: _ObjectBatch,
-                       camera: _CameraMatrices) -> None:
-        """The ObjectData blocks (one (72,) float32 row each) and view depths of the
-        visible objects, computed as one stack."""
+                       camera: _CameraMatrices, transparency: str) -> None:
+        """The ObjectData blocks (one (72,) float32 row each) of the visible objects,
+        computed as one stack, and their view depths where they are sorted."""
         count = len(prepared)
         if count == 0:
             return
         index = np.asarray(rows, np.intp)
-        model = batch.model[index]
         materials: dict[int, int] = {}
         templates: list[np.ndarray] = []
         which = []
@@ -639,24 +656,27 @@ class Renderer(TransparencyPasses):
                 block[65:67] = material.checker
                 templates.append(block)
             which.append(slot)
-        data = np.stack(templates)[np.asarray(which, np.intp)]
-        # GLSL matrices are column-major: upload the transpose of the row-major numpy matrix.
-        data[:, 0:16] = _matmul4(camera.view_projection, model).transpose(0, 2, 1).reshape(count, 16)
-        data[:, 16:32] = model.transpose(0, 2, 1).reshape(count, 16)
-        data[:, 32:48] = batch.normal[index].transpose(0, 2, 1).reshape(count, 16)
-        # Only the centre is needed here (sorting translucent objects): the world
+        data = (np.repeat(templates[0][None], count, axis=0) if len(templates) == 1
+                else np.stack(templates)[np.asarray(which, np.intp)])
+        data[:, 0:48] = batch.blocks(camera)[index]
+        for slot, (item, row) in enumerate(zip(prepared, rows)):
+            item.object_data = data[slot]
+            if item.mesh.vertex_source:
+                m, n = grids[row][:2]
+                block = evaluation.parameters(shapes[row], m, n)
+                data[slot, 62], data[slot, 68:72] = block[4], block[0:4]     # params.z = phase, surface_shape
+        if transparency != "sorted" or all(item.obj.material.opacity >= 1.0 for item in prepared):
+            return
+        # Only the centre is needed (sorting translucent objects): the world
         # radius would cost an SVD per frame for an animated surface.
+        model = batch.model[index]
         centres = np.array([shapes[row].bounding_sphere()[0] for row in rows], np.float64).reshape(count, 3)
         world = (model[:, :3, 0] * centres[:, 0:1] + model[:, :3, 1] * centres[:, 1:2]
                  + model[:, :3, 2] * centres[:, 2:3] + model[:, :3, 3])
         view = camera.view
         depths = -(view[2, 0] * world[:, 0] + view[2, 1] * world[:, 1] + view[2, 2] * world[:, 2] + view[2, 3])
-        for slot, (item, row, depth) in enumerate(zip(prepared, rows, depths.tolist())):
-            item.object_data, item.view_depth = data[slot], depth
-            if item.mesh.vertex_source:
-                m, n = grids[row][:2]
-                block = evaluation.parameters(shapes[row], m, n)
-                data[slot, 62], data[slot, 68:72] = block[4], block[0:4]     # params.z = phase, surface_shape
+        for item, depth in zip(prepared, depths.tolist()):
+            item.view_depth = depth
 
     def _kept_clusters(self, scene: Scene, camera: _CameraMatrices, batch: _ObjectBatch, row: int,
                        mesh: MeshBuffers, obj) -> np.ndarray | None:
