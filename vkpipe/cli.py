@@ -14,7 +14,7 @@ import time
 import warnings
 from typing import Sequence
 
-from .errors import SceneError, VkpipeError
+from .errors import SceneError, VkpipeError, one_line
 
 # numpy starts one OpenBLAS thread per core when it is imported (~60 ms of a
 # cold start here); vkpipe does no BLAS work. A user's own setting wins.
@@ -23,7 +23,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit 2, as for every bad input
-        self.exit(2, f"vkpipe: {message} (see: {self.prog} --help)\n")
+        self.exit(2, one_line(f"vkpipe: {message} (see: {self.prog} --help)") + "\n")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -247,12 +247,12 @@ def _raise_on_validation(renderer) -> None:
     messages = renderer.validation_messages
     if messages:
         for text in messages:
-            print(f"vkpipe: validation: {text}", file=sys.stderr)
+            print(one_line(f"vkpipe: validation: {text}"), file=sys.stderr)
         raise VkpipeError(f"{len(messages)} Vulkan validation message(s)")
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    print(f"vkpipe: warning: {message}", file=sys.stderr)
+    print(one_line(f"vkpipe: warning: {message}"), file=sys.stderr)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -260,19 +260,52 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     handlers = {"render": _render, "info": _info, "diff": _diff, "bench": _bench, "study": _study}
     try:
-        return handlers[args.command](args)
+        code = handlers[args.command](args)
+        # Flushed here, not at interpreter exit, so that a reader that went away
+        # (`vkpipe info | head -1`) is seen below rather than after main returns.
+        sys.stdout.flush()
+        return code
     except VkpipeError as error:
-        print(f"vkpipe: {error}", file=sys.stderr)
+        print(one_line(f"vkpipe: {error}"), file=sys.stderr)
         return error.exit_code
     except KeyboardInterrupt:
         print("vkpipe: interrupted", file=sys.stderr)
         return 130
     except Exception as error:  # a bug, not a user error: one line, traceback on request
+        if isinstance(error, BrokenPipeError) and _stdout_gone():
+            # The reader of stdout went away (`| head -1`): what it did not read
+            # is not wanted, and that is no failure of the command.
+            _drop_stdout()
+            return 0
         if os.environ.get("VKPIPE_DEBUG"):
             raise
-        print(f"vkpipe: internal error: {type(error).__name__}: {error} "
-              "(set VKPIPE_DEBUG=1 for a traceback)", file=sys.stderr)
+        print(one_line(f"vkpipe: internal error: {type(error).__name__}: {error} "
+                       "(set VKPIPE_DEBUG=1 for a traceback)"), file=sys.stderr)
         return 1
+
+
+def _stdout_gone() -> bool:
+    """Whether stdout is a pipe whose reading end is closed (a broken pipe of
+    ffmpeg's, say, is a different matter)."""
+    try:
+        import select
+
+        poll = select.poll()
+        poll.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(events & select.POLLERR for _, events in poll.poll(0))
+    except (OSError, ValueError):   # no file descriptor (stdout replaced in-process)
+        return False
+
+
+def _drop_stdout() -> None:
+    """Point stdout at /dev/null so that the flush at interpreter exit does not
+    fail again (the recipe of the Python documentation's note on SIGPIPE)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

@@ -6,6 +6,22 @@ prints ``str(error)`` as one line and never a traceback for these.
 """
 from __future__ import annotations
 
+# Every character that some reader treats as a line break or a terminal control:
+# the C0 and C1 controls (\n, \r, \v, \f, \x1c-\x1e, \x85 ...), DEL, and the Unicode
+# line and paragraph separators. str.splitlines() splits on several of them, so a
+# key or a path holding one would otherwise turn one error into two lines.
+_ESCAPES = {c: f"\\x{c:02x}" for c in (*range(0x20), *range(0x7f, 0xa0))}
+_ESCAPES.update({0x09: "\\t", 0x0a: "\\n", 0x0d: "\\r", 0x2028: "\\u2028", 0x2029: "\\u2029"})
+# Longer messages are cut: a 16 MiB key would still be one line, but not a readable one.
+MAX_MESSAGE_LENGTH = 2000
+
+
+def one_line(text: str, limit: int = MAX_MESSAGE_LENGTH) -> str:
+    """``text`` with every line-breaking or control character escaped (``\\n``,
+    ``\\x1b``, ``\\u2028``), shortened to ``limit`` characters: what the CLI prints."""
+    text = str(text).translate(_ESCAPES)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
 
 class VkpipeError(Exception):
     """Base class for errors vkpipe reports to the user as one line."""
@@ -38,7 +54,7 @@ class SceneError(VkpipeError):
         text = f"{self.key_path} {self.message}" if self.key_path else self.message
         if self.hint:
             text += f" ({self.hint})"
-        return where + text
+        return one_line(where + text)
 
 
 class DeviceError(VkpipeError):
