@@ -4,6 +4,11 @@
 with ``ast`` and evaluated by walking the tree, so only numbers, the names
 below, + − × / // % **, unary ±, and the listed functions exist. Never
 ``eval``: a scene file is data, and data must not run code.
+
+The work is bounded whatever the text: at most MAX_LENGTH characters and
+MAX_DEPTH levels of nesting, every value a float (so ``9 ** 999 ** 999`` is an
+overflow at once, not a billion-digit integer), exponents of at most
+MAX_EXPONENT, and every intermediate value must stay finite.
 """
 from __future__ import annotations
 
@@ -20,11 +25,26 @@ FUNCTIONS: dict[str, Callable[..., float]] = {
 }
 CONSTANTS = {"pi": math.pi, "e": math.e, "tau": math.tau}
 VARIABLES = ("frame", "t")
-_BINARY = {ast.Add: lambda a, b: a + b, ast.Sub: lambda a, b: a - b, ast.Mult: lambda a, b: a * b,
-           ast.Div: lambda a, b: a / b, ast.FloorDiv: lambda a, b: a // b, ast.Mod: lambda a, b: a % b,
-           ast.Pow: lambda a, b: a ** b}
-_UNARY = {ast.UAdd: lambda a: +a, ast.USub: lambda a: -a}
 MAX_LENGTH = 500
+MAX_DEPTH = 100              # levels of the syntax tree: the evaluator recurses once per level
+MAX_EXPONENT = 1000          # |b| in a ** b
+MAX_INTEGER = 2 ** 53        # integer literals beyond this have no exact float
+
+
+def _power(a: float, b: float) -> float:
+    if abs(b) > MAX_EXPONENT:
+        raise ValueError(f"exponent {b:g} is too large (at most {MAX_EXPONENT})")
+    # math.pow raises on overflow and on a negative base with a fractional exponent,
+    # where ** would return inf or a complex number.
+    return math.pow(a, b)
+
+
+_BINARY: dict[type, Callable[[float, float], float]] = {
+    ast.Add: lambda a, b: a + b, ast.Sub: lambda a, b: a - b, ast.Mult: lambda a, b: a * b,
+    ast.Div: lambda a, b: a / b, ast.FloorDiv: lambda a, b: a // b, ast.Mod: lambda a, b: a % b,
+    ast.Pow: _power,
+}
+_UNARY: dict[type, Callable[[float], float]] = {ast.UAdd: lambda a: +a, ast.USub: lambda a: -a}
 
 
 class ExpressionError(ValueError):
@@ -38,29 +58,46 @@ def parse(text: str) -> ast.expr:
         raise ExpressionError(f"expression longer than {MAX_LENGTH} characters")
     try:
         tree = ast.parse(text.strip(), mode="eval").body
-    except SyntaxError:
+    except (SyntaxError, ValueError, MemoryError, RecursionError):
+        # ValueError: a NUL character; MemoryError / RecursionError: the parser's own nesting limits.
         raise ExpressionError(f"is not an arithmetic expression: {text!r}") from None
-    for node in ast.walk(tree):
-        _check(node)
+    _check(tree, 0)
     return tree
 
 
-def _check(node: ast.AST) -> None:
-    if isinstance(node, (ast.BinOp, ast.UnaryOp)):
-        if type(getattr(node, "op")) not in (*_BINARY, *_UNARY):
+def _check(node: ast.AST, depth: int) -> None:
+    if depth > MAX_DEPTH:
+        raise ExpressionError(f"is nested more than {MAX_DEPTH} levels deep")
+    if isinstance(node, ast.BinOp):
+        if type(node.op) not in _BINARY:
             raise ExpressionError(f"operator {type(node.op).__name__} is not allowed")
+        _check(node.left, depth + 1)
+        _check(node.right, depth + 1)
+    elif isinstance(node, ast.UnaryOp):
+        if type(node.op) not in _UNARY:
+            raise ExpressionError(f"operator {type(node.op).__name__} is not allowed")
+        _check(node.operand, depth + 1)
     elif isinstance(node, ast.Call):
         if not (isinstance(node.func, ast.Name) and node.func.id in FUNCTIONS) or node.keywords:
             name = node.func.id if isinstance(node.func, ast.Name) else "this call"
             raise ExpressionError(f"unknown function {name!r} (known: {', '.join(sorted(FUNCTIONS))})")
+        for argument in node.args:
+            _check(argument, depth + 1)
     elif isinstance(node, ast.Name):
-        if node.id not in VARIABLES and node.id not in CONSTANTS and node.id not in FUNCTIONS:
+        if node.id in FUNCTIONS:
+            raise ExpressionError(f"{node.id!r} is a function: call it, as in {node.id}(x)")
+        if node.id not in VARIABLES and node.id not in CONSTANTS:
             raise ExpressionError(f"unknown name {node.id!r} (use {', '.join(VARIABLES)}, "
                                   f"{', '.join(CONSTANTS)})")
     elif isinstance(node, ast.Constant):
-        if isinstance(node.value, bool) or not isinstance(node.value, (int, float)):
-            raise ExpressionError(f"only numbers are allowed, got {node.value!r}")
-    elif not isinstance(node, (ast.operator, ast.unaryop, ast.expr_context, ast.Load)):
+        value = node.value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ExpressionError(f"only numbers are allowed, got {value!r}")
+        if isinstance(value, int) and abs(value) > MAX_INTEGER:
+            raise ExpressionError("integer literal too large (at most 2**53; write it as a float, e.g. 1e20)")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ExpressionError("number literal is not finite")
+    else:
         raise ExpressionError(f"{type(node).__name__} is not allowed in an expression")
 
 
@@ -68,28 +105,35 @@ def evaluate(text: str, variables: Mapping[str, float]) -> float:
     """The value of ``text`` with ``frame`` and ``t`` bound from ``variables``."""
     tree = parse(text)
     try:
-        value = float(_evaluate(tree, variables))
+        value = _evaluate(tree, variables)
     except (ArithmeticError, ValueError, TypeError) as error:
-        raise ExpressionError(f"cannot be evaluated at frame {variables.get('frame', 0):g}: {error}") from None
+        # Python's own words for these are "math range error" and "float division by zero".
+        reason = ("a value overflows" if isinstance(error, OverflowError) and "finite" not in str(error)
+                  else "division by zero" if isinstance(error, ZeroDivisionError) else str(error))
+        raise ExpressionError(f"cannot be evaluated at frame {variables.get('frame', 0):g}: {reason}") from None
+    return value
+
+
+def _finite(value: float) -> float:
+    # Checked after every step: min(inf, 1) or a NaN compared away must not hide an overflow.
     if not math.isfinite(value):
-        raise ExpressionError(f"is not finite at frame {variables.get('frame', 0):g}")
+        raise OverflowError("a value is not finite (overflow or undefined)")
     return value
 
 
 def _evaluate(node: ast.expr, variables: Mapping[str, float]) -> float:
     if isinstance(node, ast.Constant):
-        return node.value
+        return float(node.value)
     if isinstance(node, ast.Name):
         if node.id in VARIABLES:
-            return variables[node.id]
+            return _finite(float(variables[node.id]))
         return CONSTANTS[node.id]
     if isinstance(node, ast.UnaryOp):
         return _UNARY[type(node.op)](_evaluate(node.operand, variables))
     if isinstance(node, ast.BinOp):
         left, right = _evaluate(node.left, variables), _evaluate(node.right, variables)
-        if isinstance(node.op, ast.Pow) and abs(right) > 1000:
-            raise ValueError("exponent too large")
-        return _BINARY[type(node.op)](left, right)
+        return _finite(float(_BINARY[type(node.op)](left, right)))
     if isinstance(node, ast.Call):
-        return FUNCTIONS[node.func.id](*(_evaluate(a, variables) for a in node.args))
+        function = FUNCTIONS[node.func.id]  # type: ignore[attr-defined]
+        return _finite(float(function(*(_evaluate(a, variables) for a in node.args))))
     raise ExpressionError(f"{type(node).__name__} is not allowed")  # unreachable after parse()
