@@ -38,6 +38,19 @@ def _vec3(x: ArrayLike, what: str) -> np.ndarray:
     return a
 
 
+def _unit(a: np.ndarray) -> tuple[np.ndarray, float]:
+    """(a / |a|, |a|), exact for tiny and huge vectors alike: np.linalg.norm squares
+    the components, so |[1e-300, 0, 0]| would underflow to 0 and |[1e300, ...]|
+    overflow to inf. Scaling by the largest component first keeps the sum of
+    squares in [1, 3]. ((0, 0, 0), 0.0) for the zero vector."""
+    largest = float(np.max(np.abs(a)))
+    if largest == 0.0:
+        return np.zeros_like(a), 0.0
+    scaled = a / largest
+    length = math.sqrt(float(scaled @ scaled))
+    return scaled / length, largest * length
+
+
 def translation(t: ArrayLike) -> np.ndarray:
     """Translation by the 3-vector ``t``."""
     m = np.eye(4)
@@ -57,11 +70,9 @@ def rotation(axis: ArrayLike, angle_degrees: float) -> np.ndarray:
     R = cos φ I + (1 − cos φ) d dᵀ + sin φ [d]×. A positive angle turns
     counter-clockwise when looking down the axis toward the origin.
     """
-    d = _vec3(axis, "rotation axis")
-    length = float(np.linalg.norm(d))
+    d, length = _unit(_vec3(axis, "rotation axis"))
     if length == 0.0:
         raise ValueError("rotation axis must not be the zero vector")
-    d = d / length
     phi = math.radians(float(angle_degrees))
     c, s = math.cos(phi), math.sin(phi)
     cross = np.array([[0.0, -d[2], d[1]],
@@ -94,17 +105,15 @@ def look_at(eye: ArrayLike, lookat: ArrayLike, vup: ArrayLike) -> np.ndarray:
     looks down −w, v is up in the image and u is right.
     """
     eye_ = _vec3(eye, "eye")
-    w = eye_ - _vec3(lookat, "lookat")
-    wn = float(np.linalg.norm(w))
-    if wn == 0.0:
-        raise ValueError("eye and lookat must differ")
-    w /= wn
-    u = np.cross(_vec3(vup, "vup"), w)
-    un = float(np.linalg.norm(u))
-    # Relative test so that a tiny but valid vup is still accepted.
-    if un <= 1e-12 * max(float(np.linalg.norm(vup)), 1e-300):
+    with np.errstate(over="ignore", invalid="ignore"):
+        w, wn = _unit(eye_ - _vec3(lookat, "lookat"))
+    if not 0.0 < wn < math.inf:
+        raise ValueError("eye and lookat must differ (by a finite distance)")
+    up, _ = _unit(_vec3(vup, "vup"))
+    # vup is made unit first, so this is a relative test: a tiny but valid vup is accepted.
+    u, un = _unit(np.cross(up, w))
+    if un <= 1e-12:
         raise ValueError("vup must be non-zero and not parallel to the view direction")
-    u /= un
     v = np.cross(w, u)
     m = np.eye(4)
     m[0, :3], m[1, :3], m[2, :3] = u, v, w
