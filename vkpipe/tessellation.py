@@ -82,21 +82,34 @@ def chord_error_coefficients(surface: Surface, model: np.ndarray) -> tuple[float
     return float(k[:, 0].max()), float(k[:, 1].max()), float(k[:, 2].max())
 
 
-@functools.lru_cache(maxsize=128)
 def _samples(surface: Surface, model_bytes: bytes
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[int, int]]:
     """World positions (S, 3), unit world normals (S, 3) and |n·r_uu|, |n·r_uv|, |n·r_vv|
     (S, 3) on the sample grid, and its shape (rows along v, columns along u); S =
-    rows × columns, u fastest. Cached: a scene re-rendered asks again every frame."""
+    rows × columns, u fastest. Only the translation is applied here: objects that
+    differ by it (10,000 translated spheres) share the rest, cached."""
     model = np.frombuffer(model_bytes, dtype=np.float64).reshape(4, 4)
-    linear = model[:3, :3]
+    positions, n, k, shape = _linear_samples(surface, np.ascontiguousarray(model[:3, :3]).tobytes())
+    p = positions + model[:3, 3]
+    p.setflags(write=False)
+    return p, n, k, shape
+
+
+@functools.lru_cache(maxsize=32)
+def _linear_samples(surface: Surface, linear_bytes: bytes
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[int, int]]:
+    """_samples for the model's linear part alone (positions not yet translated).
+    Cached: a scene re-rendered asks again every frame."""
+    model = np.zeros((4, 4))
+    model[:3, :3] = np.frombuffer(linear_bytes, dtype=np.float64).reshape(3, 3)
+    linear = model[:3, :3]         # the same (strided) layout _samples always used
     su, sv = surface.sample_counts(_SAMPLES_U, _SAMPLES_V)
     u, v = (g.ravel() for g in np.meshgrid(np.linspace(0.0, 1.0, su), np.linspace(0.0, 1.0, sv)))
     n = surface.normal(u, v) @ np.linalg.inv(linear)
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
     k = np.stack([np.abs(np.sum((d2 @ linear.T) * n, axis=-1)) for d2 in surface.second_derivatives(u, v)],
                  axis=1)
-    p = surface.position(u, v) @ linear.T + model[:3, 3]
+    p = surface.position(u, v) @ linear.T
     for a in (p, n, k):
         a.setflags(write=False)
     return p, n, k, (sv, su)
@@ -250,15 +263,29 @@ def _choose_cached(surface: Surface, model_bytes: bytes, view_bytes: bytes, fov_
     if _outside_frustum(centre_v, radius_w, fov_degrees, near, far, aspect):
         return TessellationChoice(mmin, nmin, 0.0, 0.0, "outside frustum")
 
-    coeffs, g_max = screen_error_coefficients(surface, model, view, fov_degrees, height_px, near, far,
-                                              aspect)
-    if g_max == 0.0:
-        # No sample lies between the planes, but the bounding sphere reaches in:
-        # size the surface as if all of it were at the near plane.
-        g_max = (height_px / 2.0) / (math.tan(math.radians(fov_degrees) / 2.0) * near)
-        coeffs = tuple(g_max * k for k in chord_error_coefficients(surface, model))
+    # Extreme shapes (a tube radius of 1e-308, a huge magnification) can overflow the
+    # coefficients or make a normal 0/0: such a surface gets the finest grid allowed.
+    with np.errstate(all="ignore"):
+        coeffs, g_max = screen_error_coefficients(surface, model, view, fov_degrees, height_px, near, far,
+                                                  aspect)
+        if g_max == 0.0:
+            # No sample lies between the planes, but the bounding sphere reaches in:
+            # size the surface as if all of it were at the near plane.
+            g_max = (height_px / 2.0) / (math.tan(math.radians(fov_degrees) / 2.0) * near)
+            coeffs = tuple(g_max * k for k in chord_error_coefficients(surface, model))
     a, b, c = (0.125 * k for k in coeffs)
-    m, n = _optimal_grid(a, b, c, float(tolerance_px), mmin, nmin)
+    tol = float(tolerance_px)
+    # (M+1)(N+1) > sqrt(a/tol), sqrt(c/tol) and 2b/tol: past max_vertices the optimum is
+    # clamped anyway, and the optimizer's square roots and ceilings would overflow.
+    if not all(math.isfinite(k) for k in (a, b, c, g_max)) or \
+            max(a, c) / tol > float(max_vertices) ** 2 or 2.0 * b / tol > max_vertices:
+        # A huge stand-in for inf or NaN keeps the clamped grid's trade-off between u and v.
+        coeffs = tuple(k if math.isfinite(k) else 1e300 for k in coeffs)
+        with np.errstate(all="ignore"):
+            m, n = _clamped_grid(coeffs, 1.0, mmin, nmin, max_vertices)
+            error = float(error_bound_px(coeffs, m, n, 1.0))
+        return TessellationChoice(m, n, error, float(g_max) if math.isfinite(g_max) else 1e300, "clamped")
+    m, n = _optimal_grid(a, b, c, tol, mmin, nmin)
     reason = "auto"
     if (m + 1) * (n + 1) > max_vertices:
         m, n = _clamped_grid(coeffs, 1.0, mmin, nmin, max_vertices)
