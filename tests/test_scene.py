@@ -138,11 +138,13 @@ def test_minimum_tessellation_matches_the_surfaces_module():
     assert {name for name, cls in surfaces.SURFACES.items() if cls.closed} == CLOSED_SURFACES
 
 
-def test_tessellation_exactly_at_the_cap_is_allowed():
-    # 8192 * 4096 vertices * 32 bytes is exactly 1 GiB.
-    assert 8192 * 4096 * VERTEX_BYTES == MAX_VERTEX_BYTES
-    obj = parse(SPHERE + "tessellation = [8191, 4095]\n").objects[0]
-    assert obj.tessellation == (8191, 4095)
+def test_tessellation_exactly_at_the_memory_budget_is_allowed():
+    # A [1, 1] plane: 4 vertices of 32 bytes and 2 triangles of three 4-byte indices, 152 bytes.
+    plane = '[[object]]\nsurface = "plane"\ntessellation = [1, 1]\n'
+    assert parse("[image]\nmemory_budget = 152\n" + plane).objects[0].tessellation == (1, 1)
+    e = error_of("[image]\nmemory_budget = 151\n" + plane)
+    assert e.key_path == "object[0].tessellation" and e.line == 5
+    assert e.message.startswith("[1, 1] needs 152 bytes of vertex and index memory, over the 151 bytes")
 
 
 def test_inline_material():
@@ -257,16 +259,20 @@ def test_spec_example_message():
 
 
 def test_tessellation_cap_message():
+    # 100001² vertices of 32 bytes and 2·10¹⁰ triangles of 12 bytes: 5.6·10¹¹ bytes = 522 GiB.
     e = error_of(SPHERE + "tessellation = [100000, 100000]\n")
     assert e.key_path == "object[0].tessellation" and e.line == 3
-    assert e.message == "[100000, 100000] needs 320.0 GB of vertex memory, over the 1 GiB cap"
-    assert str(e).startswith("scene.toml:3: object[0].tessellation [100000, 100000] needs 320.0 GB")
+    assert e.message == ("[100000, 100000] needs 522 GiB of vertex and index memory, over the 1 GiB "
+                         "memory cap set by [image] memory_budget or VKPIPE_MEMORY_BUDGET")
+    assert str(e).startswith("scene.toml:3: object[0].tessellation [100000, 100000] needs 522 GiB")
 
 
-def test_tessellation_just_over_the_cap_is_refused():
-    e = error_of(SPHERE + "tessellation = [8192, 4095]\n")
+def test_the_largest_tessellation_of_one_gib_of_vertices_is_over_the_default_budget():
+    # [8191, 4095]: 8192·4096 vertices of 32 bytes (1 GiB) and 768 MiB of indices.
+    assert 8192 * 4096 * VERTEX_BYTES == MAX_VERTEX_BYTES
+    e = error_of(SPHERE + "tessellation = [8191, 4095]\n")
     assert e.key_path == "object[0].tessellation"
-    assert "over the 1 GiB cap" in e.message
+    assert "needs 1.75 GiB of vertex and index memory, over the 1 GiB memory cap" in e.message
 
 
 # (text, key path, line, substring of the message or hint)

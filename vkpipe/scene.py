@@ -3,32 +3,68 @@
 Everything a user can get wrong in a scene file is caught here and reported
 as one ``SceneError`` that names the file, the line, the key path and, where
 it helps, a did-you-mean hint. The renderer can therefore trust every value
-it receives: numbers are finite, sizes positive, names known, paths absolute.
+it receives: numbers are finite and within the limits of docs/scene-format.md
+("Limits"), sizes positive, names known, paths absolute, the fixed
+tessellations within the memory budget. Loading is linear in the file and
+bounded: a scene file is at most MAX_SCENE_BYTES, every expression's work is
+capped (vkpipe.expressions).
 
-The format is specified in /work/shared/spec/scene-format.md and documented
-for users in docs/scene-format.md.
+The format is documented for users in docs/scene-format.md.
 """
 from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import json
 import math
 import numbers
 import os
 import re
-import tomllib
+import stat
+import sys
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any
 
 from .errors import SceneError
 from .expressions import ExpressionError, evaluate
+
+try:
+    # The same parser as the standard library's tomllib (which is a copy of it), but
+    # compiled: 3-4x faster on a scene of 10,000 objects, and quicker to import.
+    import tomli as tomllib
+except ImportError:
+    import tomllib
 
 Vec3 = tuple[float, float, float]
 
 MAX_VERTEX_BYTES = 1 << 30   # cap on one object's vertex buffer
 VERTEX_BYTES = 32            # position(3) + normal(3) + uv(2), float32
+INDEX_BYTES = 4              # uint32 triangle indices
+DEFAULT_MEMORY_BUDGET = 1 << 30   # [image] memory_budget: vertex + index bytes of a whole scene
 MAX_IMAGE_SIZE = 16384       # lavapipe's maxImageDimension2D
+
+# Limits checked when a scene loads (docs/scene-format.md, "Limits"), so that a
+# scene that loads also renders: each is reported with its line, not later.
+MAX_SCENE_BYTES = 16 << 20   # a scene file; larger is refused before it is read
+MAX_LIGHTS = 16              # the light array of shaders_glsl/common.glsl (renderer.MAX_LIGHTS)
+MAX_OBJECTS = 100_000
+MAX_MATERIALS = 100_000
+MAX_FRAME = 1_000_000        # frame numbers: 0 <= start < stop <= MAX_FRAME
+# Every number is at most this in magnitude: the renderer works in float32, where
+# squared lengths of larger values (vertex positions under scale) overflow.
+MAX_MAGNITUDE = 1e9
+# Surface sizes and |scale| components: within [MIN_SIZE, MAX_SIZE], so that the
+# products of derivatives behind a normal stay normal float32 numbers.
+MIN_SIZE, MAX_SIZE = 1e-6, 1e6
+MIN_NEAR = 1e-6              # camera.near; far is bounded by MAX_MAGNITUDE
+MIN_FOV = 1e-3               # degrees: 1/tan(fov/2) stays a float32
+MIN_TOLERANCE = 1e-3         # pixels, [image] tolerance
+MAX_FLAG_K = 1000.0          # the auto rule samples 32 points per wave of a flag
+MAX_CHECKER = 65536          # checker squares along u or v
+# [animation] fps: a GIF stores a frame's duration in centiseconds in 16 bits.
+MIN_FPS, MAX_FPS = 0.01, 1000.0
 
 SURFACE_PARAMETERS: dict[str, dict[str, float]] = {
     "sphere": {"radius": 1.0},
@@ -77,6 +113,9 @@ class ImageSettings:
     transparency: str = "sorted"  # "sorted" | "unsorted" | "oit" | "peel"
     peel_layers: int = 8          # depth-peeling layers, 1 … MAX_PEEL_LAYERS
     normal_transform: str = "inverse_transpose"  # "inverse_transpose" | "model" (the known failure)
+    # Bytes of vertex and index data the whole scene may use (DEFAULT_MEMORY_BUDGET unless
+    # `memory_budget` or VKPIPE_MEMORY_BUDGET says otherwise); see mesh_bytes().
+    memory_budget: int = DEFAULT_MEMORY_BUDGET
 
 
 @dataclass(frozen=True)
@@ -169,20 +208,63 @@ class Animation:
 def load_scene(path: str | os.PathLike) -> Scene:
     """Read and validate a scene file; every problem is a SceneError."""
     name = os.fsdecode(path)
-    try:
-        with open(name, "rb") as f:
-            raw = f.read()
-    except FileNotFoundError:
-        raise SceneError("scene file not found", file=name) from None
-    except IsADirectoryError:
-        raise SceneError("is a directory, not a scene file", file=name) from None
-    except OSError as e:
-        raise SceneError(f"cannot read scene file ({e.strerror})", file=name) from None
+    raw = _read_scene_file(name)
     try:
         text = raw.decode("utf-8-sig")   # tolerate the BOM some Windows editors write
     except UnicodeDecodeError as e:
         raise SceneError(f"is not UTF-8 text (bad byte at offset {e.start})", file=name) from None
     return parse_scene(text, source=name, base_dir=os.path.dirname(os.path.abspath(name)))
+
+
+def _read_scene_file(name: str) -> bytes:
+    """The bytes of a scene file, refusing what is not a regular file of at most
+    MAX_SCENE_BYTES before reading it: a FIFO would block open() and read(),
+    /dev/zero never ends."""
+    try:
+        info = os.stat(name)
+        _check_regular(info, name)
+        # O_NONBLOCK: if a FIFO replaced the file since the stat, open() must not wait for a writer.
+        fd = os.open(name, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+        try:
+            _check_regular(os.fstat(fd), name)
+            chunks, size = [], 0
+            while chunk := os.read(fd, min(1 << 20, MAX_SCENE_BYTES + 1 - size)):
+                chunks.append(chunk)
+                size += len(chunk)
+                if size > MAX_SCENE_BYTES:
+                    raise SceneError(_too_large(size), file=name)
+        finally:
+            os.close(fd)
+    except FileNotFoundError:
+        raise SceneError("scene file not found", file=name) from None
+    except IsADirectoryError:
+        raise SceneError("is a directory, not a scene file", file=name) from None
+    except OSError as e:
+        raise SceneError(f"cannot read scene file ({e.strerror or e})", file=name) from None
+    except ValueError as e:     # a path with a NUL character, from Python code
+        raise SceneError(f"is not a usable path ({e})", file=repr(name)) from None
+    return b"".join(chunks)
+
+
+def _check_regular(info: os.stat_result, name: str) -> None:
+    if stat.S_ISDIR(info.st_mode):
+        raise SceneError("is a directory, not a scene file", file=name)
+    if not stat.S_ISREG(info.st_mode):
+        raise SceneError(f"is not a regular file (a {_file_kind(info.st_mode)}); "
+                         "a scene must be a file", file=name)
+    if info.st_size > MAX_SCENE_BYTES:
+        raise SceneError(_too_large(info.st_size), file=name)
+
+
+def _too_large(size: int) -> str:
+    return (f"is too large for a scene file ({_format_bytes(size)}; "
+            f"at most {_format_bytes(MAX_SCENE_BYTES)})")
+
+
+def _file_kind(mode: int) -> str:
+    kinds = ((stat.S_ISFIFO, "FIFO"), (stat.S_ISCHR, "character device"), (stat.S_ISBLK, "block device"),
+             (stat.S_ISSOCK, "socket"))
+    return next((kind for test, kind in kinds if test(mode)), "special file")
 
 
 def parse_scene(text: str, source: str | None = None, base_dir: str | None = None) -> Scene:
@@ -192,7 +274,30 @@ def parse_scene(text: str, source: str | None = None, base_dir: str | None = Non
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise _toml_error(e, text, source) from None
+    except RecursionError:
+        # tomllib parses nested arrays and inline tables recursively.
+        raise SceneError("invalid TOML: arrays or inline tables nested too deeply",
+                         file=source, line=_deep_nesting_line(text)) from None
+    except ValueError:
+        # tomllib lets int() refuse a literal of more than sys.get_int_max_str_digits() digits.
+        raise SceneError(f"invalid TOML: an integer of more than {sys.get_int_max_str_digits()} digits",
+                         file=source, line=_long_number_line(text)) from None
     return scene_from_dict(data, source=source, base_dir=base_dir, text=text)
+
+
+def _deep_nesting_line(text: str, limit: int = 100) -> int | None:
+    depth = 0
+    for number, line in enumerate(text.split("\n"), 1):
+        for char in _STRING_RE.sub("", line).split("#", 1)[0]:
+            depth += (char in "[{") - (char in "]}")
+            if depth >= limit:
+                return number
+    return None
+
+
+def _long_number_line(text: str) -> int | None:
+    match = re.search(r"[0-9A-Fa-f_]{1000}", text)
+    return text.count("\n", 0, match.start()) + 1 if match else None
 
 
 def scene_from_dict(data: Mapping[str, Any], source: str | None = None,
@@ -215,9 +320,10 @@ def scene_from_dict(data: Mapping[str, Any], source: str | None = None,
     camera = _camera(r, data.get("camera", {}))
     materials = _materials(r, data.get("material", {}))
     lights = tuple(_light(r, f"light[{i}]", t)
-                   for i, t in enumerate(_array_of_tables(r, "light", data.get("light", []))))
-    objects = tuple(_object(r, i, t, materials)
-                    for i, t in enumerate(_array_of_tables(r, "object", data.get("object", []))))
+                   for i, t in enumerate(_array_of_tables(r, "light", data.get("light", []), MAX_LIGHTS)))
+    objects = tuple(_object(r, i, t, materials, image.memory_budget)
+                    for i, t in enumerate(_array_of_tables(r, "object", data.get("object", []), MAX_OBJECTS)))
+    _check_memory_budget(r, objects, image.memory_budget)
     if not lights:
         lights = (Light(position=camera.eye, direction=None),)
     animation = None
@@ -244,11 +350,13 @@ def parse_frame_range(text: str, *, key_path: str = "--frames") -> tuple[int, in
     try:
         numbers_ = [int(p) for p in parts]
     except ValueError:
-        raise r.error(key_path, f"must be START:STOP or FRAME (integers), got {text!r}") from None
+        raise r.error(key_path, f"must be START:STOP or FRAME (integers), got {_show(text)}") from None
     if len(numbers_) == 1:
         numbers_.append(numbers_[0] + 1)
     if len(numbers_) != 2 or numbers_[0] < 0 or numbers_[1] <= numbers_[0]:
-        raise r.error(key_path, f"must be START:STOP with 0 <= START < STOP, got {text!r}")
+        raise r.error(key_path, f"must be START:STOP with 0 <= START < STOP, got {_show(text)}")
+    if numbers_[1] > MAX_FRAME:
+        raise r.error(key_path, f"must have STOP <= {MAX_FRAME}, got {_show(text)}")
     return numbers_[0], numbers_[1]
 
 
@@ -311,7 +419,7 @@ def _toml_error(e: tomllib.TOMLDecodeError, text: str, source: str | None) -> Sc
         message = f"{message[:where.start()]} (column {where.group(2)})"
     elif message.endswith("(at end of document)"):
         # tomllib only says "end of document"; the last line is where the user must look.
-        line = max(1, len(text.splitlines()))
+        line = max(1, text.count("\n") + (not text.endswith("\n")))
         message = message.removesuffix(" (at end of document)") + " (at end of file)"
     return SceneError(f"invalid TOML: {message}", file=source, line=line)
 
@@ -346,7 +454,8 @@ class _Locator:
         prefix = ""
         depth = 0                     # open brackets of a value spanning lines
         open_string: str | None = None
-        for number, line in enumerate(text.splitlines(), 1):
+        # TOML ends lines at \n only; splitlines() would also split at U+2028 inside a string.
+        for number, line in enumerate(text.split("\n"), 1):
             if open_string:
                 if open_string in line:
                     open_string = None
@@ -380,7 +489,16 @@ class _Locator:
 
 
 def _key_parts(dotted: str) -> list[str]:
-    return [p[1:-1] if p[0] in "\"'" else p for p in _KEY_PART_RE.findall(dotted)]
+    return [_unquote(p) if p[0] in "\"'" else p for p in _KEY_PART_RE.findall(dotted)]
+
+
+def _unquote(part: str) -> str:
+    if part[0] == "'" or "\\" not in part:
+        return part[1:-1]
+    try:    # a basic string's escapes ("a\\nb"), as TOML reads them
+        return tomllib.loads(f"k = {part}")["k"]
+    except (tomllib.TOMLDecodeError, ValueError):
+        return part[1:-1]
 
 
 def _table_path(parts: list[str], is_array: bool, counts: dict[str, int]) -> str:
@@ -411,21 +529,61 @@ def _parent(path: str) -> str:
 
 def _show(value: Any, limit: int = 60) -> str:
     """A value as the user wrote it in TOML, shortened to keep messages on one line."""
+    parts: list[str] = []
+    _show_into(value, parts, limit + 1, 0)
+    text = "".join(parts)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _show_into(value: Any, parts: list[str], budget: int, depth: int) -> int:
+    """Append the TOML text of ``value`` to ``parts``, stopping once ``budget``
+    characters are written, and returns what is left of it: a huge or deeply
+    nested value costs no more than its first characters."""
+    if budget <= 0:
+        return budget
+    if isinstance(value, (list, tuple, Mapping)):
+        if depth >= 8:
+            parts.append("...")
+            return budget - 3
+        is_table = isinstance(value, Mapping)
+        parts.append("{ " if is_table else "[")
+        budget -= len(parts[-1])
+        for i, item in enumerate(value.items() if is_table else value):
+            if budget <= 0:
+                return budget
+            if i:
+                parts.append(", ")
+                budget -= 2
+            if is_table:
+                key = f"{item[0]} = "
+                parts.append(key)
+                budget = _show_into(item[1], parts, budget - len(key), depth + 1)
+            else:
+                budget = _show_into(item, parts, budget, depth + 1)
+        parts.append(" }" if is_table else "]")
+        return budget - len(parts[-1])
     if isinstance(value, bool):
         text = "true" if value else "false"
     elif isinstance(value, str):
-        text = json.dumps(value, ensure_ascii=False)
+        text = json.dumps(value[:budget], ensure_ascii=False) if len(value) > budget else \
+            json.dumps(value, ensure_ascii=False)
     elif isinstance(value, numbers.Integral):
-        text = str(int(value))
+        text = _show_int(int(value))
     elif isinstance(value, numbers.Real):
         text = _show_float(float(value))
-    elif isinstance(value, (list, tuple)):
-        text = "[" + ", ".join(_show(v, limit) for v in value) + "]"
-    elif isinstance(value, Mapping):
-        text = "{ " + ", ".join(f"{k} = {_show(v, limit)}" for k, v in value.items()) + " }"
     else:
-        text = str(value)
-    return text if len(text) <= limit else text[:limit - 3] + "..."
+        text = str(value)[:budget]
+    parts.append(text)
+    return budget - len(text)
+
+
+def _show_int(number: int) -> str:
+    # str() of an int of more than sys.get_int_max_str_digits() digits raises.
+    if number.bit_length() <= 128:
+        return str(number)
+    if number.bit_length() < 1024:
+        return f"{float(number):.6g}"
+    return f"{'-' if number < 0 else ''}(an integer of {number.bit_length()} bits)"
 
 
 def _show_float(x: float) -> str:
@@ -436,7 +594,14 @@ def _show_float(x: float) -> str:
     return repr(x)
 
 
+def _got(value: Any, x: float) -> str:
+    """``got ...`` for a number that was written as it is or as an expression."""
+    return f"{_show(value)} = {x:g}" if isinstance(value, str) else _show(value)
+
+
 def _did_you_mean(word: str, options: Iterable[str]) -> str | None:
+    if not isinstance(word, str) or len(word) > 100:   # difflib's cost grows with the word
+        return None
     options = list(options)
     # difflib scores "LE" against "Le" at only 0.5, so a wrong case is checked first.
     match = [o for o in options if o.lower() == word.lower()] \
@@ -446,63 +611,103 @@ def _did_you_mean(word: str, options: Iterable[str]) -> str | None:
 
 def _check_keys(r: _Reader, path: str, table: Mapping[str, Any], valid: Iterable[str],
                 hint_for: Callable[[str], str | None] | None = None) -> None:
-    valid = list(valid)
     for key in table:
         if key not in valid:
+            valid = list(valid)
             hint = (hint_for(key) if hint_for else None) or _did_you_mean(key, valid) \
                 or "known keys: " + ", ".join(valid)
-            raise r.error(_join(path, key), "is not a known key", hint=hint)
+            raise r.error(_join(path, str(key)), "is not a known key", hint=hint)
 
 
 # --------------------------------------------------------------------------
 # Value parsers: (reader, key path, raw value) -> typed value, or SceneError
 
 def _is_real(value: Any) -> bool:
+    kind = type(value)
+    if kind is float or kind is int:        # what TOML gives: skip the ABC check
+        return True
     return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
 def _finite(value: Any) -> float | None:
     try:
         x = float(value)
-    except OverflowError:   # a huge int built in code
+    except OverflowError:   # an int beyond float's range
         return None
     return x if math.isfinite(x) else None
 
 
 def _real(r: _Reader, path: str, value: Any) -> float:
+    if type(value) is float and -MAX_MAGNITUDE <= value <= MAX_MAGNITUDE:
+        return value
     if isinstance(value, str):
-        return r.expression(path, value)
-    if not _is_real(value):
+        x = r.expression(path, value)
+    elif not _is_real(value):
         raise r.error(path, f"must be a number, got {_show(value)}")
-    x = _finite(value)
-    if x is None:
-        raise r.error(path, f"must be a finite number, got {_show(value)}")
+    else:
+        x = _finite(value)
+        if x is None:
+            raise r.error(path, f"must be a finite number, got {_show(value)}")
+    if not -MAX_MAGNITUDE <= x <= MAX_MAGNITUDE:
+        raise r.error(path, f"must be at most {MAX_MAGNITUDE:g} in magnitude, got {_got(value, x)}")
     return x
 
 
 def _positive(r: _Reader, path: str, value: Any) -> float:
     x = _real(r, path, value)
     if x <= 0:
-        raise r.error(path, f"must be > 0, got {_show(value)}")
+        raise r.error(path, f"must be > 0, got {_got(value, x)}")
+    return x
+
+
+def _at_least(low: float, unit: str = "") -> Parser:
+    def parse(r: _Reader, path: str, value: Any) -> float:
+        x = _positive(r, path, value)
+        if x < low:
+            raise r.error(path, f"must be at least {low:g}{unit}, got {_got(value, x)}")
+        return x
+    return parse
+
+
+def _size(r: _Reader, path: str, value: Any) -> float:
+    x = _positive(r, path, value)
+    if not MIN_SIZE <= x <= MAX_SIZE:
+        raise r.error(path, f"must be in [{MIN_SIZE:g}, {MAX_SIZE:g}], got {_got(value, x)}")
+    return x
+
+
+def _wave_number(r: _Reader, path: str, value: Any) -> float:
+    x = _real(r, path, value)
+    if abs(x) > MAX_FLAG_K:
+        raise r.error(path, f"must be at most {MAX_FLAG_K:g} in magnitude, got {_got(value, x)}")
+    return x
+
+
+def _flag_amplitude(r: _Reader, path: str, value: Any) -> float:
+    x = _real(r, path, value)
+    if abs(x) > MAX_SIZE:
+        raise r.error(path, f"must be at most {MAX_SIZE:g} in magnitude, got {_got(value, x)}")
     return x
 
 
 def _non_negative(r: _Reader, path: str, value: Any) -> float:
     x = _real(r, path, value)
     if x < 0:
-        raise r.error(path, f"must be >= 0, got {_show(value)}")
+        raise r.error(path, f"must be >= 0, got {_got(value, x)}")
     return x
 
 
 def _unit_interval(r: _Reader, path: str, value: Any) -> float:
     x = _real(r, path, value)
     if not 0.0 <= x <= 1.0:
-        raise r.error(path, f"must be in [0, 1], got {_show(value)}")
+        raise r.error(path, f"must be in [0, 1], got {_got(value, x)}")
     return x
 
 
 def _integer(r: _Reader, path: str, value: Any) -> int:
     # 2.0 is refused too: a count written as a float is more likely a mistake than a wish.
+    if type(value) is int:
+        return value
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise r.error(path, f"must be an integer, got {_show(value)}")
     return int(value)
@@ -516,9 +721,10 @@ def _boolean(r: _Reader, path: str, value: Any) -> bool:
 
 def _choices(options: tuple[str, ...]) -> Callable[[_Reader, str, Any], str]:
     listed = ", ".join(f'"{o}"' for o in options)
+    allowed = frozenset(options)
 
     def parse(r: _Reader, path: str, value: Any) -> str:
-        if isinstance(value, str) and value in options:
+        if isinstance(value, str) and value in allowed:
             return value
         hint = _did_you_mean(value, options) if isinstance(value, str) else None
         raise r.error(path, f"must be one of {listed}, got {_show(value)}", hint=hint)
@@ -526,19 +732,29 @@ def _choices(options: tuple[str, ...]) -> Callable[[_Reader, str, Any], str]:
 
 
 def _vector(r: _Reader, path: str, value: Any) -> Vec3:
-    if isinstance(value, (list, tuple)) and len(value) == 3:
-        value = [r.expression(path, v) if isinstance(v, str) else v for v in value]
-    if not (isinstance(value, (list, tuple)) and len(value) == 3 and all(map(_is_real, value))):
+    if not (isinstance(value, (list, tuple)) and len(value) == 3):
         raise r.error(path, f"must be a 3-vector of numbers [x, y, z], got {_show(value)}")
-    components = [_finite(v) for v in value]
-    if None in components:
+    x, y, z = value
+    if (type(x) is float and type(y) is float and type(z) is float
+            and -MAX_MAGNITUDE <= x <= MAX_MAGNITUDE and -MAX_MAGNITUDE <= y <= MAX_MAGNITUDE
+            and -MAX_MAGNITUDE <= z <= MAX_MAGNITUDE):
+        return (x, y, z)
+    components = [r.expression(path, v) if isinstance(v, str) else v for v in value]
+    if not all(map(_is_real, components)):
+        raise r.error(path, f"must be a 3-vector of numbers [x, y, z], got {_show(value)}")
+    finite = [_finite(v) for v in components]
+    if None in finite:
         raise r.error(path, f"components must be finite numbers, got {_show(value)}")
-    return (components[0], components[1], components[2])
+    if max(map(abs, finite)) > MAX_MAGNITUDE:
+        shown = _show(value) if not any(isinstance(v, str) for v in value) \
+            else f"{_show(value)} = {_show(finite)}"
+        raise r.error(path, f"components must be at most {MAX_MAGNITUDE:g} in magnitude, got {shown}")
+    return (finite[0], finite[1], finite[2])
 
 
 def _non_zero_vector(r: _Reader, path: str, value: Any) -> Vec3:
     v = _vector(r, path, value)
-    if math.hypot(*v) == 0.0:
+    if v == (0.0, 0.0, 0.0):
         raise r.error(path, f"must be non-zero, got {_show(value)}")
     return v
 
@@ -566,21 +782,21 @@ def _display_colour(r: _Reader, path: str, value: Any) -> Vec3:
 def _image_size(r: _Reader, path: str, value: Any) -> int:
     n = _integer(r, path, value)
     if not 1 <= n <= MAX_IMAGE_SIZE:
-        raise r.error(path, f"must be in [1, {MAX_IMAGE_SIZE}], got {n}")
+        raise r.error(path, f"must be in [1, {MAX_IMAGE_SIZE}], got {_show(n)}")
     return n
 
 
 def _samples(r: _Reader, path: str, value: Any) -> int:
     n = _integer(r, path, value)
     if n not in (1, 4):
-        raise r.error(path, f"must be 1 or 4, got {n}")
+        raise r.error(path, f"must be 1 or 4, got {_show(n)}")
     return n
 
 
 def _peel_layers(r: _Reader, path: str, value: Any) -> int:
     n = _integer(r, path, value)
     if not 1 <= n <= MAX_PEEL_LAYERS:
-        raise r.error(path, f"must be in [1, {MAX_PEEL_LAYERS}], got {n}")
+        raise r.error(path, f"must be in [1, {MAX_PEEL_LAYERS}], got {_show(n)}")
     return n
 
 
@@ -590,7 +806,53 @@ def _checker(r: _Reader, path: str, value: Any) -> tuple[int, int]:
     nu, nv = (_integer(r, path, v) for v in value)
     if nu < 1 or nv < 1:
         raise r.error(path, f"counts must be >= 1, got {_show(value)}")
+    if max(nu, nv) > MAX_CHECKER:
+        raise r.error(path, f"counts must be at most {MAX_CHECKER}, got {_show(value)}")
     return (nu, nv)
+
+
+_BYTE_UNITS = {"": 1, "b": 1, "kb": 10 ** 3, "mb": 10 ** 6, "gb": 10 ** 9, "tb": 10 ** 12,
+               "kib": 1 << 10, "mib": 1 << 20, "gib": 1 << 30, "tib": 1 << 40}
+_BYTES_RE = re.compile(r"\s*([0-9]+(?:\.[0-9]*)?|\.[0-9]+)\s*([A-Za-z]{0,3})\s*")
+MAX_MEMORY_BUDGET = 1 << 50     # any larger figure is a typo, and past float's exact integers
+
+
+def parse_memory_budget(value: Any) -> int:
+    """Bytes from an integer or a string with a unit (``"512MiB"``, ``"2GiB"``, ``"1.5 GB"``);
+    ValueError saying what is wrong otherwise."""
+    if isinstance(value, bool):
+        raise ValueError(f"must be a number of bytes or a size such as \"512MiB\", got {_show(value)}")
+    match = _BYTES_RE.fullmatch(value) if isinstance(value, str) and len(value) <= 100 else None
+    if isinstance(value, numbers.Integral):
+        size = int(value)
+    elif match:
+        unit = _BYTE_UNITS.get(match.group(2).lower())
+        if unit is None:
+            raise ValueError(f"has an unknown unit {_show(match.group(2))} "
+                             "(use B, KiB, MiB, GiB, TiB, kB, MB, GB or TB)")
+        size = math.floor(float(match.group(1)) * unit)
+    else:
+        raise ValueError(f"must be a number of bytes or a size such as \"512MiB\", got {_show(value)}")
+    if not 0 < size <= MAX_MEMORY_BUDGET:
+        raise ValueError(f"must be > 0 and at most 1 PiB, got {_show(value)}")
+    return size
+
+
+def _memory_budget(r: _Reader, path: str, value: Any) -> int:
+    try:
+        return parse_memory_budget(value)
+    except ValueError as error:
+        raise r.error(path, str(error)) from None
+
+
+def _default_memory_budget() -> int:
+    text = os.environ.get("VKPIPE_MEMORY_BUDGET")
+    if text is None or text == "":
+        return DEFAULT_MEMORY_BUDGET
+    try:
+        return parse_memory_budget(text)
+    except ValueError as error:
+        raise SceneError(str(error), key_path="environment variable VKPIPE_MEMORY_BUDGET") from None
 
 
 def _texture(r: _Reader, path: str, value: Any) -> str:
@@ -599,18 +861,29 @@ def _texture(r: _Reader, path: str, value: Any) -> str:
     if value == "checker":
         return value
     base = r.base_dir if r.base_dir is not None else os.getcwd()
-    full = os.path.abspath(os.path.join(base, os.path.expanduser(value)))
     hint = "relative paths are resolved from the scene file's folder"
-    if not os.path.exists(full):
-        raise r.error(path, f"file not found: {full}", hint=hint)
-    if os.path.isdir(full):
-        raise r.error(path, f"is a directory, not an image file: {full}")
+    try:
+        full = os.path.abspath(os.path.join(base, os.path.expanduser(value)))
+        info = os.stat(full)
+    except FileNotFoundError:
+        raise r.error(path, f"file not found: {_short_path(full)}", hint=hint) from None
+    except (OSError, ValueError) as e:    # a name too long, a loop of links, a NUL character
+        raise r.error(path, f"cannot be read: {_short_path(value)} ({getattr(e, 'strerror', None) or e})") from None
+    if stat.S_ISDIR(info.st_mode):
+        raise r.error(path, f"is a directory, not an image file: {_short_path(full)}")
+    if not stat.S_ISREG(info.st_mode):
+        # open() of a FIFO waits for a writer; a device never ends.
+        raise r.error(path, f"is not a regular file (a {_file_kind(info.st_mode)}): {_short_path(full)}")
     try:
         with open(full, "rb"):
             pass
     except OSError as e:
-        raise r.error(path, f"cannot be read: {full} ({e.strerror})") from None
+        raise r.error(path, f"cannot be read: {_short_path(full)} ({e.strerror})") from None
     return full
+
+
+def _short_path(path: str, limit: int = 200) -> str:
+    return path if len(path) <= limit else path[:limit // 2] + "..." + path[-(limit // 2):]
 
 
 def _normalize(v: Vec3) -> Vec3:
@@ -644,25 +917,28 @@ def _animation_table(r: _Reader, value: Any) -> tuple[int, int, float]:
         stop = _integer(r, "animation.frames[1]", frames[1])
         if start < 0 or stop <= start:
             raise r.error("animation.frames", f"must have 0 <= start < stop, got {_show(frames)}")
+        if stop > MAX_FRAME:
+            raise r.error("animation.frames", f"must have stop <= {MAX_FRAME}, got {_show(frames)}")
     fps = 30.0
     if "fps" in value:
         if isinstance(value["fps"], str):
             raise r.error("animation.fps", f"must be a number, got {_show(value['fps'])}")
         fps = _real(r, "animation.fps", value["fps"])
-        if fps <= 0:
-            raise r.error("animation.fps", f"must be > 0, got {_show(value['fps'])}")
+        if not MIN_FPS <= fps <= MAX_FPS:
+            raise r.error("animation.fps", f"must be in [{MIN_FPS:g}, {MAX_FPS:g}], got {_show(value['fps'])}")
     return start, stop, fps
+
 
 _IMAGE_PARSERS: dict[str, Parser] = {
     "width": _image_size, "height": _image_size, "background": _display_colour,
-    "samples": _samples, "tolerance": _positive, "depth": _choices(DEPTH_FORMATS),
+    "samples": _samples, "tolerance": _at_least(MIN_TOLERANCE, " pixels"), "depth": _choices(DEPTH_FORMATS),
     "depth_mode": _choices(DEPTH_MODES), "alpha": _boolean, "srgb": _boolean,
     "transparency": _choices(TRANSPARENCY_MODES), "peel_layers": _peel_layers,
-    "normal_transform": _choices(NORMAL_TRANSFORMS),
+    "normal_transform": _choices(NORMAL_TRANSFORMS), "memory_budget": _memory_budget,
 }
 _CAMERA_PARSERS: dict[str, Parser] = {
     "eye": _vector, "lookat": _vector, "vup": _non_zero_vector,
-    "fov": _real, "near": _positive, "far": _positive,
+    "fov": _real, "near": _at_least(MIN_NEAR), "far": _positive,
 }
 _LIGHT_PARSERS: dict[str, Parser] = {
     "position": _vector, "direction": _direction, "Le": _colour, "La": _colour,
@@ -676,6 +952,8 @@ _OBJECT_KEYS = ("surface", "tessellation", "material", "cull", "scale", "rotate"
 
 
 def _table(r: _Reader, path: str, value: Any) -> Mapping[str, Any]:
+    if type(value) is dict:
+        return value
     if not isinstance(value, Mapping):
         raise r.error(path, f"must be a table, got {_show(value)}")
     return value
@@ -691,7 +969,10 @@ def _parse_table(r: _Reader, path: str, value: Any, parsers: Mapping[str, Parser
 
 
 def _image(r: _Reader, value: Any) -> ImageSettings:
-    image = ImageSettings(**_parse_table(r, "image", value, _IMAGE_PARSERS))
+    values = _parse_table(r, "image", value, _IMAGE_PARSERS)
+    if "memory_budget" not in values:
+        values["memory_budget"] = _default_memory_budget()
+    image = ImageSettings(**values)
     _check_transparency_samples(r, "image.transparency", image.transparency, image.samples)
     return image
 
@@ -704,25 +985,33 @@ def _check_transparency_samples(r: _Reader, path: str, transparency: str, sample
                       hint='use samples = 1, or transparency = "sorted" with MSAA')
 
 
-def _array_of_tables(r: _Reader, name: str, value: Any) -> list[Mapping[str, Any]]:
+def _array_of_tables(r: _Reader, name: str, value: Any, limit: int) -> list[Mapping[str, Any]]:
     if isinstance(value, Mapping):
         raise r.error(name, "must be an array of tables", hint=f"write [[{name}]], not [{name}]")
     if not isinstance(value, (list, tuple)):
         raise r.error(name, f"must be an array of tables [[{name}]], got {_show(value)}")
-    return [_table(r, f"{name}[{i}]", t) for i, t in enumerate(value)]
+    if len(value) > limit:
+        raise r.error(f"{name}[{limit}]", f"is one {name} too many: at most {limit} are supported, "
+                      f"the scene has {len(value)}")
+    for i, t in enumerate(value):
+        if not isinstance(t, Mapping):
+            raise r.error(f"{name}[{i}]", f"must be a table, got {_show(t)}")
+    return value
 
 
 def _camera(r: _Reader, value: Any) -> Camera:
     camera = Camera(**_parse_table(r, "camera", value, _CAMERA_PARSERS))
     raw = dict(value)   # to quote near/far as written (20, not 20.0)
     if not 0.0 < camera.fov < 180.0:
-        raise r.error("camera.fov", f"must be in (0, 180) degrees, got {_show(raw['fov'])}")
+        raise r.error("camera.fov", f"must be in (0, 180) degrees, got {_got(raw['fov'], camera.fov)}")
+    if camera.fov < MIN_FOV:
+        raise r.error("camera.fov", f"must be at least {MIN_FOV:g} degrees, got {_got(raw['fov'], camera.fov)}")
     if camera.near >= camera.far:
         raise r.error("camera.near", "must be < camera.far, "
                       f"got near={_show(raw.get('near', camera.near))} "
                       f"far={_show(raw.get('far', camera.far))}")
     view = tuple(e - a for e, a in zip(camera.eye, camera.lookat))
-    if math.hypot(*view) == 0.0:
+    if view == (0.0, 0.0, 0.0):
         raise r.error("camera.lookat",
                       f"must differ from camera.eye, both are {_show(camera.lookat)}")
     if math.hypot(*_cross(_normalize(camera.vup), _normalize(view))) < 1e-6:
@@ -741,6 +1030,10 @@ def _up_across(view: Vec3) -> list[int]:
 
 def _materials(r: _Reader, value: Any) -> dict[str, Material]:
     table = _table(r, "material", value)
+    if len(table) > MAX_MATERIALS:
+        name = list(table)[MAX_MATERIALS]
+        raise r.error(f"material.{name}", f"is one material too many: at most {MAX_MATERIALS} are supported, "
+                      f"the scene has {len(table)}")
     materials = {}
     for name, body in table.items():
         path = f"material.{name}"
@@ -751,8 +1044,14 @@ def _materials(r: _Reader, value: Any) -> dict[str, Material]:
     return materials
 
 
+_DEFAULT_MATERIAL = Material()
+
+
 def _material(r: _Reader, path: str, value: Any, name: str) -> Material:
-    return Material(name=name, **_parse_table(r, path, value, _MATERIAL_PARSERS))
+    values = _parse_table(r, path, value, _MATERIAL_PARSERS)
+    if not values and not name:
+        return _DEFAULT_MATERIAL
+    return Material(name=name, **values)
 
 
 def _light(r: _Reader, path: str, value: Any) -> Light:
@@ -765,11 +1064,62 @@ def _light(r: _Reader, path: str, value: Any) -> Light:
     return Light(position=position, direction=direction, **values)
 
 
-def _object(r: _Reader, index: int, value: Any, materials: Mapping[str, Material]) -> SceneObject:
+def _scale(r: _Reader, path: str, value: Any) -> Vec3:
+    if _is_real(value):
+        s = _real(r, path, value)
+        vector = (s, s, s)
+    elif isinstance(value, (list, tuple)):
+        vector = _vector(r, path, value)
+    else:
+        raise r.error(path, f"must be a number or a 3-vector [x, y, z], got {_show(value)}")
+    if 0.0 in vector:   # a zero scale flattens the object and leaves no inverse for normals
+        raise r.error(path, f"must be non-zero, got {_show(value)}")
+    if not all(MIN_SIZE <= abs(s) <= MAX_SIZE for s in vector):
+        raise r.error(path, f"components must be in [{MIN_SIZE:g}, {MAX_SIZE:g}] in magnitude, "
+                      f"got {_show(value)}")
+    return vector
+
+
+def _rotation(r: _Reader, path: str, value: Any) -> Rotation:
+    if not isinstance(value, Mapping):
+        raise r.error(path, f"must be a table, got {_show(value)}",
+                      hint="rotate = { axis = [0, 1, 0], angle = 30 }")
+    return Rotation(**_parse_table(r, path, value, _ROTATION_PARSERS))
+
+
+_ROTATION_PARSERS: dict[str, Parser] = {"axis": _non_zero_vector, "angle": _real}
+
+
+def _parameter_parser(surface: str, name: str) -> Parser:
+    if name in _SIZE_PARAMETERS:
+        return _size
+    if (surface, name) == ("flag", "K"):
+        return _wave_number
+    if (surface, name) == ("flag", "D"):
+        return _flag_amplitude
+    return _real
+
+
+# Per surface: the parser of every key an object may have (the three that need
+# more than the value are placeholders, handled in _object). Built once: a scene
+# may have 100,000 objects.
+_OBJECT_PARSERS: dict[str, dict[str, Parser | None]] = {
+    surface: {"surface": None, "tessellation": None, "material": None, "cull": _choices(CULL_MODES),
+              "scale": _scale, "rotate": _rotation, "translate": _vector,
+              **{name: _parameter_parser(surface, name) for name in defaults}}
+    for surface, defaults in SURFACE_PARAMETERS.items()
+}
+_SURFACE_CHOICES = _choices(tuple(SURFACE_PARAMETERS))
+_DEFAULT_CULL = {surface: "back" if surface in CLOSED_SURFACES else "none" for surface in SURFACE_PARAMETERS}
+
+
+def _object(r: _Reader, index: int, value: Any, materials: Mapping[str, Material],
+            budget: int = DEFAULT_MEMORY_BUDGET) -> SceneObject:
     path = f"object[{index}]"
     table = _table(r, path, value)
     surface = _surface(r, path, table)
     defaults = SURFACE_PARAMETERS[surface]
+    parsers = _OBJECT_PARSERS[surface]
 
     def parameter_hint(key: str) -> str | None:
         # A parameter of another surface (radius on a torus) deserves a pointed answer.
@@ -779,58 +1129,110 @@ def _object(r: _Reader, index: int, value: Any, materials: Mapping[str, Material
                     f"{surface} takes {', '.join(defaults)}")
         return None
 
-    parsers: dict[str, Parser] = {
-        "surface": lambda r, p, v: v,   # already checked
-        "tessellation": lambda r, p, v: _tessellation(r, p, v, surface),
-        "material": lambda r, p, v: _object_material(r, p, v, materials),
-        "cull": _choices(CULL_MODES),
-        "scale": _scale,
-        "rotate": _rotation,
-        "translate": _vector,
-    }
-    for name in defaults:
-        parsers[name] = _positive if name in _SIZE_PARAMETERS else _real
-    values = _parse_table(r, path, table, parsers, parameter_hint)
-    params = {name: values.pop(name, default) for name, default in defaults.items()}
-    values.setdefault("tessellation", "auto")
-    values.setdefault("material", Material())
-    values.setdefault("cull", "back" if surface in CLOSED_SURFACES else "none")
-    return SceneObject(params=params, index=index, **values)
+    _check_keys(r, path, table, parsers, parameter_hint)
+    params = dict(defaults)
+    values: dict[str, Any] = {"tessellation": "auto", "material": _DEFAULT_MATERIAL, "cull": _DEFAULT_CULL[surface]}
+    for key, raw in table.items():
+        parse = parsers[key]
+        if parse is not None:
+            (params if key in defaults else values)[key] = parse(r, f"{path}.{key}", raw)
+        elif key == "tessellation":
+            values[key] = _tessellation(r, f"{path}.{key}", raw, surface, budget)
+        elif key == "material":
+            values[key] = _object_material(r, f"{path}.{key}", raw, materials)
+    return SceneObject(surface=surface, params=params, index=index, **values)
 
 
 def _surface(r: _Reader, path: str, table: Mapping[str, Any]) -> str:
     if "surface" not in table:
         raise r.error(f"{path}.surface", "is required",
                       hint="one of " + ", ".join(SURFACE_PARAMETERS))
-    return _choices(tuple(SURFACE_PARAMETERS))(r, f"{path}.surface", table["surface"])
+    return _SURFACE_CHOICES(r, f"{path}.surface", table["surface"])
 
 
-def _tessellation(r: _Reader, path: str, value: Any, surface: str) -> str | tuple[int, int]:
+def mesh_bytes(m: int, n: int) -> int:
+    """Bytes of the vertex and index buffers of an [m, n] grid: (m+1)(n+1) vertices of
+    VERTEX_BYTES, 2mn triangles of three INDEX_BYTES indices. What the memory budget
+    counts, for fixed tessellations here and for "auto" in the renderer."""
+    return (m + 1) * (n + 1) * VERTEX_BYTES + 6 * m * n * INDEX_BYTES
+
+
+def _tessellation(r: _Reader, path: str, value: Any, surface: str,
+                  budget: int = DEFAULT_MEMORY_BUDGET) -> str | tuple[int, int]:
     expected = 'must be "auto" or two integers [M, N]'
-    if isinstance(value, str):
+    if type(value) is list and len(value) == 2 and type(value[0]) is int and type(value[1]) is int:
+        m, n = value                    # what TOML gives: skip the ABC checks below
+    elif isinstance(value, str):
         if value == "auto":
             return value
         raise r.error(path, f"{expected}, got {_show(value)}", hint=_did_you_mean(value, ["auto"]))
-    if not (isinstance(value, (list, tuple)) and len(value) == 2
-            and all(isinstance(v, numbers.Integral) and not isinstance(v, bool) for v in value)):
+    elif not (isinstance(value, (list, tuple)) and len(value) == 2
+              and all(isinstance(v, numbers.Integral) and not isinstance(v, bool) for v in value)):
         raise r.error(path, f"{expected}, got {_show(value)}")
-    m, n = int(value[0]), int(value[1])
+    else:
+        m, n = int(value[0]), int(value[1])
     low_m, low_n = MIN_TESSELLATION[surface]
     if m < low_m or n < low_n:
         raise r.error(path, f"must be at least [{low_m}, {low_n}] for a {surface}, "
                       f"got {_show(value)}")
-    needed = (m + 1) * (n + 1) * VERTEX_BYTES
-    if needed > MAX_VERTEX_BYTES:
-        raise r.error(path, f"{_show(value)} needs {needed / 1e9:.1f} GB of vertex memory, "
-                      f"over the {_format_bytes(MAX_VERTEX_BYTES)} cap",
+    needed = mesh_bytes(m, n)
+    if needed > budget or needed > (_physical_memory() or needed):
+        raise r.error(path, f"{_show(value)} needs {_format_bytes(needed)} of vertex and index memory, "
+                      f"over the {_memory_limit(budget)[1]}",
                       hint='use fewer segments or tessellation = "auto"')
+    if (m + 1) * (n + 1) * VERTEX_BYTES > MAX_VERTEX_BYTES:
+        raise r.error(path, f"{_show(value)} needs {_format_bytes((m + 1) * (n + 1) * VERTEX_BYTES)} "
+                      f"of vertex memory, over the {_format_bytes(MAX_VERTEX_BYTES)} cap on one "
+                      "vertex buffer", hint='use fewer segments or tessellation = "auto"')
     return (m, n)
 
 
+def _memory_limit(budget: int) -> tuple[int, str]:
+    """The bytes the fixed tessellations may take, and where that figure comes from:
+    the budget, unless the machine has less memory than that."""
+    physical = _physical_memory()
+    if physical is not None and physical < budget:
+        return physical, f"{_format_bytes(physical)} of this machine's memory (less than the memory budget)"
+    return budget, f"{_format_bytes(budget)} memory cap set by [image] memory_budget or VKPIPE_MEMORY_BUDGET"
+
+
+@functools.lru_cache(maxsize=1)
+def _physical_memory() -> int | None:
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, OSError, ValueError):
+        return None
+
+
+def _check_memory_budget(r: _Reader, objects: Iterable[SceneObject], budget: int) -> None:
+    """The fixed tessellations of the whole scene within the budget. A mesh shared by
+    several objects (same surface, parameters and grid) is uploaded once, so it
+    counts once."""
+    sizes: dict[tuple, tuple[int, SceneObject]] = {}
+    total = 0
+    for obj in objects:
+        if obj.tessellation == "auto":
+            continue
+        key = (obj.surface, tuple(obj.params.values()), obj.tessellation)
+        if key not in sizes:
+            sizes[key] = (mesh_bytes(*obj.tessellation), obj)
+            total += sizes[key][0]
+    limit, what = _memory_limit(budget)
+    if total <= limit:
+        return
+    largest = sorted(sizes.values(), key=lambda item: -item[0])[:3]
+    listed = ", ".join(f"object[{obj.index}] {_show(list(obj.tessellation))} {_format_bytes(size)}"
+                       for size, obj in largest)
+    raise r.error(f"object[{largest[0][1].index}].tessellation",
+                  f"the fixed tessellations of the scene need {_format_bytes(total)} of vertex and index "
+                  f"memory, over the {what}; largest: {listed}",
+                  hint='use fewer segments or tessellation = "auto"')
+
+
 def _format_bytes(n: int) -> str:
-    for unit, size in (("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
+    for unit, size in (("PiB", 1 << 50), ("TiB", 1 << 40), ("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
         if n >= size:
-            return f"{n / size:g} {unit}"
+            return f"{n / size:.3g} {unit}" if n < size * 1024 else f"{n / size:.3e} {unit}"
     return f"{n} bytes"
 
 
@@ -844,28 +1246,7 @@ def _object_material(r: _Reader, path: str, value: Any,
     if value in materials:
         return materials[value]
     if materials:
-        hint = _did_you_mean(value, materials) or "defined: " + ", ".join(materials)
+        hint = _did_you_mean(value, materials) or "defined: " + ", ".join(list(materials)[:20])
     else:
         hint = f"define it with [material.{value}]"
     raise r.error(path, f"refers to unknown material {_show(value)}", hint=hint)
-
-
-def _scale(r: _Reader, path: str, value: Any) -> Vec3:
-    if _is_real(value):
-        s = _real(r, path, value)
-        vector = (s, s, s)
-    elif isinstance(value, (list, tuple)):
-        vector = _vector(r, path, value)
-    else:
-        raise r.error(path, f"must be a number or a 3-vector [x, y, z], got {_show(value)}")
-    if 0.0 in vector:   # a zero scale flattens the object and leaves no inverse for normals
-        raise r.error(path, f"must be non-zero, got {_show(value)}")
-    return vector
-
-
-def _rotation(r: _Reader, path: str, value: Any) -> Rotation:
-    if not isinstance(value, Mapping):
-        raise r.error(path, f"must be a table, got {_show(value)}",
-                      hint="rotate = { axis = [0, 1, 0], angle = 30 }")
-    parsers: dict[str, Parser] = {"axis": _non_zero_vector, "angle": _real}
-    return Rotation(**_parse_table(r, path, value, parsers))
