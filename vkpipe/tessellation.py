@@ -146,8 +146,14 @@ def screen_error_coefficients(surface: Surface, model: np.ndarray, view: np.ndar
     half = math.tan(math.radians(fov_degrees) / 2.0)
     focal = (height_px / 2.0) / half
     t_max = (math.inf if aspect is None else half * aspect, half)
-    g = screen_scale(q[drawn], n[drawn] @ rot.T, focal, t_max)
-    kg = k[drawn] * g[:, None]
+    # The same rows as q[drawn] etc., 4x faster (numpy's boolean indexing of 2-D arrays
+    # is slow), and no copy at all when every sample is drawn: this runs per object.
+    if drawn.all():
+        q_drawn, n_drawn, k_drawn = q, n, k
+    else:
+        q_drawn, n_drawn, k_drawn = (a.compress(drawn, axis=0) for a in (q, n, k))
+    g = screen_scale(q_drawn, n_drawn @ rot.T, focal, t_max)
+    kg = k_drawn * g[:, None]
     return (float(kg[:, 0].max()), float(kg[:, 1].max()), float(kg[:, 2].max())), float(g.max())
 
 
