@@ -138,3 +138,13 @@ RELIABILITY_ARGS ?=
 
 bench-reliability: bytecode
 	$(PY) benchmarks/reliability.py $(RELIABILITY_ARGS)
+
+# Fuzz campaign (tests/fuzz/campaign.py): FUZZ_CASES generated command lines through the real CLI,
+# validation layer on; writes benchmarks/results/fuzz.{md,json} and fails if any case broke the rule
+# (exit 0 with an empty stderr and a valid PNG, or exit 2/3 with one line on stderr).
+FUZZ_CASES ?= 10000
+FUZZ_SEED ?= 0
+.PHONY: fuzz
+
+fuzz: bytecode
+	$(PY) tests/fuzz/campaign.py --cases $(FUZZ_CASES) --seed $(FUZZ_SEED)
