@@ -176,7 +176,7 @@ def test_extreme_values_are_bad_input_with_key_and_line(text, key_path, line, ne
 @pytest.mark.parametrize("opener, closer", [("[", "]"), ("{ a = ", " }")])
 def test_deep_nesting_is_bad_input_with_its_line(opener, closer):
     e = error_of("[camera]\n\neye = " + opener * 3000 + "1" + closer * 3000 + "\n")
-    assert e.line == 3 and "nested too deeply" in e.message
+    assert e.line == 3 and "nested too deeply" in e.message, str(e)
 
 
 def test_deeply_nested_values_that_parse_are_shown_shortly():
@@ -185,8 +185,9 @@ def test_deeply_nested_values_that_parse_are_shown_shortly():
 
 
 def test_many_dotted_key_parts():
-    e = error_of("a." * 3000 + "b = 1\n")
-    assert e.key_path == "a" and e.line == 1
+    # tomllib reads them (then "a" is an unknown key), tomli refuses them as too deep.
+    e = error_of("\n" + "a." * 3000 + "b = 1\n")
+    assert e.line == 2 and e.key_path in ("a", None)
 
 
 def test_an_integer_of_5000_digits_is_bad_input_with_its_line():

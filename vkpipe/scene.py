@@ -275,8 +275,8 @@ def parse_scene(text: str, source: str | None = None, base_dir: str | None = Non
     except tomllib.TOMLDecodeError as e:
         raise _toml_error(e, text, source) from None
     except RecursionError:
-        # tomllib parses nested arrays and inline tables recursively.
-        raise SceneError("invalid TOML: arrays or inline tables nested too deeply",
+        # The parser nests arrays and inline tables recursively (and tomli limits dotted keys).
+        raise SceneError("invalid TOML: nested too deeply (arrays, inline tables or dotted keys)",
                          file=source, line=_deep_nesting_line(text)) from None
     except ValueError:
         # tomllib lets int() refuse a literal of more than sys.get_int_max_str_digits() digits.
@@ -288,7 +288,10 @@ def parse_scene(text: str, source: str | None = None, base_dir: str | None = Non
 def _deep_nesting_line(text: str, limit: int = 100) -> int | None:
     depth = 0
     for number, line in enumerate(text.split("\n"), 1):
-        for char in _STRING_RE.sub("", line).split("#", 1)[0]:
+        code = _STRING_RE.sub("", line).split("#", 1)[0]
+        if code.count(".") >= limit:
+            return number
+        for char in code:
             depth += (char in "[{") - (char in "]}")
             if depth >= limit:
                 return number
