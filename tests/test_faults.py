@@ -195,6 +195,25 @@ def test_every_stage_is_failed_somewhere():
     assert set(EVERY_CASE) <= {case for _, case in WARM}
 
 
+def test_bad_input_found_half_way_through_a_frame_leaves_no_wrong_image(cases):
+    """A texture file that has gone missing is found after the frame's first
+    meshes were made: a SceneError, then the same renderer renders right."""
+    from vkpipe.errors import SceneError
+
+    options, scenes, references = cases["textured"]
+    broken = scenes[0]
+    last = broken.objects[-1]
+    missing = dataclasses.replace(last, material=dataclasses.replace(last.material, texture="/nonexistent/t.png"))
+    broken = dataclasses.replace(broken, objects=broken.objects[:-1] + (missing,))
+    with Renderer(validation=True, **options) as renderer:
+        assert np.array_equal(renderer.render(scenes[1]), references[1])
+        with pytest.raises(SceneError, match="cannot be read"):
+            renderer.render(broken)
+        for scene, expected in [(scenes[0], references[0]), (scenes[1], references[1]), (scenes[0], references[0])]:
+            assert np.array_equal(renderer.render(scene), expected)
+        assert renderer.validation_messages == []
+
+
 def test_a_renderer_survives_many_failures_in_turn(cases, monkeypatch):
     """One renderer through every recoverable stage's failure, one after the
     other, each followed by right images of every scene so far."""

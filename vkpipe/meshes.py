@@ -104,10 +104,12 @@ class MeshCache:
         # Buffers of evicted meshes, by (usage, size), reused by the next mesh of that size.
         self.spare_buffers: dict[tuple[int, int], list[Buffer]] = {}
         self._released = 0        # bytes freed since the heap was last trimmed
+        self.building = False     # between begin_frame() and end_frame()
 
     def begin_frame(self) -> None:
         self.frame_keys = set()
         self.frame_evaluations = []
+        self.building = True
 
     def end_frame(self) -> None:
         """Evict the least recently used meshes this frame does not draw, beyond
@@ -124,11 +126,17 @@ class MeshCache:
             excess -= 1
             idle_bytes -= mesh.nbytes
             self._retire(mesh)
+        self.building = False
         self._trim()
 
     def abandon_frame(self) -> None:
-        """After a frame failed (the device idle): close every mesh it touched and
-        forget which object drew which mesh, so nothing half-written is drawn again."""
+        """After a frame failed (the device idle): if it failed while its meshes were
+        being chosen, close every mesh it touched and forget which object drew which
+        mesh, so nothing half-written is drawn again. (A frame that failed later
+        left its meshes complete: each is stored only once written, and a kernel's
+        output is written again by every frame that draws it.)"""
+        if not self.building:
+            return
         for key in self.frame_keys:
             mesh = self.meshes.pop(key, None)
             if mesh is not None:
@@ -136,6 +144,7 @@ class MeshCache:
         self.frame_keys = set()
         self.frame_evaluations = []
         self.object_meshes.clear()
+        self.building = False
         self._trim()
 
     def mesh(self, obj: "SceneObject", surface: Surface, m: int, n: int, timing: dict) -> MeshBuffers:

@@ -393,7 +393,7 @@ class Renderer(TransparencyPasses):
         self.pipelines: dict[PipelineState, GraphicsPipeline] = {}
         self.targets: dict[tuple, OffscreenTarget] = {}
         self.camera_matrices = _Memo(8)
-        self.object_matrices = _Memo(4)      # _ObjectBatch by the objects' transforms
+        self.object_matrices = _Memo(2)      # _ObjectBatch by the objects' transforms (~0.5 KB an object)
         self._surfaces: dict[tuple, surfaces.Surface] = {}
         # The transparency modes' extra images, one set kept (like the target).
         self.oit_targets: OitTargets | None = None
@@ -453,8 +453,8 @@ class Renderer(TransparencyPasses):
     def _recover(self, error: BaseException) -> None:
         """Drop every piece of cross-frame state the failed render may have left
         half-updated, so the next render starts from what a fresh renderer knows
-        (pipelines, shaders, textures and untouched meshes are kept: each is
-        stored only once complete). If the device is lost, or a submission or
+        (pipelines, shaders, textures and meshes are kept where complete: each
+        is stored only once made). If the device is lost, or a submission or
         the wait for it failed, nothing can be trusted: every later call raises."""
         self._last_frame = None
         self._recorded = None
