@@ -57,7 +57,7 @@ def test_fixed_grids_over_the_budget_are_refused_before_anything_is_allocated(re
     with pytest.raises(SceneError) as raised:
         renderer.render(_scene(objects, budget=total - 1))
     error = raised.value
-    assert error.key_path == "image.memory_budget"
+    assert error.key_path == "object[1].tessellation"
     message = str(error)
     # The largest first, with the estimate of the whole.
     assert message.index("object[1] [512, 256]") < message.index("object[2] [256, 128]")

@@ -22,7 +22,7 @@ import vulkan as vk
 
 from . import clusters, evaluation, folding, surfaces, tessellation, transforms
 from .errors import DeviceError, SceneError
-from .scene import MAX_VERTEX_BYTES, SINGLE_SAMPLE_TRANSPARENCY, VERTEX_BYTES, Scene
+from .scene import INDEX_BYTES, MAX_VERTEX_BYTES, SINGLE_SAMPLE_TRANSPARENCY, VERTEX_BYTES, Scene, mesh_bytes
 from .vk import Device, Instance
 from .meshes import DeviceEvaluation, MeshBuffers, MeshCache
 from .vk.compute import ComputeKernel
@@ -59,7 +59,6 @@ DEPTH_STEP = {vk.VK_FORMAT_D16_UNORM: 1.0 / 65535, vk.VK_FORMAT_X8_D24_UNORM_PAC
               vk.VK_FORMAT_D24_UNORM_S8_UINT: 1.0 / 16777215}
 REVERSED_DEPTH_MODES = ("reversed", "reversed_infinite")
 COMMAND_BYTES = 4 * clusters.DRAW_COMMAND_WORDS    # one VkDrawIndexedIndirectCommand
-INDEX_BYTES = 4                                     # uint32 indices, 6 per quad of a grid
 # An m × n grid has (m + 1)(n + 1) vertices and fewer quads: at most this many bytes a vertex.
 GRID_BYTES_PER_VERTEX = VERTEX_BYTES + 6 * INDEX_BYTES
 # An `auto` grid is also held to this many vertices per image pixel (part of its
@@ -272,11 +271,6 @@ def _matmul4(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     matrix of a stack gets the same bits whatever the stack's size."""
     return (a[..., :, 0:1] * b[..., 0:1, :] + a[..., :, 1:2] * b[..., 1:2, :]
             + a[..., :, 2:3] * b[..., 2:3, :] + a[..., :, 3:4] * b[..., 3:4, :])
-
-
-def _grid_bytes(m: int, n: int) -> int:
-    """Vertex and index bytes of an m × n grid: what the memory budget counts."""
-    return (m + 1) * (n + 1) * VERTEX_BYTES + 6 * m * n * INDEX_BYTES
 
 
 def _format_bytes(count: float) -> str:
@@ -710,15 +704,16 @@ class Renderer(TransparencyPasses):
                 continue
             m, n = obj.tessellation
             grids[row] = (m, n, "fixed", None)
-            fixed.setdefault((obj.surface, tuple(sorted(obj.params.items())), m, n), (_grid_bytes(m, n), row))
+            fixed.setdefault((obj.surface, tuple(sorted(obj.params.items())), m, n), (mesh_bytes(m, n), row))
         fixed_bytes = sum(size for size, _ in fixed.values())
-        if fixed_bytes > budget:
+        if fixed_bytes > budget:      # (scene.py refuses this when loading; a Scene made in code)
             largest = sorted(fixed.values(), key=lambda item: -item[0])[:3]
             names = ", ".join(f"object[{scene.objects[row].index}] {list(scene.objects[row].tessellation)} "
                               f"{_format_bytes(size)}" for size, row in largest)
-            raise SceneError(f"is {_format_bytes(budget)}, but the fixed tessellations need an estimated "
-                             f"{_format_bytes(fixed_bytes)} of vertex and index memory (largest: {names})",
-                             file=scene.source, key_path="image.memory_budget",
+            raise SceneError(f"the fixed tessellations of the scene need {_format_bytes(fixed_bytes)} of vertex "
+                             f"and index memory, over the {_format_bytes(budget)} memory budget "
+                             f"([image] memory_budget); largest: {names}", file=scene.source,
+                             key_path=f"object[{scene.objects[largest[0][1]].index}].tessellation",
                              hint='use fewer segments, tessellation = "auto", or a larger memory_budget')
         if not autos:
             return grids
@@ -730,10 +725,10 @@ class Renderer(TransparencyPasses):
             grids[row] = self._auto_grid(scene, camera, shapes[row], batch.model[row], cap, pixel_cap)
             m, n, reason, _ = grids[row]
             if reason != "outside frustum":
-                demands[row] = _grid_bytes(m, n)
+                demands[row] = mesh_bytes(m, n)
         if sum(demands.values()) <= left:
             return grids
-        minimum = sum(_grid_bytes(*shapes[row].min_segments) for row in demands)
+        minimum = sum(mesh_bytes(*shapes[row].min_segments) for row in demands)
         if minimum > left:
             raise SceneError(f"is {_format_bytes(budget)}, but even the smallest grids of the {len(demands)} "
                              f"auto objects need {_format_bytes(minimum)} beside the fixed ones' "
