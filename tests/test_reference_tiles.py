@@ -125,6 +125,10 @@ def test_streamed_png_rejects_a_bad_path_before_tracing(tmp_path):
         write_reference_png(scene, tmp_path / "missing" / "ref.png")
     with pytest.raises(SceneError, match="must end in"):
         write_reference_png(scene, tmp_path / "ref.jpg")
+    for bad in ({"supersample": 0}, {"tile": 0}):
+        with pytest.raises(ValueError):
+            write_reference_png(scene, tmp_path / "ref.png", **bad)
+    assert list(tmp_path.iterdir()) == []
 
 
 def _peak_bytes(scene, path: Path) -> int:

@@ -197,7 +197,7 @@ class _Tracer:
                 "masks": masks}
 
 
-def _windows(height: int, width: int, rows: tuple[int, int], tile: int):
+def _windows(width: int, rows: tuple[int, int], tile: int):
     for c0 in range(0, width, tile):
         yield rows[0], rows[1], c0, min(c0 + tile, width)
 
@@ -228,7 +228,7 @@ def trace_scene(scene, supersample: int = 1, *, keep_samples: bool = False, tile
     centre_mask = np.empty((H, W), bool) if k % 2 == 1 else None
     masks = np.empty((k, k, H, W), bool) if keep_samples else None
     for r0 in range(0, H, tile):
-        for window in _windows(H, W, (r0, min(r0 + tile, H)), tile):
+        for window in _windows(W, (r0, min(r0 + tile, H)), tile):
             r0_, r1, c0, c1 = window
             part = tracer.tile(window, keep_samples)
             image[r0_:r1, c0:c1] = part["image"]
@@ -245,17 +245,22 @@ def trace_scene(scene, supersample: int = 1, *, keep_samples: bool = False, tile
 def reference_bands(scene, supersample: int = 1, *, tile: int = TILE) -> Iterator[tuple[int, np.ndarray]]:
     """(row0, uint8 rows (h, W, 3|4)) of the reference, top to bottom, ``tile``
     rows at a time: the 8-bit image of :func:`render_reference` (to_uint8),
-    bit-identical, in memory bounded by the width × ``tile`` whatever the height."""
+    bit-identical, in memory bounded by the width × ``tile`` whatever the height.
+    Bad arguments raise here, before the first band is asked for."""
     tracer = _Tracer.of(scene, supersample)
     tile = _check_tile(tile)
     H, W = scene.image.height, scene.image.width
     channels = 4 if tracer.alpha_out else 3
-    for r0 in range(0, H, tile):
-        r1 = min(r0 + tile, H)
-        band = np.empty((r1 - r0, W, channels), np.uint8)
-        for window in _windows(H, W, (r0, r1), tile):
-            band[:, window[2]:window[3]] = to_uint8(tracer.tile(window)["image"])
-        yield r0, band
+
+    def bands() -> Iterator[tuple[int, np.ndarray]]:
+        for r0 in range(0, H, tile):
+            r1 = min(r0 + tile, H)
+            band = np.empty((r1 - r0, W, channels), np.uint8)
+            for window in _windows(W, (r0, r1), tile):
+                band[:, window[2]:window[3]] = to_uint8(tracer.tile(window)["image"])
+            yield r0, band
+
+    return bands()
 
 
 def write_reference_png(scene, path: str | os.PathLike, supersample: int = 1, *, tile: int = TILE) -> Path:
