@@ -465,7 +465,11 @@ class Renderer(TransparencyPasses):
         if self.device.lost is not None:
             self._unusable = self.device.lost
             return
-        self.mesh_cache.abandon_frame()
+        try:
+            self.mesh_cache.abandon_frame()
+        except BaseException as failure:      # what is left cannot be vouched for
+            self._unusable = (f"this Renderer could not recover from a failed render "
+                              f"({type(failure).__name__}); create a new Renderer")
 
     def close(self) -> None:
         """Release the device and everything on it; waits for a render in another
