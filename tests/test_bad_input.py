@@ -383,3 +383,14 @@ def test_the_auto_rule_never_overflows(surface, tolerance):
     minimum = surfaces.SURFACES[name].min_segments
     assert choice.m >= minimum[0] and choice.n >= minimum[1]
     assert (choice.m + 1) * (choice.n + 1) <= max_vertices
+
+
+@pytest.mark.parametrize("output", ["/proc/out.png", "/proc/out_####.png"])
+def test_an_output_that_cannot_be_created_is_bad_input(tmp_path, capfd, output):
+    scene = tmp_path / "s.toml"
+    scene.write_text(SPHERE + "tessellation = [8, 4]\n")
+    frames = ["--frames", "0:2"] if "#" in output else []
+    code, _, err = cli(["render", str(scene), "-o", output, *frames, *SIZE], capfd)
+    assert code == 2, err
+    assert_one_line(err)
+    assert f"cannot write output '{output}'" in err

@@ -7,12 +7,13 @@ traceback only with VKPIPE_DEBUG=1.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
 import time
 import warnings
-from typing import Sequence
+from typing import Iterator, Sequence
 
 from .errors import SceneError, VkpipeError, one_line
 
@@ -152,7 +153,8 @@ def _render(args: argparse.Namespace) -> int:
             pixels = renderer.render(scene, stats=stats if args.stats else None)
         _raise_on_validation(renderer)
     write_start = time.perf_counter()
-    write_png(args.output, pixels)
+    with _output_errors(args.output):
+        write_png(args.output, pixels)
     if args.stats:
         stats["write_ms"] = round((time.perf_counter() - write_start) * 1e3, 3)
         stats["process_ms"] = round((time.perf_counter() - started) * 1e3, 3)
@@ -181,7 +183,7 @@ def _render_frames(args: argparse.Namespace, scene) -> int:
     from .renderer import Renderer
 
     started = time.perf_counter()
-    with Renderer(args.device) as renderer:
+    with Renderer(args.device) as renderer, _output_errors(args.output):
         written = render_animation(renderer, scene, args.output, range(start, stop),
                                    progress=sys.stderr.isatty())
     _raise_on_validation(renderer)
@@ -189,6 +191,16 @@ def _render_frames(args: argparse.Namespace, scene) -> int:
         print(json.dumps({"frames": stop - start, "files": [str(p) for p in written],
                           "total_ms": round((time.perf_counter() - started) * 1e3, 3)}))
     return 0
+
+
+@contextlib.contextmanager
+def _output_errors(output: str) -> Iterator[None]:
+    """An output that passed check_output_path can still fail to be written (a folder
+    of /proc, a full or read-only disk): that is the output's fault, exit 2."""
+    try:
+        yield
+    except OSError as error:
+        raise SceneError(f"cannot write output {output!r}: {error.strerror or error}") from None
 
 
 def _study(args: argparse.Namespace) -> int:
