@@ -137,7 +137,9 @@ class Runner:
 
     def __init__(self, timeout: float = 60.0, environment: dict[str, str] | None = None) -> None:
         self.timeout = timeout
-        self.environment = {"VKPIPE_VALIDATION": "1", **(environment or {})}
+        # 64 MiB of meshes is plenty for a 16 x 12 image, and keeps a case that asks for a
+        # [4096, 4096] grid an error rather than a minute of work in gigabytes of memory.
+        self.environment = {"VKPIPE_VALIDATION": "1", "VKPIPE_MEMORY_BUDGET": "64MiB", **(environment or {})}
         self.environment.setdefault("VKPIPE_CACHE_DIR", tempfile.mkdtemp(prefix="vkpipe-fuzz-cache-"))
         self._process: subprocess.Popen | None = None
         self._connection = None
@@ -207,7 +209,8 @@ def run_subprocess(case: Case, timeout: float = 120.0) -> Result:
             (folder / file).write_bytes(data)
         for file in case.fifos:
             os.mkfifo(folder / file)
-        environment = {**os.environ, "VKPIPE_VALIDATION": "1", "PYTHONPATH": str(ROOT)}
+        environment = {**os.environ, "VKPIPE_VALIDATION": "1", "VKPIPE_MEMORY_BUDGET": "64MiB",
+                       "PYTHONPATH": str(ROOT)}
         environment.pop("VKPIPE_DEBUG", None)
         try:
             done = subprocess.run([sys.executable, "-m", "vkpipe", *case.argv], cwd=folder, env=environment,

@@ -102,8 +102,10 @@ IMAGE = {
     "transparency": (st.sampled_from(["sorted", "unsorted", "oit", "peel"]), st.just("magic")),
     "peel_layers": (st.integers(1, 8), st.sampled_from([0, 65, 70])),
     "normal_transform": (st.sampled_from(["inverse_transpose", "model"]), st.just("normal")),
-    "memory_budget": (st.sampled_from([1 << 30, "512MiB", "2GiB", "1 GB", "1.5GiB", "100kB", "1 TiB"]),
-                      st.sampled_from([0, -1, "0", "abc", "5 parsecs", "1e9", "100B", 1 << 60, 152, True])),
+    # Budgets that let a grid of a gigabyte through would make a fuzz case that runs for
+    # a minute in gigabytes of memory (the runner's default budget is 64 MiB).
+    "memory_budget": (st.sampled_from([1 << 20, "64MiB", "32 MiB", "1 MB", "100kB", "152", 152]),
+                      st.sampled_from([0, -1, "0", "abc", "5 parsecs", "1e9", "100B", 1 << 60, True, 1.5])),
 }
 CAMERA = {
     "eye": (st.sampled_from([[0.0, 0.0, 5.0], [0.0, 1.0, 4.0], [3.0, 2.0, 3.0], [0, 0, 1e9], [0, 0, 1e-6]]),
@@ -361,7 +363,7 @@ def render_options(draw, clean: bool) -> tuple[list[str], str | None]:
     if clean:
         options = ["-o", "out.png", *SIZE] + (["--stats"] if draw(st.booleans()) else [])
         return options, "out.png"
-    output = draw(st.sampled_from(["out.png"] * 16 + ["out_####.png", "out.gif", "out", "missing/out.png",
+    output = draw(st.sampled_from(["out.png"] * 16 + ["/proc/out.png", "out_####.png", "out.gif", "out", "missing/out.png",
                                                      ".", "out.PNG", "o\nut.png", "out.mp4"]))
     options = ["-o", output]
     if draw(st.integers(0, 9)) == 0:
