@@ -15,7 +15,8 @@ explains the guarantees behind them):
      3 processes, after one untimed process that warms the pipeline cache)
   d  peak RSS of the exact reference at large sizes: streamed to a PNG
      (vkpipe.reference.write_reference_png), and through `vkpipe render --reference`
-  e  RSS sampled while a long animation is written: GIF (streamed), numbered PNGs,
+  e  RSS sampled while a long animation is written: a GIF of 40,000 small frames, and
+     at 160x120 a GIF (streamed), numbered PNGs,
      MP4 (when imageio-ffmpeg is installed), and for comparison the same frames
      held in a list and saved by Pillow at the end (how GIFs were written before)
 
@@ -228,15 +229,15 @@ class _Sampling:
         return image
 
 
-def work_animation(kind: str, frames: int, folder: str) -> dict:
+def work_animation(kind: str, frames: int, folder: str, width: int = 160, height: int = 120) -> dict:
     import numpy as np
 
     from vkpipe.animation import render_animation
     from vkpipe.renderer import Renderer
     from vkpipe.scene import parse_scene, scene_at
 
-    scene = parse_scene(ANIMATED)
-    at = {1, 10} | {int(frames * f) for f in (0.1, 0.25, 0.5, 0.75, 1.0)}
+    scene = parse_scene(ANIMATED.replace("width = 160", f"width = {width}").replace("height = 120", f"height = {height}"))
+    at = {1, 10} | {int(frames * f) for f in (0.1, 0.2, 0.4, 0.6, 0.8, 1.0)}
     start = time.perf_counter()
     with Renderer() as real:
         renderer = _Sampling(real, at)
@@ -258,8 +259,11 @@ def work_animation(kind: str, frames: int, folder: str) -> dict:
     children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024     # ffmpeg, for an MP4
     samples = renderer.samples
     growth = round(samples[-1]["rss_mib"] - samples[1]["rss_mib"], 1) if len(samples) > 1 else None
-    return {"frames": frames, "seconds": round(seconds, 2), "ms_per_frame": round(1e3 * seconds / frames, 2),
-            "samples": samples, "rss_growth_after_frame_10_mib": growth, "peak_mib": end["peak_mib"],
+    at_40 = next((s["rss_mib"] for s in samples if s["frames"] == int(frames * 0.4)), None)
+    late_growth = round(samples[-1]["rss_mib"] - at_40, 1) if at_40 is not None else None
+    return {"frames": frames, "size": [width, height], "seconds": round(seconds, 2), "ms_per_frame": round(1e3 * seconds / frames, 2),
+            "samples": samples, "rss_growth_after_frame_10_mib": growth,
+            "rss_growth_last_60_percent_mib": late_growth, "peak_mib": end["peak_mib"],
             "child_peak_mib": round(children, 1) if children else None}
 
 
@@ -362,15 +366,19 @@ def case_d(quick: bool) -> list[dict]:
 def case_e(quick: bool) -> list[dict]:
     frames = 300 if quick else 3000
     rows = []
+    # Many small frames first: the GIF of the brief's question, long enough to pass the
+    # renderer's cache of surface parameters (4,096 entries), which the others share.
+    plan = [("gif", 2000 if quick else 40_000, 32, 24)]
     try:
         import imageio_ffmpeg  # noqa: F401
         kinds = ["gif", "png", "mp4", "gif-pillow-list"]
     except ImportError:
         kinds = ["gif", "png", "gif-pillow-list"]
         rows.append({"kind": "mp4", "status": "skipped", "message": "imageio-ffmpeg is not installed"})
-    for kind in kinds:
+    plan += [(kind, frames, 160, 120) for kind in kinds]
+    for kind, count, width, height in plan:
         with tempfile.TemporaryDirectory(prefix="vkpipe-reliability-") as folder:
-            result = run_worker("animation", 600, kind=kind, frames=frames, folder=folder)
+            result = run_worker("animation", 600, kind=kind, frames=count, folder=folder, width=width, height=height)
             size = sum(p.stat().st_size for p in Path(folder).iterdir())
         rows.append({"kind": kind, "output_mib": round(size / 2**20, 2), **result})
         _progress(f"e {kind}: {({k: v for k, v in result.items() if k != 'samples'})}")
@@ -479,17 +487,20 @@ def markdown(report: dict) -> str:
                        f"{_fmt(r.get('peak_mib'))} | {_fmt(r.get('png_mib'))} | {_status(r)} |")
         out.append("")
     if "e" in cases:
-        out += ["## e. RSS while a long animation is written (160×120, a torus and a flag, re-tessellated every frame)", "",
-                "RSS sampled after the given number of frames; growth = RSS at the last sample − RSS after frame 10. "
+        out += ["## e. RSS while a long animation is written (a torus and a flag, re-tessellated every frame)", "",
+                "RSS sampled after the given number of frames; growth = RSS at the last sample − RSS after frame 10; "
+                "late growth = the same over the last 60 % of the frames. "
                 "ffmpeg (MP4) runs in its own process: its peak is the last column. `gif-pillow-list` is how GIFs "
                 "were written before: every frame kept in a list and saved by Pillow at the end.", "",
-                "| output | frames | ms/frame | RSS at frames (MiB) | growth MiB | peak MiB | ffmpeg peak MiB | file MiB | status |",
-                "|---|---|---|---|---|---|---|---|---|"]
+                "| output | size | frames | ms/frame | RSS at frames (MiB) | growth MiB | late growth MiB | peak MiB | ffmpeg peak MiB | file MiB | status |",
+                "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in cases["e"]:
             samples = ", ".join(f"{s['frames']}: {s['rss_mib']}" for s in r.get("samples", []))
             child = r.get("child_peak_mib") if r["kind"] == "mp4" else None
-            out.append(f"| {r['kind']} | {_fmt(r.get('frames'))} | {_fmt(r.get('ms_per_frame'))} | {samples or '–'} | "
-                       f"{_fmt(r.get('rss_growth_after_frame_10_mib'))} | {_fmt(r.get('peak_mib'))} | {_fmt(child)} | "
+            size = "×".join(str(v) for v in r["size"]) if r.get("size") else "–"
+            out.append(f"| {r['kind']} | {size} | {_fmt(r.get('frames'))} | {_fmt(r.get('ms_per_frame'))} | {samples or '–'} | "
+                       f"{_fmt(r.get('rss_growth_after_frame_10_mib'))} | {_fmt(r.get('rss_growth_last_60_percent_mib'))} | "
+                       f"{_fmt(r.get('peak_mib'))} | {_fmt(child)} | "
                        f"{_fmt(r.get('output_mib'))} | {_status(r)} |")
         out.append("")
     return "\n".join(out)
