@@ -184,10 +184,16 @@ def test_deeply_nested_values_that_parse_are_shown_shortly():
     assert e.key_path == "camera.eye" and len(str(e)) < 300
 
 
-def test_many_dotted_key_parts():
-    # tomllib reads them (then "a" is an unknown key), tomli refuses them as too deep.
-    e = error_of("\n" + "a." * 3000 + "b = 1\n")
-    assert e.line == 2 and e.key_path in ("a", None)
+def test_a_key_of_a_million_dotted_parts_is_refused_before_parsing():
+    # tomllib's time and memory grow with the square of the parts: this would exhaust the machine.
+    e = error_of("\n" + "a." * 1_000_000 + "b = 1\n")
+    assert e.line == 2 and "more than 100 parts" in e.message
+
+
+def test_a_key_of_100_parts_is_read_and_one_of_101_is_not():
+    assert error_of("a." * 99 + "b = 1\n").key_path == "a"           # an unknown key, but parsed
+    e = error_of('[image]\n"x" . ' + "a." * 99 + "b = 1\n")       # a quoted part counts too
+    assert e.line == 2 and "more than 100 parts" in e.message
 
 
 def test_an_integer_of_5000_digits_is_bad_input_with_its_line():

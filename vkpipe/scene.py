@@ -270,6 +270,11 @@ def _file_kind(mode: int) -> str:
 def parse_scene(text: str, source: str | None = None, base_dir: str | None = None) -> Scene:
     """Parse scene TOML text. Texture paths resolve against base_dir (default: cwd)."""
     text = text.removeprefix("\ufeff")
+    if (line := _long_key_line(text)) is not None:
+        # tomllib keeps every prefix of a dotted key: time and memory grow with the square
+        # of the parts (30,000 parts: 40 s), so a 2 MB file could exhaust the machine.
+        raise SceneError(f"invalid TOML: a dotted key of more than {MAX_KEY_PARTS} parts",
+                         file=source, line=line)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -283,6 +288,23 @@ def parse_scene(text: str, source: str | None = None, base_dir: str | None = Non
         raise SceneError(f"invalid TOML: an integer of more than {sys.get_int_max_str_digits()} digits",
                          file=source, line=_long_number_line(text)) from None
     return scene_from_dict(data, source=source, base_dir=base_dir, text=text)
+
+
+MAX_KEY_PARTS = 100
+# MAX_KEY_PARTS + 1 key parts joined by dots. The lookbehind lets a match start only at
+# the start of a word, and the possessive quantifiers never backtrack: linear in the text.
+_LONG_LINE_RE = re.compile(rf"^[^\n]{{{2 * MAX_KEY_PARTS},}}", re.MULTILINE)
+_LONG_KEY_RE = re.compile(r"""(?<![\w"'-])(?:(?:[A-Za-z0-9_-]++|"(?:[^"\\\n]|\\.)*+"|'[^'\n]*+')[ \t]*+\.[ \t]*+)"""
+                          rf"{{{MAX_KEY_PARTS}}}")
+
+
+def _long_key_line(text: str) -> int | None:
+    # A key never spans lines, so only a line of 2 * MAX_KEY_PARTS characters and as
+    # many dots can hold a long one: few lines of a scene are looked at twice.
+    for line in _LONG_LINE_RE.finditer(text):
+        if line.group().count(".") >= MAX_KEY_PARTS and _LONG_KEY_RE.search(line.group()):
+            return text.count("\n", 0, line.start()) + 1
+    return None
 
 
 def _deep_nesting_line(text: str, limit: int = 100) -> int | None:
