@@ -62,7 +62,7 @@ def light_vector(light) -> tuple[float, float, float]:
 
 def float_bits(values: Iterable[float] | np.ndarray) -> tuple[int, ...]:
     """float32 values as the int32 words a VkSpecializationInfo carries."""
-    return tuple(int(x) for x in np.asarray(values, np.float32).reshape(-1).view(np.int32))
+    return tuple(np.asarray(values, np.float32).reshape(-1).view(np.int32).tolist())
 
 
 class ConstantFolding:
@@ -75,6 +75,10 @@ class ConstantFolding:
         self._changing: set = set()      # groups that took more than `limit` values
         self._frame_materials: set = set()   # material values folded in the frame being built
         self._lonely_families: set = set()   # pipeline families of the frame with a single material
+        # id(material) -> (material, its words) for the frame being built, made in one conversion:
+        # one per object (twice) dominated preparing a scene of many objects. By identity, not
+        # equality: materials with 0.0 and -0.0 are equal but fold different words.
+        self._frame_words: dict[int, tuple[object, tuple[int, ...]]] = {}
 
     def _fold(self, group, values: tuple) -> bool:
         if not self.enabled or group in self._changing:
@@ -97,9 +101,15 @@ class ConstantFolding:
         eye = float_bits(scene.camera.eye) + float_bits(np.asarray(window_to_world).T)
         lights = float_bits([v for light in scene.lights for v in (*light_vector(light), *light.Le, *light.La)])
         self._frame_materials = set()
+        unique = {id(obj.material): obj.material for obj in scene.objects}
+        rows = np.array([_material_values(m) for m in unique.values()], np.float32).reshape(
+            len(unique), MATERIAL_CONSTANTS)
+        self._frame_words = {key: (material, tuple(words)) for (key, material), words
+                             in zip(unique.items(), rows.view(np.int32).tolist())}
         materials_by_family: dict = {}
-        for obj in scene.objects:
-            materials_by_family.setdefault(_family(obj), set()).add(material_words(obj.material))
+        # The family depends only on the material and the cull mode: once per distinct pair.
+        for obj in {(id(obj.material), obj.cull): obj for obj in scene.objects}.values():
+            materials_by_family.setdefault(_family(obj), set()).add(self._words(obj.material))
         self._lonely_families = {family for family, values in materials_by_family.items() if len(values) == 1}
         flags = FOLD_EYE if self._fold("eye", eye) else 0
         if len(scene.lights) <= MAX_FOLDED_LIGHTS and self._fold("lights", lights):
@@ -113,7 +123,7 @@ class ConstantFolding:
 
     def material_constants(self, obj: "SceneObject") -> tuple[int, tuple[int, ...]]:
         """(FOLD_MATERIAL or 0, constant_id 9–19 as int32 words) for one object."""
-        values = material_words(obj.material)
+        values = self._words(obj.material)
         group = ("material", obj.index)
         if (self.enabled and _family(obj) not in self._lonely_families
                 and values not in self._seen.get(group, ())):
@@ -128,10 +138,20 @@ class ConstantFolding:
             return FOLD_MATERIAL, values
         return 0, (0,) * MATERIAL_CONSTANTS
 
+    def _words(self, material) -> tuple[int, ...]:
+        entry = self._frame_words.get(id(material))
+        if entry is None or entry[0] is not material:
+            entry = self._frame_words[id(material)] = (material, material_words(material))
+        return entry[1]
+
 
 def material_words(material) -> tuple[int, ...]:
     """A material's folded values (constant_id 9–19) as int32 words."""
-    return float_bits([*material.kd, *material.ks, *material.ka, material.shininess, material.opacity])
+    return float_bits(_material_values(material))
+
+
+def _material_values(material) -> list[float]:
+    return [*material.kd, *material.ks, *material.ka, material.shininess, material.opacity]
 
 
 def _family(obj) -> tuple:
