@@ -1135,6 +1135,8 @@ _OBJECT_PARSERS: dict[str, dict[str, Parser | None]] = {
     for surface, defaults in SURFACE_PARAMETERS.items()
 }
 _SURFACE_CHOICES = _choices(tuple(SURFACE_PARAMETERS))
+_OBJECT_DEFAULTS = {f.name: f.default for f in dataclasses.fields(SceneObject)
+                    if f.default is not dataclasses.MISSING}
 _DEFAULT_CULL = {surface: "back" if surface in CLOSED_SURFACES else "none" for surface in SURFACE_PARAMETERS}
 
 
@@ -1165,7 +1167,11 @@ def _object(r: _Reader, index: int, value: Any, materials: Mapping[str, Material
             values[key] = _tessellation(r, f"{path}.{key}", raw, surface, budget)
         elif key == "material":
             values[key] = _object_material(r, f"{path}.{key}", raw, materials)
-    return SceneObject(surface=surface, params=params, index=index, **values)
+    # What SceneObject(...) does, less its per-field object.__setattr__ (a frozen
+    # dataclass's __init__): a third of the time of an object, 100,000 times over.
+    obj = object.__new__(SceneObject)
+    obj.__dict__.update(_OBJECT_DEFAULTS, surface=surface, params=params, index=index, **values)
+    return obj
 
 
 def _surface(r: _Reader, path: str, table: Mapping[str, Any]) -> str:
