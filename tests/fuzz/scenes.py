@@ -344,8 +344,18 @@ def _repeat_tables(draw, text: str) -> str:
     return text + block * draw(st.sampled_from([1, 2, 15, 16, 17, 40]))
 
 
+def _dotted_key(draw, text: str) -> str:
+    parts = draw(st.sampled_from([2, 50, 100, 101, 3000, 200_000]))
+    key = ".".join(draw(st.sampled_from(["a", '"q"', "image", "object"])) for _ in range(min(parts, 3))) \
+        + ".a" * (parts - min(parts, 3))
+    line = draw(st.sampled_from([f"{key} = 1", f"[{key}]", f"x = {{ {key} = 1 }}", f"[[{key}]]"]))
+    lines = text.split("\n")
+    lines.insert(draw(st.integers(0, len(lines))), line)
+    return "\n".join(lines)
+
+
 _MUTATIONS = [_replace_number, _replace_number, _replace_string, _edit_lines, _edit_lines,
-              _insert_characters, _truncate, _nest, _repeat_tables]
+              _insert_characters, _truncate, _nest, _repeat_tables, _dotted_key]
 
 
 # --------------------------------------------------------------------------
