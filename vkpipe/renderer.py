@@ -725,8 +725,8 @@ class Renderer(TransparencyPasses):
         pixel_cap = AUTO_VERTICES_PER_PIXEL * image.width * image.height
         cap = min(MAX_VERTEX_BYTES // VERTEX_BYTES, pixel_cap, left // GRID_BYTES_PER_VERTEX)
         demands: dict[int, int] = {}
+        self._auto_grids(scene, camera, shapes, batch, autos, cap, grids)
         for row in autos:
-            grids[row] = self._auto_grid(scene, camera, shapes[row], batch.model[row], cap, pixel_cap)
             m, n, reason, _ = grids[row]
             if reason != "outside frustum":
                 demands[row] = mesh_bytes(m, n)
@@ -745,23 +745,31 @@ class Renderer(TransparencyPasses):
             if demands[row] <= share:
                 left -= demands[row]
                 continue
-            for capped in order[position:]:
-                grids[capped] = self._auto_grid(scene, camera, shapes[capped], batch.model[capped],
-                                                min(cap, share // GRID_BYTES_PER_VERTEX), pixel_cap)
+            self._auto_grids(scene, camera, shapes, batch, order[position:],
+                             min(cap, share // GRID_BYTES_PER_VERTEX), grids)
             break
         return grids
 
     @staticmethod
-    def _auto_grid(scene: Scene, camera: _CameraMatrices, surface, model: np.ndarray, max_vertices: int,
-                   pixel_cap: int) -> tuple[int, int, str, float]:
-        mmin, nmin = surface.min_segments
-        choice = tessellation.choose_tessellation(
-            surface, model, camera.view, scene.camera.fov, scene.image.height, scene.camera.near,
-            camera.far, scene.image.tolerance, max_vertices=max(max_vertices, (mmin + 1) * (nmin + 1)),
-            aspect=scene.image.width / scene.image.height)
-        # The renderer's vertex caps are all the memory budget (its share, the pixel cap).
-        reason = "budget" if choice.reason == "clamped" else choice.reason
-        return choice.m, choice.n, reason, choice.estimated_error_px
+    def _auto_grids(scene: Scene, camera: _CameraMatrices, shapes, batch: _ObjectBatch, rows: list[int],
+                    max_vertices: int, grids: list) -> None:
+        """grids[row] = (m, n, reason, estimated error) for these auto objects, each
+        surface's objects chosen in one call (the same choices as one by one)."""
+        by_surface: dict[int, list[int]] = {}
+        for row in rows:
+            by_surface.setdefault(id(shapes[row]), []).append(row)
+        for same in by_surface.values():
+            surface = shapes[same[0]]
+            mmin, nmin = surface.min_segments
+            choices = tessellation.choose_tessellations(
+                surface, batch.model[same], camera.view, scene.camera.fov, scene.image.height, scene.camera.near,
+                camera.far, scene.image.tolerance, max_vertices=max(max_vertices, (mmin + 1) * (nmin + 1)),
+                aspect=scene.image.width / scene.image.height)
+            # The renderer's vertex caps are all the memory budget (its share, the pixel cap).
+            reasons = ["budget" if reason == "clamped" else reason for reason in choices.reason]
+            for row, m, n, reason, error in zip(same, choices.m.tolist(), choices.n.tolist(), reasons,
+                                                choices.estimated_error_px.tolist()):
+                grids[row] = (m, n, reason, error)
 
     def _draw_lists(self, prepared: list[_Prepared], base: PipelineState,
                     transparency: str) -> tuple[list[_Draw], list[_Draw]]:
@@ -870,7 +878,13 @@ class Renderer(TransparencyPasses):
 
     def _texture_entry(self, pixels: np.ndarray) -> _TextureEntry:
         texture = Texture(self.device, pixels)
-        return _TextureEntry(texture, self.layout.texture_set(texture.image.view, texture.sampler))
+        try:
+            descriptor_set = self.layout.texture_set(texture.image.view, texture.sampler)
+        except BaseException:
+            # Not yet in the cache, so nothing else would ever close it.
+            texture.close()
+            raise
+        return _TextureEntry(texture, descriptor_set)
 
     def _close_texture_entry(self, entry: _TextureEntry) -> None:
         self._wait_idle()
