@@ -439,8 +439,13 @@ def _status(row: dict) -> str:
 
 def markdown(report: dict) -> str:
     m = report["machine"]
-    out = ["# Reliability figures", "",
-           f"`{report['command']}` on {report['finished']} (commit {m.get('commit', '?')}).",
+    runs: dict[tuple, list[str]] = {}
+    for case, run in report["runs"].items():
+        runs.setdefault((run["command"], run["finished"][:16], run.get("commit") or "?"), []).append(case)
+    measured = "; ".join(f"case{'s' if len(cases) > 1 else ''} {', '.join(cases)}: `{command}`, finished "
+                         f"{finished} (commit {commit}, with the work tree as it was)"
+                         for (command, finished, commit), cases in runs.items())
+    out = ["# Reliability figures", "", f"Measured by {measured}.",
            f"Machine: {m.get('cores')} cores ({m.get('cpu', '?')}), {m.get('memory_gib', '?')} GiB, "
            f"{m.get('device', '?')} ({m.get('driver', '?')}), Python {m.get('python')}, numpy {m.get('numpy')}, "
            f"imageio-ffmpeg {m.get('imageio_ffmpeg') or 'not installed'}; "
@@ -527,13 +532,22 @@ def main() -> None:
     unknown = [c for c in chosen if c not in CASES]
     if unknown:
         parser.error(f"unknown case(s) {unknown}; known: {sorted(CASES)}")
-    started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-    report = {"command": "make bench-reliability" if not args.quick and args.cases == "a,b,c,d,e"
-              else "benchmarks/reliability.py " + " ".join(sys.argv[1:]),
-              "started": started, "machine": machine(), "cases": {}}
+    command = ("make bench-reliability" if not args.quick and set(chosen) == set(CASES)
+               else "benchmarks/reliability.py " + " ".join(sys.argv[1:]))
+    info = machine()
+    report = {"machine": info, "cases": {}, "runs": {}}
+    previous = args.out / "reliability.json"
+    if set(chosen) != set(CASES) and not args.quick and previous.exists():
+        # Re-measuring some cases keeps the others' figures, each labelled with its own run.
+        old = json.loads(previous.read_text())
+        if "runs" in old:
+            report["cases"], report["runs"] = old["cases"], old["runs"]
     for case in chosen:
+        started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
         report["cases"][case] = CASES[case](args.quick)
-    report["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+        report["runs"][case] = {"command": command, "started": started,
+                                "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "commit": info.get("commit")}
+    report["cases"] = {c: report["cases"][c] for c in CASES if c in report["cases"]}
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "reliability.json").write_text(json.dumps(report, indent=1) + "\n")
     (args.out / "reliability.md").write_text(markdown(report))
