@@ -73,7 +73,7 @@ _PROBES = 8
 # Relative margin of the pruning bounds over their own rounding errors.
 _SLACK = 1e-9
 # Objects x samples evaluated in one numpy pass (bounds the temporaries' memory).
-_CHUNK = 1 << 17
+_CHUNK = 1 << 15
 # Batches of more objects than this are not cached (the key alone is 128 bytes an object).
 _CACHED_BATCH = 20_000
 
