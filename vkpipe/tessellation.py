@@ -220,11 +220,14 @@ class _Frame(NamedTuple):
 
 
 def _maxima(vs: _ViewSamples, index: np.ndarray | None, ex: np.ndarray, ey: np.ndarray, depth: np.ndarray,
-            frame: _Frame) -> np.ndarray:
+            frame: _Frame, plain: np.ndarray | None = None) -> np.ndarray:
     """(K, 4): for each object (view-space translation ex, ey and depth offset
     ``depth``), the maxima of |n·r_uu|·G, |n·r_uv|·G, |n·r_vv|·G and G over its drawn
     samples among ``index`` (None: all); −1 where none is drawn. This is the rule's
-    arithmetic: any subset containing the maximizers gives the same bits."""
+    arithmetic: any subset containing the maximizers gives the same bits.
+    ``plain`` marks objects known to lie inside the frustum's box of directions
+    and between the planes: for them the clamps and the depth test change nothing
+    and are skipped."""
     if index is None:
         x, y, w, mx, my, mz, k = vs.x, vs.y, vs.w, vs.mx, vs.my, vs.mz, vs.k
     else:
@@ -236,13 +239,15 @@ def _maxima(vs: _ViewSamples, index: np.ndarray | None, ex: np.ndarray, ey: np.n
     t_x, t_y = frame.t_max
     for start in range(0, len(ex), rows):
         part = slice(start, start + rows)
+        simple = plain is not None and bool(plain[part].all())
         z = w[None, :] + depth[part, None]
         tx = x[None, :] + ex[part, None]
         tx /= z
-        np.clip(tx, -t_x, t_x, out=tx)
         ty = y[None, :] + ey[part, None]
         ty /= z
-        np.clip(ty, -t_y, t_y, out=ty)
+        if not simple:
+            np.clip(tx, -t_x, t_x, out=tx)
+            np.clip(ty, -t_y, t_y, out=ty)
         tx *= mz
         tx += mx                  # m_x + t_x m_z
         ty *= mz
@@ -253,8 +258,11 @@ def _maxima(vs: _ViewSamples, index: np.ndarray | None, ex: np.ndarray, ey: np.n
         np.sqrt(tx, out=tx)
         g = np.divide(frame.focal, z)
         g *= tx                   # G = f/z · |(m_x + t_x m_z, m_y + t_y m_z)|
-        drawn = (z >= frame.near) & (z <= frame.far)
-        every = bool(drawn.all())
+        if simple:
+            drawn, every = None, True
+        else:
+            drawn = (z >= frame.near) & (z <= frame.far)
+            every = bool(drawn.all())
         for j in range(4):
             kg = g if j == 3 else k[j][None, :] * g
             if not every:
@@ -294,6 +302,11 @@ def _maxima_pruned(vs: _ViewSamples, ex: np.ndarray, ey: np.ndarray, depth: np.n
     # (no inf or NaN that only some subsets of the samples would meet).
     ceiling = scale * float(vs.k.max()) * 2.0 * (1.0 + np.hypot(tcx, tcy) + rho)
     usable = (zc > 0.0) & (z_lo > 0.0) & np.isfinite(ceiling)
+    # Every sample's direction within the clamps' box and depth between the planes (margins
+    # over rounding): the clamps and the depth test would change nothing.
+    inside = 1.0 - 1e-6
+    plain = ((np.abs(tcx) + rho < t_x * inside) & (np.abs(tcy) + rho < t_y * inside)
+             & (zc - vs.radius_w > frame.near / inside) & (zc + vs.radius_w < frame.far * inside))
     rest = np.flatnonzero(~usable)
     if len(rest):
         out[rest] = _maxima(vs, None, ex[rest], ey[rest], depth[rest], frame)
@@ -323,8 +336,8 @@ def _maxima_pruned(vs: _ViewSamples, ex: np.ndarray, ey: np.ndarray, depth: np.n
         bracket += (half_diagonal + float(rho[members].max())) * vs.beta
         bound = vs.k * bracket                              # (4, S): k·G ≤ bound · scale
         probes = np.unique(np.argpartition(bound, -_PROBES, axis=1)[:, -_PROBES:])
-        bx, by, bd = ex[members], ey[members], depth[members]
-        attained = _maxima(vs, probes, bx, by, bd, frame)
+        bx, by, bd, bp = ex[members], ey[members], depth[members], plain[members]
+        attained = _maxima(vs, probes, bx, by, bd, frame, bp)
         # Where a probe is drawn, the maximum is at least its value; where none is, nothing is known.
         floor = np.where(attained >= 0.0, attained / scale[members, None] * (1.0 - _SLACK), 0.0)
         # A value of 0 cannot be beaten by a sample bounded by 0: such samples need no look.
@@ -339,7 +352,7 @@ def _maxima_pruned(vs: _ViewSamples, ex: np.ndarray, ey: np.ndarray, depth: np.n
                 keep[:] = True
                 break
         candidates = np.flatnonzero(keep)
-        out[members] = np.maximum(attained, _maxima(vs, candidates, bx, by, bd, frame))
+        out[members] = np.maximum(attained, _maxima(vs, candidates, bx, by, bd, frame, bp))
     return out
 
 
