@@ -12,8 +12,8 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, seed, settings
 
 from fuzz.harness import (
-    BAD_INPUT, BAD_PNG, GOOD, HANG, INTERNAL, MULTILINE, NOISY, OK, Case, Runner, classify, run_subprocess,
-    valid_png,
+    BAD_INPUT, BAD_PNG, DRIVER, GOOD, HANG, INTERNAL, MULTILINE, NO_DEVICE, NOISY, OK, Case, Runner, classify,
+    run_subprocess, valid_png,
 )
 from fuzz.scenes import cases, toml_text
 
@@ -82,6 +82,15 @@ def test_the_runner_sees_a_hang():
 ])
 def test_classify(tmp_path, code, stderr, outcome):
     assert classify(code, "", stderr, tmp_path, Case([])) == outcome
+
+
+def test_exit_3_is_right_only_for_a_device_the_case_asked_for(tmp_path):
+    missing = "vkpipe: --device 'x' matches no Vulkan device (have: 'llvmpipe')\n"
+    assert classify(3, "", missing, tmp_path, Case(["info", "--device", "x"])) == NO_DEVICE
+    assert classify(3, "", missing, tmp_path, Case(["info", "--device=x"])) == NO_DEVICE
+    failure = "vkpipe: Vulkan driver failure while rendering: VkErrorOutOfDeviceMemory\n"
+    assert classify(3, "", failure, tmp_path, Case(["render", "s.toml", "-o", "o.png"])) == DRIVER
+    assert classify(3, "", failure, tmp_path, Case(["render", "s.toml", "--device", "llvm"])) == DRIVER
 
 
 def test_a_success_without_its_png_is_a_bug(tmp_path):

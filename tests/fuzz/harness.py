@@ -37,7 +37,10 @@ OK, BAD_INPUT, NO_DEVICE = "ok", "bad input (exit 2)", "no device (exit 3)"
 INTERNAL, NOISY, MULTILINE, BAD_PNG = ("internal error (exit 1 or other)", "exit 0 with stderr",
                                         "error not on one line", "exit 0 without a valid PNG")
 SIGNAL, HANG = "signal", "hang"
-OUTCOMES = (OK, BAD_INPUT, NO_DEVICE, INTERNAL, NOISY, MULTILINE, BAD_PNG, SIGNAL, HANG)
+# Exit 3 is right only for a case that names a device the machine lacks; anything
+# else that ends in exit 3 is a driver failure that a scene or option caused.
+DRIVER = "driver failure (exit 3) without --device"
+OUTCOMES = (OK, BAD_INPUT, NO_DEVICE, INTERNAL, NOISY, MULTILINE, BAD_PNG, DRIVER, SIGNAL, HANG)
 GOOD = frozenset({OK, BAD_INPUT, NO_DEVICE})
 
 
@@ -237,8 +240,17 @@ def classify(code: int | None, stdout: str, stderr: str, folder: Path, case: Cas
         if len(lines) != 1 or not stderr.endswith("\n") or "Traceback" in stderr \
                 or not lines[0].startswith("vkpipe: "):
             return MULTILINE
-        return BAD_INPUT if code == 2 else NO_DEVICE
+        if code == 2:
+            return BAD_INPUT
+        return NO_DEVICE if _names_a_missing_device(case.argv, stderr) else DRIVER
     return INTERNAL
+
+
+def _names_a_missing_device(argv: list[str], stderr: str) -> bool:
+    """Whether the case asked with ``--device`` for a device this machine lacks, and
+    the error says so."""
+    asked = any(arg == "--device" or arg.startswith("--device=") for arg in argv)
+    return asked and "matches no Vulkan device" in stderr
 
 
 def valid_png(path: Path) -> bool:
