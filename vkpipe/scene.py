@@ -31,8 +31,9 @@ from .errors import SceneError
 from .expressions import ExpressionError, evaluate
 
 try:
-    # The same parser as the standard library's tomllib (which is a copy of it), but
-    # compiled: 3-4x faster on a scene of 10,000 objects, and quicker to import.
+    # A dependency: the parser the standard library's tomllib was copied from, compiled
+    # (3-4x faster on a scene of 10,000 objects, and quicker to import). Newer releases
+    # also read TOML 1.1 (e.g. newlines and a trailing comma in inline tables).
     import tomli as tomllib
 except ImportError:
     import tomllib
