@@ -209,3 +209,29 @@ def test_bad_frame_requests_are_exit_2(tmp_path, args, needle):
 
 def test_unknown_study_is_exit_2_with_a_hint():
     assert_one_line_error(run_cli("study", "zfigth"), 2, "did you mean 'zfight'")
+
+
+def test_a_corrupt_pipeline_cache_leaves_stderr_empty(tmp_path):
+    scene = tmp_path / "scene.toml"
+    scene.write_text("[image]\nwidth = 16\nheight = 12\n" + GOOD_OBJECT)
+    env = {"VKPIPE_CACHE_DIR": str(tmp_path / "cache")}
+    assert run_cli("render", str(scene), "-o", str(tmp_path / "out.png"), env=env).returncode == 0
+    (cache,) = (tmp_path / "cache").glob("pipelines-*.bin")
+    cache.write_bytes(b"bad")
+    quiet = run_cli("render", str(scene), "-o", str(tmp_path / "out.png"), env=env)
+    assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr
+    cache.write_bytes(b"bad")
+    # run_cli drops VKPIPE_DEBUG: set it here to see the warning that an ordinary run keeps quiet.
+    told = subprocess.run([sys.executable, "-m", "vkpipe", "render", str(scene), "-o", str(tmp_path / "out.png")],
+                          capture_output=True, text=True, timeout=120, cwd=ROOT,
+                          env=dict(os.environ, VKPIPE_VALIDATION="1", VKPIPE_DEBUG="1", **env))
+    assert told.returncode == 0
+    assert told.stderr.splitlines() == [f"vkpipe: warning: ignoring pipeline cache {cache}: too short (3 bytes)"]
+
+
+def test_write_png_where_no_file_can_be_made_is_bad_input():
+    from vkpipe.errors import SceneError
+    from vkpipe.imageio import write_png
+
+    with pytest.raises(SceneError, match="cannot write"):
+        write_png("/proc/vkpipe-cannot-write-here.png", np.zeros((2, 2, 3), np.uint8))

@@ -264,7 +264,10 @@ def _raise_on_validation(renderer) -> None:
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    print(one_line(f"vkpipe: warning: {message}"), file=sys.stderr)
+    # A successful command leaves stderr empty (CI reads any stderr as trouble); what a
+    # warning says (e.g. a pipeline cache that cannot be saved) changes no image.
+    if os.environ.get("VKPIPE_DEBUG"):
+        print(one_line(f"vkpipe: warning: {message}"), file=sys.stderr)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -106,7 +106,10 @@ def write_png(path: str | os.PathLike, pixels: np.ndarray) -> Path:
     if pixels.dtype != np.uint8 or pixels.ndim != 3 or pixels.shape[2] not in (3, 4):
         raise ValueError(f"expected uint8 (H, W, 3|4) pixels, got {pixels.dtype} {pixels.shape}")
     encoded = encode_png(pixels)
-    fd, temporary = create_temporary(out.parent or Path("."), out.name)
+    try:
+        fd, temporary = create_temporary(out.parent or Path("."), out.name)
+    except OSError as error:
+        raise SceneError(f"cannot write {str(out)!r}: {error.strerror or error}") from None
     try:
         with os.fdopen(fd, "wb") as handle:
             handle.write(encoded)
