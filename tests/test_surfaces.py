@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from vkpipe import surfaces
 from vkpipe.errors import SceneError
 from vkpipe.surfaces import (SURFACE_PARAMS, SURFACES, Cone, Cylinder, Flag, Mesh, Mobius, Plane,
                              Sphere, Surface, Torus, make_surface, tessellate)
@@ -348,3 +349,21 @@ def test_index_topology_is_cached_and_read_only():
 def test_tessellate_rejects_empty_grid():
     with pytest.raises(ValueError):
         tessellate(Sphere(), 0, 4)
+
+
+def test_grid_caches_are_bounded_by_bytes():
+    # A grid above the bound is made but not kept; small ones are kept and reused.
+    surfaces.grid_indices.cache_clear()
+    big = 1500     # 1500 x 1500 quads: 54 MB of indices, over the bound
+    first = surfaces.grid_indices(big, big, False)
+    assert first.nbytes > surfaces.GRID_CACHE_BYTES
+    assert surfaces.grid_indices.cache_bytes() == 0
+    assert surfaces.grid_indices(big, big, False) is not first
+    small = surfaces.grid_indices(8, 4, False)
+    assert surfaces.grid_indices(8, 4, False) is small
+    assert surfaces.grid_indices.cache_bytes() == small.nbytes
+    # Filling past the bound evicts the oldest entries, never holding more than the bound.
+    for m in range(200, 400, 10):
+        surfaces.grid_indices(m, m, True)
+        assert surfaces.grid_indices.cache_bytes() <= surfaces.GRID_CACHE_BYTES
+    assert surfaces.grid_indices(8, 4, False) is not small

@@ -48,9 +48,6 @@ MAX_IDLE_BYTES = 128 << 20
 MAX_SPARE_BYTES = 32 << 20
 # Freeing this much at once is worth a malloc_trim (vk/device.py keeps freed memory otherwise).
 TRIM_BYTES = 16 << 20
-# surfaces caches the (u, v) grid and indices of recent tessellations; a grid this
-# large is dropped from those caches at once (it would pin ~48 bytes a vertex).
-LARGE_GRID_VERTICES = 1 << 20
 
 
 @dataclass(eq=False)
@@ -230,8 +227,6 @@ class MeshCache:
                     buffers.clusters = clusters.build(mesh.positions, indices, triangles)
                     buffers.cluster_triangles = None
             del mesh, vertices
-            if (m + 1) * (n + 1) >= LARGE_GRID_VERTICES:
-                _forget_large_grids()
         t2 = time.perf_counter()
         timing["tessellate_ms"] += (t1 - t0) * 1e3
         timing["upload_ms"] += (t2 - t1) * 1e3
@@ -278,8 +273,6 @@ class MeshCache:
             descriptor_set = kernel.descriptor_set(vertices.handle, vertices.size, parameters.handle,
                                                    evaluation.PARAMETER_BYTES)
             stack.pop_all()
-        if vertex_count >= LARGE_GRID_VERTICES:
-            _forget_large_grids()
         return MeshBuffers(vertices=vertices, indices=index_buffer, index_count=int(indices.size),
                             grid=grid, evaluation=DeviceEvaluation(kernel, parameters, descriptor_set, vertex_count))
 
@@ -360,11 +353,3 @@ class MeshCache:
         self.object_meshes.clear()
         self.frame_keys = set()
         self.frame_evaluations = []
-
-
-def _forget_large_grids() -> None:
-    """Drop surfaces' cached (u, v) grids and indices, which would otherwise keep a
-    large grid's arrays alive after its mesh is freed (the caches are keyed by grid
-    size, not bounded by bytes; small grids are cheap to make again)."""
-    surfaces.grid_indices.cache_clear()
-    surfaces._grid.cache_clear()

@@ -16,7 +16,9 @@ import dataclasses
 import difflib
 import functools
 import math
+import threading
 from abc import ABC, abstractmethod
+from collections import OrderedDict
 from collections.abc import Mapping
 from types import MappingProxyType
 from typing import ClassVar
@@ -517,7 +519,52 @@ class Mesh:
         return out
 
 
-@functools.lru_cache(maxsize=64)
+# Bytes each grid cache below may hold: a grid of a few million vertices is made
+# once, drawn, and its arrays must not outlive its mesh (the memory is handed back).
+GRID_CACHE_BYTES = 32 << 20
+
+
+def _cache_bounded_by_bytes(max_bytes: int):
+    """An LRU cache for functions that return read-only arrays (or tuples of them),
+    bounded by the bytes it keeps rather than by entry count; a result larger than
+    the bound is returned without being kept."""
+    def wrap(function):
+        entries: OrderedDict = OrderedDict()
+        held = 0
+        lock = threading.Lock()
+
+        @functools.wraps(function)
+        def cached(*args):
+            nonlocal held
+            with lock:
+                entry = entries.get(args)
+                if entry is not None:
+                    entries.move_to_end(args)
+                    return entry[0]
+            value = function(*args)
+            size = sum(a.nbytes for a in (value if isinstance(value, tuple) else (value,)))
+            if size <= max_bytes:
+                with lock:
+                    if args not in entries:
+                        entries[args] = (value, size)
+                        held += size
+                    while held > max_bytes:
+                        held -= entries.popitem(last=False)[1][1]
+            return value
+
+        def cache_clear() -> None:
+            nonlocal held
+            with lock:
+                entries.clear()
+                held = 0
+
+        cached.cache_clear = cache_clear
+        cached.cache_bytes = lambda: held
+        return cached
+    return wrap
+
+
+@_cache_bounded_by_bytes(GRID_CACHE_BYTES)
 def grid_indices(m: int, n: int, flip: bool) -> np.ndarray:
     # Re-tessellating an animated surface reuses the same topology every frame.
     i = np.arange(m, dtype=np.uint32)
@@ -551,7 +598,7 @@ def tessellate(surface: Surface, m: int, n: int) -> Mesh:
     return Mesh(vertices[:, 0:3], vertices[:, 3:6], vertices[:, 6:8], indices, m, n)
 
 
-@functools.lru_cache(maxsize=64)
+@_cache_bounded_by_bytes(GRID_CACHE_BYTES)
 def _grid(m: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(u, v) of every vertex (u varies fastest) and the same as float32 pairs."""
     uu, vv = np.meshgrid(np.linspace(0.0, 1.0, m + 1), np.linspace(0.0, 1.0, n + 1))
