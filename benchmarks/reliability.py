@@ -439,13 +439,15 @@ def _status(row: dict) -> str:
 
 def markdown(report: dict) -> str:
     m = report["machine"]
-    runs: dict[tuple, list[str]] = {}
+    runs: dict[tuple, list[dict]] = {}
     for case, run in report["runs"].items():
-        runs.setdefault((run["command"], run["finished"][:16], run.get("commit") or "?"), []).append(case)
-    measured = "; ".join(f"case{'s' if len(cases) > 1 else ''} {', '.join(cases)}: `{command}`, finished "
-                         f"{finished} (commit {commit}, with the work tree as it was)"
-                         for (command, finished, commit), cases in runs.items())
-    out = ["# Reliability figures", "", f"Measured by {measured}.",
+        runs.setdefault((run["command"], run.get("commit") or "?"), []).append({"case": case, **run})
+    measured = "; ".join(
+        f"case{'s' if len(group) > 1 else ''} {', '.join(r['case'] for r in group)} by `{command}` at commit "
+        f"{commit} (the work tree as it was), {min(r['started'] for r in group)[:16]} to "
+        f"{max(r['finished'] for r in group)[11:16]}"
+        for (command, commit), group in runs.items())
+    out = ["# Reliability figures", "", f"Measured: {measured}.",
            f"Machine: {m.get('cores')} cores ({m.get('cpu', '?')}), {m.get('memory_gib', '?')} GiB, "
            f"{m.get('device', '?')} ({m.get('driver', '?')}), Python {m.get('python')}, numpy {m.get('numpy')}, "
            f"imageio-ffmpeg {m.get('imageio_ffmpeg') or 'not installed'}; "
