@@ -152,9 +152,9 @@ def test_a_texture_that_is_not_a_regular_file(tmp_path, texture):
     (SPHERE + 'radius = "(-8) ** 0.5"\n', "object[0].radius", 3, "math domain error"),
     (SPHERE + 'radius = "99999999999999999999"\n', "object[0].radius", 3, "integer literal too large"),
     (SPHERE + 'radius = "2e6"\n', "object[0].radius", 3, 'got "2e6" = 2e+06'),
-    ("[camera]\nfov = 1e-4\n", "camera.fov", 2, "at least 0.001 degrees"),
+    ("[camera]\nfov = 1e-31\n", "camera.fov", 2, "at least 1e-30 degrees"),
     ("[camera]\nfar = 1e10\n", "camera.far", 2, "at most 1e+09"),
-    ("[image]\ntolerance = 1e-300\n", "image.tolerance", 2, "at least 0.001 pixels"),
+    ("[image]\ntolerance = 0\n", "image.tolerance", 2, "must be > 0"),
     (SPHERE + "scale = 1e-7\n", "object[0].scale", 3, "[1e-06, 1e+06]"),
     (SPHERE + "scale = [1, 1, 1e7]\n", "object[0].scale", 3, "[1e-06, 1e+06]"),
     (SPHERE + "translate = [1e10, 0, 0]\n", "object[0].translate", 3, "at most 1e+09"),
@@ -326,6 +326,10 @@ QUIET_SCENES = {
     "wavy flag": '[[object]]\nsurface = "flag"\nK = 1000\nD = 1e6\nphase = 1e9\n',
     "thin torus": '[[object]]\nsurface = "torus"\nR = 1e6\nr = 1e-6\n[camera]\neye = [0, 0, 3e6]\nfar = 1e7\n',
     "small tolerance": "[image]\ntolerance = 0.001\n" + SPHERE,
+    # The auto rule stops at the memory budget (tests/test_budget.py checks the grid and memory).
+    "tiny tolerance": "[image]\ntolerance = 1e-300\n" + SPHERE,
+    "tiny fov": SPHERE + "[camera]\nfov = 1e-7\n",
+    "tiniest fov": SPHERE + "[camera]\nfov = 1e-30\n",
     "dense checker": SPHERE + 'material = { texture = "checker", checker = [65536, 65536] }\n',
 }
 

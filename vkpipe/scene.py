@@ -60,8 +60,9 @@ MAX_MAGNITUDE = 1e9
 # products of derivatives behind a normal stay normal float32 numbers.
 MIN_SIZE, MAX_SIZE = 1e-6, 1e6
 MIN_NEAR = 1e-6              # camera.near; far is bounded by MAX_MAGNITUDE
-MIN_FOV = 1e-3               # degrees: 1/tan(fov/2) stays a float32
-MIN_TOLERANCE = 1e-3         # pixels, [image] tolerance
+# camera.fov: the projection's 1/tan(fov/2) must stay a finite float32 (a tiny fov is
+# valid: the auto rule then picks the finest grid the memory budget allows).
+MIN_FOV = 1e-30              # degrees
 MAX_FLAG_K = 1000.0          # the auto rule samples 32 points per wave of a flag
 MAX_CHECKER = 65536          # checker squares along u or v
 # [animation] fps: a GIF stores a frame's duration in centiseconds in 16 bits.
@@ -957,7 +958,7 @@ def _animation_table(r: _Reader, value: Any) -> tuple[int, int, float]:
 
 _IMAGE_PARSERS: dict[str, Parser] = {
     "width": _image_size, "height": _image_size, "background": _display_colour,
-    "samples": _samples, "tolerance": _at_least(MIN_TOLERANCE, " pixels"), "depth": _choices(DEPTH_FORMATS),
+    "samples": _samples, "tolerance": _positive, "depth": _choices(DEPTH_FORMATS),
     "depth_mode": _choices(DEPTH_MODES), "alpha": _boolean, "srgb": _boolean,
     "transparency": _choices(TRANSPARENCY_MODES), "peel_layers": _peel_layers,
     "normal_transform": _choices(NORMAL_TRANSFORMS), "memory_budget": _memory_budget,

@@ -112,8 +112,8 @@ CAMERA = {
             odd_vector()),
     "lookat": (st.sampled_from([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0, 0, -1e9]]), odd_vector()),
     "vup": (st.sampled_from([[0.0, 1.0, 0.0], [0.0, 1e-300, 0.0], [1, 1, 0], [0, 5e-324, 0]]), odd_vector()),
-    "fov": (st.one_of(st.floats(1.0, 170.0), st.sampled_from([1e-3, 179.999])),
-            st.sampled_from([0, 180, 1e-4, 1e-300, -40])),
+    "fov": (st.one_of(st.floats(1.0, 170.0), st.sampled_from([1e-3, 1e-7, 1e-30, 179.999])),
+            st.sampled_from([0, 180, 1e-31, 1e-300, -40])),
     "near": (st.sampled_from([0.1, 1.0, 1e-6, 0.5]), st.sampled_from([0, 1e-7, 1e-300, 1e9, 25])),
     "far": (st.sampled_from([20.0, 100.0, 1e9, 50]), st.sampled_from([1e10, 0.5, 1e308])),
 }
