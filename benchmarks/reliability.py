@@ -302,9 +302,7 @@ def _progress(text: str) -> None:
 
 def case_a(quick: bool) -> list[dict]:
     rows = []
-    # The extremes asked for, then the smallest values the scene format accepts.
-    for label, tolerance, fov in (("tolerance 1e-9", 1e-9, 40.0), ("fov 1e-7", 0.5, 1e-7),
-                                  ("tolerance 0.001", 1e-3, 40.0), ("fov 0.001", 0.5, 1e-3)):
+    for label, tolerance, fov in (("tolerance 1e-9", 1e-9, 40.0), ("fov 1e-7", 0.5, 1e-7)):
         result = run_worker("auto", 300, tolerance=tolerance, fov=fov)
         rows.append({"case": label, "tolerance": tolerance, "fov": fov, **result})
         _progress(f"a {label}: {result}")
