@@ -288,3 +288,18 @@ def test_reference_is_independent_of_the_rasterizer_code():
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     assert run.stdout.strip() == "[]"
+
+
+def test_cli_reference_memory_is_bounded_by_the_band_not_the_image(tmp_path):
+    # 4096 x 4096 of a small torus: the whole float image alone would be 384 MiB
+    # (and several times that while tracing); the bands need a few MiB.
+    path = tmp_path / "s.toml"
+    path.write_text('[image]\nwidth = 4096\nheight = 4096\n[[object]]\nsurface = "torus"\nR = 0.05\nr = 0.02\n')
+    out = tmp_path / "ref.png"
+    code = ("import resource, sys; from vkpipe.cli import main; code = main(sys.argv[1:]); "
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024); sys.exit(code)")
+    run = subprocess.run([sys.executable, "-c", code, "render", str(path), "--reference", "-o", str(out)],
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    assert int(run.stdout.split()[-1]) < 300, run.stdout     # MiB of peak RSS
+    assert read_image(out).shape == (4096, 4096, 3)

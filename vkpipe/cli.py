@@ -139,19 +139,22 @@ def _render(args: argparse.Namespace) -> int:
         return _render_frames(args, scene)
     stats: dict = {}
     if args.reference:
-        from .reference import to_uint8, trace_scene
+        # Traced and written band by band: memory stays bounded at any image size.
+        from .reference.render import write_reference_png
 
-        traced = trace_scene(scene, args.supersample or 1)
-        pixels = to_uint8(traced.image)
-        stats.update({"reference": True, "supersample": traced.supersample,
-                      "width": scene.image.width, "height": scene.image.height,
-                      "total_ms": round(traced.seconds * 1e3, 3)})
-    else:
-        from .renderer import Renderer
+        with _output_errors(args.output):
+            write_reference_png(scene, args.output, args.supersample or 1)
+        if args.stats:
+            stats.update({"reference": True, "supersample": args.supersample or 1,
+                          "width": scene.image.width, "height": scene.image.height,
+                          "total_ms": round((time.perf_counter() - started) * 1e3, 3)})
+            print(json.dumps(stats))
+        return 0
+    from .renderer import Renderer
 
-        with Renderer(args.device) as renderer:
-            pixels = renderer.render(scene, stats=stats if args.stats else None)
-        _raise_on_validation(renderer)
+    with Renderer(args.device) as renderer:
+        pixels = renderer.render(scene, stats=stats if args.stats else None)
+    _raise_on_validation(renderer)
     write_start = time.perf_counter()
     with _output_errors(args.output):
         write_png(args.output, pixels)
