@@ -296,8 +296,10 @@ def test_cli_reference_memory_is_bounded_by_the_band_not_the_image(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text('[image]\nwidth = 4096\nheight = 4096\n[[object]]\nsurface = "torus"\nR = 0.05\nr = 0.02\n')
     out = tmp_path / "ref.png"
-    code = ("import resource, sys; from vkpipe.cli import main; code = main(sys.argv[1:]); "
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024); sys.exit(code)")
+    # VmHWM, not ru_maxrss: the latter survives exec, so a child would report its parent's peak.
+    code = ("import sys; from vkpipe.cli import main; code = main(sys.argv[1:]); "
+            "print([int(line.split()[1]) // 1024 for line in open('/proc/self/status') "
+            "if line.startswith('VmHWM:')][0]); sys.exit(code)")
     run = subprocess.run([sys.executable, "-c", code, "render", str(path), "--reference", "-o", str(out)],
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr
