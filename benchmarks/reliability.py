@@ -343,10 +343,9 @@ def case_c(quick: bool) -> list[dict]:
 
 
 def case_d(quick: bool) -> list[dict]:
-    # (size, torus radius, streamed or CLI, timeout): the CLI row at the largest size
-    # it is run at; 16384² through a path that keeps float images would need ~25 GB.
+    # (size, torus radius, the API or the CLI, timeout); R = 0.05 keeps 16384² to a minute.
     plan = [(1024, 1.0, "reference", 300), (4096, 1.0, "reference", 600), (4096, 1.0, "reference-cli", 600),
-            (16384, 0.05, "reference", 600), (1024, 1.0, "reference-cli", 300)]
+            (16384, 0.05, "reference", 600), (16384, 0.05, "reference-cli", 600), (1024, 1.0, "reference-cli", 300)]
     if quick:
         plan = [(1024, 1.0, "reference", 300), (1024, 1.0, "reference-cli", 300), (4096, 0.05, "reference", 300)]
     rows = []
