@@ -21,7 +21,7 @@ from typing import Iterable, Iterator, Sequence
 import numpy as np
 
 from .errors import SceneError
-from .imageio import check_output_path, create_temporary, write_png
+from .imageio import check_output_path, write_atomically, write_png
 from .scene import Scene, scene_at
 
 VIDEO_SUFFIXES = (".gif", ".mp4")
@@ -140,7 +140,7 @@ def write_gif(output: str | os.PathLike, images: Iterable[np.ndarray], fps: floa
             stream.add(pixels)
         stream.close()
 
-    return _atomic(str(output), save)
+    return write_atomically(Path(output), save)
 
 
 class _GifStream:
@@ -226,20 +226,6 @@ def _write_mp4(output: str, rendered, fps: float) -> Path:
             writer.close()
         if os.path.exists(temporary):
             os.unlink(temporary)
-    return out
-
-
-def _atomic(output: str, save) -> Path:
-    out = Path(output)
-    fd, temporary = create_temporary(out.parent or Path("."), out.name)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            save(handle)
-        os.replace(temporary, out)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
     return out
 
 

@@ -8,7 +8,7 @@ import struct
 import warnings
 import zlib
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, Callable
 
 import numpy as np
 
@@ -106,19 +106,27 @@ def write_png(path: str | os.PathLike, pixels: np.ndarray) -> Path:
     if pixels.dtype != np.uint8 or pixels.ndim != 3 or pixels.shape[2] not in (3, 4):
         raise ValueError(f"expected uint8 (H, W, 3|4) pixels, got {pixels.dtype} {pixels.shape}")
     encoded = encode_png(pixels)
+    return write_atomically(out, lambda handle: handle.write(encoded))
+
+
+def write_atomically(out: Path, write: Callable[[BinaryIO], object]) -> Path:
+    """Call ``write(handle)`` on a temporary file beside ``out``, then rename it onto
+    ``out``: a failure at any point (a full disk, an exception in ``write``)
+    removes the temporary and leaves no half-written file. An OSError becomes a
+    SceneError naming ``out`` (the output is the user's input)."""
+    temporary = None
     try:
         fd, temporary = create_temporary(out.parent or Path("."), out.name)
-    except OSError as error:
-        raise SceneError(f"cannot write {str(out)!r}: {error.strerror or error}") from None
-    try:
         with os.fdopen(fd, "wb") as handle:
-            handle.write(encoded)
+            write(handle)
         os.replace(temporary, out)
     except OSError as error:
-        _remove_quietly(temporary)
+        if temporary is not None:
+            _remove_quietly(temporary)
         raise SceneError(f"cannot write {str(out)!r}: {error.strerror or error}") from None
     except BaseException:
-        _remove_quietly(temporary)
+        if temporary is not None:
+            _remove_quietly(temporary)
         raise
     return out
 

@@ -269,42 +269,35 @@ def write_reference_png(scene, path: str | os.PathLike, supersample: int = 1, *,
     bounded at any image size (16384² included). Written to a temporary file and
     renamed, as vkpipe.imageio.write_png; the pixels are those of
     ``to_uint8(render_reference(scene, supersample))``."""
-    from ..imageio import PNG_COMPRESS_LEVEL, check_output_path, create_temporary
+    from ..imageio import PNG_COMPRESS_LEVEL, check_output_path, write_atomically
 
     out = check_output_path(path)
     bands = reference_bands(scene, supersample, tile=tile)     # bad arguments fail before a file exists
     H, W = scene.image.height, scene.image.width
     channels = 4 if scene.image.alpha else 3
-    fd, temporary = create_temporary(out.parent or Path("."), out.name)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(_PNG_SIGNATURE)
-            handle.write(_png_chunk(b"IHDR", struct.pack(">IIBBBBB", W, H, 8, 6 if channels == 4 else 2, 0, 0, 0)))
-            compressor = zlib.compressobj(PNG_COMPRESS_LEVEL, zlib.DEFLATED, 15, 9, zlib.Z_RLE)
-            above = np.zeros(W * channels, np.uint8)    # "Up" of the first row: the row above is zeros
-            pending = bytearray()
-            for _, band in bands:
-                rows = band.reshape(len(band), W * channels)
-                filtered = np.empty((len(rows), W * channels + 1), np.uint8)
-                filtered[:, 0] = 2
-                np.subtract(rows[0], above, out=filtered[0, 1:])
-                np.subtract(rows[1:], rows[:-1], out=filtered[1:, 1:])
-                above = rows[-1].copy()
-                pending += compressor.compress(filtered)
-                if len(pending) >= _IDAT_BYTES:
-                    handle.write(_png_chunk(b"IDAT", bytes(pending)))
-                    pending.clear()
-            pending += compressor.flush()
-            handle.write(_png_chunk(b"IDAT", bytes(pending)))
-            handle.write(_png_chunk(b"IEND", b""))
-        os.replace(temporary, out)
-    except OSError as error:
-        _remove_quietly(temporary)
-        raise SceneError(f"cannot write {str(out)!r}: {error.strerror or error}") from None
-    except BaseException:
-        _remove_quietly(temporary)
-        raise
-    return out
+
+    def write(handle) -> None:
+        handle.write(_PNG_SIGNATURE)
+        handle.write(_png_chunk(b"IHDR", struct.pack(">IIBBBBB", W, H, 8, 6 if channels == 4 else 2, 0, 0, 0)))
+        compressor = zlib.compressobj(PNG_COMPRESS_LEVEL, zlib.DEFLATED, 15, 9, zlib.Z_RLE)
+        above = np.zeros(W * channels, np.uint8)    # "Up" of the first row: the row above is zeros
+        pending = bytearray()
+        for _, band in bands:
+            rows = band.reshape(len(band), W * channels)
+            filtered = np.empty((len(rows), W * channels + 1), np.uint8)
+            filtered[:, 0] = 2
+            np.subtract(rows[0], above, out=filtered[0, 1:])
+            np.subtract(rows[1:], rows[:-1], out=filtered[1:, 1:])
+            above = rows[-1].copy()
+            pending += compressor.compress(filtered)
+            if len(pending) >= _IDAT_BYTES:
+                handle.write(_png_chunk(b"IDAT", bytes(pending)))
+                pending.clear()
+        pending += compressor.flush()
+        handle.write(_png_chunk(b"IDAT", bytes(pending)))
+        handle.write(_png_chunk(b"IEND", b""))
+
+    return write_atomically(out, write)
 
 
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -313,13 +306,6 @@ _IDAT_BYTES = 1 << 20     # IDAT chunks of about this size: few chunks, little h
 
 def _png_chunk(kind: bytes, body: bytes) -> bytes:
     return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
-
-
-def _remove_quietly(path: str) -> None:
-    try:
-        os.unlink(path)
-    except OSError:
-        pass
 
 
 def render_reference(scene, supersample: int = 1) -> np.ndarray:
