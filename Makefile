@@ -94,7 +94,7 @@ goldens: venv
 clean:
 	rm -rf $(STAMPS) out
 
-# Benchmarks (issue 7): vkpipe against moderngl (EGL, GL llvmpipe) and wgpu-py (lavapipe),
+# Benchmarks: vkpipe against moderngl (EGL, GL llvmpipe) and wgpu-py (lavapipe),
 # interleaved in one run; writes benchmarks/results/latest.{json,md}. BENCH_ARGS=--quick for a smoke run.
 BENCH_APT_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libopengl0
 BENCH_ARGS ?=
@@ -117,7 +117,7 @@ bench-deps: bytecode
 	$(PY) -m pip install -q -e '.[test,bench]' --config-settings editable_mode=compat 2>/dev/null \
 	  || $(PY) -m pip install -q -e '.[test,bench]'
 
-# Accuracy against speed (issue 5, docs/accuracy.md): sweep tessellation, shading and MSAA for the
+# Accuracy against speed (docs/accuracy.md): sweep tessellation, shading and MSAA for the
 # examples and the 64-sphere scene; writes benchmarks/results/accuracy/{NAME.csv,NAME.png,summary.md}
 # and copies the three charts of the docs to docs/images/accuracy/. ACCURACY_ARGS=--quick for a smoke run.
 ACCURACY_SCENES := $(wildcard examples/*.toml) benchmarks/accuracy/spheres64_depths.toml

@@ -51,7 +51,7 @@ PEER_LABELS = {
     "wgpu": "wgpu-py on lavapipe",
 }
 SHORT_NAMES = {"vkpipe": "vkpipe", "moderngl": "moderngl", "wgpu": "wgpu"}
-# Targets of issue 7: vkpipe's ratio to a peer must be at most this.
+# The speed targets: vkpipe's ratio to a peer must be at most this.
 TARGET_RATIO = 0.9
 COLD_TARGET_S = 0.25
 DEBIAN_PACKAGES = ("mesa-vulkan-drivers", "libgl1-mesa-dri", "libegl-mesa0", "libegl1",

@@ -1,4 +1,4 @@
-"""The stability studies (vkpipe/studies.py, docs/stability.md; issue 6).
+"""The stability studies (vkpipe/studies.py, docs/stability.md).
 
 Covered elsewhere: reversed-Z at 100 m, the ellipsoid's M⁻ᵀ vs M, OIT and
 peel against the exact composite (tests/test_transparency_modes.py). Here:

@@ -1,4 +1,4 @@
-"""The scene-selectable fixes for where the seed's methods fail (issue 6),
+"""The scene-selectable fixes for where the seed's methods fail,
 against the exact ray-cast reference:
 
 - ``[image] transparency``: sorted (the default), unsorted (the failure),

@@ -1,4 +1,4 @@
-"""Stability studies: where the seed's methods fail, measured (issue 6).
+"""Stability studies: where the seed's methods fail, measured.
 
 ``vkpipe study NAME [-o DIR] [--quick]`` runs one study, ``vkpipe study all``
 every one. Each renders its sweep on one warm Renderer, compares every image

@@ -1,4 +1,4 @@
-"""The workloads W1–W3 (../shared/spec/workloads.md) and the subprocess harness
+"""The workloads W1–W3 (benchmarks/scenes/) and the subprocess harness
 shared by every benchmark entry (the peers and benchmarks/vkpipe_bench.py).
 
 A bench subprocess is run as

@@ -1,6 +1,6 @@
 """Geometry and camera for the peer benchmarks, written independently of vkpipe.
 
-The surfaces are the contract's r(u, v) (../shared/spec/scene-format.md):
+The surfaces are the contract's r(u, v) (docs/scene-format.md):
 
 * sphere  R [cos 2πu sin πv, sin 2πu sin πv, cos πv]
 * flag    [u W, v H, D sin(K u + phase)]
