@@ -95,3 +95,10 @@ def test_an_install_without_its_spirv_says_reinstall(monkeypatch, tmp_path):
     assert str(error.value) == (f"missing SPIR-V {package / 'spirv' / 'surface.vert.spv'} (the installed "
                                 "vkpipe is incomplete: pip install --force-reinstall vkpipe)")
     assert "make" not in str(error.value)
+
+
+def test_the_light_limit_is_the_shaders_light_array():
+    from vkpipe.scene import MAX_LIGHTS
+
+    declared = re.search(r"^#define MAX_LIGHTS (\d+)$", (ROOT / "shaders_glsl" / "common.glsl").read_text(), re.M)
+    assert declared and int(declared.group(1)) == MAX_LIGHTS

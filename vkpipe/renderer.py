@@ -22,7 +22,8 @@ import vulkan as vk
 
 from . import clusters, evaluation, folding, surfaces, tessellation, transforms
 from .errors import DeviceError, SceneError
-from .scene import INDEX_BYTES, MAX_VERTEX_BYTES, SINGLE_SAMPLE_TRANSPARENCY, VERTEX_BYTES, Scene, mesh_bytes
+from .scene import (INDEX_BYTES, MAX_LIGHTS, MAX_VERTEX_BYTES, SINGLE_SAMPLE_TRANSPARENCY, VERTEX_BYTES, Scene,
+                    mesh_bytes)
 from .vk import Device, Instance
 from .meshes import DeviceEvaluation, MeshBuffers, MeshCache
 from .vk.compute import ComputeKernel
@@ -34,7 +35,6 @@ from .vk.texture import Sampler, Texture
 from .vk.transparency import ACCUMULATION_FORMAT, REVEALAGE_FORMAT, OitTargets, PeelTargets
 from .passes import COMPOSITE_PROGRAM, PASS_COLOUR, PASS_OIT, PASS_PEEL, TransparencyPasses
 
-MAX_LIGHTS = 16                       # matches shaders_glsl/common.glsl
 FRAME_UBO_BYTES = 32 + MAX_LIGHTS * 48 + 16 + 64   # eye, counts, lights, depth_peel, window_to_world
 OBJECT_UBO_BYTES = 288                # 3 mat4 + 6 vec4, std140
 TEXTURE_CACHE_SIZE = 32

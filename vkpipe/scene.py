@@ -49,7 +49,7 @@ MAX_IMAGE_SIZE = 16384       # lavapipe's maxImageDimension2D
 # Limits checked when a scene loads (docs/scene-format.md, "Limits"), so that a
 # scene that loads also renders: each is reported with its line, not later.
 MAX_SCENE_BYTES = 16 << 20   # a scene file; larger is refused before it is read
-MAX_LIGHTS = 16              # the light array of shaders_glsl/common.glsl (renderer.MAX_LIGHTS)
+MAX_LIGHTS = 16              # the light array of shaders_glsl/common.glsl (tests/test_spirv.py)
 MAX_OBJECTS = 100_000
 MAX_MATERIALS = 100_000
 MAX_FRAME = 1_000_000        # frame numbers: 0 <= start < stop <= MAX_FRAME
