@@ -145,14 +145,27 @@ def work_objects(count: int, path: str) -> dict:
             "covered_fraction": round(float(np.any(image > 0, axis=2).mean()), 3), "peak_mib": peak}
 
 
-def _reference_scene(size: int, radius: float):
-    from vkpipe.scene import scene_from_dict
+def _reference_scene_text(size: int, radius: float) -> str:
+    """The reference cases' scene: one torus of major radius ``radius``."""
+    return f"""[image]
+width = {size}
+height = {size}
+[camera]
+eye = [0.0, 0.0, 4.0]
+[[light]]
+position = [4.0, 4.0, 6.0]
+[[object]]
+surface = "torus"
+R = {radius}
+r = {0.4 * radius}
+rotate = {{ axis = [1.0, 0.0, 0.0], angle = 60.0 }}
+"""
 
-    return scene_from_dict({"image": {"width": size, "height": size},
-                            "camera": {"eye": [0.0, 0.0, 4.0]},
-                            "light": [{"position": [4.0, 4.0, 6.0]}],
-                            "object": [{"surface": "torus", "R": radius, "r": 0.4 * radius,
-                                        "rotate": {"axis": [1.0, 0.0, 0.0], "angle": 60.0}}]})
+
+def _reference_scene(size: int, radius: float):
+    from vkpipe.scene import parse_scene
+
+    return parse_scene(_reference_scene_text(size, radius))
 
 
 def work_reference(size: int, radius: float, out: str) -> dict:
@@ -173,19 +186,7 @@ def work_reference_cli(size: int, radius: float, out: str) -> dict:
     from vkpipe.cli import main
 
     scene = Path(out).with_suffix(".toml")
-    scene.write_text(f"""[image]
-width = {size}
-height = {size}
-[camera]
-eye = [0.0, 0.0, 4.0]
-[[light]]
-position = [4.0, 4.0, 6.0]
-[[object]]
-surface = "torus"
-R = {radius}
-r = {0.4 * radius}
-rotate = {{ axis = [1.0, 0.0, 0.0], angle = 60.0 }}
-""")
+    scene.write_text(_reference_scene_text(size, radius))
     start = time.perf_counter()
     code = main(["render", str(scene), "--reference", "-o", out])
     seconds = time.perf_counter() - start
