@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from vkpipe import transforms
-from vkpipe.transforms import (look_at, model_matrix, ndc_to_pixel, normal_matrix,
+from vkpipe.transforms import (look_at, model_matrices, model_matrix, ndc_to_pixel, normal_matrix,
                                perspective, rotation, scaling, translation)
 
 
@@ -269,3 +269,19 @@ def test_window_to_world_inverts_the_projection():
         ndc = clip[:3] / clip[3]
         back = matrix @ np.array([(ndc[0] + 1) * 320, (ndc[1] + 1) * 240, ndc[2], 1.0])
         np.testing.assert_allclose(back[:3] / back[3], point[:3], atol=1e-12)
+
+
+def test_model_matrices_stack_equals_each_trs_product():
+    rng = np.random.default_rng(7)
+    count = 50
+    scale = rng.uniform(0.2, 3.0, (count, 3)) * rng.choice([-1.0, 1.0], (count, 3))
+    axis = rng.normal(size=(count, 3)) * 10.0 ** rng.uniform(-200, 200, (count, 1))
+    angle = rng.uniform(-720, 720, count)
+    translate = rng.uniform(-5, 5, (count, 3))
+    stack = model_matrices(scale, axis, angle, translate)
+    for i in range(count):
+        direction = axis[i] / np.abs(axis[i]).max()
+        product = translation(translate[i]) @ rotation(direction, angle[i]) @ scaling(scale[i])
+        np.testing.assert_allclose(stack[i], product, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError):
+        model_matrices(scale[:1], np.zeros((1, 3)), angle[:1], translate[:1])

@@ -225,35 +225,23 @@ def _camera_matrices(scene: Scene) -> _CameraMatrices:
 
 
 def _object_batch(objects, normal_transform: str) -> _ObjectBatch:
-    """M = T · R · S for every object (Rodrigues, as transforms.rotation), its
+    """M = T · R · S for every object (transforms.model_matrices), its
     normal matrix (the inverse transpose of M's linear part) and winding."""
     count = len(objects)
     scale = np.array([o.scale for o in objects], np.float64).reshape(count, 3)
     axis = np.array([o.rotate.axis for o in objects], np.float64).reshape(count, 3)
     translate = np.array([o.translate for o in objects], np.float64).reshape(count, 3)
-    radians = [math.radians(o.rotate.angle) for o in objects]
-    cos = np.array([math.cos(phi) for phi in radians], np.float64)[:, None, None]
-    sin = np.array([math.sin(phi) for phi in radians], np.float64)[:, None, None]
-    # Scaled by its largest component first, so a tiny or huge axis neither underflows nor overflows.
-    largest = np.abs(axis).max(axis=1)
     with np.errstate(all="ignore"):
-        scaled = axis / largest[:, None]
-        length = np.sqrt(scaled[:, 0] * scaled[:, 0] + scaled[:, 1] * scaled[:, 1] + scaled[:, 2] * scaled[:, 2])
+        largest = np.abs(axis).max(axis=1, initial=0.0)
     for what, bad in (("rotate.axis", ~(largest > 0) | ~np.isfinite(largest)),
                       ("scale", ~np.isfinite(scale).all(axis=1) | (scale == 0).any(axis=1)),
                       ("translate", ~np.isfinite(translate).all(axis=1))):
         if bad.any():     # scene.py refuses these; a Scene changed in code is checked here
             obj = objects[int(np.flatnonzero(bad)[0])]
             raise SceneError("must be finite and non-zero", key_path=f"object[{obj.index}].{what}")
-    d = scaled / length[:, None]
-    cross = np.zeros((count, 3, 3))
-    cross[:, 0, 1], cross[:, 0, 2] = -d[:, 2], d[:, 1]
-    cross[:, 1, 0], cross[:, 1, 2] = d[:, 2], -d[:, 0]
-    cross[:, 2, 0], cross[:, 2, 1] = -d[:, 1], d[:, 0]
-    rotation = cos * np.eye(3) + (1.0 - cos) * (d[:, :, None] * d[:, None, :]) + sin * cross
-    linear = rotation * scale[:, None, :]        # R · S: column j scaled by s_j
-    model = np.zeros((count, 4, 4))
-    model[:, :3, :3], model[:, :3, 3], model[:, 3, 3] = linear, translate, 1.0
+    model = transforms.model_matrices(scale, axis, np.array([o.rotate.angle for o in objects], np.float64),
+                                      translate)
+    linear = model[:, :3, :3]
     inverse = np.linalg.inv(linear)
     normal = np.zeros((count, 4, 4))
     # "model" is the seed's known failure, kept selectable to show it: under

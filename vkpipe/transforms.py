@@ -86,7 +86,41 @@ def rotation(axis: ArrayLike, angle_degrees: float) -> np.ndarray:
 def model_matrix(scale: ArrayLike, axis: ArrayLike, angle_degrees: float,
                  translate: ArrayLike) -> np.ndarray:
     """M = T · R · S: a point is scaled, then rotated, then translated."""
-    return translation(translate) @ rotation(axis, angle_degrees) @ scaling(scale)
+    return model_matrices(_vec3(scale, "scale")[None], _vec3(axis, "rotation axis")[None],
+                          np.array([float(angle_degrees)]), _vec3(translate, "translation")[None])[0]
+
+
+def model_matrices(scale: np.ndarray, axis: np.ndarray, angle_degrees: np.ndarray,
+                   translate: np.ndarray) -> np.ndarray:
+    """M = T · R · S for a stack of N transforms: (N, 3) scales, axes and
+    translations and (N,) angles give (N, 4, 4). Elementwise over the stack (R
+    by Rodrigues, as :func:`rotation`), so a matrix has the same bits alone or
+    among 100,000, and costs what a few did one by one. Axes must be non-zero
+    and everything finite (ValueError)."""
+    scale, axis, translate = (np.asarray(a, np.float64).reshape(-1, 3) for a in (scale, axis, translate))
+    count = len(axis)
+    # math's radians, cos and sin (the platform libm), as rotation() uses: numpy's
+    # vectorized ones may differ in the last bit.
+    radians = [math.radians(a) for a in np.asarray(angle_degrees, np.float64).reshape(count).tolist()]
+    # Scaled by its largest component first, so a tiny or huge axis neither underflows nor overflows.
+    largest = np.abs(axis).max(axis=1, initial=0.0)
+    if not (np.isfinite(scale).all() and np.isfinite(translate).all() and all(map(math.isfinite, radians))
+            and np.isfinite(largest).all() and (largest > 0).all()):
+        raise ValueError("model matrices need finite values and non-zero rotation axes")
+    scaled = axis / largest[:, None]
+    d = scaled / np.sqrt(scaled[:, 0] * scaled[:, 0] + scaled[:, 1] * scaled[:, 1]
+                         + scaled[:, 2] * scaled[:, 2])[:, None]
+    cos = np.array([math.cos(phi) for phi in radians], np.float64).reshape(count, 1, 1)
+    sin = np.array([math.sin(phi) for phi in radians], np.float64).reshape(count, 1, 1)
+    cross = np.zeros((count, 3, 3))
+    cross[:, 0, 1], cross[:, 0, 2] = -d[:, 2], d[:, 1]
+    cross[:, 1, 0], cross[:, 1, 2] = d[:, 2], -d[:, 0]
+    cross[:, 2, 0], cross[:, 2, 1] = -d[:, 1], d[:, 0]
+    rotation_part = cos * np.eye(3) + (1.0 - cos) * (d[:, :, None] * d[:, None, :]) + sin * cross
+    model = np.zeros((count, 4, 4))
+    model[:, :3, :3] = rotation_part * scale[:, None, :]     # R · S: column j scaled by s_j
+    model[:, :3, 3], model[:, 3, 3] = translate, 1.0
+    return model
 
 
 def normal_matrix(model: np.ndarray) -> np.ndarray:
