@@ -23,7 +23,7 @@ import vulkan as vk
 from . import clusters, evaluation, folding, surfaces, tessellation, transforms
 from .errors import DeviceError, SceneError
 from .scene import (INDEX_BYTES, MAX_LIGHTS, MAX_VERTEX_BYTES, SINGLE_SAMPLE_TRANSPARENCY, VERTEX_BYTES, Scene,
-                    mesh_bytes)
+                    fixed_tessellations, format_bytes, mesh_bytes)
 from .vk import Device, Instance
 from .meshes import DeviceEvaluation, MeshBuffers, MeshCache
 from .vk.compute import ComputeKernel
@@ -259,13 +259,6 @@ def _matmul4(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     matrix of a stack gets the same bits whatever the stack's size."""
     return (a[..., :, 0:1] * b[..., 0:1, :] + a[..., :, 1:2] * b[..., 1:2, :]
             + a[..., :, 2:3] * b[..., 2:3, :] + a[..., :, 3:4] * b[..., 3:4, :])
-
-
-def _format_bytes(count: float) -> str:
-    for unit, size in (("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
-        if count >= size:
-            return f"{count / size:.3g} {unit}"
-    return f"{int(count)} bytes"
 
 
 def _frozen(record):
@@ -686,27 +679,20 @@ class Renderer(TransparencyPasses):
         get the finest grid that fits their share, reason "budget". An auto grid
         is also held to AUTO_VERTICES_PER_PIXEL vertices per image pixel."""
         image = scene.image
-        budget = int(getattr(image, "memory_budget", 1 << 30))
+        budget = image.memory_budget
+        fixed_bytes, problem = fixed_tessellations(scene.objects, budget, f"{format_bytes(budget)} memory "
+                                                   "budget ([image] memory_budget)")
+        if problem is not None:       # (scene.py refuses this when loading; a Scene made in code)
+            index, message = problem
+            raise SceneError(message, file=scene.source, key_path=f"object[{index}].tessellation",
+                             hint='use fewer segments, tessellation = "auto", or a larger memory_budget')
         grids: list = [None] * len(shapes)
-        fixed: dict[tuple, tuple[int, int]] = {}      # distinct mesh -> (bytes, first object row)
         autos: list[int] = []
         for row, obj in enumerate(scene.objects):
             if obj.tessellation == "auto":
                 autos.append(row)
-                continue
-            m, n = obj.tessellation
-            grids[row] = (m, n, "fixed", None)
-            fixed.setdefault((obj.surface, tuple(sorted(obj.params.items())), m, n), (mesh_bytes(m, n), row))
-        fixed_bytes = sum(size for size, _ in fixed.values())
-        if fixed_bytes > budget:      # (scene.py refuses this when loading; a Scene made in code)
-            largest = sorted(fixed.values(), key=lambda item: -item[0])[:3]
-            names = ", ".join(f"object[{scene.objects[row].index}] {list(scene.objects[row].tessellation)} "
-                              f"{_format_bytes(size)}" for size, row in largest)
-            raise SceneError(f"the fixed tessellations of the scene need {_format_bytes(fixed_bytes)} of vertex "
-                             f"and index memory, over the {_format_bytes(budget)} memory budget "
-                             f"([image] memory_budget); largest: {names}", file=scene.source,
-                             key_path=f"object[{scene.objects[largest[0][1]].index}].tessellation",
-                             hint='use fewer segments, tessellation = "auto", or a larger memory_budget')
+            else:
+                grids[row] = (*obj.tessellation, "fixed", None)
         if not autos:
             return grids
         left = budget - fixed_bytes
@@ -722,9 +708,9 @@ class Renderer(TransparencyPasses):
             return grids
         minimum = sum(mesh_bytes(*shapes[row].min_segments) for row in demands)
         if minimum > left:
-            raise SceneError(f"is {_format_bytes(budget)}, but even the smallest grids of the {len(demands)} "
-                             f"auto objects need {_format_bytes(minimum)} beside the fixed ones' "
-                             f"{_format_bytes(fixed_bytes)}", file=scene.source, key_path="image.memory_budget",
+            raise SceneError(f"is {format_bytes(budget)}, but even the smallest grids of the {len(demands)} "
+                             f"auto objects need {format_bytes(minimum)} beside the fixed ones' "
+                             f"{format_bytes(fixed_bytes)}", file=scene.source, key_path="image.memory_budget",
                              hint="use fewer objects or a larger memory_budget")
         # Max-min fair shares: the smallest demands are met first.
         order = sorted(demands, key=demands.__getitem__)

@@ -259,8 +259,8 @@ def _check_regular(info: os.stat_result, name: str) -> None:
 
 
 def _too_large(size: int) -> str:
-    return (f"is too large for a scene file ({_format_bytes(size)}; "
-            f"at most {_format_bytes(MAX_SCENE_BYTES)})")
+    return (f"is too large for a scene file ({format_bytes(size)}; "
+            f"at most {format_bytes(MAX_SCENE_BYTES)})")
 
 
 def _file_kind(mode: int) -> str:
@@ -1210,12 +1210,12 @@ def _tessellation(r: _Reader, path: str, value: Any, surface: str,
                       f"got {_show(value)}")
     needed = mesh_bytes(m, n)
     if needed > budget or needed > (_physical_memory() or needed):
-        raise r.error(path, f"{_show(value)} needs {_format_bytes(needed)} of vertex and index memory, "
+        raise r.error(path, f"{_show(value)} needs {format_bytes(needed)} of vertex and index memory, "
                       f"over the {_memory_limit(budget)[1]}",
                       hint='use fewer segments or tessellation = "auto"')
     if (m + 1) * (n + 1) * VERTEX_BYTES > MAX_VERTEX_BYTES:
-        raise r.error(path, f"{_show(value)} needs {_format_bytes((m + 1) * (n + 1) * VERTEX_BYTES)} "
-                      f"of vertex memory, over the {_format_bytes(MAX_VERTEX_BYTES)} cap on one "
+        raise r.error(path, f"{_show(value)} needs {format_bytes((m + 1) * (n + 1) * VERTEX_BYTES)} "
+                      f"of vertex memory, over the {format_bytes(MAX_VERTEX_BYTES)} cap on one "
                       "vertex buffer", hint='use fewer segments or tessellation = "auto"')
     return (m, n)
 
@@ -1225,8 +1225,8 @@ def _memory_limit(budget: int) -> tuple[int, str]:
     the budget, unless the machine has less memory than that."""
     physical = _physical_memory()
     if physical is not None and physical < budget:
-        return physical, f"{_format_bytes(physical)} of this machine's memory (less than the memory budget)"
-    return budget, f"{_format_bytes(budget)} memory cap set by [image] memory_budget or VKPIPE_MEMORY_BUDGET"
+        return physical, f"{format_bytes(physical)} of this machine's memory (less than the memory budget)"
+    return budget, f"{format_bytes(budget)} memory cap set by [image] memory_budget or VKPIPE_MEMORY_BUDGET"
 
 
 @functools.lru_cache(maxsize=1)
@@ -1237,10 +1237,13 @@ def _physical_memory() -> int | None:
         return None
 
 
-def _check_memory_budget(r: _Reader, objects: Iterable[SceneObject], budget: int) -> None:
-    """The fixed tessellations of the whole scene within the budget. A mesh shared by
+def fixed_tessellations(objects: Iterable[SceneObject], limit: int,
+                        limit_text: str) -> tuple[int, tuple[int, str] | None]:
+    """(bytes of the fixed tessellations of ``objects``, None if they fit in ``limit``
+    bytes, else (the object index of the largest, the message)). A mesh shared by
     several objects (same surface, parameters and grid) is uploaded once, so it
-    counts once."""
+    counts once. ``limit_text`` says where the limit comes from. (The loader checks
+    this with line numbers; the renderer again for a Scene made in code.)"""
     sizes: dict[tuple, tuple[int, SceneObject]] = {}
     total = 0
     for obj in objects:
@@ -1250,19 +1253,24 @@ def _check_memory_budget(r: _Reader, objects: Iterable[SceneObject], budget: int
         if key not in sizes:
             sizes[key] = (mesh_bytes(*obj.tessellation), obj)
             total += sizes[key][0]
-    limit, what = _memory_limit(budget)
     if total <= limit:
-        return
+        return total, None
     largest = sorted(sizes.values(), key=lambda item: -item[0])[:3]
-    listed = ", ".join(f"object[{obj.index}] {_show(list(obj.tessellation))} {_format_bytes(size)}"
+    listed = ", ".join(f"object[{obj.index}] {_show(list(obj.tessellation))} {format_bytes(size)}"
                        for size, obj in largest)
-    raise r.error(f"object[{largest[0][1].index}].tessellation",
-                  f"the fixed tessellations of the scene need {_format_bytes(total)} of vertex and index "
-                  f"memory, over the {what}; largest: {listed}",
-                  hint='use fewer segments or tessellation = "auto"')
+    return total, (largest[0][1].index, f"the fixed tessellations of the scene need {format_bytes(total)} of "
+                   f"vertex and index memory, over the {limit_text}; largest: {listed}")
 
 
-def _format_bytes(n: int) -> str:
+def _check_memory_budget(r: _Reader, objects: Iterable[SceneObject], budget: int) -> None:
+    _, problem = fixed_tessellations(objects, *_memory_limit(budget))
+    if problem is not None:
+        index, message = problem
+        raise r.error(f"object[{index}].tessellation", message, hint='use fewer segments or tessellation = "auto"')
+
+
+def format_bytes(n: int) -> str:
+    """``n`` bytes for a message: 1.5 GiB, 64 MiB, 12 bytes."""
     for unit, size in (("PiB", 1 << 50), ("TiB", 1 << 40), ("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
         if n >= size:
             return f"{n / size:.3g} {unit}" if n < size * 1024 else f"{n / size:.3e} {unit}"
