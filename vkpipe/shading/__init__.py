@@ -1,0 +1,1 @@
+"""Shading models: one file per model (placeholder)."""

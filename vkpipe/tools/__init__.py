@@ -1,0 +1,1 @@
+"""Tools beside the renderer: accuracy sweeps and studies (placeholder)."""
