@@ -7,12 +7,7 @@ PY := $(VENV)/bin/python
 STAMPS := .stamps
 APT_PACKAGES := mesa-vulkan-drivers libvulkan1 glslang-tools vulkan-validationlayers
 GLSLANG ?= glslangValidator
-SHADERS := $(wildcard shaders_glsl/*.vert shaders_glsl/*.frag shaders_glsl/*.comp)
-# Shaders that sample textures also compile with -DTEXTURED into spirv/textured/
-# (untextured pipelines then interpolate no texture coordinates).
-TEXTURED_SHADERS := $(shell grep -lE 'TEXTURED|texture\.glsl' $(SHADERS))
-SPIRV := $(patsubst shaders_glsl/%,spirv/%.spv,$(SHADERS)) \
-         $(patsubst shaders_glsl/%,spirv/textured/%.spv,$(TEXTURED_SHADERS))
+SHADER_INCLUDES := $(wildcard shaders_glsl/*.glsl)
 # $(call apt_ensure,PACKAGES,WHO): install the missing Debian packages with apt-get
 # as root; otherwise print the one apt command to run and fail.
 define apt_ensure
@@ -69,14 +64,19 @@ wheel-check: bytecode
 bytecode: venv
 	@$(PY) -m compileall -q vkpipe
 
-# Recompile the SPIR-V (needs glslangValidator); the .spv files are committed.
-spirv: $(SPIRV)
-spirv/textured/%.spv: shaders_glsl/% $(wildcard shaders_glsl/*.glsl)
-	@mkdir -p spirv/textured
-	$(GLSLANG) -V --target-env vulkan1.3 -DTEXTURED -o $@ $<
-spirv/%.spv: shaders_glsl/% $(wildcard shaders_glsl/*.glsl)
-	@mkdir -p spirv
-	$(GLSLANG) -V --target-env vulkan1.3 -o $@ $<
+# Recompile the stale SPIR-V (needs glslangValidator); the .spv files are committed. What is
+# built from what (each shading model's stages, their -DTEXTURED variants in spirv/textured/,
+# the composite pass, the compute kernels) is `python -m vkpipe.shaders`: SOURCE OUTPUT [DEFINES]
+# a line. A target is stale when its source or any include is newer than it.
+spirv: venv
+	@targets=$$($(PY) -m vkpipe.shaders) || exit 1; \
+	echo "$$targets" | while read -r source output defines; do \
+	  if [ ! -f "$$output" ] || [ -n "$$(find $$source $(SHADER_INCLUDES) -newer $$output)" ]; then \
+	    mkdir -p "$$(dirname $$output)"; \
+	    echo "$(GLSLANG) -V --target-env vulkan1.3 $${defines:+$$defines }-o $$output $$source"; \
+	    $(GLSLANG) -V --target-env vulkan1.3 $$defines -o $$output $$source || exit 1; \
+	  fi; \
+	done
 
 # Re-render the README pictures from the example scenes.
 examples: venv

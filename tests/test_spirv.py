@@ -4,37 +4,54 @@ from __future__ import annotations
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from vkpipe.errors import DeviceError
+from vkpipe.shaders import spirv_targets
 
 ROOT = Path(__file__).resolve().parent.parent
+# The build list `make spirv` reads (python -m vkpipe.shaders): every shading model's stages,
+# their -DTEXTURED variants, the composite pass and the compute kernels.
+TARGETS = spirv_targets()
 SOURCES = sorted(p for p in (ROOT / "shaders_glsl").iterdir() if p.suffix in (".vert", ".frag", ".comp"))
-# The Makefile's rule: a source that mentions TEXTURED or includes texture.glsl
-# also compiles with -DTEXTURED into spirv/textured/.
-TEXTURED = [p for p in SOURCES if re.search(r"TEXTURED|texture\.glsl", p.read_text())]
-BUILDS = [(p, (), ROOT / "spirv" / f"{p.name}.spv") for p in SOURCES] + \
-         [(p, ("-DTEXTURED",), ROOT / "spirv" / "textured" / f"{p.name}.spv") for p in TEXTURED]
 
 
-def test_every_shader_has_committed_spirv():
-    assert SOURCES and TEXTURED, "no shader sources found"
-    missing = [str(out.relative_to(ROOT)) for _, _, out in BUILDS if not out.is_file()]
+def test_every_target_has_committed_spirv():
+    assert TARGETS and any(target.defines for target in TARGETS), "no shader targets"
+    missing = [target.output for target in TARGETS if not (ROOT / target.source).is_file()]
+    assert not missing, f"targets without a GLSL source: {missing}"
+    missing = [target.output for target in TARGETS if not (ROOT / target.output).is_file()]
     assert not missing, f"run `make spirv` and commit: {missing}"
 
 
-@pytest.mark.parametrize("source, flags, committed", BUILDS,
-                         ids=[str(out.relative_to(ROOT / "spirv")) for _, _, out in BUILDS])
-def test_committed_spirv_is_not_stale(tmp_path, source, flags, committed):
+def test_every_shader_source_is_built_and_every_spirv_is_a_target():
+    built = {ROOT / target.source for target in TARGETS}
+    assert [p.name for p in SOURCES if p not in built] == []
+    outputs = {ROOT / target.output for target in TARGETS}
+    stray = [str(p.relative_to(ROOT)) for p in sorted((ROOT / "spirv").rglob("*.spv")) if p not in outputs]
+    assert stray == [], f"committed SPIR-V that nothing builds: {stray}"
+
+
+def test_the_makefile_prints_the_same_list():
+    lines = subprocess.run([sys.executable, "-m", "vkpipe.shaders"], cwd=ROOT, check=True,
+                           capture_output=True, text=True).stdout.splitlines()
+    assert lines == [" ".join([t.source, t.output, *(f"-D{d}" for d in t.defines)]) for t in TARGETS]
+    assert "-m vkpipe.shaders" in (ROOT / "Makefile").read_text()
+
+
+@pytest.mark.parametrize("target", TARGETS, ids=[target.name for target in TARGETS])
+def test_committed_spirv_is_not_stale(tmp_path, target):
     compiler = shutil.which("glslangValidator")
     assert compiler, "glslangValidator not found (apt-get install glslang-tools; `make test` does it)"
-    out = tmp_path / committed.name
-    # Same flags as the Makefile's spirv targets.
-    subprocess.run([compiler, "-V", "--target-env", "vulkan1.3", *flags, "-o", str(out), str(source)],
-                   check=True, capture_output=True)
-    assert out.read_bytes() == committed.read_bytes(), f"{committed.relative_to(ROOT)} is stale: run `make spirv`"
+    out = tmp_path / Path(target.output).name
+    command = target.command(compiler)          # the Makefile's flags
+    command[command.index("-o") + 1] = str(out)
+    subprocess.run(command, cwd=ROOT, check=True, capture_output=True)
+    committed = ROOT / target.output
+    assert out.read_bytes() == committed.read_bytes(), f"{target.output} is stale: run `make spirv`"
 
 
 # -- where the shaders are read from (vkpipe.shaders) ---------------------------------------------
@@ -48,9 +65,8 @@ def test_the_checkout_reads_its_own_spirv(monkeypatch):
         assert Path(shaders.spirv_dir()).resolve() == ROOT / "spirv"
     else:                                                           # an installed wheel
         assert Path(shaders.spirv_dir()).resolve() == Path(vkpipe.__file__).resolve().parent / "spirv"
-    for _, _, committed in BUILDS:
-        name = committed.relative_to(ROOT / "spirv").as_posix()[:-len(".spv")]
-        assert shaders.read_spirv(name) == committed.read_bytes(), name
+    for target in TARGETS:
+        assert shaders.read_spirv(target.name) == (ROOT / target.output).read_bytes(), target.name
 
 
 def test_vkpipe_spirv_dir_overrides(monkeypatch, tmp_path):

@@ -15,10 +15,18 @@ Importing ``importlib.resources`` costs ~10 ms (it pulls in ``tempfile``), a
 twentieth of a cold render, so a package that sits in a folder on disk is
 read as that folder: for such a package, ``files("vkpipe")`` is that very
 folder. The import is made only for a package loaded from elsewhere (a zip).
+
+What is built from what is :func:`spirv_targets`: every stage of every shading
+model (``vkpipe.shading.MODELS``), each model's textured variant, the
+composite pass and the shapes' compute kernels. ``make spirv`` reads it from
+``python -m vkpipe.shaders`` (one ``SOURCE OUTPUT [DEFINES]`` line per target)
+and tests/test_spirv.py recompiles the same list.
 """
 from __future__ import annotations
 
 import os
+import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -80,3 +88,80 @@ def read_spirv(name: str) -> bytes:
     else:
         hint = f"the installed vkpipe is incomplete: {REINSTALL_HINT}"
     raise DeviceError(f"missing SPIR-V {resource} ({hint})")
+
+
+# -- what is built from what ----------------------------------------------------------------------
+
+GLSL_FOLDER = "shaders_glsl"
+SPIRV_FOLDER = "spirv"
+GLSLANG_FLAGS = ("-V", "--target-env", "vulkan1.3")
+"""glslangValidator's flags for every target (the committed bytes depend on them)."""
+
+COMPOSITE_PROGRAM = ("fullscreen.vert", "composite.frag")
+"""The OIT resolve and the depth peel's composite: one full-screen triangle."""
+
+@dataclass(frozen=True)
+class SpirvTarget:
+    """One compiled shader: ``source`` (under ``shaders_glsl/``) compiled with ``defines``
+    into ``output`` (under ``spirv/``); paths relative to the checkout, ``/``-separated."""
+
+    source: str
+    output: str
+    defines: tuple[str, ...] = ()
+
+    @property
+    def name(self) -> str:
+        """The name ``read_spirv`` takes (``output`` without ``spirv/`` and ``.spv``)."""
+        return self.output[len(SPIRV_FOLDER) + 1:-len(".spv")]
+
+    def command(self, compiler: str = "glslangValidator") -> list[str]:
+        """The glslangValidator command line that builds it (paths relative to the checkout)."""
+        return [compiler, *GLSLANG_FLAGS, *(f"-D{define}" for define in self.defines),
+                "-o", self.output, self.source]
+
+
+def compute_kernels() -> tuple[str, ...]:
+    """The compute shaders the shapes' device evaluation runs (``flag.comp``)."""
+    try:
+        from .shapes import SHAPES
+    except ImportError:         # the shapes registry predates device_kernel
+        from .evaluation import KERNELS
+
+        return tuple(dict.fromkeys(KERNELS.values()))
+    return tuple(dict.fromkeys(shape.device_kernel for shape in SHAPES.values() if shape.device_kernel))
+
+
+def _target(stage: str, defines: tuple[str, ...] = ()) -> SpirvTarget:
+    from .shading import TEXTURED_FOLDER
+
+    folder = f"{SPIRV_FOLDER}/{TEXTURED_FOLDER}" if defines else SPIRV_FOLDER
+    return SpirvTarget(f"{GLSL_FOLDER}/{stage}", f"{folder}/{stage}.spv", defines)
+
+
+def spirv_targets() -> tuple[SpirvTarget, ...]:
+    """Every SPIR-V file vkpipe reads, with what it is built from: the stages of each
+    shading model, each textured model's stages again with ``-DTEXTURED`` (into
+    ``spirv/textured/``), the composite pass and the compute kernels. Each output once."""
+    from .shading import MODELS, TEXTURED_DEFINE
+
+    targets = [_target(stage) for model in MODELS.values() for stage in model.shaders]
+    targets += [_target(stage, (TEXTURED_DEFINE,)) for model in MODELS.values() if model.textured
+                for stage in model.shaders]
+    targets += [_target(stage) for stage in COMPOSITE_PROGRAM + compute_kernels()]
+    return tuple({target.output: target for target in targets}.values())
+
+
+def spirv_names() -> frozenset[str]:
+    """The names ``read_spirv`` may be asked for (every target's)."""
+    return frozenset(target.name for target in spirv_targets())
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the build list for the Makefile: ``SOURCE OUTPUT [-DNAME ...]``, one target a line."""
+    for target in spirv_targets():
+        print(" ".join([target.source, target.output, *(f"-D{define}" for define in target.defines)]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
