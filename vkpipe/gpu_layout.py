@@ -1,0 +1,255 @@
+"""The CPU side of the shaders' interface, declared once.
+
+- numpy structured dtypes for the vertex buffer and the uniform blocks, with
+  the std140 offsets spelled out and the field names of the GLSL members
+  (shaders_glsl/common.glsl's FrameData and ObjectData, flag.comp's Flag), so
+  the renderer writes ``data["kd"]`` instead of a word index;
+- the specialization constants by name (common.glsl, output.glsl,
+  composite.frag) and one function that turns named values into the int32
+  words a pipeline is specialized with.
+
+tests/test_gpu_layout.py derives every offset, vertex input and constant_id
+from the GLSL sources and holds this module to them: moving a member or a
+constant in a shader without changing it here fails that test.
+
+Pure numpy: the plan, the renderer, the evaluation and the tests read it
+without a device, and it imports nothing of vkpipe.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Union
+
+import numpy as np
+
+# common.glsl's MAX_LIGHTS: the length of FrameData.lights, and so the scene's light limit.
+MAX_LIGHTS = 16
+# common.glsl's MAX_FOLDED_LIGHTS: lights with specialization constants of their own.
+MAX_FOLDED_LIGHTS = 4
+INDEX_BYTES = 4              # uint32 triangle indices
+
+_F4, _I4, _U4 = np.dtype("<f4"), np.dtype("<i4"), np.dtype("<u4")
+
+
+def _struct(fields: Sequence[tuple[str, object, int]], itemsize: int) -> np.dtype:
+    """A dtype from (name, format, byte offset) triples and its padded size."""
+    return np.dtype({"names": [name for name, _, _ in fields],
+                     "formats": [fmt for _, fmt, _ in fields],
+                     "offsets": [offset for _, _, offset in fields],
+                     "itemsize": itemsize})
+
+
+def _vec4_of(*components: tuple[str, object, int]) -> np.dtype:
+    """A vec4 whose components have names (e.g. ObjectData.params: x shininess,
+    y opacity, z phase): 16 bytes, the named ones at their byte offsets."""
+    return _struct(components, 16)
+
+
+# The vertex buffer (vertex.glsl's inputs, location 0, 1, 2; vk/pipeline.py's VERTEX_ATTRIBUTES).
+VERTEX = _struct([("position", (_F4, 3), 0), ("normal", (_F4, 3), 12), ("uv", (_F4, 2), 24)], 32)
+VERTEX_BYTES = VERTEX.itemsize
+
+# A mat4 field holds the GLSL matrix column by column: assign a numpy matrix's transpose.
+_MAT4 = (_F4, (4, 4))
+_VEC4 = (_F4, 4)
+
+LIGHT = _struct([
+    ("position", _VEC4, 0),    # xyz; w = 1 for a point light, 0 for a direction toward the light
+    ("Le", _VEC4, 16),
+    ("La", _VEC4, 32),
+], 48)
+
+FRAME_DATA = _struct([
+    ("eye", _VEC4, 0),
+    ("counts", _vec4_of(("light_count", _I4, 0)), 16),
+    ("lights", (LIGHT, MAX_LIGHTS), 32),
+    ("depth_peel", _vec4_of(("step", _F4, 0), ("direction", _F4, 4)), 32 + 48 * MAX_LIGHTS),
+    ("window_to_world", _MAT4, 48 + 48 * MAX_LIGHTS),
+], 112 + 48 * MAX_LIGHTS)
+
+OBJECT_DATA = _struct([
+    ("mvp", _MAT4, 0),
+    ("model", _MAT4, 64),
+    ("normal_matrix", _MAT4, 128),    # inverse transpose of the model's 3x3
+    ("kd", _VEC4, 192),
+    ("ks", _VEC4, 208),
+    ("ka", _VEC4, 224),
+    ("params", _vec4_of(("shininess", _F4, 0), ("opacity", _F4, 4), ("phase", _F4, 8)), 240),
+    ("texture_params", _vec4_of(("checker", (_F4, 2), 4)), 256),   # squares along u, v
+    ("surface_shape", _VEC4, 272),    # the device-evaluated surface's shape (flag: W, H, D, K)
+], 288)
+
+# flag.comp's parameter block (the device-evaluated surfaces' kernels).
+FLAG_PARAMETERS = _struct([
+    ("shape", _VEC4, 0),                                  # W, H, D, K
+    ("motion", _vec4_of(("phase", _F4, 0)), 16),
+    ("grid", _vec4_of(("m", _U4, 0), ("n", _U4, 4), ("vertex_count", _U4, 8)), 32),
+], 48)
+
+# The GLSL blocks and structs these declare, by their GLSL names.
+UNIFORM_BLOCKS = {"FrameData": FRAME_DATA, "ObjectData": OBJECT_DATA, "Flag": FLAG_PARAMETERS}
+STRUCTS = {"Light": LIGHT}
+
+FRAME_DATA_BYTES = FRAME_DATA.itemsize
+OBJECT_DATA_BYTES = OBJECT_DATA.itemsize
+FLAG_PARAMETER_BYTES = FLAG_PARAMETERS.itemsize
+
+
+def frame_data() -> np.ndarray:
+    """One zeroed FrameData block (a 0-d structured array)."""
+    return np.zeros((), FRAME_DATA)
+
+
+def object_data(count: int) -> np.ndarray:
+    """``count`` zeroed ObjectData blocks."""
+    return np.zeros(count, OBJECT_DATA)
+
+
+def flag_parameters() -> np.ndarray:
+    """One zeroed flag parameter block."""
+    return np.zeros((), FLAG_PARAMETERS)
+
+
+def words(blocks: np.ndarray, first: str | None = None, last: str | None = None) -> np.ndarray:
+    """The blocks as float32 words, one row per block: a view for the upload, or
+    for writing several consecutive members at once (``first`` through ``last``,
+    inclusive: e.g. the three matrices of ObjectData from one (N, 48) array).
+    Read integer members through their fields, not through this view."""
+    dtype = blocks.dtype
+    rows = blocks.reshape(-1).view(np.float32).reshape(-1, dtype.itemsize // 4)
+    if first is None and last is None:
+        return rows if blocks.ndim else rows[0]
+    start = dtype.fields[first or dtype.names[0]][1] // 4
+    end_field = dtype.fields[last or dtype.names[-1]]
+    end = (end_field[1] + end_field[0].itemsize) // 4
+    view = rows[:, start:end]
+    return view if blocks.ndim else view[0]
+
+
+# -- specialization constants --------------------------------------------------
+
+SpecializationValue = Union[int, float, bool]
+_GLSL_TYPES = ("int", "uint", "float", "bool")
+
+
+class SpecializationConstants:
+    """The specialization constants of one family of shaders, by name.
+
+    Declared in constant_id order (the id is the position: the int32 words a
+    pipeline gets are one per id, 0, 1, …, as vk/pipeline.py maps them); each
+    with its GLSL type and its default in the shader source."""
+
+    def __init__(self, declarations: Iterable[tuple[str, str, SpecializationValue]]) -> None:
+        self.declarations = tuple(declarations)
+        self.ids: dict[str, int] = {}
+        self.types: dict[str, str] = {}
+        self.defaults: dict[str, SpecializationValue] = {}
+        for constant_id, (name, glsl_type, default) in enumerate(self.declarations):
+            if glsl_type not in _GLSL_TYPES or name in self.ids:
+                raise ValueError(f"bad specialization constant {name!r}: {glsl_type}")
+            self.ids[name], self.types[name], self.defaults[name] = constant_id, glsl_type, default
+        self.names = tuple(self.ids)
+        self._floats = frozenset(name for name, kind in self.types.items() if kind == "float")
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def words(self, values: Mapping[str, SpecializationValue]) -> tuple[int, ...]:
+        """Named values as the int32 words of constant_id 0, 1, …, len - 1.
+
+        A constant not named is 0 (the pipelines reading the uniform blocks
+        instead of a folded value get zeros there, so equal states stay one
+        cache key). Floats are rounded to float32 and given as their bits."""
+        out = [0] * len(self.names)
+        float_at: list[int] = []
+        float_values: list[float] = []
+        ids, floats = self.ids, self._floats
+        for name, value in values.items():
+            at = ids.get(name)
+            if at is None:
+                raise KeyError(f"no specialization constant {name!r}")
+            if name in floats:
+                float_at.append(at)
+                float_values.append(value)
+            else:
+                out[at] = self._integer_word(name, value)
+        if float_at:
+            for at, word in zip(float_at, np.asarray(float_values, np.float32).view(np.int32).tolist()):
+                out[at] = word
+        return tuple(out)
+
+    def replace(self, constants: tuple[int, ...], **values: SpecializationValue) -> tuple[int, ...]:
+        """The same words with the named constants set to new values."""
+        out = list(constants)
+        changed = self.words(values)
+        for name in values:
+            at = self.ids[name]
+            out[at] = changed[at]
+        return tuple(out)
+
+    def value(self, constants: tuple[int, ...], name: str) -> SpecializationValue:
+        """One constant read back from the words."""
+        word = constants[self.ids[name]]
+        kind = self.types[name]
+        if kind == "float":
+            return float(np.array(word, np.int32).view(np.float32))
+        if kind == "bool":
+            return bool(word)
+        return int(np.array(word, np.int32).view(np.uint32)) if kind == "uint" else word
+
+    def _integer_word(self, name: str, value: SpecializationValue) -> int:
+        kind = self.types[name]
+        if kind == "bool":
+            return 1 if value else 0
+        word = int(value)
+        if kind == "uint":
+            if not 0 <= word < 1 << 32:
+                raise ValueError(f"specialization constant {name} = {value} is not a uint")
+            return word - (1 << 32) if word >= 1 << 31 else word
+        if not -(1 << 31) <= word < 1 << 31:
+            raise ValueError(f"specialization constant {name} = {value} is not an int")
+        return word
+
+
+def _components(prefix: str, letters: str) -> tuple[str, ...]:
+    return tuple(f"{prefix}_{letter}" for letter in letters)
+
+
+# The folded groups (common.glsl): the names of the values each compiles in, in id order.
+EYE = _components("EYE", "XYZ")
+MATERIAL = (*_components("KD", "RGB"), *_components("KS", "RGB"), *_components("KA", "RGB"),
+            "SHININESS", "OPACITY")
+# Light i: its position or direction, Le, La.
+LIGHTS = tuple((*_components(f"LIGHT{i}", "XYZ"), *_components(f"LIGHT{i}_LE", "RGB"),
+                *_components(f"LIGHT{i}_LA", "RGB")) for i in range(MAX_FOLDED_LIGHTS))
+# FrameData.window_to_world, column by column (folded with the eye).
+WINDOW_TO_WORLD = tuple(_components(f"WINDOW_TO_WORLD{c}", "XYZW") for c in range(4))
+
+
+def _floats(names: Iterable[str], default: float = 0.0) -> list[tuple[str, str, float]]:
+    return [(name, "float", 1.0 if name == "OPACITY" else default) for name in names]
+
+
+# Every surface shader's constants (common.glsl; PASS from output.glsl), in constant_id order.
+SURFACE_CONSTANTS = SpecializationConstants([
+    ("LIGHT_COUNT", "int", 1),
+    ("TEXTURE_MODE", "int", 0),
+    ("AFFINE_TEXTURE", "bool", False),
+    ("DIRECTIONAL_LIGHTS", "int", 0),     # bit i set: light i is directional
+    ("PASS", "int", 0),
+    ("FOLDED", "int", 0),                 # FOLD_* bits: which groups below are compiled in
+    *_floats(EYE),
+    *_floats(MATERIAL),
+    *_floats(name for light in LIGHTS for name in light),
+    *_floats(name for column in WINDOW_TO_WORLD for name in column),
+    ("VERTEX_SOURCE", "int", 0),
+])
+
+# composite.frag's constants.
+COMPOSITE_CONSTANTS = SpecializationConstants([("COMPOSITE", "int", 0)])
+
+def specialization(values: Mapping[str, SpecializationValue],
+                   constants: SpecializationConstants = SURFACE_CONSTANTS) -> tuple[int, ...]:
+    """The int32 words a PipelineState's ``specialization`` holds, from named
+    values (the surface shaders' constants unless ``constants`` says otherwise)."""
+    return constants.words(values)
