@@ -12,8 +12,9 @@ Single surfaces: raycast_sphere, raycast_flag. Whole scenes: raycast_scene
 (and cast_scene, which also returns alpha) with RayObject (any surface of
 vkpipe.reference.geometry, model transform T R S, culling, phong or npr,
 checker or image texture, opacity composited back to front in exact ray
-order). Surfaces, transforms and all-hit intersections live in geometry.py;
-whole contract Scenes are rendered by vkpipe.reference.render_reference.
+order). Surfaces, transforms and all-hit intersections live in geometry.py,
+lights, materials, textures and the shading formulas in shade.py; whole
+contract Scenes are rendered by vkpipe.reference.render_reference.
 """
 from __future__ import annotations
 
@@ -25,6 +26,11 @@ import numpy as np
 from .geometry import (  # noqa: F401  (re-exported)
     CLOSED, Hits, Transform, bounding_sphere, flag_roots, intersect_surface, model_matrix,
     rotation_matrix,
+)
+from .shade import (  # noqa: F401  (re-exported)
+    CHECKER_A, CHECKER_B, SHADERS, RayLight, RayMaterial, bilinear, checker_cells, checker_colour,
+    checker_index, checker_interior, lights_or_default, normalize, shade_npr, shade_phong, shader_for,
+    texture_colour,
 )
 
 Vec = Sequence[float]
@@ -42,33 +48,10 @@ class RayCamera:
     height: int = 480
 
 
-@dataclass
-class RayLight:
-    position: Vec | None = None
-    direction: Vec | None = None  # toward the light
-    Le: Vec = (1.0, 1.0, 1.0)
-    La: Vec = (0.1, 0.1, 0.1)
-
-
-@dataclass
-class RayMaterial:
-    kd: Vec = (0.8, 0.3, 0.2)
-    ks: Vec = (0.5, 0.5, 0.5)
-    ka: Vec = (0.2, 0.2, 0.2)
-    shininess: float = 50.0
-    texture: tuple | None = None  # ("checker", nu, nv) or ("image", texels (h, w, 3) float)
-
-
-def _normalize(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    # A zero vector (e.g. L + V = 0) stays zero instead of becoming NaN.
-    return np.divide(v, n, out=np.zeros_like(v, dtype=np.float64), where=n > 0)
-
-
 def camera_basis(cam: RayCamera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(u, v, w): right, up, backward (w points from lookat to the eye)."""
-    w = _normalize(np.asarray(cam.eye, float) - np.asarray(cam.lookat, float))
-    u = _normalize(np.cross(np.asarray(cam.vup, float), w))
+    w = normalize(np.asarray(cam.eye, float) - np.asarray(cam.lookat, float))
+    u = normalize(np.cross(np.asarray(cam.vup, float), w))
     return u, np.cross(w, u), w
 
 
@@ -96,7 +79,7 @@ def camera_rays(cam: RayCamera, offset: tuple[float, float] = (0.0, 0.0), window
     y = 1.0 - 2.0 * (np.arange(r0, r1) + 0.5 + offset[1]) / cam.height
     d = (-w + (x[None, :, None] * t * aspect) * u
          + (y[:, None, None] * t) * v)
-    d = _normalize(d)
+    d = normalize(d)
     o = np.broadcast_to(np.asarray(cam.eye, float), d.shape).copy()
     return o, d
 
@@ -106,150 +89,6 @@ def _depth_range(cam: RayCamera, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarr
     _, _, w = camera_basis(cam)
     dz = dirs @ -w  # > 0 for every camera ray since fov < 180
     return cam.near / dz, cam.far / dz
-
-
-def _lights(lights: Sequence[RayLight] | None, eye: Vec) -> list[RayLight]:
-    # Mirrors the scene contract: no lights means one point light at the eye.
-    if not lights:
-        return [RayLight(position=tuple(eye))]
-    for li in lights:
-        if (li.position is None) == (li.direction is None):
-            raise ValueError("RayLight needs exactly one of position / direction")
-    return list(lights)
-
-
-CHECKER_A = (1.0, 1.0, 1.0)      # (floor(u nu) + floor(v nv)) even
-CHECKER_B = (0.25, 0.25, 0.25)   # odd
-
-
-def checker_cells(uv: np.ndarray, nu: int, nv: int) -> tuple[np.ndarray, np.ndarray]:
-    """Square indices (iu, iv) of texture coordinates uv (..., 2) in [0, 1];
-    u = 1 (v = 1) is clamped into the last square."""
-    uv = np.asarray(uv, float)
-    iu = np.clip(np.floor(uv[..., 0] * nu), 0, nu - 1).astype(np.int64)
-    iv = np.clip(np.floor(uv[..., 1] * nv), 0, nv - 1).astype(np.int64)
-    return iu, iv
-
-
-def checker_colour(uv: np.ndarray, nu: int, nv: int) -> np.ndarray:
-    """The procedural checker's colour (..., 3): CHECKER_A on even iu + iv, CHECKER_B on odd."""
-    iu, iv = checker_cells(uv, nu, nv)
-    return np.where(((iu + iv) % 2 == 0)[..., None], np.asarray(CHECKER_A), np.asarray(CHECKER_B))
-
-
-def checker_index(uv: np.ndarray, nu: int, nv: int) -> np.ndarray:
-    """Square number iv * nu + iu per pixel of a uv image (H,W,2); -1 where uv is NaN."""
-    uv = np.asarray(uv, float)
-    ok = np.all(np.isfinite(uv), axis=-1)
-    iu, iv = checker_cells(np.where(ok[..., None], uv, 0.0), nu, nv)
-    return np.where(ok, iv * nu + iu, -1)
-
-
-def checker_interior(index: np.ndarray) -> np.ndarray:
-    """Pixels away from square edges: covered (index >= 0) and the whole 3x3
-    neighbourhood (image borders padded by edge) has the same index."""
-    Hh, Ww = index.shape
-    pad = np.pad(index, 1, mode="edge")
-    same = index >= 0
-    for dy in range(3):
-        for dx in range(3):
-            same &= pad[dy:dy + Hh, dx:dx + Ww] == index
-    return same
-
-
-def bilinear(texels: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Sample float texels (h, w, C) at uv (..., 2) bilinearly, repeat addressing.
-
-    Texel (i, j) has its centre at u = (i + ½)/w, v = (j + ½)/h; row 0 of the
-    image is v = 0 (as Vulkan samples an image uploaded top row first). This
-    is the exact value of the bilinearly reconstructed texture at (u, v): no
-    mip level, no filter footprint."""
-    texels = np.asarray(texels, float)
-    h, w = texels.shape[:2]
-    x = np.asarray(uv[..., 0], float) * w - 0.5
-    y = np.asarray(uv[..., 1], float) * h - 0.5
-    x0, y0 = np.floor(x), np.floor(y)
-    fx, fy = (x - x0)[..., None], (y - y0)[..., None]
-    i0, j0 = np.mod(x0.astype(np.int64), w), np.mod(y0.astype(np.int64), h)
-    i1, j1 = np.mod(i0 + 1, w), np.mod(j0 + 1, h)
-    top = texels[j0, i0] * (1 - fx) + texels[j0, i1] * fx
-    bottom = texels[j1, i0] * (1 - fx) + texels[j1, i1] * fx
-    return top * (1 - fy) + bottom * fy
-
-
-def texture_colour(material: RayMaterial, uv: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray:
-    """Per-point texture colour multiplying kd and ka (ones without a texture).
-
-    Textures: ("checker", nu, nv), or ("image", texels) with float RGB texels
-    (h, w, 3) in [0, 1], sampled by :func:`bilinear`."""
-    if material.texture is None:
-        return np.ones(shape)
-    if uv is None:
-        raise ValueError("a textured material needs uv")
-    kind = material.texture[0]
-    if kind == "checker":
-        _, nu, nv = material.texture
-        return checker_colour(uv, int(nu), int(nv))
-    if kind == "image":
-        return bilinear(material.texture[1], np.asarray(uv, float))[..., :3]
-    raise ValueError(f"unknown texture {kind!r}")
-
-
-def _viewer_side(normals: np.ndarray, front_facing: np.ndarray) -> np.ndarray:
-    n = _normalize(np.asarray(normals, float))
-    return np.where(np.asarray(front_facing)[..., None], n, -n)
-
-
-def _light_dir(li: RayLight, p: np.ndarray) -> np.ndarray:
-    if li.position is not None:
-        return _normalize(np.asarray(li.position, float) - p)
-    return np.broadcast_to(_normalize(np.asarray(li.direction, float)), p.shape)
-
-
-def shade_phong(points: np.ndarray, normals: np.ndarray, eye: Vec,
-                lights: Sequence[RayLight] | None, material: RayMaterial,
-                front_facing: np.ndarray, uv: np.ndarray | None = None) -> np.ndarray:
-    """Contract Phong formula summed over lights, two-sided, clamped to [0, 1].
-
-    `normals` are the surface's oriented normals; where `front_facing` is
-    False the flipped normal is used. With a textured material, kd and ka are
-    multiplied by the texture colour at `uv`.
-    """
-    p = np.asarray(points, float)
-    n = _viewer_side(normals, front_facing)
-    V = _normalize(np.asarray(eye, float) - p)
-    tex = texture_colour(material, uv, p.shape)
-    kd, ks, ka = (np.asarray(c, float) for c in (material.kd, material.ks, material.ka))
-    kd, ka = kd * tex, ka * tex
-    col = np.zeros(p.shape, float)
-    for li in _lights(lights, eye):
-        L = _light_dir(li, p)
-        Hv = _normalize(L + V)
-        ndl = np.maximum(np.sum(n * L, axis=-1, keepdims=True), 0.0)
-        ndh = np.maximum(np.sum(n * Hv, axis=-1, keepdims=True), 0.0)
-        col += ka * np.asarray(li.La, float) + (kd * ndl + ks * ndh ** material.shininess) * np.asarray(li.Le, float)
-    return np.clip(col, 0.0, 1.0)
-
-
-def shade_npr(points: np.ndarray, normals: np.ndarray, eye: Vec,
-              lights: Sequence[RayLight] | None, material: RayMaterial,
-              front_facing: np.ndarray, uv: np.ndarray | None = None) -> np.ndarray:
-    """The contract's toon shader, first light only (default: at the eye).
-
-    N flipped on back faces; black where |N.V| < 0.2, else y kd (kd times the
-    texture colour if textured) with y = 1 if N.L > 0.5 else 0.5.
-    """
-    p = np.asarray(points, float)
-    n = _viewer_side(normals, front_facing)
-    V = _normalize(np.asarray(eye, float) - p)
-    L = _light_dir(_lights(lights, eye)[0], p)
-    kd = np.asarray(material.kd, float) * texture_colour(material, uv, p.shape)
-    y = np.where(np.sum(n * L, axis=-1, keepdims=True) > 0.5, 1.0, 0.5)
-    sil = np.abs(np.sum(n * V, axis=-1, keepdims=True)) < 0.2
-    return np.clip(np.where(sil, 0.0, y * kd), 0.0, 1.0)
-
-
-SHADERS = {"phong": shade_phong, "npr": shade_npr}
 
 
 def _compose(cam: RayCamera, hit: np.ndarray, colours: np.ndarray,
@@ -288,8 +127,8 @@ def intersect_flag(o: np.ndarray, d: np.ndarray, tmin: np.ndarray, tmax: np.ndar
                    phase: float = 0.0, translate: Vec = (0.0, 0.0, 0.0)) -> np.ndarray:
     """Smallest t in [tmin, tmax] where ray (N,3) o + t d hits the flag; NaN on a miss.
 
-    The first of `raycast_surfaces.flag_roots` (every root, each bisected to
-    double precision on a piece where f is monotone, so none can be missed).
+    The first of :func:`flag_roots` (every root, each bisected to double
+    precision on a piece where f is monotone, so none can be missed).
     """
     return flag_roots(o, d, tmin, tmax, W, H, D, K, phase, translate)[:, 0]
 
@@ -324,7 +163,7 @@ class RayObject:
     material: RayMaterial = field(default_factory=RayMaterial)
     cull: str | None = None  # "back" | "front" | "none"
     opacity: float = 1.0
-    shading: str = "phong"  # "phong" | "npr"
+    shading: str = "phong"  # "phong" | "npr", or a shading model's name (its reference's)
     texture: tuple | None = None
     scale: float | Vec = (1.0, 1.0, 1.0)
     rotate: tuple[Vec, float] = ((0.0, 1.0, 0.0), 0.0)
@@ -363,10 +202,8 @@ def object_hits(obj: RayObject, o: np.ndarray, d: np.ndarray, tmin: np.ndarray,
 
 def shade_hits(obj: RayObject, cam: RayCamera, lights: Sequence[RayLight] | None,
                p: np.ndarray, n: np.ndarray, uv: np.ndarray, front: np.ndarray) -> np.ndarray:
-    """obj's shader (phong or npr) at world points p with oriented normals n."""
-    if obj.shading not in SHADERS:
-        raise ValueError(f"shading must be one of {sorted(SHADERS)}, got {obj.shading!r}")
-    return SHADERS[obj.shading](p, n, cam.eye, lights, obj.shade_material(), front, uv)
+    """obj's shading (:func:`shader_for`) at world points p with oriented normals n."""
+    return shader_for(obj.shading)(p, n, cam.eye, lights, obj.shade_material(), front, uv)
 
 
 def screen_rect(cam: RayCamera, obj: RayObject, offset: tuple[float, float] = (0.0, 0.0)
@@ -425,7 +262,7 @@ def rays_at(cam: RayCamera, px: np.ndarray, py: np.ndarray) -> np.ndarray:
     t = np.tan(np.radians(cam.fov) / 2.0)
     x = (2.0 * np.asarray(px, float) / cam.width - 1.0) * t * cam.width / cam.height
     y = (1.0 - 2.0 * np.asarray(py, float) / cam.height) * t
-    return _normalize(-w + x[:, None] * u + y[:, None] * v)
+    return normalize(-w + x[:, None] * u + y[:, None] * v)
 
 
 def covered_at(cam: RayCamera, objects: Sequence[RayObject], px: np.ndarray, py: np.ndarray) -> np.ndarray:

@@ -21,7 +21,8 @@ What is exact and what is a choice (docs/accuracy.md has the measurements):
   colour interpolated across a triangle, a triangle's face normal); they have
   no meaning on the continuous surface, so they are rendered as ``phong``,
   the continuous-surface truth: their error against this reference is the
-  method's own deviation, which is what an accuracy comparison wants.
+  method's own deviation, which is what an accuracy comparison wants. Each
+  shading model's ``reference`` (vkpipe.shading) names its truth.
 - ``interpolation = "affine"`` is a rasterization failure mode too: the
   reference always uses the exact (u, v) of the hit.
 - Textures: the checker is evaluated exactly at (u, v). Image textures are
@@ -58,6 +59,7 @@ from typing import Iterator
 import numpy as np
 
 from ..errors import SceneError
+from ..shading import MODELS
 from .raycast import RayCamera, RayLight, RayMaterial, RayObject, cast_scene, screen_rect
 
 __all__ = ["ReferenceImage", "TILE", "reference_bands", "render_reference", "scene_to_rays", "trace_scene",
@@ -124,7 +126,7 @@ def scene_to_rays(scene) -> tuple[RayCamera, list[RayLight], list[RayObject], tu
             material=RayMaterial(kd=tuple(mat.kd), ks=tuple(mat.ks), ka=tuple(mat.ka),
                                  shininess=float(mat.shininess), texture=texture),
             cull=obj.cull, opacity=float(mat.opacity),
-            shading="npr" if mat.shading == "npr" else "phong",   # gouraud, flat: the phong truth
+            shading=MODELS[mat.shading].reference,   # gouraud, flat: the phong truth
             scale=tuple(obj.scale), rotate=(tuple(obj.rotate.axis), float(obj.rotate.angle)),
             translate=tuple(obj.translate)))
     return camera, lights, objects, tuple(image.background)
