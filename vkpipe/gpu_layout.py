@@ -22,10 +22,20 @@ from typing import Union
 
 import numpy as np
 
-# common.glsl's MAX_LIGHTS: the length of FrameData.lights, and so the scene's light limit.
-MAX_LIGHTS = 16
-# common.glsl's MAX_FOLDED_LIGHTS: lights with specialization constants of their own.
-MAX_FOLDED_LIGHTS = 4
+# The shaders' #define values that the CPU side writes or compares with.
+MAX_LIGHTS = 16              # common.glsl: the length of FrameData.lights, the scene's light limit
+MAX_FOLDED_LIGHTS = 4        # common.glsl: lights with specialization constants of their own
+FOLD_MATERIAL, FOLD_LIGHTS, FOLD_EYE = 1, 2, 4                   # common.glsl: FOLDED's bits
+TEXTURE_NONE, TEXTURE_CHECKER, TEXTURE_IMAGE = 0, 1, 2           # common.glsl: TEXTURE_MODE
+VERTEX_FROM_BUFFER, VERTEX_FROM_FLAG = 0, 1                      # common.glsl: VERTEX_SOURCE
+PASS_COLOUR, PASS_OIT, PASS_PEEL = 0, 1, 2                       # output.glsl: PASS
+COMPOSITE_COPY, COMPOSITE_OIT = 0, 1                             # composite.frag: COMPOSITE
+# The same by their GLSL names (tests/test_gpu_layout.py compares every #define).
+DEFINES = {name: globals()[name] for name in (
+    "MAX_LIGHTS", "MAX_FOLDED_LIGHTS", "FOLD_MATERIAL", "FOLD_LIGHTS", "FOLD_EYE",
+    "TEXTURE_NONE", "TEXTURE_CHECKER", "TEXTURE_IMAGE", "VERTEX_FROM_BUFFER", "VERTEX_FROM_FLAG",
+    "PASS_COLOUR", "PASS_OIT", "PASS_PEEL", "COMPOSITE_COPY", "COMPOSITE_OIT")}
+
 INDEX_BYTES = 4              # uint32 triangle indices
 
 _F4, _I4, _U4 = np.dtype("<f4"), np.dtype("<i4"), np.dtype("<u4")
