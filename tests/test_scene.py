@@ -9,9 +9,10 @@ import pytest
 from vkpipe.errors import SceneError
 from vkpipe.scene import (
     CLOSED_SURFACES, MAX_VERTEX_BYTES, MIN_TESSELLATION, SURFACE_PARAMETERS, VERTEX_BYTES,
-    Camera, ImageSettings, Light, Material, Rotation, Scene, SceneObject, _Locator, load_scene,
+    Camera, ImageSettings, Light, Material, Rotation, Scene, SceneObject, load_scene,
     parse_scene, scene_from_dict, with_overrides,
 )
+from vkpipe.scene_text import _Locator
 
 SPHERE = '[[object]]\nsurface = "sphere"\n'
 
@@ -578,12 +579,12 @@ def test_texture_that_is_a_directory(tmp_path):
 
 
 def test_unreadable_texture_even_as_root(tmp_path, monkeypatch):
-    import vkpipe.scene as scene_module
+    import vkpipe.scene_values as scene_values
     (tmp_path / "locked.png").write_bytes(b"x")
 
     def deny(path, *args, **kwargs):
         raise PermissionError(13, "Permission denied", path)
-    monkeypatch.setattr(scene_module, "open", deny, raising=False)
+    monkeypatch.setattr(scene_values, "open", deny, raising=False)
     e = error_of("[material.m]\ntexture = 'locked.png'\n", base_dir=str(tmp_path))
     assert e.key_path == "material.m.texture" and e.line == 2
     assert f"cannot be read: {tmp_path / 'locked.png'} (Permission denied)" in str(e)

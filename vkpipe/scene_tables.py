@@ -1,0 +1,282 @@
+"""The tables of a scene file ([image], [camera], [[light]], [material.NAME],
+[[object]], [animation]) -> the dataclasses of ``vkpipe.scene_types``.
+
+Part of the scene loader (``vkpipe.scene``); names with a leading underscore
+are shared only among the ``vkpipe.scene_*`` modules.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from .scene_types import (
+    CLOSED_SURFACES, CULL_MODES, DEFAULT_MEMORY_BUDGET, DEPTH_FORMATS, DEPTH_MODES, INTERPOLATIONS, MAX_FPS,
+    MAX_FRAME, MAX_MATERIALS, MIN_FOV, MIN_FPS, MIN_NEAR, NORMAL_TRANSFORMS, SHADINGS, SINGLE_SAMPLE_TRANSPARENCY,
+    SURFACE_PARAMETERS, TRANSPARENCY_MODES, _SIZE_PARAMETERS, Camera, ImageSettings, Light, Material, Rotation,
+    SceneObject, Vec3,
+)
+from .scene_text import _check_keys, _did_you_mean, _got, _Reader, _show
+from .scene_values import (
+    Parser, _at_least, _boolean, _checker, _choices, _colour, _cross, _direction, _display_colour,
+    _flag_amplitude, _image_size, _integer, _non_negative, _non_zero_vector, _normalize, _peel_layers, _positive,
+    _real, _samples, _scale, _size, _texture, _unit_interval, _vector, _wave_number,
+)
+from .scene_budget import _default_memory_budget, _memory_budget, _tessellation
+
+
+_TOP_LEVEL_KEYS = ("image", "camera", "light", "material", "object", "animation")
+
+
+def _animation_table(r: _Reader, value: Any) -> tuple[int, int, float]:
+    """``[animation] frames = [start, stop], fps = 30`` -> (start, stop, fps)."""
+    if not isinstance(value, Mapping):
+        raise r.error("animation", f"must be a table, got {_show(value)}")
+    _check_keys(r, "animation", value, ("frames", "fps"))
+    start, stop = 0, 1
+    if "frames" in value:
+        frames = value["frames"]
+        if not (isinstance(frames, list) and len(frames) == 2):
+            raise r.error("animation.frames", f"must be [start, stop], got {_show(frames)}")
+        start = _integer(r, "animation.frames[0]", frames[0])
+        stop = _integer(r, "animation.frames[1]", frames[1])
+        if start < 0 or stop <= start:
+            raise r.error("animation.frames", f"must have 0 <= start < stop, got {_show(frames)}")
+        if stop > MAX_FRAME:
+            raise r.error("animation.frames", f"must have stop <= {MAX_FRAME}, got {_show(frames)}")
+    fps = 30.0
+    if "fps" in value:
+        if isinstance(value["fps"], str):
+            raise r.error("animation.fps", f"must be a number, got {_show(value['fps'])}")
+        fps = _real(r, "animation.fps", value["fps"])
+        if not MIN_FPS <= fps <= MAX_FPS:
+            raise r.error("animation.fps", f"must be in [{MIN_FPS:g}, {MAX_FPS:g}], got {_show(value['fps'])}")
+    return start, stop, fps
+
+
+_IMAGE_PARSERS: dict[str, Parser] = {
+    "width": _image_size, "height": _image_size, "background": _display_colour,
+    "samples": _samples, "tolerance": _positive, "depth": _choices(DEPTH_FORMATS),
+    "depth_mode": _choices(DEPTH_MODES), "alpha": _boolean, "srgb": _boolean,
+    "transparency": _choices(TRANSPARENCY_MODES), "peel_layers": _peel_layers,
+    "normal_transform": _choices(NORMAL_TRANSFORMS), "memory_budget": _memory_budget,
+}
+_CAMERA_PARSERS: dict[str, Parser] = {
+    "eye": _vector, "lookat": _vector, "vup": _non_zero_vector,
+    "fov": _real, "near": _at_least(MIN_NEAR), "far": _positive,
+}
+_LIGHT_PARSERS: dict[str, Parser] = {
+    "position": _vector, "direction": _direction, "Le": _colour, "La": _colour,
+}
+_MATERIAL_PARSERS: dict[str, Parser] = {
+    "kd": _colour, "ks": _colour, "ka": _colour, "shininess": _non_negative,
+    "shading": _choices(SHADINGS), "texture": _texture, "checker": _checker,
+    "interpolation": _choices(INTERPOLATIONS), "opacity": _unit_interval,
+}
+_OBJECT_KEYS = ("surface", "tessellation", "material", "cull", "scale", "rotate", "translate")
+
+
+def _table(r: _Reader, path: str, value: Any) -> Mapping[str, Any]:
+    if type(value) is dict:
+        return value
+    if not isinstance(value, Mapping):
+        raise r.error(path, f"must be a table, got {_show(value)}")
+    return value
+
+
+def _parse_table(r: _Reader, path: str, value: Any, parsers: Mapping[str, Parser],
+                 hint_for: Callable[[str], str | None] | None = None) -> dict[str, Any]:
+    """Check the keys, then parse each value in file order so the first error reported
+    is the first one in the file."""
+    table = _table(r, path, value)
+    _check_keys(r, path, table, parsers, hint_for)
+    return {key: parsers[key](r, f"{path}.{key}", raw) for key, raw in table.items()}
+
+
+def _image(r: _Reader, value: Any) -> ImageSettings:
+    values = _parse_table(r, "image", value, _IMAGE_PARSERS)
+    if "memory_budget" not in values:
+        values["memory_budget"] = _default_memory_budget()
+    image = ImageSettings(**values)
+    _check_transparency_samples(r, "image.transparency", image.transparency, image.samples)
+    return image
+
+
+def _check_transparency_samples(r: _Reader, path: str, transparency: str, samples: int) -> None:
+    # OIT and depth peeling composite single-sample images in extra passes;
+    # multisampled versions of them are not implemented (documented).
+    if transparency in SINGLE_SAMPLE_TRANSPARENCY and samples != 1:
+        raise r.error(path, f'transparency = "{transparency}" is not supported with samples = {samples}',
+                      hint='use samples = 1, or transparency = "sorted" with MSAA')
+
+
+def _array_of_tables(r: _Reader, name: str, value: Any, limit: int) -> list[Mapping[str, Any]]:
+    if isinstance(value, Mapping):
+        raise r.error(name, "must be an array of tables", hint=f"write [[{name}]], not [{name}]")
+    if not isinstance(value, (list, tuple)):
+        raise r.error(name, f"must be an array of tables [[{name}]], got {_show(value)}")
+    if len(value) > limit:
+        raise r.error(f"{name}[{limit}]", f"is one {name} too many: at most {limit} are supported, "
+                      f"the scene has {len(value)}")
+    for i, t in enumerate(value):
+        if not isinstance(t, Mapping):
+            raise r.error(f"{name}[{i}]", f"must be a table, got {_show(t)}")
+    return value
+
+
+def _camera(r: _Reader, value: Any) -> Camera:
+    camera = Camera(**_parse_table(r, "camera", value, _CAMERA_PARSERS))
+    raw = dict(value)   # to quote near/far as written (20, not 20.0)
+    if not 0.0 < camera.fov < 180.0:
+        raise r.error("camera.fov", f"must be in (0, 180) degrees, got {_got(raw['fov'], camera.fov)}")
+    if camera.fov < MIN_FOV:
+        raise r.error("camera.fov", f"must be at least {MIN_FOV:g} degrees, got {_got(raw['fov'], camera.fov)}")
+    if camera.near >= camera.far:
+        raise r.error("camera.near", "must be < camera.far, "
+                      f"got near={_show(raw.get('near', camera.near))} "
+                      f"far={_show(raw.get('far', camera.far))}")
+    view = tuple(e - a for e, a in zip(camera.eye, camera.lookat))
+    if view == (0.0, 0.0, 0.0):
+        raise r.error("camera.lookat",
+                      f"must differ from camera.eye, both are {_show(camera.lookat)}")
+    if math.hypot(*_cross(_normalize(camera.vup), _normalize(view))) < 1e-6:
+        raise r.error("camera.vup", "must not be parallel to the view direction "
+                      f"eye - lookat = {_show(view)}, got {_show(camera.vup)}",
+                      hint=f"try vup = {_show(_up_across(view))}")
+    return camera
+
+
+def _up_across(view: Vec3) -> list[int]:
+    """The axis most perpendicular to the view, preferring y, then z, then x."""
+    w = _normalize(view)
+    axes = ([0, 1, 0], [0, 0, 1], [1, 0, 0])
+    return min(axes, key=lambda a: abs(sum(x * y for x, y in zip(a, w))))
+
+
+def _materials(r: _Reader, value: Any) -> dict[str, Material]:
+    table = _table(r, "material", value)
+    if len(table) > MAX_MATERIALS:
+        name = list(table)[MAX_MATERIALS]
+        raise r.error(f"material.{name}", f"is one material too many: at most {MAX_MATERIALS} are supported, "
+                      f"the scene has {len(table)}")
+    materials = {}
+    for name, body in table.items():
+        path = f"material.{name}"
+        if not isinstance(body, Mapping):
+            raise r.error(path, f"must be a table, got {_show(body)}",
+                          hint="define named materials as [material.NAME]")
+        materials[name] = _material(r, path, body, name)
+    return materials
+
+
+_DEFAULT_MATERIAL = Material()
+
+
+def _material(r: _Reader, path: str, value: Any, name: str) -> Material:
+    values = _parse_table(r, path, value, _MATERIAL_PARSERS)
+    if not values and not name:
+        return _DEFAULT_MATERIAL
+    return Material(name=name, **values)
+
+
+def _light(r: _Reader, path: str, value: Any) -> Light:
+    values = _parse_table(r, path, value, _LIGHT_PARSERS)
+    position, direction = values.pop("position", None), values.pop("direction", None)
+    if (position is None) == (direction is None):
+        message = ("has both position and direction" if position is not None
+                   else "needs a position (point light) or a direction (directional light)")
+        raise r.error(path, message, hint="set exactly one of them")
+    return Light(position=position, direction=direction, **values)
+
+
+def _rotation(r: _Reader, path: str, value: Any) -> Rotation:
+    if not isinstance(value, Mapping):
+        raise r.error(path, f"must be a table, got {_show(value)}",
+                      hint="rotate = { axis = [0, 1, 0], angle = 30 }")
+    return Rotation(**_parse_table(r, path, value, _ROTATION_PARSERS))
+
+
+_ROTATION_PARSERS: dict[str, Parser] = {"axis": _non_zero_vector, "angle": _real}
+
+
+def _parameter_parser(surface: str, name: str) -> Parser:
+    if name in _SIZE_PARAMETERS:
+        return _size
+    if (surface, name) == ("flag", "K"):
+        return _wave_number
+    if (surface, name) == ("flag", "D"):
+        return _flag_amplitude
+    return _real
+
+
+# Per surface: the parser of every key an object may have (the three that need
+# more than the value are placeholders, handled in _object). Built once: a scene
+# may have 100,000 objects.
+_OBJECT_PARSERS: dict[str, dict[str, Parser | None]] = {
+    surface: {"surface": None, "tessellation": None, "material": None, "cull": _choices(CULL_MODES),
+              "scale": _scale, "rotate": _rotation, "translate": _vector,
+              **{name: _parameter_parser(surface, name) for name in defaults}}
+    for surface, defaults in SURFACE_PARAMETERS.items()
+}
+_SURFACE_CHOICES = _choices(tuple(SURFACE_PARAMETERS))
+_OBJECT_DEFAULTS = {f.name: f.default for f in dataclasses.fields(SceneObject)
+                    if f.default is not dataclasses.MISSING}
+_DEFAULT_CULL = {surface: "back" if surface in CLOSED_SURFACES else "none" for surface in SURFACE_PARAMETERS}
+
+
+def _object(r: _Reader, index: int, value: Any, materials: Mapping[str, Material],
+            budget: int = DEFAULT_MEMORY_BUDGET) -> SceneObject:
+    path = f"object[{index}]"
+    table = _table(r, path, value)
+    surface = _surface(r, path, table)
+    defaults = SURFACE_PARAMETERS[surface]
+    parsers = _OBJECT_PARSERS[surface]
+
+    def parameter_hint(key: str) -> str | None:
+        # A parameter of another surface (radius on a torus) deserves a pointed answer.
+        owners = [s for s, ps in SURFACE_PARAMETERS.items() if key in ps]
+        if owners:
+            return (f"'{key}' is a parameter of {', '.join(owners)}; "
+                    f"{surface} takes {', '.join(defaults)}")
+        return None
+
+    _check_keys(r, path, table, parsers, parameter_hint)
+    params = dict(defaults)
+    values: dict[str, Any] = {"tessellation": "auto", "material": _DEFAULT_MATERIAL, "cull": _DEFAULT_CULL[surface]}
+    for key, raw in table.items():
+        parse = parsers[key]
+        if parse is not None:
+            (params if key in defaults else values)[key] = parse(r, f"{path}.{key}", raw)
+        elif key == "tessellation":
+            values[key] = _tessellation(r, f"{path}.{key}", raw, surface, budget)
+        elif key == "material":
+            values[key] = _object_material(r, f"{path}.{key}", raw, materials)
+    # What SceneObject(...) does, less its per-field object.__setattr__ (a frozen
+    # dataclass's __init__): a third of the time of an object, 100,000 times over.
+    obj = object.__new__(SceneObject)
+    obj.__dict__.update(_OBJECT_DEFAULTS, surface=surface, params=params, index=index, **values)
+    return obj
+
+
+def _surface(r: _Reader, path: str, table: Mapping[str, Any]) -> str:
+    if "surface" not in table:
+        raise r.error(f"{path}.surface", "is required",
+                      hint="one of " + ", ".join(SURFACE_PARAMETERS))
+    return _SURFACE_CHOICES(r, f"{path}.surface", table["surface"])
+
+
+def _object_material(r: _Reader, path: str, value: Any,
+                     materials: Mapping[str, Material]) -> Material:
+    if isinstance(value, Mapping):
+        return _material(r, path, value, name="")
+    if not isinstance(value, str):
+        raise r.error(path, "must be a material name or an inline table { kd = [...], ... }, "
+                      f"got {_show(value)}")
+    if value in materials:
+        return materials[value]
+    if materials:
+        hint = _did_you_mean(value, materials) or "defined: " + ", ".join(list(materials)[:20])
+    else:
+        hint = f"define it with [material.{value}]"
+    raise r.error(path, f"refers to unknown material {_show(value)}", hint=hint)

@@ -1,0 +1,170 @@
+"""The validated scene's types and the limits the loader enforces.
+
+The dataclasses here are what ``vkpipe.scene.load_scene`` returns; the
+constants are the limits of docs/scene-format.md ("Limits"). The loader is
+split over the ``vkpipe.scene_*`` modules; ``vkpipe.scene`` is its public face
+and re-exports every name here.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+Vec3 = tuple[float, float, float]
+
+MAX_VERTEX_BYTES = 1 << 30   # cap on one object's vertex buffer
+VERTEX_BYTES = 32            # position(3) + normal(3) + uv(2), float32
+INDEX_BYTES = 4              # uint32 triangle indices
+DEFAULT_MEMORY_BUDGET = 1 << 30   # [image] memory_budget: vertex + index bytes of a whole scene
+MAX_IMAGE_SIZE = 16384       # lavapipe's maxImageDimension2D
+
+# Limits checked when a scene loads (docs/scene-format.md, "Limits"), so that a
+# scene that loads also renders: each is reported with its line, not later.
+MAX_SCENE_BYTES = 16 << 20   # a scene file; larger is refused before it is read
+MAX_LIGHTS = 16              # the light array of shaders_glsl/common.glsl (tests/test_spirv.py)
+MAX_OBJECTS = 100_000
+MAX_MATERIALS = 100_000
+MAX_FRAME = 1_000_000        # frame numbers: 0 <= start < stop <= MAX_FRAME
+MIN_NEAR = 1e-6              # camera.near; far is bounded by MAX_MAGNITUDE
+# camera.fov: the projection's 1/tan(fov/2) must stay a finite float32 (a tiny fov is
+# valid: the auto rule then picks the finest grid the memory budget allows).
+MIN_FOV = 1e-30              # degrees
+MAX_CHECKER = 65536          # checker squares along u or v
+# [animation] fps: a GIF stores a frame's duration in centiseconds in 16 bits.
+MIN_FPS, MAX_FPS = 0.01, 1000.0
+
+SURFACE_PARAMETERS: dict[str, dict[str, float]] = {
+    "sphere": {"radius": 1.0},
+    "torus": {"R": 1.0, "r": 0.3},
+    "flag": {"W": 2.0, "H": 1.2, "D": 0.1, "K": 10.0, "phase": 0.0},
+    "plane": {"width": 2.0, "height": 2.0},
+    "cylinder": {"radius": 1.0, "height": 2.0},
+    "mobius": {"radius": 1.0, "width": 0.4},
+    "cone": {"radius": 1.0, "height": 2.0},
+}
+CLOSED_SURFACES = frozenset({"sphere", "torus"})
+# Smallest fixed tessellation [M, N]: 3 segments around every periodic direction
+# (fewer encloses nothing), as in surfaces.Surface.min_segments.
+MIN_TESSELLATION: dict[str, tuple[int, int]] = {
+    "sphere": (3, 2), "torus": (3, 3), "flag": (1, 1),
+    "plane": (1, 1), "cylinder": (3, 1), "mobius": (3, 1), "cone": (3, 1),
+}
+# Lengths must be > 0; the flag's amplitude, frequency and phase may be anything finite.
+_SIZE_PARAMETERS = frozenset({"radius", "R", "r", "W", "H", "width", "height"})
+
+SHADINGS = ("phong", "gouraud", "npr", "flat")
+DEPTH_FORMATS = ("d16", "d24", "d32f")
+DEPTH_MODES = ("standard", "reversed", "reversed_infinite")
+CULL_MODES = ("back", "front", "none")
+INTERPOLATIONS = ("perspective", "affine")
+# How translucent objects are composited (see docs/scene-format.md, "Transparency").
+TRANSPARENCY_MODES = ("sorted", "unsorted", "oit", "peel")
+# Modes that composite in extra single-sample passes, so refuse MSAA.
+SINGLE_SAMPLE_TRANSPARENCY = ("oit", "peel")
+MAX_PEEL_LAYERS = 64
+NORMAL_TRANSFORMS = ("inverse_transpose", "model")
+
+
+@dataclass(frozen=True)
+class ImageSettings:
+    """``[image]``: the output picture and how it is drawn."""
+    width: int = 640
+    height: int = 480
+    background: Vec3 = (0.0, 0.0, 0.0)
+    samples: int = 1            # 1 or 4
+    tolerance: float = 0.5      # pixels, > 0
+    depth: str = "d32f"         # "d16" | "d24" | "d32f"
+    depth_mode: str = "standard"  # "standard" | "reversed" | "reversed_infinite"
+    alpha: bool = False
+    srgb: bool = False
+    transparency: str = "sorted"  # "sorted" | "unsorted" | "oit" | "peel"
+    peel_layers: int = 8          # depth-peeling layers, 1 … MAX_PEEL_LAYERS
+    normal_transform: str = "inverse_transpose"  # "inverse_transpose" | "model" (the known failure)
+    # Bytes of vertex and index data the whole scene may use (DEFAULT_MEMORY_BUDGET unless
+    # `memory_budget` or VKPIPE_MEMORY_BUDGET says otherwise); see mesh_bytes().
+    memory_budget: int = DEFAULT_MEMORY_BUDGET
+
+
+@dataclass(frozen=True)
+class Camera:
+    """``[camera]``: a pinhole camera (lookAt, vertical field of view in degrees, clip planes)."""
+    eye: Vec3 = (0.0, 0.0, 5.0)
+    lookat: Vec3 = (0.0, 0.0, 0.0)
+    vup: Vec3 = (0.0, 1.0, 0.0)
+    fov: float = 40.0
+    near: float = 1.0
+    far: float = 20.0
+
+
+@dataclass(frozen=True)
+class Light:
+    """One ``[[light]]``: a point light or a directional one, with emitted and ambient radiance."""
+    position: Vec3 | None       # exactly one of position / direction is set
+    direction: Vec3 | None      # toward the light, unit length
+    Le: Vec3 = (1.0, 1.0, 1.0)
+    La: Vec3 = (0.1, 0.1, 0.1)
+
+
+@dataclass(frozen=True)
+class Material:
+    """A material: Blinn-Phong coefficients, shading method, texture, opacity."""
+    kd: Vec3 = (0.8, 0.3, 0.2)
+    ks: Vec3 = (0.5, 0.5, 0.5)
+    ka: Vec3 = (0.2, 0.2, 0.2)
+    shininess: float = 50.0
+    shading: str = "phong"
+    texture: str | None = None  # None, "checker", or an absolute path to a readable file
+    checker: tuple[int, int] = (8, 4)
+    interpolation: str = "perspective"
+    opacity: float = 1.0
+    name: str = ""              # the [material.NAME] table name; "" for inline/default
+
+
+@dataclass(frozen=True)
+class Rotation:
+    """A rotation by ``angle`` degrees about ``axis`` (right-handed)."""
+    axis: Vec3 = (0.0, 1.0, 0.0)  # non-zero; transforms normalizes it
+    angle: float = 0.0            # degrees
+
+
+@dataclass(frozen=True)
+class SceneObject:
+    """One ``[[object]]``: a parametric surface, its tessellation, material and T·R·S transform."""
+    surface: str
+    params: dict[str, float]      # every parameter of the surface, defaults filled in
+    tessellation: str | tuple[int, int]  # "auto" or (M, N)
+    material: Material
+    cull: str                     # resolved: "back" | "front" | "none"
+    scale: Vec3 = (1.0, 1.0, 1.0)
+    rotate: Rotation = Rotation()
+    translate: Vec3 = (0.0, 0.0, 0.0)
+    index: int = 0                # position in the [[object]] array
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated scene: what ``load_scene`` returns and ``Renderer.render`` draws."""
+    image: ImageSettings
+    camera: Camera
+    lights: tuple[Light, ...]     # never empty once loaded: the default light is filled in
+    objects: tuple[SceneObject, ...]
+    materials: dict[str, Material] = field(default_factory=dict)
+    source: str | None = None
+    animation: "Animation | None" = None   # set when any value is an expression of frame / t
+
+
+@dataclass(frozen=True)
+class Animation:
+    """``[animation]``: the frame range and rate, and what is needed to re-evaluate
+    the scene's expressions at another frame (see ``scene_at``)."""
+    start: int = 0                # first frame (inclusive)
+    stop: int = 1                 # last frame + 1
+    fps: float = 30.0             # t = frame / fps
+    data: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    base_dir: str | None = None
+    text: str | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def frames(self) -> range:
+        return range(self.start, self.stop)
