@@ -1,4 +1,4 @@
-"""Shading modes, textures and MSAA, each against an independent computation.
+"""Shading models, textures and MSAA, each against an independent computation; the models' definitions.
 
 - gouraud: per-vertex colours computed here in numpy from the analytic sphere,
   interpolated with the perspective-correct barycentrics of a ray–triangle
@@ -8,11 +8,20 @@
 """
 from __future__ import annotations
 
+import dataclasses
+from pathlib import Path
+
 import numpy as np
+import pytest
 
 import meshcast
 import raycast
-from vkpipe.scene import scene_from_dict
+from vkpipe.reference.shade import SHADERS, shader_for
+from vkpipe.scene import Material, scene_from_dict
+from vkpipe.shaders import spirv_names
+from vkpipe.shading import MODELS, ShadingModel, register, unregister
+
+ROOT = Path(__file__).resolve().parent.parent
 
 SIZE = 160
 CAMERA = {"eye": [0.0, 0.0, 4.0], "lookat": [0.0, 0.0, 0.0], "vup": [0.0, 1.0, 0.0], "fov": 40.0,
@@ -142,3 +151,57 @@ def test_image_texture_is_uploaded_once_and_sampled(renderer, tmp_path):
     # Bilinear filtering with repeat blends the border texels, so look inside.
     left, right = row[covered[3]], row[covered[-4]]
     assert left.min() > 240 and right.max() < 15
+
+
+
+# -- the shading models' definitions (vkpipe.shading) ----------------------------------------------
+
+def test_the_models_are_listed_in_order_and_the_scene_accepts_each():
+    assert list(MODELS) == ["phong", "gouraud", "npr", "flat"]
+    for name in MODELS:
+        assert scene([sphere(name, 8, 4)]).objects[0].material.shading == name
+
+
+def test_every_model_has_its_glsl_and_spirv_and_a_textured_variant_iff_textured():
+    built = spirv_names()
+    textured_stages = set()
+    for model in MODELS.values():
+        for stage in model.shaders:
+            assert (ROOT / "shaders_glsl" / stage).is_file(), (model.name, stage)
+        for program in model.programs():
+            for name in program:
+                assert name in built and (ROOT / "spirv" / f"{name}.spv").is_file(), (model.name, name)
+        assert model.program(False) == model.shaders
+        if model.textured:
+            textured_stages.update(model.shaders)
+            assert model.program(True) == tuple(f"textured/{stage}" for stage in model.shaders)
+        else:
+            with pytest.raises(ValueError, match="no textured variant"):
+                model.program(True)
+    committed = {p.name[:-len(".spv")] for p in (ROOT / "spirv" / "textured").glob("*.spv")}
+    assert committed == textured_stages
+
+
+def test_every_model_reads_material_fields_that_exist_and_has_a_reference_shading():
+    fields = {f.name for f in dataclasses.fields(Material)}
+    for model in MODELS.values():
+        assert model.material_fields and set(model.material_fields) <= fields, model.name
+        assert "shading" not in model.material_fields
+        assert model.reference in SHADERS, model.name
+        assert shader_for(model.name) is SHADERS[model.reference]
+    assert "ks" not in MODELS["npr"].material_fields     # the toon shader has no highlight
+    with pytest.raises(ValueError, match="shading must be one of"):
+        shader_for("toon")
+
+
+def test_a_model_registered_from_outside_is_listed_after_the_built_in_ones():
+    toon = ShadingModel(name="toon", vertex_shader="surface.vert", fragment_shader="npr.frag",
+                        textured=False, material_fields=("kd", "opacity"), reference="npr")
+    try:
+        assert register(toon) is toon
+        assert list(MODELS)[-1] == "toon" and MODELS["toon"].program(False) == ("surface.vert", "npr.frag")
+        with pytest.raises(ValueError, match="already defined"):
+            register(dataclasses.replace(toon, fragment_shader="phong.frag"))
+    finally:
+        unregister("toon")
+    assert list(MODELS) == ["phong", "gouraud", "npr", "flat"]
