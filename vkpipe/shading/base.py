@@ -32,7 +32,8 @@ class ShadingModel:
     of it (``"phong"`` or ``"npr"``); a rasterization method with no meaning
     on the continuous surface names the continuous truth it approximates.
     order: its place in listings such as the scene's "one of ..." message
-    (lower first, ties by name).
+    (lower first, ties by name). chart_colour: its colour in the accuracy
+    sweep's charts (a matplotlib colour).
     """
 
     name: str
@@ -42,6 +43,7 @@ class ShadingModel:
     material_fields: tuple[str, ...]
     reference: str
     order: int = 100
+    chart_colour: str = "grey"
 
     @property
     def shaders(self) -> tuple[str, str]:

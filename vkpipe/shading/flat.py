@@ -10,4 +10,5 @@ MODEL = ShadingModel(
     # A face normal has no meaning on the continuous surface: its truth is Phong's.
     reference="phong",
     order=3,
+    chart_colour="#1b9e77",
 )

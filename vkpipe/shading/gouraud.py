@@ -11,4 +11,5 @@ MODEL = ShadingModel(
     # so its error against the reference is the method's own.
     reference="phong",
     order=1,
+    chart_colour="#d95f02",
 )

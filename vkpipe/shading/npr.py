@@ -9,4 +9,5 @@ MODEL = ShadingModel(
     material_fields=("kd", "texture", "checker", "interpolation", "opacity"),
     reference="npr",
     order=2,
+    chart_colour="#7570b3",
 )

@@ -9,4 +9,5 @@ MODEL = ShadingModel(
     material_fields=("kd", "ks", "ka", "shininess", "texture", "checker", "interpolation", "opacity"),
     reference="phong",
     order=0,
+    chart_colour="#3b5bdb",
 )
