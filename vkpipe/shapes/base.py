@@ -1,0 +1,221 @@
+"""What a shape is: :class:`Surface`, a parametric surface r(u, v) over the unit
+square, and :class:`Parameter`, one entry of its parameter schema.
+
+Every surface gives its position, analytic first and second derivatives and
+a unit normal ``normalize(orientation · r_u × r_v)`` oriented outward on
+closed surfaces (see docs/surfaces.md for each r(u, v) and its orientation).
+Where r_u × r_v vanishes (the sphere's poles) the normal is the limit, never
+NaN or zero.
+
+A concrete surface is a class that declares its schema and the rest of its
+definition as class attributes and implements r(u, v); declaring
+``parameters`` makes it a frozen dataclass whose fields are those parameters,
+in that order, so an instance is immutable, hashable and equal to another
+exactly when the class and every parameter are the same (caches key on it).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from types import MappingProxyType
+from typing import ClassVar
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = ["Parameter", "Surface", "check_definition", "TWO_PI", "PI"]
+
+TWO_PI = 2.0 * math.pi
+PI = math.pi
+
+# Relative size below which |r_u × r_v| counts as vanished (poles, cone apexes).
+_DEGENERATE = 1e-10
+# Parameter step used to take the limit normal at a degenerate point.
+_NUDGE = 1e-6
+
+
+@dataclasses.dataclass(frozen=True)
+class Parameter:
+    """One parameter of a shape, as the scene file spells it.
+
+    ``positive``: a length, > 0 (the scene loader also keeps it within
+    [limits.MIN_SIZE, limits.MAX_SIZE]). Otherwise any finite real, at most
+    ``magnitude`` in absolute value when that is set.
+    """
+
+    default: float
+    positive: bool = False
+    magnitude: float | None = None
+
+
+def _uv(u: ArrayLike, v: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    return tuple(np.broadcast_arrays(np.asarray(u, dtype=np.float64),
+                                     np.asarray(v, dtype=np.float64)))  # type: ignore[return-value]
+
+
+def _stack(x: ArrayLike, y: ArrayLike, z: ArrayLike) -> np.ndarray:
+    x, y, z = np.broadcast_arrays(x, y, z)
+    return np.stack([x, y, z], axis=-1).astype(np.float64, copy=False)
+
+
+class Surface(ABC):
+    """A parametric surface r(u, v), (u, v) in [0, 1]², and everything else about it."""
+
+    name: ClassVar[str]
+    # The parameter schema, in the order the scene format lists the parameters.
+    parameters: ClassVar[Mapping[str, Parameter]]
+    # Encloses a volume: the scene's cull default is "back" for closed surfaces, else "none".
+    closed: ClassVar[bool]
+    # +1 when r_u × r_v already points the chosen way (outward), −1 to flip it.
+    orientation: ClassVar[int]
+    # Smallest sensible grid (M, N): 3 segments per full turn of a periodic direction.
+    min_grid: ClassVar[tuple[int, int]]
+    min_segments: ClassVar[tuple[int, int]]        # the same, by its older name
+    # Device evaluation: the compute kernel (a shaders_glsl/ file) that writes the
+    # vertices, and common.glsl's VERTEX_SOURCE value for the vertex shader (0: none).
+    device_kernel: ClassVar[str | None] = None
+    vertex_source: ClassVar[int] = 0
+    # Place in the registry's listing (error messages list the shapes in this order).
+    order: ClassVar[float] = math.inf
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        if "parameters" not in cls.__dict__:
+            return
+        parameters = MappingProxyType(dict(cls.__dict__["parameters"]))
+        for key, spec in parameters.items():
+            if not (isinstance(key, str) and key.isidentifier() and isinstance(spec, Parameter)):
+                raise TypeError(f"{cls.__name__}.parameters must map identifiers to Parameter, "
+                                f"got {key!r}: {spec!r}")
+        cls.parameters = parameters
+        if "min_grid" in cls.__dict__:
+            cls.min_segments = tuple(cls.min_grid)
+        # The parameters become the dataclass fields (and nothing else does).
+        cls.__annotations__ = {key: "float" for key in parameters}
+        for key, spec in parameters.items():
+            setattr(cls, key, float(spec.default))
+        dataclasses.dataclass(frozen=True)(cls)
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, float]) -> "Surface":
+        """An instance from already-valid parameters (defaults fill the rest)."""
+        return cls(**params)
+
+    @property
+    def params(self) -> dict[str, float]:
+        """The surface parameters by their scene-file names, every one of them."""
+        return {key: getattr(self, key) for key in self.parameters}
+
+    def position(self, u: ArrayLike, v: ArrayLike) -> np.ndarray:
+        """r(u, v), shape (..., 3)."""
+        return self._position(*_uv(u, v))
+
+    def derivatives(self, u: ArrayLike, v: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """Analytic (∂r/∂u, ∂r/∂v), each (..., 3)."""
+        return self._derivatives(*_uv(u, v))
+
+    def second_derivatives(self, u: ArrayLike, v: ArrayLike
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Analytic (r_uu, r_uv, r_vv), each (..., 3)."""
+        return self._second_derivatives(*_uv(u, v))
+
+    def sample_counts(self, su: int, sv: int) -> tuple[int, int]:
+        """Grid size for sampling derivative maxima, given the default (su, sv)."""
+        return su, sv
+
+    def normal(self, u: ArrayLike, v: ArrayLike) -> np.ndarray:
+        """Unit oriented normal normalize(orientation · r_u × r_v), limit where it vanishes."""
+        u, v = _uv(u, v)
+        shape = u.shape
+        u, v = u.reshape(-1), v.reshape(-1)
+        n, bad = self._cross(u, v)
+        if np.any(bad):
+            # Take the limit by stepping toward the middle of the square,
+            # first in v (poles are rows of constant v), then in u as well.
+            ub, vb = u[bad], v[bad]
+            vn = vb + np.where(vb < 0.5, _NUDGE, -_NUDGE)
+            nb, still = self._cross(ub, vn)
+            if np.any(still):
+                un = ub[still] + np.where(ub[still] < 0.5, _NUDGE, -_NUDGE)
+                nb[still] = self._cross(un, vn[still])[0]
+            n[bad] = nb
+        return n.reshape(*shape, 3)
+
+    def _cross(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ru, rv = self._derivatives(u, v)
+        # Written out (and with squared lengths) because np.cross and np.linalg.norm
+        # dominate re-tessellating an animated surface every frame.
+        c = np.empty(np.broadcast_shapes(ru.shape, rv.shape))
+        c[..., 0] = ru[..., 1] * rv[..., 2] - ru[..., 2] * rv[..., 1]
+        c[..., 1] = ru[..., 2] * rv[..., 0] - ru[..., 0] * rv[..., 2]
+        c[..., 2] = ru[..., 0] * rv[..., 1] - ru[..., 1] * rv[..., 0]
+        if self.orientation < 0:
+            np.negative(c, out=c)
+        length2 = np.einsum("...k,...k->...", c, c)
+        scale2 = np.einsum("...k,...k->...", ru, ru) * np.einsum("...k,...k->...", rv, rv)
+        bad = ~(length2 > (_DEGENERATE * _DEGENERATE) * scale2) | (scale2 == 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            c /= np.sqrt(length2)[..., None]
+        return c, bad
+
+    @abstractmethod
+    def bounding_sphere(self) -> tuple[np.ndarray, float]:
+        """Model-space (centre, radius) of a sphere containing the surface."""
+
+    def reference_bounding_sphere(self) -> tuple[np.ndarray, float]:
+        """The sphere the exact reference drops rays by (before any root finding):
+        the bounding sphere unless a shape's reference computes its own."""
+        return self.bounding_sphere()
+
+    @abstractmethod
+    def reference_roots(self, o: np.ndarray, d: np.ndarray, smin: np.ndarray, smax: np.ndarray
+                        ) -> np.ndarray:
+        """Every s in [smin, smax] where the model-space rays o + s d (N, 3 each, d of unit
+        length) meet the surface: (N, K) sorted per ray, NaN-padded. Exact: a method that
+        cannot miss a root, each converged to double precision (vkpipe.shapes.roots)."""
+
+    @abstractmethod
+    def reference_geometry(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """At points q (M, 3) on the surface: the oriented normal (M, 3), any length,
+        pointing as orientation · r_u × r_v, and (u, v) (M, 2), in closed form."""
+
+    def device_values(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(shape, motion): the four-float vectors the device evaluation reads (the
+        kernel's parameter block, the vertex shader's object block), for a shape
+        with a ``device_kernel``."""
+        raise ValueError(f"no device evaluation for surface {self.name!r}")
+
+    @abstractmethod
+    def _position(self, u: np.ndarray, v: np.ndarray) -> np.ndarray: ...
+
+    @abstractmethod
+    def _derivatives(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+    @abstractmethod
+    def _second_derivatives(self, u: np.ndarray, v: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+
+
+def check_definition(cls: type) -> None:
+    """Raise TypeError unless ``cls`` is a concrete Surface that declares its whole
+    definition (the registry checks every shape it lists)."""
+    if not (isinstance(cls, type) and issubclass(cls, Surface)):
+        raise TypeError(f"a shape must be a Surface subclass, got {cls!r}")
+    if not dataclasses.is_dataclass(cls) or getattr(cls, "__abstractmethods__", None):
+        missing = ", ".join(sorted(getattr(cls, "__abstractmethods__", ()))) or "parameters"
+        raise TypeError(f"{cls.__name__} is not a complete shape: it lacks {missing}")
+    name = getattr(cls, "name", None)
+    if not (isinstance(name, str) and name.isidentifier()):
+        raise TypeError(f"{cls.__name__}.name must be an identifier, got {name!r}")
+    if not isinstance(getattr(cls, "closed", None), bool):
+        raise TypeError(f"{cls.__name__}.closed must be True or False")
+    if getattr(cls, "orientation", None) not in (1, -1):
+        raise TypeError(f"{cls.__name__}.orientation must be +1 or -1")
+    grid = getattr(cls, "min_grid", None)
+    if not (isinstance(grid, tuple) and len(grid) == 2
+            and all(isinstance(k, int) and k >= 1 for k in grid)):
+        raise TypeError(f"{cls.__name__}.min_grid must be two integers >= 1, got {grid!r}")
+    if (cls.device_kernel is None) != (cls.vertex_source == 0):
+        raise TypeError(f"{cls.__name__}: device_kernel and vertex_source go together")
