@@ -45,7 +45,7 @@ $(STAMPS)/venv: $(STAMPS)/system pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	@# "compat" editable mode puts the checkout on sys.path with a .pth line; the default
-	@# import-hook finder costs ~12 ms of every start.
+	@# import-hook finder adds to every start (docs/performance.md).
 	@# .[test] brings the tools extra (charts, FLIP) and a setuptools that builds wheels without
 	@# build isolation (tests/test_wheel.py).
 	$(PY) -m pip install -q -e '.[test]' --config-settings editable_mode=compat 2>/dev/null \
@@ -59,8 +59,8 @@ wheel-check: bytecode
 	VKPIPE_VALIDATION=1 $(PY) -m pytest -q tests/test_wheel.py
 
 # With PYTHONDONTWRITEBYTECODE set (as on these machines) Python never caches bytecode
-# itself, so every start would recompile an edited module (~10 ms per module; cold
-# start). compileall rewrites only the stale .pyc files.
+# itself, so every start would recompile each edited module (a cold-start cost,
+# docs/performance.md). compileall rewrites only the stale .pyc files.
 bytecode: venv
 	@$(PY) -m compileall -q vkpipe
 
@@ -113,7 +113,7 @@ bench-profile: bytecode
 
 bench-deps: bytecode
 	@$(call apt_ensure,$(BENCH_APT_PACKAGES),the moderngl peer (EGL))
-	@# The same "compat" editable mode as the venv: the default finder would add ~14 ms to every start.
+	@# The same "compat" editable mode as the venv: the default finder would slow every start.
 	$(PY) -m pip install -q -e '.[test,bench]' --config-settings editable_mode=compat 2>/dev/null \
 	  || $(PY) -m pip install -q -e '.[test,bench]'
 

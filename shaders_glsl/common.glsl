@@ -19,8 +19,8 @@ layout(constant_id = 3) const int DIRECTIONAL_LIGHTS = 0;   // bit i set: light 
 // renderer has seen a value stay put across frames it compiles it into the
 // pipeline, and the compiler folds whole products (ka·La, kd·Le, ks·Le, the
 // eye) into the code. On lavapipe the same shader reading these values from
-// uniform buffers costs ~35 % more per pixel (docs/performance.md). The
-// uniform blocks stay authoritative: a group whose bit is clear reads them.
+// uniform buffers costs markedly more per pixel (measured in docs/performance.md).
+// The uniform blocks stay authoritative: a group whose bit is clear reads them.
 #define FOLD_MATERIAL 1
 #define FOLD_LIGHTS 2
 #define FOLD_EYE 4
@@ -139,7 +139,7 @@ vec3 light_direction(int i, vec3 P) {
 }
 
 // max(N·H, 0)^shininess; pow(0, 0) is undefined in GLSL, the formula's x^0 is 1.
-// Not precise: that cost 3-5 % of W1 and W3, and lavapipe draws folded exponents
+// Not precise: that was slower (docs/performance.md), and lavapipe draws folded exponents
 // of 1, 2 and 4 (where a compiler may use multiplies) bit-identically anyway
 // (tests/test_folding.py checks them).
 float highlight(float cos_delta) {

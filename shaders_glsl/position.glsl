@@ -4,8 +4,7 @@
 // to the homogeneous world point the fragment samples, so the shaders that
 // need only the position (phong, npr) interpolate no position varying: on
 // llvmpipe every varying costs per vertex, per triangle set-up and per pixel,
-// and W2 (4.2 M small triangles) draws ~10 % faster with one vec3 fewer
-// (docs/performance.md). lavapipe drops the vertex shader's then unread
+// so many small triangles draw faster with one vec3 fewer (docs/performance.md). lavapipe drops the vertex shader's then unread
 // output when it links the stages. Error: the float32 depth's rounding. With
 // standard depth a depth step is ~6e-8 and dz/d(depth) ~ z²/near, so the
 // position is off by ~6e-8·z/near of the view distance (2e-6 for W2, z/near =

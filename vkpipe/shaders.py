@@ -11,9 +11,9 @@ shaders are found, in this order:
    install ``make`` uses puts the checkout itself on ``sys.path``, where the
    mapping of step 2 does not apply).
 
-Importing ``importlib.resources`` costs ~10 ms (it pulls in ``tempfile``), a
-twentieth of a cold render, so a package that sits in a folder on disk is
-read as that folder: for such a package, ``files("vkpipe")`` is that very
+Importing ``importlib.resources`` pulls in ``tempfile``, a noticeable share of
+a cold render, so a package that sits in a folder on disk is read as that
+folder: for such a package, ``files("vkpipe")`` is that very
 folder. The import is made only for a package loaded from elsewhere (a zip).
 
 What is built from what is :func:`spirv_targets`: every stage of every shading
