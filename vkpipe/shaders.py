@@ -121,13 +121,9 @@ class SpirvTarget:
 
 
 def compute_kernels() -> tuple[str, ...]:
-    """The compute shaders the shapes' device evaluation runs (``flag.comp``)."""
-    try:
-        from .shapes import SHAPES
-    except ImportError:         # the shapes registry predates device_kernel
-        from .evaluation import KERNELS
+    """The compute shaders of the shapes' device evaluation (each shape's ``device_kernel``)."""
+    from .shapes import SHAPES
 
-        return tuple(dict.fromkeys(KERNELS.values()))
     return tuple(dict.fromkeys(shape.device_kernel for shape in SHAPES.values() if shape.device_kernel))
 
 
