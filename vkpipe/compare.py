@@ -20,11 +20,23 @@ in only one image does not. ``pixels_failed`` counts what is left.
 The comparison passes when ``pixels_failed / pixels <= max_fraction``.
 
 An RGB image compared with an RGBA one is taken as opaque (alpha 255).
+
+Against the exact reference (``vkpipe.reference``), whose image is float and
+whose coverage is known exactly, two more measures live here:
+
+- :func:`compare_with_reference`: the mean and largest per-channel error over
+  the pixels both cover, outside a band around the reference's silhouette,
+  and the coverage IoU (the tests and ``vkpipe study``);
+- :func:`image_errors`: the accuracy sweep's errors (``vkpipe bench``), over
+  the whole image, with FLIP on the covered region.
+
+Every image-error measure of vkpipe is one of these functions.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Sequence
 
 import numpy as np
 
@@ -255,3 +267,125 @@ def _fit(text: str, width_px: int) -> str:
     """Trim text to about ``width_px`` at the default bitmap font's ~6 px per character."""
     limit = max(4, width_px // 6)
     return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+# ---------------------------------------------------------------------------
+# Against the exact reference: float images, exact coverage.
+
+FLIP_MARGIN_PX = 32   # the FLIP crop's margin around both coverages (beyond FLIP's filter radius)
+
+
+def silhouette_band(mask: np.ndarray, band: int = 1) -> np.ndarray:
+    """Pixels whose (2·band + 1)² neighbourhood in ``mask`` is not uniform
+    (image borders padded by edge): the silhouette band comparisons leave out."""
+    h, w = mask.shape
+    pad = np.pad(mask, band, mode="edge")
+    lo, hi = mask.copy(), mask.copy()
+    for dy in range(2 * band + 1):
+        for dx in range(2 * band + 1):
+            window = pad[dy:dy + h, dx:dx + w]
+            lo &= window
+            hi |= window
+    return lo != hi
+
+
+def compare_with_reference(render_rgb_uint8: np.ndarray, ref_image: np.ndarray, ref_mask: np.ndarray,
+                           *, band: int = 1, background: Sequence[float] | None = None,
+                           render_mask: np.ndarray | None = None) -> dict:
+    """Compare a rendered image with a reference (image, mask).
+
+    The render may be uint8 (divided by 255) or float in [0, 1]; RGBA drops A.
+    Render coverage: pixels differing from the background by > 1/255 in any
+    channel (so a surface shaded exactly the background colour reads as
+    uncovered). ``background`` defaults to the reference's colour outside its
+    mask, else black. ``render_mask`` (H, W), if given, is the render's coverage
+    instead (e.g. from an alpha channel). The silhouette band: pixels whose
+    (2 band + 1)² neighbourhood in ref_mask is not uniform (image borders
+    padded by edge).
+
+    Returns: mean_abs_error / max_abs_error (per channel, [0, 1] units) over
+    pixels covered in both and outside the band (0.0 if none), iou of render
+    coverage vs ref_mask (1.0 if both empty), and the counts n_compared,
+    n_ref, n_render, n_band, n_intersection, n_union.
+    """
+    r = np.asarray(render_rgb_uint8)[..., :3]
+    r = r.astype(np.float64) / 255.0 if r.dtype == np.uint8 else r.astype(np.float64)
+    ref = np.asarray(ref_image, float)[..., :3]
+    m = np.asarray(ref_mask, bool)
+    if r.shape != ref.shape or m.shape != ref.shape[:2]:
+        raise ValueError(f"shape mismatch: render {r.shape}, ref {ref.shape}, mask {m.shape}")
+    if background is None:
+        background = ref[~m][0] if (~m).any() else (0.0, 0.0, 0.0)
+    if render_mask is not None:
+        covered = np.asarray(render_mask, bool)
+        if covered.shape != m.shape:
+            raise ValueError(f"shape mismatch: render_mask {covered.shape}, mask {m.shape}")
+    else:
+        covered = np.any(np.abs(r - np.asarray(background, float)) > 1.0 / 255.0, axis=-1)
+
+    in_band = silhouette_band(m, band)
+
+    sel = covered & m & ~in_band
+    err = np.abs(r - ref)[sel]
+    inter, union = int((covered & m).sum()), int((covered | m).sum())
+    return {
+        "mean_abs_error": float(err.mean()) if err.size else 0.0,
+        "max_abs_error": float(err.max()) if err.size else 0.0,
+        "iou": inter / union if union else 1.0,
+        "n_compared": int(sel.sum()),
+        "n_ref": int(m.sum()),
+        "n_render": int(covered.sum()),
+        "n_band": int(in_band.sum()),
+        "n_intersection": inter,
+        "n_union": union,
+    }
+
+
+def _bbox(mask: np.ndarray, margin: int) -> tuple[slice, slice] | None:
+    rows, cols = np.nonzero(mask)
+    if not rows.size:
+        return None
+    h, w = mask.shape
+    return (slice(max(0, rows.min() - margin), min(h, rows.max() + margin + 1)),
+            slice(max(0, cols.min() - margin), min(w, cols.max() + margin + 1)))
+
+
+def image_errors(render_rgb: np.ndarray, reference_rgb: np.ndarray, render_coverage: np.ndarray,
+                 reference_coverage: np.ndarray, *, flip: bool = True) -> dict:
+    """The accuracy sweep's errors of a uint8 render against a float reference
+    (colour in [0, 1]; docs/accuracy.md).
+
+    Both are compared in 8-bit levels, the reference rounded as a UNORM target
+    stores it: ``mean_abs`` over every channel of every pixel,
+    ``mean_abs_covered`` over the pixels either image covers; ``max_abs`` and
+    ``p99_abs`` of the per-pixel largest channel difference; ``iou`` of the
+    coverages, (H, W) fractions in [0, 1] (booleans for one sample), as
+    Σmin / Σmax; ``flip_mean`` the LDR-FLIP mean on the bounding box of both
+    coverages plus FLIP_MARGIN_PX, scaled to the whole image (FLIP is 0 where
+    the images agree beyond its filter radius), None without ``flip`` or the
+    flip-evaluator package."""
+    ref8 = np.round(np.clip(reference_rgb[..., :3], 0.0, 1.0) * 255.0).astype(np.uint8)
+    img8 = np.ascontiguousarray(render_rgb[..., :3])
+    cmp = compare_images(ref8, img8, flip=False)
+    rc, fc = np.asarray(reference_coverage, float), np.asarray(render_coverage, float)
+    union = (rc > 0) | (fc > 0)
+    delta = np.abs(ref8.astype(np.int16) - img8.astype(np.int16))
+    inter, uni = float(np.minimum(rc, fc).sum()), float(np.maximum(rc, fc).sum())
+    out = {
+        "mean_abs": cmp.mean_abs_diff / 255.0,
+        "mean_abs_covered": float(delta[union].mean()) / 255.0 if union.any() else 0.0,
+        "max_abs": cmp.max_diff / 255.0,
+        "p99_abs": float(np.percentile(cmp.diff, 99)) / 255.0,
+        "iou": inter / uni if uni else 1.0,
+        "flip_mean": None,
+    }
+    if flip:
+        box = _bbox(union | (cmp.diff > 0), FLIP_MARGIN_PX)
+        if box is None:
+            out["flip_mean"] = 0.0
+        else:
+            value = flip_mean(ref8[box], img8[box])
+            if value is not None:
+                area = (box[0].stop - box[0].start) * (box[1].stop - box[1].start)
+                out["flip_mean"] = value * area / cmp.pixels
+    return out
