@@ -58,3 +58,31 @@ def test_written_files_get_the_users_umask(tmp_path):
         os.umask(previous)
     assert path.stat().st_mode & 0o777 == 0o640
     assert [p.name for p in tmp_path.iterdir()] == ["x.png"]
+
+
+def test_write_atomically_by_name_for_writers_that_open_the_file_themselves(tmp_path):
+    """The MP4 path: the writer gets the temporary's name (ending in the suffix it
+    asked for), and a writer that fails leaves neither the output nor a temporary."""
+    from vkpipe.imageio import write_atomically
+
+    seen = []
+
+    def writer(name: str) -> None:
+        seen.append(name)
+        with open(name, "wb") as handle:
+            handle.write(b"frames")
+
+    out = write_atomically(tmp_path / "clip.mp4", writer, to_name=True, suffix=".mp4")
+    assert out.read_bytes() == b"frames" and seen[0].endswith(".mp4") and seen[0] != str(out)
+    assert [p.name for p in tmp_path.iterdir()] == ["clip.mp4"]
+
+    def failing(name: str) -> None:
+        with open(name, "wb") as handle:
+            handle.write(b"half")
+        raise RuntimeError("encoder died")
+
+    with pytest.raises(RuntimeError, match="encoder died"):
+        write_atomically(tmp_path / "other.mp4", failing, to_name=True, suffix=".mp4")
+    assert [p.name for p in tmp_path.iterdir()] == ["clip.mp4"]
+    with pytest.raises(SceneError, match="cannot write"):
+        write_atomically(tmp_path / "missing" / "x.csv", lambda handle: handle.write(b"x"))

@@ -101,8 +101,9 @@ class FramePaths(Sequence):
 
 def _write_pngs(output: str, rendered, frame_range: range) -> Sequence[Path]:
     """Numbered PNGs, each encoded and written on a second thread while the next
-    frame renders (zlib and numpy release the GIL): encoding a 1024² frame costs
-    ~10 ms, twice a W1 render. At most one frame waits, so memory stays flat."""
+    frame renders (zlib and numpy release the GIL): encoding a large frame costs
+    more than rendering a simple one (docs/performance.md). At most one frame
+    waits, so memory stays flat."""
     from concurrent.futures import ThreadPoolExecutor, wait
 
     pattern = bool(_HASHES.search(Path(output).name))
@@ -200,33 +201,24 @@ class _GifStream:
 
 def _write_mp4(output: str, rendered, fps: float) -> Path:
     ffmpeg = _imageio_ffmpeg()
-    out = Path(output)
-    import tempfile     # here: a cold single-frame render does not need it
 
-    # ffmpeg picks the container from the suffix, so the temporary file ends in .mp4.
-    fd, temporary = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".mp4", dir=out.parent or ".")
-    os.close(fd)
-    writer = None
-    try:
-        for _, pixels in rendered:
-            pixels = np.ascontiguousarray(pixels[..., :3])
-            if writer is None:
-                height, width = pixels.shape[:2]
-                writer = ffmpeg.write_frames(temporary, (width, height), fps=fps, codec="libx264",
-                                             pix_fmt_out="yuv420p", macro_block_size=2, quality=8)
-                writer.send(None)
-            writer.send(pixels)
-        if writer is not None:
-            writer.close()
-            writer = None
-        os.chmod(temporary, 0o644)
-        os.replace(temporary, out)
-    finally:
-        if writer is not None:
-            writer.close()
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-    return out
+    def encode(temporary: str) -> None:
+        writer = None
+        try:
+            for _, pixels in rendered:
+                pixels = np.ascontiguousarray(pixels[..., :3])
+                if writer is None:
+                    height, width = pixels.shape[:2]
+                    writer = ffmpeg.write_frames(temporary, (width, height), fps=fps, codec="libx264",
+                                                 pix_fmt_out="yuv420p", macro_block_size=2, quality=8)
+                    writer.send(None)
+                writer.send(pixels)
+        finally:
+            if writer is not None:
+                writer.close()
+
+    # ffmpeg opens the file itself and picks the container from the suffix.
+    return write_atomically(output, encode, to_name=True, suffix=".mp4")
 
 
 def _imageio_ffmpeg():

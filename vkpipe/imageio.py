@@ -1,4 +1,4 @@
-"""Image reading (capped, non-blocking) and atomic PNG writing."""
+"""Image reading (capped, non-blocking), PNG encoding, and the one atomic-write path."""
 from __future__ import annotations
 
 import os
@@ -15,8 +15,8 @@ import numpy as np
 from .errors import SceneError
 
 # Renders are written often and read rarely: zlib level 1 with run-length
-# matching on "Up"-filtered rows encodes a 1024² W1 frame in ~10 ms (Pillow:
-# 21 ms at level 1, 59 ms at its default 6) into a file 30 % larger than level 6.
+# matching on "Up"-filtered rows is several times faster than Pillow's encoder
+# for a file somewhat larger than level 6 (docs/performance.md, "PNG output").
 PNG_COMPRESS_LEVEL = 1
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -37,7 +37,7 @@ def encode_png(pixels: np.ndarray, level: int = PNG_COMPRESS_LEVEL) -> bytes:
 
 # Below this many bytes one thread compresses; above, the rows are cut into one
 # slice per core, each deflated on its own thread (zlib releases the GIL) and
-# the raw deflate streams joined: a 1024² frame 14 -> ~8 ms on 2 cores.
+# the raw deflate streams joined (docs/performance.md, "PNG output").
 PARALLEL_DEFLATE_BYTES = 1 << 20
 
 
@@ -52,7 +52,7 @@ def _zlib_stream(data: np.ndarray, level: int) -> bytes:
     if slices == 1:
         compressor = zlib.compressobj(level, zlib.DEFLATED, 15, 9, zlib.Z_RLE)
         return compressor.compress(data) + compressor.flush()
-    import threading      # not concurrent.futures: its import costs a cold start ~7 ms
+    import threading      # not concurrent.futures: its import lengthens a cold start
 
     bounds = np.linspace(0, data.size, slices + 1).astype(int)
     parts = [data[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
@@ -109,16 +109,27 @@ def write_png(path: str | os.PathLike, pixels: np.ndarray) -> Path:
     return write_atomically(out, lambda handle: handle.write(encoded))
 
 
-def write_atomically(out: Path, write: Callable[[BinaryIO], object]) -> Path:
+def write_atomically(out: str | os.PathLike, write: Callable[[BinaryIO], object], *,
+                     to_name: bool = False, suffix: str = ".tmp") -> Path:
     """Call ``write(handle)`` on a temporary file beside ``out``, then rename it onto
     ``out``: a failure at any point (a full disk, an exception in ``write``)
     removes the temporary and leaves no half-written file. An OSError becomes a
-    SceneError naming ``out`` (the output is the user's input)."""
+    SceneError naming ``out`` (the output is the user's input).
+
+    With ``to_name``, ``write`` gets the temporary's path (an empty file, closed)
+    instead of a handle, for a writer that opens the file itself (ffmpeg);
+    ``suffix`` ends the temporary's name (ffmpeg picks the container from it).
+    Every file vkpipe writes (PNG, GIF, MP4, CSV, chart) goes through here."""
+    out = Path(out)
     temporary = None
     try:
-        fd, temporary = create_temporary(out.parent or Path("."), out.name)
-        with os.fdopen(fd, "wb") as handle:
-            write(handle)
+        fd, temporary = create_temporary(out.parent, out.name, suffix)
+        if to_name:
+            os.close(fd)
+            write(temporary)
+        else:
+            with os.fdopen(fd, "wb") as handle:
+                write(handle)
         os.replace(temporary, out)
     except OSError as error:
         if temporary is not None:
@@ -272,16 +283,17 @@ def _decoder_reason(error: Exception) -> str:
     return text or type(error).__name__
 
 
-def create_temporary(directory: str | os.PathLike, name: str) -> tuple[int, str]:
-    """(fd, path) of a new file ``.NAME.RANDOM.tmp`` in ``directory``, opened for
-    writing, for an atomic write (write, then os.replace onto the real name).
-    Created with mode 0o666 so the user's umask gives it the usual mode (unlike
-    tempfile.mkstemp's 0600, and without changing the process umask, which
-    another thread might be relying on); not via tempfile, whose import costs a
-    cold start ~4 ms."""
+def create_temporary(directory: str | os.PathLike, name: str, suffix: str = ".tmp") -> tuple[int, str]:
+    """(fd, path) of a new file ``.NAME.RANDOM.tmp`` (``suffix`` in place of
+    ``.tmp``) in ``directory``, opened for writing, for an atomic write (write,
+    then os.replace onto the real name). Created with mode 0o666 so the user's
+    umask gives it the usual mode (unlike tempfile.mkstemp's 0600, and without
+    changing the process umask, which another thread might be relying on); not
+    via tempfile, whose import would lengthen every cold start
+    (docs/performance.md)."""
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
     for _ in range(100):
-        path = os.path.join(os.fspath(directory), f".{name}.{os.urandom(6).hex()}.tmp")
+        path = os.path.join(os.fspath(directory), f".{name}.{os.urandom(6).hex()}{suffix}")
         try:
             return os.open(path, flags, 0o666), path
         except FileExistsError:
