@@ -1,4 +1,4 @@
-"""The accuracy machinery (vkpipe.accuracy, `vkpipe bench`): error against the
+"""The accuracy machinery (vkpipe.tools.accuracy, `vkpipe bench`): error against the
 reference falls with tessellation, auto's counts follow tolerance and distance,
 the Pareto front and proof logic, the silhouette measure, and the CLI's files.
 Never wall time."""
@@ -12,8 +12,8 @@ import sys
 import numpy as np
 import pytest
 
-from vkpipe.accuracy import (SweepConfig, image_errors, pareto_front, proof, read_csv,
-                             silhouette_deviation, variant, write_csv)
+from vkpipe.tools.accuracy import (SweepConfig, image_errors, pareto_front, proof, read_csv,
+                                   silhouette_deviation, variant, write_csv)
 from vkpipe.reference import trace_scene
 from vkpipe.reference.raycast import RayCamera, RayObject, raycast_scene
 from vkpipe.scene import scene_from_dict
@@ -185,3 +185,15 @@ def test_csv_round_trip(tmp_path):
              "triangles": 10, "gpu_ms": 1.5, "frame_ms": 2.0, "frames": 10, "mean_abs": 0.001, "flip_mean": None}]
     back = read_csv(write_csv(rows, tmp_path / "r.csv"))[0]
     assert back["m"] == "3..9" and back["samples"] == 4 and back["tolerance"] == 0.5 and back["flip_mean"] is None
+
+
+def test_one_csv_writer_for_the_sweep_and_the_studies(tmp_path):
+    """vkpipe.tools.tables.write_csv: the studies' columns are every key in order of
+    first appearance; the sweep's are FIELDS. Floats to 6 digits, None empty."""
+    from vkpipe.tools.tables import write_csv as write_table
+
+    path = write_table([{"a": 1, "b": 0.1234567}, {"a": None, "c": True}], tmp_path / "t.csv")
+    assert path.read_bytes() == b"a,b,c\r\n1,0.123457,\r\n,,True\r\n"
+    path = write_table([{"a": 1, "b": 2.0}], tmp_path / "t.csv", fields=("b", "z"))
+    assert path.read_text() == "b,z\n2,\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["t.csv"]

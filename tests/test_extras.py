@@ -1,5 +1,5 @@
-"""The `tools` extra: a render imports none of its packages, and a tool that needs
-one and finds it missing stops at once with one line naming the extra."""
+"""The `tools` extra: a render imports none of its packages nor vkpipe.tools, and a
+tool that needs one and finds it missing stops at once with one line naming the extra."""
 from __future__ import annotations
 
 import json
@@ -43,7 +43,9 @@ def test_a_render_imports_no_optional_package(tmp_path):
     loaded = json.loads(result.stdout)
     assert "vkpipe.renderer" in loaded and (tmp_path / "out.png").is_file()
     assert [m for m in loaded if m.split(".")[0] in OPTIONAL] == []
-    # Finding the shaders costs no importlib.resources (~10 ms, it imports tempfile).
+    # The tools (accuracy sweep, studies) are loaded by `vkpipe bench` / `vkpipe study` only.
+    assert [m for m in loaded if m == "vkpipe.tools" or m.startswith("vkpipe.tools.")] == []
+    # Finding the shaders costs no importlib.resources (it imports tempfile; docs/performance.md).
     assert "importlib.resources" not in loaded
 
 
@@ -66,15 +68,24 @@ def test_a_tool_without_its_extra_stops_before_any_work(tmp_path, blocked, packa
     assert not out.exists()
 
 
+def test_the_tools_import_no_optional_package_until_a_chart_is_drawn(tmp_path):
+    code = ("import json, sys; import vkpipe.tools.accuracy, vkpipe.tools.studies; "
+            "print(json.dumps(sorted(sys.modules)))")
+    result = _python(code, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    loaded = json.loads(result.stdout)
+    assert [m for m in loaded if m.split(".")[0] in OPTIONAL] == []
+
+
 def test_charts_without_matplotlib_name_the_extra(monkeypatch, tmp_path):
-    from vkpipe import accuracy, studies
+    from vkpipe.tools import accuracy, study_common
 
     monkeypatch.setitem(sys.modules, "matplotlib", None)       # import now raises ImportError
     with pytest.raises(SceneError, match=r"vkpipe bench \(charts\) needs the matplotlib package") as error:
         accuracy.write_chart([], tmp_path / "chart.png")
     assert HINT in str(error.value)
     with pytest.raises(SceneError, match=r"vkpipe study \(charts\) needs the matplotlib package"):
-        studies._pyplot()
+        study_common.pyplot()
     assert not (tmp_path / "chart.png").exists()
 
 

@@ -1,4 +1,4 @@
-"""The stability studies (vkpipe/studies.py, docs/stability.md).
+"""The stability studies (vkpipe/tools/studies.py, docs/stability.md).
 
 Covered elsewhere: reversed-Z at 100 m, the ellipsoid's M⁻ᵀ vs M, OIT and
 peel against the exact composite (tests/test_transparency_modes.py). Here:
@@ -11,7 +11,7 @@ import csv
 
 import pytest
 
-from vkpipe import studies
+from vkpipe.tools import studies, study_common, study_depth, study_geometry
 from vkpipe.errors import SceneError
 from vkpipe.surfaces import SURFACES
 
@@ -38,8 +38,8 @@ def quick_results(renderer, tmp_path_factory):
     ("torus", 0.0),      # inside the tube
 ])
 def test_camera_through_object_matches_the_reference(renderer, name, eye_z, record_property):
-    scene = studies.flythrough_scene(name, eye_z, size=64)
-    result = studies.error_vs_reference(renderer.render(scene), scene)
+    scene = study_geometry.flythrough_scene(name, eye_z, size=64)
+    result = study_common.error_vs_reference(renderer.render(scene), scene)
     record_property(f"{name}_{eye_z}_mean_255", round(result["mean_255"], 3))
     assert result["n_compared"] > 500, result
     assert result["mean_255"] <= 2.0, result
@@ -50,7 +50,7 @@ def test_camera_through_object_matches_the_reference(renderer, name, eye_z, reco
 @pytest.mark.parametrize("surface", sorted(SURFACES))
 def test_no_nan_normals_for_any_surface_at_any_tessellation(surface):
     for m, n in [(3, 2), (3, 3), (4, 2), (5, 3), (6, 7), (17, 9), (128, 64), (401, 3), (3, 401)]:
-        defects = studies.normal_defects(surface, m, n)
+        defects = study_geometry.normal_defects(surface, m, n)
         assert defects["non_finite"] == 0, defects
         assert defects["max_unit_error"] < 1e-5, defects
 
@@ -87,13 +87,13 @@ def test_zfight_study_is_sensitive(quick_results):
 
 def test_zfight_theory_matches_the_textbook_formulas():
     z, near = 500.0, 0.1
-    assert studies.zfight_theory_dz("d24", "standard", near, z) == pytest.approx(z * z / (near * 2 ** 24))
-    assert studies.zfight_theory_dz("d32f", "reversed", near, z) == pytest.approx(z * 2 ** -23)
-    scene = studies.zfight_scene("d24", "standard", near, 1e-3, size=8)
-    _, dz = studies.zfight_prediction(scene, 1e-3)
+    assert study_depth.zfight_theory_dz("d24", "standard", near, z) == pytest.approx(z * z / (near * 2 ** 24))
+    assert study_depth.zfight_theory_dz("d32f", "reversed", near, z) == pytest.approx(z * 2 ** -23)
+    scene = study_depth.zfight_scene("d24", "standard", near, 1e-3, size=8)
+    _, dz = study_depth.zfight_prediction(scene, 1e-3)
     assert dz == pytest.approx(z * z / (near * 2 ** 24), rel=0.01)
-    scene = studies.zfight_scene("d32f", "reversed_infinite", near, 1e-3, size=8)
-    _, dz = studies.zfight_prediction(scene, 1e-3)
+    scene = study_depth.zfight_scene("d32f", "reversed_infinite", near, 1e-3, size=8)
+    _, dz = study_depth.zfight_prediction(scene, 1e-3)
     assert z * 2 ** -24 <= dz <= z * 2 ** -23 * 1.001
 
 

@@ -17,8 +17,9 @@ from typing import Iterator, Sequence
 
 from .errors import SceneError, VkpipeError, one_line
 
-# numpy starts one OpenBLAS thread per core when it is imported (~60 ms of a
-# cold start here); vkpipe does no BLAS work. A user's own setting wins.
+# numpy starts one OpenBLAS thread per core when it is imported, a large part of
+# a cold start (docs/performance.md); vkpipe does no BLAS work. A user's own
+# setting wins.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
@@ -73,8 +74,8 @@ def _parser() -> argparse.ArgumentParser:
         description="zfight, gouraud, faceting, affine, behind, degenerate, normals, translucency, "
                     "culling, or all: each writes NAME.csv and NAME.png")
     study.add_argument("name", help="the study, or all")
-    study.add_argument("-o", "--output", metavar="DIR",
-                       help="output folder (default benchmarks/results/stability)")
+    study.add_argument("-o", "--output", default=".", metavar="DIR",
+                       help="output folder (default: the current folder)")
     study.add_argument("--quick", action="store_true", help="a small sweep at a small size")
     study.add_argument("--size", type=int, help="image width and height (default per study)")
     bench = commands.add_parser(
@@ -115,7 +116,7 @@ def _bench(args: argparse.Namespace) -> int:
     out = os.path.abspath(args.output)
     if os.path.exists(out) and not os.path.isdir(out):
         raise SceneError(f"output {args.output!r} is not a folder")
-    from .accuracy import run
+    from .tools.accuracy import run
 
     run(args.scenes, out, quick=args.quick, frames=args.frames, width=args.width, height=args.height,
         device=args.device, versus_grid=versus)
@@ -207,12 +208,12 @@ def _output_errors(output: str) -> Iterator[None]:
 
 
 def _study(args: argparse.Namespace) -> int:
-    from .studies import DEFAULT_OUT, resolve, run
+    from .tools.studies import resolve, run
 
     resolve(args.name)           # an unknown name fails before any work
     if args.size is not None and not 8 <= args.size <= 4096:
         raise SceneError(f"--size must be in [8, 4096], got {args.size}")
-    run([args.name], args.output or DEFAULT_OUT, quick=args.quick, size=args.size)
+    run([args.name], args.output, quick=args.quick, size=args.size)
     return 0
 
 

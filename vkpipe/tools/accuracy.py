@@ -1,0 +1,111 @@
+"""Speed against accuracy: the sweep behind ``vkpipe bench SCENE``.
+
+For one scene, every combination of
+
+- tessellation: fixed [M, N] on a geometric series (N = M/2, each clamped to
+  the surface's minimum) and ``auto`` at tolerances 4, 2, 1, 0.5, 0.25 px;
+- shading: gouraud, flat, phong (every object of the scene gets it);
+- samples: 1 and 4 (MSAA);
+
+is rendered on one warm Renderer and measured: triangles, ``gpu_ms`` and the
+total frame time (medians of ``frames`` renders), and the error against the
+exact reference (vkpipe.reference, traced once per scene with k × k rays per
+pixel, k odd): samples = 1 is compared with the rays through the pixel
+centres, samples = 4 with the k × k box filter (the area average MSAA
+approximates). Errors (colour in [0, 1]; docs/accuracy.md):
+
+- ``mean_abs``: mean |render − reference| over every channel of every pixel
+  (both in 8-bit levels, the reference rounded as a UNORM target stores it);
+  ``mean_abs_covered`` the same over the pixels either image covers;
+- ``max_abs``, ``p99_abs``: the largest and the 99th percentile of the
+  per-pixel largest channel difference;
+- ``iou``: coverage intersection over union (render coverage from its alpha
+  channel; with MSAA both are fractions, Σmin / Σmax);
+- ``flip_mean``: the LDR-FLIP mean (vkpipe.compare.flip_mean), computed on the
+  bounding box of both coverages plus a 32 px margin and scaled to the whole
+  image (FLIP is 0 where the images agree beyond its filter radius);
+- ``silhouette_px`` (auto, samples = 1): the largest distance from the centre
+  of a pixel whose coverage differs from the reference to the true silhouette,
+  found by ray casting the reference along 16 directions from that centre and
+  bisecting the first change of coverage to 0.002 px.
+
+For the Pareto proof the ``grid`` points add fixed [M, N] over a 2-D
+geometric grid (N ≤ M; samples = 1, each shading; one render, no timing, no
+FLIP): auto at each tolerance must use at most 1.25 × the triangles of the
+cheapest fixed or grid point whose mean error is at most auto's, and its
+silhouette deviation must stay within the tolerance (plus the 0.002 px of the
+measurement).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable, Sequence
+
+from ..compare import image_errors
+from ..imageio import write_atomically
+from .accuracy_report import pareto_front, proof, proof_markdown, read_csv, write_chart, write_csv
+from .accuracy_sweep import (FIELDS, FRONT_FACTOR, SAMPLES, SHADINGS, SILHOUETTE_SLACK_PX, TOLERANCES,
+                             SweepConfig, measure, sweep, variant, versus)
+from .silhouette import silhouette_deviation
+
+__all__ = ["FIELDS", "FRONT_FACTOR", "SAMPLES", "SHADINGS", "SILHOUETTE_SLACK_PX", "TOLERANCES",
+           "SweepConfig", "image_errors", "measure", "pareto_front", "proof", "proof_markdown",
+           "read_csv", "run", "silhouette_deviation", "sweep", "variant", "versus", "write_chart",
+           "write_csv"]
+
+
+def run(scene_paths: Sequence[str], out_dir: str, *, quick: bool = False, frames: int = 10,
+        width: int | None = None, height: int | None = None, device: str | None = None,
+        versus_grid: tuple[int, int] | None = None, echo: Callable[[str], None] = print) -> dict:
+    """``vkpipe bench``: sweep each scene, write <name>.csv and <name>.png per scene and
+    summary.md (the Pareto proof) in ``out_dir``; returns {"rows", "proof", "versus"}."""
+    from ..extras import check
+    from ..renderer import Renderer
+    from ..scene import load_scene, with_overrides
+
+    # Before the sweep, which takes minutes: it ends in charts and reports FLIP.
+    check("matplotlib", "flip_evaluator", purpose="vkpipe bench")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    config = SweepConfig.quick(frames) if quick else SweepConfig.full(frames)
+    scenes = [(Path(p).stem, with_overrides(load_scene(p), width=width, height=height)) for p in scene_paths]
+    all_rows: list[dict] = []
+    head_to_head = {}
+    with Renderer(device) as renderer:
+        for name, scene in scenes:
+            rows = sweep(scene, renderer, config, name=name)
+            all_rows += rows
+            write_csv(rows, out / f"{name}.csv")
+            image = scene.image
+            write_chart(rows, out / f"{name}.png",
+                        title=f"{name}: {image.width}x{image.height}, {len(scene.objects)} object(s), "
+                              f"{renderer.device_name}")
+            echo(f"wrote {out / (name + '.csv')} and {out / (name + '.png')}")
+            if versus_grid is not None:
+                head_to_head[name] = versus(renderer, scene, versus_grid, tolerance=0.5,
+                                            frames=max(frames, 1))
+        messages = renderer.validation_messages
+        device_name = renderer.device_name
+    table = proof(all_rows)
+    text = [f"# Accuracy sweep: {', '.join(n for n, _ in scenes)}\n\n",
+            f"Device: {device_name}. Points per scene: {len(config.points())}; frames per "
+            f"timed point: {frames}; reference: {config.supersample}x{config.supersample} rays per pixel.\n\n",
+            "Auto against the cheapest fixed [M, N] (diagonal series and 2-D grid) whose mean error is at "
+            "most auto's, samples = 1; silhouette: the largest distance of a wrongly covered pixel from "
+            "the true silhouette (docs/accuracy.md).\n\n", proof_markdown(table)]
+    for name, v in head_to_head.items():
+        text.append(f"\n## {name}: auto at {v['tolerance']:g} px against fixed {v['fixed_grid']} per object "
+                    f"(phong, 1 sample, {frames} interleaved frames)\n\n"
+                    "| | triangles | frame ms | gpu ms | mean abs error (levels) |\n|---|---:|---:|---:|---:|\n"
+                    f"| auto | {v['auto']['triangles']:,} | {v['auto']['total_ms']:.1f} | {v['auto']['gpu_ms']:.1f} "
+                    f"| {v['auto']['mean_abs'] * 255:.3f} |\n"
+                    f"| fixed | {v['fixed']['triangles']:,} | {v['fixed']['total_ms']:.1f} | "
+                    f"{v['fixed']['gpu_ms']:.1f} | {v['fixed']['mean_abs'] * 255:.3f} |\n\n"
+                    f"Frame time ratio: {v['speedup']:.1f}x.\n")
+    summary = "".join(text).encode("utf-8")
+    write_atomically(out / "summary.md", lambda handle: handle.write(summary))
+    echo(f"wrote {out / 'summary.md'}")
+    if messages:
+        from ..errors import VkpipeError
+        raise VkpipeError(f"{len(messages)} Vulkan validation message(s)")
+    return {"rows": all_rows, "proof": table, "versus": head_to_head}

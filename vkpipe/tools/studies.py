@@ -1,0 +1,130 @@
+"""Stability studies: where the seed's methods fail, measured.
+
+``vkpipe study NAME [-o DIR] [--quick]`` runs one study, ``vkpipe study all``
+every one. Each renders its sweep on one warm Renderer, compares every image
+with the exact ray-cast reference (vkpipe.reference) -- or, for z-fighting,
+with the known answer (the nearer plane must win everywhere) -- and writes
+``NAME.csv`` and ``NAME.png`` into the output folder (default: the current
+folder). docs/stability.md collects the results.
+
+Errors are in 8-bit levels (1/255): the mean absolute error per channel over
+the pixels both images cover, outside a ±1 px band around the reference
+silhouette (``vkpipe.compare.compare_with_reference``), unless a study says
+otherwise.
+
+Studies, in the order ``all`` runs them:
+
+- ``zfight``: two parallel planes δ apart, tilted 30°, around view distance
+  z = 500 with far = 1000, far/near 10 … 10⁶, depth d16/d24/d32f × standard /
+  reversed / reversed_infinite: the fraction of pixels where the far plane
+  wins, against the prediction from the format's depth step (per pixel,
+  P(both depths round to the same value) = max(0, 1 − ΔD/q)).
+- ``normals``: an ellipsoid with M⁻ᵀ and with M against the reference.
+- ``translucency``: unsorted / sorted / oit / peel on two intersecting
+  spheres and a self-overlapping torus: error and ms per frame.
+- ``affine``: a checker plane at grazing angles 10°–80°, affine and
+  perspective-correct texture coordinates.
+- ``gouraud``: a sphere with shininess 200: peak and mean error against
+  tessellation, gouraud vs phong.
+- ``degenerate``: NaN/non-unit normals in every surface's vertex buffer
+  (sphere poles, cone apex, Möbius seam) and the error near those points
+  against elsewhere.
+- ``behind``: the camera flying through a sphere and a torus (both faces
+  drawn, the near plane cutting them): every frame against the reference.
+- ``culling``: the flag with cull back/front/none from both sides: which
+  pixels vanish.
+- ``faceting``: silhouette (IoU) and shading error against triangle count.
+"""
+from __future__ import annotations
+
+import difflib
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+from ..errors import SceneError
+from .study_common import log
+from .study_depth import study_zfight
+from .study_geometry import study_behind, study_culling, study_degenerate, study_translucency
+from .study_shading import study_affine, study_faceting, study_gouraud, study_normals
+
+STUDIES: dict[str, Callable] = {
+    "zfight": study_zfight,
+    "normals": study_normals,
+    "translucency": study_translucency,
+    "affine": study_affine,
+    "gouraud": study_gouraud,
+    "degenerate": study_degenerate,
+    "behind": study_behind,
+    "culling": study_culling,
+    "faceting": study_faceting,
+}
+
+
+def resolve(name: str) -> list[str]:
+    """The study names ``name`` stands for (``all`` = every one); SceneError otherwise."""
+    if name == "all":
+        return list(STUDIES)
+    if name in STUDIES:
+        return [name]
+    close = difflib.get_close_matches(name, list(STUDIES) + ["all"], n=1)
+    raise SceneError(f"unknown study {name!r}; expected one of {', '.join(STUDIES)}, all",
+                     hint=f"did you mean {close[0]!r}?" if close else None)
+
+
+def run(names: Sequence[str], out_dir: str | Path = ".", *, quick: bool = False,
+        size: int | None = None, renderer=None) -> dict[str, dict]:
+    """Run the named studies on one warm Renderer (made here unless given), writing
+    into ``out_dir`` (default: the current folder)."""
+    selected = [s for name in names for s in resolve(name)]
+    from ..extras import check
+
+    # Before the first study renders anything: each ends in a chart.
+    check("matplotlib", purpose="vkpipe study")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    results: dict[str, dict] = {}
+
+    def go(r) -> None:
+        for name in selected:
+            start = time.perf_counter()
+            log(f"{name}: running{' (quick)' if quick else ''}")
+            results[name] = STUDIES[name](r, out, quick=quick, size=size)
+            log(f"{name}: {results[name]['headline']} ({time.perf_counter() - start:.1f} s) -> "
+                f"{out / (name + '.csv')}, {out / (name + '.png')}")
+
+    if renderer is not None:
+        go(renderer)
+    else:
+        from ..renderer import Renderer
+
+        with Renderer() as r:
+            go(r)
+    return results
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("name", help=f"the study: {', '.join(STUDIES)}, or all")
+    parser.add_argument("-o", "--output", default=".", help="output folder (default: the current folder)")
+    parser.add_argument("--quick", action="store_true", help="a small sweep at a small size")
+    parser.add_argument("--size", type=int, default=None, help="image width and height (default per study)")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``vkpipe study NAME [-o DIR] [--quick]``: argv are the arguments after ``study``.
+
+    Raises SceneError for an unknown study (the CLI prints it as one line, exit 2)."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="vkpipe study", description="stability studies (docs/stability.md)")
+    add_arguments(parser)
+    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    if args.size is not None and not 8 <= args.size <= 4096:
+        raise SceneError(f"--size must be in [8, 4096], got {args.size}")
+    run([args.name], args.output, quick=args.quick, size=args.size)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
