@@ -7,10 +7,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vkpipe.folding import (CONSTANT_COUNT, EYE_ID, FOLD_EYE, FOLD_LIGHTS, FOLD_LIMIT, FOLD_MATERIAL,
-                            FOLDED_ID, LIGHTS_ID, MATERIAL_ID, MAX_FOLDED_MATERIALS, PASS_ID,
-                            WINDOW_TO_WORLD_ID, ConstantFolding, float_bits, specialization)
+from vkpipe.folding import (FOLD_EYE, FOLD_LIGHTS, FOLD_LIMIT, FOLD_MATERIAL, FRAME_NAMES, MAX_FOLDED_MATERIALS,
+                            ConstantFolding, Folded, float_bits, pipeline_constants, specialization)
+from vkpipe.gpu_layout import MATERIAL, SURFACE_CONSTANTS
 from vkpipe.scene import load_scene, scene_from_dict
+
+FOLDED = SURFACE_CONSTANTS.ids["FOLDED"]      # where a state's specialization holds the FOLDED bits
 
 ROOT = Path(__file__).resolve().parent.parent
 WINDOW_TO_WORLD = np.arange(16.0).reshape(4, 4)     # any matrix: only its words matter here
@@ -38,10 +40,27 @@ def test_a_static_scene_folds_everything():
     for _ in range(10):
         flags, words = folding.frame_constants(scene, WINDOW_TO_WORLD)
         assert flags == FOLD_EYE | FOLD_LIGHTS
-        assert words[:3] == float_bits(scene.camera.eye)
-        assert words[3:6] == float_bits(scene.lights[0].position)
-        assert words[39:] == float_bits(WINDOW_TO_WORLD.T)      # column-major, constant_id 56–71
+        named = dict(zip(FRAME_NAMES, words))
+        assert tuple(named[f"EYE_{c}"] for c in "XYZ") == float_bits(scene.camera.eye)
+        assert tuple(named[f"LIGHT0_{c}"] for c in "XYZ") == float_bits(scene.lights[0].position)
+        assert all(named[f"LIGHT1_{c}"] == 0 for c in "XYZ")
+        assert tuple(named[f"WINDOW_TO_WORLD{column}_{c}"] for column in range(4)
+                     for c in "XYZW") == float_bits(WINDOW_TO_WORLD.T)      # column-major
         assert folding.material_constants(scene.objects[0])[0] == FOLD_MATERIAL
+
+
+def test_material_words_are_named():
+    scene = _scene(materials=((0.8, 0.3, 0.2),))
+    folding = ConstantFolding()
+    folding.frame_constants(scene, WINDOW_TO_WORLD)
+    material = scene.objects[0].material
+    flags, words = folding.material_constants(scene.objects[0])
+    named = dict(zip(MATERIAL, words))
+    assert flags == FOLD_MATERIAL
+    assert tuple(named[f"KD_{c}"] for c in "RGB") == float_bits(material.kd)
+    assert tuple(named[f"KS_{c}"] for c in "RGB") == float_bits(material.ks)
+    assert tuple(named[f"KA_{c}"] for c in "RGB") == float_bits(material.ka)
+    assert (named["SHININESS"], named["OPACITY"]) == float_bits([material.shininess, material.opacity])
 
 
 def test_a_changing_eye_goes_back_to_the_uniforms_but_the_rest_stays_folded():
@@ -79,7 +98,7 @@ def test_a_single_render_compiles_no_more_pipelines_for_folding():
         uniform.render(scene)
         assert len(folded.pipelines) == len(uniform.pipelines)
         again = folded.render(load_scene(ROOT / "examples" / "surfaces.toml"))    # its second frame
-        assert any(state.specialization[5] & FOLD_MATERIAL for state in folded.pipelines)
+        assert any(state.specialization[FOLDED] & FOLD_MATERIAL for state in folded.pipelines)
         assert np.array_equal(again, uniform.render(scene))
 
 
@@ -91,8 +110,8 @@ def test_more_lights_than_the_shader_declares_are_not_folded():
 def test_disabled_folding_folds_nothing():
     folding = ConstantFolding(enabled=False)
     scene = _scene()
-    assert folding.material_constants(scene.objects[0]) == (0, (0,) * 11)
-    assert folding.frame_constants(scene, WINDOW_TO_WORLD) == (0, (0,) * 55)
+    assert folding.material_constants(scene.objects[0]) == Folded(0, (0,) * len(MATERIAL))
+    assert folding.frame_constants(scene, WINDOW_TO_WORLD) == Folded(0, (0,) * len(FRAME_NAMES))
 
 
 def _spec_ids(spirv_path: Path) -> dict[str, int]:
@@ -110,34 +129,28 @@ def _spec_ids(spirv_path: Path) -> dict[str, int]:
     return {names[target]: spec_id for target, spec_id in spec_ids.items() if target in names}
 
 
-def test_folding_ids_match_the_compiled_shaders():
-    """vkpipe/folding.py's layout of the constants against the SpecIds glslang
-    wrote into the committed SPIR-V (common.glsl is their only declaration)."""
+def test_the_constant_table_matches_the_compiled_shaders():
+    """gpu_layout's name -> constant_id table against the SpecIds glslang wrote
+    into the committed SPIR-V of both stages (tests/test_gpu_layout.py reads the GLSL)."""
     fragment = _spec_ids(ROOT / "spirv" / "phong.frag.spv")
     vertex = _spec_ids(ROOT / "spirv" / "surface.vert.spv")
-    expected = {"PASS": PASS_ID, "FOLDED": FOLDED_ID, "EYE_X": EYE_ID, "EYE_Z": EYE_ID + 2,
-                "KD_R": MATERIAL_ID, "KS_R": MATERIAL_ID + 3, "KA_R": MATERIAL_ID + 6,
-                "SHININESS": MATERIAL_ID + 9, "OPACITY": MATERIAL_ID + 10,
-                "LIGHT0_X": LIGHTS_ID, "LIGHT0_LE_R": LIGHTS_ID + 3, "LIGHT0_LA_R": LIGHTS_ID + 6,
-                "LIGHT1_X": LIGHTS_ID + 9, "LIGHT3_LA_B": LIGHTS_ID + 35,
-                "WINDOW_TO_WORLD0_X": WINDOW_TO_WORLD_ID, "WINDOW_TO_WORLD1_X": WINDOW_TO_WORLD_ID + 4,
-                "WINDOW_TO_WORLD3_W": CONSTANT_COUNT - 1}
-    for name, spec_id in expected.items():
-        assert fragment.get(name) == spec_id, (name, fragment.get(name), spec_id)
-    assert vertex["VERTEX_SOURCE"] == CONSTANT_COUNT          # the renderer appends it after the 72
-    assert max(fragment.values()) == CONSTANT_COUNT       # every declared id, none beyond
+    assert {**vertex, **fragment} == SURFACE_CONSTANTS.ids
+    assert all(vertex[name] == fragment[name] for name in set(vertex) & set(fragment))
 
 
-def test_specialization_orders_constants_by_id():
-    frame = (FOLD_EYE, tuple(range(100, 155)))          # eye (3) + 4 lights (36) + window_to_world (16)
-    material = (FOLD_MATERIAL, tuple(range(200, 211)))
-    constants = specialization((1, 0, 0, 0), 2, frame, material)
-    assert len(constants) == 72                         # constant_id 0 … 71 in common.glsl
-    assert constants[:6] == (1, 0, 0, 0, 2, FOLD_EYE | FOLD_MATERIAL)
-    assert constants[6:9] == (100, 101, 102)            # 6–8 eye
-    assert constants[9:20] == tuple(range(200, 211))    # 9–19 material
-    assert constants[20:56] == tuple(range(103, 139))   # 20–55 lights
-    assert constants[56:] == tuple(range(139, 155))     # 56–71 window_to_world
+def test_pipeline_constants_by_name():
+    frame = Folded(FOLD_EYE, tuple(range(100, 100 + len(FRAME_NAMES))))
+    material = Folded(FOLD_MATERIAL, tuple(range(200, 200 + len(MATERIAL))))
+    constants = pipeline_constants({"LIGHT_COUNT": 1, "TEXTURE_MODE": 0, "AFFINE_TEXTURE": False,
+                                    "DIRECTIONAL_LIGHTS": 0, "PASS": 2, "VERTEX_SOURCE": 1}, frame, material)
+    ids = SURFACE_CONSTANTS.ids
+    assert len(constants) == len(SURFACE_CONSTANTS)
+    assert [constants[ids[name]] for name in ("LIGHT_COUNT", "PASS", "FOLDED", "VERTEX_SOURCE")] == [
+        1, 2, FOLD_EYE | FOLD_MATERIAL, 1]
+    assert [constants[ids[name]] for name in FRAME_NAMES] == list(frame.words)
+    assert [constants[ids[name]] for name in MATERIAL] == list(material.words)
+    # The tuple form callers used before naming the constants: the same words but VERTEX_SOURCE.
+    assert specialization((1, 0, 0, 0), 2, frame, material) == constants[:ids["VERTEX_SOURCE"]]
 
 
 def test_folded_and_uniform_pipelines_draw_bit_identical_images():
@@ -158,8 +171,8 @@ def test_folded_and_uniform_pipelines_draw_bit_identical_images():
                 delta = np.abs(a.astype(int) - b.astype(int)).max(axis=-1)
                 differing.append(f"{path.name}: {int((delta > 0).sum())} px up to {int(delta.max())}")
         folded_states = [state for state in folded.pipelines if len(state.specialization) > 5]
-        assert {state.specialization[5] for state in folded_states} >= {FOLD_EYE | FOLD_LIGHTS | FOLD_MATERIAL}
-        assert all(state.specialization[5] == 0 for state in uniform.pipelines if len(state.specialization) > 5)
+        assert {state.specialization[FOLDED] for state in folded_states} >= {FOLD_EYE | FOLD_LIGHTS | FOLD_MATERIAL}
+        assert all(state.specialization[FOLDED] == 0 for state in uniform.pipelines if len(state.specialization) > 5)
     assert folded.validation_messages == [] and uniform.validation_messages == []
     assert not differing, differing
     assert len(ALL_SCENES) >= 40
@@ -183,6 +196,6 @@ def test_folding_is_invisible_for_every_shading(shading, shininess):
     })
     with Renderer(validation=True) as folded, Renderer(validation=True, fold_constants=False) as uniform:
         a, b = folded.render(scene), uniform.render(scene)
-        assert any(state.specialization[5] for state in folded.pipelines if len(state.specialization) > 5)
+        assert any(state.specialization[FOLDED] for state in folded.pipelines if len(state.specialization) > 5)
     assert a.std() > 5.0
     assert np.array_equal(a, b)

@@ -4,8 +4,8 @@ On lavapipe a fragment shader that reads the material, the lights and the eye
 from uniform buffers costs ~35 % more per pixel than the same shader with
 those values as literals: the compiler can then fold whole products (ka·La,
 kd·Le, ks·Le) and every uniform load disappears (docs/performance.md). So the
-renderer passes them as specialization constants (shaders_glsl/common.glsl,
-constant_id 5 on) — but every distinct value is a pipeline compiled with LLVM
+renderer passes them as specialization constants (shaders_glsl/common.glsl;
+their names and ids: vkpipe/gpu_layout.py) — but every distinct value is a pipeline compiled with LLVM
 (~20 ms), so a value that keeps changing between renders (an animated camera,
 light or material) must stay in the uniform buffers.
 
@@ -31,23 +31,32 @@ a value was folded depends on what the renderer drew before.
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Iterable
+from typing import TYPE_CHECKING, Iterable, Mapping, NamedTuple
 
 import numpy as np
+
+from .gpu_layout import (EYE, FOLD_EYE, FOLD_LIGHTS, FOLD_MATERIAL, LIGHTS, MATERIAL, MAX_FOLDED_LIGHTS,
+                         SURFACE_CONSTANTS, WINDOW_TO_WORLD, SpecializationValue, specialization as _words)
 
 if TYPE_CHECKING:
     from .scene import Scene, SceneObject
 
-FOLD_MATERIAL, FOLD_LIGHTS, FOLD_EYE = 1, 2, 4     # the FOLDED bits in common.glsl
-MAX_FOLDED_LIGHTS = 4                              # common.glsl declares constants for 4
-MATERIAL_CONSTANTS = 11                            # kd, ks, ka, shininess, opacity
-LIGHT_CONSTANTS = 9                                # position or direction, Le, La
 FOLD_LIMIT = 3
 MAX_FOLDED_MATERIALS = 8
-# Where each folded group starts (constant_id, common.glsl; tests/test_folding.py
-# reads them back from the compiled SPIR-V).
-PASS_ID, FOLDED_ID, EYE_ID, MATERIAL_ID, LIGHTS_ID, WINDOW_TO_WORLD_ID = 4, 5, 6, 9, 20, 56
-CONSTANT_COUNT = 72                                 # constant_id 0 … 71
+# The camera and light constants a frame folds, in the order of ``frame_constants``' words.
+_EYE_NAMES = (*EYE, *(name for column in WINDOW_TO_WORLD for name in column))   # eye, then window_to_world
+_LIGHT_NAMES = tuple(name for light in LIGHTS for name in light)
+FRAME_NAMES = tuple(sorted((*_EYE_NAMES, *_LIGHT_NAMES), key=SURFACE_CONSTANTS.ids.__getitem__))
+MATERIAL_CONSTANTS = len(MATERIAL)
+LIGHT_CONSTANTS = len(LIGHTS[0])
+
+
+class Folded(NamedTuple):
+    """A folded group's FOLDED bits and its values as float32 words, in the
+    order of its names (FRAME_NAMES, or gpu_layout.MATERIAL); zeros where a
+    value is read from the uniform blocks. Hashable: equal constants, one pipeline."""
+    flags: int
+    words: tuple[int, ...]
 
 
 def light_vector(light) -> tuple[float, float, float]:
@@ -63,6 +72,18 @@ def light_vector(light) -> tuple[float, float, float]:
 def float_bits(values: Iterable[float] | np.ndarray) -> tuple[int, ...]:
     """float32 values as the int32 words a VkSpecializationInfo carries."""
     return tuple(np.asarray(values, np.float32).reshape(-1).view(np.int32).tolist())
+
+
+def pipeline_constants(constants: Mapping[str, SpecializationValue], frame: Folded,
+                       material: Folded) -> tuple[int, ...]:
+    """A surface pipeline's specialization words: ``constants`` by name (LIGHT_COUNT,
+    TEXTURE_MODE, AFFINE_TEXTURE, DIRECTIONAL_LIGHTS, PASS, VERTEX_SOURCE), FOLDED
+    from both groups' bits and the folded values (gpu_layout.specialization)."""
+    values = dict(constants)
+    values["FOLDED"] = frame.flags | material.flags
+    floats = np.asarray(frame.words + material.words, np.int32).view(np.float32).tolist()
+    values.update(zip(FRAME_NAMES + MATERIAL, floats))
+    return _words(values)
 
 
 class ConstantFolding:
@@ -92,12 +113,12 @@ class ConstantFolding:
             seen.add(values)
         return True
 
-    def frame_constants(self, scene: "Scene", window_to_world: np.ndarray) -> tuple[int, tuple[int, ...]]:
-        """(FOLDED bits for the camera and lights, constant_id 6–8, 20–55 and 56–71 as int32 words).
+    def frame_constants(self, scene: "Scene", window_to_world: np.ndarray) -> Folded:
+        """The FOLDED bits for the camera and lights and their words (FRAME_NAMES' order).
 
         The camera group is the eye and ``window_to_world`` (transforms.window_to_world).
         Called once per frame, before ``material_constants`` for its objects."""
-        # Column-major, as GLSL reads a mat4.
+        # Column-major, as GLSL reads a mat4 (WINDOW_TO_WORLD names column by column).
         eye = float_bits(scene.camera.eye) + float_bits(np.asarray(window_to_world).T)
         lights = float_bits([v for light in scene.lights for v in (*light_vector(light), *light.Le, *light.La)])
         self._frame_materials = set()
@@ -111,18 +132,18 @@ class ConstantFolding:
         for obj in {(id(obj.material), obj.cull): obj for obj in scene.objects}.values():
             materials_by_family.setdefault(_family(obj), set()).add(self._words(obj.material))
         self._lonely_families = {family for family, values in materials_by_family.items() if len(values) == 1}
-        flags = FOLD_EYE if self._fold("eye", eye) else 0
+        words = dict.fromkeys(FRAME_NAMES, 0)
+        flags = 0
+        if self._fold("eye", eye):
+            flags |= FOLD_EYE
+            words.update(zip(_EYE_NAMES, eye))
         if len(scene.lights) <= MAX_FOLDED_LIGHTS and self._fold("lights", lights):
             flags |= FOLD_LIGHTS
-        else:
-            lights = ()
-        if not flags & FOLD_EYE:
-            eye = (0,) * 19
-        padding = (0,) * (MAX_FOLDED_LIGHTS * LIGHT_CONSTANTS - len(lights))
-        return flags, eye[:3] + lights + padding + eye[3:]
+            words.update(zip(_LIGHT_NAMES, lights))      # the lights there are; the rest stay 0
+        return Folded(flags, tuple(words.values()))
 
-    def material_constants(self, obj: "SceneObject") -> tuple[int, tuple[int, ...]]:
-        """(FOLD_MATERIAL or 0, constant_id 9–19 as int32 words) for one object."""
+    def material_constants(self, obj: "SceneObject") -> Folded:
+        """FOLD_MATERIAL and the material's words (gpu_layout.MATERIAL's order), or 0 and zeros."""
         values = self._words(obj.material)
         group = ("material", obj.index)
         if (self.enabled and _family(obj) not in self._lonely_families
@@ -130,13 +151,13 @@ class ConstantFolding:
             # Shares its pipeline with other materials this frame: remembered now, folded
             # when it is drawn again, so one render compiles nothing for it.
             self._fold(group, values)
-            return 0, (0,) * MATERIAL_CONSTANTS
+            return _UNFOLDED_MATERIAL
         within_budget = (values in self._frame_materials
                          or len(self._frame_materials) < MAX_FOLDED_MATERIALS)
         if within_budget and self._fold(group, values):
             self._frame_materials.add(values)
-            return FOLD_MATERIAL, values
-        return 0, (0,) * MATERIAL_CONSTANTS
+            return Folded(FOLD_MATERIAL, values)
+        return _UNFOLDED_MATERIAL
 
     def _words(self, material) -> tuple[int, ...]:
         entry = self._frame_words.get(id(material))
@@ -145,12 +166,16 @@ class ConstantFolding:
         return entry[1]
 
 
+_UNFOLDED_MATERIAL = Folded(0, (0,) * MATERIAL_CONSTANTS)
+
+
 def material_words(material) -> tuple[int, ...]:
-    """A material's folded values (constant_id 9–19) as int32 words."""
+    """A material's folded values as int32 words, in gpu_layout.MATERIAL's order."""
     return float_bits(_material_values(material))
 
 
 def _material_values(material) -> list[float]:
+    # gpu_layout.MATERIAL: KD_R, KD_G, KD_B, KS_R … KA_B, SHININESS, OPACITY.
     return [*material.kd, *material.ks, *material.ka, material.shininess, material.opacity]
 
 
@@ -161,12 +186,17 @@ def _family(obj) -> tuple:
     return (material.shading, material.texture, material.interpolation, obj.cull, material.opacity < 1.0)
 
 
-def specialization(base: tuple[int, ...], pass_kind: int, frame: tuple[int, tuple[int, ...]],
-                   material: tuple[int, tuple[int, ...]]) -> tuple[int, ...]:
-    """constant_id 0–3 (``base``), 4 (PASS), 5 (FOLDED) and the folded values (6–71), in id order."""
-    frame_flags, frame_words = frame
-    material_flag, material_words = material
-    constants = (*base, pass_kind, frame_flags | material_flag,
-                 *frame_words[:3], *material_words, *frame_words[3:])
-    assert len(constants) == CONSTANT_COUNT and constants[MATERIAL_ID:LIGHTS_ID] == material_words
-    return constants
+# -- the renderer's former call, until it names its constants ---------------------------
+PASS_ID = SURFACE_CONSTANTS.ids["PASS"]
+
+
+def specialization(base: tuple[int, ...], pass_kind: int, frame: Folded, material: Folded) -> tuple[int, ...]:
+    """The words of every surface constant but VERTEX_SOURCE (which the caller
+    appends) from the base constants LIGHT_COUNT, TEXTURE_MODE, AFFINE_TEXTURE,
+    DIRECTIONAL_LIGHTS in that order: ``pipeline_constants`` for callers that
+    still pass a tuple."""
+    light_count, texture_mode, affine, directional = base
+    words = pipeline_constants({"LIGHT_COUNT": light_count, "TEXTURE_MODE": texture_mode,
+                                "AFFINE_TEXTURE": affine, "DIRECTIONAL_LIGHTS": directional,
+                                "PASS": pass_kind}, frame, material)
+    return words[:SURFACE_CONSTANTS.ids["VERTEX_SOURCE"]]
