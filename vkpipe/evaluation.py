@@ -18,31 +18,57 @@ Both device paths agree with numpy's float64 evaluation to float32 rounding
 """
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping
+
 import numpy as np
 
-from .surfaces import Surface
+from .shapes import SHAPES
+from .shapes.base import Surface
+from .shapes.flag import Flag
 
 MODES = ("vertex", "compute", "host")
-KERNELS = {"flag": "flag.comp"}     # surface name -> compute shader (shaders_glsl/)
-VERTEX_FROM_FLAG = 1                # common.glsl's VERTEX_SOURCE values
-VERTEX_SOURCES = {"flag": VERTEX_FROM_FLAG}     # surface name -> VERTEX_SOURCE
+VERTEX_FROM_FLAG = Flag.vertex_source           # common.glsl's VERTEX_SOURCE values
 LOCAL_SIZE = 64                     # local_size_x of every kernel
 PARAMETER_BYTES = 48                # the kernels' std140 parameter block
 
 
+class _DeviceTable(Mapping):
+    """surface name -> one of its device-evaluation attributes, for the shapes that
+    have a kernel (read from the registry when asked)."""
+
+    def __init__(self, attribute: str):
+        self._attribute = attribute
+
+    def __getitem__(self, name: str):
+        shape = SHAPES[name]
+        if shape.device_kernel is None:
+            raise KeyError(name)
+        return getattr(shape, self._attribute)
+
+    def __iter__(self) -> Iterator[str]:
+        return (name for name, shape in SHAPES.items() if shape.device_kernel is not None)
+
+    def __len__(self) -> int:
+        return sum(1 for _ in self)
+
+
+KERNELS: Mapping[str, str] = _DeviceTable("device_kernel")     # -> compute shader (shaders_glsl/)
+VERTEX_SOURCES: Mapping[str, int] = _DeviceTable("vertex_source")     # -> VERTEX_SOURCE
+
+
 def device_evaluable(surface: Surface) -> bool:
-    """Whether the device can evaluate this surface (the vertex shader and a kernel know it)."""
-    return surface.name in KERNELS
+    """Whether the device can evaluate this surface (it names a kernel and a vertex source)."""
+    return surface.device_kernel is not None
 
 
 def parameters(surface: Surface, m: int, n: int) -> np.ndarray:
     """The parameter block for ``surface`` on an (m + 1) × (n + 1) grid: shape
     (4 floats), motion (phase first), grid (M, N, vertex count as uint32)."""
-    block = np.zeros(PARAMETER_BYTES // 4, np.float32)
-    if surface.name == "flag":
-        block[0:4] = surface.W, surface.H, surface.D, surface.K     # shape
-        block[4] = surface.phase                                    # motion.x
-    else:
+    if surface.device_kernel is None:
         raise ValueError(f"no device evaluation for surface {surface.name!r}")
+    shape, motion = surface.device_values()
+    block = np.zeros(PARAMETER_BYTES // 4, np.float32)
+    block[0:4] = shape
+    block[4:8] = motion
     block[8:11].view(np.uint32)[:] = m, n, (m + 1) * (n + 1)       # grid
     return block
