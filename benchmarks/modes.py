@@ -1,6 +1,6 @@
 """Each shading mode: error against the exact ray-cast reference and frame time.
 
-    .venv/bin/python benchmarks/modes.py      (or: make bench-modes)
+    .venv/bin/python benchmarks/modes.py
 
 Writes benchmarks/results/modes.md and modes.json. Scene: the unit sphere of
 the reference tests at 512², seen from (0, 1.2, 4), point light (3, 4, 5),
@@ -17,13 +17,12 @@ import sys
 import time
 from pathlib import Path
 
+from vkpipe.compare import compare_with_reference
+from vkpipe.reference import RayCamera, RayLight, RayMaterial, RayObject, raycast_scene
+from vkpipe.renderer import Renderer
+from vkpipe.scene import scene_from_dict
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tests"))
-
-import raycast  # noqa: E402
-from vkpipe.renderer import Renderer  # noqa: E402
-from vkpipe.scene import scene_from_dict  # noqa: E402
 
 SIZE = 512
 CAMERA = {"eye": [0.0, 1.2, 4.0], "lookat": [0.0, 0.0, 0.0], "fov": 40.0, "near": 1.0, "far": 20.0}
@@ -33,10 +32,10 @@ FRAMES = 20
 
 
 def main() -> None:
-    cam = raycast.RayCamera(width=SIZE, height=SIZE, **CAMERA)
-    lights = [raycast.RayLight(position=tuple(LIGHT))]
-    references = {shading: raycast.raycast_scene(cam, lights, [raycast.RayObject(
-        "sphere", material=raycast.RayMaterial(**MATERIAL), shading=shading)])
+    cam = RayCamera(width=SIZE, height=SIZE, **CAMERA)
+    lights = [RayLight(position=tuple(LIGHT))]
+    references = {shading: raycast_scene(cam, lights, [RayObject(
+        "sphere", material=RayMaterial(**MATERIAL), shading=shading)])
         for shading in ("phong", "npr")}
     rows = []
     with Renderer(validation=False) as renderer:
@@ -53,7 +52,7 @@ def main() -> None:
                     renderer.render(scene)
                     times.append((time.perf_counter() - start) * 1e3)
                 ref, mask = references["npr" if shading == "npr" else "phong"]
-                result = raycast.compare(image, ref, mask, background=(0, 0, 0))
+                result = compare_with_reference(image, ref, mask, background=(0, 0, 0))
                 rows.append({"shading": shading, "tessellation": tessellation,
                              "mean_error_255": round(result["mean_abs_error"] * 255, 3),
                              "max_error_255": round(result["max_abs_error"] * 255, 1),

@@ -176,23 +176,17 @@ def summarize(runs: list[dict]) -> dict:
 def pixel_diff(a_path: Path, b_path: Path) -> dict:
     import numpy as np
     from PIL import Image
-    a = np.asarray(Image.open(a_path).convert("RGB")).astype(np.int16)
-    b = np.asarray(Image.open(b_path).convert("RGB")).astype(np.int16)
+
+    from vkpipe.compare import compare_images, silhouette_band
+
+    a = np.asarray(Image.open(a_path).convert("RGB"))
+    b = np.asarray(Image.open(b_path).convert("RGB"))
     if a.shape != b.shape:
         return {"error": f"shapes differ: {a.shape} vs {b.shape}"}
-    diff = np.abs(a - b).max(axis=2)
+    diff = compare_images(a, b, flip=False).diff      # per pixel, the largest channel difference
     # Silhouette edges: pixels within 1 px of where either image's coverage changes.
-    covered = (a.max(axis=2) > 0) | (b.max(axis=2) > 0)
-    pad = np.pad(covered, 1, mode="edge")
-    h, w = covered.shape
-    grown = np.zeros_like(covered)
-    shrunk = np.ones_like(covered)
-    for dy in (0, 1, 2):
-        for dx in (0, 1, 2):
-            window = pad[dy:dy + h, dx:dx + w]
-            grown |= window
-            shrunk &= window
-    edges = grown & ~shrunk | ((a.max(axis=2) > 0) != (b.max(axis=2) > 0))
+    covered_a, covered_b = a.max(axis=2) > 0, b.max(axis=2) > 0
+    edges = silhouette_band(covered_a | covered_b) | (covered_a != covered_b)
     interior = ~edges
     result = {
         "max": int(diff.max()), "mean": round(float(diff.mean()), 4),
@@ -200,7 +194,7 @@ def pixel_diff(a_path: Path, b_path: Path) -> dict:
         "interior_max": int(diff[interior].max()) if interior.any() else 0,
         "interior_mean": round(float(diff[interior].mean()), 4) if interior.any() else 0.0,
         "interior_over_3_fraction": round(float((diff[interior] > 3).mean()), 6) if interior.any() else 0.0,
-        "coverage_a": int((a.max(axis=2) > 0).sum()), "coverage_b": int((b.max(axis=2) > 0).sum()),
+        "coverage_a": int(covered_a.sum()), "coverage_b": int(covered_b.sum()),
     }
     # "Agree within a few levels except at edges": interior within 4 levels, and the
     # silhouettes cover the same pixels to within 0.5 %.

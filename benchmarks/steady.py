@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from vkpipe.compare import compare_images
+
 ROOT = Path(__file__).resolve().parent.parent
 SCENES = ROOT / "benchmarks" / "scenes"
 RESULTS = ROOT / "benchmarks" / "results"
@@ -62,7 +64,7 @@ def measure(scene_file: str, options: dict, frames: int) -> dict:
         return {"default_ms": round(default, 3), "variant_ms": round(variant, 3),
                 "ratio": round(default / variant, 3),
                 "identical": bool(np.array_equal(images["default"], images["variant"])),
-                "max_difference": int(np.abs(images["default"].astype(int) - images["variant"].astype(int)).max())}
+                "max_difference": compare_images(images["default"], images["variant"], flip=False).max_diff}
     finally:
         for renderer in pair.values():
             renderer.close()
