@@ -65,16 +65,17 @@ bytecode: venv
 	@$(PY) -m compileall -q vkpipe
 
 # Recompile the stale SPIR-V (needs glslangValidator); the .spv files are committed. What is
-# built from what (each shading model's stages, their -DTEXTURED variants in spirv/textured/,
-# the composite pass, the compute kernels) is `python -m vkpipe.shaders`: SOURCE OUTPUT [DEFINES]
-# a line. A target is stale when its source or any include is newer than it.
+# built from what, and with which flags (each shading model's stages, their -DTEXTURED
+# variants in spirv/textured/, the composite pass, the compute kernels), is
+# `python -m vkpipe.shaders`: SOURCE OUTPUT FLAGS... a line. A target is stale when its
+# source or any include is newer than it.
 spirv: venv
 	@targets=$$($(PY) -m vkpipe.shaders) || exit 1; \
-	echo "$$targets" | while read -r source output defines; do \
+	echo "$$targets" | while read -r source output flags; do \
 	  if [ ! -f "$$output" ] || [ -n "$$(find $$source $(SHADER_INCLUDES) -newer $$output)" ]; then \
 	    mkdir -p "$$(dirname $$output)"; \
-	    echo "$(GLSLANG) -V --target-env vulkan1.3 $${defines:+$$defines }-o $$output $$source"; \
-	    $(GLSLANG) -V --target-env vulkan1.3 $$defines -o $$output $$source || exit 1; \
+	    echo "$(GLSLANG) $$flags -o $$output $$source"; \
+	    $(GLSLANG) $$flags -o $$output $$source || exit 1; \
 	  fi; \
 	done
 

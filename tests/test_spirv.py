@@ -38,7 +38,8 @@ def test_every_shader_source_is_built_and_every_spirv_is_a_target():
 def test_the_makefile_prints_the_same_list():
     lines = subprocess.run([sys.executable, "-m", "vkpipe.shaders"], cwd=ROOT, check=True,
                            capture_output=True, text=True).stdout.splitlines()
-    assert lines == [" ".join([t.source, t.output, *(f"-D{d}" for d in t.defines)]) for t in TARGETS]
+    assert lines == [" ".join([t.source, t.output, *t.flags]) for t in TARGETS]
+    assert [line.split()[2:] for line in lines[:1]] == [["-V", "--target-env", "vulkan1.3"]]
     assert "-m vkpipe.shaders" in (ROOT / "Makefile").read_text()
 
 

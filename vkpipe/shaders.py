@@ -19,7 +19,7 @@ folder. The import is made only for a package loaded from elsewhere (a zip).
 What is built from what is :func:`spirv_targets`: every stage of every shading
 model (``vkpipe.shading.MODELS``), each model's textured variant, the
 composite pass and the shapes' compute kernels. ``make spirv`` reads it from
-``python -m vkpipe.shaders`` (one ``SOURCE OUTPUT [DEFINES]`` line per target)
+``python -m vkpipe.shaders`` (one ``SOURCE OUTPUT FLAGS...`` line per target)
 and tests/test_spirv.py recompiles the same list.
 """
 from __future__ import annotations
@@ -100,6 +100,7 @@ GLSLANG_FLAGS = ("-V", "--target-env", "vulkan1.3")
 COMPOSITE_PROGRAM = ("fullscreen.vert", "composite.frag")
 """The OIT resolve and the depth peel's composite: one full-screen triangle."""
 
+
 @dataclass(frozen=True)
 class SpirvTarget:
     """One compiled shader: ``source`` (under ``shaders_glsl/``) compiled with ``defines``
@@ -114,10 +115,14 @@ class SpirvTarget:
         """The name ``read_spirv`` takes (``output`` without ``spirv/`` and ``.spv``)."""
         return self.output[len(SPIRV_FOLDER) + 1:-len(".spv")]
 
+    @property
+    def flags(self) -> tuple[str, ...]:
+        """glslangValidator's flags for it: ``GLSLANG_FLAGS`` and a ``-DNAME`` per define."""
+        return GLSLANG_FLAGS + tuple(f"-D{define}" for define in self.defines)
+
     def command(self, compiler: str = "glslangValidator") -> list[str]:
         """The glslangValidator command line that builds it (paths relative to the checkout)."""
-        return [compiler, *GLSLANG_FLAGS, *(f"-D{define}" for define in self.defines),
-                "-o", self.output, self.source]
+        return [compiler, *self.flags, "-o", self.output, self.source]
 
 
 def compute_kernels() -> tuple[str, ...]:
@@ -152,12 +157,12 @@ def spirv_names() -> frozenset[str]:
     return frozenset(target.name for target in spirv_targets())
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Print the build list for the Makefile: ``SOURCE OUTPUT [-DNAME ...]``, one target a line."""
+def main() -> int:
+    """Print the build list for the Makefile: ``SOURCE OUTPUT FLAGS...``, one target a line."""
     for target in spirv_targets():
-        print(" ".join([target.source, target.output, *(f"-D{define}" for define in target.defines)]))
+        print(" ".join([target.source, target.output, *target.flags]))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    sys.exit(main())
