@@ -12,25 +12,25 @@ environment with vkpipe has it::
   installed: its own ``image_regression`` fixture, ``.check(png_bytes)``, is
   left alone): ``scene_or_image`` is a
   ``vkpipe.Scene``, a path to a scene file (``.toml``), or uint8 pixels
-  (H, W, 3|4). Scenes are rendered by the session fixture ``vkpipe_renderer``
-  (one Vulkan device for the whole session; override the fixture in a
+  (H, W, 3|4). Scenes are rendered by the fixture ``vkpipe_renderer`` (pytest
+  scope "session": one Vulkan device for the whole test run; override it in a
   conftest.py to supply your own ``Renderer``). Returns the
   :class:`vkpipe.compare.Comparison` (or ``None`` when a golden is to be written).
 - Goldens live beside the calling test file: ``golden/NAME.png``.
 - ``pytest --vkpipe-update-goldens`` writes the goldens that are missing or
   that fail; goldens that pass are left byte for byte as they are. The files
-  are written when the session ends, and none at all when a golden name was
+  are written when the test run ends, and none at all when a golden name was
   used twice (two tests, or one test twice): that run writes nothing.
 - On failure the actual image, the golden and the diff picture
   (A | B | magnified difference map) are written to the failure folder, named
   in the failure message: ``--vkpipe-failure-dir``, else ``$VKPIPE_FAILURE_DIR``,
   else ``vkpipe-failures/`` under pytest's rootdir. CI uploads that folder.
 - With the Vulkan validation layer on (``VKPIPE_VALIDATION=1``), a message
-  from the layer during a render fails that test, and the session renderer
-  must end with none.
+  from the layer during a render fails that test, and the shared renderer
+  must end the run with none.
 
 This module imports nothing heavy (numpy, Vulkan) until a fixture is used,
-since pytest loads it in every session of the environment.
+since pytest loads it in every test run of the environment.
 """
 from __future__ import annotations
 
@@ -60,7 +60,7 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 def pytest_configure(config: pytest.Config) -> None:
     config._vkpipe_written = []  # type: ignore[attr-defined]
     config._vkpipe_goldens = {}  # type: ignore[attr-defined]  # golden path -> test nodeid
-    # --vkpipe-update-goldens: golden path -> (pixels, shown path), written at the session's end
+    # --vkpipe-update-goldens: golden path -> (pixels, shown path), written at the run's end
     # unless a name was shared, which is only known once every test has run.
     config._vkpipe_pending = {}  # type: ignore[attr-defined]
     config._vkpipe_shared = []  # type: ignore[attr-defined]  # messages of reused names
@@ -128,7 +128,7 @@ def failure_dir(config: pytest.Config) -> Path:
 
 @pytest.fixture(scope="session")
 def vkpipe_renderer():
-    """One vkpipe Renderer for the session (validation from $VKPIPE_VALIDATION)."""
+    """One vkpipe Renderer for the whole test run (validation from $VKPIPE_VALIDATION)."""
     from vkpipe.renderer import Renderer
 
     with Renderer() as renderer:
@@ -233,7 +233,7 @@ class ImageRegression:
     def _write_golden(self, golden: Path, pixels) -> None:
         import numpy as np
 
-        # A copy: the caller may reuse its array before the session ends.
+        # A copy: the caller may reuse its array before the test run ends.
         self._config._vkpipe_pending[golden] = (  # type: ignore[attr-defined]
             np.array(pixels, copy=True), self._show(golden))
         return None
