@@ -21,6 +21,7 @@ from vkpipe.compare import compare_with_reference
 from vkpipe.reference import RayCamera, RayLight, RayMaterial, RayObject, raycast_scene
 from vkpipe.renderer import Renderer
 from vkpipe.scene import scene_from_dict
+from vkpipe.shading import MODELS
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -34,12 +35,15 @@ FRAMES = 20
 def main() -> None:
     cam = RayCamera(width=SIZE, height=SIZE, **CAMERA)
     lights = [RayLight(position=tuple(LIGHT))]
-    references = {shading: raycast_scene(cam, lights, [RayObject(
-        "sphere", material=RayMaterial(**MATERIAL), shading=shading)])
-        for shading in ("phong", "npr")}
+    # Every shading model, grouped by the exact reference that is its truth.
+    listed = list(MODELS)
+    models = sorted(MODELS.values(), key=lambda m: (listed.index(m.reference), listed.index(m.name)))
+    references = {reference: raycast_scene(cam, lights, [RayObject(
+        "sphere", material=RayMaterial(**MATERIAL), shading=reference)])
+        for reference in dict.fromkeys(m.reference for m in models)}
     rows = []
     with Renderer(validation=False) as renderer:
-        for shading in ("phong", "gouraud", "flat", "npr"):
+        for shading in (m.name for m in models):
             for tessellation in ([128, 64], [16, 8]):
                 scene = scene_from_dict({"image": {"width": SIZE, "height": SIZE}, "camera": CAMERA,
                                          "light": [{"position": LIGHT}],
@@ -51,7 +55,7 @@ def main() -> None:
                     start = time.perf_counter()
                     renderer.render(scene)
                     times.append((time.perf_counter() - start) * 1e3)
-                ref, mask = references["npr" if shading == "npr" else "phong"]
+                ref, mask = references[MODELS[shading].reference]
                 result = compare_with_reference(image, ref, mask, background=(0, 0, 0))
                 rows.append({"shading": shading, "tessellation": tessellation,
                              "mean_error_255": round(result["mean_abs_error"] * 255, 3),

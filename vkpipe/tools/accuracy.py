@@ -4,7 +4,8 @@ For one scene, every combination of
 
 - tessellation: fixed [M, N] on a geometric series (N = M/2, each clamped to
   the surface's minimum) and ``auto`` at tolerances 4, 2, 1, 0.5, 0.25 px;
-- shading: gouraud, flat, phong (every object of the scene gets it);
+- shading: every model of vkpipe.shading.MODELS whose exact truth is the
+  Phong reference, now gouraud, flat, phong (every object of the scene gets it);
 - samples: 1 and 4 (MSAA);
 
 is rendered on one warm Renderer and measured: triangles, ``gpu_ms`` and the

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Iterable, Sequence
 
 from ..imageio import write_atomically
+from ..shading import MODELS
 from .accuracy_sweep import FIELDS, FRONT_FACTOR, SHADINGS, SILHOUETTE_SLACK_PX
 from .tables import write_csv as _write_table
 
@@ -85,7 +86,6 @@ def read_csv(path: Path) -> list[dict]:
 
 
 
-_COLOURS = {"gouraud": "#d95f02", "flat": "#1b9e77", "phong": "#3b5bdb", "npr": "#7570b3"}
 _FLOOR = 1e-3   # levels: where a zero error is drawn on the log axis
 
 
@@ -107,7 +107,7 @@ def write_chart(rows: Sequence[dict], path: Path, *, title: str = "") -> Path:
         ys = [max(r["mean_abs"] * 255.0, _FLOOR) for r in pts]
         xs = [float(r[xkey]) for r in pts]
         for shading in [s for s in SHADINGS if any(r["shading"] == s for r in pts)]:
-            colour = _COLOURS.get(shading, "grey")
+            colour = MODELS[shading].chart_colour if shading in MODELS else "grey"
             for samples, marker in ((1, "o"), (4, "s")):
                 for kind in ("fixed", "auto"):
                     sel = [k for k, r in enumerate(pts) if r["shading"] == shading and r["samples"] == samples

@@ -16,13 +16,26 @@ from ..compare import compare_images, image_errors
 from ..reference import to_uint8, trace_scene
 from ..reference.render import scene_to_rays
 from ..scene import MIN_TESSELLATION, Scene, with_overrides
+from ..shading import MODELS
 from .silhouette import silhouette_deviation
 
 # Transparency modes that composite in single-sample passes refuse MSAA (vkpipe.scene).
 SINGLE_SAMPLE_TRANSPARENCY = ("oit", "peel")
 
 TOLERANCES = (4.0, 2.0, 1.0, 0.5, 0.25)
-SHADINGS = ("gouraud", "flat", "phong")
+# The reference's shading the swept models approximate: each model whose truth it is.
+REFERENCE_SHADING = "phong"
+
+
+def swept_shadings() -> tuple[str, ...]:
+    """The shading models the sweep compares (vkpipe.shading.MODELS): every model
+    whose exact truth is REFERENCE_SHADING, the approximations first in listing
+    order (gouraud, flat), the reference's own model (phong) last."""
+    models = [m for m in MODELS.values() if m.reference == REFERENCE_SHADING]
+    return tuple(m.name for m in sorted(models, key=lambda m: m.name == m.reference))
+
+
+SHADINGS = swept_shadings()
 SAMPLES = (1, 4)
 FIXED_M = (4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256)
 GRID_N = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128)
@@ -139,7 +152,7 @@ def sweep(scene: Scene, renderer, config: SweepConfig, *, name: str = "scene",
     bar = tqdm(total=len(points) + 1, desc=name, file=sys.stderr, disable=not progress,
                unit="pt", dynamic_ncols=True)
     bar.set_postfix_str("reference")
-    ref_scene = variant(base, shading="phong", samples=1)
+    ref_scene = variant(base, shading=REFERENCE_SHADING, samples=1)
     traced = trace_scene(ref_scene, config.supersample)
     cam, _, ray_objects, _ = scene_to_rays(ref_scene)
     centre_mask = traced.centre_mask
@@ -183,7 +196,7 @@ def versus(renderer, scene: Scene, fixed: tuple[int, int], *, tolerance: float, 
     (phong as in the scene file, samples = 1): triangles, medians, error."""
     a = variant(scene, tessellation="auto", tolerance=tolerance, samples=1, alpha=False)
     f = variant(scene, tessellation=fixed, samples=1, alpha=False)
-    ref = trace_scene(variant(a, shading="phong"), 1)
+    ref = trace_scene(variant(a, shading=REFERENCE_SHADING), 1)
     out: dict = {}
     for key, sc in (("auto", a), ("fixed", f)):
         s: dict = {}
