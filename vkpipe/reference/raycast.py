@@ -14,7 +14,9 @@ vkpipe.reference.geometry, model transform T R S, culling, phong or npr,
 checker or image texture, opacity composited back to front in exact ray
 order). Surfaces, transforms and all-hit intersections live in geometry.py,
 lights, materials, textures and the shading formulas in shade.py; whole
-contract Scenes are rendered by vkpipe.reference.render_reference.
+contract Scenes are rendered by vkpipe.reference.render_reference. ``compare``
+(a render against a reference image and mask) is vkpipe.compare's
+``compare_with_reference``, re-exported.
 """
 from __future__ import annotations
 
@@ -23,6 +25,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ..compare import compare_with_reference as compare, silhouette_band  # noqa: F401  (re-exported)
 from .geometry import (  # noqa: F401  (re-exported)
     CLOSED, Hits, Transform, bounding_sphere, flag_roots, intersect_surface, model_matrix,
     rotation_matrix,
@@ -403,68 +406,3 @@ def raycast_scene(cam: RayCamera, lights: Sequence[RayLight] | None, objects: Se
     """
     res = cast_scene(cam, lights, objects, background)
     return (res.colour, res.mask, res.uv) if return_uv else (res.colour, res.mask)
-
-
-def silhouette_band(mask: np.ndarray, band: int = 1) -> np.ndarray:
-    """Pixels whose (2·band + 1)² neighbourhood in ``mask`` is not uniform
-    (image borders padded by edge): the silhouette band comparisons leave out."""
-    h, w = mask.shape
-    pad = np.pad(mask, band, mode="edge")
-    lo, hi = mask.copy(), mask.copy()
-    for dy in range(2 * band + 1):
-        for dx in range(2 * band + 1):
-            window = pad[dy:dy + h, dx:dx + w]
-            lo &= window
-            hi |= window
-    return lo != hi
-
-
-def compare(render_rgb_uint8: np.ndarray, ref_image: np.ndarray, ref_mask: np.ndarray,
-            *, band: int = 1, background: Vec | None = None,
-            render_mask: np.ndarray | None = None) -> dict:
-    """Compare a rendered image with a reference (image, mask).
-
-    The render may be uint8 (divided by 255) or float in [0, 1]; RGBA drops A.
-    Render coverage: pixels differing from the background by > 1/255 in any
-    channel (so a surface shaded exactly the background colour reads as
-    uncovered). `background` defaults to the reference's colour outside its
-    mask, else black. `render_mask` (H,W), if given, is the render's coverage
-    instead (e.g. from an alpha channel). The silhouette band: pixels whose (2 band + 1)^2
-    neighbourhood in ref_mask is not uniform (image borders padded by edge).
-
-    Returns: mean_abs_error / max_abs_error (per channel, [0, 1] units) over
-    pixels covered in both and outside the band (0.0 if none), iou of render
-    coverage vs ref_mask (1.0 if both empty), and the counts n_compared,
-    n_ref, n_render, n_band, n_intersection, n_union.
-    """
-    r = np.asarray(render_rgb_uint8)[..., :3]
-    r = r.astype(np.float64) / 255.0 if r.dtype == np.uint8 else r.astype(np.float64)
-    ref = np.asarray(ref_image, float)[..., :3]
-    m = np.asarray(ref_mask, bool)
-    if r.shape != ref.shape or m.shape != ref.shape[:2]:
-        raise ValueError(f"shape mismatch: render {r.shape}, ref {ref.shape}, mask {m.shape}")
-    if background is None:
-        background = ref[~m][0] if (~m).any() else (0.0, 0.0, 0.0)
-    if render_mask is not None:
-        covered = np.asarray(render_mask, bool)
-        if covered.shape != m.shape:
-            raise ValueError(f"shape mismatch: render_mask {covered.shape}, mask {m.shape}")
-    else:
-        covered = np.any(np.abs(r - np.asarray(background, float)) > 1.0 / 255.0, axis=-1)
-
-    in_band = silhouette_band(m, band)
-
-    sel = covered & m & ~in_band
-    err = np.abs(r - ref)[sel]
-    inter, union = int((covered & m).sum()), int((covered | m).sum())
-    return {
-        "mean_abs_error": float(err.mean()) if err.size else 0.0,
-        "max_abs_error": float(err.max()) if err.size else 0.0,
-        "iou": inter / union if union else 1.0,
-        "n_compared": int(sel.sum()),
-        "n_ref": int(m.sum()),
-        "n_render": int(covered.sum()),
-        "n_band": int(in_band.sum()),
-        "n_intersection": inter,
-        "n_union": union,
-    }
