@@ -15,14 +15,10 @@ import numpy as np
 from ..compare import compare_images, image_errors
 from ..reference import to_uint8, trace_scene
 from ..reference.render import scene_to_rays
-from ..scene import MIN_TESSELLATION, Scene, with_overrides
+from ..scene import MIN_TESSELLATION, SINGLE_SAMPLE_TRANSPARENCY, Scene, with_overrides
 from ..shading import MODELS
 from .silhouette import silhouette_deviation
 
-# Transparency modes that composite in single-sample passes refuse MSAA (vkpipe.scene).
-SINGLE_SAMPLE_TRANSPARENCY = ("oit", "peel")
-
-TOLERANCES = (4.0, 2.0, 1.0, 0.5, 0.25)
 # The reference's shading the swept models approximate: each model whose truth it is.
 REFERENCE_SHADING = "phong"
 
@@ -35,6 +31,7 @@ def swept_shadings() -> tuple[str, ...]:
     return tuple(m.name for m in sorted(models, key=lambda m: m.name == m.reference))
 
 
+TOLERANCES = (4.0, 2.0, 1.0, 0.5, 0.25)
 SHADINGS = swept_shadings()
 SAMPLES = (1, 4)
 FIXED_M = (4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256)
@@ -146,7 +143,7 @@ def sweep(scene: Scene, renderer, config: SweepConfig, *, name: str = "scene",
     from tqdm import tqdm
 
     base = variant(scene, alpha=False)
-    if getattr(scene.image, "transparency", "sorted") in SINGLE_SAMPLE_TRANSPARENCY:
+    if scene.image.transparency in SINGLE_SAMPLE_TRANSPARENCY:   # they refuse MSAA
         config = dataclasses.replace(config, samples=tuple(s for s in config.samples if s == 1))
     points = config.points()
     bar = tqdm(total=len(points) + 1, desc=name, file=sys.stderr, disable=not progress,
