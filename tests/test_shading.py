@@ -205,3 +205,7 @@ def test_a_model_registered_from_outside_is_listed_after_the_built_in_ones():
     finally:
         unregister("toon")
     assert list(MODELS) == ["phong", "gouraud", "npr", "flat"]
+    with pytest.raises(ValueError, match="built in"):
+        unregister("phong")
+    with pytest.raises(TypeError):
+        MODELS["toon"] = toon

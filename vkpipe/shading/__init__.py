@@ -16,42 +16,54 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
-from typing import Mapping
+from collections.abc import Mapping
+from types import MappingProxyType
 
 from .base import TEXTURED_DEFINE, TEXTURED_FOLDER, ShadingModel
 
-__all__ = ["MODELS", "ShadingModel", "TEXTURED_DEFINE", "TEXTURED_FOLDER", "names", "register", "unregister"]
+__all__ = ["MODELS", "ShadingModel", "TEXTURED_DEFINE", "TEXTURED_FOLDER", "names", "register", "revision",
+           "unregister"]
 
-_NOT_MODELS = frozenset({"base"})
 _models: dict[str, ShadingModel] = {}
+_builtin: set[str] = set()
+_revision = 0
 
-MODELS: Mapping[str, ShadingModel] = _models
+MODELS: Mapping[str, ShadingModel] = MappingProxyType(_models)
 """Every shading model by name, in listing order (a live view: ``register`` adds to it)."""
 
 
-def _sort() -> None:
-    ordered = sorted(_models.values(), key=lambda model: (model.order, model.name))
+def _add(model: ShadingModel) -> None:
+    global _revision
+    _models[model.name] = model
+    # Built-ins by their order, then the registered ones in the order they came (a stable sort).
+    ordered = sorted(_models.values(), key=lambda m: (0, m.order) if m.name in _builtin else (1, 0))
     _models.clear()
-    _models.update((model.name, model) for model in ordered)
+    _models.update((m.name, m) for m in ordered)
+    _revision += 1
 
 
 def register(model: ShadingModel) -> ShadingModel:
     """Add a model defined outside this package (its SPIR-V must exist); returns it.
 
-    Raises ValueError if its name is taken by another model."""
+    Raises TypeError if it is not a ShadingModel, ValueError if its name is
+    taken by another model."""
     if not isinstance(model, ShadingModel):
         raise TypeError(f"expected a ShadingModel, got {type(model).__name__}")
     existing = _models.get(model.name)
     if existing is not None and existing != model:
         raise ValueError(f"shading {model.name!r} is already defined")
-    _models[model.name] = model
-    _sort()
+    _add(model)
     return model
 
 
 def unregister(name: str) -> None:
-    """Remove a model added by ``register`` (nothing if there is none)."""
-    _models.pop(name, None)
+    """Remove a model added by ``register`` (nothing if there is none); the
+    built-in models stay."""
+    global _revision
+    if name in _builtin:
+        raise ValueError(f"shading {name!r} is built in")
+    if _models.pop(name, None) is not None:
+        _revision += 1
 
 
 def names() -> tuple[str, ...]:
@@ -59,15 +71,24 @@ def names() -> tuple[str, ...]:
     return tuple(_models)
 
 
+def revision() -> int:
+    """A number that changes whenever a model is registered or unregistered: what
+    tables built from ``MODELS`` (the scene loader's list of shadings) compare to stay current."""
+    return _revision
+
+
 def _discover() -> None:
     for module_info in pkgutil.iter_modules(__path__):
-        if module_info.name in _NOT_MODELS or module_info.name.startswith("_"):
+        if module_info.name == "base":
             continue
         module = importlib.import_module(f"{__name__}.{module_info.name}")
         model = getattr(module, "MODEL", None)
         if not isinstance(model, ShadingModel):
             raise TypeError(f"{module.__name__} defines no MODEL (a ShadingModel)")
-        register(model)
+        if model.name in _models:
+            raise ValueError(f"shading {model.name!r} is defined twice ({module.__name__})")
+        _builtin.add(model.name)
+        _add(model)
 
 
 _discover()

@@ -31,8 +31,8 @@ class ShadingModel:
     Material fields its shaders read. reference: the exact reference's shading
     of it (``"phong"`` or ``"npr"``); a rasterization method with no meaning
     on the continuous surface names the continuous truth it approximates.
-    order: its place in listings such as the scene's "one of ..." message
-    (lower first, ties by name). chart_colour: its colour in the accuracy
+    order: a built-in model's place in listings such as the scene's "one of
+    ..." message (lower first; registered models follow). chart_colour: its colour in the accuracy
     sweep's charts (a matplotlib colour).
     """
 
