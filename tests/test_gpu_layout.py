@@ -211,6 +211,31 @@ def test_the_sizes_the_renderer_binds():
     assert LIGHT.itemsize == 48
 
 
+def _covered_bytes(dtype: np.dtype) -> set[int]:
+    if dtype.subdtype is not None:
+        base, shape = dtype.subdtype
+        inner = _covered_bytes(base)
+        return {k * base.itemsize + b for k in range(int(np.prod(shape))) for b in inner}
+    if dtype.names is None:
+        return set(range(dtype.itemsize))
+    covered = set()
+    for name in dtype.names:
+        field, offset = dtype.fields[name][:2]
+        covered |= {offset + b for b in _covered_bytes(field)}
+    return covered
+
+
+@pytest.mark.parametrize("name", ["VERTEX", "LIGHT", "FRAME_DATA", "OBJECT_DATA", "FLAG_PARAMETERS"])
+def test_no_dtype_has_holes(name):
+    """numpy's copies of a structured array (np.repeat, fancy indexing) leave the
+    bytes between fields undefined; every byte of a block is a field, so an
+    uploaded block is the same bytes every frame."""
+    dtype = getattr(gpu_layout, name)
+    assert _covered_bytes(dtype) == set(range(dtype.itemsize))
+    blocks = np.zeros(3, dtype)
+    assert not np.repeat(blocks[:1], 5).view(np.uint8).any() and not blocks[[0, 2, 1, 0]].view(np.uint8).any()
+
+
 def test_a_moved_member_is_caught():
     """The check above fails when the GLSL and the dtype disagree."""
     text = _preprocessed(GLSL / "phong.frag", False)

@@ -51,8 +51,15 @@ def _struct(fields: Sequence[tuple[str, object, int]], itemsize: int) -> np.dtyp
 
 def _vec4_of(*components: tuple[str, object, int]) -> np.dtype:
     """A vec4 whose components have names (e.g. ObjectData.params: x shininess,
-    y opacity, z phase): 16 bytes, the named ones at their byte offsets."""
-    return _struct(components, 16)
+    y opacity, z phase), the named ones at their byte offsets. An unused
+    component keeps its GLSL name (x, y, z or w): a dtype with holes would not
+    carry them through numpy's copies (np.repeat, indexing), which leave the
+    holes' bytes undefined, and the uploaded blocks must be the same bytes
+    every frame."""
+    scalar = np.dtype(components[0][1]).base
+    taken = {offset // 4 + k for _, fmt, offset in components for k in range(np.dtype(fmt).itemsize // 4)}
+    unused = [(letter, scalar, 4 * k) for k, letter in enumerate("xyzw") if k not in taken]
+    return _struct(sorted([*components, *unused], key=lambda field: field[2]), 16)
 
 
 # The vertex buffer (vertex.glsl's inputs, location 0, 1, 2; vk/pipeline.py's VERTEX_ATTRIBUTES).
@@ -89,10 +96,11 @@ OBJECT_DATA = _struct([
     ("surface_shape", _VEC4, 272),    # the device-evaluated surface's shape (flag: W, H, D, K)
 ], 288)
 
-# flag.comp's parameter block (the device-evaluated surfaces' kernels).
+# flag.comp's parameter block (every device-evaluated surface's kernel): a
+# shape's device_values() go to shape and motion as they are.
 FLAG_PARAMETERS = _struct([
-    ("shape", _VEC4, 0),                                  # W, H, D, K
-    ("motion", _vec4_of(("phase", _F4, 0)), 16),
+    ("shape", _VEC4, 0),                                  # flag: W, H, D, K
+    ("motion", _VEC4, 16),                                # flag: x = phase
     ("grid", _vec4_of(("m", _U4, 0), ("n", _U4, 4), ("vertex_count", _U4, 8)), 32),
 ], 48)
 
