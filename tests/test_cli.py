@@ -211,6 +211,16 @@ def test_unknown_study_is_exit_2_with_a_hint():
     assert_one_line_error(run_cli("study", "zfigth"), 2, "did you mean 'zfight'")
 
 
+def test_study_scene_refused_or_unreadable_is_exit_2_before_any_work(tmp_path):
+    scene = tmp_path / "scene.toml"
+    scene.write_text(GOOD_OBJECT)
+    assert_one_line_error(run_cli("study", "zfight", "--scene", str(scene), cwd=tmp_path), 2,
+                          "study 'zfight' builds its own scenes", "--scene works with translucency")
+    assert_one_line_error(run_cli("study", "translucency", "--scene", str(tmp_path / "none.toml"), cwd=tmp_path),
+                          2, "not found")
+    assert [p.name for p in tmp_path.iterdir()] == ["scene.toml"]    # nothing written, here or elsewhere
+
+
 def test_a_corrupt_pipeline_cache_leaves_stderr_empty(tmp_path):
     scene = tmp_path / "scene.toml"
     scene.write_text("[image]\nwidth = 16\nheight = 12\n" + GOOD_OBJECT)

@@ -118,3 +118,47 @@ def test_main_runs_a_quick_study(tmp_path, capsys):
     assert (tmp_path / "culling.csv").exists() and (tmp_path / "culling.png").exists()
     err = capsys.readouterr().err
     assert "culling" in err and "vanish" in err
+
+
+def test_a_study_writes_into_the_current_folder_by_default(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert studies.main(["culling", "--quick", "--size", "16"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["culling.csv", "culling.png"]
+
+
+TRANSLUCENT_SCENE = """
+[image]
+width = 40
+height = 30
+[[object]]
+surface = "sphere"
+cull = "none"
+tessellation = [32, 16]
+material = { opacity = 0.5 }
+[[object]]
+surface = "torus"
+translate = [0.0, 0.0, -1.0]
+material = { opacity = 0.7, kd = [0.2, 0.4, 0.9] }
+"""
+
+
+def test_translucency_runs_on_the_users_scene(tmp_path):
+    path = tmp_path / "glass.toml"
+    path.write_text(TRANSLUCENT_SCENE)
+    out = tmp_path / "out"
+    assert studies.main(["translucency", "--scene", str(path), "--quick", "-o", str(out)]) == 0
+    with open(out / "translucency.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [r["transparency"] for r in rows] == list(study_geometry.TRANSPARENCY_MODES)
+    assert {(r["scene"], r["width"], r["height"]) for r in rows} == {("glass", "40", "30")}
+    errors = {r["transparency"]: float(r["mean_255"]) for r in rows}
+    assert errors["peel"] < errors["unsorted"]          # the exact mode beats drawing in file order
+    assert (out / "translucency.png").exists()
+
+
+def test_a_study_that_builds_its_own_scenes_refuses_one(tmp_path):
+    path = tmp_path / "glass.toml"
+    path.write_text(TRANSLUCENT_SCENE)
+    with pytest.raises(SceneError, match=r"study 'zfight' builds its own scenes.*--scene works with translucency"):
+        studies.main(["zfight", "--scene", str(path), "-o", str(tmp_path / "out")])
+    assert not (tmp_path / "out").exists()

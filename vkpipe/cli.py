@@ -78,6 +78,8 @@ def _parser() -> argparse.ArgumentParser:
                        help="output folder (default: the current folder)")
     study.add_argument("--quick", action="store_true", help="a small sweep at a small size")
     study.add_argument("--size", type=int, help="image width and height (default per study)")
+    study.add_argument("--scene", metavar="SCENE",
+                       help="translucency: your scene file instead of the built-in scenes")
     bench = commands.add_parser(
         "bench", help="accuracy against speed: sweep tessellation, shading and MSAA, chart the error",
         description="For each scene: fixed [M, N] tessellations and auto at tolerances 4..0.25 px, "
@@ -208,12 +210,18 @@ def _output_errors(output: str) -> Iterator[None]:
 
 
 def _study(args: argparse.Namespace) -> int:
-    from .tools.studies import resolve, run
+    from .tools.studies import check_scene_studies, resolve, run
 
     resolve(args.name)           # an unknown name fails before any work
     if args.size is not None and not 8 <= args.size <= 4096:
         raise SceneError(f"--size must be in [8, 4096], got {args.size}")
-    run([args.name], args.output, quick=args.quick, size=args.size)
+    scene = None
+    if args.scene is not None:
+        from .scene import load_scene
+
+        check_scene_studies([args.name])
+        scene = load_scene(args.scene)        # bad input fails before any work
+    run([args.name], args.output, quick=args.quick, size=args.size, scene=scene)
     return 0
 
 

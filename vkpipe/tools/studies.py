@@ -60,6 +60,9 @@ STUDIES: dict[str, Callable] = {
     "culling": study_culling,
     "faceting": study_faceting,
 }
+# The studies that also run on a scene of the user's (``--scene FILE``); the others
+# build scenes whose right answer is known, which is their point.
+SCENE_STUDIES = ("translucency",)
 
 
 def resolve(name: str) -> list[str]:
@@ -73,11 +76,22 @@ def resolve(name: str) -> list[str]:
                      hint=f"did you mean {close[0]!r}?" if close else None)
 
 
+def check_scene_studies(names: Sequence[str]) -> None:
+    """SceneError unless every study ``names`` stand for can take the user's scene."""
+    for name in (s for n in names for s in resolve(n)):
+        if name not in SCENE_STUDIES:
+            raise SceneError(f"study {name!r} builds its own scenes (their right answer is known); "
+                             f"--scene works with {', '.join(SCENE_STUDIES)}")
+
+
 def run(names: Sequence[str], out_dir: str | Path = ".", *, quick: bool = False,
-        size: int | None = None, renderer=None) -> dict[str, dict]:
+        size: int | None = None, renderer=None, scene=None) -> dict[str, dict]:
     """Run the named studies on one warm Renderer (made here unless given), writing
-    into ``out_dir`` (default: the current folder)."""
+    into ``out_dir`` (default: the current folder); with ``scene`` (a loaded
+    Scene), on that scene, for the studies of SCENE_STUDIES only."""
     selected = [s for name in names for s in resolve(name)]
+    if scene is not None:
+        check_scene_studies(selected)
     from ..extras import check
 
     # Before the first study renders anything: each ends in a chart.
@@ -90,7 +104,8 @@ def run(names: Sequence[str], out_dir: str | Path = ".", *, quick: bool = False,
         for name in selected:
             start = time.perf_counter()
             log(f"{name}: running{' (quick)' if quick else ''}")
-            results[name] = STUDIES[name](r, out, quick=quick, size=size)
+            extra = {} if scene is None else {"scene": scene}
+            results[name] = STUDIES[name](r, out, quick=quick, size=size, **extra)
             log(f"{name}: {results[name]['headline']} ({time.perf_counter() - start:.1f} s) -> "
                 f"{out / (name + '.csv')}, {out / (name + '.png')}")
 
@@ -109,6 +124,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("-o", "--output", default=".", help="output folder (default: the current folder)")
     parser.add_argument("--quick", action="store_true", help="a small sweep at a small size")
     parser.add_argument("--size", type=int, default=None, help="image width and height (default per study)")
+    parser.add_argument("--scene", metavar="SCENE",
+                        help=f"your scene file instead of the built-in scenes ({', '.join(SCENE_STUDIES)})")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -122,7 +139,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     if args.size is not None and not 8 <= args.size <= 4096:
         raise SceneError(f"--size must be in [8, 4096], got {args.size}")
-    run([args.name], args.output, quick=args.quick, size=args.size)
+    scene = None
+    if args.scene is not None:
+        from ..scene import load_scene
+
+        check_scene_studies([args.name])
+        scene = load_scene(args.scene)
+    run([args.name], args.output, quick=args.quick, size=args.size, scene=scene)
     return 0
 
 

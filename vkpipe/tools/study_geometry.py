@@ -2,6 +2,8 @@
 normals, geometry behind the eye, culling open surfaces (docs/stability.md)."""
 from __future__ import annotations
 
+import dataclasses
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -9,7 +11,7 @@ import numpy as np
 from ..compare import silhouette_band
 from ..reference.raycast import cast_scene
 from ..reference.render import scene_to_rays
-from ..scene import scene_from_dict
+from ..scene import Scene, scene_from_dict, with_overrides
 from .study_common import (BACKGROUND, LIGHT, SPECULAR, error_vs_reference, log, pyplot, reference_of,
                            save_figure, show_images, timed_render, write_csv)
 
@@ -38,27 +40,46 @@ def translucent_scene(name: str, transparency: str, size: int = 128):
         "object": objects})
 
 
-def study_translucency(renderer, out_dir: Path, quick: bool = False, size: int | None = None) -> dict:
-    size = size or (32 if quick else 256)
+def with_transparency(scene: Scene, transparency: str) -> Scene:
+    """``scene`` drawn with ``transparency`` (one of TRANSPARENCY_MODES) at one
+    sample: the single-sample modes refuse MSAA, and all four are compared alike."""
+    one_sample = with_overrides(scene, samples=1)
+    return dataclasses.replace(one_sample, image=dataclasses.replace(one_sample.image, transparency=transparency))
+
+
+def study_translucency(renderer, out_dir: Path, quick: bool = False, size: int | None = None,
+                       scene: Scene | None = None) -> dict:
+    """Every transparency mode against the exact per-ray composite, on the two
+    built-in scenes or on ``scene`` (the user's, named by its file)."""
+    if scene is None:
+        size = size or (32 if quick else 256)
+        cases = {name: functools.partial(translucent_scene, name, size=size) for name in ("spheres", "torus")}
+    else:
+        if size is not None:
+            scene = with_overrides(scene, width=size, height=size)
+        name = Path(scene.source).stem if scene.source else "scene"
+        cases = {name: functools.partial(with_transparency, scene)}
     frames = 1 if quick else 10
     rows, pictures = [], {}
-    for name in ("spheres", "torus"):
-        ref = reference_of(translucent_scene(name, "sorted", size))
+    for name, scene_with in cases.items():
+        ref = reference_of(scene_with("sorted"))
         pictures[(name, "reference")] = ref[0]
         for mode in TRANSPARENCY_MODES:
-            scene = translucent_scene(name, mode, size)
-            image, ms = timed_render(renderer, scene, frames)
+            case = scene_with(mode)
+            image, ms = timed_render(renderer, case, frames)
             stats: dict = {}
-            renderer.render(scene, stats=stats)
+            renderer.render(case, stats=stats)
             pictures[(name, mode)] = image
-            rows.append({"scene": name, "transparency": mode, "width": size, "height": size,
-                         "ms_per_frame": ms, "peel_layers_drawn": stats.get("peel_layers_drawn"),
-                         **error_vs_reference(image, scene, ref)})
+            rows.append({"scene": name, "transparency": mode, "width": case.image.width,
+                         "height": case.image.height, "ms_per_frame": ms,
+                         "peel_layers_drawn": stats.get("peel_layers_drawn"),
+                         **error_vs_reference(image, case, ref)})
         log(f"translucency: {name} done")
     write_csv(rows, out_dir / "translucency.csv")
     plt = pyplot()
-    fig, axes = plt.subplots(2, 6, figsize=(12, 4.6), gridspec_kw={"width_ratios": [1.6, 1, 1, 1, 1, 1]})
-    for i, name in enumerate(("spheres", "torus")):
+    fig, axes = plt.subplots(len(cases), 6, figsize=(12, 2.3 * len(cases)), squeeze=False,
+                             gridspec_kw={"width_ratios": [1.6, 1, 1, 1, 1, 1]})
+    for i, name in enumerate(cases):
         sel = [r for r in rows if r["scene"] == name]
         ax = axes[i, 0]
         x = np.arange(len(sel))
@@ -66,7 +87,9 @@ def study_translucency(renderer, out_dir: Path, quick: bool = False, size: int |
         ax.set_xticks(x)
         ax.set_xticklabels([f"{r['transparency']}\n{r['ms_per_frame']:.0f} ms" for r in sel], fontsize=7)
         ax.set_ylabel("mean error (1/255)", fontsize=8)
-        ax.set_title(f"{name}: error and ms/frame at {size}²", fontsize=8)
+        size_text = f"{sel[0]['width']}²" if sel[0]["width"] == sel[0]["height"] else \
+            f"{sel[0]['width']}x{sel[0]['height']}"
+        ax.set_title(f"{name}: error and ms/frame at {size_text}", fontsize=8)
         labels = ("reference",) + TRANSPARENCY_MODES
         show_images(axes[i, 1:], [pictures[(name, m)] for m in labels],
                      [m if m == "reference" else f"{m} {r['mean_255']:.1f}"
@@ -74,12 +97,11 @@ def study_translucency(renderer, out_dir: Path, quick: bool = False, size: int |
     fig.suptitle("translucency order against the exact per-ray composite", fontsize=10)
     save_figure(fig, out_dir / "translucency.png")
     parts = []
-    for name in ("spheres", "torus"):
+    for name in cases:
         parts.append(f"{name}: " + ", ".join(
             f"{r['transparency']} {r['mean_255']:.1f}/255 {r['ms_per_frame']:.0f} ms"
             for r in rows if r["scene"] == name))
     return {"rows": rows, "headline": "; ".join(parts)}
-
 
 
 # ---------------------------------------------------------------------------
