@@ -393,11 +393,10 @@ def test_specialization_words_by_name():
         specialization({"LIGHT_COUNT": 1 << 31})
 
 
-def test_the_folded_groups_are_contiguous_runs_of_the_table():
-    """folding.py writes each group as one run of words; the table keeps them so."""
-    ids = SURFACE_CONSTANTS.ids
+def test_the_folded_groups_are_float_constants_of_the_table():
+    """folding.py names each group's values (in any ids: a new one may go at the end)."""
     groups = [gpu_layout.EYE, gpu_layout.MATERIAL, *gpu_layout.LIGHTS, *gpu_layout.WINDOW_TO_WORLD]
-    for group in groups:
-        first = ids[group[0]]
-        assert [ids[name] for name in group] == list(range(first, first + len(group))), group
-        assert all(SURFACE_CONSTANTS.types[name] == "float" for name in group)
+    names = [name for group in groups for name in group]
+    assert len(set(names)) == len(names)
+    assert all(SURFACE_CONSTANTS.types[name] == "float" for name in names)
+    assert len(gpu_layout.LIGHTS) == gpu_layout.MAX_FOLDED_LIGHTS

@@ -1,27 +1,27 @@
 """Which shading values a pipeline compiles in as constants ("folding").
 
 On lavapipe a fragment shader that reads the material, the lights and the eye
-from uniform buffers costs ~35 % more per pixel than the same shader with
+from uniform buffers is markedly slower per pixel than the same shader with
 those values as literals: the compiler can then fold whole products (ka·La,
-kd·Le, ks·Le) and every uniform load disappears (docs/performance.md). So the
-renderer passes them as specialization constants (shaders_glsl/common.glsl;
-their names and ids: vkpipe/gpu_layout.py) — but every distinct value is a pipeline compiled with LLVM
-(~20 ms), so a value that keeps changing between renders (an animated camera,
-light or material) must stay in the uniform buffers.
+kd·Le, ks·Le) and every uniform load disappears (docs/performance.md has the
+figures). So the renderer passes them as specialization constants
+(shaders_glsl/common.glsl; their names and ids: vkpipe/gpu_layout.py) — but
+every distinct value is a pipeline compiled with LLVM, so a value that keeps
+changing between renders (an animated camera, light or material) must stay
+in the uniform buffers.
 
 The rule: a group (the camera: eye and window-to-world matrix; the lights; one
 object's material) is folded until it has taken more than ``FOLD_LIMIT``
 distinct values in this renderer, and read from the uniform buffers from
-then on. A static scene, or an animation
-that moves only geometry (the W3 flag), stays folded; an animated camera costs
-at most ``FOLD_LIMIT`` extra compiles before its eye goes back to the uniforms.
-A material is folded at once only where that compiles nothing extra: when it
-is the only material among the frame's objects that would share a pipeline
-(W1, W2's 64 spheres). Several materials sharing one are folded from the
-next frame that shows them again, so a single render of a many-material
-scene compiles no more pipelines than without folding (measured: the
-`surfaces` example's first render 62–70 ms with 3 pipelines, 75–77 ms with 7
-when every material was folded at once). One frame folds at most
+then on. A static scene, or an animation that moves only geometry (the W3
+flag), stays folded; an animated camera costs at most ``FOLD_LIMIT`` extra
+compiles before its eye goes back to the uniforms. A material is folded at
+once only where that compiles nothing extra: when it is the only material
+among the frame's objects that would share a pipeline (W1, W2's 64 spheres).
+Several materials sharing one are folded from the next frame that shows them
+again, so a single render of a many-material scene compiles no more pipelines
+than without folding (folding them all at once made the `surfaces` example's
+first render slower: docs/performance.md). One frame folds at most
 ``MAX_FOLDED_MATERIALS`` distinct materials; the other objects read theirs.
 
 The uniform buffers are always written, and the shaders are written so that
@@ -48,7 +48,6 @@ _EYE_NAMES = (*EYE, *(name for column in WINDOW_TO_WORLD for name in column))   
 _LIGHT_NAMES = tuple(name for light in LIGHTS for name in light)
 FRAME_NAMES = tuple(sorted((*_EYE_NAMES, *_LIGHT_NAMES), key=SURFACE_CONSTANTS.ids.__getitem__))
 MATERIAL_CONSTANTS = len(MATERIAL)
-LIGHT_CONSTANTS = len(LIGHTS[0])
 
 
 class Folded(NamedTuple):
