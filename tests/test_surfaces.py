@@ -17,6 +17,12 @@ IDS = [s.name for s in ALL[:-1]] + ["cone-flat"]
 F32 = 4e-7   # relative float32 precision, a few ulps
 
 
+def test_every_built_in_shape_is_checked_here():
+    """A new shape file needs an instance in ALL (and its closed form below), so that
+    every test of this module covers it."""
+    assert [name for name in SURFACES] == list(dict.fromkeys(s.name for s in ALL))
+
+
 def on_surface_residual(s: Surface, p: np.ndarray) -> np.ndarray:
     """Independent implicit/closed form of each surface: 0 on the surface."""
     x, y, z = p[:, 0].astype(float), p[:, 1].astype(float), p[:, 2].astype(float)

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from vkpipe.shapes import SHAPES
 from vkpipe.surfaces import Cylinder, Flag, Mobius, Plane, Sphere, Surface, Torus, tessellate
 from vkpipe.tessellation import (TessellationChoice, choose_tessellation,
                                  chord_error_coefficients, error_bound_px, screen_error_coefficients)
@@ -223,6 +224,19 @@ def test_outside_frustum_gets_minimum(where):
     assert (t.m, t.n, t.reason) == (3, 3, "outside frustum")
     f = choose(Flag(), model=translation(where))
     assert (f.m, f.n, f.reason) == (1, 1, "outside frustum")
+
+
+@pytest.mark.parametrize("name", list(SHAPES))
+def test_every_shape_gets_its_own_minimum_grid(name):
+    """Outside the view, and at the tightest cap, the grid is the shape's declared min_grid."""
+    shape = SHAPES[name]()
+    low_m, low_n = shape.min_grid
+    far_away = choose(shape, model=translation([0, 0, 6]))
+    assert (far_away.m, far_away.n, far_away.reason) == (low_m, low_n, "outside frustum")
+    tight = choose(shape, tol=1e-3, max_vertices=(low_m + 1) * (low_n + 1))
+    assert (tight.m, tight.n) == (low_m, low_n)
+    with pytest.raises(ValueError, match=f"minimum {low_m} x {low_n} grid of a {name}"):
+        choose(shape, max_vertices=(low_m + 1) * (low_n + 1) - 1)
 
 
 def test_side_planes_need_aspect():

@@ -180,7 +180,8 @@ def surface_params(surface: str, params: dict | None) -> dict[str, float]:
 
 
 def _shape(surface: str, params: dict | None) -> Surface:
-    return SHAPES[surface](**surface_params(surface, params))
+    values = surface_params(surface, params)     # checks the name first
+    return SHAPES[surface](**values)
 
 
 @dataclass

@@ -93,7 +93,7 @@ class Surface(ABC):
         if "min_grid" in cls.__dict__:
             cls.min_segments = tuple(cls.min_grid)
         # The parameters become the dataclass fields (and nothing else does).
-        cls.__annotations__ = {key: "float" for key in parameters}
+        cls.__annotations__ = {key: float for key in parameters}
         for key, spec in parameters.items():
             setattr(cls, key, float(spec.default))
         dataclasses.dataclass(frozen=True)(cls)
