@@ -204,7 +204,8 @@ def test_materials_equal_but_for_the_sign_of_zero_fold_their_own_words():
 
 
 def test_a_texture_whose_descriptor_set_cannot_be_allocated_is_closed(monkeypatch):
-    import vkpipe.renderer as module
+    import vkpipe.textures as module
+    from vkpipe.renderer import Renderer
 
     made = []
 
@@ -214,7 +215,7 @@ def test_a_texture_whose_descriptor_set_cannot_be_allocated_is_closed(monkeypatc
             made.append(self)
 
     scene = with_overrides(load_scene(SCENES_DIR / "texture-image.toml"), width=64, height=48)
-    with module.Renderer(validation=True) as renderer:
+    with Renderer(validation=True) as renderer:
         monkeypatch.setattr(module, "Texture", Tracked)
 
         def exhausted(view, sampler):

@@ -1,8 +1,9 @@
 """The mesh cache: tessellated surfaces uploaded once and reused across frames.
 
-Meshes are keyed by (surface, parameters, M, N, clustered); a surface the
-vertex shader evaluates (vkpipe/evaluation.py, mode "vertex") is one static
-grid for every parameter set. An object whose parameters change between
+Each draw item's mesh source (vkpipe/plan.py) becomes buffers here. Meshes
+are keyed by (surface, parameters, M, N, clustered); a surface the vertex
+shader evaluates (vkpipe/evaluation.py, mode "vertex") is one static grid for
+every parameter set. An object whose parameters change between
 frames (an animation) rewrites its previous mesh in place: numpy writes the
 mapped buffer, or a compute kernel writes it from the frame's commands.
 Evicted meshes give their buffers to the next mesh of the same size, so an
@@ -38,6 +39,7 @@ from .vk.memory import Buffer, buffer_with_data
 from .vk.pipeline import ShaderModule
 
 if TYPE_CHECKING:
+    from .plan import MeshSource
     from .scene import SceneObject
 
 MESH_CACHE_SIZE = 64
@@ -84,13 +86,10 @@ class MeshCache:
     ``begin_frame()`` and ``end_frame()``; ``abandon_frame()`` if the frame failed."""
 
     def __init__(self, device: Device, shader: Callable[[str], ShaderModule], pipeline_cache: object, *,
-                 surface_evaluation: str, cluster_culling: bool, size: int = MESH_CACHE_SIZE,
-                 max_idle_bytes: int = MAX_IDLE_BYTES) -> None:
+                 size: int = MESH_CACHE_SIZE, max_idle_bytes: int = MAX_IDLE_BYTES) -> None:
         self.device = device
         self._shader = shader
         self._pipeline_cache = pipeline_cache
-        self.surface_evaluation = surface_evaluation
-        self.cluster_culling = cluster_culling
         self.size = size
         self.max_idle_bytes = max_idle_bytes
         self.meshes: OrderedDict[tuple, MeshBuffers] = OrderedDict()
@@ -144,14 +143,12 @@ class MeshCache:
         self.building = False
         self._trim()
 
-    def mesh(self, obj: "SceneObject", surface: Surface, m: int, n: int, timing: dict) -> MeshBuffers:
-        """The buffers of ``obj``'s surface on an m × n grid for the frame being built:
-        cached, rewritten in place (an animation), or made; adds the time spent to
-        ``timing`` (tessellate_ms, upload_ms)."""
-        mode = self.surface_evaluation if evaluation.device_evaluable(surface) else "host"
-        # Cluster bounds need the vertices on the host, and fixed ones.
-        clustered = (mode == "host" and self.cluster_culling and obj.cull != "none"
-                     and clusters.cluster_shape(m, n) is not None)
+    def mesh(self, obj: "SceneObject", source: "MeshSource", timing: dict) -> MeshBuffers:
+        """The buffers of ``obj``'s mesh source (vkpipe/plan.py: surface, grid,
+        evaluation mode) for the frame being built: cached, rewritten in place
+        (an animation), or made; adds the time spent to ``timing``
+        (tessellate_ms, upload_ms)."""
+        surface, m, n, mode, clustered = source.shape, source.m, source.n, source.evaluation, source.clustered
         if mode == "vertex":
             # The vertex shader evaluates the surface: every parameter set shares one static grid.
             key = (obj.surface, "grid", m, n)
@@ -175,7 +172,8 @@ class MeshCache:
         # What this call made or took out of the cache: closed if it fails half-way.
         pending: list = []
         try:
-            buffers = self._make(surface, m, n, mode, clustered, previous_key, timing, pending)
+            buffers = self._make(surface, m, n, mode, clustered, source.vertex_source, previous_key, timing,
+                                 pending)
         except BaseException:
             del self.object_meshes[obj.index]
             for item in reversed(pending):
@@ -185,8 +183,8 @@ class MeshCache:
         self.meshes[key] = buffers
         return buffers
 
-    def _make(self, surface: Surface, m: int, n: int, mode: str, clustered: bool, previous_key,
-              timing: dict, pending: list) -> MeshBuffers:
+    def _make(self, surface: Surface, m: int, n: int, mode: str, clustered: bool, vertex_source: int,
+              previous_key, timing: dict, pending: list) -> MeshBuffers:
         t0 = time.perf_counter()
         grid = (m, n, surface.orientation, clustered)
         if mode == "compute":
@@ -220,8 +218,7 @@ class MeshCache:
                 pending.append(index_buffer)
                 buffers = MeshBuffers(vertices=vertex_buffer, indices=index_buffer,
                                       index_count=int(indices.size), grid=grid, cluster_triangles=triangles,
-                                      vertex_source=evaluation.VERTEX_SOURCES[surface.name] if mode == "vertex"
-                                      else 0)
+                                      vertex_source=vertex_source)
                 if clustered and (buffers.vertices.mapped is None or buffers.indices.mapped is None):
                     # Staged into device memory: the bounds cannot be built later from the buffers.
                     buffers.clusters = clusters.build(mesh.positions, indices, triangles)

@@ -16,12 +16,12 @@ FENCE_TIMEOUT_NS = 60 * 1_000_000_000
 # glibc returns freed memory at the top of the heap to the kernel once more
 # than 128 KiB are free there. llvmpipe frees its binning memory after every
 # frame and allocates it again for the next, so each frame page-faults
-# megabytes back in (perf: 28 % of W3's CPU time in the kernel, clear_page).
+# megabytes back in (kernel time in clear_page: docs/performance.md).
 # Keeping up to this much free memory in the heap removes that.
 CPU_DRIVER_TRIM_THRESHOLD = 256 << 20
 # Setting the trim threshold turns off glibc's sliding mmap threshold, so
 # frame-sized arrays (a 1024² RGB image is 3 MiB) would each be a fresh mmap,
-# page-faulted in and unmapped every frame (readback 0.5 -> 2 ms): set it too,
+# page-faulted in and unmapped every frame (a slower readback): set it too,
 # to glibc's maximum.
 CPU_DRIVER_MMAP_THRESHOLD = 32 << 20
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
@@ -30,7 +30,9 @@ _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
 def keep_freed_memory_for_cpu_driver() -> bool:
     """mallopt(M_TRIM_THRESHOLD, M_MMAP_THRESHOLD) for software Vulkan (process-wide; glibc only).
 
-    Measured on W3 (640×480, 40,000 triangles, lavapipe): 22 → 15 ms per frame.
+    Not called by Device: it changes the whole process's malloc, so the owner
+    that renders frame after frame on a CPU device opts in (the Renderer, before
+    it creates its Device); docs/performance.md has the measurements.
     ``VKPIPE_MALLOC_TRIM=0`` leaves malloc alone. Returns whether it was set."""
     if os.environ.get("VKPIPE_MALLOC_TRIM", "1") == "0" or not sys.platform.startswith("linux"):
         return False
@@ -77,8 +79,6 @@ class Device:
         self._fence = None
         self.lost: str | None = None
         handle = physical.handle
-        if physical.device_type == "CPU":
-            keep_freed_memory_for_cpu_driver()
         self.properties = vk.vkGetPhysicalDeviceProperties(handle)
         self.limits = self.properties.limits
         self.memory_properties = vk.vkGetPhysicalDeviceMemoryProperties(handle)

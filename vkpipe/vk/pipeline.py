@@ -6,6 +6,7 @@ import struct
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import vulkan as vk
@@ -290,13 +291,20 @@ class PipelineCache:
     A file that is not a cache of this exact device and driver (header length,
     version, vendor, device, pipelineCacheUUID) or that the driver refuses is
     ignored with a warning, never trusted: some drivers crash on foreign data.
+
+    ``create_temporary(directory, name) -> (fd, path)`` makes the temporary
+    file the cache is written to before it is renamed onto ``path`` (the
+    caller's atomic-write helper: this layer imports nothing above it);
+    without it the cache is loaded from ``path`` but never saved.
     """
 
     HEADER = struct.Struct("<IIII16s")   # length, version, vendorID, deviceID, UUID
 
-    def __init__(self, device: Device, path: str | os.PathLike | None = None) -> None:
+    def __init__(self, device: Device, path: str | os.PathLike | None = None, *,
+                 create_temporary: Callable[[Path, str], tuple[int, str]] | None = None) -> None:
         self.device = device
         self.path = Path(path) if path is not None else None
+        self._create_temporary = create_temporary
         self.loaded_bytes = 0
         initial = self._read_initial_data()
         self._initial_data = bytes(initial)
@@ -347,17 +355,15 @@ class PipelineCache:
         """Write the cache to ``path`` atomically (a temporary file and a rename),
         unless it holds exactly what was loaded (lavapipe 22.3's is a bare header
         every time: nothing to write on every run)."""
-        if self.path is None:
+        if self.path is None or self._create_temporary is None:
             return
         data = self.data()
         if data == self._initial_data:
             return
-        from ..imageio import create_temporary
-
         temporary = None
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            fd, temporary = create_temporary(self.path.parent, self.path.name)
+            fd, temporary = self._create_temporary(self.path.parent, self.path.name)
             with os.fdopen(fd, "wb") as handle:
                 handle.write(data)
             os.replace(temporary, self.path)

@@ -1,0 +1,103 @@
+"""Each object's grid for one frame, within the scene's memory budget.
+
+Pure numpy (no Vulkan): the frame plan (vkpipe/plan.py) calls it before
+anything is allocated, so a scene that does not fit is refused up front.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+from . import tessellation
+from .errors import SceneError
+from .matrices import CameraMatrices, ObjectBatch
+from .scene import INDEX_BYTES, MAX_VERTEX_BYTES, VERTEX_BYTES, fixed_tessellations, format_bytes, mesh_bytes
+
+# An m × n grid has (m + 1)(n + 1) vertices and fewer quads: at most this many bytes a vertex.
+GRID_BYTES_PER_VERTEX = VERTEX_BYTES + 6 * INDEX_BYTES
+# An `auto` grid is also held to this many vertices per image pixel (part of its
+# memory budget): a tolerance or field of view that asks for more (1e-9 px) would
+# make triangles far below the rasterizer's 1/256-pixel grid, changing nothing seen.
+AUTO_VERTICES_PER_PIXEL = 16
+OUTSIDE_FRUSTUM = "outside frustum"     # the reason of an object no grid is drawn for
+
+# (m, n, reason, estimated error in pixels or None): reason "fixed", "auto",
+# "budget", "minimum", OUTSIDE_FRUSTUM, ... (tessellation.choose_tessellations).
+Grid = tuple[int, int, str, "float | None"]
+
+
+def choose_grids(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectBatch) -> list[Grid]:
+    """(m, n, reason, estimated error) per object, within the scene's memory budget.
+
+    Fixed grids count once per distinct mesh; if they alone exceed the budget
+    the scene is refused (SceneError, naming the largest). What is left is
+    shared by the `auto` objects: each gets its own choice if all fit, else
+    the budget is split max-min fairly (objects asking for less than an even
+    share keep their choice, the rest share what remains evenly) and those
+    get the finest grid that fits their share, reason "budget". An auto grid
+    is also held to AUTO_VERTICES_PER_PIXEL vertices per image pixel."""
+    image = scene.image
+    budget = image.memory_budget
+    fixed_bytes, problem = fixed_tessellations(scene.objects, budget, f"{format_bytes(budget)} memory "
+                                               "budget ([image] memory_budget)")
+    if problem is not None:       # (scene.py refuses this when loading; a Scene made in code)
+        index, message = problem
+        raise SceneError(message, file=scene.source, key_path=f"object[{index}].tessellation",
+                         hint='use fewer segments, tessellation = "auto", or a larger memory_budget')
+    grids: list = [None] * len(shapes)
+    autos: list[int] = []
+    for row, obj in enumerate(scene.objects):
+        if obj.tessellation == "auto":
+            autos.append(row)
+        else:
+            grids[row] = (*obj.tessellation, "fixed", None)
+    if not autos:
+        return grids
+    left = budget - fixed_bytes
+    pixel_cap = AUTO_VERTICES_PER_PIXEL * image.width * image.height
+    cap = min(MAX_VERTEX_BYTES // VERTEX_BYTES, pixel_cap, left // GRID_BYTES_PER_VERTEX)
+    demands: dict[int, int] = {}
+    _auto_grids(scene, camera, shapes, batch, autos, cap, grids)
+    for row in autos:
+        m, n, reason, _ = grids[row]
+        if reason != OUTSIDE_FRUSTUM:
+            demands[row] = mesh_bytes(m, n)
+    if sum(demands.values()) <= left:
+        return grids
+    minimum = sum(mesh_bytes(*shapes[row].min_segments) for row in demands)
+    if minimum > left:
+        raise SceneError(f"is {format_bytes(budget)}, but even the smallest grids of the {len(demands)} "
+                         f"auto objects need {format_bytes(minimum)} beside the fixed ones' "
+                         f"{format_bytes(fixed_bytes)}", file=scene.source, key_path="image.memory_budget",
+                         hint="use fewer objects or a larger memory_budget")
+    # Max-min fair shares: the smallest demands are met first.
+    order = sorted(demands, key=demands.__getitem__)
+    for position, row in enumerate(order):
+        share = left // (len(order) - position)
+        if demands[row] <= share:
+            left -= demands[row]
+            continue
+        _auto_grids(scene, camera, shapes, batch, order[position:],
+                    min(cap, share // GRID_BYTES_PER_VERTEX), grids)
+        break
+    return grids
+
+
+def _auto_grids(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectBatch, rows: list[int],
+                max_vertices: int, grids: list) -> None:
+    """grids[row] = (m, n, reason, estimated error) for these auto objects, each
+    surface's objects chosen in one call (the same choices as one by one)."""
+    by_surface: dict[int, list[int]] = {}
+    for row in rows:
+        by_surface.setdefault(id(shapes[row]), []).append(row)
+    for same in by_surface.values():
+        surface = shapes[same[0]]
+        mmin, nmin = surface.min_segments
+        choices = tessellation.choose_tessellations(
+            surface, batch.model[same], camera.view, scene.camera.fov, scene.image.height, scene.camera.near,
+            camera.far, scene.image.tolerance, max_vertices=max(max_vertices, (mmin + 1) * (nmin + 1)),
+            aspect=scene.image.width / scene.image.height)
+        # The renderer's vertex caps are all the memory budget (its share, the pixel cap).
+        reasons = ["budget" if reason == "clamped" else reason for reason in choices.reason]
+        for row, m, n, reason, error in zip(same, choices.m.tolist(), choices.n.tolist(), reasons,
+                                            choices.estimated_error_px.tolist()):
+            grids[row] = (m, n, reason, error)

@@ -1,0 +1,102 @@
+"""The renderer's shader modules and graphics pipelines, made on first use and kept.
+
+Also where the pipeline cache persists between processes and which SPIR-V
+files the renderer may load.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Callable
+
+import vulkan as vk
+
+from . import evaluation
+from .passes import COMPOSITE_PROGRAM
+from .shading import MODELS
+from .vk import Device
+from .vk.pipeline import DescriptorLayout, GraphicsPipeline, PipelineState, ShaderModule
+
+
+
+def shader_names() -> frozenset[str]:
+    """Every SPIR-V file the renderer may load: the shading models' programs, the
+    composite passes' and the surfaces' compute kernels (read when a module is
+    first loaded: a model or shape registered later counts)."""
+    return frozenset({name for model in MODELS.values() for program in model.programs() for name in program}
+                     | set(COMPOSITE_PROGRAM) | set(evaluation.KERNELS.values()))
+
+
+def pipeline_cache_path(device: Device) -> Path | None:
+    """Where this device's pipeline cache persists between processes, or None
+    when disabled (``VKPIPE_PIPELINE_CACHE=0``). Keyed by device, driver
+    version and vkpipe version, so an upgrade never reads a stale cache."""
+    if os.environ.get("VKPIPE_PIPELINE_CACHE", "1") == "0":
+        return None
+    from . import __version__
+
+    base = os.environ.get("VKPIPE_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "vkpipe")
+    props = device.properties
+    uuid = bytes(vk.ffi.buffer(props.pipelineCacheUUID, 16)).hex()
+    name = (f"pipelines-{props.vendorID:04x}-{props.deviceID:04x}-{props.driverVersion:x}-{uuid}"
+            f"-vkpipe{__version__}.bin")
+    return Path(base) / name
+
+
+def spirv_dir() -> Path:
+    """The folder the shaders are read from (vkpipe.shaders: $VKPIPE_SPIRV_DIR, the
+    package data, or a checkout's spirv/); a Path for any package on disk."""
+    from .shaders import spirv_dir as locate
+
+    return locate()  # type: ignore[return-value]
+
+
+def create_temporary(directory, name: str) -> tuple[int, str]:
+    """imageio.create_temporary, imported when a pipeline cache is saved (the one
+    atomic-write path; vk/ imports nothing above it, so it is passed in)."""
+    from .imageio import create_temporary as create
+
+    return create(directory, name)
+
+
+class Pipelines:
+    """Shader modules (made when a pipeline first needs them: a cold start uses
+    two of the fifteen) and one pipeline per distinct PipelineState.
+    ``read_spirv(name)`` gives a shader's bytes; close() destroys the pipelines,
+    then the modules."""
+
+    def __init__(self, device: Device, layout: DescriptorLayout, cache_handle,
+                 read_spirv: Callable[[str], bytes]) -> None:
+        self.device = device
+        self.layout = layout
+        self.cache_handle = cache_handle
+        self.read_spirv = read_spirv
+        self.shaders: dict[str, ShaderModule] = {}
+        self.pipelines: dict[PipelineState, GraphicsPipeline] = {}
+
+    def shader(self, name: str) -> ShaderModule:
+        module = self.shaders.get(name)
+        if module is None:
+            if name not in shader_names():
+                raise ValueError(f"unknown shader {name!r}")
+            module = self.shaders[name] = ShaderModule(self.device, self.read_spirv(name))
+        return module
+
+    def pipeline(self, state: PipelineState) -> GraphicsPipeline:
+        pipeline = self.pipelines.get(state)
+        if pipeline is None:
+            pipeline = GraphicsPipeline(self.device, state, self.layout, self.shader(state.vertex_shader),
+                                        self.shader(state.fragment_shader), self.cache_handle)
+            self.pipelines[state] = pipeline
+        return pipeline
+
+    def close_pipelines(self) -> None:
+        for pipeline in self.pipelines.values():
+            pipeline.close()
+        self.pipelines.clear()
+
+    def close_shaders(self) -> None:
+        for module in reversed(list(self.shaders.values())):
+            module.close()
+        self.shaders.clear()

@@ -1,0 +1,329 @@
+"""scene -> FramePlan: what one frame draws, in which order, with which data.
+
+Pure numpy: nothing here imports Vulkan (tests/test_plan.py plans every test
+scene with no device). The renderer (vkpipe/renderer.py) gives each draw item
+its device resources (mesh buffers, texture, pipeline) and has the pass
+objects (vkpipe/forward.py, oit.py, peel.py) record the plan.
+
+Planning is two steps where the device knows something the scene does not:
+``Planner.plan(scene)`` chooses the grids (within the memory budget), the
+matrices, materials, programs, passes and sort order; ``cull_clusters(plan,
+bounds)`` then keeps the triangle clusters that face the camera, given each
+draw item's cluster bounds (kept beside the mesh buffers on the device).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from . import clusters, evaluation, folding, gpu_layout, surfaces
+from .errors import SceneError
+from .frame_stats import ObjectStats
+from .gpu_layout import (PASS_COLOUR, PASS_OIT, PASS_PEEL, SURFACE_CONSTANTS, TEXTURE_CHECKER, TEXTURE_IMAGE,
+                         TEXTURE_NONE)
+from .grid_choice import OUTSIDE_FRUSTUM, Grid, choose_grids
+from .matrices import REVERSED_DEPTH_MODES, CameraMatrices, Memo, ObjectBatch, camera_matrices, object_batch
+from .scene import MAX_LIGHTS, SINGLE_SAMPLE_TRANSPARENCY, Scene
+from .shading import MODELS
+
+SURFACE_CACHE_SIZE = 4096
+TEXTURE_MODES = {None: TEXTURE_NONE, "checker": TEXTURE_CHECKER}   # anything else is a file: TEXTURE_IMAGE
+# One step of a UNORM depth format: the depth peel's tolerance (stored depth is rounded).
+DEPTH_STEPS = {"d16": 1.0 / 65535, "d24": 1.0 / 16777215}
+
+
+@dataclass(frozen=True)
+class Translucency:
+    """How a transparency mode orders and specializes its translucent draws
+    (the pass objects of vkpipe/passes.py record them)."""
+    mode: str
+    back_to_front: bool            # sorted by bounding-sphere depth (stable: ties keep file order)
+    two_sided_back_first: bool     # cull "none" drawn twice, back faces first (as three.js does)
+    pass_kind: int                 # PASS: PASS_COLOUR, PASS_OIT or PASS_PEEL
+
+
+TRANSLUCENCY = {
+    "sorted": Translucency("sorted", back_to_front=True, two_sided_back_first=True, pass_kind=PASS_COLOUR),
+    "unsorted": Translucency("unsorted", back_to_front=False, two_sided_back_first=False,
+                             pass_kind=PASS_COLOUR),
+    "oit": Translucency("oit", back_to_front=False, two_sided_back_first=False, pass_kind=PASS_OIT),
+    "peel": Translucency("peel", back_to_front=False, two_sided_back_first=False, pass_kind=PASS_PEEL),
+}
+
+
+@dataclass(eq=False, slots=True)
+class MeshSource:
+    """Where a draw's vertices come from: a surface on an m × n grid, evaluated
+    on the host (numpy), by a compute kernel or in the vertex shader."""
+    shape: surfaces.Surface
+    m: int
+    n: int
+    evaluation: str                # "vertex", "compute" or "host" (vkpipe/evaluation.py)
+    clustered: bool                # indices in cluster order, for cluster culling
+    vertex_source: int             # common.glsl VERTEX_SOURCE: 0 the buffer, else the shader evaluates
+
+
+@dataclass(eq=False, slots=True)
+class DrawItem:
+    """One visible object: what to draw, how, and in which pass.
+
+    Its ObjectData block (matrices, material) is ``plan.object_data[slot]``."""
+    obj: object                    # the SceneObject
+    row: int                       # its position in scene.objects
+    slot: int                      # its position among the visible objects (ObjectData, draw order in file)
+    mesh: MeshSource
+    texture_mode: int              # TEXTURE_MODES, or TEXTURE_IMAGE: obj.material.texture is a file
+    program: tuple[str, str]       # (vertex, fragment) SPIR-V names: its shading model's program
+    specialization: tuple[int, ...]   # gpu_layout.SURFACE_CONSTANTS' words
+    translucent: bool              # drawn by the transparency mode's passes (opacity < 1)
+    culls: tuple[str, ...]         # one draw per entry: the object's cull, or back faces first then front
+    front_face_ccw: bool           # False when the model mirrors: the winding flips on screen
+    sort_depth: float = 0.0        # view depth of its bounding sphere's centre (sorted mode only)
+    # Cluster culling's indirect draw commands for the object's own cull (None:
+    # the whole mesh); set by cull_clusters.
+    clusters: np.ndarray | None = None
+
+    @property
+    def material(self):
+        return self.obj.material
+
+
+@dataclass(eq=False)
+class FramePlan:
+    """Everything a frame draws, before any device resource is chosen."""
+    scene: Scene
+    camera: CameraMatrices
+    batch: ObjectBatch
+    translucency: Translucency
+    items: list[DrawItem]          # the visible objects, by slot
+    opaque: list[DrawItem]         # file order
+    translucent: list[DrawItem]    # in the order of the transparency mode
+    object_data: np.ndarray        # (len(items),) gpu_layout.OBJECT_DATA: ObjectData by slot
+    frame_data: np.ndarray         # () gpu_layout.FRAME_DATA: the FrameData block
+    objects: list[ObjectStats] = field(default_factory=list)    # stats per scene object, file order
+
+    @property
+    def reversed_z(self) -> bool:
+        return self.scene.image.depth_mode in REVERSED_DEPTH_MODES
+
+    @property
+    def draw_count(self) -> int:
+        return sum(len(item.culls) for item in self.opaque) + sum(len(item.culls) for item in self.translucent)
+
+
+def check_limits(scene: Scene) -> None:
+    """What scene.py refuses when loading, checked again for a Scene changed in code."""
+    if len(scene.lights) > MAX_LIGHTS:
+        raise SceneError(f"has {len(scene.lights)} lights; at most {MAX_LIGHTS} are supported",
+                         file=scene.source, key_path="light")
+    if scene.image.transparency in SINGLE_SAMPLE_TRANSPARENCY and scene.image.samples != 1:
+        raise SceneError(f'transparency = "{scene.image.transparency}" is not supported with '
+                         f"samples = {scene.image.samples}", file=scene.source, key_path="image.transparency")
+
+
+class Planner:
+    """``plan(scene)`` per frame. Holds what planning memoizes across frames (the
+    camera and object matrices, the surfaces) and decides constant folding,
+    whose choices depend on the frames before (vkpipe/folding.py)."""
+
+    def __init__(self, *, fold_constants: bool = True, surface_evaluation: str = "vertex",
+                 cluster_culling: bool = True) -> None:
+        if surface_evaluation not in evaluation.MODES:
+            raise ValueError(f"surface_evaluation must be one of {evaluation.MODES}, got {surface_evaluation!r}")
+        self.folding = folding.ConstantFolding(fold_constants)
+        self.surface_evaluation = surface_evaluation
+        self.cluster_culling = cluster_culling
+        self.camera_matrices = Memo(8)
+        self.object_matrices = Memo(2)      # ObjectBatch by the objects' transforms (~0.5 KB an object)
+        self._surfaces: dict[tuple, surfaces.Surface] = {}
+
+    def forget(self) -> None:
+        """Drop what a failed frame may have left half-updated (memos, folding's history)."""
+        self.camera_matrices.entries.clear()
+        self.object_matrices.entries.clear()
+        self.folding = folding.ConstantFolding(self.folding.enabled, self.folding.limit)
+
+    def surface(self, obj) -> surfaces.Surface:
+        """The object's surface instance (made once per distinct parameters)."""
+        shape = getattr(obj, "shape", None)
+        if shape is not None:
+            return shape
+        key = (obj.surface, tuple(sorted(obj.params.items())))
+        surface = self._surfaces.get(key)
+        if surface is None:
+            surface = self._surfaces[key] = surfaces.make_surface(obj.surface, obj.params)
+            if len(self._surfaces) > SURFACE_CACHE_SIZE:
+                self._surfaces.pop(next(iter(self._surfaces)))
+        return surface
+
+    def plan(self, scene: Scene) -> FramePlan:
+        """The frame's plan. The grids are all chosen (and checked against the
+        memory budget) first; the matrices and ObjectData blocks are computed for
+        all objects at once. What is left per object is its mesh source and
+        pipeline constants."""
+        check_limits(scene)
+        image = scene.image
+        objects = scene.objects
+        camera = self.camera_matrices.get((scene.camera, image.width, image.height, image.depth_mode),
+                                          lambda: camera_matrices(scene))
+        transform_key = (tuple((o.scale, o.rotate, o.translate) for o in objects), image.normal_transform)
+        batch = self.object_matrices.get(transform_key, lambda: object_batch(objects, image.normal_transform))
+        shapes = [self.surface(obj) for obj in objects]
+        grids = choose_grids(scene, camera, shapes, batch)
+        translucency = TRANSLUCENCY[image.transparency]
+        items, per_object = self._items(scene, camera, batch, shapes, grids, translucency)
+        object_data = _object_data(items, batch, camera)
+        opaque = [item for item in items if not item.translucent]
+        translucent = [item for item in items if item.translucent]
+        if translucency.back_to_front and translucent:
+            _sort_depths(translucent, shapes, batch, camera)
+            translucent.sort(key=lambda item: -item.sort_depth)   # stable: ties keep file order
+        return FramePlan(scene=scene, camera=camera, batch=batch, translucency=translucency, items=items,
+                         opaque=opaque, translucent=translucent, object_data=object_data,
+                         frame_data=frame_data(scene, camera), objects=per_object)
+
+    def _items(self, scene: Scene, camera: CameraMatrices, batch: ObjectBatch, shapes, grids: list[Grid],
+               translucency: Translucency) -> tuple[list[DrawItem], list[ObjectStats]]:
+        frame_constants = self.folding.frame_constants(scene, camera.window_to_world)
+        directional = sum(1 << i for i, light in enumerate(scene.lights) if light.position is None)
+        light_count = len(scene.lights)
+        # Objects that share their constants share one tuple object (the renderer
+        # keys its pipeline states on its identity).
+        specializations: dict = {}
+        translucent_specializations: dict = {}
+        programs: dict = {}
+        per_object: list[ObjectStats] = []
+        items: list[DrawItem] = []
+        for row, (obj, shape, (m, n, reason, error_px)) in enumerate(zip(scene.objects, shapes, grids)):
+            visible = reason != OUTSIDE_FRUSTUM
+            stats: ObjectStats = {
+                "index": obj.index, "surface": obj.surface, "m": m, "n": n,
+                "triangles": 2 * m * n if visible else 0, "reason": reason,
+                # (None where the rule gives no finite bound: JSON has no infinity.)
+                "estimated_error_px": (round(float(error_px), 4) if error_px is not None
+                                       and math.isfinite(error_px) else None)}
+            per_object.append(stats)
+            if not visible:
+                continue
+            mode = self.surface_evaluation if evaluation.device_evaluable(shape) else "host"
+            stats["evaluated_on"] = mode
+            # Cluster bounds need the vertices on the host, and fixed ones.
+            clustered = (mode == "host" and self.cluster_culling and obj.cull != "none"
+                         and clusters.cluster_shape(m, n) is not None)
+            vertex_source = shape.vertex_source if mode == "vertex" else 0
+            material = obj.material
+            texture_mode = TEXTURE_MODES.get(material.texture, TEXTURE_IMAGE)
+            key = (texture_mode, material.interpolation == "affine", self.folding.material_constants(obj),
+                   vertex_source)
+            specialization = specializations.get(key)
+            if specialization is None:
+                specialization = specializations[key] = folding.pipeline_constants(
+                    {"LIGHT_COUNT": light_count, "TEXTURE_MODE": texture_mode, "AFFINE_TEXTURE": key[1],
+                     "DIRECTIONAL_LIGHTS": directional, "PASS": PASS_COLOUR, "VERTEX_SOURCE": vertex_source},
+                    frame_constants, key[2])
+            translucent = material.opacity < 1.0
+            culls: tuple[str, ...] = (obj.cull,)
+            if translucent:
+                if translucency.pass_kind != PASS_COLOUR:
+                    replaced = translucent_specializations.get(id(specialization))
+                    if replaced is None:
+                        replaced = translucent_specializations[id(specialization)] = SURFACE_CONSTANTS.replace(
+                            specialization, PASS=translucency.pass_kind)
+                    specialization = replaced
+                if translucency.two_sided_back_first and obj.cull == "none":
+                    culls = ("front", "back")
+            program_key = (material.shading, texture_mode != TEXTURE_NONE)
+            program = programs.get(program_key)
+            if program is None:
+                program = programs[program_key] = MODELS[material.shading].program(program_key[1])
+            items.append(DrawItem(
+                obj=obj, row=row, slot=len(items),
+                mesh=MeshSource(shape, m, n, mode, clustered, vertex_source), texture_mode=texture_mode,
+                program=program, specialization=specialization, translucent=translucent,
+                culls=culls, front_face_ccw=not batch.mirrored[row]))
+        return items, per_object
+
+
+def _object_data(items: list[DrawItem], batch: ObjectBatch, camera: CameraMatrices) -> np.ndarray:
+    """The ObjectData blocks of the visible objects, computed as one stack."""
+    count = len(items)
+    if count == 0:
+        return gpu_layout.object_data(0)
+    index = np.asarray([item.row for item in items], np.intp)
+    materials: dict[int, int] = {}
+    templates: list[np.ndarray] = []
+    which = []
+    for item in items:
+        material = item.obj.material
+        slot = materials.get(id(material))
+        if slot is None:
+            slot = materials[id(material)] = len(templates)
+            block = gpu_layout.object_data(1)
+            block["kd"][0, :3], block["ks"][0, :3], block["ka"][0, :3] = material.kd, material.ks, material.ka
+            block["params"]["shininess"], block["params"]["opacity"] = material.shininess, material.opacity
+            block["texture_params"]["checker"][0] = material.checker
+            templates.append(block)
+        which.append(slot)
+    data = (np.repeat(templates[0], count) if len(templates) == 1
+            else np.concatenate(templates)[np.asarray(which, np.intp)])
+    gpu_layout.words(data, "mvp", "normal_matrix")[:] = batch.blocks(camera)[index]
+    for item in items:
+        if item.mesh.vertex_source:
+            surface_shape, motion = item.mesh.shape.device_values()
+            data["surface_shape"][item.slot] = surface_shape
+            data["params"]["phase"][item.slot] = motion[0]
+    return data
+
+
+def _sort_depths(items: list[DrawItem], shapes, batch: ObjectBatch, camera: CameraMatrices) -> None:
+    """Each item's view depth of its bounding sphere's centre. Only the centre is
+    needed: the world radius would cost an SVD per frame for an animated surface."""
+    rows = [item.row for item in items]
+    model = batch.model[np.asarray(rows, np.intp)]
+    centres = np.array([shapes[row].bounding_sphere()[0] for row in rows], np.float64).reshape(len(rows), 3)
+    world = (model[:, :3, 0] * centres[:, 0:1] + model[:, :3, 1] * centres[:, 1:2]
+             + model[:, :3, 2] * centres[:, 2:3] + model[:, :3, 3])
+    view = camera.view
+    depths = -(view[2, 0] * world[:, 0] + view[2, 1] * world[:, 1] + view[2, 2] * world[:, 2] + view[2, 3])
+    for item, depth in zip(items, depths.tolist()):
+        item.sort_depth = depth
+
+
+def frame_data(scene: Scene, camera: CameraMatrices) -> np.ndarray:
+    """The FrameData block: eye, light count and lights, the depth peel's
+    tolerance and direction, and the window-to-world matrix."""
+    data = gpu_layout.frame_data()
+    data["eye"][:3] = scene.camera.eye
+    data["counts"]["light_count"] = len(scene.lights)
+    lights = data["lights"]
+    for i, light in enumerate(scene.lights):
+        lights["position"][i] = (*folding.light_vector(light), 1.0 if light.position is not None else 0.0)
+        lights["Le"][i, :3] = light.Le
+        lights["La"][i, :3] = light.La
+    # The peel's tolerance and depth direction (shaders_glsl/output.glsl).
+    data["depth_peel"]["step"] = DEPTH_STEPS.get(scene.image.depth, 0.0)
+    data["depth_peel"]["direction"] = -1.0 if scene.image.depth_mode in REVERSED_DEPTH_MODES else 1.0
+    data["window_to_world"] = camera.window_to_world.T      # column by column, as GLSL reads a mat4
+    return data
+
+
+def cull_clusters(plan: FramePlan, bounds: Sequence[clusters.Clusters | None]) -> None:
+    """Step two: each item's kept clusters (``item.clusters``) from its mesh's
+    cluster bounds (``bounds[slot]``, None: drawn whole), and the triangles
+    drawn in its stats where culling dropped some."""
+    eye = np.asarray(plan.scene.camera.eye, np.float64)
+    batch, pixels_per_unit = plan.batch, plan.camera.pixels_per_unit
+    for item, cluster_bounds in zip(plan.items, bounds):
+        if cluster_bounds is None:
+            continue
+        row = item.row
+        eye_object = batch.linear_inverse[row] @ (eye - batch.model[row, :3, 3])
+        singular = np.linalg.svd(batch.model[row, :3, :3], compute_uv=False)
+        dropped = clusters.facing_away(cluster_bounds, eye_object, item.obj.cull, pixels_per_unit=pixels_per_unit,
+                                       scale_range=(float(singular.min()), float(singular.max())))
+        item.clusters = clusters.draw_commands(cluster_bounds, dropped) if dropped.any() else None
+        if item.clusters is not None:
+            plan.objects[row]["triangles_drawn"] = int(item.clusters[:, 0].sum()) // 3
