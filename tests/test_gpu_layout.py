@@ -400,3 +400,38 @@ def test_the_folded_groups_are_float_constants_of_the_table():
     assert len(set(names)) == len(names)
     assert all(SURFACE_CONSTANTS.types[name] == "float" for name in names)
     assert len(gpu_layout.LIGHTS) == gpu_layout.MAX_FOLDED_LIGHTS
+
+
+def _spirv_member_offsets(path: Path) -> dict[str, dict[str, int]]:
+    """Struct name -> {member name: Offset} as glslang laid the committed SPIR-V out."""
+    words = np.frombuffer(path.read_bytes(), dtype="<u4")
+    names, member_names, offsets, at = {}, {}, {}, 5
+    while at < len(words):
+        count, opcode = int(words[at]) >> 16, int(words[at]) & 0xFFFF
+        operands = words[at + 1:at + count]
+        if opcode == 5:                                    # OpName
+            names[int(operands[0])] = operands[1:].tobytes().split(b"\0", 1)[0].decode()
+        elif opcode == 6:                                  # OpMemberName
+            member_names[int(operands[0]), int(operands[1])] = operands[2:].tobytes().split(b"\0", 1)[0].decode()
+        elif opcode == 72 and int(operands[2]) == 35:     # OpMemberDecorate ... Offset
+            offsets[int(operands[0]), int(operands[1])] = int(operands[3])
+        at += count
+    out: dict[str, dict[str, int]] = {}
+    for (target, member), offset in offsets.items():
+        out.setdefault(names[target], {})[member_names[target, member]] = offset
+    return out
+
+
+@pytest.mark.parametrize("spirv", ["phong.frag.spv", "flag.comp.spv"])
+def test_the_compiled_offsets_are_the_dtypes(spirv):
+    """The same offsets from glslang's own layout of the committed SPIR-V (a check on
+    this file's std140 rules as much as on gpu_layout)."""
+    compiled = _spirv_member_offsets(ROOT / "spirv" / spirv)
+    dtypes = {**gpu_layout.UNIFORM_BLOCKS, **gpu_layout.STRUCTS}
+    checked = 0
+    for name, members in compiled.items():
+        if name not in dtypes:
+            continue            # a storage buffer (flag.comp's Vertices)
+        assert members == {field: dtypes[name].fields[field][1] for field in dtypes[name].names}, name
+        checked += 1
+    assert checked >= (3 if spirv.startswith("phong") else 1)
