@@ -19,6 +19,11 @@ WINDOW_TO_WORLD = np.arange(16.0).reshape(4, 4)     # any matrix: only its words
 ALL_SCENES = sorted((ROOT / "tests" / "scenes").glob("*.toml")) + sorted((ROOT / "examples").glob("*.toml"))
 
 
+def _surface_states(renderer):
+    """The renderer's pipeline states of surface programs (not the composite pass's)."""
+    return [state for state in renderer.pipelines if len(state.specialization) == len(SURFACE_CONSTANTS)]
+
+
 def _scene(eye=(0.0, 0.0, 4.0), materials=((0.8, 0.3, 0.2),), lights=None):
     return scene_from_dict({
         "image": {"width": 48, "height": 32},
@@ -170,9 +175,9 @@ def test_folded_and_uniform_pipelines_draw_bit_identical_images():
             if not np.array_equal(a, b):
                 delta = np.abs(a.astype(int) - b.astype(int)).max(axis=-1)
                 differing.append(f"{path.name}: {int((delta > 0).sum())} px up to {int(delta.max())}")
-        folded_states = [state for state in folded.pipelines if len(state.specialization) > 5]
-        assert {state.specialization[FOLDED] for state in folded_states} >= {FOLD_EYE | FOLD_LIGHTS | FOLD_MATERIAL}
-        assert all(state.specialization[FOLDED] == 0 for state in uniform.pipelines if len(state.specialization) > 5)
+        assert {state.specialization[FOLDED] for state in _surface_states(folded)} >= {
+            FOLD_EYE | FOLD_LIGHTS | FOLD_MATERIAL}
+        assert all(state.specialization[FOLDED] == 0 for state in _surface_states(uniform))
     assert folded.validation_messages == [] and uniform.validation_messages == []
     assert not differing, differing
     assert len(ALL_SCENES) >= 40
@@ -196,6 +201,6 @@ def test_folding_is_invisible_for_every_shading(shading, shininess):
     })
     with Renderer(validation=True) as folded, Renderer(validation=True, fold_constants=False) as uniform:
         a, b = folded.render(scene), uniform.render(scene)
-        assert any(state.specialization[FOLDED] for state in folded.pipelines if len(state.specialization) > 5)
+        assert any(state.specialization[FOLDED] for state in _surface_states(folded))
     assert a.std() > 5.0
     assert np.array_equal(a, b)

@@ -247,6 +247,14 @@ def test_a_moved_member_is_caught():
 
 # -- the vertex buffer ----------------------------------------------------------
 
+def test_the_scene_s_limits_are_the_layout_s():
+    """The loader's light limit and memory arithmetic use the same sizes."""
+    from vkpipe import scene
+
+    assert (scene.MAX_LIGHTS, scene.VERTEX_BYTES, scene.INDEX_BYTES) == (
+        gpu_layout.MAX_LIGHTS, gpu_layout.VERTEX_BYTES, gpu_layout.INDEX_BYTES)
+
+
 def test_the_vertex_inputs_are_the_vertex_dtype():
     pattern = r"layout\s*\(\s*location\s*=\s*(\d+)\s*\)\s*in\s+(\w+)\s+(\w+)\s*;"
     vertex_shaders = [(shader, text) for shader, text in _sources() if shader.split()[0].endswith(".vert")]
