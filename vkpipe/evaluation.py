@@ -13,8 +13,11 @@ animated 200 x 100 flag (docs/performance.md, `make bench-steady`):
   barrier per frame.
 - ``"host"``: numpy (surfaces.tessellate) writes the mapped vertex buffer.
 
-Both device paths agree with numpy's float64 evaluation to float32 rounding
-(tests/test_evaluation.py reads the kernel's buffer back).
+A shape is evaluable on the device when its definition names a kernel
+(``Surface.device_kernel``) and the vertex shader's source (``vertex_source``,
+common.glsl's VERTEX_SOURCE) and gives the values they read (``device_values``):
+today the flag. Both device paths agree with numpy's float64 evaluation to
+float32 rounding (tests/test_evaluation.py reads the kernel's buffer back).
 """
 from __future__ import annotations
 

@@ -11,8 +11,9 @@ built-in shape is adding one file here; ``register`` adds one defined
 elsewhere, ``unregister`` takes it away again.
 
 The scene loader (parameter schema, cull default, minimum grid), tessellation
-and the auto rule, cluster culling, device evaluation and the exact reference
-(vkpipe.reference.geometry) all read these definitions.
+and the auto rule, device evaluation and the exact reference
+(vkpipe.reference.geometry) all read these definitions. A built-in shape's file
+needs no ``register`` call: importing this package finds it.
 """
 from __future__ import annotations
 
@@ -36,7 +37,7 @@ SHAPES: Mapping[str, type[Surface]] = MappingProxyType(_shapes)
 def _add(cls: type[Surface]) -> None:
     global _revision
     _shapes[cls.name] = cls
-    # Built-ins by their order, then the registered ones in the order they came.
+    # Built-ins by their order, then the registered ones (by their order, then as they came).
     ordered = sorted(_shapes.values(), key=lambda shape: (shape.name not in _builtin, shape.order))
     _shapes.clear()
     _shapes.update((shape.name, shape) for shape in ordered)
@@ -84,7 +85,7 @@ def _discover() -> None:
             if (isinstance(value, type) and issubclass(value, Surface) and value.__module__ == module.__name__
                     and "name" in vars(value)):
                 check_definition(value)
-                if value.name in _shapes:
+                if _shapes.get(value.name, value) is not value:
                     raise ValueError(f"surface {value.name!r} is defined twice ({module.__name__})")
                 _builtin.add(value.name)
                 _add(value)
