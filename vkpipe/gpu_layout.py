@@ -233,7 +233,7 @@ def _components(prefix: str, letters: str) -> tuple[str, ...]:
     return tuple(f"{prefix}_{letter}" for letter in letters)
 
 
-# The folded groups (common.glsl): the names of the values each compiles in, in id order.
+# The folded groups (common.glsl): the names of the values each compiles in.
 EYE = _components("EYE", "XYZ")
 MATERIAL = (*_components("KD", "RGB"), *_components("KS", "RGB"), *_components("KA", "RGB"),
             "SHININESS", "OPACITY")
@@ -244,27 +244,29 @@ LIGHTS = tuple((*_components(f"LIGHT{i}", "XYZ"), *_components(f"LIGHT{i}_LE", "
 WINDOW_TO_WORLD = tuple(_components(f"WINDOW_TO_WORLD{c}", "XYZW") for c in range(4))
 
 
-def _floats(names: Iterable[str], default: float = 0.0) -> list[tuple[str, str, float]]:
-    return [(name, "float", 1.0 if name == "OPACITY" else default) for name in names]
+def _floats(names: Iterable[str], **defaults: float) -> list[tuple[str, str, float]]:
+    """Float constants, 0.0 in the shader source unless ``defaults`` says otherwise."""
+    return [(name, "float", defaults.get(name, 0.0)) for name in names]
 
 
 # Every surface shader's constants (common.glsl; PASS from output.glsl), in constant_id order.
 SURFACE_CONSTANTS = SpecializationConstants([
     ("LIGHT_COUNT", "int", 1),
-    ("TEXTURE_MODE", "int", 0),
+    ("TEXTURE_MODE", "int", TEXTURE_NONE),
     ("AFFINE_TEXTURE", "bool", False),
     ("DIRECTIONAL_LIGHTS", "int", 0),     # bit i set: light i is directional
-    ("PASS", "int", 0),
+    ("PASS", "int", PASS_COLOUR),
     ("FOLDED", "int", 0),                 # FOLD_* bits: which groups below are compiled in
     *_floats(EYE),
-    *_floats(MATERIAL),
+    *_floats(MATERIAL, OPACITY=1.0),
     *_floats(name for light in LIGHTS for name in light),
     *_floats(name for column in WINDOW_TO_WORLD for name in column),
-    ("VERTEX_SOURCE", "int", 0),
+    ("VERTEX_SOURCE", "int", VERTEX_FROM_BUFFER),
 ])
 
 # composite.frag's constants.
-COMPOSITE_CONSTANTS = SpecializationConstants([("COMPOSITE", "int", 0)])
+COMPOSITE_CONSTANTS = SpecializationConstants([("COMPOSITE", "int", COMPOSITE_COPY)])
+
 
 def specialization(values: Mapping[str, SpecializationValue],
                    constants: SpecializationConstants = SURFACE_CONSTANTS) -> tuple[int, ...]:
