@@ -175,3 +175,157 @@ def test_a_failing_frame_write_stops_the_animation_with_its_error(renderer, tmp_
     assert names[:2] == ["f_000.png", "f_001.png"] and "f_002.png" not in names
     assert len(names) <= 3          # at most the one frame already in hand when the error surfaced
     assert writers and all(thread is not threading.main_thread() for thread in writers)
+
+
+# --------------------------------------------------------------------------
+# scene_at re-evaluates the scene's bindings only
+
+EVERY_KIND = """
+[image]
+width = 64
+height = 48
+background = ["0.5 + 0.5 * sin(t)", 0.2, 0.3]
+memory_budget = 1000000
+
+[animation]
+frames = [0, 40]
+fps = 10
+
+[camera]
+eye = ["4 * sin(t)", 0.5, "4 * cos(t)"]
+near = "1 + 0.5 * frame"
+far = 20
+
+[material.pulse]
+kd = ["0.5 + 0.5 * sin(t)", 0.3, 0.2]
+shininess = "10 + frame"
+
+[material.still]
+kd = [0.1, 0.2, 0.3]
+
+[[object]]
+surface = "flag"
+phase = "0.1 * frame"
+tessellation = [40, 10]
+rotate = { axis = [0.0, 1.0, 0.0], angle = "3 * frame" }
+material = "pulse"
+
+[[object]]
+surface = "sphere"
+radius = "2 - 0.1 * frame"
+translate = [1, "frame", 0]
+scale = ["1 + 0.01 * frame", 1, 1]
+material = { kd = [0.2, "0.5 + 0.01 * frame", 0.1], opacity = "0.5" }
+
+[[object]]
+surface = "torus"
+material = "still"
+
+[[object]]
+surface = "cone"
+material = "pulse"
+"""
+
+
+def outcome(build):
+    try:
+        scene = build()
+    except SceneError as error:
+        return str(error)
+    return scene.image, scene.camera, scene.lights, scene.objects, scene.materials
+
+
+@pytest.mark.parametrize("text, frames", [
+    (EVERY_KIND, range(0, 40)),                                        # near >= far from frame 38
+    (EVERY_KIND.replace('near = "1 + 0.5 * frame"', "near = 1"), range(15, 25)),   # radius <= 0 at 20
+    (EVERY_KIND + '[[light]]\nposition = ["frame", 5, 5]\nLe = [1, "0.5 + 0.01 * frame", 1]\n', range(0, 3)),
+    (ANIMATED, range(0, 12)),
+])
+def test_scene_at_equals_validating_the_file_at_that_frame(text, frames):
+    """Every value, and every error (message, key path, line), is what validating the
+    whole file at that frame gives."""
+    import tomllib
+
+    scene = parse_scene(text, source="a.toml")
+    data = tomllib.loads(text)
+    for frame in frames:
+        expected = outcome(lambda: scene_from_dict(data, source="a.toml", text=text, frame=frame))
+        assert outcome(lambda: scene_at(scene, frame)) == expected, frame
+
+
+def test_a_value_out_of_range_at_a_frame_is_one_line_with_its_key_and_line():
+    scene = parse_scene(EVERY_KIND.replace('near = "1 + 0.5 * frame"', "near = 1"), source="a.toml")
+    with pytest.raises(SceneError) as info:
+        scene_at(scene, 27)
+    assert info.value.key_path == "object[1].radius" and info.value.line == 33
+    assert str(info.value) == 'a.toml:33: object[1].radius must be > 0, got "2 - 0.1 * frame" = -0.7'
+
+
+def test_the_camera_checks_run_again_at_every_frame():
+    scene = parse_scene(EVERY_KIND, source="a.toml")
+    with pytest.raises(SceneError) as info:
+        scene_at(scene, 38)
+    assert info.value.key_path == "camera.near" and "must be < camera.far" in str(info.value)
+
+
+def test_objects_without_expressions_stay_the_same_objects():
+    scene = parse_scene(EVERY_KIND)
+    frame = scene_at(scene, 3)
+    assert frame.objects[2] is scene.objects[2]                      # torus: nothing animated
+    assert frame.objects[0] is not scene.objects[0]
+    assert frame.materials["still"] is scene.materials["still"]
+    pulse = frame.materials["pulse"]
+    assert pulse.shininess == 13.0 and pulse.kd[0] == pytest.approx(0.5 + 0.5 * math.sin(0.3))
+    assert frame.objects[0].material is pulse and frame.objects[3].material is pulse   # the named material
+    sphere = frame.objects[1]
+    assert sphere.params == {"radius": pytest.approx(1.7)} and sphere.translate == (1.0, 3.0, 0.0)
+    assert sphere.material.kd[1] == pytest.approx(0.53) and sphere.material.opacity == 0.5
+    assert scene.objects[1].params == {"radius": 2.0}                # the first frame is untouched
+
+
+def test_the_default_light_follows_an_animated_camera():
+    scene = parse_scene(ANIMATED)
+    assert scene_at(scene, 5).lights[0].position == scene_at(scene, 5).camera.eye != scene.lights[0].position
+
+
+def test_scene_at_parses_no_toml_and_validates_no_table(monkeypatch):
+    from vkpipe import scene, scene_tables, scene_text
+
+    animated = parse_scene(EVERY_KIND)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("scene_at re-parsed the scene")
+    for module, name in ((scene_text.tomllib, "loads"), (scene, "scene_from_dict"), (scene_tables, "_image"),
+                         (scene_tables, "_camera"), (scene_tables, "_materials"), (scene_tables, "_light"),
+                         (scene_tables, "_object")):
+        monkeypatch.setattr(module, name, refuse)
+    assert scene_at(animated, 4).objects[0].params["phase"] == pytest.approx(0.4)
+
+
+def test_overrides_hold_at_every_frame_and_an_animated_background_animates():
+    from vkpipe.scene import with_overrides
+
+    scene = with_overrides(parse_scene(EVERY_KIND), width=100, samples=4)
+    frame = scene_at(scene, 5)
+    assert (frame.image.width, frame.image.height, frame.image.samples) == (100, 48, 4)
+    assert frame.image.background[0] == pytest.approx(0.5 + 0.5 * math.sin(0.5))
+
+
+def test_a_mesh_shared_at_one_frame_and_not_the_next_counts_twice():
+    text = """
+[image]
+memory_budget = 1000000
+[animation]
+frames = [0, 3]
+[[object]]
+surface = "sphere"
+tessellation = [100, 100]
+[[object]]
+surface = "sphere"
+radius = "1 + 0.1 * frame"
+tessellation = [100, 100]
+"""
+    scene = parse_scene(text, source="b.toml")     # frame 0: one mesh of 553 KiB, shared
+    with pytest.raises(SceneError) as info:
+        scene_at(scene, 1)
+    assert info.value.key_path.endswith(".tessellation") and "over the 977 KiB" in str(info.value)

@@ -1,9 +1,10 @@
 """Safe arithmetic expressions of the frame number, for animated scenes.
 
 ``"0.1 * frame"``, ``"4 * sin(t)"``, ``"30 + 10 * cos(2 * pi * t)"``: parsed
-with ``ast`` and evaluated by walking the tree, so only numbers, the names
-below, + − × / // % **, unary ±, and the listed functions exist. Never
-``eval``: a scene file is data, and data must not run code.
+with ``ast``, checked, and compiled into nested closures (one per node of the
+checked tree), so only numbers, the names below, + − × / // % **, unary ±, and
+the listed functions exist. Never ``eval``: a scene file is data, and data must
+not run code.
 
 The work is bounded whatever the text: at most MAX_LENGTH characters and
 MAX_DEPTH levels of nesting, every value a float (so ``9 ** 999 ** 999`` is an
@@ -101,11 +102,26 @@ def _check(node: ast.AST, depth: int) -> None:
         raise ExpressionError(f"{type(node).__name__} is not allowed in an expression")
 
 
+Compiled = Callable[[Mapping[str, float]], float]
+
+
+@lru_cache(maxsize=1024)
+def compile_expression(text: str) -> Compiled:
+    """``text`` checked and compiled: a function of the variables, for ``evaluate_compiled``
+    (an animation compiles each expression once and evaluates it at every frame)."""
+    return _compiled(parse(text))
+
+
 def evaluate(text: str, variables: Mapping[str, float]) -> float:
     """The value of ``text`` with ``frame`` and ``t`` bound from ``variables``."""
-    tree = parse(text)
+    return evaluate_compiled(compile_expression(text), variables)
+
+
+def evaluate_compiled(expression: Compiled, variables: Mapping[str, float]) -> float:
+    """The value of an expression from ``compile_expression`` with ``frame`` and ``t``
+    bound from ``variables``."""
     try:
-        value = _evaluate(tree, variables)
+        value = expression(variables)
     except (ArithmeticError, ValueError, TypeError) as error:
         # Python's own words for these are "math range error" and "float division by zero".
         reason = ("a value overflows" if isinstance(error, OverflowError) and "finite" not in str(error)
@@ -121,19 +137,26 @@ def _finite(value: float) -> float:
     return value
 
 
-def _evaluate(node: ast.expr, variables: Mapping[str, float]) -> float:
+def _compiled(node: ast.expr) -> Compiled:
+    """The closure that computes ``node`` of a checked tree: the tree is walked once here,
+    not at every evaluation. Each step is checked as it is computed, in the same order."""
     if isinstance(node, ast.Constant):
-        return float(node.value)
+        constant = float(node.value)
+        return lambda variables: constant
     if isinstance(node, ast.Name):
-        if node.id in VARIABLES:
-            return _finite(float(variables[node.id]))
-        return CONSTANTS[node.id]
+        name = node.id
+        if name in VARIABLES:
+            return lambda variables: _finite(float(variables[name]))
+        constant = CONSTANTS[name]
+        return lambda variables: constant
     if isinstance(node, ast.UnaryOp):
-        return _UNARY[type(node.op)](_evaluate(node.operand, variables))
+        unary, operand = _UNARY[type(node.op)], _compiled(node.operand)
+        return lambda variables: unary(operand(variables))
     if isinstance(node, ast.BinOp):
-        left, right = _evaluate(node.left, variables), _evaluate(node.right, variables)
-        return _finite(float(_BINARY[type(node.op)](left, right)))
+        binary, left, right = _BINARY[type(node.op)], _compiled(node.left), _compiled(node.right)
+        return lambda variables: _finite(float(binary(left(variables), right(variables))))
     if isinstance(node, ast.Call):
         function = FUNCTIONS[node.func.id]  # type: ignore[attr-defined]
-        return _finite(float(function(*(_evaluate(a, variables) for a in node.args))))
+        arguments = tuple(_compiled(a) for a in node.args)
+        return lambda variables: _finite(float(function(*[a(variables) for a in arguments])))
     raise ExpressionError(f"{type(node).__name__} is not allowed")  # unreachable after parse()

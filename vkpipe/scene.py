@@ -12,8 +12,9 @@ capped (vkpipe.expressions).
 This module is the loader's public face. The work is split over
 ``scene_types`` (the dataclasses and limits), ``scene_text`` (the file, TOML
 errors, key paths to lines, values in messages), ``scene_values`` (one parser
-per kind of value), ``scene_budget`` (the memory budget) and ``scene_tables``
-(one parser per table); every public name of those is re-exported here.
+per kind of value), ``scene_budget`` (the memory budget), ``scene_tables``
+(one parser per table) and ``scene_frames`` (an animation at another frame);
+every public name of those is re-exported here.
 
 The format is documented for users in docs/scene-format.md.
 """
@@ -29,6 +30,7 @@ from .limits import MAX_FLAG_K, MAX_MAGNITUDE, MAX_SIZE, MIN_SIZE
 from .scene_budget import (
     MAX_MEMORY_BUDGET, _check_memory_budget, fixed_tessellations, mesh_bytes, parse_memory_budget,
 )
+from .scene_frames import _scene_at, _scene_bindings
 from .scene_tables import (
     _TOP_LEVEL_KEYS, _animation_table, _array_of_tables, _camera, _check_transparency_samples, _image, _light,
     _materials, _object,
@@ -95,28 +97,30 @@ def scene_from_dict(data: Mapping[str, Any], source: str | None = None,
     image = _image(r, data.get("image", {}))
     camera = _camera(r, data.get("camera", {}))
     materials = _materials(r, data.get("material", {}))
-    lights = tuple(_light(r, f"light[{i}]", t)
+    lights = tuple(_light(r, i, t)
                    for i, t in enumerate(_array_of_tables(r, "light", data.get("light", []), MAX_LIGHTS)))
     objects = tuple(_object(r, i, t, materials, image.memory_budget)
                     for i, t in enumerate(_array_of_tables(r, "object", data.get("object", []), MAX_OBJECTS)))
     _check_memory_budget(r, objects, image.memory_budget)
-    if not lights:
+    default_light = not lights
+    if default_light:
         lights = (Light(position=camera.eye, direction=None),)
     animation = None
     if r.animated or "animation" in data:
-        animation = Animation(start=start, stop=stop, fps=fps, data=data, base_dir=base_dir, text=text)
+        bindings = _scene_bindings(r, data.get("camera", {}), default_light, base_dir, text)
+        animation = Animation(start=start, stop=stop, fps=fps, bindings=bindings)
     return Scene(image=image, camera=camera, lights=lights, objects=objects,
                  materials=materials, source=source, animation=animation)
 
 
 def scene_at(scene: Scene, frame: int) -> Scene:
-    """The scene with its expressions evaluated at ``frame`` (itself if not animated)."""
-    if scene.animation is None:
-        return scene
-    a = scene.animation
-    frame_scene = scene_from_dict(a.data, source=scene.source, base_dir=a.base_dir, text=a.text, frame=frame)
-    # Overrides applied to the first frame (the CLI's --width ...) hold for every frame.
-    return dataclasses.replace(frame_scene, image=scene.image)
+    """The scene with its expressions evaluated at ``frame`` (itself if not animated).
+
+    Only the values written as expressions are evaluated and validated again, and
+    only the objects, lights, materials and camera they set are new: the rest are
+    the scene's own. Overrides applied to the scene (the CLI's --width ...) hold.
+    """
+    return _scene_at(scene, frame)
 
 
 def parse_frame_range(text: str, *, key_path: str = "--frames") -> tuple[int, int]:
@@ -138,7 +142,7 @@ def parse_frame_range(text: str, *, key_path: str = "--frames") -> tuple[int, in
 
 def with_frames(scene: Scene, start: int, stop: int) -> Scene:
     """Replace the scene's frame range (the CLI's --frames)."""
-    a = scene.animation or Animation(data={}, base_dir=None)
+    a = scene.animation or Animation()
     return dataclasses.replace(scene, animation=dataclasses.replace(a, start=start, stop=stop))
 
 

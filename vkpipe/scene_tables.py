@@ -14,8 +14,8 @@ from typing import Any
 from .scene_types import (
     CLOSED_SURFACES, CULL_MODES, DEFAULT_MEMORY_BUDGET, DEPTH_FORMATS, DEPTH_MODES, INTERPOLATIONS, MAX_FPS,
     MAX_FRAME, MAX_MATERIALS, MIN_FOV, MIN_FPS, MIN_NEAR, NORMAL_TRANSFORMS, SHADINGS, SINGLE_SAMPLE_TRANSPARENCY,
-    SURFACE_PARAMETERS, TRANSPARENCY_MODES, _SIZE_PARAMETERS, Camera, ImageSettings, Light, Material, Rotation,
-    SceneObject, Vec3,
+    SURFACE_PARAMETERS, TRANSPARENCY_MODES, _SIZE_PARAMETERS, Binding, Camera, ImageSettings, Light, Material,
+    Rotation, SceneObject, Vec3,
 )
 from .scene_text import _check_keys, _did_you_mean, _got, _Reader, _show
 from .scene_values import (
@@ -86,16 +86,26 @@ def _table(r: _Reader, path: str, value: Any) -> Mapping[str, Any]:
 
 
 def _parse_table(r: _Reader, path: str, value: Any, parsers: Mapping[str, Parser],
-                 hint_for: Callable[[str], str | None] | None = None) -> dict[str, Any]:
+                 hint_for: Callable[[str], str | None] | None = None,
+                 owner: tuple[str, Any] | None = None, part: str = "") -> dict[str, Any]:
     """Check the keys, then parse each value in file order so the first error reported
-    is the first one in the file."""
+    is the first one in the file. A value holding an expression is bound to ``owner``
+    (unless None: a table inside a value, re-parsed with it)."""
     table = _table(r, path, value)
     _check_keys(r, path, table, parsers, hint_for)
-    return {key: parsers[key](r, f"{path}.{key}", raw) for key, raw in table.items()}
+    if owner is None:
+        return {key: parsers[key](r, f"{path}.{key}", raw) for key, raw in table.items()}
+    values = {}
+    for key, raw in table.items():
+        key_path, parse, before = f"{path}.{key}", parsers[key], r.expressions
+        values[key] = parse(r, key_path, raw)
+        if r.expressions != before:
+            r.bind(owner, Binding(key_path, key, parse, raw, part))
+    return values
 
 
 def _image(r: _Reader, value: Any) -> ImageSettings:
-    values = _parse_table(r, "image", value, _IMAGE_PARSERS)
+    values = _parse_table(r, "image", value, _IMAGE_PARSERS, owner=("image", None))
     if "memory_budget" not in values:
         values["memory_budget"] = _default_memory_budget()
     image = ImageSettings(**values)
@@ -126,8 +136,14 @@ def _array_of_tables(r: _Reader, name: str, value: Any, limit: int) -> list[Mapp
 
 
 def _camera(r: _Reader, value: Any) -> Camera:
-    camera = Camera(**_parse_table(r, "camera", value, _CAMERA_PARSERS))
-    raw = dict(value)   # to quote near/far as written (20, not 20.0)
+    camera = Camera(**_parse_table(r, "camera", value, _CAMERA_PARSERS, owner=("camera", None)))
+    _check_camera(r, camera, value)
+    return camera
+
+
+def _check_camera(r: _Reader, camera: Camera, table: Mapping[str, Any]) -> None:
+    """What a camera's values must be together; ``table`` is [camera] as written."""
+    raw = dict(table)   # to quote near/far as written (20, not 20.0)
     if not 0.0 < camera.fov < 180.0:
         raise r.error("camera.fov", f"must be in (0, 180) degrees, got {_got(raw['fov'], camera.fov)}")
     if camera.fov < MIN_FOV:
@@ -144,7 +160,6 @@ def _camera(r: _Reader, value: Any) -> Camera:
         raise r.error("camera.vup", "must not be parallel to the view direction "
                       f"eye - lookat = {_show(view)}, got {_show(camera.vup)}",
                       hint=f"try vup = {_show(_up_across(view))}")
-    return camera
 
 
 def _up_across(view: Vec3) -> list[int]:
@@ -166,22 +181,24 @@ def _materials(r: _Reader, value: Any) -> dict[str, Material]:
         if not isinstance(body, Mapping):
             raise r.error(path, f"must be a table, got {_show(body)}",
                           hint="define named materials as [material.NAME]")
-        materials[name] = _material(r, path, body, name)
+        materials[name] = _material(r, path, body, name, owner=("material", name))
     return materials
 
 
 _DEFAULT_MATERIAL = Material()
 
 
-def _material(r: _Reader, path: str, value: Any, name: str) -> Material:
-    values = _parse_table(r, path, value, _MATERIAL_PARSERS)
+def _material(r: _Reader, path: str, value: Any, name: str,
+              owner: tuple[str, Any] | None = None, part: str = "") -> Material:
+    values = _parse_table(r, path, value, _MATERIAL_PARSERS, owner=owner, part=part)
     if not values and not name:
         return _DEFAULT_MATERIAL
     return Material(name=name, **values)
 
 
-def _light(r: _Reader, path: str, value: Any) -> Light:
-    values = _parse_table(r, path, value, _LIGHT_PARSERS)
+def _light(r: _Reader, index: int, value: Any) -> Light:
+    path = f"light[{index}]"
+    values = _parse_table(r, path, value, _LIGHT_PARSERS, owner=("light", index))
     position, direction = values.pop("position", None), values.pop("direction", None)
     if (position is None) == (direction is None):
         message = ("has both position and direction" if position is not None
@@ -247,11 +264,14 @@ def _object(r: _Reader, index: int, value: Any, materials: Mapping[str, Material
     for key, raw in table.items():
         parse = parsers[key]
         if parse is not None:
-            (params if key in defaults else values)[key] = parse(r, f"{path}.{key}", raw)
+            key_path, before, is_parameter = f"{path}.{key}", r.expressions, key in defaults
+            (params if is_parameter else values)[key] = parse(r, key_path, raw)
+            if r.expressions != before:
+                r.bind(("object", index), Binding(key_path, key, parse, raw, "params" if is_parameter else ""))
         elif key == "tessellation":
             values[key] = _tessellation(r, f"{path}.{key}", raw, surface, budget)
         elif key == "material":
-            values[key] = _object_material(r, f"{path}.{key}", raw, materials)
+            values[key] = _object_material(r, f"{path}.{key}", raw, materials, index)
     # What SceneObject(...) does, less its per-field object.__setattr__ (a frozen
     # dataclass's __init__): a third of the time of an object, 100,000 times over.
     obj = object.__new__(SceneObject)
@@ -267,13 +287,15 @@ def _surface(r: _Reader, path: str, table: Mapping[str, Any]) -> str:
 
 
 def _object_material(r: _Reader, path: str, value: Any,
-                     materials: Mapping[str, Material]) -> Material:
+                     materials: Mapping[str, Material], index: int = 0) -> Material:
     if isinstance(value, Mapping):
-        return _material(r, path, value, name="")
+        return _material(r, path, value, name="", owner=("object", index), part="material")
     if not isinstance(value, str):
         raise r.error(path, "must be a material name or an inline table { kd = [...], ... }, "
                       f"got {_show(value)}")
     if value in materials:
+        if ("material", value) in r.bindings:
+            r.bind(("object", index), Binding(path, "material", None, value, "named"))
         return materials[value]
     if materials:
         hint = _did_you_mean(value, materials) or "defined: " + ", ".join(list(materials)[:20])

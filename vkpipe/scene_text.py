@@ -17,8 +17,8 @@ from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 from .errors import SceneError
-from .expressions import ExpressionError, evaluate
-from .scene_types import MAX_SCENE_BYTES
+from .expressions import Compiled, ExpressionError, compile_expression, evaluate_compiled
+from .scene_types import MAX_SCENE_BYTES, Binding
 
 try:
     # A dependency: the parser the standard library's tomllib was copied from, compiled
@@ -136,23 +136,42 @@ def _long_number_line(text: str) -> int | None:
 
 
 class _Reader:
-    """What every parser needs to report an error or resolve a path."""
+    """What every parser needs to report an error, resolve a path or evaluate an
+    expression; while a scene loads, it also records where its expressions are."""
 
-    def __init__(self, source: str | None, locator: _Locator, base_dir: str | None) -> None:
+    def __init__(self, source: str | None, locator: _Locator, base_dir: str | None,
+                 compiled: dict[str, Compiled] | None = None) -> None:
         self.source = source
         self.locator = locator
         self.base_dir = base_dir
         self.variables: dict[str, float] = {"frame": 0.0, "t": 0.0}
-        self.animated = False       # an expression of frame / t was seen
+        self.expressions = 0        # expressions of frame / t evaluated so far
+        # Each expression's text -> the expression compiled, kept with an animation so that
+        # no frame compiles one again (compile_expression's cache holds only so many).
+        self.compiled: dict[str, Compiled] = {} if compiled is None else compiled
+        # What sets a value (("camera",), ("object", 3), ...) -> its bindings, in file order.
+        self.bindings: dict[tuple[str, Any], list[Binding]] = {}
+
+    @property
+    def animated(self) -> bool:
+        """An expression of frame / t was seen."""
+        return self.expressions > 0
 
     def expression(self, path: str, text: str) -> float:
         try:
-            value = evaluate(text, self.variables)
+            expression = self.compiled.get(text)
+            if expression is None:
+                expression = self.compiled[text] = compile_expression(text)
+            value = evaluate_compiled(expression, self.variables)
         except ExpressionError as error:
             raise self.error(path, f"must be a number or an expression of frame and t, got {_show(text)}",
                              hint=str(error)) from None
-        self.animated = True
+        self.expressions += 1
         return value
+
+    def bind(self, owner: tuple[str, Any], binding: Binding) -> None:
+        """Record that ``binding`` (a value holding an expression) sets a value of ``owner``."""
+        self.bindings.setdefault(owner, []).append(binding)
 
     def error(self, path: str, message: str, hint: str | None = None) -> SceneError:
         return SceneError(message, file=self.source, line=self.locator.line(path),

@@ -7,9 +7,9 @@ and re-exports every name here.
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 Vec3 = tuple[float, float, float]
 
@@ -154,16 +154,42 @@ class Scene:
     animation: "Animation | None" = None   # set when any value is an expression of frame / t
 
 
+class Binding(NamedTuple):
+    """A value written as an expression of frame / t, or holding one (a vector with an
+    expression component, a rotate table): what ``scene_at`` parses again at each frame."""
+    path: str                       # its key path, for errors
+    key: str                        # the field, surface parameter or material field it sets
+    parse: Callable[..., Any] | None   # the value parser that validated it: (reader, path, raw) -> value
+    raw: Any                        # the value as written
+    # Of an object: "" sets a field, "params" a surface parameter, "material" a field of its
+    # inline material; "named" says it uses the animated named material ``raw`` (parse is None).
+    part: str = ""
+
+
+@dataclass(frozen=True)
+class SceneBindings:
+    """Every binding of a scene, by what it sets, each in file order (so that the first
+    error at a frame is the one first in the file, as when the file loads)."""
+    image: tuple[Binding, ...] = ()
+    camera: tuple[Binding, ...] = ()
+    camera_table: Mapping[str, Any] = field(default_factory=dict)   # [camera] as written, for messages
+    materials: Mapping[str, tuple[Binding, ...]] = field(default_factory=dict)   # by material name
+    lights: Mapping[int, tuple[Binding, ...]] = field(default_factory=dict)      # by light index
+    objects: Mapping[int, tuple[Binding, ...]] = field(default_factory=dict)     # by object index
+    default_light: bool = False     # the scene has no [[light]]: its light sits at camera.eye
+    base_dir: str | None = None
+    text: str = ""                  # the TOML source, for the line of an error
+    compiled: dict[str, Any] = field(default_factory=dict)   # expression text -> compiled expression
+
+
 @dataclass(frozen=True)
 class Animation:
-    """``[animation]``: the frame range and rate, and what is needed to re-evaluate
-    the scene's expressions at another frame (see ``scene_at``)."""
+    """``[animation]``: the frame range and rate, and the scene's expressions, to
+    evaluate them at another frame (see ``scene_at``)."""
     start: int = 0                # first frame (inclusive)
     stop: int = 1                 # last frame + 1
     fps: float = 30.0             # t = frame / fps
-    data: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
-    base_dir: str | None = None
-    text: str | None = field(default=None, repr=False, compare=False)
+    bindings: SceneBindings = field(default_factory=SceneBindings, repr=False, compare=False)
 
     @property
     def frames(self) -> range:
