@@ -218,6 +218,8 @@ def test_study_scene_refused_or_unreadable_is_exit_2_before_any_work(tmp_path):
                           "study 'zfight' builds its own scenes", "--scene works with translucency")
     assert_one_line_error(run_cli("study", "translucency", "--scene", str(tmp_path / "none.toml"), cwd=tmp_path),
                           2, "not found")
+    assert_one_line_error(run_cli("study", "culling", "--quick", "-o", str(scene), cwd=tmp_path), 2,
+                          "is not a folder")
     assert [p.name for p in tmp_path.iterdir()] == ["scene.toml"]    # nothing written, here or elsewhere
 
 

@@ -221,6 +221,8 @@ def _study(args: argparse.Namespace) -> int:
 
         check_scene_studies([args.name])
         scene = load_scene(args.scene)        # bad input fails before any work
+    if os.path.exists(args.output) and not os.path.isdir(args.output):
+        raise SceneError(f"output {args.output!r} is not a folder")
     run([args.name], args.output, quick=args.quick, size=args.size, scene=scene)
     return 0
 
