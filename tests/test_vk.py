@@ -157,8 +157,8 @@ def test_reading_the_colour_image_in_place_equals_copying_it(name):
     scene = with_overrides(scene, width=scene.image.width + 3)     # rows not a multiple of 16 bytes
     with Renderer(validation=True) as direct, Renderer(validation=True, direct_readback=False) as copied:
         a, b = direct.render(scene), copied.render(scene)
-        target = next(iter(direct.targets.values()))
-        assert target.direct and not next(iter(copied.targets.values())).direct
+        target = direct.targets.current
+        assert target.direct and not copied.targets.current.direct
         # lavapipe pads linear rows (to 64 bytes): the padded-row read is the one tested.
         assert target.color.row_pitch > 4 * scene.image.width
     assert direct.validation_messages == [] and copied.validation_messages == []

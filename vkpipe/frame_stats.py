@@ -50,3 +50,26 @@ class FrameStats:
     def as_dict(self) -> dict:
         """The ``stats`` dict, keys in this order (the per-object dicts are shared, not copied)."""
         return {field.name: getattr(self, field.name) for field in fields(self)}
+
+
+def measured(*, device: str, image, plan, draws: int, peel_layers_drawn: Optional[int], timing: dict,
+             clock: dict, offsets: Optional[list], texture_uploads: int) -> FrameStats:
+    """A render's FrameStats: ``timing`` the mesh cache's (tessellate_ms,
+    upload_ms), ``clock`` the host's perf_counter seconds at "start", "submit",
+    "submitted", "read" and "end", ``offsets`` the device's timestamps (ms after
+    the frame's first: passes start, passes end, frame end at 1, 2, 3)."""
+    def ms(first: str, last: str) -> float:
+        return round((clock[last] - clock[first]) * 1e3, 3)
+
+    return FrameStats(
+        device=device, width=image.width, height=image.height, samples=image.samples,
+        triangles=sum(o["triangles"] for o in plan.objects), draws=draws, transparency=image.transparency,
+        peel_layers_drawn=peel_layers_drawn, tessellate_ms=round(timing["tessellate_ms"], 3),
+        upload_ms=round(timing["upload_ms"], 3), prepare_ms=ms("start", "submit"),
+        wait_ms=ms("submit", "submitted"), gpu_ms=None if offsets is None else round(offsets[3], 3),
+        # Device time by stage (lavapipe: the queue thread's clock between the commands).
+        gpu_stages_ms=None if offsets is None else {
+            "evaluate": round(offsets[1], 3), "passes": round(offsets[2] - offsets[1], 3),
+            "readback": round(offsets[3] - offsets[2], 3)},
+        readback_ms=ms("read", "end"), total_ms=ms("start", "end"), texture_uploads=texture_uploads,
+        objects=plan.objects)

@@ -110,6 +110,12 @@ class FramePlan:
         return self.scene.image.depth_mode in REVERSED_DEPTH_MODES
 
     @property
+    def reads_files(self) -> bool:
+        """Whether an object's texture is an image file (read again every render:
+        the file may have changed)."""
+        return not all(TEXTURE_MODES.get(m) is not None for m in {o.material.texture for o in self.scene.objects})
+
+    @property
     def draw_count(self) -> int:
         return sum(len(item.culls) for item in self.opaque) + sum(len(item.culls) for item in self.translucent)
 

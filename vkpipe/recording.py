@@ -52,6 +52,17 @@ class Frame:
     peel_layers: int
 
 
+@dataclass(eq=False)
+class LastFrame:
+    """What the previous render drew, kept to resubmit when the same scene comes again."""
+    scene: object
+    reusable: bool                 # no image texture to re-check, no cluster bounds due
+    plan: FramePlan
+    opaque: list[Draw]
+    translucent: list[Draw]
+    evaluations: list[DeviceEvaluation]
+
+
 class FrameBuffers:
     """The uniform buffers (FrameData; ObjectData, one slot per visible object,
     read at a dynamic offset) and cluster culling's indirect commands and counts.
@@ -211,3 +222,28 @@ class RecordContext:
         vk.vkCmdBindDescriptorSets(cmd, vk.VK_PIPELINE_BIND_POINT_GRAPHICS, self.layout.pipeline_layout,
                                    1, 2, [source_set, second_set or source_set], 0, None)
         vk.vkCmdDraw(cmd, 3, 1, 0, 0)
+
+
+class Targets:
+    """The offscreen target of the last size and formats (one kept: a renderer
+    that changes size releases the old images)."""
+
+    def __init__(self, device: Device, direct_readback: bool | None) -> None:
+        self.device = device
+        self.direct_readback = direct_readback
+        self.key: tuple | None = None
+        self.current: OffscreenTarget | None = None
+
+    def target(self, width: int, height: int, color_format: int, depth: int, samples: int) -> OffscreenTarget:
+        key = (width, height, color_format, depth, samples)
+        if self.current is None or key != self.key:
+            self.close()
+            self.current = OffscreenTarget(self.device, width, height, color_format, depth, samples,
+                                           direct=self.direct_readback)
+            self.key = key
+        return self.current
+
+    def close(self) -> None:
+        if self.current is not None:
+            self.current.close()
+        self.current = self.key = None
