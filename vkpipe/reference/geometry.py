@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Mapping, Set
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -63,32 +63,8 @@ class _Closed(Set):
         return sum(1 for _ in self)
 
 
-class _PerShape(Mapping):
-    """name -> f(..., **params) calling one method of the shape built from params."""
-
-    def __init__(self, method: str):
-        self._method = method
-
-    def __getitem__(self, name: str) -> Callable[..., np.ndarray]:
-        cls = SHAPES[name]
-        method = self._method
-
-        def call(*args, **params):
-            return getattr(cls(**params), method)(*args)
-        return call
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(SHAPES)
-
-    def __len__(self) -> int:
-        return len(SHAPES)
-
-
 SURFACE_DEFAULTS: Mapping[str, dict[str, float]] = _Defaults()
 CLOSED: Set[str] = _Closed()        # used by raycast.py's cull defaults
-# name -> roots(o, d, smin, smax, **params) and geometry(q, **params), for older callers.
-ROOTS: Mapping[str, Callable[..., np.ndarray]] = _PerShape("reference_roots")
-GEOMETRY: Mapping[str, Callable[..., np.ndarray]] = _PerShape("reference_geometry")
 
 
 def _normalize(v: np.ndarray) -> np.ndarray:
