@@ -394,6 +394,10 @@ def test_specialization_words_by_name():
     assert SURFACE_CONSTANTS.value(words, "KD_R") == 0.5 and SURFACE_CONSTANTS.value(words, "AFFINE_TEXTURE")
     changed = SURFACE_CONSTANTS.replace(words, PASS=gpu_layout.PASS_PEEL)
     assert changed[ids["PASS"]] == 2 and changed[:4] == words[:4] and changed[5:] == words[5:]
+    bits = specialization({"PASS": 1}, float_bits={"KD_R": 0x3F000000, "OPACITY": -0x80000000})
+    assert (bits[ids["PASS"]], bits[ids["KD_R"]], bits[ids["OPACITY"]]) == (1, 0x3F000000, -0x80000000)
+    with pytest.raises(KeyError, match="PASS"):
+        specialization({}, float_bits={"PASS": 1})
     assert specialization({"COMPOSITE": 1}, COMPOSITE_CONSTANTS) == (1,)
     with pytest.raises(KeyError, match="NOPE"):
         specialization({"NOPE": 1})

@@ -48,6 +48,7 @@ _EYE_NAMES = (*EYE, *(name for column in WINDOW_TO_WORLD for name in column))   
 _LIGHT_NAMES = tuple(name for light in LIGHTS for name in light)
 FRAME_NAMES = tuple(sorted((*_EYE_NAMES, *_LIGHT_NAMES), key=SURFACE_CONSTANTS.ids.__getitem__))
 MATERIAL_CONSTANTS = len(MATERIAL)
+_FOLDED_NAMES = FRAME_NAMES + MATERIAL
 
 
 class Folded(NamedTuple):
@@ -80,9 +81,7 @@ def pipeline_constants(constants: Mapping[str, SpecializationValue], frame: Fold
     from both groups' bits and the folded values (gpu_layout.specialization)."""
     values = dict(constants)
     values["FOLDED"] = frame.flags | material.flags
-    floats = np.asarray(frame.words + material.words, np.int32).view(np.float32).tolist()
-    values.update(zip(FRAME_NAMES + MATERIAL, floats))
-    return _words(values)
+    return _words(values, float_bits=dict(zip(_FOLDED_NAMES, frame.words + material.words)))
 
 
 class ConstantFolding:

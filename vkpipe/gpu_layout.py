@@ -172,12 +172,15 @@ class SpecializationConstants:
     def __len__(self) -> int:
         return len(self.names)
 
-    def words(self, values: Mapping[str, SpecializationValue]) -> tuple[int, ...]:
+    def words(self, values: Mapping[str, SpecializationValue],
+              float_bits: Mapping[str, int] | None = None) -> tuple[int, ...]:
         """Named values as the int32 words of constant_id 0, 1, …, len - 1.
 
         A constant not named is 0 (the pipelines reading the uniform blocks
         instead of a folded value get zeros there, so equal states stay one
-        cache key). Floats are rounded to float32 and given as their bits."""
+        cache key). Floats are rounded to float32 and given as their bits;
+        ``float_bits`` gives float constants as those bits already (values
+        kept as words, where 0.0 and -0.0 must stay apart)."""
         out = [0] * len(self.names)
         float_at: list[int] = []
         float_values: list[float] = []
@@ -194,6 +197,11 @@ class SpecializationConstants:
         if float_at:
             for at, word in zip(float_at, np.asarray(float_values, np.float32).view(np.int32).tolist()):
                 out[at] = word
+        if float_bits:
+            for name, word in float_bits.items():
+                if name not in floats:
+                    raise KeyError(f"no float specialization constant {name!r}")
+                out[ids[name]] = word
         return tuple(out)
 
     def replace(self, constants: tuple[int, ...], **values: SpecializationValue) -> tuple[int, ...]:
@@ -269,7 +277,9 @@ COMPOSITE_CONSTANTS = SpecializationConstants([("COMPOSITE", "int", COMPOSITE_CO
 
 
 def specialization(values: Mapping[str, SpecializationValue],
-                   constants: SpecializationConstants = SURFACE_CONSTANTS) -> tuple[int, ...]:
+                   constants: SpecializationConstants = SURFACE_CONSTANTS,
+                   float_bits: Mapping[str, int] | None = None) -> tuple[int, ...]:
     """The int32 words a PipelineState's ``specialization`` holds, from named
-    values (the surface shaders' constants unless ``constants`` says otherwise)."""
-    return constants.words(values)
+    values (the surface shaders' constants unless ``constants`` says otherwise;
+    ``float_bits``: float constants given as their float32 bits)."""
+    return constants.words(values, float_bits)
