@@ -263,3 +263,39 @@ def test_cli_bad_input_is_exit_2_one_line(tmp_path, capsys, monkeypatch, args, n
     assert len(err) == 1
     for needle in needles:
         assert needle in err[0]
+
+
+# -- against the exact reference ------------------------------------------------------
+
+def test_compare_with_reference_by_hand():
+    """A 10 x 10 reference square; the render is that square one level off in one
+    channel, plus one stray pixel: the band leaves out the square's edge ring."""
+    from vkpipe.compare import compare_with_reference, silhouette_band
+
+    ref = np.zeros((20, 20, 3))
+    ref[5:15, 5:15] = 0.5
+    mask = ref[..., 0] > 0
+    render = np.round(ref * 255).astype(np.uint8)
+    render[5:15, 5:15, 1] += 1
+    render[0, 0] = 200                               # covered by the render only
+    band = silhouette_band(mask)
+    assert band.sum() == 12 * 12 - 8 * 8             # the rings just outside and inside the edge
+    result = compare_with_reference(render, ref, mask, background=(0.0, 0.0, 0.0))
+    assert result["n_compared"] == 8 * 8 and result["n_band"] == int(band.sum())
+    assert result["max_abs_error"] == pytest.approx(abs(128 / 255 - 0.5) + 1 / 255, abs=1e-12)
+    assert result["iou"] == pytest.approx(100 / 101)
+    with pytest.raises(ValueError, match="shape mismatch"):
+        compare_with_reference(render[:, :-1], ref, mask)
+
+
+def test_one_reference_comparison_for_the_reference_tests_and_the_studies():
+    """reference.raycast.compare (the reference tests' name) gives what
+    compare.compare_with_reference gives (the studies'), on a real traced image."""
+    from vkpipe.compare import compare_with_reference
+    from vkpipe.reference.raycast import RayCamera, RayObject, compare, raycast_scene
+
+    cam = RayCamera(eye=(0.0, 0.3, 4.0), width=48, height=40)
+    image, mask = raycast_scene(cam, None, [RayObject("torus")])
+    shifted = np.roll(np.round(image * 255).astype(np.uint8), 2, axis=1)
+    for kwargs in ({}, {"background": (0.0, 0.0, 0.0)}, {"render_mask": np.roll(mask, 2, axis=1)}, {"band": 2}):
+        assert compare_with_reference(shifted, image, mask, **kwargs) == compare(shifted, image, mask, **kwargs)
