@@ -79,7 +79,9 @@ class DrawItem:
     program: tuple[str, str]       # (vertex, fragment) SPIR-V names: its shading model's program
     specialization: tuple[int, ...]   # gpu_layout.SURFACE_CONSTANTS' words
     translucent: bool              # drawn by the transparency mode's passes (opacity < 1)
-    culls: tuple[str, ...]         # one draw per entry: the object's cull, or back faces first then front
+    # One draw per entry: (obj.cull,), or ("front", "back") for a two-sided
+    # object drawn twice (front faces culled first: its far side goes first).
+    culls: tuple[str, ...]
     front_face_ccw: bool           # False when the model mirrors: the winding flips on screen
     sort_depth: float = 0.0        # view depth of its bounding sphere's centre (sorted mode only)
     # Cluster culling's indirect draw commands for the object's own cull (None:
