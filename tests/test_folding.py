@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from vkpipe.folding import (FOLD_EYE, FOLD_LIGHTS, FOLD_LIMIT, FOLD_MATERIAL, FRAME_NAMES, MAX_FOLDED_MATERIALS,
-                            ConstantFolding, Folded, float_bits, pipeline_constants, specialization)
+                            ConstantFolding, Folded, float_bits, pipeline_constants)
 from vkpipe.gpu_layout import MATERIAL, SURFACE_CONSTANTS
 from vkpipe.scene import load_scene, scene_from_dict
 
@@ -154,8 +154,6 @@ def test_pipeline_constants_by_name():
         1, 2, FOLD_EYE | FOLD_MATERIAL, 1]
     assert [constants[ids[name]] for name in FRAME_NAMES] == list(frame.words)
     assert [constants[ids[name]] for name in MATERIAL] == list(material.words)
-    # The tuple form callers used before naming the constants: the same words but VERTEX_SOURCE.
-    assert specialization((1, 0, 0, 0), 2, frame, material) == constants[:ids["VERTEX_SOURCE"]]
 
 
 def test_folded_and_uniform_pipelines_draw_bit_identical_images():

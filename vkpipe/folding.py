@@ -182,19 +182,3 @@ def _family(obj) -> tuple:
     approximation: the winding of a mirrored model is left out)."""
     material = obj.material
     return (material.shading, material.texture, material.interpolation, obj.cull, material.opacity < 1.0)
-
-
-# -- the renderer's former call, until it names its constants ---------------------------
-PASS_ID = SURFACE_CONSTANTS.ids["PASS"]
-
-
-def specialization(base: tuple[int, ...], pass_kind: int, frame: Folded, material: Folded) -> tuple[int, ...]:
-    """The words of every surface constant but VERTEX_SOURCE (which the caller
-    appends) from the base constants LIGHT_COUNT, TEXTURE_MODE, AFFINE_TEXTURE,
-    DIRECTIONAL_LIGHTS in that order: ``pipeline_constants`` for callers that
-    still pass a tuple."""
-    light_count, texture_mode, affine, directional = base
-    words = pipeline_constants({"LIGHT_COUNT": light_count, "TEXTURE_MODE": texture_mode,
-                                "AFFINE_TEXTURE": affine, "DIRECTIONAL_LIGHTS": directional,
-                                "PASS": pass_kind}, frame, material)
-    return words[:SURFACE_CONSTANTS.ids["VERTEX_SOURCE"]]
