@@ -195,3 +195,19 @@ def test_the_installed_command_renders_every_example_like_the_checkout(installed
         expected = (ours / f"{scene.stem}.png").read_bytes()
         assert expected[:8] == b"\x89PNG\r\n\x1a\n"
         assert (theirs / f"{scene.stem}.png").read_bytes() == expected, scene.name
+
+
+def test_the_wheel_ships_the_tools_and_they_name_their_extra(wheel, installed, tmp_path):
+    tools = sorted(p.name for p in (ROOT / "vkpipe" / "tools").glob("*.py"))
+    with zipfile.ZipFile(wheel) as archive:
+        shipped = sorted(n[len("vkpipe/tools/"):] for n in archive.namelist()
+                         if n.startswith("vkpipe/tools/") and n.endswith(".py"))
+    assert "accuracy.py" in tools and "studies.py" in tools and shipped == tools
+    # Without the tools extra: one line naming it, exit 2, nothing written.
+    for command in (["study", "zfight", "--quick"], ["bench", str(EXAMPLES[0]), "--quick"]):
+        result = subprocess.run([str(installed / "vkpipe"), *command, "-o", str(tmp_path / "out")],
+                                cwd=tmp_path, env=_clean_env(), capture_output=True, text=True, timeout=120)
+        assert result.returncode == 2, (command, result.stderr)
+        assert "needs the matplotlib package" in result.stderr and "vkpipe[tools]" in result.stderr
+        assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert not (tmp_path / "out").exists()
