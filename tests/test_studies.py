@@ -12,7 +12,9 @@ import csv
 import pytest
 
 from vkpipe.tools import studies, study_common, study_depth, study_geometry
+from vkpipe import cli
 from vkpipe.errors import SceneError
+from vkpipe.scene import load_scene
 from vkpipe.surfaces import SURFACES
 
 TINY = 16
@@ -107,14 +109,17 @@ def test_normals_and_culling_studies_show_the_failures(quick_results):
 
 
 # -- the command line ----------------------------------------------------------------
-def test_unknown_study_is_one_line_with_a_hint():
-    with pytest.raises(SceneError, match=r"unknown study 'zfigth'.*did you mean 'zfight'\?"):
-        studies.main(["zfigth"])
+def test_unknown_study_is_one_line_with_a_hint(capsys):
+    assert cli.main(["study", "zfigth"]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "unknown study 'zfigth'" in line and "did you mean 'zfight'?" in line
+    with pytest.raises(SceneError, match=r"unknown study 'zfigth'"):
+        studies.resolve("zfigth")
     assert studies.resolve("all") == list(studies.STUDIES)
 
 
 def test_main_runs_a_quick_study(tmp_path, capsys):
-    assert studies.main(["culling", "-o", str(tmp_path), "--quick", "--size", "16"]) == 0
+    assert cli.main(["study", "culling", "-o", str(tmp_path), "--quick", "--size", "16"]) == 0
     assert (tmp_path / "culling.csv").exists() and (tmp_path / "culling.png").exists()
     err = capsys.readouterr().err
     assert "culling" in err and "vanish" in err
@@ -122,7 +127,7 @@ def test_main_runs_a_quick_study(tmp_path, capsys):
 
 def test_a_study_writes_into_the_current_folder_by_default(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    assert studies.main(["culling", "--quick", "--size", "16"]) == 0
+    assert cli.main(["study", "culling", "--quick", "--size", "16"]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["culling.csv", "culling.png"]
 
 
@@ -146,7 +151,7 @@ def test_translucency_runs_on_the_users_scene(tmp_path):
     path = tmp_path / "glass.toml"
     path.write_text(TRANSLUCENT_SCENE)
     out = tmp_path / "out"
-    assert studies.main(["translucency", "--scene", str(path), "--quick", "-o", str(out)]) == 0
+    assert cli.main(["study", "translucency", "--scene", str(path), "--quick", "-o", str(out)]) == 0
     with open(out / "translucency.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
     assert [r["transparency"] for r in rows] == list(study_geometry.TRANSPARENCY_MODES)
@@ -156,9 +161,10 @@ def test_translucency_runs_on_the_users_scene(tmp_path):
     assert (out / "translucency.png").exists()
 
 
-def test_a_study_that_builds_its_own_scenes_refuses_one(tmp_path):
+def test_a_study_that_builds_its_own_scenes_refuses_one(tmp_path, renderer):
     path = tmp_path / "glass.toml"
     path.write_text(TRANSLUCENT_SCENE)
+    scene = load_scene(path)
     with pytest.raises(SceneError, match=r"study 'zfight' builds its own scenes.*--scene works with translucency"):
-        studies.main(["zfight", "--scene", str(path), "-o", str(tmp_path / "out")])
+        studies.run(["zfight"], tmp_path / "out", scene=scene, renderer=renderer)
     assert not (tmp_path / "out").exists()

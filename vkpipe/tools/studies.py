@@ -1,6 +1,6 @@
 """Stability studies: where the seed's methods fail, measured.
 
-``vkpipe study NAME [-o DIR] [--quick]`` runs one study, ``vkpipe study all``
+``vkpipe study NAME [-o DIR] [--quick] [--size PX] [--scene FILE]`` runs one study, ``vkpipe study all``
 every one. Each renders its sweep on one warm Renderer, compares every image
 with the exact ray-cast reference (vkpipe.reference) -- or, for z-fighting,
 with the known answer (the nearer plane must win everywhere) -- and writes
@@ -38,7 +38,6 @@ Studies, in the order ``all`` runs them:
 from __future__ import annotations
 
 import difflib
-import sys
 import time
 from pathlib import Path
 from typing import Callable, Sequence
@@ -117,37 +116,3 @@ def run(names: Sequence[str], out_dir: str | Path = ".", *, quick: bool = False,
         with Renderer() as r:
             go(r)
     return results
-
-
-def add_arguments(parser) -> None:
-    parser.add_argument("name", help=f"the study: {', '.join(STUDIES)}, or all")
-    parser.add_argument("-o", "--output", default=".", help="output folder (default: the current folder)")
-    parser.add_argument("--quick", action="store_true", help="a small sweep at a small size")
-    parser.add_argument("--size", type=int, default=None, help="image width and height (default per study)")
-    parser.add_argument("--scene", metavar="SCENE",
-                        help=f"your scene file instead of the built-in scenes ({', '.join(SCENE_STUDIES)})")
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``vkpipe study NAME [-o DIR] [--quick]``: argv are the arguments after ``study``.
-
-    Raises SceneError for an unknown study (the CLI prints it as one line, exit 2)."""
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="vkpipe study", description="stability studies (docs/stability.md)")
-    add_arguments(parser)
-    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
-    if args.size is not None and not 8 <= args.size <= 4096:
-        raise SceneError(f"--size must be in [8, 4096], got {args.size}")
-    scene = None
-    if args.scene is not None:
-        from ..scene import load_scene
-
-        check_scene_studies([args.name])
-        scene = load_scene(args.scene)
-    run([args.name], args.output, quick=args.quick, size=args.size, scene=scene)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
