@@ -275,6 +275,11 @@ def _fit(text: str, width_px: int) -> str:
 FLIP_MARGIN_PX = 32   # the FLIP crop's margin around both coverages (beyond FLIP's filter radius)
 
 
+def to_uint8(image: np.ndarray) -> np.ndarray:
+    """Round [0, 1] floats to 8-bit levels as a UNORM target stores them."""
+    return np.round(np.clip(image, 0.0, 1.0) * 255.0).astype(np.uint8)
+
+
 def silhouette_band(mask: np.ndarray, band: int = 1) -> np.ndarray:
     """Pixels whose (2·band + 1)² neighbourhood in ``mask`` is not uniform
     (image borders padded by edge): the silhouette band comparisons leave out."""
@@ -364,7 +369,7 @@ def image_errors(render_rgb: np.ndarray, reference_rgb: np.ndarray, render_cover
     coverages plus FLIP_MARGIN_PX, scaled to the whole image (FLIP is 0 where
     the images agree beyond its filter radius), None without ``flip`` or the
     flip-evaluator package."""
-    ref8 = np.round(np.clip(reference_rgb[..., :3], 0.0, 1.0) * 255.0).astype(np.uint8)
+    ref8 = to_uint8(reference_rgb[..., :3])
     img8 = np.ascontiguousarray(render_rgb[..., :3])
     cmp = compare_images(ref8, img8, flip=False)
     rc, fc = np.asarray(reference_coverage, float), np.asarray(render_coverage, float)

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..compare import compare_images, image_errors
-from ..reference import to_uint8, trace_scene
+from ..compare import compare_images, image_errors, to_uint8
+from ..reference import trace_scene
 from ..reference.render import scene_to_rays
 from ..scene import MIN_TESSELLATION, SINGLE_SAMPLE_TRANSPARENCY, Scene, with_overrides
 from ..shading import MODELS
