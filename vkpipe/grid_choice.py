@@ -84,11 +84,12 @@ def choose_grids(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectB
 
 def _auto_grids(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectBatch, rows: list[int],
                 max_vertices: int, grids: list) -> None:
-    """grids[row] = (m, n, reason, estimated error) for these auto objects, each
-    surface's objects chosen in one call (the same choices as one by one)."""
-    by_surface: dict[int, list[int]] = {}
+    """grids[row] = (m, n, reason, estimated error) for these auto objects, the
+    objects of equal surfaces (shape and parameters) chosen in one call (the
+    same choices as one by one)."""
+    by_surface: dict = {}
     for row in rows:
-        by_surface.setdefault(id(shapes[row]), []).append(row)
+        by_surface.setdefault(shapes[row], []).append(row)
     for same in by_surface.values():
         surface = shapes[same[0]]
         mmin, nmin = surface.min_segments

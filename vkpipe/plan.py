@@ -256,27 +256,29 @@ class Planner:
 
 
 def _object_data(items: list[DrawItem], batch: ObjectBatch, camera: CameraMatrices) -> np.ndarray:
-    """The ObjectData blocks of the visible objects, computed as one stack."""
+    """The ObjectData blocks of the visible objects, computed as one stack: each
+    distinct material's values once, the matrices for all objects at once."""
     count = len(items)
     if count == 0:
         return gpu_layout.object_data(0)
     index = np.asarray([item.row for item in items], np.intp)
-    materials: dict[int, int] = {}
-    templates: list[np.ndarray] = []
+    slots: dict[int, int] = {}
+    materials: list = []
     which = []
     for item in items:
         material = item.obj.material
-        slot = materials.get(id(material))
+        slot = slots.get(id(material))
         if slot is None:
-            slot = materials[id(material)] = len(templates)
-            block = gpu_layout.object_data(1)
-            block["kd"][0, :3], block["ks"][0, :3], block["ka"][0, :3] = material.kd, material.ks, material.ka
-            block["params"]["shininess"], block["params"]["opacity"] = material.shininess, material.opacity
-            block["texture_params"]["checker"][0] = material.checker
-            templates.append(block)
+            slot = slots[id(material)] = len(materials)
+            materials.append(material)
         which.append(slot)
-    data = (np.repeat(templates[0], count) if len(templates) == 1
-            else np.concatenate(templates)[np.asarray(which, np.intp)])
+    table = gpu_layout.object_data(len(materials))
+    for name in ("kd", "ks", "ka"):
+        table[name][:, :3] = [getattr(material, name) for material in materials]
+    table["params"]["shininess"] = [material.shininess for material in materials]
+    table["params"]["opacity"] = [material.opacity for material in materials]
+    table["texture_params"]["checker"] = [material.checker for material in materials]
+    data = np.repeat(table, count) if len(materials) == 1 else table[np.asarray(which, np.intp)]
     gpu_layout.words(data, "mvp", "normal_matrix")[:] = batch.blocks(camera)[index]
     for item in items:
         if item.mesh.vertex_source:
