@@ -200,3 +200,13 @@ def test_frame_stats_keep_the_stats_dict_keys():
     assert stats["gpu_stages_ms"] == {"evaluate": 0.25, "passes": 1.5, "readback": 0.25}
     assert stats["objects"][0] == {"index": 0, "surface": "sphere", "m": 8, "n": 4, "triangles": 64,
                                    "reason": "fixed", "estimated_error_px": None, "evaluated_on": "host"}
+
+
+def test_every_transparency_mode_has_a_plan_policy_and_a_pass():
+    from vkpipe.plan import TRANSLUCENCY
+    from vkpipe.renderer import PASS_TYPES
+    from vkpipe.scene import TRANSPARENCY_MODES
+
+    recorded = [mode for cls in PASS_TYPES for mode in cls.modes]
+    assert sorted(recorded) == sorted(TRANSLUCENCY) == sorted(TRANSPARENCY_MODES)
+    assert all(TRANSLUCENCY[mode].mode == mode for mode in TRANSLUCENCY)

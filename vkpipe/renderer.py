@@ -29,12 +29,16 @@ from .plan import FramePlan, Planner, check_limits, cull_clusters
 from .commands import CommandRecorder, frame_draws
 from .recording import Frame, FrameBuffers, LastFrame, RecordContext, Targets
 from .scene import Scene
+from .shaders import read_spirv
 from .textures import TextureCache
 from .vk import Device, Instance
 from .vk.device import keep_freed_memory_for_cpu_driver, release_freed_memory
 from .vk.pipeline import DescriptorLayout, PipelineCache
 from .vk.target import depth_format
 from .vk.texture import Sampler
+
+# The pass objects, one of each per renderer; the first records every frame without translucent draws.
+PASS_TYPES: tuple[type[Pass], ...] = (ForwardPass, OitPass, PeelPass)
 
 
 class Renderer:
@@ -102,7 +106,6 @@ class Renderer:
         self.layout = stack.enter_context(DescriptorLayout(self.device))
         self.pipeline_cache = stack.enter_context(PipelineCache(self.device, pipeline_cache_path(self.device),
                                                                 create_temporary=create_temporary))
-        # A lambda: the SPIR-V reader is looked up on each load (tests replace it).
         self.library = Pipelines(self.device, self.layout, self.pipeline_cache.handle,
                                  lambda name: self._read_spirv(name))
         stack.callback(self.library.close_shaders)
@@ -117,8 +120,8 @@ class Renderer:
         self.planner = Planner(fold_constants=fold_constants, surface_evaluation=self.surface_evaluation,
                                cluster_culling=self.cluster_culling)
         self.mesh_cache = MeshCache(self.device, self.library.shader, self.pipeline_cache.handle)
-        self.forward = ForwardPass()
-        self.passes: dict[str, Pass] = {mode: p for p in (self.forward, OitPass(), PeelPass()) for mode in p.modes}
+        self.forward, *others = (cls() for cls in PASS_TYPES)
+        self.passes: dict[str, Pass] = {mode: p for p in (self.forward, *others) for mode in p.modes}
         self._last_frame: LastFrame | None = None
         self.textures = TextureCache(self.device, self.layout, self._wait_idle)
         # Closed before the pipelines' device goes away: the ExitStack unwinds in reverse.
@@ -127,11 +130,7 @@ class Renderer:
         self.context = RecordContext(self.device, self.layout, self.library.pipeline, self.buffers,
                                      self.textures.white.descriptor_set, self.pass_sampler, self._wait_idle)
 
-    @staticmethod
-    def _read_spirv(name: str) -> bytes:
-        from .shaders import read_spirv
-
-        return read_spirv(name)
+    _read_spirv = staticmethod(read_spirv)     # looked up on the instance at each load (tests replace it)
 
     # -- public ---------------------------------------------------------------
     @property
