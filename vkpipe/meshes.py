@@ -30,7 +30,8 @@ import vulkan as vk
 
 from . import clusters, evaluation, surfaces
 from .errors import SceneError
-from .scene import MAX_VERTEX_BYTES, VERTEX_BYTES
+from .gpu_layout import FLAG_PARAMETER_BYTES, VERTEX, VERTEX_BYTES
+from .scene import MAX_VERTEX_BYTES
 from .surfaces import Surface
 from .vk import Device
 from .vk.compute import ComputeKernel
@@ -188,7 +189,7 @@ class MeshCache:
         t0 = time.perf_counter()
         grid = (m, n, surface.orientation, clustered)
         if mode == "compute":
-            kernel = evaluation.KERNELS[surface.name]
+            kernel = surface.device_kernel
             # The vertices are written by the frame's commands (see _record).
             t1 = t0
             buffers = self._take_animated(previous_key, grid, kernel)
@@ -232,7 +233,7 @@ class MeshCache:
     @staticmethod
     def _build_clusters(mesh: MeshBuffers, m: int, n: int) -> None:
         """Cluster bounds from the mesh's own mapped buffers (its second frame)."""
-        positions = mesh.vertices.array(np.float32, (m + 1) * (n + 1) * 8).reshape(-1, 8)[:, :3]
+        positions = mesh.vertices.array(VERTEX, (m + 1) * (n + 1))["position"]
         indices = mesh.indices.array(np.uint32, mesh.index_count)
         mesh.clusters = clusters.build(positions, indices, mesh.cluster_triangles)
         mesh.cluster_triangles = None
@@ -264,11 +265,11 @@ class MeshCache:
                 (vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT | vk.VK_BUFFER_USAGE_STORAGE_BUFFER_BIT
                               | vk.VK_BUFFER_USAGE_TRANSFER_SRC_BIT),     # readable by copy (tests)
                 host_visible=False))
-            parameters = stack.enter_context(Buffer(self.device, evaluation.PARAMETER_BYTES,
+            parameters = stack.enter_context(Buffer(self.device, FLAG_PARAMETER_BYTES,
                                                     vk.VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT))
             index_buffer = stack.enter_context(self.buffer(indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT))
             descriptor_set = kernel.descriptor_set(vertices.handle, vertices.size, parameters.handle,
-                                                   evaluation.PARAMETER_BYTES)
+                                                   FLAG_PARAMETER_BYTES)
             stack.pop_all()
         return MeshBuffers(vertices=vertices, indices=index_buffer, index_count=int(indices.size),
                             grid=grid, evaluation=DeviceEvaluation(kernel, parameters, descriptor_set, vertex_count))
