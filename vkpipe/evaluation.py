@@ -25,6 +25,7 @@ from collections.abc import Iterator, Mapping
 
 import numpy as np
 
+from . import gpu_layout
 from .shapes import SHAPES
 from .shapes.base import Surface
 from .shapes.flag import Flag
@@ -32,7 +33,7 @@ from .shapes.flag import Flag
 MODES = ("vertex", "compute", "host")
 VERTEX_FROM_FLAG = Flag.vertex_source           # common.glsl's VERTEX_SOURCE values
 LOCAL_SIZE = 64                     # local_size_x of every kernel
-PARAMETER_BYTES = 48                # the kernels' std140 parameter block
+PARAMETER_BYTES = gpu_layout.FLAG_PARAMETER_BYTES     # the kernels' std140 parameter block
 
 
 class _DeviceTable(Mapping):
@@ -65,13 +66,13 @@ def device_evaluable(surface: Surface) -> bool:
 
 
 def parameters(surface: Surface, m: int, n: int) -> np.ndarray:
-    """The parameter block for ``surface`` on an (m + 1) × (n + 1) grid: shape
-    (4 floats), motion (phase first), grid (M, N, vertex count as uint32)."""
+    """The kernels' parameter block (gpu_layout.FLAG_PARAMETERS) for ``surface`` on an
+    (m + 1) × (n + 1) grid, as its 12 float32 words: shape and motion (the shape's
+    ``device_values``), grid (M, N, vertex count as uint32)."""
     if surface.device_kernel is None:
         raise ValueError(f"no device evaluation for surface {surface.name!r}")
-    shape, motion = surface.device_values()
-    block = np.zeros(PARAMETER_BYTES // 4, np.float32)
-    block[0:4] = shape
-    block[4:8] = motion
-    block[8:11].view(np.uint32)[:] = m, n, (m + 1) * (n + 1)       # grid
-    return block
+    block = gpu_layout.flag_parameters()
+    block["shape"], block["motion"] = surface.device_values()
+    grid = block["grid"]
+    grid["m"], grid["n"], grid["vertex_count"] = m, n, (m + 1) * (n + 1)
+    return block.reshape(1).view(np.float32)
