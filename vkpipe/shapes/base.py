@@ -74,7 +74,8 @@ class Surface(ABC):
     min_grid: ClassVar[tuple[int, int]]
     min_segments: ClassVar[tuple[int, int]]        # the same, by its older name
     # Device evaluation: the compute kernel (a shaders_glsl/ file) that writes the
-    # vertices, and common.glsl's VERTEX_SOURCE value for the vertex shader (0: none).
+    # vertices, and common.glsl's VERTEX_SOURCE value for the vertex shader (0: none;
+    # gpu_layout names the values).
     device_kernel: ClassVar[str | None] = None
     vertex_source: ClassVar[int] = 0
     # Place in the registry's listing (error messages list the shapes in this order).

@@ -6,6 +6,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ..gpu_layout import VERTEX_FROM_FLAG
 from ..limits import MAX_FLAG_K, MAX_SIZE
 from .base import TWO_PI, Parameter, Surface, _stack, _uv
 from .roots import piece_roots, slab
@@ -22,10 +23,9 @@ class Flag(Surface):
     closed = False
     orientation = 1
     min_grid = (1, 1)
-    # shaders_glsl/flag.glsl, run by this kernel and by the vertex shader (common.glsl's
-    # VERTEX_FROM_FLAG).
+    # shaders_glsl/flag.glsl, run by this kernel and by the vertex shader.
     device_kernel = "flag.comp"
-    vertex_source = 1
+    vertex_source = VERTEX_FROM_FLAG
     order = 30
 
     def sample_counts(self, su, sv):
