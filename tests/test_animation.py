@@ -329,3 +329,11 @@ tessellation = [100, 100]
     with pytest.raises(SceneError) as info:
         scene_at(scene, 1)
     assert info.value.key_path.endswith(".tessellation") and "over the 977 KiB" in str(info.value)
+
+
+def test_an_animated_object_gets_the_shape_of_its_parameters_at_each_frame():
+    scene = parse_scene(ANIMATED)
+    for frame in (0, 4, 9):
+        obj = scene_at(scene, frame).objects[0]
+        assert obj.shape.params == obj.params and obj.shape.phase == pytest.approx(0.1 * frame)
+    assert scene_at(scene, 3).objects[0].shape is not scene.objects[0].shape

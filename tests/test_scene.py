@@ -655,3 +655,77 @@ def test_locator_skips_multiline_strings_and_arrays():
     assert locator.line("object[1].scale") == 11   # falls back to the table header
     assert locator.line("object[0].radius") == 10
     assert locator.line("nothing.here") is None
+
+
+# --------------------------------------------------------------------------
+# Objects hold shape instances; the loader reads the shape and shading registries
+
+def test_each_object_holds_an_instance_of_its_shape():
+    from vkpipe.shapes import SHAPES
+
+    scene = parse('[[object]]\nsurface = "torus"\nR = 2\n[[object]]\nsurface = "flag"\nphase = 0.5\n')
+    torus, flag = scene.objects
+    assert type(torus.shape) is SHAPES["torus"] and torus.shape.params == torus.params == {"R": 2.0, "r": 0.3}
+    assert type(flag.shape) is SHAPES["flag"] and flag.shape.phase == 0.5
+    assert torus.shape is torus.shape                        # made once
+    moved = dataclasses.replace(torus, params={"R": 3.0, "r": 0.3})
+    assert moved.shape.R == 3.0 and torus.shape.R == 2.0
+
+
+def test_an_object_built_in_code_gets_its_shape_on_first_use():
+    obj = SceneObject(surface="plane", params={"width": 3.0}, tessellation="auto", material=Material(), cull="none")
+    assert obj.shape.params == {"width": 3.0, "height": 2.0}
+    bad = SceneObject(surface="plane", params={"width": -1.0}, tessellation="auto", material=Material(), cull="none")
+    with pytest.raises(SceneError, match="must be > 0"):
+        bad.shape
+
+
+@pytest.fixture
+def blob():
+    """A throw-away shape, registered for one test: an open sphere with its own schema."""
+    from vkpipe import shapes
+    from vkpipe.shapes import SHAPES, Parameter
+
+    cls = type("Blob", (SHAPES["sphere"],), {
+        "name": "blob", "closed": False, "min_grid": (5, 4),
+        "parameters": {"size": Parameter(1.5, positive=True), "wobble": Parameter(0.0, magnitude=5.0)}})
+    shapes.register(cls)
+    try:
+        yield cls
+    finally:
+        shapes.unregister("blob")
+
+
+def test_a_registered_shape_loads_with_its_schema(blob):
+    obj = parse('[[object]]\nsurface = "blob"\nwobble = -2\n').objects[0]
+    assert obj.params == {"size": 1.5, "wobble": -2.0} and type(obj.shape) is blob
+    assert obj.cull == "none"                                # not closed
+    assert SURFACE_PARAMETERS["blob"] == {"size": 1.5, "wobble": 0.0} and MIN_TESSELLATION["blob"] == (5, 4)
+    assert "blob" not in CLOSED_SURFACES
+    assert "must be > 0" in str(error_of('[[object]]\nsurface = "blob"\nsize = 0\n'))
+    assert "must be at most 5 in magnitude, got 6" in str(error_of('[[object]]\nsurface = "blob"\nwobble = 6\n'))
+    e = error_of('[[object]]\nsurface = "blob"\ntessellation = [4, 4]\n')
+    assert "must be at least [5, 4] for a blob" in str(e)
+    e = error_of('[[object]]\nsurface = "blobb"\n')
+    assert '"mobius", "cone", "blob", got "blobb"' in str(e) and e.hint == "did you mean 'blob'?"
+
+
+def test_an_unregistered_shape_is_unknown_again(blob):
+    from vkpipe import shapes
+
+    shapes.unregister("blob")
+    assert "must be one of" in str(error_of('[[object]]\nsurface = "blob"\n'))
+    assert "blob" not in SURFACE_PARAMETERS
+
+
+def test_a_registered_shading_model_is_a_valid_shading():
+    from vkpipe import shading
+    from vkpipe.shading import MODELS
+
+    toon = dataclasses.replace(MODELS["npr"], name="toon")
+    shading.register(toon)
+    try:
+        assert parse(SPHERE + 'material = { shading = "toon" }\n').objects[0].material.shading == "toon"
+    finally:
+        shading.unregister("toon")
+    assert '"flat", got "toon"' in str(error_of(SPHERE + 'material = { shading = "toon" }\n'))

@@ -26,6 +26,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from .errors import SceneError
+from .gpu_layout import INDEX_BYTES, VERTEX_BYTES
 from .limits import MAX_FLAG_K, MAX_MAGNITUDE, MAX_SIZE, MIN_SIZE
 from .scene_budget import (
     MAX_MEMORY_BUDGET, _check_memory_budget, fixed_tessellations, mesh_bytes, parse_memory_budget,
@@ -33,16 +34,16 @@ from .scene_budget import (
 from .scene_frames import _scene_at, _scene_bindings
 from .scene_tables import (
     _TOP_LEVEL_KEYS, _animation_table, _array_of_tables, _camera, _check_transparency_samples, _image, _light,
-    _materials, _object,
+    _materials, _object, _shape_tables,
 )
 from .scene_text import (
     MAX_KEY_PARTS, _check_keys, _Locator, _parse_toml, _read_scene_file, _Reader, _show, format_bytes,
 )
 from .scene_types import (
-    CLOSED_SURFACES, CULL_MODES, DEFAULT_MEMORY_BUDGET, DEPTH_FORMATS, DEPTH_MODES, INDEX_BYTES, INTERPOLATIONS,
+    CLOSED_SURFACES, CULL_MODES, DEFAULT_MEMORY_BUDGET, DEPTH_FORMATS, DEPTH_MODES, INTERPOLATIONS,
     MAX_CHECKER, MAX_FPS, MAX_FRAME, MAX_IMAGE_SIZE, MAX_LIGHTS, MAX_MATERIALS, MAX_OBJECTS, MAX_PEEL_LAYERS,
     MAX_SCENE_BYTES, MAX_VERTEX_BYTES, MIN_FOV, MIN_FPS, MIN_NEAR, MIN_TESSELLATION, NORMAL_TRANSFORMS, SHADINGS,
-    SINGLE_SAMPLE_TRANSPARENCY, SURFACE_PARAMETERS, TRANSPARENCY_MODES, VERTEX_BYTES, Animation, Camera,
+    SINGLE_SAMPLE_TRANSPARENCY, SURFACE_PARAMETERS, TRANSPARENCY_MODES, Animation, Camera,
     ImageSettings, Light, Material, Rotation, Scene, SceneObject, Vec3,
 )
 from .scene_values import _image_size, _samples
@@ -99,7 +100,8 @@ def scene_from_dict(data: Mapping[str, Any], source: str | None = None,
     materials = _materials(r, data.get("material", {}))
     lights = tuple(_light(r, i, t)
                    for i, t in enumerate(_array_of_tables(r, "light", data.get("light", []), MAX_LIGHTS)))
-    objects = tuple(_object(r, i, t, materials, image.memory_budget)
+    shape_tables = _shape_tables()
+    objects = tuple(_object(r, i, t, materials, image.memory_budget, shape_tables)
                     for i, t in enumerate(_array_of_tables(r, "object", data.get("object", []), MAX_OBJECTS)))
     _check_memory_budget(r, objects, image.memory_budget)
     default_light = not lights

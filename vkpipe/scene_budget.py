@@ -14,10 +14,11 @@ from collections.abc import Iterable
 from typing import Any
 
 from .errors import SceneError
+from .gpu_layout import INDEX_BYTES, VERTEX_BYTES
+from .scene_text import _did_you_mean, _Reader, _show, format_bytes
 from .scene_types import (
-    DEFAULT_MEMORY_BUDGET, INDEX_BYTES, MAX_VERTEX_BYTES, MIN_TESSELLATION, VERTEX_BYTES, SceneObject,
+    DEFAULT_MEMORY_BUDGET, MAX_VERTEX_BYTES, MIN_TESSELLATION, SceneObject,
 )
-from .scene_text import _did_you_mean, format_bytes, _Reader, _show
 
 
 _BYTE_UNITS = {"": 1, "b": 1, "kb": 10 ** 3, "mb": 10 ** 6, "gb": 10 ** 9, "tb": 10 ** 12,

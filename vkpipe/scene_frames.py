@@ -100,6 +100,8 @@ def _object_at(r: _Reader, obj: SceneObject, bindings: tuple[Binding, ...],
             changes[b.key] = value
     if material:
         changes["material"] = dataclasses.replace(obj.material, **material)
+    if params is not None:
+        changes["_shape"] = type(obj.shape).from_params(params)    # see SceneObject.shape
     # What dataclasses.replace does, less the frozen __init__'s per-field object.__setattr__
     # (as the loader builds objects): an animation may move every object of a large scene.
     moved = object.__new__(SceneObject)

@@ -7,23 +7,27 @@ are shared only among the ``vkpipe.scene_*`` modules.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import itertools
 import math
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, NamedTuple
 
-from .scene_types import (
-    CLOSED_SURFACES, CULL_MODES, DEFAULT_MEMORY_BUDGET, DEPTH_FORMATS, DEPTH_MODES, INTERPOLATIONS, MAX_FPS,
-    MAX_FRAME, MAX_MATERIALS, MIN_FOV, MIN_FPS, MIN_NEAR, NORMAL_TRANSFORMS, SHADINGS, SINGLE_SAMPLE_TRANSPARENCY,
-    SURFACE_PARAMETERS, TRANSPARENCY_MODES, _SIZE_PARAMETERS, Binding, Camera, ImageSettings, Light, Material,
-    Rotation, SceneObject, Vec3,
-)
-from .scene_text import _check_keys, _did_you_mean, _got, _Reader, _show
-from .scene_values import (
-    Parser, _at_least, _boolean, _checker, _choices, _colour, _cross, _direction, _display_colour,
-    _flag_amplitude, _image_size, _integer, _non_negative, _non_zero_vector, _normalize, _peel_layers, _positive,
-    _real, _samples, _scale, _size, _texture, _unit_interval, _vector, _wave_number,
-)
+from . import shading, shapes
 from .scene_budget import _default_memory_budget, _memory_budget, _tessellation
+from .scene_text import _check_keys, _did_you_mean, _got, _Reader, _show
+from .scene_types import (
+    CULL_MODES, DEFAULT_MEMORY_BUDGET, DEPTH_FORMATS, DEPTH_MODES, INTERPOLATIONS, MAX_FPS, MAX_FRAME,
+    MAX_MATERIALS, MIN_FOV, MIN_FPS, MIN_NEAR, NORMAL_TRANSFORMS, SINGLE_SAMPLE_TRANSPARENCY, TRANSPARENCY_MODES,
+    Binding, Camera, ImageSettings, Light, Material, Rotation, SceneObject, Vec3,
+)
+from .scene_values import (
+    Parser, _at_least, _boolean, _checker, _choices, _colour, _cross, _direction, _display_colour, _image_size,
+    _integer, _non_negative, _non_zero_vector, _normalize, _parameter, _peel_layers, _positive, _real, _samples,
+    _scale, _texture, _unit_interval, _vector,
+)
+from .shading import MODELS
+from .shapes import SHAPES, Surface
 
 
 _TOP_LEVEL_KEYS = ("image", "camera", "light", "material", "object", "animation")
@@ -69,11 +73,20 @@ _CAMERA_PARSERS: dict[str, Parser] = {
 _LIGHT_PARSERS: dict[str, Parser] = {
     "position": _vector, "direction": _direction, "Le": _colour, "La": _colour,
 }
-_MATERIAL_PARSERS: dict[str, Parser] = {
-    "kd": _colour, "ks": _colour, "ka": _colour, "shininess": _non_negative,
-    "shading": _choices(SHADINGS), "texture": _texture, "checker": _checker,
-    "interpolation": _choices(INTERPOLATIONS), "opacity": _unit_interval,
-}
+
+
+@functools.lru_cache(maxsize=4)
+def _material_parsers_at(revision: int) -> dict[str, Parser]:
+    return {
+        "kd": _colour, "ks": _colour, "ka": _colour, "shininess": _non_negative,
+        "shading": _choices(tuple(MODELS)), "texture": _texture, "checker": _checker,
+        "interpolation": _choices(INTERPOLATIONS), "opacity": _unit_interval,
+    }
+
+
+def _material_parsers() -> dict[str, Parser]:
+    """The parser of each material key; "shading" is one of the models registered now."""
+    return _material_parsers_at(shading.revision())
 _OBJECT_KEYS = ("surface", "tessellation", "material", "cull", "scale", "rotate", "translate")
 
 
@@ -190,7 +203,7 @@ _DEFAULT_MATERIAL = Material()
 
 def _material(r: _Reader, path: str, value: Any, name: str,
               owner: tuple[str, Any] | None = None, part: str = "") -> Material:
-    values = _parse_table(r, path, value, _MATERIAL_PARSERS, owner=owner, part=part)
+    values = _parse_table(r, path, value, _material_parsers(), owner=owner, part=part)
     if not values and not name:
         return _DEFAULT_MATERIAL
     return Material(name=name, **values)
@@ -217,42 +230,55 @@ def _rotation(r: _Reader, path: str, value: Any) -> Rotation:
 _ROTATION_PARSERS: dict[str, Parser] = {"axis": _non_zero_vector, "angle": _real}
 
 
-def _parameter_parser(surface: str, name: str) -> Parser:
-    if name in _SIZE_PARAMETERS:
-        return _size
-    if (surface, name) == ("flag", "K"):
-        return _wave_number
-    if (surface, name) == ("flag", "D"):
-        return _flag_amplitude
-    return _real
+class _ShapeTables(NamedTuple):
+    """What the loader reads of the shape registry, per surface name."""
+    classes: Mapping[str, type[Surface]]
+    defaults: dict[str, dict[str, float]]
+    # The parser of every key an object may have (the three that need more than the
+    # value are placeholders, handled in _object).
+    parsers: dict[str, dict[str, Parser | None]]
+    cull: dict[str, str]            # "back" for a closed surface, else "none"
+    choices: Parser                 # the surface key: one of the names, in listing order
 
 
-# Per surface: the parser of every key an object may have (the three that need
-# more than the value are placeholders, handled in _object). Built once: a scene
-# may have 100,000 objects.
-_OBJECT_PARSERS: dict[str, dict[str, Parser | None]] = {
-    surface: {"surface": None, "tessellation": None, "material": None, "cull": _choices(CULL_MODES),
-              "scale": _scale, "rotate": _rotation, "translate": _vector,
-              **{name: _parameter_parser(surface, name) for name in defaults}}
-    for surface, defaults in SURFACE_PARAMETERS.items()
-}
-_SURFACE_CHOICES = _choices(tuple(SURFACE_PARAMETERS))
+@functools.lru_cache(maxsize=4)
+def _shape_tables_at(revision: int) -> _ShapeTables:
+    classes = dict(SHAPES)
+    common: dict[str, Parser | None] = {
+        "surface": None, "tessellation": None, "material": None, "cull": _choices(CULL_MODES),
+        "scale": _scale, "rotate": _rotation, "translate": _vector}
+    return _ShapeTables(
+        classes=classes,
+        defaults={name: {key: spec.default for key, spec in cls.parameters.items()} for name, cls in classes.items()},
+        parsers={name: {**common, **{key: _parameter(spec) for key, spec in cls.parameters.items()}}
+                 for name, cls in classes.items()},
+        cull={name: "back" if cls.closed else "none" for name, cls in classes.items()},
+        choices=_choices(tuple(classes)))
+
+
+def _shape_tables() -> _ShapeTables:
+    """The tables of the shapes registered now: built once per change of the registry,
+    as a scene may have 100,000 objects."""
+    return _shape_tables_at(shapes.revision())
+
+
 _OBJECT_DEFAULTS = {f.name: f.default for f in dataclasses.fields(SceneObject)
                     if f.default is not dataclasses.MISSING}
-_DEFAULT_CULL = {surface: "back" if surface in CLOSED_SURFACES else "none" for surface in SURFACE_PARAMETERS}
 
 
 def _object(r: _Reader, index: int, value: Any, materials: Mapping[str, Material],
-            budget: int = DEFAULT_MEMORY_BUDGET) -> SceneObject:
+            budget: int = DEFAULT_MEMORY_BUDGET, tables: _ShapeTables | None = None) -> SceneObject:
     path = f"object[{index}]"
     table = _table(r, path, value)
-    surface = _surface(r, path, table)
-    defaults = SURFACE_PARAMETERS[surface]
-    parsers = _OBJECT_PARSERS[surface]
+    if tables is None:
+        tables = _shape_tables()
+    surface = _surface(r, path, table, tables)
+    defaults = tables.defaults[surface]
+    parsers = tables.parsers[surface]
 
     def parameter_hint(key: str) -> str | None:
         # A parameter of another surface (radius on a torus) deserves a pointed answer.
-        owners = [s for s, ps in SURFACE_PARAMETERS.items() if key in ps]
+        owners = [s for s, ps in tables.defaults.items() if key in ps]
         if owners:
             return (f"'{key}' is a parameter of {', '.join(owners)}; "
                     f"{surface} takes {', '.join(defaults)}")
@@ -260,30 +286,66 @@ def _object(r: _Reader, index: int, value: Any, materials: Mapping[str, Material
 
     _check_keys(r, path, table, parsers, parameter_hint)
     params = dict(defaults)
-    values: dict[str, Any] = {"tessellation": "auto", "material": _DEFAULT_MATERIAL, "cull": _DEFAULT_CULL[surface]}
+    values: dict[str, Any] = {"tessellation": "auto", "material": _DEFAULT_MATERIAL, "cull": tables.cull[surface]}
+    expressions = r.expressions
     for key, raw in table.items():
         parse = parsers[key]
         if parse is not None:
-            key_path, before, is_parameter = f"{path}.{key}", r.expressions, key in defaults
-            (params if is_parameter else values)[key] = parse(r, key_path, raw)
-            if r.expressions != before:
-                r.bind(("object", index), Binding(key_path, key, parse, raw, "params" if is_parameter else ""))
+            (params if key in defaults else values)[key] = parse(r, f"{path}.{key}", raw)
         elif key == "tessellation":
             values[key] = _tessellation(r, f"{path}.{key}", raw, surface, budget)
         elif key == "material":
             values[key] = _object_material(r, f"{path}.{key}", raw, materials, index)
+    if r.expressions != expressions:
+        _bind_object(r, index, table, parsers, defaults)
     # What SceneObject(...) does, less its per-field object.__setattr__ (a frozen
     # dataclass's __init__): a third of the time of an object, 100,000 times over.
     obj = object.__new__(SceneObject)
-    obj.__dict__.update(_OBJECT_DEFAULTS, surface=surface, params=params, index=index, **values)
+    obj.__dict__.update(_OBJECT_DEFAULTS, surface=surface, params=params, index=index, **values,
+                        _shape=_shape(r, tables.classes[surface], params))
     return obj
 
 
-def _surface(r: _Reader, path: str, table: Mapping[str, Any]) -> str:
+def _bind_object(r: _Reader, index: int, table: Mapping[str, Any], parsers: Mapping[str, Parser | None],
+                 defaults: Mapping[str, float]) -> None:
+    """Record the bindings of an object that holds expressions (found by parsing its values
+    again: only animated objects pay for it), in file order."""
+    path, owner = f"object[{index}]", ("object", index)
+    for key, raw in table.items():
+        parse = parsers[key]
+        if parse is not None:
+            expressions = r.expressions
+            parse(r, f"{path}.{key}", raw)
+            if r.expressions != expressions:
+                r.bind(owner, Binding(f"{path}.{key}", key, parse, raw, "params" if key in defaults else ""))
+    # Its inline material's bindings were recorded as it was parsed: sort all by key.
+    order = {key: i for i, key in enumerate(table)}
+    r.bindings[owner].sort(key=lambda b: order[b.path[len(path) + 1:].split(".", 1)[0]])
+
+
+def _shape(r: _Reader, cls: type[Surface], params: dict[str, float]) -> Surface:
+    """The instance of ``cls`` with ``params``, made once per scene for the objects that
+    share it (and so also one key for the renderer's caches)."""
+    values = tuple(params.values())
+    if 0.0 in values:   # -0.0 == 0.0, but an instance keeps the sign the file gave
+        values += tuple(map(math.copysign, _ONES, values))
+    made = r.shapes.get(cls)
+    if made is None:
+        made = r.shapes[cls] = {}
+    shape = made.get(values)
+    if shape is None:
+        shape = made[values] = cls.from_params(params)
+    return shape
+
+
+_ONES = itertools.repeat(1.0)
+
+
+def _surface(r: _Reader, path: str, table: Mapping[str, Any], tables: _ShapeTables) -> str:
     if "surface" not in table:
         raise r.error(f"{path}.surface", "is required",
-                      hint="one of " + ", ".join(SURFACE_PARAMETERS))
-    return _SURFACE_CHOICES(r, f"{path}.surface", table["surface"])
+                      hint="one of " + ", ".join(tables.classes))
+    return tables.choices(r, f"{path}.surface", table["surface"])
 
 
 def _object_material(r: _Reader, path: str, value: Any,
@@ -294,7 +356,7 @@ def _object_material(r: _Reader, path: str, value: Any,
         raise r.error(path, "must be a material name or an inline table { kd = [...], ... }, "
                       f"got {_show(value)}")
     if value in materials:
-        if ("material", value) in r.bindings:
+        if r.bindings and ("material", value) in r.bindings:
             r.bind(("object", index), Binding(path, "material", None, value, "named"))
         return materials[value]
     if materials:

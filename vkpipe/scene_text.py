@@ -151,6 +151,7 @@ class _Reader:
         self.compiled: dict[str, Compiled] = {} if compiled is None else compiled
         # What sets a value (("camera",), ("object", 3), ...) -> its bindings, in file order.
         self.bindings: dict[tuple[str, Any], list[Binding]] = {}
+        self.shapes: dict[type, dict[tuple, Any]] = {}   # shape instances made so far, by class and parameters
 
     @property
     def animated(self) -> bool:

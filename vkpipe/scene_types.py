@@ -7,15 +7,17 @@ and re-exports every name here.
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
+
+from .shading import MODELS
+from .shapes import SHAPES, Surface
 
 Vec3 = tuple[float, float, float]
 
 MAX_VERTEX_BYTES = 1 << 30   # cap on one object's vertex buffer
-VERTEX_BYTES = 32            # position(3) + normal(3) + uv(2), float32
-INDEX_BYTES = 4              # uint32 triangle indices
 DEFAULT_MEMORY_BUDGET = 1 << 30   # [image] memory_budget: vertex + index bytes of a whole scene
 MAX_IMAGE_SIZE = 16384       # lavapipe's maxImageDimension2D
 
@@ -34,26 +36,9 @@ MAX_CHECKER = 65536          # checker squares along u or v
 # [animation] fps: a GIF stores a frame's duration in centiseconds in 16 bits.
 MIN_FPS, MAX_FPS = 0.01, 1000.0
 
-SURFACE_PARAMETERS: dict[str, dict[str, float]] = {
-    "sphere": {"radius": 1.0},
-    "torus": {"R": 1.0, "r": 0.3},
-    "flag": {"W": 2.0, "H": 1.2, "D": 0.1, "K": 10.0, "phase": 0.0},
-    "plane": {"width": 2.0, "height": 2.0},
-    "cylinder": {"radius": 1.0, "height": 2.0},
-    "mobius": {"radius": 1.0, "width": 0.4},
-    "cone": {"radius": 1.0, "height": 2.0},
-}
-CLOSED_SURFACES = frozenset({"sphere", "torus"})
-# Smallest fixed tessellation [M, N]: 3 segments around every periodic direction
-# (fewer encloses nothing), as in surfaces.Surface.min_segments.
-MIN_TESSELLATION: dict[str, tuple[int, int]] = {
-    "sphere": (3, 2), "torus": (3, 3), "flag": (1, 1),
-    "plane": (1, 1), "cylinder": (3, 1), "mobius": (3, 1), "cone": (3, 1),
-}
-# Lengths must be > 0; the flag's amplitude, frequency and phase may be anything finite.
-_SIZE_PARAMETERS = frozenset({"radius", "R", "r", "W", "H", "width", "height"})
-
-SHADINGS = ("phong", "gouraud", "npr", "flat")
+# The shading models when this module loaded; the loader reads vkpipe.shading.MODELS,
+# so a model registered later is accepted too.
+SHADINGS = tuple(MODELS)
 DEPTH_FORMATS = ("d16", "d24", "d32f")
 DEPTH_MODES = ("standard", "reversed", "reversed_infinite")
 CULL_MODES = ("back", "front", "none")
@@ -64,6 +49,53 @@ TRANSPARENCY_MODES = ("sorted", "unsorted", "oit", "peel")
 SINGLE_SAMPLE_TRANSPARENCY = ("oit", "peel")
 MAX_PEEL_LAYERS = 64
 NORMAL_TRANSFORMS = ("inverse_transpose", "model")
+
+
+class _ParameterDefaults(Mapping[str, Mapping[str, float]]):
+    """Each shape's parameters and their defaults, read from the shape registry when
+    asked (a registered shape appears too)."""
+
+    def __getitem__(self, surface: str) -> Mapping[str, float]:
+        return {key: spec.default for key, spec in SHAPES[surface].parameters.items()}
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(SHAPES)
+
+    def __len__(self) -> int:
+        return len(SHAPES)
+
+
+class _MinimumGrids(Mapping[str, tuple[int, int]]):
+    """Each shape's smallest fixed tessellation [M, N] (its ``min_grid``)."""
+
+    def __getitem__(self, surface: str) -> tuple[int, int]:
+        return tuple(SHAPES[surface].min_grid)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(SHAPES)
+
+    def __len__(self) -> int:
+        return len(SHAPES)
+
+
+class _ClosedShapes(AbstractSet[str]):
+    """The shapes that enclose a volume: their cull default is "back"."""
+
+    def __contains__(self, surface: object) -> bool:
+        cls = SHAPES.get(surface) if isinstance(surface, str) else None
+        return cls is not None and cls.closed
+
+    def __iter__(self) -> Iterator[str]:
+        return (name for name, cls in SHAPES.items() if cls.closed)
+
+    def __len__(self) -> int:
+        return sum(1 for _ in self)
+
+
+# The shape registry's definitions, by their older names (live views of vkpipe.shapes.SHAPES).
+SURFACE_PARAMETERS: Mapping[str, Mapping[str, float]] = _ParameterDefaults()
+MIN_TESSELLATION: Mapping[str, tuple[int, int]] = _MinimumGrids()
+CLOSED_SURFACES: AbstractSet[str] = _ClosedShapes()
 
 
 @dataclass(frozen=True)
@@ -140,6 +172,17 @@ class SceneObject:
     rotate: Rotation = Rotation()
     translate: Vec3 = (0.0, 0.0, 0.0)
     index: int = 0                # position in the [[object]] array
+
+    @property
+    def shape(self) -> Surface:
+        """The surface as an instance of its shape: made once, when the scene loads (or,
+        for an object built in code, on first use, validating ``params`` as the loader does)."""
+        shape = self.__dict__.get("_shape")
+        if shape is None:
+            from .surfaces import make_surface
+
+            shape = self.__dict__["_shape"] = make_surface(self.surface, self.params)
+        return shape
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ only among the ``vkpipe.scene_*`` modules.
 """
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 import os
@@ -14,9 +15,10 @@ import stat
 from collections.abc import Callable
 from typing import Any
 
-from .limits import MAX_FLAG_K, MAX_MAGNITUDE, MAX_SIZE, MIN_SIZE
-from .scene_types import MAX_CHECKER, MAX_IMAGE_SIZE, MAX_PEEL_LAYERS, Vec3
+from .limits import MAX_MAGNITUDE, MAX_SIZE, MIN_SIZE
 from .scene_text import _did_you_mean, _file_kind, _got, _Reader, _short_path, _show
+from .scene_types import MAX_CHECKER, MAX_IMAGE_SIZE, MAX_PEEL_LAYERS, Vec3
+from .shapes import Parameter
 
 Parser = Callable[[_Reader, str, Any], Any]
 
@@ -75,18 +77,26 @@ def _size(r: _Reader, path: str, value: Any) -> float:
     return x
 
 
-def _wave_number(r: _Reader, path: str, value: Any) -> float:
-    x = _real(r, path, value)
-    if abs(x) > MAX_FLAG_K:
-        raise r.error(path, f"must be at most {MAX_FLAG_K:g} in magnitude, got {_got(value, x)}")
-    return x
+@functools.lru_cache(maxsize=None)
+def _at_most(magnitude: float) -> Parser:
+    """A real number at most ``magnitude`` in absolute value (a flag's wave number, its
+    amplitude: a shape parameter declared with a magnitude)."""
+    def parse(r: _Reader, path: str, value: Any) -> float:
+        x = _real(r, path, value)
+        if abs(x) > magnitude:
+            raise r.error(path, f"must be at most {magnitude:g} in magnitude, got {_got(value, x)}")
+        return x
+    return parse
 
 
-def _flag_amplitude(r: _Reader, path: str, value: Any) -> float:
-    x = _real(r, path, value)
-    if abs(x) > MAX_SIZE:
-        raise r.error(path, f"must be at most {MAX_SIZE:g} in magnitude, got {_got(value, x)}")
-    return x
+def _parameter(spec: Parameter) -> Parser:
+    """The parser of a shape parameter, by its schema: a length (``positive``) is a size,
+    else a real number, bounded when the schema gives a magnitude."""
+    if spec.positive:
+        return _size
+    if spec.magnitude is not None:
+        return _at_most(spec.magnitude)
+    return _real
 
 
 def _non_negative(r: _Reader, path: str, value: Any) -> float:
