@@ -58,6 +58,7 @@ from typing import Iterator
 
 import numpy as np
 
+from ..compare import to_uint8  # noqa: F401  (re-exported: the UNORM rounding, one definition)
 from ..errors import SceneError
 from ..shading import MODELS
 from .raycast import RayCamera, RayLight, RayMaterial, RayObject, cast_scene, screen_rect
@@ -315,7 +316,3 @@ def render_reference(scene, supersample: int = 1) -> np.ndarray:
     render of a vkpipe.scene.Scene, with supersample × supersample rays per pixel."""
     return trace_scene(scene, supersample).image
 
-
-def to_uint8(image: np.ndarray) -> np.ndarray:
-    """Round [0, 1] floats to 8-bit levels as a UNORM target stores them."""
-    return np.round(np.clip(image, 0.0, 1.0) * 255.0).astype(np.uint8)
