@@ -146,6 +146,9 @@ class Planner:
         self.cluster_culling = cluster_culling
         self.camera_matrices = Memo(8)
         self.object_matrices = Memo(2)      # ObjectBatch by the objects' transforms (~0.5 KB an object)
+        # Pipeline constants by what they are made of: a pure function, so kept across
+        # frames (an animation's frames mostly repeat them).
+        self.pipeline_constants = Memo(256)
         self._surfaces: dict[tuple, surfaces.Surface] = {}
 
     def forget(self) -> None:
@@ -228,10 +231,11 @@ class Planner:
                    vertex_source)
             specialization = specializations.get(key)
             if specialization is None:
-                specialization = specializations[key] = folding.pipeline_constants(
-                    {"LIGHT_COUNT": light_count, "TEXTURE_MODE": texture_mode, "AFFINE_TEXTURE": key[1],
-                     "DIRECTIONAL_LIGHTS": directional, "PASS": PASS_COLOUR, "VERTEX_SOURCE": vertex_source},
-                    frame_constants, key[2])
+                specialization = specializations[key] = self.pipeline_constants.get(
+                    (light_count, directional, frame_constants, key), lambda: folding.pipeline_constants(
+                        {"LIGHT_COUNT": light_count, "TEXTURE_MODE": texture_mode, "AFFINE_TEXTURE": key[1],
+                         "DIRECTIONAL_LIGHTS": directional, "PASS": PASS_COLOUR, "VERTEX_SOURCE": vertex_source},
+                        frame_constants, key[2]))
             translucent = material.opacity < 1.0
             culls: tuple[str, ...] = (obj.cull,)
             if translucent:
