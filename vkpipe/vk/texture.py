@@ -96,7 +96,7 @@ class Texture:
         height, width = pixels.shape[:2]
         limit = int(device.limits.maxImageDimension2D)
         if max(width, height) > limit:
-            # Callers refuse such images as bad input (renderer._image_texture); here it is a bug.
+            # Callers refuse such images as bad input (textures.TextureCache.image_texture); here it is a bug.
             raise ValueError(f"texture of {width}x{height} exceeds the device limit {limit}")
         levels = mip_chain(np.ascontiguousarray(pixels))
         self.image = Image(device, width, height, vk_format,
