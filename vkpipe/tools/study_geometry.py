@@ -12,6 +12,7 @@ from ..compare import silhouette_band
 from ..reference.raycast import cast_scene
 from ..reference.render import scene_to_rays
 from ..scene import Scene, scene_from_dict, with_overrides
+from ..shapes import SHAPES
 from .study_common import (BACKGROUND, LIGHT, SPECULAR, error_vs_reference, log, pyplot, reference_of,
                            save_figure, show_images, timed_render, write_csv)
 
@@ -142,12 +143,10 @@ def _degenerate_scenes(size: int):
 
 
 def study_degenerate(renderer, out_dir: Path, quick: bool = False, size: int | None = None) -> dict:
-    from ..surfaces import SURFACES
-
     size = size or (32 if quick else 160)
     sizes = DEGENERATE_SIZES[:4] if quick else DEGENERATE_SIZES
     rows = []
-    for name in SURFACES:
+    for name in SHAPES:
         for m, n in sizes:
             rows.append({"kind": "buffer", **normal_defects(name, m, n)})
     pictures = []
@@ -184,7 +183,7 @@ def study_degenerate(renderer, out_dir: Path, quick: bool = False, size: int | N
             ax.set_xticks([])
             ax.set_yticks([])
     bad = sum(r["non_finite"] for r in rows if r["kind"] == "buffer")
-    fig.suptitle(f"degenerate normals: {bad} non-finite values in {len(SURFACES)} surfaces × {len(sizes)} grids",
+    fig.suptitle(f"degenerate normals: {bad} non-finite values in {len(SHAPES)} surfaces × {len(sizes)} grids",
                  fontsize=10)
     save_figure(fig, out_dir / "degenerate.png")
     worst = max(r["max_unit_error"] for r in rows if r["kind"] == "buffer")
