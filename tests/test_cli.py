@@ -194,6 +194,47 @@ def test_render_frames_to_a_pattern_and_a_gif(tmp_path):
         assert gif.n_frames == 3
 
 
+class _FakeFfmpeg:
+    """imageio_ffmpeg's write_frames, writing the raw frames to the path it is given
+    (the MP4 path is what is tested, not the codec); ``fail_after`` frames it raises."""
+
+    def __init__(self, fail_after: int | None = None) -> None:
+        self.fail_after, self.paths = fail_after, []
+
+    def write_frames(self, path, size, **options):
+        self.paths.append(path)
+        with open(path, "wb") as handle:
+            count = 0
+            yield                                   # primed with send(None)
+            while True:
+                frame = yield
+                if self.fail_after is not None and count >= self.fail_after:
+                    raise OSError(32, "Broken pipe")
+                handle.write(np.asarray(frame).tobytes())
+                count += 1
+
+
+@pytest.mark.parametrize("fail_after", [None, 1])
+def test_mp4_output_is_written_atomically(tmp_path, monkeypatch, capsys, fail_after):
+    from vkpipe import cli
+
+    ffmpeg = _FakeFfmpeg(fail_after)
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", ffmpeg)
+    scene = tmp_path / "anim.toml"
+    scene.write_text(ANIMATED_SCENE)
+    out = tmp_path / "clip.mp4"
+    code = cli.main(["render", str(scene), "--width", "32", "--height", "24", "-o", str(out)])
+    (temporary,) = ffmpeg.paths
+    assert temporary.endswith(".mp4") and os.path.dirname(temporary) == str(tmp_path) and temporary != str(out)
+    if fail_after is None:
+        assert code == 0, capsys.readouterr().err
+        assert out.stat().st_size == 3 * 32 * 24 * 3                  # three RGB frames
+    else:
+        assert code == 2 and "cannot write" in capsys.readouterr().err
+        assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["anim.toml"] + (["clip.mp4"] if fail_after is None else [])
+
+
 @pytest.mark.parametrize("args, needle", [
     (["--frames", "4:2", "-o", "x_#.png"], "--frames"),
     (["--frames", "a:b", "-o", "x_#.png"], "--frames"),
