@@ -205,8 +205,7 @@ class _FakeFfmpeg:
         self.paths.append(path)
         with open(path, "wb") as handle:
             count = 0
-            yield                                   # primed with send(None)
-            while True:
+            while True:                         # started by send(None), then one frame per send
                 frame = yield
                 if self.fail_after is not None and count >= self.fail_after:
                     raise OSError(32, "Broken pipe")
