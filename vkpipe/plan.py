@@ -29,7 +29,6 @@ from .matrices import REVERSED_DEPTH_MODES, CameraMatrices, Memo, ObjectBatch, c
 from .scene import MAX_LIGHTS, SINGLE_SAMPLE_TRANSPARENCY, Scene
 from .shading import MODELS
 
-SURFACE_CACHE_SIZE = 4096
 TEXTURE_MODES = {None: TEXTURE_NONE, "checker": TEXTURE_CHECKER}   # anything else is a file: TEXTURE_IMAGE
 # One step of a UNORM depth format: the depth peel's tolerance (stored depth is rounded).
 DEPTH_STEPS = {"d16": 1.0 / 65535, "d24": 1.0 / 16777215}
@@ -134,7 +133,7 @@ def check_limits(scene: Scene) -> None:
 
 class Planner:
     """``plan(scene)`` per frame. Holds what planning memoizes across frames (the
-    camera and object matrices, the surfaces) and decides constant folding,
+    camera and object matrices, pipeline constants) and decides constant folding,
     whose choices depend on the frames before (vkpipe/folding.py)."""
 
     def __init__(self, *, fold_constants: bool = True, surface_evaluation: str = "vertex",
@@ -149,26 +148,12 @@ class Planner:
         # Pipeline constants by what they are made of: a pure function, so kept across
         # frames (an animation's frames mostly repeat them).
         self.pipeline_constants = Memo(256)
-        self._surfaces: dict[tuple, surfaces.Surface] = {}
 
     def forget(self) -> None:
         """Drop what a failed frame may have left half-updated (memos, folding's history)."""
         self.camera_matrices.entries.clear()
         self.object_matrices.entries.clear()
         self.folding = folding.ConstantFolding(self.folding.enabled, self.folding.limit)
-
-    def surface(self, obj) -> surfaces.Surface:
-        """The object's surface instance (made once per distinct parameters)."""
-        shape = getattr(obj, "shape", None)
-        if shape is not None:
-            return shape
-        key = (obj.surface, tuple(sorted(obj.params.items())))
-        surface = self._surfaces.get(key)
-        if surface is None:
-            surface = self._surfaces[key] = surfaces.make_surface(obj.surface, obj.params)
-            if len(self._surfaces) > SURFACE_CACHE_SIZE:
-                self._surfaces.pop(next(iter(self._surfaces)))
-        return surface
 
     def plan(self, scene: Scene) -> FramePlan:
         """The frame's plan. The grids are all chosen (and checked against the
@@ -182,7 +167,7 @@ class Planner:
                                           lambda: camera_matrices(scene))
         transform_key = (tuple((o.scale, o.rotate, o.translate) for o in objects), image.normal_transform)
         batch = self.object_matrices.get(transform_key, lambda: object_batch(objects, image.normal_transform))
-        shapes = [self.surface(obj) for obj in objects]
+        shapes = [obj.shape for obj in objects]     # made once per object (scene.SceneObject.shape)
         grids = choose_grids(scene, camera, shapes, batch)
         translucency = TRANSLUCENCY[image.transparency]
         items, per_object = self._items(scene, camera, batch, shapes, grids, translucency)
