@@ -17,6 +17,7 @@ import pytest
 import meshcast
 import raycast
 from vkpipe.reference.shade import SHADERS, shader_for
+from vkpipe.errors import SceneError
 from vkpipe.scene import Material, scene_from_dict
 from vkpipe.shaders import spirv_names
 from vkpipe.shading import MODELS, ShadingModel, register, unregister
@@ -209,3 +210,24 @@ def test_a_model_registered_from_outside_is_listed_after_the_built_in_ones():
         unregister("phong")
     with pytest.raises(TypeError):
         MODELS["toon"] = toon
+
+
+def test_a_model_added_as_one_definition_is_loaded_rendered_and_referenced(renderer):
+    """Adding a shading model is one ShadingModel (here reusing the toon shader's stages):
+    the scene accepts its name, the renderer draws its program and the reference shades it
+    as its ``reference`` says."""
+    from vkpipe.reference import render_reference
+
+    outline = ShadingModel(name="outline", vertex_shader="surface.vert", fragment_shader="npr.frag",
+                           textured=True, material_fields=MODELS["npr"].material_fields, reference="npr")
+    register(outline)
+    try:
+        ours, toon = scene([sphere("outline", 32, 16)], size=64), scene([sphere("npr", 32, 16)], size=64)
+        assert ours.objects[0].material.shading == "outline"
+        image = renderer.render(ours)
+        assert image.any() and np.array_equal(image, renderer.render(toon))
+        assert np.array_equal(render_reference(ours), render_reference(toon))
+    finally:
+        unregister("outline")
+    with pytest.raises(SceneError, match="outline"):
+        scene([sphere("outline", 32, 16)], size=64)
