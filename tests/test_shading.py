@@ -16,8 +16,8 @@ import pytest
 
 import meshcast
 import raycast
-from vkpipe.reference.shade import SHADERS, shader_for
 from vkpipe.errors import SceneError
+from vkpipe.reference.shade import SHADERS, shader_for
 from vkpipe.scene import Material, scene_from_dict
 from vkpipe.shaders import spirv_names
 from vkpipe.shading import MODELS, ShadingModel, register, unregister
