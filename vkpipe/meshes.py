@@ -1,7 +1,7 @@
 """The mesh cache: tessellated surfaces uploaded once and reused across frames.
 
 Each draw item's mesh source (vkpipe/plan.py) becomes buffers here. Meshes
-are keyed by (surface, parameters, M, N, clustered); a surface the vertex
+are keyed by (shape instance, M, N, clustered); a surface the vertex
 shader evaluates (vkpipe/evaluation.py, mode "vertex") is one static grid for
 every parameter set. An object whose parameters change between
 frames (an animation) rewrites its previous mesh in place: numpy writes the
@@ -152,9 +152,9 @@ class MeshCache:
         surface, m, n, mode, clustered = source.shape, source.m, source.n, source.evaluation, source.clustered
         if mode == "vertex":
             # The vertex shader evaluates the surface: every parameter set shares one static grid.
-            key = (obj.surface, "grid", m, n)
+            key = (surface.name, "grid", m, n)
         else:
-            key = (obj.surface, tuple(sorted(obj.params.items())), m, n, clustered)
+            key = (surface, m, n, clustered)     # shape instances are equal by name and parameters
         previous_key = self.object_meshes.get(obj.index)
         self.object_meshes[obj.index] = key
         cached = self.meshes.get(key)
