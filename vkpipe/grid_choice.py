@@ -63,7 +63,7 @@ def choose_grids(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectB
             demands[row] = mesh_bytes(m, n)
     if sum(demands.values()) <= left:
         return grids
-    minimum = sum(mesh_bytes(*shapes[row].min_segments) for row in demands)
+    minimum = sum(mesh_bytes(*shapes[row].min_grid) for row in demands)
     if minimum > left:
         raise SceneError(f"is {format_bytes(budget)}, but even the smallest grids of the {len(demands)} "
                          f"auto objects need {format_bytes(minimum)} beside the fixed ones' "
@@ -92,7 +92,7 @@ def _auto_grids(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectBa
         by_surface.setdefault(shapes[row], []).append(row)
     for same in by_surface.values():
         surface = shapes[same[0]]
-        mmin, nmin = surface.min_segments
+        mmin, nmin = surface.min_grid
         choices = tessellation.choose_tessellations(
             surface, batch.model[same], camera.view, scene.camera.fov, scene.image.height, scene.camera.near,
             camera.far, scene.image.tolerance, max_vertices=max(max_vertices, (mmin + 1) * (nmin + 1)),
