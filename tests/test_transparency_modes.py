@@ -276,3 +276,46 @@ def test_ellipsoid_normals_need_the_inverse_transpose(renderer, record_property)
     assert right["mean_abs_error"] <= 1 / 255, right
     assert right["iou"] >= 0.99 and wrong["iou"] >= 0.99       # same silhouette: only shading differs
     assert wrong["mean_abs_error"] >= 5 / 255, wrong
+
+
+def test_a_pass_defined_outside_the_package_draws_its_mode(monkeypatch):
+    """Adding a pass is a Pass subclass, its plan policy and its place in
+    PASS_TYPES (docs/architecture.md): here an additive mode, which can only
+    brighten what the opaque objects show."""
+    import vkpipe.renderer as renderer_module
+    from vkpipe import plan
+    from vkpipe.passes import Pass
+
+    class AdditivePass(Pass):
+        modes = ("additive",)
+
+        def translucent_state(self, state):
+            return dataclasses.replace(state, blend="add", depth_write=False)
+
+        def record(self, context, cmd, frame):
+            frame.target.begin(cmd, frame.clear_color, frame.clear_depth)
+            context.draw(cmd, frame.opaque + frame.translucent)
+            frame.target.end_rendering(cmd)
+
+        def recording_key(self, frame):
+            return ()        # one pass, nothing beyond the draws: resubmitted as recorded
+
+    monkeypatch.setitem(plan.TRANSLUCENCY, "additive", plan.Translucency(
+        "additive", back_to_front=False, two_sided_back_first=False, pass_kind=plan.PASS_COLOUR))
+    monkeypatch.setattr(renderer_module, "PASS_TYPES", renderer_module.PASS_TYPES + (AdditivePass,))
+    objects, _ = _objects("spheres")
+    backdrop = {"surface": "plane", "width": 8.0, "height": 8.0, "tessellation": [1, 1],
+                "rotate": {"axis": [1.0, 0.0, 0.0], "angle": 90.0}, "translate": [0.0, 0.0, -2.0]}
+    data = {"image": {"width": 96, "height": 96, "background": list(BACKGROUND)}, "camera": CAMERA,
+            "light": [{"position": list(LIGHT)}]}
+    opaque_only = scene_from_dict({**data, "object": [backdrop]})
+    scene = scene_from_dict({**data, "object": [backdrop] + objects})
+    # The scene format does not know the mode: set on the loaded scene, as code would.
+    additive = dataclasses.replace(scene, image=dataclasses.replace(scene.image, transparency="additive"))
+    with renderer_module.Renderer(validation=True) as renderer:
+        base = renderer.render(opaque_only).astype(int)
+        image = renderer.render(additive).astype(int)
+        recordings = renderer.recordings
+        assert np.array_equal(renderer.render(additive), image) and renderer.recordings == recordings
+        assert renderer.validation_messages == []
+    assert (image >= base).all() and (image > base).any(axis=2).mean() > 0.1
