@@ -1,13 +1,14 @@
 """The pass objects' interface: how a transparency mode records a frame.
 
 A pass is given (context, frame): a RecordContext (vkpipe/recording.py: the
-device, pipelines, draw and composite commands) and the frame's device draws
-built from the FramePlan (vkpipe/plan.py). The plan decided the order of the
-translucent draws and their PASS constant (plan.TRANSLUCENCY); the pass
-decides their pipeline state (blending, targets) and records its render
-passes and barriers. The passes: ForwardPass (vkpipe/forward.py: ``sorted``,
-``unsorted``, and every frame without translucent objects), OitPass
-(vkpipe/oit.py) and PeelPass (vkpipe/peel.py).
+device, pipelines, draw and composite commands) and the Frame, which holds
+the FramePlan (``frame.plan``, vkpipe/plan.py) and its device draws. The plan
+decided the order of the translucent draws and their PASS constant
+(plan.TRANSLUCENCY); the pass decides their pipeline state (blending,
+targets) and records its render passes and barriers. The passes, one of
+each per renderer (renderer.PASS_TYPES): ForwardPass (vkpipe/forward.py:
+``sorted``, ``unsorted``, and every frame without translucent objects),
+OitPass (vkpipe/oit.py) and PeelPass (vkpipe/peel.py).
 """
 from __future__ import annotations
 

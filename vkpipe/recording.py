@@ -41,7 +41,8 @@ class Draw:
 
 @dataclass(eq=False)
 class Frame:
-    """What one frame records: the target, the draws split by pass, the clears."""
+    """What one frame records: its plan, the target, the draws split by pass, the clears."""
+    plan: FramePlan
     target: OffscreenTarget
     opaque: list[Draw]
     translucent: list[Draw]

@@ -238,7 +238,7 @@ class Renderer:
             self._last_frame = last
         plan, opaque, translucent = last.plan, last.opaque, last.translucent
         target = self.targets.target(image.width, image.height, color_format, depth, image.samples)
-        frame = Frame(target=target, opaque=opaque, translucent=translucent, evaluations=last.evaluations,
+        frame = Frame(plan=plan, target=target, opaque=opaque, translucent=translucent, evaluations=last.evaluations,
                       clear_color=(*image.background, 0.0 if image.alpha else 1.0),
                       clear_depth=0.0 if plan.reversed_z else 1.0, near_depth=1.0 if plan.reversed_z else 0.0,
                       peel_layers=image.peel_layers)
