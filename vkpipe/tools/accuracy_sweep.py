@@ -17,7 +17,6 @@ from ..reference import trace_scene
 from ..reference.render import scene_to_rays
 from ..scene import SINGLE_SAMPLE_TRANSPARENCY, Scene, with_overrides
 from ..shading import MODELS
-from ..shapes import SHAPES
 from .silhouette import silhouette_deviation
 
 # The reference's shading the swept models approximate: each model whose truth it is.
@@ -105,7 +104,7 @@ def variant(scene: Scene, *, shading: str | None = None, samples: int | None = N
         if tess == "auto":
             changes["tessellation"] = "auto"
         elif tess is not None:
-            mmin, nmin = SHAPES[obj.surface].min_grid
+            mmin, nmin = obj.shape.min_grid
             changes["tessellation"] = (max(mmin, int(tess[0])), max(nmin, int(tess[1])))
         objects.append(dataclasses.replace(obj, **changes) if changes else obj)
     image_changes = {k: v for k, v in (("tolerance", tolerance), ("alpha", alpha)) if v is not None}
