@@ -158,3 +158,116 @@ def test_a_plain_render_imports_no_heavy_library(tmp_path):
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "", f"a plain render imported {result.stdout.strip()}"
+
+
+# -- docs/architecture.md: its layers table and its examples are true ----------
+
+DOC = PACKAGE.parent / "docs" / "architecture.md"
+
+
+def documented_layers() -> list[tuple[str, list[str]]]:
+    """(layer, module patterns) from the table between <!-- layers --> markers, bottom up."""
+    text = DOC.read_text()
+    table = text.split("<!-- layers -->", 1)[1].split("<!-- /layers -->", 1)[0]
+    layers = []
+    for line in table.strip().splitlines()[2:]:
+        layer, modules_cell = (cell.strip() for cell in line.strip().strip("|").split("|"))
+        patterns = [p.strip().replace("\\", "") for p in modules_cell.split(",")]
+        layers.append((layer, ["vkpipe" if p == "vkpipe" else f"vkpipe.{p}" for p in patterns]))
+    return layers
+
+
+def layer_of(graph: dict[str, set[str]]) -> dict[str, int]:
+    placed: dict[str, int] = {}
+    for level, (_, patterns) in enumerate(documented_layers()):
+        for name in graph:
+            for pattern in patterns:
+                if name == pattern or (pattern.endswith(".*") and name.startswith(pattern[:-1])):
+                    assert name not in placed, f"{name} is in two layers of docs/architecture.md"
+                    placed[name] = level
+    return placed
+
+
+def test_every_module_has_a_documented_layer():
+    graph = import_graph()
+    placed = layer_of(graph)
+    missing = sorted(set(graph) - set(placed))
+    assert not missing, f"modules not in the layers table of docs/architecture.md: {missing}"
+
+
+def test_no_import_points_to_a_higher_layer():
+    graph = import_graph()
+    placed = layer_of(graph)
+    names = [layer for layer, _ in documented_layers()]
+    upward = [f"{name} ({names[placed[name]]}) -> {target} ({names[placed[target]]})"
+              for name, targets in sorted(graph.items()) for target in sorted(targets)
+              if placed.get(target, -1) > placed.get(name, len(names))]
+    assert not upward, "imports against docs/architecture.md's layers: " + "; ".join(upward)
+
+
+def test_the_layer_check_catches_an_upward_import(monkeypatch):
+    # A check of the check: the reference reading the tessellation would break its independence.
+    graph = import_graph()
+    graph["vkpipe.reference.raycast"] = graph["vkpipe.reference.raycast"] | {"vkpipe.tessellation"}
+    placed = layer_of(graph)
+    assert placed["vkpipe.tessellation"] > placed["vkpipe.reference.raycast"]
+
+
+def documented_example(name: str) -> str:
+    text = DOC.read_text()
+    block = text.split(f"<!-- example: {name} -->", 1)[1]
+    return block.split("```python\n", 1)[1].split("```", 1)[0]
+
+
+@pytest.fixture
+def ellipsoid(tmp_path):
+    """The surface of docs/architecture.md, as a user would add it: its one file, imported."""
+    import importlib.util
+
+    from vkpipe import shapes
+
+    path = tmp_path / "ellipsoid.py"
+    path.write_text(documented_example("ellipsoid"))
+    spec = importlib.util.spec_from_file_location("docs_ellipsoid", path)
+    module = importlib.util.module_from_spec(spec)
+    try:
+        spec.loader.exec_module(module)
+        yield module.Ellipsoid
+    finally:
+        shapes.unregister("ellipsoid")
+
+
+def _ellipsoid_scene(tessellation, size=160, **params):
+    from vkpipe.scene import scene_from_dict
+
+    return scene_from_dict({
+        "image": {"width": size, "height": size},
+        "camera": {"eye": [0.0, 0.0, 4.0], "lookat": [0.0, 0.0, 0.0], "fov": 40.0},
+        "light": [{"position": [3.0, 4.0, 5.0]}],
+        "object": [{"surface": "ellipsoid", "tessellation": tessellation, **params,
+                    "rotate": {"axis": [1.0, 1.0, 0.0], "angle": 35.0},
+                    "material": {"kd": [0.8, 0.3, 0.2], "ks": [0.5, 0.5, 0.5], "shininess": 50.0}}]})
+
+
+def test_the_documented_surface_renders_as_its_exact_reference(ellipsoid, renderer):
+    from vkpipe.compare import compare_with_reference
+    from vkpipe.reference.render import trace_scene
+    from vkpipe.scene import SceneError, scene_from_dict
+
+    scene = _ellipsoid_scene([192, 96], a=1.2, c=0.5)
+    assert scene.objects[0].shape == ellipsoid(a=1.2, b=0.7, c=0.5) and scene.objects[0].cull == "back"
+    reference = trace_scene(scene)
+    mask = reference.coverage > 0.5
+    result = compare_with_reference(renderer.render(scene), reference.image, mask, background=(0, 0, 0))
+    assert result["n_compared"] > 5_000, result
+    # The tolerances of tests/test_render_reference.py.
+    assert result["mean_abs_error"] <= 1 / 255 and result["iou"] >= 0.995, result
+    # The same measure must fail a visibly faceted ellipsoid, or it proves nothing.
+    coarse = compare_with_reference(renderer.render(_ellipsoid_scene([8, 4], a=1.2, c=0.5)),
+                                    reference.image, mask, background=(0, 0, 0))
+    assert coarse["iou"] < 0.995 and coarse["mean_abs_error"] > 1 / 255, coarse
+    # The documented error for a bad parameter.
+    with pytest.raises(SceneError, match=r"object\[0\]\.b must be > 0, got -1"):
+        scene_from_dict({"object": [{"surface": "ellipsoid", "b": -1}]})
+    with pytest.raises(SceneError, match="ellipsoid"):
+        _ellipsoid_scene([4, 4], radius=1.0)
