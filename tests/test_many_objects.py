@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import vulkan as vk
 
-from vkpipe import tessellation
+from vkpipe import screen_error, tessellation
 from vkpipe.errors import DeviceError
 from vkpipe.folding import FOLD_MATERIAL, ConstantFolding, float_bits
 from vkpipe.scene import load_scene, scene_from_dict, with_overrides
@@ -148,15 +148,16 @@ def test_most_samples_of_many_copies_are_never_evaluated(monkeypatch):
     surface = make_surface("sphere", {"radius": 0.03})
     models = _copies(rng, 2000, spread=0.9)
     evaluated = []
-    maxima = tessellation._maxima
+    maxima = screen_error.sample_maxima
 
     def counting(samples, index, ex, *rest):
         evaluated.append(len(ex) * (samples.x.size if index is None else len(index)))
         return maxima(samples, index, ex, *rest)
 
-    monkeypatch.setattr(tessellation, "_maxima", counting)
+    monkeypatch.setattr(screen_error, "sample_maxima", counting)
     tessellation._choose(surface, models, VIEW, FOV, HEIGHT, NEAR, FAR, 0.5, 1 << 20, WIDTH / HEIGHT)
-    assert sum(evaluated) < 0.25 * len(models) * 129 * 65, sum(evaluated) / len(models)
+    every_sample = len(models) * 129 * 65
+    assert 0 < sum(evaluated) < 0.25 * every_sample, sum(evaluated) / len(models)
 
 
 def test_the_renderer_chooses_every_auto_object_as_alone(renderer):
