@@ -11,9 +11,7 @@ from typing import Callable
 
 import vulkan as vk
 
-from .passes import COMPOSITE_PROGRAM
-from .shading import MODELS
-from .shapes import SHAPES
+from .shaders import spirv_names
 from .vk import Device
 from .vk.pipeline import DescriptorLayout, GraphicsPipeline, PipelineState, ShaderModule
 
@@ -23,9 +21,7 @@ def shader_names() -> frozenset[str]:
     """Every SPIR-V file the renderer may load: the shading models' programs, the
     composite passes' and the surfaces' compute kernels (read when a module is
     first loaded: a model or shape registered later counts)."""
-    kernels = {shape.device_kernel for shape in SHAPES.values() if shape.device_kernel is not None}
-    return frozenset({name for model in MODELS.values() for program in model.programs() for name in program}
-                     | set(COMPOSITE_PROGRAM) | kernels)
+    return spirv_names()     # the build list of `make spirv`: what is built is what may be loaded
 
 
 def pipeline_cache_path(device: Device) -> Path | None:
