@@ -203,10 +203,34 @@ def test_frame_stats_keep_the_stats_dict_keys():
 
 
 def test_every_transparency_mode_has_a_plan_policy_and_a_pass():
+    from vkpipe import transparency
+    from vkpipe.passes import Pass
     from vkpipe.plan import TRANSLUCENCY
-    from vkpipe.renderer import PASS_TYPES
-    from vkpipe.scene import TRANSPARENCY_MODES
+    from vkpipe.scene import SINGLE_SAMPLE_TRANSPARENCY, TRANSPARENCY_MODES
 
-    recorded = [mode for cls in PASS_TYPES for mode in cls.modes]
-    assert sorted(recorded) == sorted(TRANSLUCENCY) == sorted(TRANSPARENCY_MODES)
-    assert all(TRANSLUCENCY[mode].mode == mode for mode in TRANSLUCENCY)
+    assert tuple(TRANSPARENCY_MODES) == transparency.names() == ("sorted", "unsorted", "oit", "peel")
+    assert set(SINGLE_SAMPLE_TRANSPARENCY) == {"oit", "peel"}
+    assert all(TRANSLUCENCY[mode].name == mode for mode in TRANSLUCENCY)
+    assert all(issubclass(transparency.pass_type(mode), Pass) for mode in TRANSPARENCY_MODES)
+    assert transparency.pass_type("sorted") is transparency.pass_type("unsorted")   # one forward pass
+
+
+def test_a_built_in_transparency_mode_cannot_be_replaced_or_removed():
+    from vkpipe import transparency
+
+    with pytest.raises(ValueError, match="built in"):
+        transparency.unregister("oit")
+    with pytest.raises(ValueError, match="already defined"):
+        transparency.register(transparency.Translucency("oit", object))
+    with pytest.raises(TypeError, match="pass_type"):
+        transparency.register(transparency.Translucency("late", "somewhere:Pass"))
+    assert transparency.names() == ("sorted", "unsorted", "oit", "peel")
+
+
+def test_a_scene_changed_to_an_unknown_mode_is_refused_when_planned():
+    changed = scene([sphere(0.0, 0.5)])
+    changed = dataclasses.replace(changed, image=dataclasses.replace(changed.image, transparency="bogus"))
+    with pytest.raises(SceneError) as info:
+        plan_of(changed)
+    assert info.value.key_path == "image.transparency"
+    assert info.value.message == 'must be one of "sorted", "unsorted", "oit", "peel", got "bogus"'

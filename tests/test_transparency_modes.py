@@ -21,8 +21,13 @@ import numpy as np
 import pytest
 
 import raycast
+from vkpipe import transparency
 from vkpipe.errors import SceneError
-from vkpipe.scene import scene_from_dict
+from vkpipe.passes import Pass
+from vkpipe.plan import Planner
+from vkpipe.renderer import Renderer
+from vkpipe.scene import parse_scene, scene_from_dict
+from vkpipe.transparency import Translucency
 
 SIZE = 192
 LIGHT = (3.0, 4.0, 5.0)
@@ -278,44 +283,72 @@ def test_ellipsoid_normals_need_the_inverse_transpose(renderer, record_property)
     assert wrong["mean_abs_error"] >= 5 / 255, wrong
 
 
-def test_a_pass_defined_outside_the_package_draws_its_mode(monkeypatch):
-    """Adding a pass is a Pass subclass, its plan policy and its place in
-    PASS_TYPES (docs/architecture.md): here an additive mode, which can only
-    brighten what the opaque objects show."""
-    import vkpipe.renderer as renderer_module
-    from vkpipe import plan
-    from vkpipe.passes import Pass
+class AdditivePass(Pass):
+    """A mode defined outside the package: translucent objects add their light,
+    which can only brighten what the opaque objects show."""
 
-    class AdditivePass(Pass):
-        modes = ("additive",)
+    def translucent_state(self, state):
+        return dataclasses.replace(state, blend="add", depth_write=False)
 
-        def translucent_state(self, state):
-            return dataclasses.replace(state, blend="add", depth_write=False)
+    def record(self, context, cmd, frame):
+        frame.target.begin(cmd, frame.clear_color, frame.clear_depth)
+        context.draw(cmd, frame.opaque + frame.translucent)
+        frame.target.end_rendering(cmd)
 
-        def record(self, context, cmd, frame):
-            frame.target.begin(cmd, frame.clear_color, frame.clear_depth)
-            context.draw(cmd, frame.opaque + frame.translucent)
-            frame.target.end_rendering(cmd)
+    def recording_key(self, frame):
+        return ()        # one pass, nothing beyond the draws: resubmitted as recorded
 
-        def recording_key(self, frame):
-            return ()        # one pass, nothing beyond the draws: resubmitted as recorded
 
-    monkeypatch.setitem(plan.TRANSLUCENCY, "additive", plan.Translucency(
-        "additive", back_to_front=False, two_sided_back_first=False, pass_kind=plan.PASS_COLOUR))
-    monkeypatch.setattr(renderer_module, "PASS_TYPES", renderer_module.PASS_TYPES + (AdditivePass,))
+ADDITIVE = Translucency("additive", AdditivePass)
+
+
+def parse_scene_error(text: str) -> SceneError:
+    with pytest.raises(SceneError) as info:
+        parse_scene(text, source="scene.toml")
+    return info.value
+
+
+@pytest.fixture
+def additive_mode():
+    transparency.register(ADDITIVE)
+    yield ADDITIVE
+    transparency.unregister(ADDITIVE.name)      # (nothing if the test took it away already)
+
+
+def test_a_pass_defined_outside_the_package_draws_its_mode(additive_mode):
+    """Adding a mode is a Pass subclass and its Translucency, registered
+    (docs/architecture.md): the scene file accepts it, the renderer draws it."""
     objects, _ = _objects("spheres")
     backdrop = {"surface": "plane", "width": 8.0, "height": 8.0, "tessellation": [1, 1],
                 "rotate": {"axis": [1.0, 0.0, 0.0], "angle": 90.0}, "translate": [0.0, 0.0, -2.0]}
     data = {"image": {"width": 96, "height": 96, "background": list(BACKGROUND)}, "camera": CAMERA,
             "light": [{"position": list(LIGHT)}]}
     opaque_only = scene_from_dict({**data, "object": [backdrop]})
-    scene = scene_from_dict({**data, "object": [backdrop] + objects})
-    # The scene format does not know the mode: set on the loaded scene, as code would.
-    additive = dataclasses.replace(scene, image=dataclasses.replace(scene.image, transparency="additive"))
-    with renderer_module.Renderer(validation=True) as renderer:
+    additive = scene_from_dict({**data, "image": {**data["image"], "transparency": "additive"},
+                                "object": [backdrop] + objects})
+    assert additive.image.transparency == "additive"
+    assert parse_scene('[image]\ntransparency = "additive"\n').image.transparency == "additive"
+    listed = parse_scene_error('[image]\ntransparency = "blended"\n').message   # after the built-ins
+    assert listed == 'must be one of "sorted", "unsorted", "oit", "peel", "additive", got "blended"'
+    with Renderer(validation=True) as renderer:
         base = renderer.render(opaque_only).astype(int)
         image = renderer.render(additive).astype(int)
         recordings = renderer.recordings
         assert np.array_equal(renderer.render(additive), image) and renderer.recordings == recordings
         assert renderer.validation_messages == []
     assert (image >= base).all() and (image > base).any(axis=2).mean() > 0.1
+
+
+def test_an_unregistered_mode_is_refused_again(additive_mode):
+    text = '[image]\ntransparency = "additive"\n'
+    loaded = parse_scene(text)
+    assert loaded.image.transparency == "additive"
+    transparency.unregister("additive")
+    with pytest.raises(SceneError) as info:
+        parse_scene(text, source="scene.toml")
+    unknown = parse_scene_error('[image]\ntransparency = "blended"\n')
+    assert str(info.value) == str(unknown).replace("blended", "additive")
+    assert info.value.message == 'must be one of "sorted", "unsorted", "oit", "peel", got "additive"'
+    assert (info.value.key_path, info.value.line) == ("image.transparency", 2)
+    with pytest.raises(SceneError, match='must be one of .*, got "additive"'):
+        Planner().plan(loaded)          # a scene loaded before: refused when drawn, not a KeyError

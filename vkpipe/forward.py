@@ -13,8 +13,6 @@ from .vk.pipeline import PipelineState
 
 
 class ForwardPass(Pass):
-    modes = ("sorted", "unsorted")
-
     def translucent_state(self, state: PipelineState) -> PipelineState:
         return dataclasses.replace(state, blend="alpha", depth_write=False)
 

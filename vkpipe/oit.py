@@ -16,8 +16,6 @@ from .vk.transparency import ACCUMULATION_FORMAT, REVEALAGE_FORMAT, OitTargets
 
 
 class OitPass(Pass):
-    modes = ("oit",)
-
     def __init__(self) -> None:
         self.targets: OitTargets | None = None    # one set kept, for the last size
 

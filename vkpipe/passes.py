@@ -3,12 +3,25 @@
 A pass is given (context, frame): a RecordContext (vkpipe/recording.py: the
 device, pipelines, draw and composite commands) and the Frame, which holds
 the FramePlan (``frame.plan``, vkpipe/plan.py) and its device draws. The plan
-decided the order of the translucent draws and their PASS constant
-(plan.TRANSLUCENCY); the pass decides their pipeline state (blending,
-targets) and records its render passes and barriers. The passes, one of
-each per renderer (renderer.PASS_TYPES): ForwardPass (vkpipe/forward.py:
+decided the order of the translucent draws and their PASS constant (the
+mode's Translucency, vkpipe/transparency.py); the pass decides their
+pipeline state (blending, targets) and records its render passes and
+barriers. A renderer makes one object of each pass class it needs, found by
+mode name (``transparency.pass_type``): ForwardPass (vkpipe/forward.py:
 ``sorted``, ``unsorted``, and every frame without translucent objects),
 OitPass (vkpipe/oit.py) and PeelPass (vkpipe/peel.py).
+
+A mode defined outside the package is a Pass subclass and its policy,
+registered together::
+
+    class AdditivePass(Pass):
+        def translucent_state(self, state):
+            return dataclasses.replace(state, blend="add", depth_write=False)
+
+        def record(self, context, cmd, frame):
+            ...
+
+    transparency.register(Translucency("additive", AdditivePass))
 """
 from __future__ import annotations
 
@@ -21,8 +34,8 @@ COMPOSITE_PROGRAM = ("fullscreen.vert", "composite.frag")
 
 
 class Pass:
-    """Records the passes of the transparency modes named in ``modes``."""
-    modes: tuple[str, ...] = ()
+    """Records a frame of the transparency modes whose Translucency names it
+    (``pass_type``); one object per renderer, kept across frames."""
 
     def translucent_state(self, state: PipelineState) -> PipelineState:
         """The pipeline state of a translucent draw, from its opaque one."""

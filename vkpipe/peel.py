@@ -26,8 +26,6 @@ def _depth_layers():
 
 
 class PeelPass(Pass):
-    modes = ("peel",)
-
     def __init__(self) -> None:
         self.targets: PeelTargets | None = None    # one set kept, for the last size and depth format
 

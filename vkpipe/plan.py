@@ -14,6 +14,7 @@ draw item's cluster bounds (kept beside the mesh buffers on the device).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -22,35 +23,20 @@ import numpy as np
 from . import clusters, evaluation, folding, gpu_layout, surfaces
 from .errors import SceneError
 from .frame_stats import ObjectStats
-from .gpu_layout import (PASS_COLOUR, PASS_OIT, PASS_PEEL, SURFACE_CONSTANTS, TEXTURE_CHECKER, TEXTURE_IMAGE,
-                         TEXTURE_NONE)
+from .gpu_layout import PASS_COLOUR, SURFACE_CONSTANTS, TEXTURE_CHECKER, TEXTURE_IMAGE, TEXTURE_NONE
 from .grid_choice import OUTSIDE_FRUSTUM, Grid, choose_grids
 from .matrices import REVERSED_DEPTH_MODES, CameraMatrices, Memo, ObjectBatch, camera_matrices, object_batch
-from .scene import MAX_LIGHTS, SINGLE_SAMPLE_TRANSPARENCY, Scene
+from .scene import MAX_LIGHTS, Scene
 from .shading import MODELS
+from .transparency import MODES, Translucency
 
 TEXTURE_MODES = {None: TEXTURE_NONE, "checker": TEXTURE_CHECKER}   # anything else is a file: TEXTURE_IMAGE
 # One step of a UNORM depth format: the depth peel's tolerance (stored depth is rounded).
 DEPTH_STEPS = {"d16": 1.0 / 65535, "d24": 1.0 / 16777215}
 
 
-@dataclass(frozen=True)
-class Translucency:
-    """How a transparency mode orders and specializes its translucent draws
-    (the pass objects of vkpipe/passes.py record them)."""
-    mode: str
-    back_to_front: bool            # sorted by bounding-sphere depth (stable: ties keep file order)
-    two_sided_back_first: bool     # cull "none" drawn twice, back faces first (as three.js does)
-    pass_kind: int                 # PASS: PASS_COLOUR, PASS_OIT or PASS_PEEL
-
-
-TRANSLUCENCY = {
-    "sorted": Translucency("sorted", back_to_front=True, two_sided_back_first=True, pass_kind=PASS_COLOUR),
-    "unsorted": Translucency("unsorted", back_to_front=False, two_sided_back_first=False,
-                             pass_kind=PASS_COLOUR),
-    "oit": Translucency("oit", back_to_front=False, two_sided_back_first=False, pass_kind=PASS_OIT),
-    "peel": Translucency("peel", back_to_front=False, two_sided_back_first=False, pass_kind=PASS_PEEL),
-}
+# The transparency modes' policies by name (a live view of vkpipe.transparency.MODES).
+TRANSLUCENCY: Mapping[str, Translucency] = MODES
 
 
 @dataclass(eq=False, slots=True)
@@ -126,7 +112,12 @@ def check_limits(scene: Scene) -> None:
     if len(scene.lights) > MAX_LIGHTS:
         raise SceneError(f"has {len(scene.lights)} lights; at most {MAX_LIGHTS} are supported",
                          file=scene.source, key_path="light")
-    if scene.image.transparency in SINGLE_SAMPLE_TRANSPARENCY and scene.image.samples != 1:
+    mode = MODES.get(scene.image.transparency)
+    if mode is None:        # the loader's message, for a mode unregistered since (or never registered)
+        listed = ", ".join(f'"{name}"' for name in MODES)
+        raise SceneError(f'must be one of {listed}, got "{scene.image.transparency}"', file=scene.source,
+                         key_path="image.transparency")
+    if mode.single_sample and scene.image.samples != 1:
         raise SceneError(f'transparency = "{scene.image.transparency}" is not supported with '
                          f"samples = {scene.image.samples}", file=scene.source, key_path="image.transparency")
 
@@ -169,7 +160,7 @@ class Planner:
         batch = self.object_matrices.get(transform_key, lambda: object_batch(objects, image.normal_transform))
         shapes = [obj.shape for obj in objects]     # made once per object (scene.SceneObject.shape)
         grids = choose_grids(scene, camera, shapes, batch)
-        translucency = TRANSLUCENCY[image.transparency]
+        translucency = MODES[image.transparency]
         items, per_object = self._items(scene, camera, batch, shapes, grids, translucency)
         object_data = _object_data(items, batch, camera)
         opaque = [item for item in items if not item.translucent]

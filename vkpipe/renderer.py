@@ -15,14 +15,12 @@ import time
 import numpy as np
 import vulkan as vk
 
-from . import evaluation
+from . import evaluation, transparency
 from .errors import DeviceError
 from .forward import ForwardPass
 from .frame_stats import measured
 from .meshes import MeshCache
-from .oit import OitPass
 from .passes import Pass
-from .peel import PeelPass
 from .pipelines import Pipelines, create_temporary, pipeline_cache_path, spirv_dir  # noqa: F401 (re-exported)
 from .gpu_layout import TEXTURE_IMAGE
 from .plan import FramePlan, Planner, check_limits, cull_clusters
@@ -36,9 +34,6 @@ from .vk.device import keep_freed_memory_for_cpu_driver, release_freed_memory
 from .vk.pipeline import DescriptorLayout, PipelineCache
 from .vk.target import depth_format
 from .vk.texture import Sampler
-
-# The pass objects, one of each per renderer; the first records every frame without translucent draws.
-PASS_TYPES: tuple[type[Pass], ...] = (ForwardPass, OitPass, PeelPass)
 
 
 class Renderer:
@@ -120,8 +115,8 @@ class Renderer:
         self.planner = Planner(fold_constants=fold_constants, surface_evaluation=self.surface_evaluation,
                                cluster_culling=self.cluster_culling)
         self.mesh_cache = MeshCache(self.device, self.library.shader, self.pipeline_cache.handle)
-        self.forward, *others = (cls() for cls in PASS_TYPES)
-        self.passes: dict[str, Pass] = {mode: p for p in (self.forward, *others) for mode in p.modes}
+        self.forward = ForwardPass()     # also records every frame without translucent draws
+        self.passes: dict[type, Pass] = {ForwardPass: self.forward}
         self._last_frame: LastFrame | None = None
         self.textures = TextureCache(self.device, self.layout, self._wait_idle)
         # Closed before the pipelines' device goes away: the ExitStack unwinds in reverse.
@@ -243,7 +238,7 @@ class Renderer:
                       clear_depth=0.0 if plan.reversed_z else 1.0, near_depth=1.0 if plan.reversed_z else 0.0,
                       peel_layers=image.peel_layers)
         # Frames without translucent draws are one pass in every mode.
-        frame_pass = self.passes[image.transparency] if translucent else self.forward
+        frame_pass = self._pass(image.transparency) if translucent else self.forward
         self.recorder.record(self.context, frame, frame_pass)
         clock["submit"] = time.perf_counter()
         self.device.submit_and_wait(self.recorder.command_buffer)
@@ -278,9 +273,14 @@ class Renderer:
         self.mesh_cache.end_frame()
         cull_clusters(plan, [mesh.clusters for mesh in meshes])
         opaque, translucent = frame_draws(plan, meshes, texture_sets, color_format, depth,
-                                          self.passes[scene.image.transparency])
+                                          self._pass(scene.image.transparency))
         reusable = not plan.reads_files and not any(mesh.cluster_triangles is not None for mesh in meshes)
         return LastFrame(scene, reusable, plan, opaque, translucent, self.mesh_cache.frame_evaluations)
+
+    def _pass(self, mode: str) -> Pass:
+        """The pass object that records transparency ``mode``: one per pass class, made on first use."""
+        cls = transparency.pass_type(mode)
+        return self.passes[cls] if cls in self.passes else self.passes.setdefault(cls, cls())
 
     def _wait_idle(self) -> None:
         """Wait for the device before destroying what it may use; a lost device
@@ -292,7 +292,7 @@ class Renderer:
         self._wait_idle()
         self.mesh_cache.close()
         self.textures.close_files()
-        for frame_pass in set(self.passes.values()):
+        for frame_pass in self.passes.values():
             frame_pass.close()
         self.targets.close()
         self.library.close_pipelines()

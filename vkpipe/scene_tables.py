@@ -13,13 +13,13 @@ import math
 from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple
 
-from . import shading, shapes
+from . import shading, shapes, transparency
 from .scene_budget import _default_memory_budget, _memory_budget, _tessellation
 from .scene_text import _check_keys, _did_you_mean, _got, _Reader, _show
 from .scene_types import (
     CULL_MODES, DEFAULT_MEMORY_BUDGET, DEPTH_FORMATS, DEPTH_MODES, INTERPOLATIONS, MAX_FPS, MAX_FRAME,
-    MAX_MATERIALS, MIN_FOV, MIN_FPS, MIN_NEAR, NORMAL_TRANSFORMS, SINGLE_SAMPLE_TRANSPARENCY, TRANSPARENCY_MODES,
-    Binding, Camera, ImageSettings, Light, Material, Rotation, SceneObject, Vec3,
+    MAX_MATERIALS, MIN_FOV, MIN_FPS, MIN_NEAR, NORMAL_TRANSFORMS, SINGLE_SAMPLE_TRANSPARENCY, Binding, Camera,
+    ImageSettings, Light, Material, Rotation, SceneObject, Vec3,
 )
 from .scene_values import (
     Parser, _at_least, _boolean, _checker, _choices, _colour, _cross, _direction, _display_colour, _image_size,
@@ -59,11 +59,21 @@ def _animation_table(r: _Reader, value: Any) -> tuple[int, int, float]:
     return start, stop, fps
 
 
+@functools.lru_cache(maxsize=4)
+def _transparency_at(revision: int) -> Parser:
+    return _choices(transparency.names())
+
+
+def _transparency(r: _Reader, path: str, value: Any) -> str:
+    """One of the transparency modes registered now (vkpipe.transparency.MODES)."""
+    return _transparency_at(transparency.revision())(r, path, value)
+
+
 _IMAGE_PARSERS: dict[str, Parser] = {
     "width": _image_size, "height": _image_size, "background": _display_colour,
     "samples": _samples, "tolerance": _positive, "depth": _choices(DEPTH_FORMATS),
     "depth_mode": _choices(DEPTH_MODES), "alpha": _boolean, "srgb": _boolean,
-    "transparency": _choices(TRANSPARENCY_MODES), "peel_layers": _peel_layers,
+    "transparency": _transparency, "peel_layers": _peel_layers,
     "normal_transform": _choices(NORMAL_TRANSFORMS), "memory_budget": _memory_budget,
 }
 _CAMERA_PARSERS: dict[str, Parser] = {

@@ -7,13 +7,14 @@ and re-exports every name here.
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 from .shading import MODELS
 from .shapes import SHAPES, Surface
+from .transparency import MODES as TRANSPARENCY
 
 Vec3 = tuple[float, float, float]
 
@@ -43,10 +44,6 @@ DEPTH_FORMATS = ("d16", "d24", "d32f")
 DEPTH_MODES = ("standard", "reversed", "reversed_infinite")
 CULL_MODES = ("back", "front", "none")
 INTERPOLATIONS = ("perspective", "affine")
-# How translucent objects are composited (see docs/scene-format.md, "Transparency").
-TRANSPARENCY_MODES = ("sorted", "unsorted", "oit", "peel")
-# Modes that composite in extra single-sample passes, so refuse MSAA.
-SINGLE_SAMPLE_TRANSPARENCY = ("oit", "peel")
 MAX_PEEL_LAYERS = 64
 NORMAL_TRANSFORMS = ("inverse_transpose", "model")
 
@@ -92,6 +89,47 @@ class _ClosedShapes(AbstractSet[str]):
         return sum(1 for _ in self)
 
 
+class _TransparencyModes(Sequence[str]):
+    """The transparency modes' names in listing order (a registered mode appears too)."""
+
+    def __getitem__(self, index):
+        return tuple(TRANSPARENCY)[index]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(tuple(TRANSPARENCY))
+
+    def __len__(self) -> int:
+        return len(TRANSPARENCY)
+
+    def __contains__(self, mode: object) -> bool:
+        return mode in TRANSPARENCY
+
+    def __eq__(self, other: object) -> bool:
+        return tuple(self) == other if isinstance(other, tuple) else NotImplemented
+
+    def __repr__(self) -> str:
+        return repr(tuple(self))
+
+
+class _SingleSampleModes(AbstractSet[str]):
+    """The modes that composite in extra single-sample passes, so refuse MSAA."""
+
+    def __contains__(self, mode: object) -> bool:
+        policy = TRANSPARENCY.get(mode) if isinstance(mode, str) else None
+        return policy is not None and policy.single_sample
+
+    def __iter__(self) -> Iterator[str]:
+        return (name for name, policy in TRANSPARENCY.items() if policy.single_sample)
+
+    def __len__(self) -> int:
+        return sum(1 for _ in self)
+
+
+# How translucent objects are composited (see docs/scene-format.md, "Transparency"):
+# live views of vkpipe.transparency.MODES.
+TRANSPARENCY_MODES: Sequence[str] = _TransparencyModes()
+SINGLE_SAMPLE_TRANSPARENCY: AbstractSet[str] = _SingleSampleModes()
+
 # The shape registry's definitions, by their older names (live views of vkpipe.shapes.SHAPES).
 SURFACE_PARAMETERS: Mapping[str, Mapping[str, float]] = _ParameterDefaults()
 MIN_TESSELLATION: Mapping[str, tuple[int, int]] = _MinimumGrids()
@@ -110,7 +148,7 @@ class ImageSettings:
     depth_mode: str = "standard"  # "standard" | "reversed" | "reversed_infinite"
     alpha: bool = False
     srgb: bool = False
-    transparency: str = "sorted"  # "sorted" | "unsorted" | "oit" | "peel"
+    transparency: str = "sorted"  # a name in vkpipe.transparency.MODES: "sorted", "unsorted", "oit", "peel"
     peel_layers: int = 8          # depth-peeling layers, 1 … MAX_PEEL_LAYERS
     normal_transform: str = "inverse_transpose"  # "inverse_transpose" | "model" (the known failure)
     # Bytes of vertex and index data the whole scene may use (DEFAULT_MEMORY_BUDGET unless
