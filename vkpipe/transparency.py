@@ -2,7 +2,7 @@
 
     from vkpipe import transparency
     transparency.MODES["oit"].pass_kind          # PASS_OIT
-    transparency.register(Translucency("additive", pass_type=AdditivePass))
+    transparency.register(transparency.Translucency("additive", pass_type=AdditivePass))
 
 A mode's definition is its policy (how the plan orders and specializes the
 translucent draws, whether it refuses MSAA) and the pass that records it
@@ -10,7 +10,8 @@ translucent draws, whether it refuses MSAA) and the pass that records it
 loader and the frame plan read it, and neither imports Vulkan. The built-in
 modes name their pass by ``"module:Class"``, imported only when a renderer
 first draws the mode; ``register`` takes a mode defined elsewhere with its
-class, ``unregister`` takes it away again.
+class, ``unregister`` takes it away again. A built-in mode is one entry of
+``_BUILTIN`` below (its pass, if new, a module beside vkpipe/forward.py).
 
 ``MODES`` lists the built-in modes in the order of the scene's error
 messages (sorted, unsorted, oit, peel), then the registered ones as they
