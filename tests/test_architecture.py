@@ -271,3 +271,32 @@ def test_the_documented_surface_renders_as_its_exact_reference(ellipsoid, render
         scene_from_dict({"object": [{"surface": "ellipsoid", "b": -1}]})
     with pytest.raises(SceneError, match="ellipsoid"):
         _ellipsoid_scene([4, 4], radius=1.0)
+
+
+def test_the_documented_pass_draws_its_mode(renderer):
+    from vkpipe import transparency
+    from vkpipe.scene import SceneError, scene_from_dict
+
+    def scene(mode, objects):
+        return scene_from_dict({
+            "image": {"width": 96, "height": 96, "transparency": mode},
+            "camera": {"eye": [0.0, 0.0, 5.0], "lookat": [0.0, 0.0, 0.0]},
+            "object": objects})
+
+    backdrop = {"surface": "plane", "width": 8.0, "height": 8.0, "tessellation": [1, 1],
+                "rotate": {"axis": [1.0, 0.0, 0.0], "angle": 90.0}, "translate": [0.0, 0.0, -2.0]}
+    glass = {"surface": "sphere", "tessellation": [32, 16], "translate": [0.0, 0.0, 1.0],
+             "material": {"kd": [0.2, 0.4, 0.9], "opacity": 0.5}}
+    exec(compile(documented_example("additive"), "docs/architecture.md", "exec"), {})
+    try:
+        opaque = renderer.render(scene("additive", [backdrop])).astype(int)
+        image = renderer.render(scene("additive", [backdrop, glass])).astype(int)
+        sorted_image = renderer.render(scene("sorted", [backdrop, glass])).astype(int)
+    finally:
+        transparency.unregister("additive")
+    # Adding can only brighten; blending over ("sorted") darkens somewhere.
+    assert (opaque > 0).all(axis=2).mean() > 0.9
+    assert (image >= opaque).all() and (image > opaque).any(axis=2).mean() > 0.1
+    assert (sorted_image < opaque).any()
+    with pytest.raises(SceneError, match="transparency"):
+        scene("additive", [backdrop])
