@@ -154,7 +154,8 @@ def test_translucency_runs_on_the_users_scene(tmp_path):
     assert cli.main(["study", "translucency", "--scene", str(path), "--quick", "-o", str(out)]) == 0
     with open(out / "translucency.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
-    assert [r["transparency"] for r in rows] == list(study_geometry.TRANSPARENCY_MODES)
+    assert [r["transparency"] for r in rows] == ["unsorted", "sorted", "oit", "peel"]
+    assert study_geometry.translucency_modes() == ("unsorted", "sorted", "oit", "peel")
     assert {(r["scene"], r["width"], r["height"]) for r in rows} == {("glass", "40", "30")}
     errors = {r["transparency"]: float(r["mean_255"]) for r in rows}
     assert errors["peel"] < errors["unsorted"]          # the exact mode beats drawing in file order

@@ -11,7 +11,7 @@ import numpy as np
 from ..compare import silhouette_band
 from ..reference.raycast import cast_scene
 from ..reference.render import scene_to_rays
-from ..scene import Scene, scene_from_dict, with_overrides
+from ..scene import TRANSPARENCY_MODES, Scene, scene_from_dict, with_overrides
 from ..shapes import SHAPES
 from .study_common import (BACKGROUND, LIGHT, SPECULAR, error_vs_reference, log, pyplot, reference_of,
                            save_figure, show_images, timed_render, write_csv)
@@ -20,7 +20,12 @@ from .study_common import (BACKGROUND, LIGHT, SPECULAR, error_vs_reference, log,
 # ---------------------------------------------------------------------------
 # Translucency order
 
-TRANSPARENCY_MODES = ("unsorted", "sorted", "oit", "peel")
+def translucency_modes() -> tuple[str, ...]:
+    """Every transparency mode (vkpipe.transparency's registry, as the scene lists
+    them), "unsorted" first: the failure the others fix is the baseline."""
+    return ("unsorted",) + tuple(mode for mode in TRANSPARENCY_MODES if mode != "unsorted")
+
+
 _SPHERES = [({"radius": 0.8}, [-0.45, 0.0, 0.0], [0.9, 0.25, 0.2], 0.5),
             ({"radius": 0.8}, [0.45, 0.1, 0.3], [0.2, 0.35, 0.9], 0.6)]
 
@@ -42,7 +47,7 @@ def translucent_scene(name: str, transparency: str, size: int = 128):
 
 
 def with_transparency(scene: Scene, transparency: str) -> Scene:
-    """``scene`` drawn with ``transparency`` (one of TRANSPARENCY_MODES) at one
+    """``scene`` drawn with ``transparency`` (one of translucency_modes()) at one
     sample: the single-sample modes refuse MSAA, and all four are compared alike."""
     one_sample = with_overrides(scene, samples=1)
     return dataclasses.replace(one_sample, image=dataclasses.replace(one_sample.image, transparency=transparency))
@@ -61,11 +66,12 @@ def study_translucency(renderer, out_dir: Path, quick: bool = False, size: int |
         name = Path(scene.source).stem if scene.source else "scene"
         cases = {name: functools.partial(with_transparency, scene)}
     frames = 1 if quick else 10
+    modes = translucency_modes()
     rows, pictures = [], {}
     for name, scene_with in cases.items():
         ref = reference_of(scene_with("sorted"))
         pictures[(name, "reference")] = ref[0]
-        for mode in TRANSPARENCY_MODES:
+        for mode in modes:
             case = scene_with(mode)
             image, ms = timed_render(renderer, case, frames)
             stats: dict = {}
@@ -78,8 +84,8 @@ def study_translucency(renderer, out_dir: Path, quick: bool = False, size: int |
         log(f"translucency: {name} done")
     write_csv(rows, out_dir / "translucency.csv")
     plt = pyplot()
-    fig, axes = plt.subplots(len(cases), 6, figsize=(12, 2.3 * len(cases)), squeeze=False,
-                             gridspec_kw={"width_ratios": [1.6, 1, 1, 1, 1, 1]})
+    fig, axes = plt.subplots(len(cases), 2 + len(modes), figsize=(4 + 2 * len(modes), 2.3 * len(cases)),
+                             squeeze=False, gridspec_kw={"width_ratios": [1.6] + [1] * (1 + len(modes))})
     for i, name in enumerate(cases):
         sel = [r for r in rows if r["scene"] == name]
         ax = axes[i, 0]
@@ -91,7 +97,7 @@ def study_translucency(renderer, out_dir: Path, quick: bool = False, size: int |
         size_text = f"{sel[0]['width']}²" if sel[0]["width"] == sel[0]["height"] else \
             f"{sel[0]['width']}x{sel[0]['height']}"
         ax.set_title(f"{name}: error and ms/frame at {size_text}", fontsize=8)
-        labels = ("reference",) + TRANSPARENCY_MODES
+        labels = ("reference",) + modes
         show_images(axes[i, 1:], [pictures[(name, m)] for m in labels],
                      [m if m == "reference" else f"{m} {r['mean_255']:.1f}"
                       for m, r in zip(labels, [None] + sel)])
