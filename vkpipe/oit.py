@@ -8,8 +8,9 @@ import dataclasses
 import vulkan as vk
 
 from .gpu_layout import COMPOSITE_OIT
-from .passes import COMPOSITE_PROGRAM, Pass, record_opaque
+from .passes import Pass, record_opaque
 from .recording import Frame, RecordContext
+from .shaders import COMPOSITE_PROGRAM
 from .vk.pipeline import PipelineState
 from .vk.target import COLOR_TARGET, DEPTH_TARGET, SHADER_INPUT, attachment, begin_rendering, forget_uses, use
 from .vk.transparency import ACCUMULATION_FORMAT, REVEALAGE_FORMAT, OitTargets

@@ -30,8 +30,6 @@ from typing import Hashable
 from .recording import Frame, RecordContext
 from .vk.pipeline import PipelineState
 
-COMPOSITE_PROGRAM = ("fullscreen.vert", "composite.frag")
-
 
 class Pass:
     """Records a frame of the transparency modes whose Translucency names it

@@ -11,8 +11,9 @@ import dataclasses
 import vulkan as vk
 
 from .gpu_layout import COMPOSITE_COPY
-from .passes import COMPOSITE_PROGRAM, Pass, record_opaque
+from .passes import Pass, record_opaque
 from .recording import Frame, RecordContext
+from .shaders import COMPOSITE_PROGRAM
 from .scene import MAX_PEEL_LAYERS
 from .vk.pipeline import PipelineState
 from .vk.target import (COLOR_TARGET, COPY_DEST, COPY_SOURCE, DEPTH_TARGET, SHADER_INPUT, attachment,
