@@ -96,7 +96,8 @@ clean:
 	rm -rf $(STAMPS) out
 
 # Benchmarks: vkpipe against moderngl (EGL, GL llvmpipe) and wgpu-py (lavapipe),
-# interleaved in one run; writes benchmarks/results/latest.{json,md}. BENCH_ARGS=--quick for a smoke run.
+# interleaved in one run; writes benchmarks/results/latest.{json,md}. BENCH_ARGS=--quick for a smoke run;
+# BENCH_ARGS="--baseline REV" also runs vkpipe as of git revision REV, for before/after ratios.
 BENCH_APT_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libopengl0
 BENCH_ARGS ?=
 .PHONY: bench bench-deps bench-steady bench-profile
@@ -120,7 +121,8 @@ bench-deps: bytecode
 
 # Accuracy against speed (docs/accuracy.md): sweep tessellation, shading and MSAA for the
 # examples and the 64-sphere scene; writes benchmarks/results/accuracy/{NAME.csv,NAME.png,summary.md}
-# and copies the three charts of the docs to docs/images/accuracy/. ACCURACY_ARGS=--quick for a smoke run.
+# and moves the three charts the docs show to docs/images/accuracy/ (their one committed copy).
+# ACCURACY_ARGS=--quick for a smoke run.
 ACCURACY_SCENES := $(wildcard examples/*.toml) benchmarks/accuracy/spheres64_depths.toml
 ACCURACY_ARGS ?=
 .PHONY: bench-accuracy
@@ -128,7 +130,7 @@ ACCURACY_ARGS ?=
 bench-accuracy: venv
 	$(VENV)/bin/vkpipe bench $(ACCURACY_SCENES) -o benchmarks/results/accuracy --versus 256,128 $(ACCURACY_ARGS)
 	@mkdir -p docs/images/accuracy
-	cp benchmarks/results/accuracy/sphere.png benchmarks/results/accuracy/flag.png \
+	mv benchmarks/results/accuracy/sphere.png benchmarks/results/accuracy/flag.png \
 	  benchmarks/results/accuracy/spheres64_depths.png docs/images/accuracy/
 
 # Reliability figures (docs/reliability.md): memory and time of extreme inputs, each in a fresh

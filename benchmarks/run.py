@@ -75,12 +75,12 @@ class Outcome:
         return f"exit {self.rc}: {lines[-1] if lines else 'no output'}"[:300]
 
 
-def run_process(argv: list[str], timeout: float, env=None) -> Outcome:
+def run_process(argv: list[str], timeout: float, env=None, cwd: Path = ROOT) -> Outcome:
     """Run argv; wall time from spawn to exit, and the child's own peak RSS (wait4)."""
     with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
         start = time.perf_counter()
         proc = subprocess.Popen(argv, stdout=out, stderr=err, stdin=subprocess.DEVNULL, env=env,
-                                cwd=ROOT)
+                                cwd=cwd)
         timed_out = threading.Event()
 
         def kill():
@@ -101,13 +101,47 @@ def run_process(argv: list[str], timeout: float, env=None) -> Outcome:
                        timed_out.is_set())
 
 
+class Baseline:
+    """vkpipe as of another git revision, run as one more peer: a detached worktree
+    of this checkout, whose own benchmarks/vkpipe_bench.py imports its own vkpipe
+    (PYTHONPATH and the working folder put it first). Its ratio is this tree's
+    speed against that revision's, measured interleaved in the same run."""
+
+    def __init__(self, revision: str) -> None:
+        commit = subprocess.run(["git", "rev-parse", "--short", f"{revision}^{{commit}}"], cwd=ROOT,
+                                capture_output=True, text=True)
+        if commit.returncode != 0:
+            raise SystemExit(f"run.py: --baseline {revision!r} is not a git revision of {ROOT}")
+        self.name = f"vkpipe@{commit.stdout.strip()}"
+        self.folder = Path(tempfile.mkdtemp(prefix="vkpipe-baseline-"))
+        subprocess.run(["git", "worktree", "add", "--detach", "--quiet", str(self.folder), commit.stdout.strip()],
+                       cwd=ROOT, check=True)
+        self.env = {**os.environ, "PYTHONPATH": str(self.folder),
+                    # Its own pipeline cache: the two trees must not rewrite each other's.
+                    "XDG_CACHE_HOME": str(self.folder / ".cache")}
+
+    def bench_argv(self) -> list[str]:
+        return [sys.executable, str(self.folder / "benchmarks" / "vkpipe_bench.py")]
+
+    def cold_argv(self, png: Path) -> list[str]:
+        # What the `vkpipe` console script runs, from the worktree's package.
+        return [sys.executable, "-c", "import sys; from vkpipe.cli import main; sys.exit(main())", "render",
+                str(self.folder / "benchmarks" / "scenes" / WORKLOADS["w1"].scene_file), "-o", str(png)]
+
+    def close(self) -> None:
+        subprocess.run(["git", "worktree", "remove", "--force", str(self.folder)], cwd=ROOT, check=False)
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+
 def bench_process(peer: str, workload: str, frames: int, warmup: int, save: Path | None,
-                  timeout: float) -> dict:
-    argv = [sys.executable, str(ENTRIES[peer]), "--workload", workload,
-            "--frames", str(frames), "--warmup", str(warmup)]
+                  timeout: float, baseline: Baseline | None = None) -> dict:
+    is_baseline = baseline is not None and peer == baseline.name
+    argv = (baseline.bench_argv() if is_baseline else [sys.executable, str(ENTRIES[peer])]) + [
+        "--workload", workload, "--frames", str(frames), "--warmup", str(warmup)]
     if save is not None:
         argv += ["--save", str(save)]
-    outcome = run_process(argv, timeout)
+    outcome = (run_process(argv, timeout, env=baseline.env, cwd=baseline.folder) if is_baseline
+               else run_process(argv, timeout))
     if outcome.rc != 0:
         return {"error": outcome.reason()}
     try:
@@ -254,6 +288,9 @@ def main() -> int:
     parser.add_argument("--peers", default="vkpipe,moderngl,wgpu")
     parser.add_argument("--out", type=Path, default=RESULTS, help="results folder")
     parser.add_argument("--timeout", type=float, default=300.0, help="seconds per subprocess")
+    parser.add_argument("--baseline", metavar="REV",
+                        help="also run vkpipe as of git revision REV (a worktree), interleaved: "
+                             "the ratio to it is this tree's speed against that revision's")
     parser.add_argument("--readme", action="store_true",
                         help="also put the tables into benchmarks/README.md (full runs only)")
     args = parser.parse_args()
@@ -269,6 +306,17 @@ def main() -> int:
     for name in peers:
         if name not in ENTRIES:
             parser.error(f"unknown peer {name!r}")
+    baseline = Baseline(args.baseline) if args.baseline else None
+    if baseline is not None:
+        peers.append(baseline.name)
+    try:
+        return _run(args, plan, rounds, cold_runs, workloads, peers, baseline)
+    finally:
+        if baseline is not None:
+            baseline.close()
+
+
+def _run(args, plan, rounds, cold_runs, workloads, peers, baseline) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     images = args.out / "images"
     if args.check:
@@ -289,7 +337,7 @@ def main() -> int:
                 if runs[peer] and all("error" in x for x in runs[peer]):
                     continue   # unavailable: don't retry every round
                 save = images / f"{w}_{peer}.png" if args.check and r == 0 else None
-                result = bench_process(peer, w, frames, warmup, save, args.timeout)
+                result = bench_process(peer, w, frames, warmup, save, args.timeout, baseline)
                 runs[peer].append(result)
                 if "error" in result:
                     log(f"{w} round {r + 1}/{rounds} {peer}: unavailable: {result['error']}")
@@ -313,11 +361,13 @@ def main() -> int:
                     if peer in errors:
                         continue
                     png = Path(tmp) / f"cold_{peer}.png"
-                    if peer == "vkpipe-api":
-                        argv = [sys.executable, str(ENTRIES["vkpipe"]), "--cold", str(png)]
+                    if baseline is not None and peer == baseline.name:
+                        outcome = run_process(baseline.cold_argv(png), args.timeout, env=baseline.env,
+                                              cwd=baseline.folder)
                     else:
-                        argv = cold_command(peer, png)
-                    outcome = run_process(argv, args.timeout)
+                        argv = ([sys.executable, str(ENTRIES["vkpipe"]), "--cold", str(png)]
+                                if peer == "vkpipe-api" else cold_command(peer, png))
+                        outcome = run_process(argv, args.timeout)
                     if outcome.rc != 0 or not png.exists():
                         errors[peer] = outcome.reason()
                         log(f"cold {peer}: unavailable: {errors[peer]}")
@@ -332,8 +382,10 @@ def main() -> int:
                               "min_s": round(min(times[peer]), 4), "max_s": round(max(times[peer]), 4),
                               "runs_s": [round(t, 4) for t in times[peer]],
                               "peak_rss_mib": round(rss[peer], 1),
-                              "command": " ".join(cold_command(peer, Path("OUT.png")))
-                              if peer != "vkpipe-api" else "benchmarks/vkpipe_bench.py --cold OUT.png"}
+                              "command": ("benchmarks/vkpipe_bench.py --cold OUT.png" if peer == "vkpipe-api"
+                                          else f"vkpipe render (as of {baseline.name}) W1 -o OUT.png"
+                                          if baseline is not None and peer == baseline.name
+                                          else " ".join(cold_command(peer, Path("OUT.png"))))}
             else:
                 cold[peer] = {"available": False, "reason": errors.get(peer, "not run")}
 

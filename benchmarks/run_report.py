@@ -49,7 +49,7 @@ def markdown(report: dict) -> str:
     header += " | W1 cold s | peak RSS MiB, median (" + " / ".join(w.upper() for w in workloads) + ") |"
     lines += [header, "|---" * (len(workloads) + 3) + "|"]
     for peer in peers:
-        row = [PEER_LABELS[peer]]
+        row = [PEER_LABELS.get(peer, peer)]
         for w in workloads:
             row.append(fmt_ms(res[w][peer]))
         c = cold.get(peer)
@@ -66,7 +66,7 @@ def markdown(report: dict) -> str:
         for peer in peers:
             if peer == "vkpipe":
                 continue
-            row = [PEER_LABELS[peer]]
+            row = [PEER_LABELS.get(peer, peer)]
             for w in workloads:
                 ratio = report["ratios"][w].get(peer)
                 row.append("–" if ratio is None else f"{ratio:.2f} {'✓' if ratio <= TARGET_RATIO else '✗'}")
@@ -84,7 +84,7 @@ def markdown(report: dict) -> str:
         for peer in peers:
             if peer == "vkpipe":
                 continue
-            row = [PEER_LABELS[peer]]
+            row = [PEER_LABELS.get(peer, peer)]
             for w in workloads:
                 per = report["ratios"]["per_round"].get(w, {}).get(peer)
                 row.append("–" if not per else ", ".join(f"{x:.2f}" for x in per))
@@ -93,7 +93,7 @@ def markdown(report: dict) -> str:
                 row.append("–" if ratio is None else f"{ratio:.2f}")
             lines.append("| " + " | ".join(row) + " |")
         lines += ["", "CPU ms per frame: " + "; ".join(
-            f"{SHORT_NAMES[p]} " + " / ".join(
+            f"{SHORT_NAMES.get(p, p)} " + " / ".join(
                 f"{res[w][p]['cpu_ms_per_frame']:.1f}" if res[w][p].get("available") else "–" for w in workloads)
             for p in peers) + f" ({' / '.join(w.upper() for w in workloads)})."]
     if "vkpipe" in cold and cold["vkpipe"].get("available"):
