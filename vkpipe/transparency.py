@@ -23,9 +23,9 @@ from __future__ import annotations
 import importlib
 from collections.abc import Mapping
 from dataclasses import dataclass
-from types import MappingProxyType
 
 from .gpu_layout import PASS_COLOUR, PASS_OIT, PASS_PEEL
+from .registry import Registry
 
 __all__ = ["MODES", "Translucency", "names", "pass_type", "register", "revision", "unregister"]
 
@@ -53,10 +53,11 @@ _BUILTIN = (
     Translucency("peel", "vkpipe.peel:PeelPass", pass_kind=PASS_PEEL, single_sample=True),
 )
 
-_modes: dict[str, Translucency] = {mode.name: mode for mode in _BUILTIN}
-_revision = 0
+_registry: Registry[Translucency] = Registry("transparency", order=_BUILTIN.index)
+for _mode in _BUILTIN:
+    _registry.add_builtin(_mode.name, _mode)
 
-MODES: Mapping[str, Translucency] = MappingProxyType(_modes)
+MODES: Mapping[str, Translucency] = _registry.view
 """Every transparency mode by name, in listing order (a live view: ``register`` adds to it)."""
 
 
@@ -69,40 +70,17 @@ def register(mode: Translucency) -> Translucency:
         raise TypeError(f"expected a Translucency, got {type(mode).__name__}")
     if not isinstance(mode.pass_type, type):
         raise TypeError(f"transparency {mode.name!r}: pass_type must be a Pass subclass, got {mode.pass_type!r}")
-    existing = _modes.get(mode.name)
-    if existing is not None and existing != mode:
-        raise ValueError(f"transparency {mode.name!r} is already defined")
-    if existing is None:
-        global _revision
-        _modes[mode.name] = mode
-        _revision += 1
-    return mode
+    return _registry.register(mode.name, mode)
 
 
-def unregister(name: str) -> None:
-    """Remove a mode added by ``register`` (nothing if there is none); the
-    built-in modes stay."""
-    global _revision
-    if any(mode.name == name for mode in _BUILTIN):
-        raise ValueError(f"transparency {name!r} is built in")
-    if _modes.pop(name, None) is not None:
-        _revision += 1
-
-
-def names() -> tuple[str, ...]:
-    """The modes' names in listing order."""
-    return tuple(_modes)
-
-
-def revision() -> int:
-    """A number that changes whenever a mode is registered or unregistered: what
-    tables built from ``MODES`` (the scene loader's choices) compare to stay current."""
-    return _revision
+unregister = _registry.unregister       # (name): a registered mode goes; the built-ins stay
+names = _registry.names                 # the modes' names in listing order
+revision = _registry.revision           # changes whenever a mode comes or goes
 
 
 def pass_type(name: str) -> type:
     """The Pass subclass that records mode ``name`` (imported on first use)."""
-    cls = _modes[name].pass_type
+    cls = MODES[name].pass_type
     if isinstance(cls, str):
         module, _, qualname = cls.partition(":")
         cls = getattr(importlib.import_module(module), qualname)

@@ -17,29 +17,17 @@ from __future__ import annotations
 import importlib
 import pkgutil
 from collections.abc import Mapping
-from types import MappingProxyType
 
+from ..registry import Registry
 from .base import TEXTURED_DEFINE, TEXTURED_FOLDER, ShadingModel
 
 __all__ = ["MODELS", "ShadingModel", "TEXTURED_DEFINE", "TEXTURED_FOLDER", "names", "register", "revision",
            "unregister"]
 
-_models: dict[str, ShadingModel] = {}
-_builtin: set[str] = set()
-_revision = 0
+_registry: Registry[ShadingModel] = Registry("shading", order=lambda model: model.order)
 
-MODELS: Mapping[str, ShadingModel] = MappingProxyType(_models)
+MODELS: Mapping[str, ShadingModel] = _registry.view
 """Every shading model by name, in listing order (a live view: ``register`` adds to it)."""
-
-
-def _add(model: ShadingModel) -> None:
-    global _revision
-    _models[model.name] = model
-    # Built-ins by their order, then the registered ones in the order they came (a stable sort).
-    ordered = sorted(_models.values(), key=lambda m: (0, m.order) if m.name in _builtin else (1, 0))
-    _models.clear()
-    _models.update((m.name, m) for m in ordered)
-    _revision += 1
 
 
 def register(model: ShadingModel) -> ShadingModel:
@@ -49,32 +37,12 @@ def register(model: ShadingModel) -> ShadingModel:
     taken by another model."""
     if not isinstance(model, ShadingModel):
         raise TypeError(f"expected a ShadingModel, got {type(model).__name__}")
-    existing = _models.get(model.name)
-    if existing is not None and existing != model:
-        raise ValueError(f"shading {model.name!r} is already defined")
-    _add(model)
-    return model
+    return _registry.register(model.name, model)
 
 
-def unregister(name: str) -> None:
-    """Remove a model added by ``register`` (nothing if there is none); the
-    built-in models stay."""
-    global _revision
-    if name in _builtin:
-        raise ValueError(f"shading {name!r} is built in")
-    if _models.pop(name, None) is not None:
-        _revision += 1
-
-
-def names() -> tuple[str, ...]:
-    """The models' names in listing order."""
-    return tuple(_models)
-
-
-def revision() -> int:
-    """A number that changes whenever a model is registered or unregistered: what
-    tables built from ``MODELS`` (the scene loader's list of shadings) compare to stay current."""
-    return _revision
+unregister = _registry.unregister       # (name): a registered model goes; the built-ins stay
+names = _registry.names                 # the models' names in listing order
+revision = _registry.revision           # changes whenever a model comes or goes
 
 
 def _discover() -> None:
@@ -85,10 +53,7 @@ def _discover() -> None:
         model = getattr(module, "MODEL", None)
         if not isinstance(model, ShadingModel):
             raise TypeError(f"{module.__name__} defines no MODEL (a ShadingModel)")
-        if model.name in _models:
-            raise ValueError(f"shading {model.name!r} is defined twice ({module.__name__})")
-        _builtin.add(model.name)
-        _add(model)
+        _registry.add_builtin(model.name, model, module.__name__)
 
 
 _discover()

@@ -20,28 +20,16 @@ from __future__ import annotations
 import importlib
 import pkgutil
 from collections.abc import Mapping
-from types import MappingProxyType
 
+from ..registry import Registry
 from .base import Parameter, Surface, check_definition
 
 __all__ = ["SHAPES", "Parameter", "Surface", "names", "register", "revision", "unregister"]
 
-_shapes: dict[str, type[Surface]] = {}
-_builtin: set[str] = set()
-_revision = 0
+_registry: Registry[type[Surface]] = Registry("surface", order=lambda shape: shape.order)
 
-SHAPES: Mapping[str, type[Surface]] = MappingProxyType(_shapes)
+SHAPES: Mapping[str, type[Surface]] = _registry.view
 """Every shape by name, in listing order (a live view: ``register`` adds to it)."""
-
-
-def _add(cls: type[Surface]) -> None:
-    global _revision
-    _shapes[cls.name] = cls
-    # Built-ins by their order, then the registered ones (by their order, then as they came).
-    ordered = sorted(_shapes.values(), key=lambda shape: (shape.name not in _builtin, shape.order))
-    _shapes.clear()
-    _shapes.update((shape.name, shape) for shape in ordered)
-    _revision += 1
 
 
 def register(cls: type[Surface]) -> type[Surface]:
@@ -50,32 +38,12 @@ def register(cls: type[Surface]) -> type[Surface]:
     Raises TypeError if it is not a complete Surface subclass, ValueError if its
     name is taken by another shape."""
     check_definition(cls)
-    existing = _shapes.get(cls.name)
-    if existing is not None and existing is not cls:
-        raise ValueError(f"surface {cls.name!r} is already defined ({existing.__module__})")
-    _add(cls)
-    return cls
+    return _registry.register(cls.name, cls)
 
 
-def unregister(name: str) -> None:
-    """Remove a shape added by ``register`` (nothing if there is none); the
-    built-in shapes stay."""
-    global _revision
-    if name in _builtin:
-        raise ValueError(f"surface {name!r} is built in")
-    if _shapes.pop(name, None) is not None:
-        _revision += 1
-
-
-def names() -> tuple[str, ...]:
-    """The shapes' names in listing order."""
-    return tuple(_shapes)
-
-
-def revision() -> int:
-    """A number that changes whenever a shape is registered or unregistered: what
-    tables built from ``SHAPES`` (the scene loader's parsers) compare to stay current."""
-    return _revision
+unregister = _registry.unregister       # (name): a registered shape goes; the built-ins stay
+names = _registry.names                 # the shapes' names in listing order
+revision = _registry.revision           # changes whenever a shape comes or goes
 
 
 def _discover() -> None:
@@ -85,10 +53,7 @@ def _discover() -> None:
             if (isinstance(value, type) and issubclass(value, Surface) and value.__module__ == module.__name__
                     and "name" in vars(value)):
                 check_definition(value)
-                if _shapes.get(value.name, value) is not value:
-                    raise ValueError(f"surface {value.name!r} is defined twice ({module.__name__})")
-                _builtin.add(value.name)
-                _add(value)
+                _registry.add_builtin(value.name, value, module.__name__)
 
 
 _discover()
