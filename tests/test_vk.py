@@ -105,6 +105,47 @@ def test_pipeline_cache_survives_corrupt_and_foreign_files(tmp_path, monkeypatch
     assert [p.name for p in path.parent.iterdir() if p.name.startswith(".")] == []
 
 
+def test_pipeline_cache_saves_through_the_injected_writer_and_only_warns_on_failure(tmp_path):
+    from vkpipe.errors import SceneError
+    from vkpipe.pipelines import save_pipeline_cache
+    from vkpipe.vk.pipeline import PipelineCache, VkpipeWarning
+
+    path = tmp_path / "cache" / "pipelines.bin"
+    written: list[tuple] = []
+    with Instance(validation=True) as instance, Device(instance, instance.choose_device()) as device:
+        with PipelineCache(device, path, save_file=lambda p, data: written.append((p, data))):
+            pass
+        assert [p for p, _ in written] == [path] and len(written[0][1]) >= 32   # an empty file was loaded
+        with PipelineCache(device, path):
+            pass                                                # no writer: loads, never saves
+        assert not path.exists()
+        with PipelineCache(device, path, save_file=save_pipeline_cache):
+            pass                                                # the renderer's writer: imageio's atomic write
+        assert path.read_bytes() == written[0][1]
+        written.clear()
+        with PipelineCache(device, path, save_file=lambda p, data: written.append((p, data))):
+            pass
+        assert written == []                                    # unchanged: not rewritten
+
+        def refuse(error):
+            def save_file(p, data):
+                raise error
+            return save_file
+
+        path.unlink()
+        for error in (OSError(28, "No space left on device"), SceneError(f"cannot write {str(path)!r}: denied")):
+            with pytest.warns(VkpipeWarning, match="cannot save pipeline cache"):
+                with PipelineCache(device, path, save_file=refuse(error)):
+                    pass
+        blocked = tmp_path / "a file" / "pipelines.bin"
+        blocked.parent.write_bytes(b"")                         # its folder cannot be made
+        with pytest.warns(VkpipeWarning, match="cannot save pipeline cache"):
+            with PipelineCache(device, blocked, save_file=save_pipeline_cache):
+                pass
+        assert instance.validation_errors() == []
+    assert [p.name for p in tmp_path.rglob(".*")] == []        # no temporary file left
+
+
 def test_lavapipe_only_instance_loads_one_driver_and_restores_the_environment(monkeypatch, tmp_path):
     import os
 

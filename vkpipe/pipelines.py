@@ -49,12 +49,19 @@ def spirv_dir() -> Path:
     return locate()  # type: ignore[return-value]
 
 
-def create_temporary(directory, name: str) -> tuple[int, str]:
-    """imageio.create_temporary, imported when a pipeline cache is saved (the one
-    atomic-write path; vk/ imports nothing above it, so it is passed in)."""
-    from .imageio import create_temporary as create
+def save_pipeline_cache(path: Path, data: bytes) -> None:
+    """Write a pipeline cache's bytes to ``path`` through imageio.write_atomically
+    (the one atomic-write path; vk/ imports nothing above it, so PipelineCache is
+    given this as its ``save_file``), making its folder first. Raises OSError or
+    SceneError, which PipelineCache turns into a warning."""
+    from .imageio import write_atomically
 
-    return create(directory, name)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomically(path, lambda handle: handle.write(data))
+
+
+# The former name, passed by callers as PipelineCache's former ``create_temporary=``.
+create_temporary = save_pipeline_cache
 
 
 class Pipelines:

@@ -11,7 +11,7 @@ from typing import Callable
 import numpy as np
 import vulkan as vk
 
-from ..errors import DeviceError
+from ..errors import DeviceError, VkpipeError
 from .device import Device
 
 # The vertex buffer layout: position, normal, texture coordinate (32 bytes).
@@ -292,19 +292,21 @@ class PipelineCache:
     version, vendor, device, pipelineCacheUUID) or that the driver refuses is
     ignored with a warning, never trusted: some drivers crash on foreign data.
 
-    ``create_temporary(directory, name) -> (fd, path)`` makes the temporary
-    file the cache is written to before it is renamed onto ``path`` (the
-    caller's atomic-write helper: this layer imports nothing above it);
-    without it the cache is loaded from ``path`` but never saved.
+    ``save_file(path, data)`` writes the cache's bytes to ``path`` (the
+    caller's atomic-write helper: this layer imports nothing above it); an
+    OSError or VkpipeError from it is a warning, not a failure. Without it the
+    cache is loaded from ``path`` but never saved. ``create_temporary`` is the
+    former name of ``save_file``, accepted while callers move over.
     """
 
     HEADER = struct.Struct("<IIII16s")   # length, version, vendorID, deviceID, UUID
 
     def __init__(self, device: Device, path: str | os.PathLike | None = None, *,
-                 create_temporary: Callable[[Path, str], tuple[int, str]] | None = None) -> None:
+                 save_file: Callable[[Path, bytes], None] | None = None,
+                 create_temporary: Callable[[Path, bytes], None] | None = None) -> None:
         self.device = device
         self.path = Path(path) if path is not None else None
-        self._create_temporary = create_temporary
+        self._save_file = save_file if save_file is not None else create_temporary
         self.loaded_bytes = 0
         initial = self._read_initial_data()
         self._initial_data = bytes(initial)
@@ -352,25 +354,21 @@ class PipelineCache:
         return bytes(vk.ffi.buffer(buffer, size[0]))
 
     def save(self) -> None:
-        """Write the cache to ``path`` atomically (a temporary file and a rename),
-        unless it holds exactly what was loaded (lavapipe 22.3's is a bare header
-        every time: nothing to write on every run)."""
-        if self.path is None or self._create_temporary is None:
+        """Write the cache to ``path`` through ``save_file``, unless it holds exactly
+        what was loaded (lavapipe 22.3's is a bare header every time: nothing to
+        write on every run). A failure to write is a warning: the cache is an
+        optimisation, and the next run builds its pipelines again."""
+        if self.path is None or self._save_file is None:
             return
         data = self.data()
         if data == self._initial_data:
             return
-        temporary = None
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            fd, temporary = self._create_temporary(self.path.parent, self.path.name)
-            with os.fdopen(fd, "wb") as handle:
-                handle.write(data)
-            os.replace(temporary, self.path)
+            self._save_file(self.path, data)
         except OSError as error:
-            if temporary is not None and os.path.exists(temporary):
-                os.unlink(temporary)
             _warn(f"cannot save pipeline cache {self.path}: {error.strerror or error}")
+        except VkpipeError as error:
+            _warn(f"cannot save pipeline cache {self.path}: {error}")
 
     def close(self) -> None:
         if self.handle is not None:
