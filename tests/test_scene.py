@@ -631,6 +631,95 @@ def test_msaa_override_is_refused_for_single_sample_transparency(mode):
     assert with_overrides(parse(SPHERE), samples=4).image.samples == 4
 
 
+TWO_OBJECTS = ('[material.shared]\nkd = [0.5, 0.5, 0.5]\n'
+               '[[object]]\nsurface = "sphere"\ntessellation = [8, 4]\nmaterial = "shared"\n'
+               '[[object]]\nsurface = "torus"\nmaterial = "shared"\n'
+               '[[object]]\nsurface = "plane"\nmaterial = { shading = "npr" }\n')
+
+
+def test_overrides_of_image_shading_and_tessellation_are_applied():
+    scene = parse("[image]\nsamples = 4\n" + TWO_OBJECTS)
+    changed = with_overrides(scene, samples=1, tolerance=0.5, alpha=True, transparency="oit",
+                             shading="flat", tessellation=(16, 8))
+    image = changed.image
+    assert (image.samples, image.tolerance, image.alpha, image.transparency) == (1, 0.5, True, "oit")
+    assert [o.material.shading for o in changed.objects] == ["flat"] * 3
+    assert [o.tessellation for o in changed.objects] == [(16, 8)] * 3
+    assert changed.objects[0].material is changed.objects[1].material        # still one shared material
+    assert changed.materials["shared"] is changed.objects[0].material
+    assert changed.objects[0].material.kd == (0.5, 0.5, 0.5)
+    assert all(new.shape is old.shape for new, old in zip(changed.objects, scene.objects))
+    # The original is untouched.
+    assert (scene.image.samples, scene.objects[0].tessellation, scene.objects[2].material.shading) == (4, (8, 4), "npr")
+    # One per object: None keeps that object's; an unchanged object is the scene's own.
+    mixed = with_overrides(scene, tessellation=[None, [6, 3], "auto"], shading="phong")
+    assert [o.tessellation for o in mixed.objects] == [(8, 4), (6, 3), "auto"]
+    assert mixed.objects[0] is scene.objects[0] and mixed.objects[2].material.shading == "phong"
+    assert with_overrides(scene, tessellation="auto").objects[0].tessellation == "auto"
+    assert with_overrides(scene, tolerance=2).image.tolerance == 2.0
+
+
+def _override_error(scene: Scene, **kwargs) -> SceneError:
+    with pytest.raises(SceneError) as info:
+        with_overrides(scene, **kwargs)
+    return info.value
+
+
+@pytest.mark.parametrize("kwargs, key_path, needle, loader_text", [
+    ({"tolerance": 0}, "image.tolerance", "must be > 0, got 0", "[image]\ntolerance = 0\n"),
+    ({"tolerance": True}, "image.tolerance", "must be a number", "[image]\ntolerance = true\n"),
+    ({"alpha": 1}, "image.alpha", "must be true or false, got 1", "[image]\nalpha = 1\n"),
+    ({"transparency": "sortd"}, "image.transparency", 'must be one of "sorted"',
+     '[image]\ntransparency = "sortd"\n'),
+    ({"transparency": "oit"}, "image.transparency", 'transparency = "oit" is not supported with samples = 4',
+     '[image]\nsamples = 4\ntransparency = "oit"\n'),
+    ({"shading": "phongg"}, "object[0].material.shading", 'must be one of "phong"',
+     '[[object]]\nsurface = "sphere"\nmaterial = { shading = "phongg" }\n'),
+    ({"tessellation": (2, 1)}, "object[0].tessellation", "must be at least [3, 2] for a sphere",
+     '[[object]]\nsurface = "sphere"\ntessellation = [2, 1]\n'),
+    ({"tessellation": "fine"}, "object[0].tessellation", 'must be "auto" or two integers [M, N]',
+     '[[object]]\nsurface = "sphere"\ntessellation = "fine"\n'),
+    ({"tessellation": (8, 4.0)}, "object[0].tessellation", 'must be "auto" or two integers [M, N]',
+     '[[object]]\nsurface = "sphere"\ntessellation = [8, 4.0]\n'),
+    ({"tessellation": (100000, 100000)}, "object[0].tessellation", "of vertex and index memory, over the",
+     '[[object]]\nsurface = "sphere"\ntessellation = [100000, 100000]\n'),
+])
+def test_bad_overrides_are_the_loaders_errors(kwargs, key_path, needle, loader_text):
+    scene = parse("[image]\nsamples = 4\n" + TWO_OBJECTS)
+    error = _override_error(scene, **kwargs)
+    assert error.key_path == key_path and needle in str(error)
+    assert (error.file, error.line) == (None, None)                 # no file: one line, no location
+    loaded = error_of(loader_text)
+    assert (loaded.key_path, loaded.message, loaded.hint) == (error.key_path, error.message, error.hint)
+
+
+def test_tessellation_overrides_keep_to_the_scene_memory_budget():
+    text = '[image]\nmemory_budget = "1MiB"\n[[object]]\nsurface = "sphere"\n[[object]]\nsurface = "torus"\n'
+    scene = parse(text)
+    assert with_overrides(scene, tessellation=[(100, 100), None]).objects[0].tessellation == (100, 100)
+    error = _override_error(scene, tessellation=(100, 100))        # each fits, the two do not
+    loaded = error_of(text.replace('"torus"\n', '"torus"\ntessellation = [100, 100]\n')
+                      .replace('"sphere"\n', '"sphere"\ntessellation = [100, 100]\n'))
+    assert "the fixed tessellations of the scene need" in error.message
+    assert (loaded.key_path, loaded.message, loaded.hint) == (error.key_path, error.message, error.hint)
+    count = _override_error(scene, tessellation=[(8, 4)])
+    assert count.key_path == "tessellation" and "must give one tessellation per object (2), got 1" in str(count)
+
+
+def test_accuracy_variant_refuses_an_out_of_range_tessellation():
+    from vkpipe.tools.accuracy_sweep import variant
+
+    scene = parse(TWO_OBJECTS)
+    assert [o.tessellation for o in variant(scene, tessellation=(2, 1)).objects] == [(3, 2), (3, 3), (2, 1)]
+    for grid, needle in (((100000, 100000), "of vertex and index memory"),
+                         ("fine", 'must be "auto" or two integers'),
+                         ([(8, 4)], "one tessellation per object")):
+        with pytest.raises(SceneError, match=needle):
+            variant(scene, tessellation=grid)
+    with pytest.raises(SceneError, match="must be one of"):
+        variant(scene, shading="glossy")
+
+
 # --------------------------------------------------------------------------
 # The line locator on its own
 

@@ -22,19 +22,19 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from .errors import SceneError
 from .gpu_layout import INDEX_BYTES, VERTEX_BYTES
 from .limits import MAX_FLAG_K, MAX_MAGNITUDE, MAX_SIZE, MIN_SIZE
 from .scene_budget import (
-    MAX_MEMORY_BUDGET, _check_memory_budget, fixed_tessellations, mesh_bytes, parse_memory_budget,
+    MAX_MEMORY_BUDGET, _check_memory_budget, _tessellation, fixed_tessellations, mesh_bytes, parse_memory_budget,
 )
 from .scene_frames import _scene_at, _scene_bindings
 from .scene_tables import (
-    _TOP_LEVEL_KEYS, _animation_table, _array_of_tables, _camera, _check_transparency_samples, _image, _light,
-    _materials, _object, _shape_tables,
+    _IMAGE_PARSERS, _TOP_LEVEL_KEYS, _animation_table, _array_of_tables, _camera, _check_transparency_samples,
+    _image, _light, _material_parsers, _materials, _object, _shape_tables,
 )
 from .scene_text import (
     MAX_KEY_PARTS, _check_keys, _Locator, _parse_toml, _read_scene_file, _Reader, _show, format_bytes,
@@ -149,17 +149,90 @@ def with_frames(scene: Scene, start: int, stop: int) -> Scene:
 
 
 def with_overrides(scene: Scene, *, width: int | None = None, height: int | None = None,
-                   samples: int | None = None) -> Scene:
-    """Apply command-line overrides, validated like the scene keys they replace."""
+                   samples: int | None = None, tolerance: float | None = None, alpha: bool | None = None,
+                   transparency: str | None = None, shading: str | None = None,
+                   tessellation: str | tuple[int, int] | Sequence[Any] | None = None) -> Scene:
+    """The scene with some values replaced (the CLI's --width, --height, --samples; a
+    tool's variants), each validated by the loader's own parser of the scene key it
+    replaces, so a bad one is the loader's one-line SceneError:
+
+    - ``width``, ``height``, ``samples``: as the ``[image]`` keys, named --width ...;
+    - ``tolerance``, ``alpha``, ``transparency``: as the ``[image]`` keys (a mode that
+      composites single-sample images refuses samples > 1, at image.transparency);
+    - ``shading``: every object's material.shading (a name of vkpipe.shading.MODELS);
+    - ``tessellation``: every object's, "auto" or [M, N]; or a sequence with one per
+      object (None keeps that object's). Each fixed one is at least its shape's
+      minimum grid, and the fixed tessellations stay within the memory budget.
+
+    Only what changes is new: the other objects and materials are the scene's own."""
     r = _Reader(None, _Locator(""), None)
-    changes: dict[str, int] = {}
+    image: dict[str, Any] = {}
     if width is not None:
-        changes["width"] = _image_size(r, "--width", width)
+        image["width"] = _image_size(r, "--width", width)
     if height is not None:
-        changes["height"] = _image_size(r, "--height", height)
+        image["height"] = _image_size(r, "--height", height)
     if samples is not None:
-        changes["samples"] = _samples(r, "--samples", samples)
-        _check_transparency_samples(r, "--samples", scene.image.transparency, changes["samples"])
-    if not changes:
-        return scene
-    return dataclasses.replace(scene, image=dataclasses.replace(scene.image, **changes))
+        image["samples"] = _samples(r, "--samples", samples)
+    for key, value in (("tolerance", tolerance), ("alpha", alpha), ("transparency", transparency)):
+        if value is not None:
+            image[key] = _IMAGE_PARSERS[key](r, f"image.{key}", value)
+    if samples is not None or transparency is not None:
+        _check_transparency_samples(r, "image.transparency" if transparency is not None else "--samples",
+                                    image.get("transparency", scene.image.transparency),
+                                    image.get("samples", scene.image.samples))
+    changes: dict[str, Any] = {}
+    if image:
+        changes["image"] = dataclasses.replace(scene.image, **image)
+    if shading is not None:
+        path = "object[0].material.shading" if scene.objects else "material.shading"
+        changes.update(_with_shading(scene, _material_parsers()["shading"](r, path, shading)))
+    if tessellation is not None:
+        objects = _with_tessellations(r, changes.get("objects", scene.objects), tessellation,
+                                      scene.image.memory_budget)
+        changes["objects"] = objects
+    return dataclasses.replace(scene, **changes) if changes else scene
+
+
+def _with_shading(scene: Scene, shading: str) -> dict[str, Any]:
+    """The objects and named materials of ``scene`` with every material's shading
+    replaced; a material shared before is shared after."""
+    shaded: dict[int, Material] = {}
+
+    def swap(material: Material) -> Material:
+        if material.shading == shading:
+            return material
+        new = shaded.get(id(material))
+        if new is None:
+            new = shaded[id(material)] = dataclasses.replace(material, shading=shading)
+        return new
+
+    objects = tuple(_changed(obj, material=swap(obj.material)) for obj in scene.objects)
+    return {"objects": objects, "materials": {name: swap(m) for name, m in scene.materials.items()}}
+
+
+def _with_tessellations(r: _Reader, objects: tuple[SceneObject, ...], tessellation: Any,
+                        budget: int) -> tuple[SceneObject, ...]:
+    """``objects`` with their tessellations replaced (see with_overrides), each parsed
+    as the loader parses the object's key, then the scene's budget checked again."""
+    per_object = isinstance(tessellation, (list, tuple)) and all(
+        t is None or isinstance(t, (str, list, tuple)) for t in tessellation)
+    if not per_object:
+        tessellation = [tessellation] * len(objects)
+    elif len(tessellation) != len(objects):
+        raise r.error("tessellation", f"must give one tessellation per object ({len(objects)}), "
+                      f"got {len(tessellation)}")
+    changed = tuple(obj if value is None else _changed(
+        obj, tessellation=_tessellation(r, f"object[{i}].tessellation", value, obj.surface, budget))
+        for i, (obj, value) in enumerate(zip(objects, tessellation)))
+    _check_memory_budget(r, changed, budget)
+    return changed
+
+
+def _changed(obj: SceneObject, **changes: Any) -> SceneObject:
+    """``obj`` with ``changes`` (itself if none changes a value), keeping the shape
+    instance it holds (see SceneObject.shape), as the loader builds objects."""
+    if all(obj.__dict__.get(key) == value for key, value in changes.items()):
+        return obj
+    new = object.__new__(SceneObject)
+    new.__dict__.update(obj.__dict__, **changes)
+    return new

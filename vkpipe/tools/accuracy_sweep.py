@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import statistics
 import sys
 from dataclasses import dataclass
@@ -92,25 +93,26 @@ def variant(scene: Scene, *, shading: str | None = None, samples: int | None = N
     is raised to each surface's minimum; a list gives one per object) and the
     image's samples, tolerance, alpha.
 
-    The samples go through ``vkpipe.scene.with_overrides``, which validates them
-    as the ``[image]`` key (transparency modes that refuse MSAA included); the
-    other values are the sweep's own, each one a scene key accepts."""
-    objects = []
-    for i, obj in enumerate(scene.objects):
-        changes: dict = {}
-        if shading is not None:
-            changes["material"] = dataclasses.replace(obj.material, shading=shading)
-        tess = tessellation[i] if isinstance(tessellation, list) else tessellation
-        if tess == "auto":
-            changes["tessellation"] = "auto"
-        elif tess is not None:
-            mmin, nmin = obj.shape.min_grid
-            changes["tessellation"] = (max(mmin, int(tess[0])), max(nmin, int(tess[1])))
-        objects.append(dataclasses.replace(obj, **changes) if changes else obj)
-    image_changes = {k: v for k, v in (("tolerance", tolerance), ("alpha", alpha)) if v is not None}
-    changed = dataclasses.replace(scene, objects=tuple(objects),
-                                  image=dataclasses.replace(scene.image, **image_changes))
-    return with_overrides(changed, samples=samples)
+    Every value goes through ``vkpipe.scene.with_overrides``, which validates it as
+    the scene key it replaces: a bad one (a grid over the memory budget, a shading
+    model that is not registered, MSAA with a single-sample transparency mode) is
+    the loader's SceneError."""
+    if isinstance(tessellation, list):
+        if len(tessellation) == len(scene.objects):     # else with_overrides refuses the count
+            tessellation = [_raised(grid, obj.shape.min_grid) for grid, obj in zip(tessellation, scene.objects)]
+    elif tessellation is not None and not isinstance(tessellation, str):
+        tessellation = [_raised(tessellation, obj.shape.min_grid) for obj in scene.objects]
+    return with_overrides(scene, shading=shading, samples=samples, tessellation=tessellation,
+                          tolerance=tolerance, alpha=alpha)
+
+
+def _raised(grid, minimum: tuple[int, int]):
+    """A fixed grid [M, N] raised to ``minimum`` (the sweep's coarsest grids are below
+    some surfaces'); "auto", None or anything else as given, for with_overrides to judge."""
+    if (isinstance(grid, (list, tuple, np.ndarray)) and len(grid) == 2
+            and all(isinstance(n, numbers.Integral) and not isinstance(n, bool) for n in grid)):
+        return (max(minimum[0], int(grid[0])), max(minimum[1], int(grid[1])))
+    return grid
 
 
 def _grid_text(objects: list[dict], key: str) -> str:

@@ -2,7 +2,6 @@
 normals, geometry behind the eye, culling open surfaces (docs/stability.md)."""
 from __future__ import annotations
 
-import dataclasses
 import functools
 from pathlib import Path
 
@@ -49,8 +48,7 @@ def translucent_scene(name: str, transparency: str, size: int = 128):
 def with_transparency(scene: Scene, transparency: str) -> Scene:
     """``scene`` drawn with ``transparency`` (one of translucency_modes()) at one
     sample: the single-sample modes refuse MSAA, and all four are compared alike."""
-    one_sample = with_overrides(scene, samples=1)
-    return dataclasses.replace(one_sample, image=dataclasses.replace(one_sample.image, transparency=transparency))
+    return with_overrides(scene, samples=1, transparency=transparency)
 
 
 def study_translucency(renderer, out_dir: Path, quick: bool = False, size: int | None = None,
