@@ -659,6 +659,19 @@ def test_overrides_of_image_shading_and_tessellation_are_applied():
     assert with_overrides(scene, tolerance=2).image.tolerance == 2.0
 
 
+def test_shading_and_tessellation_overrides_hold_at_every_frame():
+    from vkpipe.scene import scene_at
+
+    scene = parse('[animation]\nframes = [0, 4]\n[material.m]\nkd = ["0.1 * frame", 0.5, 0.5]\n'
+                  '[[object]]\nsurface = "sphere"\nmaterial = "m"\n'
+                  '[[object]]\nsurface = "torus"\nmaterial = { ks = ["0.1 * frame", 0, 0] }\n')
+    later = scene_at(with_overrides(scene, shading="flat", tessellation=(8, 8)), 3)
+    assert [o.material.shading for o in later.objects] == ["flat", "flat"]
+    assert [o.tessellation for o in later.objects] == [(8, 8), (8, 8)]
+    assert later.objects[0].material.kd[0] == pytest.approx(0.3)
+    assert later.objects[1].material.ks[0] == pytest.approx(0.3)
+
+
 def _override_error(scene: Scene, **kwargs) -> SceneError:
     with pytest.raises(SceneError) as info:
         with_overrides(scene, **kwargs)
