@@ -245,8 +245,9 @@ def _band(m: np.ndarray) -> np.ndarray:
 
 from vkpipe.reference.raycast import (  # noqa: E402
     CHECKER_A, CHECKER_B, RayObject, Transform, checker_colour, checker_index, checker_interior,
-    flag_roots, intersect_surface, model_matrix, raycast_scene, rotation_matrix, shade_npr,
+    intersect_surface, model_matrix, raycast_scene, rotation_matrix, shade_npr,
 )
+from vkpipe.shapes.flag import flag_ray_roots  # noqa: E402
 
 KD, KS, KA = np.array(MAT.kd), np.array(MAT.ks), np.array(MAT.ka)
 
@@ -462,7 +463,7 @@ def test_flag_all_roots_match_brute_force_counts() -> None:
     tgt = rng.uniform([-0.2, -0.1, -D], [W + 0.2, Hf + 0.1, D], size=(n, 3))
     d = tgt - o
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    roots = flag_roots(o, d, np.full(n, 0.05), np.full(n, 15.0), W, Hf, D, K, ph)
+    roots = flag_ray_roots(o, d, np.full(n, 0.05), np.full(n, 15.0), W, Hf, D, K, ph)
     np.testing.assert_array_equal(roots[:, 0], intersect_flag(o, d, np.full(n, 0.05), np.full(n, 15.0),
                                                               W, Hf, D, K, ph))
     ts = np.linspace(0.05, 15.0, 150_001)

@@ -27,7 +27,6 @@ from typing import Sequence
 import numpy as np
 
 from ..shapes import SHAPES, Surface
-from ..shapes.flag import flag_ray_roots
 from ..shapes.mobius import mobius_coords  # noqa: F401  (re-exported)
 from ..shapes.roots import (  # noqa: F401  (re-exported)
     BISECT_STEPS, NEWTON_STEPS, NEWTON_TOL, ball_span, bracketed_newton, piece_roots,
@@ -132,11 +131,6 @@ class Transform:
         """Unit world normal from a model normal: inverse transpose of M."""
         return _normalize(n @ self.inverse)
 
-
-def flag_roots(o, d, smin, smax, W=2.0, H=1.2, D=0.1, K=10.0, phase=0.0,
-               translate: Vec = (0.0, 0.0, 0.0)) -> np.ndarray:
-    """The flag's roots with a translation (vkpipe.shapes.flag.flag_ray_roots), by its older name."""
-    return flag_ray_roots(o, d, smin, smax, W, H, D, K, phase, translate)
 
 
 def bounding_sphere(surface: str, params: dict | None = None) -> tuple[np.ndarray, float]:

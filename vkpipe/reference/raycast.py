@@ -26,9 +26,9 @@ from typing import Sequence
 import numpy as np
 
 from ..compare import compare_with_reference as compare, silhouette_band  # noqa: F401  (re-exported)
+from ..shapes.flag import flag_ray_roots
 from .geometry import (  # noqa: F401  (re-exported)
-    CLOSED, Hits, Transform, bounding_sphere, flag_roots, intersect_surface, model_matrix,
-    rotation_matrix,
+    CLOSED, Hits, Transform, bounding_sphere, intersect_surface, model_matrix, rotation_matrix,
 )
 from .shade import (  # noqa: F401  (re-exported)
     CHECKER_A, CHECKER_B, SHADERS, RayLight, RayMaterial, bilinear, checker_cells, checker_colour,
@@ -130,10 +130,10 @@ def intersect_flag(o: np.ndarray, d: np.ndarray, tmin: np.ndarray, tmax: np.ndar
                    phase: float = 0.0, translate: Vec = (0.0, 0.0, 0.0)) -> np.ndarray:
     """Smallest t in [tmin, tmax] where ray (N,3) o + t d hits the flag; NaN on a miss.
 
-    The first of :func:`flag_roots` (every root, each bisected to double
+    The first of :func:`vkpipe.shapes.flag.flag_ray_roots` (every root, each bisected to double
     precision on a piece where f is monotone, so none can be missed).
     """
-    return flag_roots(o, d, tmin, tmax, W, H, D, K, phase, translate)[:, 0]
+    return flag_ray_roots(o, d, tmin, tmax, W, H, D, K, phase, translate)[:, 0]
 
 
 def raycast_flag(cam: RayCamera, lights: Sequence[RayLight] | None,
