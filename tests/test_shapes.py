@@ -103,8 +103,8 @@ def test_equal_parameters_of_different_shapes_are_different_instances():
 def test_the_flag_is_evaluated_on_the_device_as_the_glsl_says():
     flag = make_surface("flag", {"W": 3.0, "phase": 0.5})
     assert evaluation.device_evaluable(flag) and not evaluation.device_evaluable(make_surface("sphere", {}))
-    assert dict(evaluation.KERNELS) == {"flag": "flag.comp"}
-    assert dict(evaluation.VERTEX_SOURCES) == {"flag": 1}
+    assert {name: (shape.device_kernel, shape.vertex_source) for name, shape in SHAPES.items()
+            if shape.device_kernel is not None} == {"flag": ("flag.comp", 1)}
     assert (ROOT / "shaders_glsl" / flag.device_kernel).is_file()
     common = (ROOT / "shaders_glsl" / "common.glsl").read_text()
     assert int(re.search(r"#define VERTEX_FROM_FLAG (\d+)", common).group(1)) == flag.vertex_source

@@ -21,43 +21,13 @@ float32 rounding (tests/test_evaluation.py reads the kernel's buffer back).
 """
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
-
 import numpy as np
 
 from . import gpu_layout
-from .shapes import SHAPES
 from .shapes.base import Surface
-from .shapes.flag import Flag
 
 MODES = ("vertex", "compute", "host")
-VERTEX_FROM_FLAG = Flag.vertex_source           # common.glsl's VERTEX_SOURCE values
 LOCAL_SIZE = 64                     # local_size_x of every kernel
-PARAMETER_BYTES = gpu_layout.FLAG_PARAMETER_BYTES     # the kernels' std140 parameter block
-
-
-class _DeviceTable(Mapping):
-    """surface name -> one of its device-evaluation attributes, for the shapes that
-    have a kernel (read from the registry when asked)."""
-
-    def __init__(self, attribute: str):
-        self._attribute = attribute
-
-    def __getitem__(self, name: str):
-        shape = SHAPES[name]
-        if shape.device_kernel is None:
-            raise KeyError(name)
-        return getattr(shape, self._attribute)
-
-    def __iter__(self) -> Iterator[str]:
-        return (name for name, shape in SHAPES.items() if shape.device_kernel is not None)
-
-    def __len__(self) -> int:
-        return sum(1 for _ in self)
-
-
-KERNELS: Mapping[str, str] = _DeviceTable("device_kernel")     # -> compute shader (shaders_glsl/)
-VERTEX_SOURCES: Mapping[str, int] = _DeviceTable("vertex_source")     # -> VERTEX_SOURCE
 
 
 def device_evaluable(surface: Surface) -> bool:

@@ -30,7 +30,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .screen_error import (  # noqa: F401  (chord_error_coefficients, screen_error_coefficients re-exported)
-    CHUNK, by_linear_part, chord_error_coefficients, sample_maxima, screen_error_coefficients, screen_maxima,
+    CHUNK, by_linear_part, chord_error_coefficients, screen_error_coefficients, screen_maxima,
     view_frame,
 )
 from .shapes.base import Surface
@@ -38,7 +38,6 @@ from .shapes.base import Surface
 __all__ = ["TessellationChoice", "TessellationChoices", "choose_tessellation", "choose_tessellations",
            "chord_error_coefficients", "screen_error_coefficients", "world_bounding_sphere", "error_bound_px"]
 
-_maxima = sample_maxima          # the older name (tests count its evaluations)
 
 # How many M values the optimizer tries (dense near the smallest, then geometric).
 _DENSE = 1024
