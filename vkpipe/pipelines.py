@@ -60,9 +60,6 @@ def save_pipeline_cache(path: Path, data: bytes) -> None:
     write_atomically(path, lambda handle: handle.write(data))
 
 
-# The former name, passed by callers as PipelineCache's former ``create_temporary=``.
-create_temporary = save_pipeline_cache
-
 
 class Pipelines:
     """Shader modules (made when a pipeline first needs them: a cold start uses

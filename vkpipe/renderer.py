@@ -21,7 +21,7 @@ from .forward import ForwardPass
 from .frame_stats import measured
 from .meshes import MeshCache
 from .passes import Pass
-from .pipelines import Pipelines, create_temporary, pipeline_cache_path, spirv_dir  # noqa: F401 (re-exported)
+from .pipelines import Pipelines, pipeline_cache_path, save_pipeline_cache, spirv_dir  # noqa: F401 (re-exported)
 from .gpu_layout import TEXTURE_IMAGE
 from .plan import FramePlan, Planner, check_limits, cull_clusters
 from .commands import CommandRecorder, frame_draws
@@ -100,7 +100,7 @@ class Renderer:
         self.device = stack.enter_context(Device(self.instance, physical))
         self.layout = stack.enter_context(DescriptorLayout(self.device))
         self.pipeline_cache = stack.enter_context(PipelineCache(self.device, pipeline_cache_path(self.device),
-                                                                create_temporary=create_temporary))
+                                                                save_file=save_pipeline_cache))
         self.library = Pipelines(self.device, self.layout, self.pipeline_cache.handle,
                                  lambda name: self._read_spirv(name))
         stack.callback(self.library.close_shaders)

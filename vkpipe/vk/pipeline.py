@@ -295,18 +295,16 @@ class PipelineCache:
     ``save_file(path, data)`` writes the cache's bytes to ``path`` (the
     caller's atomic-write helper: this layer imports nothing above it); an
     OSError or VkpipeError from it is a warning, not a failure. Without it the
-    cache is loaded from ``path`` but never saved. ``create_temporary`` is the
-    former name of ``save_file``, accepted while callers move over.
+    cache is loaded from ``path`` but never saved.
     """
 
     HEADER = struct.Struct("<IIII16s")   # length, version, vendorID, deviceID, UUID
 
     def __init__(self, device: Device, path: str | os.PathLike | None = None, *,
-                 save_file: Callable[[Path, bytes], None] | None = None,
-                 create_temporary: Callable[[Path, bytes], None] | None = None) -> None:
+                 save_file: Callable[[Path, bytes], None] | None = None) -> None:
         self.device = device
         self.path = Path(path) if path is not None else None
-        self._save_file = save_file if save_file is not None else create_temporary
+        self._save_file = save_file
         self.loaded_bytes = 0
         initial = self._read_initial_data()
         self._initial_data = bytes(initial)
