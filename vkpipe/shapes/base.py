@@ -9,9 +9,10 @@ NaN or zero.
 
 A concrete surface is a class that declares its schema and the rest of its
 definition as class attributes and implements r(u, v); declaring
-``parameters`` makes it a frozen dataclass whose fields are those parameters,
-in that order, so an instance is immutable, hashable and equal to another
-exactly when the class and every parameter are the same (caches key on it).
+``parameters`` makes those parameters, in that order, its only fields: an
+instance is immutable, hashable and equal to another exactly when the class
+and every parameter are the same (caches key on it), as a frozen dataclass
+would be, without a dataclass's code generation per class at import.
 """
 from __future__ import annotations
 
@@ -93,11 +94,43 @@ class Surface(ABC):
         cls.parameters = parameters
         if "min_grid" in cls.__dict__:
             cls.min_segments = tuple(cls.min_grid)
-        # The parameters become the dataclass fields (and nothing else does).
-        cls.__annotations__ = {key: float for key in parameters}
+        # The parameters become the fields (and nothing else does); a class attribute
+        # holds each default.
         for key, spec in parameters.items():
             setattr(cls, key, float(spec.default))
-        dataclasses.dataclass(frozen=True)(cls)
+        cls._fields = tuple(parameters)
+
+    def __init__(self, *args: float, **params: float) -> None:
+        fields = self._fields
+        if len(args) > len(fields):
+            raise TypeError(f"{type(self).__name__} takes at most {len(fields)} parameters, got {len(args)}")
+        values = dict(zip(fields, args))
+        for key, value in params.items():
+            if key not in self.parameters or key in values:
+                raise TypeError(f"{type(self).__name__} got an unexpected or repeated parameter {key!r}")
+            values[key] = value
+        for key in fields:
+            object.__setattr__(self, key, values.get(key, getattr(type(self), key)))
+
+    def _values(self) -> tuple:
+        return tuple(getattr(self, key) for key in self._fields)
+
+    def __eq__(self, other: object):
+        if other.__class__ is not self.__class__:
+            return NotImplemented
+        return self._values() == other._values()
+
+    def __hash__(self) -> int:
+        return hash(self._values())
+
+    def __repr__(self) -> str:
+        return f"{type(self).__qualname__}({', '.join(f'{k}={getattr(self, k)!r}' for k in self._fields)})"
+
+    def __setattr__(self, name: str, value) -> None:
+        raise dataclasses.FrozenInstanceError(f"cannot assign to field {name!r}")
+
+    def __delattr__(self, name: str) -> None:
+        raise dataclasses.FrozenInstanceError(f"cannot delete field {name!r}")
 
     @classmethod
     def from_params(cls, params: Mapping[str, float]) -> "Surface":
@@ -204,7 +237,7 @@ def check_definition(cls: type) -> None:
     definition (the registry checks every shape it lists)."""
     if not (isinstance(cls, type) and issubclass(cls, Surface)):
         raise TypeError(f"a shape must be a Surface subclass, got {cls!r}")
-    if not dataclasses.is_dataclass(cls) or getattr(cls, "__abstractmethods__", None):
+    if getattr(cls, "_fields", None) is None or getattr(cls, "__abstractmethods__", None):
         missing = ", ".join(sorted(getattr(cls, "__abstractmethods__", ()))) or "parameters"
         raise TypeError(f"{cls.__name__} is not a complete shape: it lacks {missing}")
     name = getattr(cls, "name", None)
