@@ -116,6 +116,9 @@ class Baseline:
         self.folder = Path(tempfile.mkdtemp(prefix="vkpipe-baseline-"))
         subprocess.run(["git", "worktree", "add", "--detach", "--quiet", str(self.folder), commit.stdout.strip()],
                        cwd=ROOT, check=True)
+        # Compiled as `make bytecode` compiles the checkout (and pip an installed wheel):
+        # with PYTHONDONTWRITEBYTECODE set, every cold start would recompile it otherwise.
+        subprocess.run([sys.executable, "-m", "compileall", "-q", str(self.folder / "vkpipe")], check=True)
         self.env = {**os.environ, "PYTHONPATH": str(self.folder),
                     # Its own pipeline cache: the two trees must not rewrite each other's.
                     "XDG_CACHE_HOME": str(self.folder / ".cache")}
@@ -306,6 +309,7 @@ def main() -> int:
     for name in peers:
         if name not in ENTRIES:
             parser.error(f"unknown peer {name!r}")
+    args.out = args.out.resolve()      # the baseline runs in its own worktree
     baseline = Baseline(args.baseline) if args.baseline else None
     if baseline is not None:
         peers.append(baseline.name)

@@ -59,7 +59,7 @@ def markdown(report: dict) -> str:
                               else "–" for w in workloads))
         lines.append("| " + " | ".join(row) + " |")
     if "vkpipe" in peers and len(peers) > 1:
-        lines += ["", f"vkpipe ÷ peer (same run; the issue's target is ≤ {TARGET_RATIO}; "
+        lines += ["", f"vkpipe ÷ peer (same run; the speed target is ≤ {TARGET_RATIO}; "
                       "< 1 means vkpipe is faster):", ""]
         lines += ["| vkpipe ÷ | " + " | ".join(w.upper() for w in workloads) + " | W1 cold | W2 RSS |",
                   "|---" * (len(workloads) + 3) + "|"]
