@@ -42,7 +42,7 @@ MIN_TRIANGLES = 2048             # fewer: the whole mesh costs less than the tes
 # below the snapping error, about (perimeter · 1/512 px): θ < ~6/512 px divided by
 # its smallest altitude in pixels. A cluster is dropped only if it faces away by
 # more than max(ANGLE_MARGIN, SNAP_PIXELS / its smallest projected altitude),
-# SNAP_PIXELS ~1.3× that bound. W2 then draws 57.8 % of its triangles.
+# SNAP_PIXELS ~1.3× that bound (what W2 then draws: docs/performance.md).
 ANGLE_MARGIN = 0.02
 SNAP_PIXELS = 1.0 / 64.0
 DRAW_COMMAND_WORDS = 5           # VkDrawIndexedIndirectCommand: 5 uint32

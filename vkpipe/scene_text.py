@@ -22,7 +22,7 @@ from .scene_types import MAX_SCENE_BYTES, Binding
 
 try:
     # A dependency: the parser the standard library's tomllib was copied from, compiled
-    # (3-4x faster on a scene of 10,000 objects, and quicker to import). Newer releases
+    # (faster on large scenes and quicker to import: docs/performance.md). Newer releases
     # also read TOML 1.1 (e.g. newlines and a trailing comma in inline tables).
     import tomli as tomllib
 except ImportError:
@@ -83,7 +83,7 @@ def _parse_toml(text: str, source: str | None) -> dict[str, Any]:
     """The tables of TOML text; every way the text or the parser can fail is a SceneError."""
     if (line := _long_key_line(text)) is not None:
         # tomllib keeps every prefix of a dotted key: time and memory grow with the square
-        # of the parts (30,000 parts: 40 s), so a 2 MB file could exhaust the machine.
+        # of the parts (docs/performance.md), so a 2 MB file could exhaust the machine.
         raise SceneError(f"invalid TOML: a dotted key of more than {MAX_KEY_PARTS} parts",
                          file=source, line=line)
     try:
