@@ -297,40 +297,26 @@ def _object(r: _Reader, index: int, value: Any, materials: Mapping[str, Material
     _check_keys(r, path, table, parsers, parameter_hint)
     params = dict(defaults)
     values: dict[str, Any] = {"tessellation": "auto", "material": _DEFAULT_MATERIAL, "cull": tables.cull[surface]}
-    expressions = r.expressions
     for key, raw in table.items():
         parse = parsers[key]
         if parse is not None:
+            seen = r.expressions
             (params if key in defaults else values)[key] = parse(r, f"{path}.{key}", raw)
+            if r.expressions != seen:
+                # A value holding an expression: bound, in file order (an inline material's
+                # bindings are recorded as it is parsed, at its key's place).
+                r.bind(("object", index), Binding(f"{path}.{key}", key, parse, raw,
+                                                  "params" if key in defaults else ""))
         elif key == "tessellation":
             values[key] = _tessellation(r, f"{path}.{key}", raw, surface, budget)
         elif key == "material":
             values[key] = _object_material(r, f"{path}.{key}", raw, materials, index)
-    if r.expressions != expressions:
-        _bind_object(r, index, table, parsers, defaults)
     # What SceneObject(...) does, less its per-field object.__setattr__ (a frozen
     # dataclass's __init__): a third of the time of an object, 100,000 times over.
     obj = object.__new__(SceneObject)
     obj.__dict__.update(_OBJECT_DEFAULTS, surface=surface, params=params, index=index, **values,
                         _shape=_shape(r, tables.classes[surface], params))
     return obj
-
-
-def _bind_object(r: _Reader, index: int, table: Mapping[str, Any], parsers: Mapping[str, Parser | None],
-                 defaults: Mapping[str, float]) -> None:
-    """Record the bindings of an object that holds expressions (found by parsing its values
-    again: only animated objects pay for it), in file order."""
-    path, owner = f"object[{index}]", ("object", index)
-    for key, raw in table.items():
-        parse = parsers[key]
-        if parse is not None:
-            expressions = r.expressions
-            parse(r, f"{path}.{key}", raw)
-            if r.expressions != expressions:
-                r.bind(owner, Binding(f"{path}.{key}", key, parse, raw, "params" if key in defaults else ""))
-    # Its inline material's bindings were recorded as it was parsed: sort all by key.
-    order = {key: i for i, key in enumerate(table)}
-    r.bindings[owner].sort(key=lambda b: order[b.path[len(path) + 1:].split(".", 1)[0]])
 
 
 def _shape(r: _Reader, cls: type[Surface], params: dict[str, float]) -> Surface:
