@@ -205,12 +205,11 @@ def test_frame_stats_keep_the_stats_dict_keys():
 def test_every_transparency_mode_has_a_plan_policy_and_a_pass():
     from vkpipe import transparency
     from vkpipe.passes import Pass
-    from vkpipe.plan import TRANSLUCENCY
     from vkpipe.scene import SINGLE_SAMPLE_TRANSPARENCY, TRANSPARENCY_MODES
 
     assert tuple(TRANSPARENCY_MODES) == transparency.names() == ("sorted", "unsorted", "oit", "peel")
     assert set(SINGLE_SAMPLE_TRANSPARENCY) == {"oit", "peel"}
-    assert all(TRANSLUCENCY[mode].name == mode for mode in TRANSLUCENCY)
+    assert all(transparency.MODES[mode].name == mode for mode in transparency.MODES)
     assert all(issubclass(transparency.pass_type(mode), Pass) for mode in TRANSPARENCY_MODES)
     assert transparency.pass_type("sorted") is transparency.pass_type("unsorted")   # one forward pass
 

@@ -231,3 +231,26 @@ def test_a_model_added_as_one_definition_is_loaded_rendered_and_referenced(rende
         unregister("outline")
     with pytest.raises(SceneError, match="outline"):
         scene([sphere("outline", 32, 16)], size=64)
+
+
+def test_a_model_replaced_or_removed_after_a_render_is_not_drawn_from_the_last_frame(renderer):
+    """The renderer resubmits the last frame of the same scene object; a model registered
+    again under the same name (or removed) since must be planned anew, not drawn as before."""
+    swap = ShadingModel(name="swap", vertex_shader="surface.vert", fragment_shader="npr.frag", textured=True,
+                        material_fields=MODELS["npr"].material_fields, reference="npr")
+    register(swap)
+    try:
+        ours = scene([sphere("swap", 32, 16)], size=64)
+        npr = renderer.render(scene([sphere("npr", 32, 16)], size=64))
+        as_npr = renderer.render(ours)                        # now the renderer's last frame
+        assert np.array_equal(as_npr, npr)
+        unregister("swap")
+        register(dataclasses.replace(swap, fragment_shader="phong.frag", reference="phong"))
+        as_phong = renderer.render(ours)                      # the same Scene object
+        assert np.array_equal(as_phong, renderer.render(scene([sphere("phong", 32, 16)], size=64)))
+        assert not np.array_equal(as_npr, as_phong)
+        unregister("swap")
+        with pytest.raises(SceneError, match=r"object\[0\]\.material\.shading must be one of"):
+            renderer.render(ours)
+    finally:
+        unregister("swap")

@@ -14,7 +14,6 @@ draw item's cluster bounds (kept beside the mesh buffers on the device).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -35,8 +34,6 @@ TEXTURE_MODES = {None: TEXTURE_NONE, "checker": TEXTURE_CHECKER}   # anything el
 DEPTH_STEPS = {"d16": 1.0 / 65535, "d24": 1.0 / 16777215}
 
 
-# The transparency modes' policies by name (a live view of vkpipe.transparency.MODES).
-TRANSLUCENCY: Mapping[str, Translucency] = MODES
 
 
 @dataclass(eq=False, slots=True)
@@ -226,7 +223,12 @@ class Planner:
             program_key = (material.shading, texture_mode != TEXTURE_NONE)
             program = programs.get(program_key)
             if program is None:
-                program = programs[program_key] = MODELS[material.shading].program(program_key[1])
+                model = MODELS.get(material.shading)
+                if model is None:   # the loader's message, for a model unregistered since it loaded
+                    listed = ", ".join(f'"{name}"' for name in MODELS)
+                    raise SceneError(f'must be one of {listed}, got "{material.shading}"', file=scene.source,
+                                     key_path=f"object[{obj.index}].material.shading")
+                program = programs[program_key] = model.program(program_key[1])
             items.append(DrawItem(
                 obj=obj, row=row, slot=len(items),
                 mesh=MeshSource(shape, m, n, mode, clustered, vertex_source), texture_mode=texture_mode,

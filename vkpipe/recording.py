@@ -13,7 +13,7 @@ from typing import Callable
 import numpy as np
 import vulkan as vk
 
-from . import clusters, gpu_layout
+from . import clusters, gpu_layout, shading, shapes, transparency
 from .gpu_layout import FRAME_DATA_BYTES, OBJECT_DATA_BYTES
 from .meshes import DeviceEvaluation, MeshBuffers
 from .plan import FramePlan
@@ -62,6 +62,14 @@ class LastFrame:
     opaque: list[Draw]
     translucent: list[Draw]
     evaluations: list[DeviceEvaluation]
+    # The registries' revisions it was planned under: a shading model or transparency
+    # mode replaced since must not be drawn with the old one's programs or pass.
+    definitions: tuple[int, int, int] = (0, 0, 0)
+
+
+def definitions_revision() -> tuple[int, int, int]:
+    """The shapes', shading models' and transparency modes' registry revisions."""
+    return shapes.revision(), shading.revision(), transparency.revision()
 
 
 class FrameBuffers:

@@ -23,9 +23,9 @@ from .meshes import MeshCache
 from .passes import Pass
 from .pipelines import Pipelines, pipeline_cache_path, save_pipeline_cache, spirv_dir  # noqa: F401 (re-exported)
 from .gpu_layout import TEXTURE_IMAGE
-from .plan import FramePlan, Planner, check_limits, cull_clusters
+from .plan import FramePlan, Planner, cull_clusters
 from .commands import CommandRecorder, frame_draws
-from .recording import Frame, FrameBuffers, LastFrame, RecordContext, Targets
+from .recording import Frame, FrameBuffers, LastFrame, RecordContext, Targets, definitions_revision
 from .scene import Scene
 from .shaders import read_spirv
 from .textures import TextureCache
@@ -215,13 +215,13 @@ class Renderer:
     # -- frame ----------------------------------------------------------------
     def _render(self, scene: Scene, stats: dict | None) -> np.ndarray:
         clock = {"start": time.perf_counter()}
-        check_limits(scene)
         image = scene.image
         color_format = vk.VK_FORMAT_R8G8B8A8_SRGB if image.srgb else vk.VK_FORMAT_R8G8B8A8_UNORM
         depth = depth_format(self.device, image.depth)
         timing = {"tessellate_ms": 0.0, "upload_ms": 0.0}
         last = self._last_frame
-        if last is None or last.scene is not scene or not last.reusable:
+        if (last is None or last.scene is not scene or not last.reusable
+                or last.definitions != definitions_revision()):
             # (The same immutable scene as the previous render reuses its draws,
             # uniform data and meshes, all still in place. Not with image textures,
             # re-checked every render: the file may have changed; nor while a
@@ -275,7 +275,8 @@ class Renderer:
         opaque, translucent = frame_draws(plan, meshes, texture_sets, color_format, depth,
                                           self._pass(scene.image.transparency))
         reusable = not plan.reads_files and not any(mesh.cluster_triangles is not None for mesh in meshes)
-        return LastFrame(scene, reusable, plan, opaque, translucent, self.mesh_cache.frame_evaluations)
+        return LastFrame(scene, reusable, plan, opaque, translucent, self.mesh_cache.frame_evaluations,
+                         definitions_revision())
 
     def _pass(self, mode: str) -> Pass:
         """The pass object that records transparency ``mode``: one per pass class, made on first use."""
