@@ -24,7 +24,7 @@ Value = TypeVar("Value")
 class Memo:
     """A bounded cache of values derived from immutable scene parts (camera and
     object matrices): an animation that moves only some things does not
-    recompute the rest every frame. Oldest entries go first."""
+    recompute the rest every frame. The least recently used entries go first."""
 
     def __init__(self, size: int) -> None:
         self.size = size
@@ -36,6 +36,8 @@ class Memo:
             value = self.entries[key] = make()
             if len(self.entries) > self.size:
                 self.entries.popitem(last=False)
+        else:
+            self.entries.move_to_end(key)
         return value
 
 
