@@ -390,7 +390,7 @@ def test_the_auto_rule_never_overflows(surface, tolerance):
         warnings.simplefilter("error")      # no numpy warning either
         choice = choose_tessellation(shape, np.eye(4), view, 40.0, 480, 1.0, 20.0, tolerance,
                                      max_vertices=max_vertices, aspect=4 / 3)
-    minimum = surfaces.SURFACES[name].min_segments
+    minimum = surfaces.SURFACES[name].min_grid
     assert choice.m >= minimum[0] and choice.n >= minimum[1]
     assert (choice.m + 1) * (choice.n + 1) <= max_vertices
 

@@ -134,7 +134,7 @@ def test_each_maximum_is_that_of_every_sample(name, params):
         a, b, c, g = expected
         assert choice.reason == "auto"
         assert choice.pixels_per_unit == pytest.approx(g, rel=1e-12)
-        assert (choice.m, choice.n) == _cheapest_grid(a, b, c, 0.5, surface.min_segments)
+        assert (choice.m, choice.n) == _cheapest_grid(a, b, c, 0.5, surface.min_grid)
         bound = 0.125 * (a / choice.m ** 2 + 2.0 * b / (choice.m * choice.n) + c / choice.n ** 2)
         assert choice.estimated_error_px == pytest.approx(bound, rel=1e-12)
         checked += 1

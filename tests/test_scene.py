@@ -134,7 +134,7 @@ def test_smallest_tessellation_is_accepted(surface):
 
 def test_minimum_tessellation_matches_the_surfaces_module():
     import vkpipe.surfaces as surfaces
-    assert {name: cls.min_segments for name, cls in surfaces.SURFACES.items()} == MIN_TESSELLATION
+    assert {name: cls.min_grid for name, cls in surfaces.SURFACES.items()} == MIN_TESSELLATION
     assert {name: dict(p) for name, p in surfaces.SURFACE_PARAMS.items()} == SURFACE_PARAMETERS
     assert {name for name, cls in surfaces.SURFACES.items() if cls.closed} == CLOSED_SURFACES
 

@@ -67,7 +67,7 @@ def test_each_shape_declares_its_definition(name):
     assert {key: (p.default, p.positive, p.magnitude) for key, p in cls.parameters.items()} == schema
     assert list(cls.parameters) == list(schema)             # the scene format's order
     assert all(isinstance(p, Parameter) for p in cls.parameters.values())
-    assert (cls.closed, cls.min_grid, cls.min_segments) == (closed, min_grid, min_grid)
+    assert (cls.closed, cls.min_grid) == (closed, min_grid)
     assert (cls.device_kernel, cls.vertex_source) == (kernel, vertex_source)
     assert cls.orientation in (1, -1)
 

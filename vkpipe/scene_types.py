@@ -39,7 +39,6 @@ MIN_FPS, MAX_FPS = 0.01, 1000.0
 
 # The shading models when this module loaded; the loader reads vkpipe.shading.MODELS,
 # so a model registered later is accepted too.
-SHADINGS = tuple(MODELS)
 DEPTH_FORMATS = ("d16", "d24", "d32f")
 DEPTH_MODES = ("standard", "reversed", "reversed_infinite")
 CULL_MODES = ("back", "front", "none")
@@ -89,20 +88,23 @@ class _ClosedShapes(AbstractSet[str]):
         return sum(1 for _ in self)
 
 
-class _TransparencyModes(Sequence[str]):
-    """The transparency modes' names in listing order (a registered mode appears too)."""
+class _Names(Sequence[str]):
+    """The names of a registry's definitions in listing order (a registered one appears too)."""
+
+    def __init__(self, registry: Mapping[str, Any]) -> None:
+        self._registry = registry
 
     def __getitem__(self, index):
-        return tuple(TRANSPARENCY)[index]
+        return tuple(self._registry)[index]
 
     def __iter__(self) -> Iterator[str]:
-        return iter(tuple(TRANSPARENCY))
+        return iter(tuple(self._registry))
 
     def __len__(self) -> int:
-        return len(TRANSPARENCY)
+        return len(self._registry)
 
-    def __contains__(self, mode: object) -> bool:
-        return mode in TRANSPARENCY
+    def __contains__(self, name: object) -> bool:
+        return name in self._registry
 
     def __eq__(self, other: object) -> bool:
         return tuple(self) == other if isinstance(other, tuple) else NotImplemented
@@ -127,7 +129,9 @@ class _SingleSampleModes(AbstractSet[str]):
 
 # How translucent objects are composited (see docs/scene-format.md, "Transparency"):
 # live views of vkpipe.transparency.MODES.
-TRANSPARENCY_MODES: Sequence[str] = _TransparencyModes()
+TRANSPARENCY_MODES: Sequence[str] = _Names(TRANSPARENCY)
+# The shading models' names: a live view of vkpipe.shading.MODELS.
+SHADINGS: Sequence[str] = _Names(MODELS)
 SINGLE_SAMPLE_TRANSPARENCY: AbstractSet[str] = _SingleSampleModes()
 
 # The shape registry's definitions, by their older names (live views of vkpipe.shapes.SHAPES).

@@ -73,7 +73,6 @@ class Surface(ABC):
     orientation: ClassVar[int]
     # Smallest sensible grid (M, N): 3 segments per full turn of a periodic direction.
     min_grid: ClassVar[tuple[int, int]]
-    min_segments: ClassVar[tuple[int, int]]        # the same, by its older name
     # Device evaluation: the compute kernel (a shaders_glsl/ file) that writes the
     # vertices, and common.glsl's VERTEX_SOURCE value for the vertex shader (0: none;
     # gpu_layout names the values).
@@ -92,8 +91,6 @@ class Surface(ABC):
                 raise TypeError(f"{cls.__name__}.parameters must map identifiers to Parameter, "
                                 f"got {key!r}: {spec!r}")
         cls.parameters = parameters
-        if "min_grid" in cls.__dict__:
-            cls.min_segments = tuple(cls.min_grid)
         # The parameters become the fields (and nothing else does); a class attribute
         # holds each default.
         for key, spec in parameters.items():
