@@ -66,14 +66,19 @@ def markdown(report: dict) -> str:
         for peer in peers:
             if peer == "vkpipe":
                 continue
+            # The targets are against other renderers; against vkpipe's own earlier revision
+            # (--baseline) the ratio is a before/after figure, with no mark.
+            targeted = not peer.startswith("vkpipe@")
             row = [PEER_LABELS.get(peer, peer)]
             for w in workloads:
                 ratio = report["ratios"][w].get(peer)
-                row.append("–" if ratio is None else f"{ratio:.2f} {'✓' if ratio <= TARGET_RATIO else '✗'}")
+                mark = (" ✓" if ratio <= TARGET_RATIO else " ✗") if targeted and ratio is not None else ""
+                row.append("–" if ratio is None else f"{ratio:.2f}{mark}")
             ratio = report["ratios"]["cold"].get(peer)
             row.append("–" if ratio is None else f"{ratio:.2f}")
             ratio = report["ratios"]["w2_rss"].get(peer)
-            row.append("–" if ratio is None else f"{ratio:.2f} {'✓' if ratio <= 1.0 else '✗'}")
+            mark = (" ✓" if ratio <= 1.0 else " ✗") if targeted and ratio is not None else ""
+            row.append("–" if ratio is None else f"{ratio:.2f}{mark}")
             lines.append("| " + " | ".join(row) + " |")
         lines += ["", "The same ratio per round (vkpipe's process ÷ the peer's process of the same round), "
                       "and in CPU time per frame (user + system, all threads; less disturbed by other "
