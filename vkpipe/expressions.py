@@ -52,16 +52,22 @@ class ExpressionError(ValueError):
     """A malformed or unsafe expression; the message says what is wrong."""
 
 
-@lru_cache(maxsize=1024)
-def parse(text: str) -> ast.expr:
-    """The checked syntax tree of ``text`` (cached: animations re-evaluate every frame)."""
+def syntax_tree(text: str) -> ast.expr:
+    """The unchecked syntax tree of ``text``, within MAX_LENGTH (also the formula evaluator's
+    first step: vkpipe.formulas)."""
     if len(text) > MAX_LENGTH:
         raise ExpressionError(f"expression longer than {MAX_LENGTH} characters")
     try:
-        tree = ast.parse(text.strip(), mode="eval").body
+        return ast.parse(text.strip(), mode="eval").body
     except (SyntaxError, ValueError, MemoryError, RecursionError):
         # ValueError: a NUL character; MemoryError / RecursionError: the parser's own nesting limits.
         raise ExpressionError(f"is not an arithmetic expression: {text!r}") from None
+
+
+@lru_cache(maxsize=1024)
+def parse(text: str) -> ast.expr:
+    """The checked syntax tree of ``text`` (cached: animations re-evaluate every frame)."""
+    tree = syntax_tree(text)
     _check(tree, 0)
     return tree
 

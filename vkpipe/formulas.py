@@ -46,7 +46,7 @@ from typing import Callable, Mapping, NamedTuple, Optional, Sequence, Tuple
 import numpy as np
 
 from .expressions import (CONSTANTS, FUNCTIONS, MAX_DEPTH, MAX_LENGTH, VARIABLES,  # noqa: F401
-                          ExpressionError, _check)
+                          ExpressionError, _check, syntax_tree)
 
 __all__ = ["Formula", "Derivatives", "compile_formula", "first_non_finite", "ExpressionError",
            "MAX_LENGTH", "MAX_DEPTH"]
@@ -295,12 +295,7 @@ def _hint(name: str, candidates: Sequence[str]) -> str:
 def _checked_tree(text: str, variables: Tuple[str, ...]) -> ast.expr:
     """The syntax tree of ``text``, checked by ``expressions._check`` (operators, functions,
     literals, depth) and for names (``variables``, with hints) and the arity of calls."""
-    if len(text) > MAX_LENGTH:
-        raise ExpressionError(f"expression longer than {MAX_LENGTH} characters")
-    try:
-        tree, shadow = (ast.parse(text.strip(), mode="eval").body for _ in range(2))
-    except (SyntaxError, ValueError, MemoryError, RecursionError):
-        raise ExpressionError(f"is not an arithmetic expression: {text!r}") from None
+    tree, shadow = syntax_tree(text), syntax_tree(text)
     # expressions._check knows only frame and t as variables: in a copy of the tree, every
     # other plain name stands in as t, and the names are checked here, with hints.
     called = {id(n.func) for n in ast.walk(shadow) if isinstance(n, ast.Call)}
