@@ -129,16 +129,21 @@ def fixed_tessellations(objects: Iterable[SceneObject], limit: int,
     sizes: dict[tuple, tuple[int, SceneObject]] = {}
     total = 0
     for obj in objects:
-        if obj.tessellation == "auto":
+        shape = obj.shape
+        if not shape.gridded:       # a triangle mesh: its own vertices and indices
+            key: tuple = (shape,)
+        elif obj.tessellation == "auto":
             continue
-        key = (obj.surface, tuple(obj.params.values()), obj.tessellation)
+        else:
+            key = (shape, obj.tessellation)
         if key not in sizes:
-            sizes[key] = (mesh_bytes(*obj.tessellation), obj)
+            sizes[key] = (mesh_bytes(*obj.tessellation) if shape.gridded else shape.nbytes, obj)
             total += sizes[key][0]
     if total <= limit:
         return total, None
     largest = sorted(sizes.values(), key=lambda item: -item[0])[:3]
-    listed = ", ".join(f"object[{obj.index}] {_show(list(obj.tessellation))} {format_bytes(size)}"
+    listed = ", ".join(f"object[{obj.index}] "
+                       f"{_show(list(obj.tessellation)) if obj.shape.gridded else 'mesh'} {format_bytes(size)}"
                        for size, obj in largest)
     return total, (largest[0][1].index, f"the fixed tessellations of the scene need {format_bytes(total)} of "
                    f"vertex and index memory, over the {limit_text}; largest: {listed}")

@@ -101,7 +101,10 @@ def _object_at(r: _Reader, obj: SceneObject, bindings: tuple[Binding, ...],
     if material:
         changes["material"] = dataclasses.replace(obj.material, **material)
     if params is not None:
-        changes["_shape"] = type(obj.shape).from_params(params)    # see SceneObject.shape
+        try:
+            changes["_shape"] = obj.shape.with_params(params)    # see SceneObject.shape
+        except ValueError as error:     # valid at the first frame, not at this one
+            raise r.error(f"object[{obj.index}]", str(error)) from None
     # What dataclasses.replace does, less the frozen __init__'s per-field object.__setattr__
     # (as the loader builds objects): an animation may move every object of a large scene.
     moved = object.__new__(SceneObject)

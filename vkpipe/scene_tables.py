@@ -260,7 +260,8 @@ def _shape_tables_at(revision: int) -> _ShapeTables:
     return _ShapeTables(
         classes=classes,
         defaults={name: {key: spec.default for key, spec in cls.parameters.items()} for name, cls in classes.items()},
-        parsers={name: {**common, **{key: _parameter(spec) for key, spec in cls.parameters.items()}}
+        parsers={name: {**common, **{key: _parameter(spec) for key, spec in cls.parameters.items()},
+                        **dict.fromkeys(cls.object_keys)}
                  for name, cls in classes.items()},
         cull={name: "back" if cls.closed else "none" for name, cls in classes.items()},
         choices=_choices(tuple(classes)))
@@ -297,9 +298,13 @@ def _object(r: _Reader, index: int, value: Any, materials: Mapping[str, Material
     _check_keys(r, path, table, parsers, parameter_hint)
     params = dict(defaults)
     values: dict[str, Any] = {"tessellation": "auto", "material": _DEFAULT_MATERIAL, "cull": tables.cull[surface]}
+    cls = tables.classes[surface]
+    extras: dict[str, Any] = {}
     for key, raw in table.items():
         parse = parsers[key]
-        if parse is not None:
+        if key in cls.object_keys:
+            extras[key] = raw
+        elif parse is not None:
             seen = r.expressions
             (params if key in defaults else values)[key] = parse(r, f"{path}.{key}", raw)
             if r.expressions != seen:
@@ -308,14 +313,24 @@ def _object(r: _Reader, index: int, value: Any, materials: Mapping[str, Material
                 r.bind(("object", index), Binding(f"{path}.{key}", key, parse, raw,
                                                   "params" if key in defaults else ""))
         elif key == "tessellation":
+            if not cls.gridded:
+                raise r.error(f"{path}.{key}", f"does not apply to surface = \"{surface}\" (it brings its "
+                              "own triangles)", hint="remove the key")
             values[key] = _tessellation(r, f"{path}.{key}", raw, surface, budget)
         elif key == "material":
             values[key] = _object_material(r, f"{path}.{key}", raw, materials, index)
     # What SceneObject(...) does, less its per-field object.__setattr__ (a frozen
     # dataclass's __init__): a third of the time of an object, 100,000 times over.
+    if cls.object_keys:
+        # Defined by more than numbers (a formula's expressions, a mesh's file): its own
+        # reader makes it, and says what the cull default is.
+        shape, params = cls.from_object(r, path, extras, params, ("object", index))
+        if "cull" not in table:
+            values["cull"] = "back" if shape.closed else "none"
+    else:
+        shape = _shape(r, cls, params)
     obj = object.__new__(SceneObject)
-    obj.__dict__.update(_OBJECT_DEFAULTS, surface=surface, params=params, index=index, **values,
-                        _shape=_shape(r, tables.classes[surface], params))
+    obj.__dict__.update(_OBJECT_DEFAULTS, surface=surface, params=params, index=index, **values, _shape=shape)
     return obj
 
 

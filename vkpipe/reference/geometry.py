@@ -133,7 +133,7 @@ class Transform:
 
 
 
-def bounding_sphere(surface: str, params: dict | None = None) -> tuple[np.ndarray, float]:
+def bounding_sphere(surface: "str | Surface", params: dict | None = None) -> tuple[np.ndarray, float]:
     """Model-space (centre, radius) of a sphere that contains the whole surface."""
     return _shape(surface, params).reference_bounding_sphere()
 
@@ -149,7 +149,9 @@ def surface_params(surface: str, params: dict | None) -> dict[str, float]:
     return p
 
 
-def _shape(surface: str, params: dict | None) -> Surface:
+def _shape(surface: "str | Surface", params: dict | None) -> Surface:
+    if isinstance(surface, Surface):     # a shape instance (a formula, a mesh): as it is
+        return surface
     values = surface_params(surface, params)     # checks the name first
     return SHAPES[surface](**values)
 
@@ -181,12 +183,13 @@ class Hits:
                     self.front & sel)
 
 
-def intersect_surface(surface: str, params: dict | None, o: np.ndarray, d: np.ndarray,
+def intersect_surface(surface: "str | Surface", params: dict | None, o: np.ndarray, d: np.ndarray,
                       tmin: np.ndarray, tmax: np.ndarray, transform: Transform | None = None,
                       eye: Vec | None = None) -> Hits:
     """All hits with t in [tmin, tmax] of world rays o + t d (N,3) on a transformed surface.
 
     `eye` decides front/back (n . (eye - p) > 0); default: each ray's origin.
+    ``surface`` is a shape's name (with ``params``) or a shape instance.
     """
     shape = _shape(surface, params)
     tr = transform or Transform.identity()
@@ -199,8 +202,9 @@ def intersect_surface(surface: str, params: dict | None, o: np.ndarray, d: np.nd
     centre, radius = shape.reference_bounding_sphere()
     _, _, _, near = ball_span(om, dn, tmin * L, tmax * L, radius * (1.0 + 1e-9) + 1e-12, centre)
     live = np.nonzero(near)[0]
-    s_live = shape.reference_roots(om[live], dn[live], tmin[live] * L[live], tmax[live] * L[live])
-    s = np.full((len(o), max(1, s_live.shape[1])), np.nan)
+    s_live, n_live, uv_live = shape.reference_hits(om[live], dn[live], tmin[live] * L[live], tmax[live] * L[live])
+    width = max(1, s_live.shape[1])
+    s = np.full((len(o), width), np.nan)
     s[live, :s_live.shape[1]] = s_live
     t = s / L[:, None]
     ok = np.isfinite(t) & (t >= tmin[:, None]) & (t <= tmax[:, None])
@@ -210,9 +214,10 @@ def intersect_surface(surface: str, params: dict | None, o: np.ndarray, d: np.nd
     nw = np.full((N, K, 3), np.nan)
     uv = np.full((N, K, 2), np.nan)
     rows, k = np.nonzero(ok)
-    q = om[rows] + s[rows, k, None] * dn[rows]
-    nm, uv[rows, k] = shape.reference_geometry(q)
-    nw[rows, k] = tr.normal_to_world(nm)
+    where = np.full(len(o), -1)
+    where[live] = np.arange(len(live))
+    nw[rows, k] = tr.normal_to_world(n_live[where[rows], k])
+    uv[rows, k] = uv_live[where[rows], k]
     pw[rows, k] = o[rows] + t[rows, k, None] * d[rows]
     e = o[rows] if eye is None else np.asarray(eye, float)
     front = np.zeros((N, K), bool)

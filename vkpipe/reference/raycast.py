@@ -26,6 +26,7 @@ from typing import Sequence
 import numpy as np
 
 from ..compare import compare_with_reference as compare, silhouette_band  # noqa: F401  (re-exported)
+from ..shapes import Surface
 from ..shapes.flag import flag_ray_roots
 from .geometry import (  # noqa: F401  (re-exported)
     CLOSED, Hits, Transform, bounding_sphere, intersect_surface, model_matrix, rotation_matrix,
@@ -171,9 +172,15 @@ class RayObject:
     scale: float | Vec = (1.0, 1.0, 1.0)
     rotate: tuple[Vec, float] = ((0.0, 1.0, 0.0), 0.0)
     translate: Vec = (0.0, 0.0, 0.0)
+    # The shape itself, for one that its name and params do not make (a formula, a mesh).
+    shape: Surface | None = None
+
+    def geometry(self) -> "str | Surface":
+        return self.surface if self.shape is None else self.shape
 
     def culling(self) -> str:
-        c = self.cull or ("back" if self.surface in CLOSED else "none")
+        closed = self.surface in CLOSED if self.shape is None else self.shape.closed
+        c = self.cull or ("back" if closed else "none")
         if c not in ("back", "front", "none"):
             raise ValueError(f"cull must be back, front or none, got {c!r}")
         return c
@@ -186,7 +193,7 @@ class RayObject:
 
     def world_bounds(self) -> tuple[np.ndarray, float]:
         """World (centre, radius) of a sphere containing the object."""
-        centre, radius = bounding_sphere(self.surface, self.params)
+        centre, radius = bounding_sphere(self.geometry(), self.params)
         tr = self.transform()
         return tr.point_to_world(centre), float(radius * np.linalg.norm(tr.linear, 2))
 
@@ -194,7 +201,7 @@ class RayObject:
 def object_hits(obj: RayObject, o: np.ndarray, d: np.ndarray, tmin: np.ndarray,
                 tmax: np.ndarray, eye: Vec) -> Hits:
     """Every hit of rays (N,3) on obj within [tmin, tmax] that survives its culling."""
-    h = intersect_surface(obj.surface, obj.params, o, d, tmin, tmax, obj.transform(), eye)
+    h = intersect_surface(obj.geometry(), obj.params, o, d, tmin, tmax, obj.transform(), eye)
     cull = obj.culling()
     if cull == "back":
         return h.keep(h.front)

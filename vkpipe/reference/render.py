@@ -129,7 +129,10 @@ def scene_to_rays(scene) -> tuple[RayCamera, list[RayLight], list[RayObject], tu
             cull=obj.cull, opacity=float(mat.opacity),
             shading=MODELS[mat.shading].reference,   # gouraud, flat: the phong truth
             scale=tuple(obj.scale), rotate=(tuple(obj.rotate.axis), float(obj.rotate.angle)),
-            translate=tuple(obj.translate)))
+            translate=tuple(obj.translate),
+            # A built-in is made again from its name and parameters; a shape defined by
+            # more than parameters (a formula, a mesh) is passed as it is.
+            shape=obj.shape if obj.shape.object_keys else None))
     return camera, lights, objects, tuple(image.background)
 
 

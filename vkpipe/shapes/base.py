@@ -80,6 +80,12 @@ class Surface(ABC):
     vertex_source: ClassVar[int] = 0
     # Place in the registry's listing (error messages list the shapes in this order).
     order: ClassVar[float] = math.inf
+    # Keys of an [[object]] table beyond the common ones and ``parameters`` (a formula's
+    # r, constants, closed; a mesh's file, normals): ``from_object`` reads them.
+    object_keys: ClassVar[tuple[str, ...]] = ()
+    # An r(u, v) tessellated on an m × n grid (tessellation applies); False for a shape
+    # that brings its own triangles (a mesh).
+    gridded: ClassVar[bool] = True
 
     def __init_subclass__(cls, **kwargs) -> None:
         super().__init_subclass__(**kwargs)
@@ -133,6 +139,24 @@ class Surface(ABC):
     def from_params(cls, params: Mapping[str, float]) -> "Surface":
         """An instance from already-valid parameters (defaults fill the rest)."""
         return cls(**params)
+
+    @classmethod
+    def from_object(cls, reader, path: str, table: Mapping[str, object], params: dict[str, float],
+                    owner: tuple[str, int]) -> tuple["Surface", dict[str, float]]:
+        """The shape of one [[object]] whose table holds ``object_keys`` (``table``: those of
+        them given; ``params``: the parsed ``parameters``), and the object's ``params``.
+
+        ``reader`` is the scene loader's (vkpipe.scene_text._Reader): errors are
+        ``reader.error(key_path, message, hint)``; a value that is an expression of frame / t
+        is recorded with ``reader.bind(owner, Binding(key_path, name, parser, raw, "params"))``
+        so that each frame evaluates it again into ``params[name]`` and calls ``with_params``."""
+        return cls.from_params(params), params
+
+    def with_params(self, params: Mapping[str, float]) -> "Surface":
+        """This shape with other parameter values (an animation's frame): what is not a
+        parameter (a formula's expressions, a mesh's triangles) stays. Raises ValueError
+        (a one-line reason) if the shape is not valid with them."""
+        return type(self).from_params(params)
 
     @property
     def params(self) -> dict[str, float]:
@@ -211,6 +235,21 @@ class Surface(ABC):
     def reference_geometry(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """At points q (M, 3) on the surface: the oriented normal (M, 3), any length,
         pointing as orientation · r_u × r_v, and (u, v) (M, 2), in closed form."""
+
+    def reference_hits(self, o: np.ndarray, d: np.ndarray, smin: np.ndarray, smax: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every hit in [smin, smax] of the model-space rays o + s d (N, 3 each, d of unit
+        length): s (N, K) sorted per ray and NaN-padded, the oriented normal (N, K, 3), any
+        length, and (u, v) (N, K, 2), NaN in unused slots. By default the roots, then the
+        geometry at their points; a shape whose (u, v) or normal does not follow from the
+        point alone (a formula, a mesh) finds them with the roots."""
+        s = self.reference_roots(o, d, smin, smax)
+        n = np.full(s.shape + (3,), np.nan)
+        uv = np.full(s.shape + (2,), np.nan)
+        rows, k = np.nonzero(np.isfinite(s))
+        if len(rows):
+            n[rows, k], uv[rows, k] = self.reference_geometry(o[rows] + s[rows, k, None] * d[rows])
+        return s, n, uv
 
     def device_values(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """(shape, motion): the four-float vectors the device evaluation reads (the
