@@ -1,14 +1,15 @@
 """Scene -> frame plan -> Vulkan frame -> numpy image.
 
-The renderer owns one Vulkan device for its whole life. Each frame it plans
-the scene (vkpipe/plan.py, no Vulkan), gives the plan's items their meshes
-(meshes.py), textures (textures.py) and pipelines (pipelines.py), writes the
-frame's buffers (recording.py) and has the mode's pass object (passes.py)
-record it (commands.py). What it makes on the device is kept across renders.
+The renderer owns one Vulkan device for its whole life. Each frame it plans the scene
+(vkpipe/plan.py, no Vulkan), gives the plan's items their meshes (meshes.py), textures
+(textures.py) and pipelines (pipelines.py), writes the frame's buffers (recording.py) and
+has the mode's pass object (passes.py) record it (commands.py). What it makes on the
+device is kept across renders.
 """
 from __future__ import annotations
 
 import contextlib
+import os
 import threading
 import time
 
@@ -26,7 +27,7 @@ from .gpu_layout import TEXTURE_IMAGE
 from .plan import FramePlan, Planner, cull_clusters
 from .commands import CommandRecorder, frame_draws
 from .recording import Frame, FrameBuffers, LastFrame, RecordContext, Targets, definitions_revision
-from .scene import Scene
+from .scene import Scene, load_scene
 from .shaders import read_spirv
 from .textures import TextureCache
 from .vk import Device, Instance
@@ -48,13 +49,11 @@ class Renderer:
     be evaluated on the device get their vertices: "vertex" (in the vertex
     shader), "compute" (a kernel writes the vertex buffer) or "host" (numpy);
     see vkpipe/evaluation.py.
-    ``cluster_culling`` skips blocks of triangles that all face the culled way
-    (vkpipe/clusters.py); False draws every triangle of a culled object.
-    ``direct_readback`` reads the colour image in place (True) or copies it to
-    a readback buffer (False); default: in place on a CPU device (lavapipe).
+    ``cluster_culling`` skips blocks of triangles that all face the culled way (vkpipe/clusters.py);
+    False draws every triangle of a culled object. ``direct_readback`` reads the colour image in
+    place (True) or copies it to a readback buffer (False); default: in place on a CPU device.
 
-    Memory: on a CPU device the renderer asks glibc to keep freed memory
-    (vk.device.keep_freed_memory_for_cpu_driver: process-wide, see
+    Memory: on a CPU device the renderer asks glibc to keep freed memory (process-wide,
     docs/performance.md); ``VKPIPE_MALLOC_TRIM=0`` leaves malloc alone.
 
     Threads: one Renderer may be shared; its renders take turns (a lock held
@@ -62,11 +61,10 @@ class Renderer:
     flight), so each returns its own scene's image. Renderers of their own
     render in parallel (each has its device and queue).
 
-    Errors: after an exception from ``render()`` (a shader that cannot be
-    loaded, memory that cannot be allocated, ...) the next render is right;
-    if a submission, the wait for it or the device itself failed, every later
-    call raises DeviceError. The grids of a scene are chosen within
-    ``[image] memory_budget`` before anything is allocated.
+    Errors: after an exception from ``render()`` (a shader that cannot be loaded,
+    memory that cannot be allocated, ...) the next render is right; if a submission,
+    the wait for it or the device itself failed, every later call raises DeviceError.
+    The grids of a scene are chosen within ``[image] memory_budget`` before anything is allocated.
     """
 
     def __init__(self, device: str | None = None, *, validation: bool | None = None,
@@ -154,14 +152,16 @@ class Renderer:
         """Command buffers recorded so far (a resubmitted frame records none)."""
         return self.recorder.recordings
 
-    def render(self, scene: Scene, *, stats: dict | None = None) -> np.ndarray:
-        """Render ``scene``; returns uint8 (H, W, 3), or (H, W, 4) with ``[image] alpha``.
+    def render(self, scene: "Scene | str | os.PathLike[str]", *, stats: dict | None = None) -> np.ndarray:
+        """Render ``scene`` (a Scene, or a scene file's path: ``load_scene``); returns uint8
+        (H, W, 3), or (H, W, 4) with ``[image] alpha``.
 
-        If ``stats`` is a dict it is filled with the timings and the
-        tessellation chosen per object (the CLI's ``--stats``; the fields of
-        vkpipe.frame_stats.FrameStats). Renders from several threads take
-        turns. After an exception the next render is right again, or, when
-        the device can no longer be trusted, every later call raises DeviceError."""
+        If ``stats`` is a dict it is filled with the timings and the tessellation chosen per
+        object (the CLI's ``--stats``; vkpipe.frame_stats.FrameStats). Renders from several
+        threads take turns. After an exception the next render is right again, or, when the
+        device can no longer be trusted, every later call raises DeviceError."""
+        if isinstance(scene, (str, os.PathLike)):
+            scene = load_scene(scene)
         with self._lock:
             if self._unusable is not None:
                 raise DeviceError(self._unusable)
