@@ -26,6 +26,9 @@ from vkpipe.transforms import look_at, model_matrix
 
 ROOT = Path(__file__).resolve().parent.parent
 BUILT_IN = ("sphere", "torus", "flag", "plane", "cylinder", "mobius", "cone")
+# Every shape the package lists, in order: the parametric built-ins above, then the shapes
+# defined by more than parameters (formula, and mesh once its module is there).
+LISTED = BUILT_IN + ("formula",) + (("mesh",) if importlib.util.find_spec("vkpipe.shapes.mesh") else ())
 
 # name: (parameter: (default, positive, magnitude)), closed, min_grid, device kernel, vertex source
 DEFINITIONS = {
@@ -48,8 +51,8 @@ SAMPLE_IDS = [name for name, _ in SAMPLES[:-1]] + ["cone-flat"]
 
 
 def test_every_built_in_shape_is_found_in_listing_order():
-    assert tuple(SHAPES) == BUILT_IN
-    assert shapes.names() == BUILT_IN
+    assert tuple(SHAPES) == LISTED
+    assert shapes.names() == LISTED
     for name, cls in SHAPES.items():
         assert issubclass(cls, Surface) and cls.name == name
         assert cls.__module__ == f"vkpipe.shapes.{name}"      # one file per shape
@@ -235,7 +238,7 @@ def ellipsoid(tmp_path):
 
 
 def test_a_shape_in_a_file_of_its_own_works_everywhere(ellipsoid):
-    assert tuple(SHAPES) == BUILT_IN + ("ellipsoid",)
+    assert tuple(SHAPES) == LISTED + ("ellipsoid",)
     shape = make_surface("ellipsoid", {"a": 1.5, "c": 0.5})
     assert isinstance(shape, ellipsoid) and shape.params == {"a": 1.5, "b": 0.7, "c": 0.5}
     with pytest.raises(SceneError, match="must be > 0"):
@@ -279,7 +282,7 @@ def test_a_shape_in_a_file_of_its_own_works_everywhere(ellipsoid):
 def test_a_registered_shape_goes_away_cleanly(ellipsoid):
     before = shapes.revision()
     shapes.unregister("ellipsoid")
-    assert tuple(SHAPES) == BUILT_IN and shapes.revision() != before
+    assert tuple(SHAPES) == LISTED and shapes.revision() != before
     with pytest.raises(SceneError, match="unknown surface 'ellipsoid'"):
         make_surface("ellipsoid", {})
     with pytest.raises(ValueError, match="unknown surface"):
@@ -303,4 +306,4 @@ def test_register_refuses_what_is_not_a_shape(ellipsoid):
         shapes.register(Incomplete)
     with pytest.raises(ValueError, match="built in"):
         shapes.unregister("sphere")
-    assert "incomplete" not in SHAPES and tuple(SHAPES) == BUILT_IN + ("ellipsoid",)
+    assert "incomplete" not in SHAPES and tuple(SHAPES) == LISTED + ("ellipsoid",)

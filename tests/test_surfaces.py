@@ -19,8 +19,9 @@ F32 = 4e-7   # relative float32 precision, a few ulps
 
 def test_every_built_in_shape_is_checked_here():
     """A new shape file needs an instance in ALL (and its closed form below), so that
-    every test of this module covers it."""
-    assert [name for name in SURFACES] == list(dict.fromkeys(s.name for s in ALL))
+    every test of this module covers it. The shapes defined by more than parameters have
+    their own test files (tests/test_formula_surface.py, tests/test_mesh_files.py)."""
+    assert [name for name in SURFACES if name not in ("formula", "mesh")] == list(dict.fromkeys(s.name for s in ALL))
 
 
 def on_surface_residual(s: Surface, p: np.ndarray) -> np.ndarray:
@@ -314,7 +315,9 @@ def test_mobius_seam_and_formula():
 
 
 def test_make_surface_names_params_defaults():
-    assert set(SURFACES) == {"sphere", "torus", "flag", "plane", "cylinder", "mobius", "cone"}
+    assert set(SURFACES) - {"formula", "mesh"} == {"sphere", "torus", "flag", "plane", "cylinder", "mobius",
+                                                   "cone"}
+    assert "formula" in SURFACES and dict(SURFACE_PARAMS["formula"]) == {}
     assert dict(SURFACE_PARAMS["torus"]) == {"R": 1.0, "r": 0.3}
     assert dict(SURFACE_PARAMS["flag"]) == {"W": 2.0, "H": 1.2, "D": 0.1, "K": 10.0, "phase": 0.0}
     assert dict(SURFACE_PARAMS["sphere"]) == {"radius": 1.0}

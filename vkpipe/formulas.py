@@ -332,13 +332,15 @@ class Formula:
     def __repr__(self) -> str:
         return f"Formula({self.text!r}, variables={self.variables!r}, wrt={self.wrt!r})"
 
-    def evaluate(self, values: Mapping[str, "np.typing.ArrayLike"], order: int = 0):
+    def evaluate(self, values: Mapping[str, "np.typing.ArrayLike"], order: int = 0, errors: str = "ignore"):
         """The formula over arrays: ``values`` binds the variables it uses (arrays that
         broadcast together, or numbers). Order 0: the value, an array; order 1: Derivatives
         with the first partial derivatives in the ``wrt`` variables; order 2: the second too.
         Every array has the broadcast shape of all given values of the formula's variables
         (so a constant formula fills the grid), float64; elements may be inf or NaN
-        (see ``first_non_finite``)."""
+        (see ``first_non_finite``). ``errors = "raise"`` raises FloatingPointError at the
+        first operation that divides by zero, overflows or leaves its domain instead (to
+        say why an element is not finite)."""
         if order not in (0, 1, 2):
             raise ValueError(f"order must be 0, 1 or 2, not {order!r}")
         env = {}
@@ -356,7 +358,7 @@ class Formula:
         except ValueError:
             raise ExpressionError(f"the values of {', '.join(env)} do not broadcast together") from None
         function, depends = self._compiled[order]
-        with np.errstate(all="ignore"):
+        with np.errstate(all=errors):
             result = function(env)
         parts = result if depends else _lift(result, (1, 3, 6)[order])
         arrays = [np.array(np.broadcast_to(p, shape), dtype=np.float64) for p in parts]

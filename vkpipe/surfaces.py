@@ -76,6 +76,9 @@ def make_surface(name: str, params: Mapping[str, float]) -> Surface:
     if cls is None:
         raise SceneError(f"unknown surface {name!r}; expected one of {', '.join(SHAPES)}",
                          hint=_hint(name, SHAPES))
+    if cls.object_keys:
+        raise SceneError(f"surface {name!r} is defined by {', '.join(cls.object_keys)}, not by parameters "
+                         f"alone: make it with {cls.__name__}(...)")
     schema = cls.parameters
     values: dict[str, float] = {}
     for key, value in params.items():
