@@ -18,12 +18,25 @@ A shape is evaluable on the device when its definition names a kernel
 common.glsl's VERTEX_SOURCE) and gives the values they read (``device_values``):
 today the flag. Both device paths agree with numpy's float64 evaluation to
 float32 rounding (tests/test_evaluation.py reads the kernel's buffer back).
+
+A formula surface (vkpipe.shapes.formula: ``formulas``, ``values()``) has no kernel of
+its own: vkpipe/formula_glsl.py generates one from its expressions, which
+vkpipe/runtime_shaders.py compiles at run time (cached on disk; without a compiler
+and without a cached module numpy evaluates it). Its device mode is ``"compute"``
+whatever the renderer's (there is no generated vertex shader: on W3 the compute
+kernel and the vertex shader draw the flag equally fast, docs/performance.md, and a
+kernel is one generated module instead of one per shading model), and the mesh cache
+uses the kernel only once the object's surface changes between frames: a still
+formula is tessellated once by numpy, exactly as without a compiler, so a single
+render does not depend on a compiler being installed (and pays for no compilation).
 """
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
-from . import gpu_layout
+from . import formula_glsl, gpu_layout
 from .shapes.base import Surface
 
 MODES = ("vertex", "compute", "host")
@@ -35,12 +48,69 @@ def device_evaluable(surface: Surface) -> bool:
     return surface.device_kernel is not None
 
 
+def is_formula(surface: Surface) -> bool:
+    """Whether ``surface`` is given by formula expressions (a kernel can be generated for it)."""
+    formulas = getattr(surface, "formulas", None)
+    return isinstance(formulas, tuple) and len(formulas) == 3 and callable(getattr(surface, "values", None))
+
+
+def evaluation_mode(surface: Surface, requested: str) -> str:
+    """Where ``surface``'s vertices are computed when the renderer asks for ``requested``
+    (one of MODES): as asked for a surface with a kernel and a vertex source of its own,
+    ``"compute"`` for a formula unless ``"host"`` is asked, else ``"host"``."""
+    if surface.device_kernel is not None:
+        return requested
+    if requested != "host" and is_formula(surface):
+        return "compute"
+    return "host"
+
+
+@lru_cache(maxsize=64)
+def _formula_source(texts: tuple[str, ...], variables: tuple[str, ...]) -> str | None:
+    try:
+        return formula_glsl.kernel_source(texts, variables)
+    except formula_glsl.Unsupported:
+        return None
+
+
+def formula_kernel_source(surface: Surface) -> str | None:
+    """The generated compute shader of a formula surface (vkpipe/formula_glsl.py), or None
+    for a surface that is not a formula or one float32 cannot evaluate (numpy does)."""
+    if not is_formula(surface):
+        return None
+    formulas = surface.formulas      # type: ignore[attr-defined]
+    return _formula_source(tuple(f.text for f in formulas), tuple(formulas[0].variables))
+
+
+def parameter_bytes(surface: Surface) -> int:
+    """The size of ``surface``'s kernel parameter block (``parameters``)."""
+    if surface.device_kernel is not None:
+        return gpu_layout.FLAG_PARAMETER_BYTES
+    return _formula_block(surface).nbytes
+
+
+def _formula_block(surface: Surface) -> np.ndarray:
+    names = formula_glsl.value_names(surface.formulas[0].variables)     # type: ignore[attr-defined]
+    block = gpu_layout.formula_parameters(formula_glsl.value_vectors(len(names)))
+    values = surface.values()                                           # type: ignore[attr-defined]
+    block["values"][:len(names)] = [values.get(name, 0.0) for name in names]
+    block["grid"]["flipped"] = 1 if surface.orientation < 0 else 0
+    return block
+
+
 def parameters(surface: Surface, m: int, n: int) -> np.ndarray:
-    """The kernels' parameter block (gpu_layout.FLAG_PARAMETERS) for ``surface`` on an
-    (m + 1) × (n + 1) grid, as its 12 float32 words: shape and motion (the shape's
-    ``device_values``), grid (M, N, vertex count as uint32)."""
+    """The kernel's parameter block for ``surface`` on an (m + 1) × (n + 1) grid, as
+    float32 words: for a shape with a kernel of its own gpu_layout.FLAG_PARAMETERS' 12
+    words, shape and motion (the shape's ``device_values``), grid (M, N, vertex count as
+    uint32); for a formula its Formula block (gpu_layout.formula_parameter_dtype): grid
+    (M, N, vertex count, flipped) and the values its kernel reads."""
     if surface.device_kernel is None:
-        raise ValueError(f"no device evaluation for surface {surface.name!r}")
+        if not is_formula(surface):
+            raise ValueError(f"no device evaluation for surface {surface.name!r}")
+        block = _formula_block(surface)
+        grid = block["grid"]
+        grid["m"], grid["n"], grid["vertex_count"] = m, n, (m + 1) * (n + 1)
+        return block.reshape(1).view(np.float32)
     block = gpu_layout.flag_parameters()
     block["shape"], block["motion"] = surface.device_values()
     grid = block["grid"]

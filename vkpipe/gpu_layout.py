@@ -2,7 +2,8 @@
 
 - numpy structured dtypes for the vertex buffer and the uniform blocks, with
   the std140 offsets spelled out and the field names of the GLSL members
-  (shaders_glsl/common.glsl's FrameData and ObjectData, flag.comp's Flag), so
+  (shaders_glsl/common.glsl's FrameData and ObjectData, flag.comp's Flag, the
+  generated formula kernels' Formula), so
   the renderer writes ``data["kd"]`` instead of a word index;
 - the specialization constants by name (common.glsl, output.glsl,
   composite.frag) and one function that turns named values into the int32
@@ -104,6 +105,16 @@ FLAG_PARAMETERS = _struct([
     ("grid", _vec4_of(("m", _U4, 0), ("n", _U4, 4), ("vertex_count", _U4, 8)), 32),
 ], 48)
 
+# A generated formula kernel's parameter block (vkpipe/formula_glsl.py's Formula):
+# the grid, then the formula's values (constants, frame, t) four to a vec4.
+FORMULA_GRID = _vec4_of(("m", _U4, 0), ("n", _U4, 4), ("vertex_count", _U4, 8), ("flipped", _U4, 12))
+
+
+def formula_parameter_dtype(vectors: int) -> np.dtype:
+    """The Formula block with ``vectors`` vec4 of values (formula_glsl.value_vectors)."""
+    return _struct([("grid", FORMULA_GRID, 0), ("values", (_F4, 4 * vectors), 16)], 16 + 16 * vectors)
+
+
 # The GLSL blocks and structs these declare, by their GLSL names.
 UNIFORM_BLOCKS = {"FrameData": FRAME_DATA, "ObjectData": OBJECT_DATA, "Flag": FLAG_PARAMETERS}
 STRUCTS = {"Light": LIGHT}
@@ -126,6 +137,11 @@ def object_data(count: int) -> np.ndarray:
 def flag_parameters() -> np.ndarray:
     """One zeroed flag parameter block."""
     return np.zeros((), FLAG_PARAMETERS)
+
+
+def formula_parameters(vectors: int) -> np.ndarray:
+    """One zeroed Formula block with ``vectors`` vec4 of values."""
+    return np.zeros((), formula_parameter_dtype(vectors))
 
 
 def words(blocks: np.ndarray, first: str | None = None, last: str | None = None) -> np.ndarray:

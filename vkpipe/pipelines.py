@@ -1,7 +1,8 @@
 """The renderer's shader modules and graphics pipelines, made on first use and kept.
 
 Also where the pipeline cache persists between processes and which SPIR-V
-files the renderer may load.
+files the renderer may load (the built ones, and the generated shaders that
+vkpipe/runtime_shaders.py compiled).
 """
 from __future__ import annotations
 
@@ -11,7 +12,8 @@ from typing import Callable
 
 import vulkan as vk
 
-from .shaders import spirv_names
+from . import runtime_shaders
+from .shaders import spirv_names, user_cache_dir
 from .vk import Device
 from .vk.pipeline import DescriptorLayout, GraphicsPipeline, PipelineState, ShaderModule
 
@@ -32,13 +34,11 @@ def pipeline_cache_path(device: Device) -> Path | None:
         return None
     from . import __version__
 
-    base = os.environ.get("VKPIPE_CACHE_DIR") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "vkpipe")
     props = device.properties
     uuid = bytes(vk.ffi.buffer(props.pipelineCacheUUID, 16)).hex()
     name = (f"pipelines-{props.vendorID:04x}-{props.deviceID:04x}-{props.driverVersion:x}-{uuid}"
             f"-vkpipe{__version__}.bin")
-    return Path(base) / name
+    return user_cache_dir() / name
 
 
 def spirv_dir() -> Path:
@@ -77,11 +77,19 @@ class Pipelines:
         self.pipelines: dict[PipelineState, GraphicsPipeline] = {}
 
     def shader(self, name: str) -> ShaderModule:
+        """The module of a built SPIR-V file (``shader_names``) or of a shader compiled at
+        run time (vkpipe/runtime_shaders.py's names)."""
         module = self.shaders.get(name)
         if module is None:
-            if name not in shader_names():
+            if runtime_shaders.is_generated(name):
+                code = runtime_shaders.generated_spirv(name)
+                if code is None:
+                    raise ValueError(f"no compiled shader {name!r}")
+            elif name not in shader_names():
                 raise ValueError(f"unknown shader {name!r}")
-            module = self.shaders[name] = ShaderModule(self.device, self.read_spirv(name))
+            else:
+                code = self.read_spirv(name)
+            module = self.shaders[name] = ShaderModule(self.device, code)
         return module
 
     def pipeline(self, state: PipelineState) -> GraphicsPipeline:

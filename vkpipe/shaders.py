@@ -157,6 +157,15 @@ def spirv_names() -> frozenset[str]:
     return frozenset(target.name for target in spirv_targets())
 
 
+def user_cache_dir() -> Path:
+    """vkpipe's per-user cache folder (pipeline caches, compiled generated shaders):
+    ``$VKPIPE_CACHE_DIR``, else ``$XDG_CACHE_HOME/vkpipe``, else ``~/.cache/vkpipe``."""
+    override = os.environ.get("VKPIPE_CACHE_DIR")
+    if override:
+        return Path(override)
+    return Path(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache")) / "vkpipe"
+
+
 def main() -> int:
     """Print the build list for the Makefile: ``SOURCE OUTPUT FLAGS...``, one target a line."""
     for target in spirv_targets():
