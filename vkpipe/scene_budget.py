@@ -150,7 +150,21 @@ def fixed_tessellations(objects: Iterable[SceneObject], limit: int,
 
 
 def _check_memory_budget(r: _Reader, objects: Iterable[SceneObject], budget: int) -> None:
+    objects = list(objects)
+    for obj in objects:
+        shape = obj.shape
+        if not shape.gridded and shape.vertex_count * VERTEX_BYTES > MAX_VERTEX_BYTES:
+            raise r.error(f"object[{obj.index}].file", f"the mesh's {shape.vertex_count} vertices need "
+                          f"{format_bytes(shape.vertex_count * VERTEX_BYTES)} of vertex memory, over the "
+                          f"{format_bytes(MAX_VERTEX_BYTES)} cap on one vertex buffer",
+                          hint="use a mesh with fewer vertices")
     _, problem = fixed_tessellations(objects, *_memory_limit(budget))
     if problem is not None:
         index, message = problem
+        largest = next((obj for obj in objects if obj.index == index), None)
+        if largest is not None and not largest.shape.gridded:
+            shape = largest.shape
+            raise r.error(f"object[{index}].file", f"the mesh of {shape.triangle_count} triangles and "
+                          f"{shape.vertex_count} vertices needs {format_bytes(shape.nbytes)}: {message}",
+                          hint="use a mesh with fewer triangles, or raise [image] memory_budget")
         raise r.error(f"object[{index}].tessellation", message, hint='use fewer segments or tessellation = "auto"')

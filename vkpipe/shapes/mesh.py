@@ -111,23 +111,39 @@ def _index_array(value: ArrayLike, vertex_count: int) -> np.ndarray:
     return np.array(flat, dtype=np.uint32)
 
 
-def face_cross(positions: np.ndarray, indices: np.ndarray) -> np.ndarray:
-    """(p1 − p0) × (p2 − p0) of every triangle, (T, 3) float64: twice its area times its
-    unit normal."""
-    p = positions.astype(np.float64)
-    f = indices.reshape(-1, 3)
-    p0 = p[f[:, 0]]
-    return np.cross(p[f[:, 1]] - p0, p[f[:, 2]] - p0)
+def triangles(positions: np.ndarray, indices: np.ndarray) -> tuple[np.ndarray, float]:
+    """((p1 − p0) × (p2 − p0) of every triangle, (T, 3) float64: twice its area times its
+    unit normal; six times the signed volume the triangles enclose)."""
+    centre = (positions.min(axis=0).astype(np.float64) + positions.max(axis=0)) / 2
+    x, y, z = (positions[:, k] - centre[k] for k in range(3))      # float64, centred
+    f = indices.reshape(-1, 3).T
+    x0, y0, z0 = x[f[0]], y[f[0]], z[f[0]]
+    ax, ay, az = x[f[1]] - x0, y[f[1]] - y0, z[f[1]] - z0
+    bx, by, bz = x[f[2]] - x0, y[f[2]] - y0, z[f[2]] - z0
+    cross = np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=1)
+    volume6 = float(x0 @ cross[:, 0] + y0 @ cross[:, 1] + z0 @ cross[:, 2])
+    return cross, volume6
 
 
-def position_ids(positions: np.ndarray) -> np.ndarray:
+_MIX = tuple(np.uint64(k) for k in (0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9))
+
+
+def position_ids(positions: np.ndarray) -> np.ndarray | None:
     """For each vertex, the index of the first vertex at the same position (bitwise,
-    with −0 as 0): vertices that only a UV seam or a normal split apart."""
+    with −0 as 0): vertices that only a UV seam or a normal split apart. None when
+    no two vertices share a position (the usual case, found by a hash alone)."""
     bits = np.ascontiguousarray(positions + np.float32(0.0)).view(np.uint32)
+    wide = bits.astype(np.uint64)
+    with np.errstate(over="ignore"):
+        h = np.sort(wide[:, 0] * _MIX[0] ^ wide[:, 1] * _MIX[1] ^ wide[:, 2] * _MIX[2])
+    if not (h[1:] == h[:-1]).any():
+        return None
     order = np.lexsort((bits[:, 2], bits[:, 1], bits[:, 0]))
     sorted_bits = bits[order]
     starts = np.ones(len(order), dtype=bool)
     starts[1:] = (sorted_bits[1:] != sorted_bits[:-1]).any(axis=1)
+    if starts.all():
+        return None
     first = order[np.flatnonzero(starts)]
     ids = np.empty(len(order), dtype=np.int64)
     ids[order] = first[np.cumsum(starts) - 1]
@@ -135,45 +151,40 @@ def position_ids(positions: np.ndarray) -> np.ndarray:
 
 
 def _edges_pair_up(indices: np.ndarray, vertex_count: int) -> bool:
-    """Every directed edge (a, b) of the triangles occurs once, and so does (b, a)."""
+    """Every edge of the triangles is shared by exactly two of them, which run along it
+    in opposite directions."""
     f = indices.reshape(-1, 3).astype(np.uint64)
     a = f.reshape(-1)
     b = f[:, [1, 2, 0]].reshape(-1)
-    n = np.uint64(vertex_count)
-    forward = np.sort(a * n + b)
-    if (forward[1:] == forward[:-1]).any():
+    # Each edge once by its ends (low, high), times two, plus 1 where it runs low -> high:
+    # sorted, a closed and consistent mesh gives the pairs 2k, 2k + 1 and nothing else.
+    key = (np.minimum(a, b) * np.uint64(vertex_count) + np.maximum(a, b)) * np.uint64(2) + (a < b)
+    key.sort()
+    even, odd = key[0::2], key[1::2]
+    return (len(key) % 2 == 0 and not (even & np.uint64(1)).any()
+            and bool(np.array_equal(odd, even + np.uint64(1))))
+
+
+def is_closed(indices: np.ndarray, vertex_count: int, volume6: float, ids: np.ndarray | None) -> bool:
+    """Watertight and consistently wound, by vertex position (``ids``), fronts outward."""
+    if volume6 <= 0.0:
         return False
-    return bool(np.array_equal(forward, np.sort(b * n + a)))
+    if _edges_pair_up(indices, vertex_count):
+        return True
+    return ids is not None and _edges_pair_up(ids[indices], vertex_count)
 
 
-def is_closed(positions: np.ndarray, indices: np.ndarray, cross: np.ndarray,
-              ids: np.ndarray | None = None) -> bool:
-    """Watertight and consistently wound, by vertex position, fronts outward."""
-    v = len(positions)
-    if not _edges_pair_up(indices, v):
-        if ids is None:
-            ids = position_ids(positions)
-        merged = ids[indices]
-        if np.array_equal(merged, indices) or not _edges_pair_up(merged, v):
-            return False
-    centre = (positions.min(axis=0).astype(np.float64) + positions.max(axis=0)) / 2
-    p0 = positions[indices[0::3]] - centre
-    return float(np.einsum("ij,ij->", p0, cross)) > 0.0
-
-
-def smooth_normals(positions: np.ndarray, indices: np.ndarray, cross: np.ndarray,
-                   ids: np.ndarray | None = None) -> np.ndarray:
-    """Area-weighted vertex normals, over every triangle at each vertex's position; +z
-    where no triangle of non-zero area is."""
-    v = len(positions)
-    if ids is None:
-        ids = position_ids(positions)
-    at = ids[indices]
-    n = np.empty((v, 3))
+def smooth_normals(indices: np.ndarray, cross: np.ndarray, vertex_count: int,
+                   ids: np.ndarray | None) -> np.ndarray:
+    """Area-weighted vertex normals, over every triangle at each vertex's position
+    (``ids``); +z where no triangle of non-zero area is."""
+    at = (indices if ids is None else ids[indices]).reshape(-1, 3)
+    n = np.empty((vertex_count, 3))
     for k in range(3):
-        n[:, k] = np.bincount(at, weights=np.repeat(cross[:, k], 3), minlength=v)
-    n = n[ids]
-    return _unit_or_z(n)
+        w = cross[:, k]
+        n[:, k] = (np.bincount(at[:, 0], w, vertex_count) + np.bincount(at[:, 1], w, vertex_count)
+                   + np.bincount(at[:, 2], w, vertex_count))
+    return _unit_or_z(n if ids is None else n[ids])
 
 
 def _unit_or_z(n: np.ndarray) -> np.ndarray:
@@ -221,23 +232,23 @@ class MeshShape(Surface):
             given = _real_array("normals", normals, 3, "a normal", v)
             mode = "given"
         uv = None if uvs is None else _real_array("uvs", uvs, 2, "a texture coordinate", v)
-        cross = face_cross(p, idx)
+        cross, volume6 = triangles(p, idx)
         if not (np.einsum("ij,ij->i", cross, cross) > 0.0).any():
             raise _error("indices", f"has no triangle of non-zero area (all {len(cross)} are degenerate)")
         ids = position_ids(p)
-        closed = is_closed(p, idx, cross, ids)
+        closed = is_closed(idx, v, volume6, ids)
         if mode == "flat":
             n = np.repeat(_unit_or_z(cross.copy()), 3, axis=0)
             p, uv = p[idx], (None if uv is None else uv[idx])
             idx = np.arange(len(idx), dtype=np.uint32)
         elif mode == "smooth":
-            n = smooth_normals(p, idx, cross, ids)
+            n = smooth_normals(idx, cross, v, ids)
         else:
             n64 = given.astype(np.float64)
             length = np.sqrt(np.einsum("ij,ij->i", n64, n64))
             zero = ~(length > 0.0)
             if zero.any():
-                n64[zero] = smooth_normals(p, idx, cross, ids)[zero]
+                n64[zero] = smooth_normals(idx, cross, v, ids)[zero]
                 length[zero] = 1.0
             n = (n64 / length[:, None]).astype(np.float32)
         self._set(p, idx, n, uv, closed, digest)

@@ -73,13 +73,9 @@ def normals_rule(value: Any) -> str | SceneError:
     return SceneError(f'must be one of "file", "smooth", "flat", got {shown}', key_path="normals", hint=hint)
 
 
-def _short(path: str) -> str:
-    """The path as a message shows it: relative to the working directory when under it."""
-    try:
-        relative = os.path.relpath(path)
-    except ValueError:
-        return path
-    return path if relative.startswith("..") else relative
+def _short(path: str, limit: int = 200) -> str:
+    """The full path as a message shows it (as a texture's is): its ends when it is long."""
+    return path if len(path) <= limit else path[:limit // 2] + "..." + path[-(limit // 2):]
 
 
 def _file_error(message: str, hint: str | None = None) -> SceneError:
@@ -195,7 +191,13 @@ def _arrays(full: str, data: bytes, kind: str
     resolver = trimesh.resolvers.FilePathResolver(os.path.dirname(full))
     try:
         loaded = trimesh.load(io.BytesIO(data), file_type=kind, process=False, resolver=resolver)
-    except Exception as e:       # trimesh raises what its parsers raise: any of them
+    except IndexError as e:         # the OBJ reader indexes its vertices by the faces' numbers
+        raise _file_error(f"{_short(full)} has a triangle whose vertex index is out of range "
+                          f"({_one_line(e)})") from None
+    except ImportError:             # trimesh's fallback for text it could not decode
+        raise _file_error(f"cannot be read as {kind.upper()}: {_short(full)} is not a valid "
+                          f"{kind.upper()} file") from None
+    except Exception as e:          # trimesh raises what its parsers raise: any of them
         raise _file_error(f"cannot be read as {kind.upper()}: {_short(full)} ({_one_line(e)})") from None
     parts = _instances(trimesh, loaded)
     if not parts:
@@ -224,9 +226,11 @@ def _instances(trimesh, loaded) -> list[tuple[Any, np.ndarray | None]]:
 def _file_normals(mesh) -> np.ndarray | None:
     # trimesh computes vertex normals lazily when asked; the ones a file gave are in the
     # cache from the start (and asking would compute them otherwise).
-    if "vertex_normals" not in mesh._cache:
+    # (The cache's own dict: asking the cache itself hashes the arrays first.)
+    normals = getattr(mesh._cache, "cache", {}).get("vertex_normals")
+    if normals is None:
         return None
-    normals = np.asarray(mesh._cache["vertex_normals"], dtype=np.float64)
+    normals = np.asarray(normals, dtype=np.float64)
     return normals if normals.shape == (len(mesh.vertices), 3) else None
 
 
