@@ -24,6 +24,7 @@ surface whose front faces overlap each other (documented in docs/performance.md)
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -46,6 +47,11 @@ MIN_TRIANGLES = 2048             # fewer: the whole mesh costs less than the tes
 ANGLE_MARGIN = 0.02
 SNAP_PIXELS = 1.0 / 64.0
 DRAW_COMMAND_WORDS = 5           # VkDrawIndexedIndirectCommand: 5 uint32
+# A mesh's clusters: this many consecutive triangles of the Morton order, more for a
+# very large mesh, so that it has at most MAX_MESH_CLUSTERS (its indirect draws stay few).
+CLUSTER_TRIANGLES = 64
+MAX_MESH_CLUSTERS = 4096
+MORTON_BITS = 16                 # bits per axis (65,536 cells a side; the spread is one table look-up)
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,6 +95,69 @@ def cluster_order(indices: np.ndarray, m: int, n: int) -> tuple[np.ndarray, np.n
     reordered = indices.reshape(m * n, 6)[order].reshape(-1)
     quads_per_cluster = np.bincount(block, minlength=blocks_u * -(-n // bv))
     return np.ascontiguousarray(reordered), 2 * quads_per_cluster
+
+
+def worth_clustering(triangles: int) -> bool:
+    """Whether a mesh of this many triangles is worth cutting into clusters."""
+    return triangles >= MIN_TRIANGLES
+
+
+def mesh_cluster_size(triangles: int) -> int:
+    """Triangles per cluster of a mesh of ``triangles`` triangles."""
+    return max(CLUSTER_TRIANGLES, -(-triangles // MAX_MESH_CLUSTERS))
+
+
+@functools.lru_cache(maxsize=1)
+def _spread_bits() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per axis k, (2**MORTON_BITS,) uint64: each value's bit i moved to bit 3i + k."""
+    q = np.arange(1 << MORTON_BITS, dtype=np.uint64)
+    spread = np.zeros_like(q)
+    for bit in range(MORTON_BITS):
+        spread |= ((q >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit)
+    tables = (spread, spread << np.uint64(1), spread << np.uint64(2))
+    for table in tables:
+        table.flags.writeable = False
+    return tables
+
+
+def morton_codes(points: np.ndarray) -> np.ndarray:
+    """(K,) uint64 Morton codes of (K, 3) finite points: each coordinate quantized
+    to MORTON_BITS bits over the points' bounding box, the bits interleaved x, y, z
+    from the lowest (bit 3i + axis of the code is bit i of that axis)."""
+    points = np.asarray(points)
+    low = points.min(axis=0).astype(np.float64)
+    span = points.max(axis=0).astype(np.float64) - low
+    top = (1 << MORTON_BITS) - 1
+    scale = np.where(span > 0, top / np.where(span > 0, span, 1.0), 0.0)
+    code = np.zeros(len(points), np.uint64)
+    for axis, table in enumerate(_spread_bits()):
+        # In [0, top + a rounding error]: truncation gives 0 ... top.
+        q = ((points[:, axis] - low[axis]) * scale[axis]).astype(np.intp)
+        code |= table[q]
+    return code
+
+
+def spatial_order(positions: np.ndarray, indices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A mesh's triangles (``indices``, (3T,)) regrouped into spatial clusters, and
+    each cluster's triangle count: sorted by the Morton code of their centroids
+    (ties keep file order) and cut into runs of ``mesh_cluster_size(T)``."""
+    tri = np.asarray(indices).reshape(-1, 3)
+    count = len(tri)
+    if count == 0:
+        return np.asarray(indices).reshape(-1), np.zeros(0, np.int64)
+    # Centroids times three (the scale does not change the order), one axis at a time:
+    # three (T,) gathers instead of a (T, 3, 3) one.
+    centroids = np.empty((count, 3), np.float32)
+    for axis in range(3):
+        column = positions[:, axis]
+        centroids[:, axis] = column[tri[:, 0]] + column[tri[:, 1]] + column[tri[:, 2]]
+    order = np.argsort(morton_codes(centroids), kind="stable")
+    size = mesh_cluster_size(count)
+    full, rest = divmod(count, size)
+    triangles = np.full(full + (rest > 0), size, np.int64)
+    if rest:
+        triangles[-1] = rest
+    return np.ascontiguousarray(tri[order]).reshape(-1), triangles
 
 
 def build(positions: np.ndarray, indices: np.ndarray, triangles_per_cluster: np.ndarray) -> Clusters:

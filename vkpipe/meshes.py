@@ -1,7 +1,9 @@
 """The mesh cache: tessellated surfaces uploaded once and reused across frames.
 
 Each draw item's mesh source (vkpipe/plan.py) becomes buffers here. Meshes
-are keyed by (shape instance, M, N, clustered); a surface the vertex
+are keyed by (shape instance, M, N, clustered); a triangle mesh
+(vkpipe.shapes.mesh) by its content digest, its arrays written straight into
+the mapped vertex buffer and uploaded once; a surface the vertex
 shader evaluates (vkpipe/evaluation.py, mode "vertex") is one static grid for
 every parameter set. An object whose parameters change between
 frames (an animation) rewrites its previous mesh in place: numpy writes the
@@ -82,6 +84,15 @@ class MeshBuffers:
         return self.vertices.size + self.indices.size + extra
 
 
+def interleaved(shape: Surface) -> np.ndarray:
+    """(V, 8) float32 rows px, py, pz, nx, ny, nz, u, v of a triangle mesh's arrays."""
+    out = np.empty((shape.vertex_count, 8), dtype=np.float32)
+    out[:, 0:3] = shape.positions
+    out[:, 3:6] = shape.normals
+    out[:, 6:8] = shape.uvs
+    return out
+
+
 class MeshCache:
     """``mesh(obj, surface, m, n, timing)`` per object per frame, between
     ``begin_frame()`` and ``end_frame()``; ``abandon_frame()`` if the frame failed."""
@@ -102,6 +113,12 @@ class MeshCache:
         self.spare_buffers: dict[tuple[int, int], list[Buffer]] = {}
         self._released = 0        # bytes freed since the heap was last trimmed
         self.building = False     # between begin_frame() and end_frame()
+        # Whether buffers can be written in place (memory both device-local and host-visible,
+        # as on every CPU driver); else vk.memory stages them.
+        wanted = vk.VK_MEMORY_PROPERTY_HOST_VISIBLE_BIT | vk.VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT
+        properties = device.memory_properties
+        self.direct_upload = any((properties.memoryTypes[i].propertyFlags & wanted) == wanted
+                                 for i in range(properties.memoryTypeCount))
 
     def begin_frame(self) -> None:
         self.frame_keys = set()
@@ -150,7 +167,10 @@ class MeshCache:
         (an animation), or made; adds the time spent to ``timing``
         (tessellate_ms, upload_ms)."""
         surface, m, n, mode, clustered = source.shape, source.m, source.n, source.evaluation, source.clustered
-        if mode == "vertex":
+        if not surface.gridded:
+            # A triangle mesh: its own arrays, keyed by its content (equal meshes are equal shapes).
+            key: tuple = ("mesh", surface, clustered)
+        elif mode == "vertex":
             # The vertex shader evaluates the surface: every parameter set shares one static grid.
             key = (surface.name, "grid", m, n)
         else:
@@ -162,19 +182,27 @@ class MeshCache:
             self.meshes.move_to_end(key)
             self.frame_keys.add(key)
             if cached.cluster_triangles is not None:
-                self._build_clusters(cached, m, n)
+                self._build_clusters(cached)
             if cached.evaluation is not None and cached.evaluation not in self.frame_evaluations:
                 # Its vertices are still right; dispatching again keeps the frame's commands the same.
                 self.frame_evaluations.append(cached.evaluation)
             return cached
-        if (m + 1) * (n + 1) * VERTEX_BYTES > MAX_VERTEX_BYTES:
+        if not surface.gridded:
+            if surface.vertex_count * VERTEX_BYTES > MAX_VERTEX_BYTES:
+                self.object_meshes.pop(obj.index, None)
+                raise SceneError(f"has {surface.vertex_count} vertices, over the {MAX_VERTEX_BYTES >> 20} MiB "
+                                 "vertex memory cap", key_path=f"object[{obj.index}]")
+        elif (m + 1) * (n + 1) * VERTEX_BYTES > MAX_VERTEX_BYTES:
             raise SceneError(f"tessellation [{m}, {n}] exceeds the {MAX_VERTEX_BYTES >> 20} MiB "
                              "vertex memory cap", key_path=f"object[{obj.index}].tessellation")
         # What this call made or took out of the cache: closed if it fails half-way.
         pending: list = []
         try:
-            buffers = self._make(surface, m, n, mode, clustered, source.vertex_source, previous_key, timing,
-                                 pending)
+            if surface.gridded:
+                buffers = self._make(surface, m, n, mode, clustered, source.vertex_source, previous_key, timing,
+                                     pending)
+            else:
+                buffers = self._triangle_mesh(surface, clustered, timing, pending)
         except BaseException:
             del self.object_meshes[obj.index]
             for item in reversed(pending):
@@ -230,10 +258,54 @@ class MeshCache:
         timing["upload_ms"] += (t2 - t1) * 1e3
         return buffers
 
+    def _triangle_mesh(self, shape: Surface, clustered: bool, timing: dict, pending: list) -> MeshBuffers:
+        """Buffers of a triangle mesh (vkpipe.shapes.mesh): its arrays written straight
+        into the mapped vertex buffer in the interleaved layout (no copy on the
+        host), its indices as they are or in spatial cluster order."""
+        t0 = time.perf_counter()
+        indices, triangles = shape.indices, None
+        if clustered:
+            indices, triangles = clusters.spatial_order(shape.positions, shape.indices)
+        t1 = time.perf_counter()
+        count = shape.vertex_count
+        vertex_buffer = self._mapped_buffer(count * VERTEX_BYTES, vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT)
+        if vertex_buffer is not None:
+            pending.append(vertex_buffer)
+            rows = vertex_buffer.array(np.float32, count * 8).reshape(count, 8)
+            rows[:, 0:3] = shape.positions
+            rows[:, 3:6] = shape.normals
+            rows[:, 6:8] = shape.uvs
+        else:         # staged into device memory: the layout is made on the host first
+            vertex_buffer = self.buffer(interleaved(shape), vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT)
+            pending.append(vertex_buffer)
+        index_buffer = self.buffer(indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT)
+        pending.append(index_buffer)
+        buffers = MeshBuffers(vertices=vertex_buffer, indices=index_buffer, index_count=int(indices.size),
+                              grid=("mesh", shape.digest, clustered), cluster_triangles=triangles)
+        if clustered and (vertex_buffer.mapped is None or index_buffer.mapped is None):
+            buffers.clusters = clusters.build(shape.positions, indices, triangles)
+            buffers.cluster_triangles = None
+        timing["tessellate_ms"] += (t1 - t0) * 1e3
+        timing["upload_ms"] += (time.perf_counter() - t1) * 1e3
+        return buffers
+
+    def _mapped_buffer(self, size: int, usage: int) -> Buffer | None:
+        """A host-visible buffer of ``size`` bytes to write in place (a spare one if
+        there is one), or None where buffers are staged into device memory."""
+        spares = self.spare_buffers.get((usage, max(size, 4)))
+        if spares:
+            buffer = spares.pop()
+            if not spares:
+                del self.spare_buffers[(usage, max(size, 4))]
+            return buffer
+        if not self.direct_upload:
+            return None
+        return Buffer(self.device, size, usage, host_visible=True)
+
     @staticmethod
-    def _build_clusters(mesh: MeshBuffers, m: int, n: int) -> None:
+    def _build_clusters(mesh: MeshBuffers) -> None:
         """Cluster bounds from the mesh's own mapped buffers (its second frame)."""
-        positions = mesh.vertices.array(VERTEX, (m + 1) * (n + 1))["position"]
+        positions = mesh.vertices.array(VERTEX, mesh.vertices.size // VERTEX_BYTES)["position"]
         indices = mesh.indices.array(np.uint32, mesh.index_count)
         mesh.clusters = clusters.build(positions, indices, mesh.cluster_triangles)
         mesh.cluster_triangles = None
