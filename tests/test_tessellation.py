@@ -226,7 +226,12 @@ def test_outside_frustum_gets_minimum(where):
     assert (f.m, f.n, f.reason) == (1, 1, "outside frustum")
 
 
-@pytest.mark.parametrize("name", list(SHAPES))
+# The gridded shapes made from their parameters alone (a formula needs its
+# expressions, a mesh its arrays: tests/test_formula_surface.py, test_mesh_render.py).
+PARAMETER_SHAPES = [name for name, cls in SHAPES.items() if cls.gridded and not cls.object_keys]
+
+
+@pytest.mark.parametrize("name", PARAMETER_SHAPES)
 def test_every_shape_gets_its_own_minimum_grid(name):
     """Outside the view, and at the tightest cap, the grid is the shape's declared min_grid."""
     shape = SHAPES[name]()

@@ -12,10 +12,10 @@ from typing import Optional, TypedDict
 class _ObjectStatsRequired(TypedDict):
     index: int
     surface: str
-    m: int
+    m: int                        # the grid (0 for a triangle mesh: it has none)
     n: int
-    triangles: int                # 2·m·n, 0 outside the frustum
-    reason: str                   # why this grid: "fixed", "auto", "budget", "outside frustum", ...
+    triangles: int                # 2·m·n or a mesh's own count; 0 outside the frustum
+    reason: str                   # why this grid: "fixed", "auto", "budget", "mesh", "outside frustum", ...
     estimated_error_px: Optional[float]   # None where the rule gives no finite bound
 
 

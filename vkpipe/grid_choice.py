@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from typing import Sequence
 
+import numpy as np
+
 from . import tessellation
 from .errors import SceneError
 from .matrices import CameraMatrices, ObjectBatch
@@ -18,17 +20,22 @@ GRID_BYTES_PER_VERTEX = VERTEX_BYTES + 6 * INDEX_BYTES
 # memory budget): a tolerance or field of view that asks for more (1e-9 px) would
 # make triangles far below the rasterizer's 1/256-pixel grid, changing nothing seen.
 AUTO_VERTICES_PER_PIXEL = 16
-OUTSIDE_FRUSTUM = "outside frustum"     # the reason of an object no grid is drawn for
+OUTSIDE_FRUSTUM = "outside frustum"     # the reason of an object that is not drawn
+MESH = "mesh"                           # the reason of a shape that brings its own triangles
 
 # (m, n, reason, estimated error in pixels or None): reason "fixed", "auto",
-# "budget", "minimum", OUTSIDE_FRUSTUM, ... (tessellation.choose_tessellations).
+# "budget", "minimum", MESH, OUTSIDE_FRUSTUM, ... (tessellation.choose_tessellations).
+# A mesh (``shape.gridded`` False) has no grid: (0, 0, MESH or OUTSIDE_FRUSTUM, None).
 Grid = tuple[int, int, str, "float | None"]
 
 
 def choose_grids(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectBatch) -> list[Grid]:
     """(m, n, reason, estimated error) per object, within the scene's memory budget.
 
-    Fixed grids count once per distinct mesh; if they alone exceed the budget
+    Every object whose world bounding sphere lies outside the view frustum gets
+    reason OUTSIDE_FRUSTUM (it is not drawn): a fixed grid keeps its (m, n), a
+    mesh (0, 0), an auto one its minimum grid. Fixed grids and meshes (their
+    ``nbytes``) count once per distinct mesh, seen or not, as the loader counts them; if they alone exceed the budget
     the scene is refused (SceneError, naming the largest). What is left is
     shared by the `auto` objects: each gets its own choice if all fit, else
     the budget is split max-min fairly (objects asking for less than an even
@@ -41,15 +48,31 @@ def choose_grids(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectB
                                                "budget ([image] memory_budget)")
     if problem is not None:       # (scene.py refuses this when loading; a Scene made in code)
         index, message = problem
-        raise SceneError(message, file=scene.source, key_path=f"object[{index}].tessellation",
-                         hint='use fewer segments, tessellation = "auto", or a larger memory_budget')
+        if shapes[_row_of(scene.objects, index)].gridded:
+            raise SceneError(message, file=scene.source, key_path=f"object[{index}].tessellation",
+                             hint='use fewer segments, tessellation = "auto", or a larger memory_budget')
+        raise SceneError(message, file=scene.source, key_path=f"object[{index}]",
+                         hint="use a smaller mesh or a larger memory_budget")
     grids: list = [None] * len(shapes)
     autos: list[int] = []
-    for row, obj in enumerate(scene.objects):
-        if obj.tessellation == "auto":
+    whole: list[int] = []         # drawn as they are: fixed grids and meshes
+    for row, (obj, shape) in enumerate(zip(scene.objects, shapes)):
+        if not shape.gridded:
+            grids[row] = (0, 0, MESH, None)
+            whole.append(row)
+        elif obj.tessellation == "auto":
             autos.append(row)
         else:
             grids[row] = (*obj.tessellation, "fixed", None)
+            whole.append(row)
+    if whole:
+        rows = np.asarray(whole, np.intp)
+        outside = tessellation.outside_frustum([shapes[row] for row in whole], batch.model[rows],
+                                               batch.largest_scale[rows], camera.view, scene.camera.fov,
+                                               scene.camera.near, camera.far, image.width / image.height)
+        for row in rows[outside].tolist():
+            m, n, _, _ = grids[row]
+            grids[row] = (m, n, OUTSIDE_FRUSTUM, None)
     if not autos:
         return grids
     left = budget - fixed_bytes
@@ -80,6 +103,11 @@ def choose_grids(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectB
                     min(cap, share // GRID_BYTES_PER_VERTEX), grids)
         break
     return grids
+
+
+def _row_of(objects, index: int) -> int:
+    """The row in ``objects`` of the object with this ``index``."""
+    return next((row for row, obj in enumerate(objects) if obj.index == index), 0)
 
 
 def _auto_grids(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectBatch, rows: list[int],

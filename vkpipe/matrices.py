@@ -64,6 +64,17 @@ class ObjectBatch:
     # The transforms of each ObjectData block for the last camera seen (an
     # animation that moves nothing but a surface reuses them every frame).
     _blocks: tuple | None = None
+    _largest_scale: np.ndarray | None = None
+
+    @property
+    def largest_scale(self) -> np.ndarray:
+        """(N,) the largest singular value of each model's linear part: how much a
+        length can grow (a bounding sphere's radius, for frustum culling)."""
+        if self._largest_scale is None:
+            largest = np.linalg.svd(self.model[:, :3, :3], compute_uv=False)[:, 0] if len(self.model) else np.zeros(0)
+            largest.flags.writeable = False
+            self._largest_scale = largest
+        return self._largest_scale
 
     def blocks(self, camera: CameraMatrices) -> np.ndarray:
         """(N, 48) float32: view-projection · model, model and normal matrix,

@@ -39,7 +39,8 @@ DEPTH_STEPS = {"d16": 1.0 / 65535, "d24": 1.0 / 16777215}
 @dataclass(eq=False, slots=True)
 class MeshSource:
     """Where a draw's vertices come from: a surface on an m × n grid, evaluated
-    on the host (numpy), by a compute kernel or in the vertex shader."""
+    on the host (numpy), by a compute kernel or in the vertex shader; or a
+    triangle mesh's own arrays (``shape.gridded`` False: m = n = 0, "host")."""
     shape: surfaces.Surface
     m: int
     n: int
@@ -183,9 +184,11 @@ class Planner:
         items: list[DrawItem] = []
         for row, (obj, shape, (m, n, reason, error_px)) in enumerate(zip(scene.objects, shapes, grids)):
             visible = reason != OUTSIDE_FRUSTUM
+            gridded = shape.gridded
+            triangles = 2 * m * n if gridded else shape.triangle_count
             stats: ObjectStats = {
                 "index": obj.index, "surface": obj.surface, "m": m, "n": n,
-                "triangles": 2 * m * n if visible else 0, "reason": reason,
+                "triangles": triangles if visible else 0, "reason": reason,
                 # (None where the rule gives no finite bound: JSON has no infinity.)
                 "estimated_error_px": (round(float(error_px), 4) if error_px is not None
                                        and math.isfinite(error_px) else None)}
@@ -194,9 +197,11 @@ class Planner:
                 continue
             mode = self.surface_evaluation if evaluation.device_evaluable(shape) else "host"
             stats["evaluated_on"] = mode
-            # Cluster bounds need the vertices on the host, and fixed ones.
+            # Cluster bounds need the vertices on the host, and fixed ones. A mesh's
+            # clusters are its own (clusters.spatial_order), a grid's its blocks.
             clustered = (mode == "host" and self.cluster_culling and obj.cull != "none"
-                         and clusters.cluster_shape(m, n) is not None)
+                         and (clusters.cluster_shape(m, n) is not None if gridded
+                              else clusters.worth_clustering(triangles)))
             vertex_source = shape.vertex_source if mode == "vertex" else 0
             material = obj.material
             texture_mode = TEXTURE_MODES.get(material.texture, TEXTURE_IMAGE)

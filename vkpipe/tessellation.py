@@ -25,7 +25,7 @@ import functools
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
@@ -36,7 +36,8 @@ from .screen_error import (  # noqa: F401  (chord_error_coefficients, screen_err
 from .shapes.base import Surface
 
 __all__ = ["TessellationChoice", "TessellationChoices", "choose_tessellation", "choose_tessellations",
-           "chord_error_coefficients", "screen_error_coefficients", "world_bounding_sphere", "error_bound_px"]
+           "chord_error_coefficients", "screen_error_coefficients", "world_bounding_sphere", "error_bound_px",
+           "outside_frustum"]
 
 
 # How many M values the optimizer tries (dense near the smallest, then geometric).
@@ -98,6 +99,50 @@ def _model_sphere(surface: Surface, linear_bytes: bytes) -> tuple[np.ndarray, fl
 
 
 
+# Frustum culling of objects drawn whole (``outside_frustum``) widens each sphere by
+# this fraction of its radius and its distance from the eye: the drawn triangles
+# have float32 vertices, so they may stand out of the exact surface by a rounding error.
+FRUSTUM_MARGIN = 1e-5
+
+
+def _sphere_values(shape) -> tuple[tuple[float, float, float], float]:
+    centre, radius = shape.bounding_sphere()
+    return tuple(float(x) for x in centre), float(radius)
+
+
+# (A mesh keeps its own sphere: caching it here would keep its arrays alive.)
+_gridded_sphere = functools.lru_cache(maxsize=1024)(_sphere_values)
+
+
+def outside_frustum(shapes: Sequence, models: np.ndarray, largest_scale: np.ndarray, view: np.ndarray,
+                    fov_degrees: float, near: float, far: float, aspect: float | None) -> np.ndarray:
+    """(K,) bool: the world bounding sphere of each of ``shapes`` (K shapes, their
+    (K, 4, 4) model matrices and each linear part's largest singular value) lies
+    outside the view frustum, so nothing of it can be drawn. Conservative: the
+    sphere is widened by FRUSTUM_MARGIN; a sphere that overflows is never outside."""
+    count = len(shapes)
+    if count == 0:
+        return np.zeros(0, bool)
+    # One bounding sphere per distinct shape instance (many objects share one).
+    by_id: dict[int, tuple] = {}
+    for shape in shapes:
+        if id(shape) not in by_id:
+            by_id[id(shape)] = _gridded_sphere(shape) if shape.gridded else _sphere_values(shape)
+    spheres = [by_id[id(shape)] for shape in shapes]
+    centres = np.array([sphere[0] for sphere in spheres], np.float64).reshape(count, 3)
+    radii = np.array([sphere[1] for sphere in spheres], np.float64)
+    models = np.asarray(models, np.float64)
+    with np.errstate(all="ignore"):
+        world = (models[:, :3, 0] * centres[:, 0:1] + models[:, :3, 1] * centres[:, 1:2]
+                 + models[:, :3, 2] * centres[:, 2:3] + models[:, :3, 3])
+        centres_view = np.stack([world[:, 0] * view[i, 0] + world[:, 1] * view[i, 1]
+                                 + world[:, 2] * view[i, 2] + view[i, 3] for i in range(3)], axis=1)
+        radius = radii * np.asarray(largest_scale, np.float64)
+        radius = radius + FRUSTUM_MARGIN * (radius + np.linalg.norm(centres_view, axis=1))
+        outside = _outside_frustum(centres_view, radius, fov_degrees, near, far, aspect)
+    return outside & np.isfinite(radius) & np.isfinite(centres_view).all(axis=1)
+
+
 def error_bound_px(coeffs: tuple[float, float, float], m: float, n: float,
                    pixels_per_unit: float) -> float:
     """e(m, n) = ⅛(A/m² + 2B/(mn) + C/n²)·pixels_per_unit (1 for screen coefficients)."""
@@ -105,9 +150,10 @@ def error_bound_px(coeffs: tuple[float, float, float], m: float, n: float,
     return 0.125 * (a / (m * m) + 2.0 * b / (m * n) + c / (n * n)) * pixels_per_unit
 
 
-def _outside_frustum(centres_view: np.ndarray, radius: float, fov_degrees: float,
+def _outside_frustum(centres_view: np.ndarray, radius, fov_degrees: float,
                      near: float, far: float, aspect: float | None) -> np.ndarray:
-    """(K,) bool: each bounding sphere (view-space centres (K, 3)) lies outside a plane."""
+    """(K,) bool: each bounding sphere (view-space centres (K, 3), one radius or (K,)
+    radii) lies outside a plane."""
     x, y, z = centres_view[:, 0], centres_view[:, 1], centres_view[:, 2]
     depth = -z
     outside = (depth + radius < near) | (depth - radius > far)
