@@ -13,6 +13,7 @@ from vkpipe.scene import (
     parse_scene, scene_from_dict, with_overrides,
 )
 from vkpipe.scene_text import _Locator
+from vkpipe.shapes import SHAPES
 
 SPHERE = '[[object]]\nsurface = "sphere"\n'
 
@@ -77,7 +78,12 @@ def test_explicit_lights_replace_the_default_and_directions_are_normalized():
     assert sun.La == (0.0, 0.0, 0.0) and sun.Le == (1.0, 1.0, 1.0)
 
 
-@pytest.mark.parametrize("surface", sorted(SURFACE_PARAMETERS))
+# The surfaces made from parameters alone: an object needs no more than its surface key
+# (a formula and a mesh have their own tests: tests/test_formula_surface.py, the mesh tests).
+PARAMETRIC = sorted(name for name in SURFACE_PARAMETERS if not SHAPES[name].object_keys)
+
+
+@pytest.mark.parametrize("surface", PARAMETRIC)
 def test_cull_defaults_to_back_only_for_closed_surfaces(surface):
     obj = parse(f'[[object]]\nsurface = "{surface}"\n').objects[0]
     assert obj.cull == ("back" if surface in {"sphere", "torus"} else "none")
@@ -125,7 +131,7 @@ def test_fixed_tessellation_becomes_a_tuple():
         .tessellation == (1, 1)
 
 
-@pytest.mark.parametrize("surface", sorted(SURFACE_PARAMETERS))
+@pytest.mark.parametrize("surface", PARAMETRIC)
 def test_smallest_tessellation_is_accepted(surface):
     m, n = MIN_TESSELLATION[surface]
     obj = parse(f'[[object]]\nsurface = "{surface}"\ntessellation = [{m}, {n}]\n').objects[0]
@@ -809,7 +815,9 @@ def test_a_registered_shape_loads_with_its_schema(blob):
     e = error_of('[[object]]\nsurface = "blob"\ntessellation = [4, 4]\n')
     assert "must be at least [5, 4] for a blob" in str(e)
     e = error_of('[[object]]\nsurface = "blobb"\n')
-    assert '"mobius", "cone", "blob", got "blobb"' in str(e) and e.hint == "did you mean 'blob'?"
+    # Listed by order: the built-ins, the formula (80) and mesh (90) shapes, then the new one.
+    assert '"mobius", "cone", "formula", ' in str(e) and ', "blob", got "blobb"' in str(e)
+    assert e.hint == "did you mean 'blob'?"
 
 
 def test_an_unregistered_shape_is_unknown_again(blob):

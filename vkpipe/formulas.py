@@ -332,7 +332,8 @@ class Formula:
     def __repr__(self) -> str:
         return f"Formula({self.text!r}, variables={self.variables!r}, wrt={self.wrt!r})"
 
-    def evaluate(self, values: Mapping[str, "np.typing.ArrayLike"], order: int = 0, errors: str = "ignore"):
+    def evaluate(self, values: Mapping[str, "np.typing.ArrayLike"], order: int = 0, errors: str = "ignore",
+                 broadcast: bool = True):
         """The formula over arrays: ``values`` binds the variables it uses (arrays that
         broadcast together, or numbers). Order 0: the value, an array; order 1: Derivatives
         with the first partial derivatives in the ``wrt`` variables; order 2: the second too.
@@ -340,7 +341,9 @@ class Formula:
         (so a constant formula fills the grid), float64; elements may be inf or NaN
         (see ``first_non_finite``). ``errors = "raise"`` raises FloatingPointError at the
         first operation that divides by zero, overflows or leaves its domain instead (to
-        say why an element is not finite)."""
+        say why an element is not finite). ``broadcast = False`` leaves each array in the
+        shape its own computation gave (a part that depends on u only, with u a row, stays a
+        row; a zero derivative is a 0-d array): they still broadcast together."""
         if order not in (0, 1, 2):
             raise ValueError(f"order must be 0, 1 or 2, not {order!r}")
         env = {}
@@ -361,7 +364,10 @@ class Formula:
         with np.errstate(all=errors):
             result = function(env)
         parts = result if depends else _lift(result, (1, 3, 6)[order])
-        arrays = [np.array(np.broadcast_to(p, shape), dtype=np.float64) for p in parts]
+        if broadcast:
+            arrays = [np.array(np.broadcast_to(p, shape), dtype=np.float64) for p in parts]
+        else:
+            arrays = [np.asarray(p, dtype=np.float64) for p in parts]
         return arrays[0] if order == 0 else Derivatives(*arrays)
 
 

@@ -14,6 +14,7 @@ from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple
 
 from . import shading, shapes, transparency
+from .errors import SceneError
 from .scene_budget import _default_memory_budget, _memory_budget, _tessellation
 from .scene_text import _check_keys, _did_you_mean, _got, _Reader, _show
 from .scene_types import (
@@ -325,6 +326,12 @@ def _object(r: _Reader, index: int, value: Any, materials: Mapping[str, Material
         # Defined by more than numbers (a formula's expressions, a mesh's file): its own
         # reader makes it, and says what the cull default is.
         shape, params = cls.from_object(r, path, extras, params, ("object", index))
+        if values["tessellation"] != "auto":
+            try:
+                shape.check_grid(*values["tessellation"])
+            except SceneError as error:     # a value not finite at a vertex of this grid
+                raise r.error(f"{path}.{error.key_path}" if error.key_path else path, error.message,
+                              error.hint) from None
         if "cull" not in table:
             values["cull"] = "back" if shape.closed else "none"
     else:

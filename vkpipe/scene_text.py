@@ -174,6 +174,12 @@ class _Reader:
         """Record that ``binding`` (a value holding an expression) sets a value of ``owner``."""
         self.bindings.setdefault(owner, []).append(binding)
 
+    def bind_value(self, owner: tuple[str, Any], path: str, key: str, parse: Callable[..., Any], raw: Any,
+                   part: str = "") -> None:
+        """``bind`` for a shape's own reader (Surface.from_object), which lives below the
+        scene layer and so cannot name Binding: the same record."""
+        self.bind(owner, Binding(path, key, parse, raw, part))
+
     def error(self, path: str, message: str, hint: str | None = None) -> SceneError:
         return SceneError(message, file=self.source, line=self.locator.line(path),
                           key_path=path or None, hint=hint)

@@ -205,8 +205,11 @@ def tessellate(surface: Surface, m: int, n: int) -> Mesh:
     # Attributes go straight into the interleaved vertex layout (float64 -> float32
     # on assignment), so uploading needs no further copy.
     vertices = np.empty((uu.size, 8), dtype=np.float32)
-    vertices[:, 0:3] = surface.position(uu, vv)
-    vertices[:, 3:6] = surface.normal(uu, vv)
+    if type(surface).write_grid is Surface.write_grid:
+        vertices[:, 0:3] = surface.position(uu, vv)     # the cached (u, v) of every vertex
+        vertices[:, 3:6] = surface.normal(uu, vv)
+    else:
+        surface.write_grid(vertices, m, n)      # its own evaluation on the grid's rows and columns
     vertices[:, 6:8] = uvs
     indices = grid_indices(m, n, surface.orientation < 0)
     return Mesh(vertices[:, 0:3], vertices[:, 3:6], vertices[:, 6:8], indices, m, n)

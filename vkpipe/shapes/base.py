@@ -176,6 +176,18 @@ class Surface(ABC):
         """Analytic (r_uu, r_uv, r_vv), each (..., 3)."""
         return self._second_derivatives(*_uv(u, v))
 
+    def check_grid(self, m: int, n: int) -> None:
+        """Raise SceneError (key path relative to the object) if the surface cannot be
+        tessellated on the m × n grid; every parametric built-in can."""
+
+    def write_grid(self, vertices: np.ndarray, m: int, n: int) -> None:
+        """Positions and normals of the (m+1) × (n+1) grid (u_i = i/m, v_j = j/n, u fastest)
+        into columns 0:3 and 3:6 of ``vertices`` ((m+1)(n+1), 8), as tessellate lays them
+        out. A shape may evaluate faster on the grid's rows and columns."""
+        uu, vv = (g.ravel() for g in np.meshgrid(np.linspace(0.0, 1.0, m + 1), np.linspace(0.0, 1.0, n + 1)))
+        vertices[:, 0:3] = self.position(uu, vv)
+        vertices[:, 3:6] = self.normal(uu, vv)
+
     def sample_counts(self, su: int, sv: int) -> tuple[int, int]:
         """Grid size for sampling derivative maxima, given the default (su, sv)."""
         return su, sv

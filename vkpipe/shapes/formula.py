@@ -29,6 +29,7 @@ __all__ = ["FormulaSurface", "MAX_CONSTANTS", "CHECK"]
 
 MAX_CONSTANTS = 64
 CHECK = 129                     # the check grid: CHECK × CHECK points, edges included
+COARSE = 8                      # the stride of its subgrid for the first test of degeneracy
 _TIME = ("frame", "t")
 _RESERVED = ("u", "v") + _TIME
 # The auto rule's sampling (docs/surfaces.md#formula-surfaces): at least the built-ins'
@@ -86,6 +87,26 @@ def _show(value: Any) -> str:
         return "true" if value else "false"
     text = repr(value) if not isinstance(value, str) else f'"{value}"'
     return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _read_constant(reader, path: str, value: Any) -> float:
+    """A constant of a scene file: a number, or an expression of frame and t (the
+    reader evaluates it at the frame it reads)."""
+    if isinstance(value, str):
+        x = reader.expression(path, value)
+        if not abs(x) <= MAX_MAGNITUDE:
+            raise reader.error(path, f"must be at most {MAX_MAGNITUDE:g} in magnitude, got {_show(value)} = {x:g}")
+        return x
+    try:
+        return _constant_value(path.rpartition(".")[2], value)
+    except SceneError as error:
+        raise reader.error(path, error.message.replace("must be a number", "must be a number or an "
+                                                       "expression of frame and t"), error.hint) from None
+
+
+def _read_variable(reader, path: str, name: str) -> float:
+    """frame or t at the frame the reader reads (r uses it directly)."""
+    return reader.variables[name]
 
 
 class FormulaSurface(Surface):
@@ -158,6 +179,56 @@ class FormulaSurface(Surface):
         return {**self.constants, **(self._time if self.uses_time else {})}
 
     @classmethod
+    def from_object(cls, reader, path: str, table: Mapping[str, Any], params: dict[str, float],
+                    owner: tuple[str, int]) -> tuple["FormulaSurface", dict[str, float]]:
+        """The shape of an [[object]] with ``surface = "formula"``: ``r`` (three expressions),
+        ``constants`` (a table of names and numbers or expressions of frame / t) and
+        ``closed``. An animated constant, and frame / t where r uses them, are bound to
+        the object's params, so each frame makes the shape again with ``with_params``."""
+        if "r" not in table:
+            raise reader.error(f"{path}.r", 'is required for surface = "formula"',
+                               hint='r = ["x", "y", "z"], three expressions of u and v')
+        raw = table.get("constants", {})
+        if not isinstance(raw, Mapping):
+            raise reader.error(f"{path}.constants", f"must be a table of names and numbers, got {_show(raw)}",
+                               hint="constants = { R = 1.0, K = 10 }")
+        constants: dict[str, float] = {}
+        for name, value in raw.items():
+            key_path = f"{path}.constants.{name}"
+            try:
+                _constant_name(name)
+            except SceneError as error:
+                raise reader.error(key_path, error.message, error.hint) from None
+            before = reader.expressions
+            constants[name] = _read_constant(reader, key_path, value)
+            if reader.expressions != before:
+                reader.bind_value(owner, key_path, name, _read_constant, value, "params")
+        closed = table.get("closed", False)
+        r = table["r"]
+        key = (tuple(r) if isinstance(r, list) and all(isinstance(x, str) for x in r) else None,
+               tuple(constants.items()), closed if isinstance(closed, bool) else None,
+               reader.variables["frame"], reader.variables["t"])
+        made = reader.shapes.setdefault(cls, {})
+        shape = made.get(key) if None not in key else None
+        if shape is None:
+            try:
+                shape = cls(r, constants, closed, frame=reader.variables["frame"], t=reader.variables["t"])
+            except SceneError as error:
+                where = f"{path}.{error.key_path}" if error.key_path else path
+                raise reader.error(where, error.message, error.hint) from None
+            made[key] = shape
+        if shape.uses_time:
+            for name in _TIME:
+                reader.bind_value(owner, f"{path}.r", name, _read_variable, name, "params")
+        return shape, shape.params
+
+    def check_grid(self, m: int, n: int) -> None:
+        """SceneError (key path r[i]) unless every value is finite on the m × n grid."""
+        u = np.linspace(0.0, 1.0, m + 1)[None, :]
+        v = np.linspace(0.0, 1.0, n + 1)[:, None]
+        self._check_finite(self.jets(u, v, 0, broadcast=False), u, v, f"on the {m} x {n} grid")
+
+    @classmethod
     def from_params(cls, params: Mapping[str, float]) -> "FormulaSurface":
         raise TypeError("a formula surface is made from its expressions: FormulaSurface(r, constants, closed)")
 
@@ -176,12 +247,13 @@ class FormulaSurface(Surface):
 
     # -- evaluation ---------------------------------------------------------------------------
 
-    def jets(self, u, v, order: int) -> list:
-        """Formula.evaluate of x, y, z at (u, v) (arrays that broadcast: a row of u and a
-        column of v cost a row or a column for what depends on one of them only)."""
+    def jets(self, u, v, order: int, broadcast: bool = True) -> list:
+        """Formula.evaluate of x, y, z at (u, v) (arrays that broadcast: with u a row and v a
+        column, what depends on one of them only costs a row or a column; ``broadcast =
+        False`` keeps those shapes in the results)."""
         env = self.values()
         env["u"], env["v"] = u, v
-        return [f.evaluate(env, order) for f in self.formulas]
+        return [f.evaluate(env, order, broadcast=broadcast) for f in self.formulas]
 
     def _position(self, u, v):
         return np.stack(self.jets(u, v, 0), axis=-1)
@@ -216,7 +288,7 @@ class FormulaSurface(Surface):
         is not finite there."""
         u = np.linspace(0.0, 1.0, m + 1)[None, :]
         v = np.linspace(0.0, 1.0, n + 1)[:, None]
-        jets = self.jets(u, v, 1)
+        jets = self.jets(u, v, 1, broadcast=False)
         self._check_finite([j.value for j in jets], u, v, f"on the {m} x {n} grid")
         grid = vertices.reshape(n + 1, m + 1, 8)
         for k, j in enumerate(jets):
@@ -224,6 +296,7 @@ class FormulaSurface(Surface):
         c, bad = geometry.unit_normals(jets, self.orientation)
         for k in range(3):
             grid[..., 3 + k] = c[k]
+        bad = np.broadcast_to(bad, (n + 1, m + 1))
         if bad.any():
             rows, columns = np.nonzero(bad)
             grid[rows, columns, 3:6] = self._limit_normals(u[0, columns], v[rows, 0])
@@ -232,10 +305,12 @@ class FormulaSurface(Surface):
 
     def _check_finite(self, values: Sequence[np.ndarray], u, v, where: str) -> None:
         for i, value in enumerate(values):
-            at = first_non_finite(value, u, v)
-            if at is not None:
-                raise SceneError(f"is {self._why(i, *at)} at u = {at[0]:.6g}, v = {at[1]:.6g} ({where})",
-                                 key_path=f"r[{i}]")
+            if np.isfinite(value).all():
+                continue
+            shape = np.broadcast_shapes(np.shape(value), np.shape(u), np.shape(v))
+            at = first_non_finite(np.broadcast_to(value, shape), u, v)
+            raise SceneError(f"is {self._why(i, *at)} at u = {at[0]:.6g}, v = {at[1]:.6g} ({where})",
+                             key_path=f"r[{i}]")
 
     def _why(self, i: int, u: float, v: float) -> str:
         """What makes r[i] not finite at (u, v): the first floating-point error there."""
@@ -258,28 +333,26 @@ class FormulaSurface(Surface):
     def _check(self) -> None:
         u = np.linspace(0.0, 1.0, CHECK)[None, :]
         v = np.linspace(0.0, 1.0, CHECK)[:, None]
-        jets = self.jets(u, v, 1)
-        self._check_finite([j.value for j in jets], u, v, f"on the {CHECK} x {CHECK} check grid")
-        points = np.stack(np.broadcast_arrays(*[j.value for j in jets]), axis=-1)
-        ru = np.stack(np.broadcast_arrays(*[j.u for j in jets]), axis=-1)
-        rv = np.stack(np.broadcast_arrays(*[j.v for j in jets]), axis=-1)
-        _, bad = geometry.unit_normals(jets, 1)
-        if bad.all():
+        shape = (CHECK, CHECK)
+        jets = self.jets(u, v, 1, broadcast=False)
+        points = [j.value for j in jets]
+        self._check_finite(points, u, v, f"on the {CHECK} x {CHECK} check grid")
+        # Any point that is not degenerate will do: a coarse subgrid first, the whole grid
+        # only if every point of that one is.
+        coarse = [type(j)(*(np.asarray(a)[..., ::COARSE, ::COARSE] if np.ndim(a) == 2 else a for a in j))
+                  for j in jets]
+        if geometry.degenerate(coarse).all() and np.broadcast_to(geometry.degenerate(jets), shape).all():
             raise SceneError("is degenerate everywhere: r_u × r_v = 0 on the whole square (a curve or a "
                              "point, not a surface)", key_path="r",
                              hint="make x, y, z depend on both u and v")
-        finite = np.isfinite(ru).all(axis=-1) & np.isfinite(rv).all(axis=-1)
         step = 1.0 / (CHECK - 1)
-        centre, radius = geometry.bounding_sphere(points, np.where(finite[..., None], ru, 0.0),
-                                                  np.where(finite[..., None], rv, 0.0), step, step)
+        centre, radius = geometry.bounding_sphere(points, [j.u for j in jets], [j.v for j in jets], step, step)
         object.__setattr__(self, "_sphere", (centre, max(radius, 1e-12)))
         object.__setattr__(self, "min_grid", self._min_grid(points, radius))
         if self.closed:
             weights = np.full((CHECK,), step)
             weights[[0, -1]] = step / 2          # the trapezoid rule on the nodes
-            weights = np.where(finite, weights[:, None] * weights[None, :], 0.0)
-            volume, area = geometry.signed_volume([points[..., k] for k in range(3)],
-                                                  [_Jet(ru[..., k], rv[..., k]) for k in range(3)], weights)
+            volume, area = geometry.signed_volume(points, jets, weights[:, None] * weights[None, :])
             if not abs(volume) > geometry.MIN_VOLUME * area * radius:
                 raise SceneError("is true, but the surface encloses no volume (signed volume "
                                  f"{volume:.3g}): it has no outside to orient to", key_path="closed",
@@ -287,9 +360,10 @@ class FormulaSurface(Surface):
             object.__setattr__(self, "orientation", 1 if volume > 0 else -1)
 
     @staticmethod
-    def _min_grid(points: np.ndarray, radius: float) -> tuple[int, int]:
+    def _min_grid(points: Sequence[np.ndarray], radius: float) -> tuple[int, int]:
         """3 segments along a periodic direction (r(0, ·) = r(1, ·)), 2 between two rows that
         collapse to points (a sphere's poles), else 1."""
+        grid = np.stack(np.broadcast_arrays(*points, np.zeros((CHECK, CHECK))), axis=-1)[..., :3]
         tolerance = 1e-9 * max(radius, 1e-300)
 
         def spread(edge: np.ndarray) -> float:
@@ -300,7 +374,7 @@ class FormulaSurface(Surface):
                 return 3
             return 2 if spread(first) <= tolerance and spread(last) <= tolerance else 1
 
-        return least(points[:, 0], points[:, -1]), least(points[0, :], points[-1, :])
+        return least(grid[:, 0], grid[:, -1]), least(grid[0, :], grid[-1, :])
 
     def sample_counts(self, su: int, sv: int) -> tuple[int, int]:
         """The auto rule's samples: PER_WAVE per oscillation of the second derivatives."""
@@ -333,13 +407,6 @@ class FormulaSurface(Surface):
 
     def reference_geometry(self, q):
         raise TypeError("a formula surface's (u, v) does not follow from a point: use reference_hits")
-
-
-class _Jet:
-    """First derivatives only, as signed_volume reads them."""
-
-    def __init__(self, u, v):
-        self.u, self.v = u, v
 
 
 def _waves(jets: list, axis: int) -> int:

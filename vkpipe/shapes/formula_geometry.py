@@ -7,6 +7,7 @@ coordinate) or a callable that evaluates them, and works on whole arrays.
 """
 from __future__ import annotations
 
+import math
 from typing import Callable, Sequence
 
 import numpy as np
@@ -108,28 +109,47 @@ def unit_normals(jets: Sequence, orientation: int) -> tuple[list, np.ndarray]:
         return [x * inverse for x in c], np.asarray(bad)
 
 
+def degenerate(jets: Sequence) -> np.ndarray:
+    """Where r_u × r_v vanishes (relative to |r_u||r_v|) or is not finite."""
+    ru, rv = [j.u for j in jets], [j.v for j in jets]
+    with np.errstate(all="ignore"):
+        c = cross(ru, rv)
+        length2, scale2 = dot(c, c), dot(ru, ru) * dot(rv, rv)
+        return np.asarray(~(length2 > (DEGENERATE * DEGENERATE) * scale2) | ~(scale2 > 0)
+                          | ~np.isfinite(length2))
+
+
 def signed_volume(points: Sequence, jets: Sequence, weights: np.ndarray) -> tuple[float, float]:
     """(V, A): the volume ∮ r·n dA / 3 the surface encloses, with n dA = r_u × r_v du dv
-    (the divergence theorem), and its area, by the quadrature ``weights`` on the grid."""
-    c = cross([j.u for j in jets], [j.v for j in jets])
-    volume = float(np.sum(dot(points, c) * weights)) / 3.0
-    area = float(np.sum(np.sqrt(dot(c, c)) * weights))
+    (the divergence theorem), and its area, by the quadrature ``weights`` on the grid
+    (points where a derivative is not finite are left out)."""
+    with np.errstate(all="ignore"):
+        c = cross([j.u for j in jets], [j.v for j in jets])
+        integrand, density = dot(points, c), np.sqrt(dot(c, c))
+        keep = np.isfinite(integrand) & np.isfinite(density)
+    volume = float(np.sum(np.where(keep, integrand, 0.0) * weights)) / 3.0
+    area = float(np.sum(np.where(keep, density, 0.0) * weights))
     return volume, area
 
 
-def bounding_sphere(points: np.ndarray, ru: np.ndarray, rv: np.ndarray, du: float, dv: float
+def _largest(components: Sequence) -> float:
+    """A bound of |a| over the grid from each component's largest finite magnitude."""
+    return math.sqrt(sum(float(np.max(np.abs(a), where=np.isfinite(a), initial=0.0)) ** 2
+                         for a in components))
+
+
+def bounding_sphere(points: Sequence, ru: Sequence, rv: Sequence, du: float, dv: float
                     ) -> tuple[np.ndarray, float]:
-    """A sphere holding the whole surface from its values ``points`` (..., 3) on a grid of
-    steps (du, dv) and the derivatives there: every point of a grid cell is within
-    |r_u| du/2 + |r_v| dv/2 of a corner, |r_u|, |r_v| the largest sampled, doubled for
-    their growth between samples."""
-    flat = points.reshape(-1, 3)
-    lo, hi = flat.min(axis=0), flat.max(axis=0)
+    """A sphere holding the whole surface from its values ``points`` (three components
+    that broadcast to the grid) on a grid of steps (du, dv) and the derivatives there:
+    every point of a grid cell is within |r_u| du/2 + |r_v| dv/2 of a corner; the margin
+    takes the largest sampled |r_u|, |r_v| (bounded by their components' maxima) and
+    doubles it for their growth between samples."""
+    lo = np.array([float(np.min(x)) for x in points])
+    hi = np.array([float(np.max(x)) for x in points])
     centre = (lo + hi) / 2.0
-    reach = float(np.sqrt(np.max(np.sum((flat - centre) ** 2, axis=1))))
-    margin = float(np.max(np.linalg.norm(ru.reshape(-1, 3), axis=1))) * du \
-        + float(np.max(np.linalg.norm(rv.reshape(-1, 3), axis=1))) * dv
-    return centre, reach + margin
+    reach = math.sqrt(float(np.max(sum((x - c) ** 2 for x, c in zip(points, centre)))))
+    return centre, reach + _largest(ru) * du + _largest(rv) * dv
 
 
 def oscillation_samples(profile: np.ndarray, axis: int, per_wave: int) -> int:
