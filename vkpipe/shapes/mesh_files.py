@@ -191,7 +191,10 @@ def _arrays(full: str, data: bytes, kind: str
     resolver = trimesh.resolvers.FilePathResolver(os.path.dirname(full))
     try:
         loaded = trimesh.load(io.BytesIO(data), file_type=kind, process=False, resolver=resolver)
-    except IndexError as e:         # the OBJ reader indexes its vertices by the faces' numbers
+    except IndexError as e:
+        if not (kind == "obj" and "out of bounds" in str(e)):
+            raise _file_error(f"cannot be read as {kind.upper()}: {_short(full)} ({_one_line(e)})") from None
+        # The OBJ reader indexes its vertices by the faces' numbers.
         raise _file_error(f"{_short(full)} has a triangle whose vertex index is out of range "
                           f"({_one_line(e)})") from None
     except ImportError:             # trimesh's fallback for text it could not decode
