@@ -247,6 +247,32 @@ def test_glb_with_two_meshes_is_one_mesh_with_node_transforms(tmp_path):
     assert m.closed            # both solids closed and outward, the mirrored one too
 
 
+def test_glb_texture_coordinates_are_the_stored_ones(tmp_path):
+    """glTF counts v from the image's top row, as vkpipe does: the values stored in
+    the file's TEXCOORD_0 come out unchanged (read here from the GLB's own bytes)."""
+    from PIL import Image
+    uv = np.array([[0.25, 0.1], [0.5, 0.2], [0.75, 0.3], [0.125, 0.6]])
+    visual = trimesh.visual.TextureVisuals(uv=uv, image=Image.new("RGB", (4, 4)))
+    glb = trimesh.Scene([trimesh.Trimesh(TETRA_P, TETRA_F, visual=visual, process=False)]).export(file_type="glb")
+    (tmp_path / "uv.glb").write_bytes(glb)
+    size = struct.unpack("<I", glb[12:16])[0]
+    document, chunk = json.loads(glb[20:20 + size]), 20 + size + 8
+    [accessor] = [a for a in document["accessors"] if a["type"] == "VEC2"]
+    view = document["bufferViews"][accessor["bufferView"]]
+    start = chunk + view.get("byteOffset", 0) + accessor.get("byteOffset", 0)
+    stored = np.frombuffer(glb[start:start + 8 * accessor["count"]], "<f4").reshape(-1, 2)
+    m = MeshShape.from_file(tmp_path / "uv.glb")
+    assert m.has_uvs and m.vertex_count == 4
+    # Match vertices by position: the file may order them its own way.
+    p_accessor = document["accessors"][document["meshes"][0]["primitives"][0]["attributes"]["POSITION"]]
+    p_view = document["bufferViews"][p_accessor["bufferView"]]
+    p_start = chunk + p_view.get("byteOffset", 0) + p_accessor.get("byteOffset", 0)
+    positions = np.frombuffer(glb[p_start:p_start + 12 * p_accessor["count"]], "<f4").reshape(-1, 3)
+    for where, expected in zip(positions, stored):
+        [k] = np.flatnonzero((m.positions == where).all(axis=1))
+        np.testing.assert_allclose(m.uvs[k], expected, atol=1e-6)
+
+
 def test_gltf_with_an_external_buffer_is_keyed_by_that_buffer_too(tmp_path):
     files = trimesh.Scene([trimesh.Trimesh(TETRA_P, TETRA_F, process=False)]).export(file_type="gltf")
     for name, data in files.items():
@@ -387,6 +413,15 @@ def test_a_mesh_over_the_memory_budget_says_its_size(tmp_path):
     scene = tmp_path / "scene.toml"
     scene.write_text(f"[image]\nmemory_budget = {size}\n" + HEADER + 'file = "ico.ply"\n')
     assert load_scene(scene).objects[0].shape.triangle_count == 320       # at the budget: fits
+
+
+def test_a_mesh_over_the_cap_on_one_vertex_buffer(tmp_path, monkeypatch):
+    from vkpipe import scene_budget
+    monkeypatch.setattr(scene_budget, "MAX_VERTEX_BYTES", 4 * 32 - 1)      # one byte short of 4 vertices
+    write(tmp_path, "t.ply", ascii_ply(TETRA_P, TETRA_F))
+    error = error_of(tmp_path, 'file = "t.ply"\n')
+    assert error.key_path == "object[0].file"
+    assert "4 vertices need 128 bytes of vertex memory" in error.message and "one vertex buffer" in error.message
 
 
 def test_a_mesh_file_path_is_relative_to_the_scene_file(tmp_path, monkeypatch):
