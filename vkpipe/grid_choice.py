@@ -48,11 +48,15 @@ def choose_grids(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectB
                                                "budget ([image] memory_budget)")
     if problem is not None:       # (scene.py refuses this when loading; a Scene made in code)
         index, message = problem
-        if shapes[_row_of(scene.objects, index)].gridded:
+        largest = shapes[_row_of(scene.objects, index)]
+        if largest.gridded:
             raise SceneError(message, file=scene.source, key_path=f"object[{index}].tessellation",
                              hint='use fewer segments, tessellation = "auto", or a larger memory_budget')
-        raise SceneError(message, file=scene.source, key_path=f"object[{index}]",
-                         hint="use a smaller mesh or a larger memory_budget")
+        # (The loader's words and key path for a mesh, vkpipe/scene_budget.py.)
+        raise SceneError(f"the mesh of {largest.triangle_count} triangles and {largest.vertex_count} vertices "
+                         f"needs {format_bytes(largest.nbytes)}: {message}", file=scene.source,
+                         key_path=f"object[{index}].file",
+                         hint="use a mesh with fewer triangles, or raise [image] memory_budget")
     grids: list = [None] * len(shapes)
     autos: list[int] = []
     whole: list[int] = []         # drawn as they are: fixed grids and meshes

@@ -190,8 +190,8 @@ class MeshCache:
         if not surface.gridded:
             if surface.vertex_count * VERTEX_BYTES > MAX_VERTEX_BYTES:
                 self.object_meshes.pop(obj.index, None)
-                raise SceneError(f"has {surface.vertex_count} vertices, over the {MAX_VERTEX_BYTES >> 20} MiB "
-                                 "vertex memory cap", key_path=f"object[{obj.index}]")
+                raise SceneError(f"the mesh's {surface.vertex_count} vertices exceed the {MAX_VERTEX_BYTES >> 20} "
+                                 "MiB vertex memory cap", key_path=f"object[{obj.index}].file")
         elif (m + 1) * (n + 1) * VERTEX_BYTES > MAX_VERTEX_BYTES:
             raise SceneError(f"tessellation [{m}, {n}] exceeds the {MAX_VERTEX_BYTES >> 20} MiB "
                              "vertex memory cap", key_path=f"object[{obj.index}].tessellation")
