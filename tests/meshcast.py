@@ -59,3 +59,42 @@ def uv_sphere(radius: float, m: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     a, b, c, d = index[:-1, :-1], index[1:, :-1], index[1:, 1:], index[:-1, 1:]
     faces = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
     return points.reshape(-1, 3), faces
+
+
+def all_hits(o: np.ndarray, d: np.ndarray, triangles: np.ndarray, smin: np.ndarray, smax: np.ndarray,
+             chunk: int = 512) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every hit of rays o + s d (N, 3 each) on triangles (T, 3, 3) with s in [smin, smax], by
+    plain Möller–Trumbore over every ray × triangle pair (inclusive barycentric test, no
+    acceleration structure). Returns s (N, K) sorted per ray (equal s: by triangle index),
+    the triangle index (N, K) and the barycentrics (N, K, 3) of vertices 0, 1, 2; unused
+    slots NaN, -1 and NaN, K >= 1."""
+    o, d = np.asarray(o, float), np.asarray(d, float)
+    found = []
+    for start in range(0, len(triangles), chunk):
+        tri = np.asarray(triangles[start:start + chunk], float)
+        p0, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+        pvec = np.cross(d[:, None, :], e2[None])
+        det = np.einsum("ptk,tk->pt", pvec, e1)
+        ok = np.abs(det) > 1e-14
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        tvec = o[:, None, :] - p0[None]
+        b1 = np.einsum("ptk,ptk->pt", tvec, pvec) * inv
+        qvec = np.cross(tvec, e1[None])
+        b2 = np.einsum("pk,ptk->pt", d, qvec) * inv
+        s = np.einsum("tk,ptk->pt", e2, qvec) * inv
+        hit = (ok & (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1)
+               & (s >= np.asarray(smin)[:, None]) & (s <= np.asarray(smax)[:, None]))
+        ray, t = np.nonzero(hit)
+        found.append((ray, s[ray, t], start + t, b1[ray, t], b2[ray, t]))
+    ray, s, tri, b1, b2 = (np.concatenate(x) for x in zip(*found))
+    order = np.lexsort((tri, s, ray))
+    ray, s, tri, b1, b2 = ray[order], s[order], tri[order], b1[order], b2[order]
+    counts = np.bincount(ray, minlength=len(o))
+    k = np.arange(len(ray)) - (np.cumsum(counts) - counts)[ray]
+    width = max(1, int(counts.max(initial=0)))
+    out_s = np.full((len(o), width), np.nan)
+    out_tri = np.full((len(o), width), -1)
+    out_b = np.full((len(o), width, 3), np.nan)
+    out_s[ray, k], out_tri[ray, k] = s, tri
+    out_b[ray, k] = np.stack([1 - b1 - b2, b1, b2], axis=1)
+    return out_s, out_tri, out_b

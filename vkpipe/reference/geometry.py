@@ -27,6 +27,7 @@ from typing import Sequence
 import numpy as np
 
 from ..shapes import SHAPES, Surface
+from ..shapes.mesh_reference import mesh_hits
 from ..shapes.mobius import mobius_coords  # noqa: F401  (re-exported)
 from ..shapes.roots import (  # noqa: F401  (re-exported)
     BISECT_STEPS, NEWTON_STEPS, NEWTON_TOL, ball_span, bracketed_newton, piece_roots,
@@ -161,7 +162,8 @@ class Hits:
     """Every hit of N rays, K slots per ray (slot j of a ray: its j-th hit by t).
 
     t (N,K) NaN where no hit; p (N,K,3) world points; n (N,K,3) unit world
-    oriented normals; uv (N,K,2); front (N,K): n . (eye - p) > 0.
+    oriented normals; uv (N,K,2); front (N,K): n . (eye - p) > 0, where for a
+    mesh n is the hit triangle's winding normal, not the interpolated one.
     Unused slots hold NaN (t, p, n, uv) and False (front).
     """
     t: np.ndarray
@@ -190,6 +192,10 @@ def intersect_surface(surface: "str | Surface", params: dict | None, o: np.ndarr
 
     `eye` decides front/back (n . (eye - p) > 0); default: each ray's origin.
     ``surface`` is a shape's name (with ``params``) or a shape instance.
+
+    A mesh (a shape that brings its own triangles) is shaded with its interpolated
+    normal but faces front or back by its triangle's winding, as the rasterizer culls:
+    near a silhouette the two can disagree.
     """
     shape = _shape(surface, params)
     tr = transform or Transform.identity()
@@ -202,7 +208,8 @@ def intersect_surface(surface: "str | Surface", params: dict | None, o: np.ndarr
     centre, radius = shape.reference_bounding_sphere()
     _, _, _, near = ball_span(om, dn, tmin * L, tmax * L, radius * (1.0 + 1e-9) + 1e-12, centre)
     live = np.nonzero(near)[0]
-    s_live, n_live, uv_live = shape.reference_hits(om[live], dn[live], tmin[live] * L[live], tmax[live] * L[live])
+    s_live, n_live, uv_live, facing_live = _model_hits(shape, om[live], dn[live], tmin[live] * L[live],
+                                                      tmax[live] * L[live])
     width = max(1, s_live.shape[1])
     s = np.full((len(o), width), np.nan)
     s[live, :s_live.shape[1]] = s_live
@@ -220,6 +227,16 @@ def intersect_surface(surface: "str | Surface", params: dict | None, o: np.ndarr
     uv[rows, k] = uv_live[where[rows], k]
     pw[rows, k] = o[rows] + t[rows, k, None] * d[rows]
     e = o[rows] if eye is None else np.asarray(eye, float)
+    facing = nw[rows, k] if facing_live is None else tr.normal_to_world(facing_live[where[rows], k])
     front = np.zeros((N, K), bool)
-    front[rows, k] = np.sum(nw[rows, k] * (e - pw[rows, k]), axis=1) > 0
+    front[rows, k] = np.sum(facing * (e - pw[rows, k]), axis=1) > 0
     return Hits(t, pw, nw, uv, front)
+
+
+def _model_hits(shape: Surface, o: np.ndarray, d: np.ndarray, smin: np.ndarray, smax: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """The shape's model-space hits (s, n, uv) and the normals (N, K, 3) that decide front
+    and back: a mesh's triangle winding normals, else None (the shading normal n)."""
+    if not shape.gridded:       # brings its own triangles: the rasterizer culls them by winding
+        return mesh_hits(shape, o, d, smin, smax, face_normals=True)
+    return (*shape.reference_hits(o, d, smin, smax), None)
