@@ -264,3 +264,26 @@ def test_length_and_depth_limits_are_inherited():
 
 def test_compiled_once():
     assert compile_formula("u * v", ["u", "v"]) is compile_formula("u * v", ("u", "v"))
+
+
+def test_unbroadcast_results_keep_the_shape_of_their_own_computation():
+    # With u a row and v a column, what depends on u only stays a row (and costs one).
+    u, v = np.linspace(0, 1, 5)[None, :], np.linspace(0, 1, 4)[:, None]
+    row = compile_formula("3 * u + 2", ("u", "v")).evaluate({"u": u, "v": v}, 2, broadcast=False)
+    assert all(np.shape(part) in ((1, 5), ()) for part in row) and row.value.shape == (1, 5)
+    np.testing.assert_allclose(row.value, 3 * u + 2)
+    np.testing.assert_allclose(np.broadcast_to(row.u, (1, 5)), 3.0)
+    column = compile_formula("sin(v)", ("u", "v")).evaluate({"u": u, "v": v}, 2, broadcast=False)
+    assert column.value.shape == (4, 1)
+    np.testing.assert_allclose(column.vv, -np.sin(v))
+    full = compile_formula("3 * u + sin(v)", ("u", "v")).evaluate({"u": u, "v": v}, 2)
+    assert all(part.shape == (4, 5) for part in full)
+
+
+def test_errors_raise_names_the_first_floating_point_error():
+    f = compile_formula("1 / (u - 1) + sqrt(v)", ("u", "v"))
+    assert not np.isfinite(f.evaluate({"u": 1.0, "v": 0.0}))
+    with pytest.raises(FloatingPointError, match="divide by zero"):
+        f.evaluate({"u": 1.0, "v": 0.0}, errors="raise")
+    with pytest.raises(FloatingPointError, match="invalid value encountered in sqrt"):
+        f.evaluate({"u": 0.0, "v": -1.0}, errors="raise")

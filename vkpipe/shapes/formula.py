@@ -363,18 +363,19 @@ class FormulaSurface(Surface):
     def _min_grid(points: Sequence[np.ndarray], radius: float) -> tuple[int, int]:
         """3 segments along a periodic direction (r(0, ·) = r(1, ·)), 2 between two rows that
         collapse to points (a sphere's poles), else 1."""
-        grid = np.stack(np.broadcast_arrays(*points, np.zeros((CHECK, CHECK))), axis=-1)[..., :3]
+        grid = [np.broadcast_to(x, (CHECK, CHECK)) for x in points]
         tolerance = 1e-9 * max(radius, 1e-300)
 
-        def spread(edge: np.ndarray) -> float:
-            return float(np.max(np.linalg.norm(edge - edge[0], axis=-1)))
+        def spread(edge: list) -> float:
+            return math.sqrt(float(np.max(sum((x - x[0]) ** 2 for x in edge))))
 
-        def least(first: np.ndarray, last: np.ndarray) -> int:
-            if float(np.max(np.linalg.norm(first - last, axis=-1))) <= tolerance:
+        def least(first: list, last: list) -> int:
+            if math.sqrt(float(np.max(sum((a - b) ** 2 for a, b in zip(first, last))))) <= tolerance:
                 return 3
             return 2 if spread(first) <= tolerance and spread(last) <= tolerance else 1
 
-        return least(grid[:, 0], grid[:, -1]), least(grid[0, :], grid[-1, :])
+        return (least([x[:, 0] for x in grid], [x[:, -1] for x in grid]),
+                least([x[0, :] for x in grid], [x[-1, :] for x in grid]))
 
     def sample_counts(self, su: int, sv: int) -> tuple[int, int]:
         """The auto rule's samples: PER_WAVE per oscillation of the second derivatives."""
