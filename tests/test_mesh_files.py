@@ -343,6 +343,16 @@ def test_the_cache_is_by_content_not_path(tmp_path):
     assert load_text(tmp_path, 'file = "b/same.ply"\n').shape is first
 
 
+def test_objects_naming_one_file_read_it_once_per_scene(tmp_path, monkeypatch):
+    write(tmp_path, "t.ply", ascii_ply(TETRA_P, TETRA_F))
+    reads = []
+    real_read = mesh_files._read
+    monkeypatch.setattr(mesh_files, "_read", lambda *a: reads.append(a) or real_read(*a))
+    objects = "".join(f'[[object]]\nsurface = "mesh"\nfile = "t.ply"\ntranslate = [{k}, 0, 0]\n' for k in range(50))
+    scene = parse_scene(objects, base_dir=str(tmp_path))
+    assert len(reads) == 1 and len({id(o.shape) for o in scene.objects}) == 1
+
+
 def test_the_cache_is_bounded(tmp_path):
     for k in range(mesh_files.CACHE_ENTRIES + 3):
         (tmp_path / f"m{k}.ply").write_bytes(ascii_ply(TETRA_P * (k + 1), TETRA_F))

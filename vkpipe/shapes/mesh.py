@@ -300,10 +300,18 @@ class MeshShape(Surface):
         normals = mesh_files.normals_rule(table.get("normals", "file"))
         if isinstance(normals, SceneError):
             raise reader.error(f"{path}.normals", normals.message, hint=normals.hint)
-        try:
-            shape = mesh_files.load(table["file"], normals, cls, base_dir=reader.base_dir)
-        except SceneError as error:
-            raise reader.error(f"{path}.{error.key_path or 'file'}", error.message, hint=error.hint) from None
+        # Objects of one scene naming the same file share one read (10,000 of them would
+        # otherwise read and hash it 10,000 times).
+        made = reader.shapes.setdefault(cls, {})
+        key = (reader.base_dir, table["file"], normals) if isinstance(table["file"], str) else None
+        shape = made.get(key) if key is not None else None
+        if shape is None:
+            try:
+                shape = mesh_files.load(table["file"], normals, cls, base_dir=reader.base_dir)
+            except SceneError as error:
+                raise reader.error(f"{path}.{error.key_path or 'file'}", error.message, hint=error.hint) from None
+            if key is not None:
+                made[key] = shape
         return shape, params
 
     def with_params(self, params: Mapping[str, float]) -> "MeshShape":
