@@ -17,22 +17,27 @@ with the quotient held constant; ``a ** c`` with c independent of u, v is c·a^(
 exactly 0 where c = 0). Every node is one temporary; equal subtrees are computed once;
 a subtree that does not depend on u or v carries no derivative at all.
 
-**Values.** float32, as every shader computes. ``a ** b`` follows numpy's ``power``: an
+**Values.** float32, as every shader computes; asin and acos by the two-argument atan
+(more accurate on lavapipe than its own). ``a ** b`` follows numpy's ``power``: an
 integer exponent written as a literal is expanded into multiplications (a negative base
 is fine), otherwise a negative base gives the real power only for an integer exponent
 (NaN else), and 0 ** 0 is 1 — GLSL's ``pow`` leaves those cases undefined.
 
-**The normal** is normalize(orientation · r_u × r_v). Where the sine of the angle
-between r_u and r_v is at most ``DEGENERATE_SINE``, or either vanishes (poles, apexes,
-pinches), it is the limit normal found as vkpipe/shapes/formula_geometry.py's last resort
-does: the normal at the nearest point stepped into the square by one of ``NUDGES``,
-toward the middle in v (a row that collapses), in u (a column), then in both; where every
-step is degenerate too, ±z (the orientation's sign), never NaN. numpy takes the limit from
-the exact second derivatives first; a nudge of 1e-6 gives the same direction to O(1e-6)
-rad, far below one 8-bit level. The threshold is larger than numpy's float64 one
-(1e-10) because float32 rounding leaves a cross product of about 1e-7 where float64 has
-an exact zero; a point classified degenerate on one side only gets the nudged normal,
-which is the exact one to O(1e-6) wherever the normal is continuous.
+**The normal** is normalize(orientation · r_u × r_v). A point is degenerate (a pole, an
+apex, a pinch) where the sine of the angle between r_u and r_v is at most
+``DEGENERATE_SINE`` or the shorter of them is at most ``DEGENERATE_RATIO`` times the
+longer: numpy's float64 test (vkpipe/shapes/formula_geometry.py) looks at the angle
+alone, but in float32 a derivative that is exactly zero comes out as rounding noise of
+either sign (sin(π·v) at v = 1 is −8.7e-8 in float32), which would flip the normal.
+There the normal is the limit normal along a grid line into the square, the first
+directions numpy tries: toward the middle in v (a row that collapses), in u, then in
+both. numpy takes that limit from the exact second derivatives; the kernel, which has
+first derivatives only, takes the normals n(h) and n(2h) at points stepped h and 2h that
+way and extrapolates 2 n(h) − n(2h) (Richardson: the error of n(h) is first order in h,
+of the extrapolation second order), for the smallest of ``STEPS`` where both are
+regular: with h = 1e-3, about 1e-6 from numpy's limit. Where no step is regular, the
+normal is the point's own cross product if finite, else ±z (the orientation's sign),
+never NaN.
 """
 from __future__ import annotations
 
@@ -47,8 +52,8 @@ from .formulas import compile_formula
 
 LOCAL_SIZE = 64                  # local_size_x of the generated kernel (vkpipe/evaluation.py's)
 DEGENERATE_SINE = 1e-5           # sin(angle(r_u, r_v)) at or below which a point is degenerate
-# Parameter steps into the square for the limit normal (vkpipe/shapes/formula_geometry.py's).
-NUDGES = (1e-6, 1e-4, 1e-3, 1e-2, 0.1)
+DEGENERATE_RATIO = 1e-5          # |r_u| / |r_v| (or its inverse) at or below which likewise
+STEPS = (1e-3, 1e-2, 0.1)        # parameter steps into the square for the limit normal
 MAX_EXPANDED_POWER = 16          # a ** k with a literal integer |k| up to this: multiplications
 FLOAT32_MAX = 3.4028234663852886e38
 
@@ -224,14 +229,18 @@ class _Emitter:
         if name == "abs":
             s = self.temporary(f"sign({x})") if a[1] is not None or a[2] is not None else None
             return self.jet(f"abs({x})", _mul(s, a[1]), _mul(s, a[2]))
-        function = {"asin": "asin", "acos": "acos", "atan": "atan", "sin": "sin", "cos": "cos",
-                    "tan": "tan", "sqrt": "sqrt", "exp": "exp", "log": "log"}[name]
-        f = self.temporary(f"{function}({x})")
+        w = ""
+        if name in ("asin", "acos"):
+            # By the two-argument atan: lavapipe's asin and acos are off by ~1e-4.
+            w = self.temporary(f"sqrt((1.0 - {x}) * (1.0 + {x}))")
+            f = self.temporary(f"atan({x}, {w})" if name == "asin" else f"atan({w}, {x})")
+        else:
+            f = self.temporary(f"{name}({x})")
         if a[1] is None and a[2] is None:
             return (f, None, None)
         g1 = self.temporary({
             "sin": f"cos({x})", "cos": f"-sin({x})", "tan": f"1.0 + {f} * {f}",
-            "asin": f"1.0 / sqrt(1.0 - {x} * {x})", "acos": f"-1.0 / sqrt(1.0 - {x} * {x})",
+            "asin": f"1.0 / {w}", "acos": f"-1.0 / {w}",
             "atan": f"1.0 / (1.0 + {x} * {x})", "sqrt": f"0.5 / {f}", "exp": f, "log": f"1.0 / {x}",
         }[name])
         return self.jet(f, _mul(g1, a[1]), _mul(g1, a[2]))
@@ -325,29 +334,35 @@ void formula_jet(float u, float v, out vec3 r, out vec3 r_u, out vec3 r_v) {{
 {body}
 }}
 
-// normalize(orientation r_u x r_v); false where r_u and r_v are (nearly) parallel or vanish.
+// normalize(orientation r_u x r_v); false where r_u and r_v are (nearly) parallel, or one
+// (nearly) vanishes beside the other: float32 rounding leaves such a vector where the
+// exact one is zero, pointing either way.
 bool unit_normal(vec3 r_u, vec3 r_v, out vec3 normal) {{
-    vec3 c = cross(normalize(r_u), normalize(r_v));
+    float length_u = length(r_u), length_v = length(r_v);
+    vec3 c = cross(r_u / length_u, r_v / length_v);
     float sine2 = dot(c, c);
     normal = (formula.grid.w != 0u ? -c : c) * inversesqrt(sine2);
-    return sine2 > {sine2};
+    return sine2 > {sine2} && min(length_u, length_v) > {ratio} * max(length_u, length_v);
 }}
 
-// The limit normal at a degenerate (u, v): the normal at the nearest point stepped into
-// the square by one of the steps, toward the middle in v, in u, then in both.
-vec3 limit_normal(vec2 uv) {{
+// The limit normal at a degenerate (u, v): from the normals n(h), n(2h) at points stepped
+// h and 2h into the square (toward the middle in v, in u, then in both), extrapolated
+// to h = 0 as 2 n(h) - n(2h), for the smallest step where both are regular.
+vec3 limit_normal(vec2 uv, vec3 plain) {{
     const float steps[{step_count}] = float[]({steps});
     vec2 inward = vec2(uv.x < 0.5 ? 1.0 : -1.0, uv.y < 0.5 ? 1.0 : -1.0);
-    vec3 r, r_u, r_v, normal;
+    vec3 r, r_u, r_v, near, far;
     for (int i = 0; i < {step_count}; ++i) {{
         for (int d = 0; d < 3; ++d) {{
-            vec2 direction = d == 0 ? vec2(0.0, inward.y) : d == 1 ? vec2(inward.x, 0.0) : inward;
-            vec2 at = uv + steps[i] * direction;
-            formula_jet(at.x, at.y, r, r_u, r_v);
-            if (unit_normal(r_u, r_v, normal)) return normal;
+            vec2 step = steps[i] * (d == 0 ? vec2(0.0, inward.y) : d == 1 ? vec2(inward.x, 0.0) : inward);
+            formula_jet(uv.x + step.x, uv.y + step.y, r, r_u, r_v);
+            if (!unit_normal(r_u, r_v, near)) continue;
+            formula_jet(uv.x + 2.0 * step.x, uv.y + 2.0 * step.y, r, r_u, r_v);
+            if (unit_normal(r_u, r_v, far)) return normalize(2.0 * near - far);
         }}
     }}
-    return vec3(0.0, 0.0, formula.grid.w != 0u ? -1.0 : 1.0);
+    // Degenerate all around (or a parametrization far more stretched one way than the other).
+    return all(equal(plain, plain)) ? plain : vec3(0.0, 0.0, formula.grid.w != 0u ? -1.0 : 1.0);
 }}
 
 void main() {{
@@ -357,7 +372,7 @@ void main() {{
     vec2 uv = vec2(float(k % columns) / float(formula.grid.x), float(k / columns) / float(formula.grid.y));
     vec3 position, r_u, r_v, normal;
     formula_jet(uv.x, uv.y, position, r_u, r_v);
-    if (!unit_normal(r_u, r_v, normal)) normal = limit_normal(uv);
+    if (!unit_normal(r_u, r_v, normal)) normal = limit_normal(uv, normal);
     vertices[2u * k] = vec4(position, normal.x);
     vertices[2u * k + 1u] = vec4(normal.yz, uv);
 }}
@@ -375,7 +390,7 @@ def jet_body(texts: Sequence[str], variables: Sequence[str], wrt: Sequence[str] 
 
 @lru_cache(maxsize=64)
 def _kernel_source(texts: Tuple[str, ...], variables: Tuple[str, ...], wrt: Tuple[str, str],
-                   nudges: Tuple[float, ...]) -> str:
+                   steps: Tuple[float, ...]) -> str:
     for text in texts:
         compile_formula(text, variables, wrt)          # the grammar's checks (cached)
     names = value_names(variables, wrt)
@@ -384,11 +399,12 @@ def _kernel_source(texts: Tuple[str, ...], variables: Tuple[str, ...], wrt: Tupl
     return _KERNEL.format(texts=shown, local_size=LOCAL_SIZE, vectors=value_vectors(len(names)),
                           names=", ".join(names) or "(none)", helpers=_HELPERS,
                           body=jet_body(texts, variables, wrt), sine2=_literal(DEGENERATE_SINE ** 2),
-                          step_count=len(nudges), steps=", ".join(_literal(h) for h in nudges))
+                          ratio=_literal(DEGENERATE_RATIO),
+                          step_count=len(steps), steps=", ".join(_literal(h) for h in steps))
 
 
 def kernel_source(texts: Sequence[str], variables: Sequence[str], wrt: Sequence[str] = ("u", "v"),
-                  nudges: Sequence[float] = NUDGES) -> str:
+                  steps: Sequence[float] = STEPS) -> str:
     """The compute shader (GLSL 450) that writes the vertex buffer of the surface
     r = [texts[0], texts[1], texts[2]] over ``variables`` (u, v and the names read from the
     uniform block, see ``value_names``). Raises vkpipe.formulas.ExpressionError for a bad
@@ -396,6 +412,6 @@ def kernel_source(texts: Sequence[str], variables: Sequence[str], wrt: Sequence[
     texts, variables, wrt = tuple(texts), tuple(variables), tuple(wrt)
     if len(texts) != 3:
         raise ValueError(f"a formula surface has three expressions, got {len(texts)}")
-    if not nudges or not all(0.0 < h < 0.5 for h in nudges):
-        raise ValueError(f"the limit normal's steps must lie in (0, 0.5), got {nudges!r}")
-    return _kernel_source(texts, variables, wrt, tuple(float(h) for h in nudges))
+    if not steps or not all(0.0 < h < 0.25 for h in steps):
+        raise ValueError(f"the limit normal's steps must lie in (0, 0.25), got {steps!r}")
+    return _kernel_source(texts, variables, wrt, tuple(float(h) for h in steps))
