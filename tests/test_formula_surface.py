@@ -292,3 +292,10 @@ def test_a_formula_renders_the_built_ins_image_within_one_level(renderer, name):
         assert theirs.std() > 1     # something is drawn
         # Tolerance: one 8-bit level, the contract's.
         assert np.abs(mine.astype(int) - theirs.astype(int)).max() <= 1, tessellation
+
+
+def test_keys_of_other_surfaces_are_pointed_out():
+    error = error_of('r = ["u", "v", "0"]\nradius = 2')
+    assert error.key_path == "object[0].radius" and "formula takes r, constants, closed" in str(error)
+    with pytest.raises(SceneError, match="'constants' is a key of surface = \"formula\""):
+        parse_scene('[[object]]\nsurface = "sphere"\nconstants = { R = 1 }\n')

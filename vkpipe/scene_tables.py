@@ -292,8 +292,11 @@ def _object(r: _Reader, index: int, value: Any, materials: Mapping[str, Material
         # A parameter of another surface (radius on a torus) deserves a pointed answer.
         owners = [s for s, ps in tables.defaults.items() if key in ps]
         if owners:
-            return (f"'{key}' is a parameter of {', '.join(owners)}; "
-                    f"{surface} takes {', '.join(defaults)}")
+            takes = ", ".join([*defaults, *tables.classes[surface].object_keys]) or "no parameters"
+            return f"'{key}' is a parameter of {', '.join(owners)}; {surface} takes {takes}"
+        owners = [s for s, c in tables.classes.items() if key in c.object_keys]
+        if owners:
+            return f"'{key}' is a key of surface = \"{owners[0]}\""
         return None
 
     _check_keys(r, path, table, parsers, parameter_hint)
