@@ -125,15 +125,19 @@ def morton_codes(points: np.ndarray) -> np.ndarray:
     to MORTON_BITS bits over the points' bounding box, the bits interleaved x, y, z
     from the lowest (bit 3i + axis of the code is bit i of that axis)."""
     points = np.asarray(points)
-    low = points.min(axis=0).astype(np.float64)
-    span = points.max(axis=0).astype(np.float64) - low
+    return _morton([points[:, axis] for axis in range(3)])
+
+
+def _morton(columns: list[np.ndarray]) -> np.ndarray:
+    """``morton_codes`` of the points whose x, y and z are ``columns`` (1-D arrays:
+    a min or max over a (K, 3) array's axis 0 is several times slower)."""
     top = (1 << MORTON_BITS) - 1
-    scale = np.where(span > 0, top / np.where(span > 0, span, 1.0), 0.0)
-    code = np.zeros(len(points), np.uint64)
-    for axis, table in enumerate(_spread_bits()):
+    code = np.zeros(len(columns[0]), np.uint64)
+    for column, table in zip(columns, _spread_bits()):
+        low, high = float(column.min()), float(column.max())
+        scale = top / (high - low) if high > low else 0.0
         # In [0, top + a rounding error]: truncation gives 0 ... top.
-        q = ((points[:, axis] - low[axis]) * scale[axis]).astype(np.intp)
-        code |= table[q]
+        code |= table[((column - low) * scale).astype(np.intp)]
     return code
 
 
@@ -145,19 +149,19 @@ def spatial_order(positions: np.ndarray, indices: np.ndarray) -> tuple[np.ndarra
     count = len(tri)
     if count == 0:
         return np.asarray(indices).reshape(-1), np.zeros(0, np.int64)
-    # Centroids times three (the scale does not change the order), one axis at a time:
-    # three (T,) gathers instead of a (T, 3, 3) one.
-    centroids = np.empty((count, 3), np.float32)
+    # Centroids times three (the scale does not change the order), one axis at a time.
+    corners = [np.ascontiguousarray(tri[:, k]) for k in range(3)]
+    centroids = []
     for axis in range(3):
-        column = positions[:, axis]
-        centroids[:, axis] = column[tri[:, 0]] + column[tri[:, 1]] + column[tri[:, 2]]
-    order = np.argsort(morton_codes(centroids), kind="stable")
+        column = np.ascontiguousarray(positions[:, axis])
+        centroids.append(column[corners[0]] + column[corners[1]] + column[corners[2]])
+    order = np.argsort(_morton(centroids), kind="stable")
     size = mesh_cluster_size(count)
     full, rest = divmod(count, size)
     triangles = np.full(full + (rest > 0), size, np.int64)
     if rest:
         triangles[-1] = rest
-    return np.ascontiguousarray(tri[order]).reshape(-1), triangles
+    return tri.take(order, axis=0).reshape(-1), triangles
 
 
 def build(positions: np.ndarray, indices: np.ndarray, triangles_per_cluster: np.ndarray) -> Clusters:
