@@ -305,3 +305,43 @@ def test_a_mesh_over_the_memory_budget_is_refused(renderer):
     assert f"{2 * m * n} triangles" in str(raised.value)
     at = dataclasses.replace(scene, image=dataclasses.replace(scene.image, memory_budget=needed))
     renderer.render(at)
+
+
+def _grid_bytes(m: int, n: int) -> int:
+    return (m + 1) * (n + 1) * 32 + 6 * m * n * 4
+
+
+def test_auto_grids_share_what_a_mesh_leaves_of_the_budget():
+    objects = ([{**SPHERE, "translate": [-1.5, 0.0, 0.0]}]
+               + [{"surface": "torus", "R": 0.5 + 0.01 * i, "r": 0.2, "tessellation": "auto",
+                   "translate": [0.4 * i - 1.0, 0.0, 0.0]} for i in range(6)])
+    free = Planner().plan(_as_meshes(_scene(objects, tolerance=0.05), rows={0}))
+    demand = sum(_grid_bytes(o["m"], o["n"]) for o in free.objects[1:])
+    m, n = SPHERE["tessellation"]
+    mesh_bytes = (m + 1) * (n + 1) * 32 + 2 * m * n * 12
+    budget = mesh_bytes + demand // 2
+    plan = Planner().plan(_as_meshes(_scene(objects, tolerance=0.05, memory_budget=budget), rows={0}))
+    assert plan.objects[0]["reason"] == "mesh"
+    assert sum(_grid_bytes(o["m"], o["n"]) for o in plan.objects[1:]) <= budget - mesh_bytes
+    assert "budget" in {o["reason"] for o in plan.objects[1:]}
+
+
+def test_a_mesh_is_uploaded_once_for_every_object_and_instance_of_it(renderer):
+    # (A mesh no other test draws: the shared renderer's cache would hold it already.)
+    ball = {**SPHERE, "radius": 0.9, "tessellation": [50, 26]}
+    scene = _as_meshes(_scene([{**ball, "translate": [-1.0, 0.0, 0.0]}, {**ball, "translate": [1.0, 0.0, 0.0]}]))
+    first, second = scene.objects
+    # The second object's mesh: an equal mesh made again from the same arrays.
+    again = MeshShape(first.shape.positions, first.shape.indices, normals=first.shape.normals,
+                      uvs=first.shape.uvs)
+    assert again is not first.shape and again == first.shape
+    second.__dict__["_shape"] = again
+    before = set(map(id, renderer.mesh_cache.meshes.values()))
+    stats: dict = {}
+    renderer.render(scene, stats=stats)
+    made = [mesh for mesh in renderer.mesh_cache.meshes.values() if id(mesh) not in before]
+    assert len(made) == 1 and made[0].index_count == 3 * first.shape.triangle_count
+    stats_again: dict = {}
+    renderer.render(dataclasses.replace(scene, objects=(second,)), stats=stats_again)
+    assert stats_again["tessellate_ms"] == 0.0 and stats_again["upload_ms"] == 0.0
+    assert [mesh for mesh in renderer.mesh_cache.meshes.values() if id(mesh) not in before] == made
