@@ -19,7 +19,9 @@ drifts equally over all):
   what the default renderer does with an animated formula when glslangValidator or a
   cached module is there);
 - formula, numpy (``surface_evaluation="host"``; also what the default renderer does
-  without a compiler).
+  without a compiler);
+- the same two for a diagonal wave, z = D sin(K (u + v/2) + phase): z depends on u and v
+  together, so numpy cannot evaluate it on one row of the grid (a general formula).
 
 A frame is what W3's frame is (benchmarks/README.md): ``scene_at(scene, frame)`` (the
 frame's scene: expressions evaluated, shapes made) and ``Renderer.render``. Warm-up frames
@@ -62,6 +64,9 @@ FORMULA_OBJECT = """surface = "formula"
 r = ["W * u", "H * v", "D * sin(K * u + phase)"]
 constants = { W = 2.0, H = 1.2, D = 0.1, K = 10.0, phase = "0.1 * frame" }
 """
+# The same flag with a diagonal wave: z depends on u and v together, so numpy evaluates
+# it on the whole grid instead of on one row (what a general formula costs the host).
+DIAGONAL_OBJECT = FORMULA_OBJECT.replace("D * sin(K * u + phase)", "D * sin(K * (u + 0.5 * v) + phase)")
 
 # (label, which scene, Renderer options, the path it should run on)
 ENTRIES = [
@@ -69,6 +74,8 @@ ENTRIES = [
     ("built-in flag, compute kernel", "flag", {"surface_evaluation": "compute"}, "compute"),
     ("formula, generated compute kernel", "formula", {}, "compute"),
     ("formula, numpy", "formula", {"surface_evaluation": "host"}, "host"),
+    ("diagonal-wave formula, generated compute kernel", "diagonal", {}, "compute"),
+    ("diagonal-wave formula, numpy", "diagonal", {"surface_evaluation": "host"}, "host"),
 ]
 
 
@@ -79,10 +86,11 @@ def scenes() -> dict:
     if FLAG_OBJECT not in text:
         raise SystemExit(f"{SCENE} no longer holds the flag this benchmark rewrites")
     return {"flag": parse_scene(text, base_dir=SCENE.parent),
-            "formula": parse_scene(text.replace(FLAG_OBJECT, FORMULA_OBJECT), base_dir=SCENE.parent)}
+            "formula": parse_scene(text.replace(FLAG_OBJECT, FORMULA_OBJECT), base_dir=SCENE.parent),
+            "diagonal": parse_scene(text.replace(FLAG_OBJECT, DIAGONAL_OBJECT), base_dir=SCENE.parent)}
 
 
-def path_taken(renderer, expected: str) -> str:
+def path_taken(renderer) -> str:
     """The evaluation the entry's object really got on its last frame."""
     cache = renderer.mesh_cache
     mesh = cache.meshes[cache.object_meshes[0]]
@@ -124,7 +132,7 @@ def measure(frames: int, warmup: int) -> list[dict]:
                 cpu[i].append((c1 - c0) * 1e3)
         rows = []
         for i, (label, which, options, expected) in enumerate(ENTRIES):
-            taken = path_taken(renderers[i], expected)
+            taken = path_taken(renderers[i])
             rows.append({"entry": label, "surface": which, "options": options, "expected_path": expected,
                          "path": taken, "frames": frames, "first_frame_ms": round(first_frame_ms[i], 2),
                          "frame_ms": round(statistics.median(wall[i]), 3),
@@ -140,6 +148,33 @@ def measure(frames: int, warmup: int) -> list[dict]:
             renderer.close()
 
 
+def compile_times(source_scene) -> dict:
+    """ms to compile the flag formula's kernel with an empty disk cache, and to read it back."""
+    import tempfile
+
+    from vkpipe import evaluation, runtime_shaders
+    from vkpipe.scene import scene_at
+
+    source = evaluation.formula_kernel_source(scene_at(source_scene, 0).objects[0].shape)
+    saved = os.environ.get("VKPIPE_CACHE_DIR")
+    with tempfile.TemporaryDirectory() as folder:
+        os.environ["VKPIPE_CACHE_DIR"] = folder
+        try:
+            t0 = time.perf_counter()
+            compiled = runtime_shaders.compile_glsl(source, "comp")
+            t1 = time.perf_counter()
+            cached = runtime_shaders.compile_glsl(source, "comp")
+            t2 = time.perf_counter()
+        finally:
+            if saved is None:
+                del os.environ["VKPIPE_CACHE_DIR"]
+            else:
+                os.environ["VKPIPE_CACHE_DIR"] = saved
+    if compiled is None or cached != compiled:
+        return {"compile_ms": None, "cached_ms": None}
+    return {"compile_ms": round((t1 - t0) * 1e3, 1), "cached_ms": round((t2 - t1) * 1e3, 2)}
+
+
 def environment() -> dict:
     try:
         revision = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
@@ -148,11 +183,13 @@ def environment() -> dict:
                                     capture_output=True, text=True, timeout=10).stdout.strip())
     except (OSError, subprocess.SubprocessError):
         revision, dirty = "", False
+    import shutil
+
     from vkpipe import runtime_shaders
 
     return {"date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "revision": revision,
             "uncommitted_changes": dirty, "cpus": os.cpu_count(), "python": platform.python_version(),
-            "machine": platform.machine(), "compiler": runtime_shaders._compiler()}
+            "machine": platform.machine(), "compiler": shutil.which(runtime_shaders.COMPILER)}
 
 
 def report(rows: list[dict], env: dict, load: tuple) -> str:
@@ -165,7 +202,9 @@ def report(rows: list[dict], env: dict, load: tuple) -> str:
              f"{base['frames']} timed frames (0 … {base['frames'] - 1}, after warm-up) per entry, all entries in "
              "one process, frame-interleaved in rotating order. Frame = scene_at + render, as W3's. "
              "Ratio = entry ÷ built-in flag (vertex shader), of the medians; the target for the formula is "
-             f"≤ {TARGET}.", "",
+             f"≤ {TARGET}. CPU = user + system time of the process (all threads) over the frame. "
+             "max level difference: the last frame's image against the built-in flag's (the diagonal wave "
+             "is another surface).", "",
              "| entry | path run | frame ms (median) | ratio | CPU ms / frame | CPU ratio | scene_at ms | "
              "first frame ms | max level difference |",
              "|---|---|---|---|---|---|---|---|---|"]
@@ -173,12 +212,17 @@ def report(rows: list[dict], env: dict, load: tuple) -> str:
         ratio = row["frame_ms"] / base["frame_ms"]
         cpu_ratio = row["cpu_ms"] / base["cpu_ms"]
         mark = ""
-        if row["surface"] == "formula":
+        if row["surface"] != "flag":
             mark = " ✓" if ratio <= TARGET else " ✗"
         path = row["path"] if row["path"] == row["expected_path"] else f"{row['path']} (not {row['expected_path']})"
         lines.append(f"| {row['entry']} | {path} | {row['frame_ms']:.2f} ({row['min_ms']:.2f}–{row['max_ms']:.2f}) | "
                      f"{ratio:.2f}{mark} | {row['cpu_ms']:.2f} | {cpu_ratio:.2f} | {row['scene_at_ms']:.2f} | "
                      f"{row['first_frame_ms']:.0f} | {row['max_difference_from_builtin']} |")
+    if env.get("compile_ms") is not None:
+        lines += ["", f"The flag formula's kernel: compiled by glslangValidator in {env['compile_ms']} ms "
+                  f"(once per machine: then read from the disk cache in {env['cached_ms']} ms)."]
+    else:
+        lines += ["", "No glslangValidator here: the formula's kernel could not be compiled."]
     return "\n".join(lines) + "\n"
 
 
@@ -191,7 +235,7 @@ def main() -> None:
     before = tuple(round(x, 2) for x in os.getloadavg())
     rows = measure(args.frames, args.warmup)
     after = tuple(round(x, 2) for x in os.getloadavg())
-    env = environment()
+    env = {**environment(), **compile_times(scenes()["formula"])}
     text = report(rows, env, (" ".join(map(str, before)), " ".join(map(str, after))))
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -36,7 +36,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from . import formula_glsl, gpu_layout
+from . import gpu_layout
 from .shapes.base import Surface
 
 MODES = ("vertex", "compute", "host")
@@ -67,6 +67,8 @@ def evaluation_mode(surface: Surface, requested: str) -> str:
 
 @lru_cache(maxsize=64)
 def _formula_source(texts: tuple[str, ...], variables: tuple[str, ...]) -> str | None:
+    from . import formula_glsl       # only for formulas: a plain render does not load the generator
+
     try:
         return formula_glsl.kernel_source(texts, variables)
     except formula_glsl.Unsupported:
@@ -90,6 +92,8 @@ def parameter_bytes(surface: Surface) -> int:
 
 
 def _formula_block(surface: Surface) -> np.ndarray:
+    from . import formula_glsl
+
     names = formula_glsl.value_names(surface.formulas[0].variables)     # type: ignore[attr-defined]
     block = gpu_layout.formula_parameters(formula_glsl.value_vectors(len(names)))
     values = surface.values()                                           # type: ignore[attr-defined]
