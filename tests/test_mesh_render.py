@@ -345,3 +345,12 @@ def test_a_mesh_is_uploaded_once_for_every_object_and_instance_of_it(renderer):
     renderer.render(dataclasses.replace(scene, objects=(second,)), stats=stats_again)
     assert stats_again["tessellate_ms"] == 0.0 and stats_again["upload_ms"] == 0.0
     assert [mesh for mesh in renderer.mesh_cache.meshes.values() if id(mesh) not in before] == made
+
+
+def test_a_mesh_interleaved_on_the_host_draws_the_same_image(renderer, monkeypatch):
+    """Where buffers are staged into device memory (no host-visible device-local
+    memory) the vertex layout is made on the host first: the same bytes."""
+    built_in = _scene([{**TORUS, "tessellation": [40, 20]}])
+    expected = renderer.render(built_in)
+    monkeypatch.setattr(renderer.mesh_cache, "direct_upload", False)
+    _assert_same(renderer.render(_as_meshes(built_in)), expected, "staged")
