@@ -1,6 +1,6 @@
 """W3 with the flag written as a formula, by each evaluation path, against the built-in flag.
 
-    .venv/bin/python benchmarks/formula_animation.py [--frames 120] [--rounds 1]
+    .venv/bin/python benchmarks/formula_animation.py [--frames 120] [--rounds 3]
 
 W3 (benchmarks/scenes/w3_flag.toml: the 200 × 100 flag, 640 × 480, phase = 0.1 · frame)
 as it is, and with its object written as the seed's flag formula
@@ -31,7 +31,8 @@ median wall ms per frame, median CPU ms per frame (user + system of the whole pr
 the driver's threads included, over the frame call: far less disturbed by other load than
 wall time), the scene_at share, and each ratio to the built-in flag's; whether the entry
 really ran on its path (a formula's mesh written by a kernel or not); the largest
-difference of its last image from the built-in flag's (levels of 255). Writes
+difference of its last image from the built-in flag's (levels of 255). Rounds: the
+timed frames again, R times (the ratio per round shows the noise). Writes
 benchmarks/results/formula.{md,json}.
 """
 from __future__ import annotations
@@ -99,7 +100,7 @@ def path_taken(renderer) -> str:
     return "vertex" if mesh.vertex_source else "host"
 
 
-def measure(frames: int, warmup: int) -> list[dict]:
+def measure(frames: int, warmup: int, rounds: int) -> list[dict]:
     from vkpipe.renderer import Renderer
     from vkpipe.scene import scene_at
 
@@ -118,23 +119,27 @@ def measure(frames: int, warmup: int) -> list[dict]:
         for k in range(1001, 1000 + warmup):
             for (_, which, _, _), renderer in zip(ENTRIES, renderers):
                 renderer.render(scene_at(sources[which], k))
-        for frame in range(frames):
-            shift = frame % len(ENTRIES)
-            for i in list(range(len(ENTRIES)))[shift:] + list(range(len(ENTRIES)))[:shift]:
-                which = ENTRIES[i][1]
-                c0, t0 = time.process_time(), time.perf_counter()
-                scene = scene_at(sources[which], frame)
-                t1 = time.perf_counter()
-                last[i] = renderers[i].render(scene)
-                t2, c1 = time.perf_counter(), time.process_time()
-                wall[i].append((t2 - t0) * 1e3)
-                build[i].append((t1 - t0) * 1e3)
-                cpu[i].append((c1 - c0) * 1e3)
+        for _ in range(rounds):
+            for frame in range(frames):
+                shift = frame % len(ENTRIES)
+                for i in list(range(len(ENTRIES)))[shift:] + list(range(len(ENTRIES)))[:shift]:
+                    which = ENTRIES[i][1]
+                    c0, t0 = time.process_time(), time.perf_counter()
+                    scene = scene_at(sources[which], frame)
+                    t1 = time.perf_counter()
+                    last[i] = renderers[i].render(scene)
+                    t2, c1 = time.perf_counter(), time.process_time()
+                    wall[i].append((t2 - t0) * 1e3)
+                    build[i].append((t1 - t0) * 1e3)
+                    cpu[i].append((c1 - c0) * 1e3)
         rows = []
         for i, (label, which, options, expected) in enumerate(ENTRIES):
             taken = path_taken(renderers[i])
+            per_round = [statistics.median(wall[i][r * frames:(r + 1) * frames]) for r in range(rounds)]
+            base_round = [statistics.median(wall[0][r * frames:(r + 1) * frames]) for r in range(rounds)]
             rows.append({"entry": label, "surface": which, "options": options, "expected_path": expected,
-                         "path": taken, "frames": frames, "first_frame_ms": round(first_frame_ms[i], 2),
+                         "path": taken, "frames": frames, "rounds": rounds,
+                         "round_ratios": [round(a / b, 3) for a, b in zip(per_round, base_round)], "first_frame_ms": round(first_frame_ms[i], 2),
                          "frame_ms": round(statistics.median(wall[i]), 3),
                          "cpu_ms": round(statistics.median(cpu[i]), 3),
                          "scene_at_ms": round(statistics.median(build[i]), 3),
@@ -199,15 +204,15 @@ def report(rows: list[dict], env: dict, load: tuple) -> str:
              f"{', with uncommitted changes' if env['uncommitted_changes'] else ''}), "
              f"{env['cpus']} CPUs, Python {env['python']}; load average {load[0]} → {load[1]} "
              "(the machine is shared: compare the ratios of one run, not times across runs).", "",
-             f"{base['frames']} timed frames (0 … {base['frames'] - 1}, after warm-up) per entry, all entries in "
-             "one process, frame-interleaved in rotating order. Frame = scene_at + render, as W3's. "
+             f"{base['rounds']} rounds of {base['frames']} timed frames (0 … {base['frames'] - 1}, after warm-up) "
+             "per entry, all entries in one process, frame-interleaved in rotating order. Frame = scene_at + render, as W3's. "
              "Ratio = entry ÷ built-in flag (vertex shader), of the medians; the target for the formula is "
              f"≤ {TARGET}. CPU = user + system time of the process (all threads) over the frame. "
              "max level difference: the last frame's image against the built-in flag's (the diagonal wave "
              "is another surface).", "",
-             "| entry | path run | frame ms (median) | ratio | CPU ms / frame | CPU ratio | scene_at ms | "
-             "first frame ms | max level difference |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| entry | path run | frame ms (median) | ratio | per round | CPU ms / frame | CPU ratio | "
+             "scene_at ms | first frame ms | max level difference |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
         ratio = row["frame_ms"] / base["frame_ms"]
         cpu_ratio = row["cpu_ms"] / base["cpu_ms"]
@@ -216,7 +221,7 @@ def report(rows: list[dict], env: dict, load: tuple) -> str:
             mark = " ✓" if ratio <= TARGET else " ✗"
         path = row["path"] if row["path"] == row["expected_path"] else f"{row['path']} (not {row['expected_path']})"
         lines.append(f"| {row['entry']} | {path} | {row['frame_ms']:.2f} ({row['min_ms']:.2f}–{row['max_ms']:.2f}) | "
-                     f"{ratio:.2f}{mark} | {row['cpu_ms']:.2f} | {cpu_ratio:.2f} | {row['scene_at_ms']:.2f} | "
+                     f"{ratio:.2f}{mark} | {', '.join(f'{x:.2f}' for x in row['round_ratios'])} | {row['cpu_ms']:.2f} | {cpu_ratio:.2f} | {row['scene_at_ms']:.2f} | "
                      f"{row['first_frame_ms']:.0f} | {row['max_difference_from_builtin']} |")
     if env.get("compile_ms") is not None:
         lines += ["", f"The flag formula's kernel: compiled by glslangValidator in {env['compile_ms']} ms "
@@ -230,10 +235,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=120, help="timed frames per entry (default 120)")
     parser.add_argument("--warmup", type=int, default=10, help="warm-up frames per entry (default 10)")
+    parser.add_argument("--rounds", type=int, default=3, help="times the frames are timed (default 3)")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
     before = tuple(round(x, 2) for x in os.getloadavg())
-    rows = measure(args.frames, args.warmup)
+    rows = measure(args.frames, args.warmup, args.rounds)
     after = tuple(round(x, 2) for x in os.getloadavg())
     env = {**environment(), **compile_times(scenes()["formula"])}
     text = report(rows, env, (" ".join(map(str, before)), " ".join(map(str, after))))
