@@ -120,6 +120,7 @@ def test_a_mesh_has_no_r_of_u_v():
     ({"positions": [[0, 0, math.nan], [1, 0, 0], [0, 1, 0]], "indices": [0, 1, 2]}, "positions", "vertex 0"),
     ({"positions": [[0, 0, 0], [1, 0, math.inf], [0, 1, 0]], "indices": [0, 1, 2]}, "positions", "vertex 1"),
     ({"positions": [[0, 0, 0], [1, 0, 2e9], [0, 1, 0]], "indices": [0, 1, 2]}, "positions", "magnitude"),
+    ({"positions": [[0, 0, 0], [1, 0, 1e39], [0, 1, 0]], "indices": [0, 1, 2]}, "positions", "magnitude: vertex 1 ="),
     ({"positions": np.zeros((4, 2)), "indices": [0, 1, 2]}, "positions", "shape (V, 3)"),
     ({"positions": np.zeros((0, 3)), "indices": [0, 1, 2]}, "positions", "empty"),
     ({"positions": TETRA_P, "indices": [0, 1, 4]}, "indices", "index 2 is 4, with 4 vertices"),
@@ -135,7 +136,8 @@ def test_a_mesh_has_no_r_of_u_v():
     ({"positions": TETRA_P, "indices": TETRA_F, "uvs": np.full((4, 2), math.inf)}, "uvs", "NaN or infinite"),
 ])
 def test_bad_arrays_are_scene_errors_at_their_argument(arguments, key, words):
-    with pytest.raises(SceneError) as raised:
+    with pytest.raises(SceneError) as raised, warnings.catch_warnings():
+        warnings.simplefilter("error")          # and no numpy warning on the way
         MeshShape(**arguments)
     assert raised.value.key_path == key and words in str(raised.value)
     assert len(str(raised.value).splitlines()) == 1

@@ -70,21 +70,21 @@ def _real_array(key: str, value: ArrayLike, width: int, what: str, count: int | 
         raw = np.asarray(value)
     except (TypeError, ValueError) as e:
         raise _error(key, f"must be an array of numbers: {e}") from None
-    if raw.dtype.kind not in "biuf" or raw.dtype.kind == "b":
+    if raw.dtype.kind not in "iuf":
         raise _error(key, f"must be an array of numbers, got dtype {raw.dtype}")
     rows = "V" if count is None else str(count)
     if raw.ndim != 2 or raw.shape[1] != width or (count is not None and raw.shape[0] != count):
         raise _error(key, f"must be an array of shape ({rows}, {width}), got shape {raw.shape}")
-    array = np.array(raw, dtype=np.float32, order="C")
-    bad = ~np.isfinite(array).all(axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):      # past float32: inf, caught below
+        array = np.array(raw, dtype=np.float32, order="C")
+    # One pass for both: NaN fails every comparison, so "not within" catches it too.
+    bad = ~(np.abs(array) <= MAX_MAGNITUDE).all(axis=1)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise _error(key, f"has {what} that is NaN or infinite: {what.split()[-1]} {i} = {_shown(raw[i])}")
-    big = (np.abs(array) > MAX_MAGNITUDE).any(axis=1)
-    if big.any():
-        i = int(np.flatnonzero(big)[0])
-        raise _error(key, f"has {what} over {MAX_MAGNITUDE:g} in magnitude: "
-                     f"{what.split()[-1]} {i} = {_shown(raw[i])}")
+        name = what.split()[-1]
+        if np.isfinite(raw[i].astype(np.float64)).all():
+            raise _error(key, f"has {what} over {MAX_MAGNITUDE:g} in magnitude: {name} {i} = {_shown(raw[i])}")
+        raise _error(key, f"has {what} that is NaN or infinite: {name} {i} = {_shown(raw[i])}")
     return array
 
 
