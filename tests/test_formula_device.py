@@ -189,6 +189,20 @@ def test_generated_source_reads_its_values_from_the_uniform_block():
     assert words[4:11].tolist() == pytest.approx([2.0, 1.2, 0.1, 3.0, 4.0, 0.0, 0.0])
 
 
+def test_where_each_surface_is_evaluated():
+    flag, sphere = surfaces.make_surface("flag", {}), surfaces.make_surface("sphere", {})
+    formula = FormulaSurface(FLAG, FLAG_CONSTANTS)
+    assert [evaluation.evaluation_mode(flag, mode) for mode in evaluation.MODES] == list(evaluation.MODES)
+    assert [evaluation.evaluation_mode(formula, mode) for mode in evaluation.MODES] == ["compute", "compute", "host"]
+    assert [evaluation.evaluation_mode(sphere, mode) for mode in evaluation.MODES] == ["host"] * 3
+    assert evaluation.formula_kernel_source(sphere) is None
+    with pytest.raises(ValueError, match="no device evaluation"):
+        evaluation.parameters(sphere, 4, 4)
+    # A formula's kernel is used once its surface changes between frames (an animation).
+    assert runtime_shaders.device_kernel(formula, changing=False) is None
+    assert runtime_shaders.device_kernel(flag, changing=False) == "flag.comp"
+
+
 def test_numbers_float32_cannot_hold_stay_on_the_host():
     with pytest.raises(formula_glsl.Unsupported):
         formula_glsl.kernel_source(("u", "v", "1e39 * u * 1e-39"), ("u", "v"))
