@@ -190,6 +190,7 @@ def test_generated_source_reads_its_values_from_the_uniform_block():
 
 
 def test_where_each_surface_is_evaluated():
+    assert formula_glsl.LOCAL_SIZE == evaluation.LOCAL_SIZE
     flag, sphere = surfaces.make_surface("flag", {}), surfaces.make_surface("sphere", {})
     formula = FormulaSurface(FLAG, FLAG_CONSTANTS)
     assert [evaluation.evaluation_mode(flag, mode) for mode in evaluation.MODES] == list(evaluation.MODES)

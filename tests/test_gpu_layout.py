@@ -294,6 +294,35 @@ def test_the_flag_kernel_writes_the_vertex_layout():
     assert [VERTEX.fields[name][1] for name in VERTEX.names] == [0, 12, 24]
 
 
+@pytest.mark.parametrize("constants", [0, 2, 3, 64])
+def test_a_generated_formula_kernel_reads_the_formula_block(constants):
+    """vkpipe/formula_glsl.py's kernels: their Formula block is gpu_layout's, for any
+    number of values (the constants, frame and t, four to a vec4), and they write the
+    vertex layout flag.comp writes."""
+    from vkpipe import formula_glsl
+
+    names = [f"c{k}" for k in range(constants)]
+    variables = ("u", "v", *names, "frame", "t")
+    source = formula_glsl.kernel_source(("u", "v", " + ".join(["u", *names])), variables)
+    text = re.sub(r"//[^\n]*", "", source)
+    ((name, declarations),) = _uniform_blocks(text).items()
+    members = _layout(declarations, {})
+    vectors = formula_glsl.value_vectors(len(names) + 2)
+    dtype = gpu_layout.formula_parameter_dtype(vectors)
+    assert name == "Formula" and [m.name for m in members] == list(dtype.names) == ["grid", "values"]
+    grid, values = members
+    assert (grid.glsl_type, grid.offset, grid.size) == ("uvec4", dtype.fields["grid"][1], 16)
+    assert dtype.fields["grid"][0].names == ("m", "n", "vertex_count", "flipped")
+    assert all(dtype.fields["grid"][0].fields[k][0] == np.uint32 for k in dtype.fields["grid"][0].names)
+    assert (values.glsl_type, values.array, values.stride) == ("vec4", vectors, 16)
+    assert values.offset == dtype.fields["values"][1] and values.size == dtype.fields["values"][0].itemsize
+    assert dtype.fields["values"][0].base == np.float32
+    assert dtype.itemsize == _round(values.offset + values.size, 16)
+    assert re.search(r"buffer\s+Vertices\s*\{\s*vec4\s+vertices\[\]\s*;", text)
+    assert "vertices[2u * k] = vec4(position, normal.x);" in text
+    assert "vertices[2u * k + 1u] = vec4(normal.yz, uv);" in text
+
+
 def test_blocks_upload_as_float_words():
     data = gpu_layout.object_data(2)
     data["kd"][1, :3] = 0.25
