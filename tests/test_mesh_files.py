@@ -179,16 +179,26 @@ def test_flat_normals_give_each_triangle_its_own_vertices():
     np.testing.assert_array_equal(m.normals, [[0, 0, 1]] * 3 + [[0, 1, 0]] * 3)
 
 
-def test_smooth_normals_ignore_a_uv_seam(tmp_path):
-    # Vertex 1 and vertex 4 are the same point with different texture coordinates.
+def test_smooth_normals_keep_a_seam_the_file_keeps(tmp_path):
+    # The point (1, 0, 0) has texture coordinate 2 in A and 4 in B: two vertices, each
+    # with its own triangle's normal; vertex 0 is shared, with one texture coordinate.
     obj = ("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 2\nvt 0 0\nvt 1 0\nvt 0 1\nvt 0.5 0.5\n"
            "f 1/1 2/2 3/3\nf 1/1 4/3 2/4\n")
     (tmp_path / "seam.obj").write_text(obj)
     m = MeshShape.from_file(tmp_path / "seam.obj")
     assert m.vertex_count == 5                    # the file's seam is kept
-    at_one = np.flatnonzero((m.positions == [1, 0, 0]).all(axis=1))
-    assert len(at_one) == 2
-    np.testing.assert_allclose(m.normals[at_one], [FOLD_SMOOTH[1]] * 2, atol=1e-7)
+    at = {tuple(p): [] for p in m.positions.tolist()}
+    for k, p in enumerate(m.positions.tolist()):
+        at[tuple(p)].append(m.normals[k].tolist())
+    np.testing.assert_allclose(at[(0.0, 0.0, 0.0)], [FOLD_SMOOTH[0]], atol=1e-7)
+    np.testing.assert_allclose(sorted(at[(1.0, 0.0, 0.0)]), [[0, 0, 1], [0, 1, 0]], atol=1e-7)
+
+
+def test_a_triangle_soup_is_smoothed_by_position():
+    """No two triangles share a vertex (STL's layout): "smooth" sums by position, as
+    the folded pair with shared vertices does."""
+    soup = MeshShape(FOLD_P[FOLD_F.reshape(-1)], np.arange(6))
+    np.testing.assert_allclose(soup.normals, FOLD_SMOOTH[FOLD_F.reshape(-1)], atol=1e-7)
 
 
 # -- formats ------------------------------------------------------------------------
@@ -221,16 +231,21 @@ def test_ply_binary_and_ascii(tmp_path, encoding):
     assert (np.einsum("ij,ij->i", m.normals, sphere.vertices) > 0.99).all()
 
 
-def test_binary_stl_is_closed_by_position(tmp_path):
+def test_binary_stl_is_closed_by_position_and_flat_by_its_facets(tmp_path):
     box = trimesh.creation.box(extents=[2.0, 1.0, 0.5])
     (tmp_path / "box.stl").write_bytes(trimesh.exchange.stl.export_stl(box))
     m = MeshShape.from_file(tmp_path / "box.stl")
     assert (m.vertex_count, m.triangle_count) == (36, 12)      # STL repeats every corner
     assert m.closed            # watertight once its corners are matched by position
-    # A corner's smooth normal leans toward the corner, the same at each of its copies.
-    corner = np.flatnonzero((m.positions == [1.0, 0.5, 0.25]).all(axis=1))
-    assert len(corner) >= 3 and (m.normals[corner] > 0).all()
-    assert np.ptp(m.normals[corner], axis=0).max() == 0
+    # normals = "file": the facets' normals, the box's six axis directions, outward.
+    faces = m.positions[m.indices].reshape(-1, 3, 3)
+    outward = np.sign(faces.mean(axis=1)) * (np.abs(faces.mean(axis=1)) > [0.99, 0.49, 0.24])
+    np.testing.assert_array_equal(m.normals[m.indices].reshape(-1, 3, 3), np.repeat(outward[:, None], 3, axis=1))
+    # normals = "smooth": a corner's normal leans toward the corner, the same at each copy.
+    smooth = MeshShape.from_file(tmp_path / "box.stl", normals="smooth")
+    corner = np.flatnonzero((smooth.positions == [1.0, 0.5, 0.25]).all(axis=1))
+    assert len(corner) >= 3 and (smooth.normals[corner] > 0).all()
+    assert np.ptp(smooth.normals[corner], axis=0).max() == 0
 
 
 def test_glb_with_two_meshes_is_one_mesh_with_node_transforms(tmp_path):

@@ -20,11 +20,13 @@ the renderer and the reference read are the arrays below, all read-only:
 Normals (``normals=``): an array (V, 3) is normalized (a zero one is replaced
 by the computed smooth normal there); None or "smooth" computes them
 area-weighted: at each vertex, the sum of (p1 − p0) × (p2 − p0) (twice the
-area times the unit face normal) over every triangle at that position, whether
-or not the triangles share the vertex's index (so a UV seam shows no crease).
-"flat" gives each triangle its own three vertices with its face normal (the
-mesh then has 3T vertices, none shared). A vertex no triangle of non-zero area
-touches gets +z.
+area times the unit face normal) over the triangles that share the vertex,
+normalized. Vertices kept apart (a UV seam, a hard edge) keep their own
+normals; but a triangle soup, where no two triangles share a vertex (as STL
+files are), is summed by vertex position instead, else "smooth" would be
+flat. "flat" gives each triangle its own three vertices with its face normal
+(the mesh then has 3T vertices, none shared). A vertex no triangle of non-zero
+area touches gets +z.
 
 Two meshes are equal when their content digest is (``digest``: sha256 of the
 arrays, or of the file's bytes and the normals rule for a file).
@@ -32,7 +34,7 @@ arrays, or of the file's bytes and the normals rule for a file).
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -165,26 +167,43 @@ def _edges_pair_up(indices: np.ndarray, vertex_count: int) -> bool:
             and bool(np.array_equal(odd, even + np.uint64(1))))
 
 
-def is_closed(indices: np.ndarray, vertex_count: int, volume6: float, ids: np.ndarray | None) -> bool:
-    """Watertight and consistently wound, by vertex position (``ids``), fronts outward."""
+def is_closed(indices: np.ndarray, vertex_count: int, volume6: float,
+              ids: Callable[[], np.ndarray | None]) -> bool:
+    """Watertight and consistently wound, by vertex position (``ids()``), fronts outward."""
     if volume6 <= 0.0:
         return False
     if _edges_pair_up(indices, vertex_count):
         return True
-    return ids is not None and _edges_pair_up(ids[indices], vertex_count)
+    welded = ids()
+    return welded is not None and _edges_pair_up(welded[indices], vertex_count)
 
 
 def smooth_normals(indices: np.ndarray, cross: np.ndarray, vertex_count: int,
-                   ids: np.ndarray | None) -> np.ndarray:
-    """Area-weighted vertex normals, over every triangle at each vertex's position
-    (``ids``); +z where no triangle of non-zero area is."""
-    at = (indices if ids is None else ids[indices]).reshape(-1, 3)
+                   ids: Callable[[], np.ndarray | None]) -> np.ndarray:
+    """Area-weighted vertex normals over the triangles sharing each vertex, or, in a
+    triangle soup, each vertex's position (``ids()``); +z where no triangle of non-zero
+    area is."""
+    soup = np.bincount(indices, minlength=vertex_count).max() <= 1
+    welded = ids() if soup else None
+    weld = welded is not None
+    at = (welded[indices] if weld else indices).reshape(-1, 3)
     n = np.empty((vertex_count, 3))
     for k in range(3):
         w = cross[:, k]
         n[:, k] = (np.bincount(at[:, 0], w, vertex_count) + np.bincount(at[:, 1], w, vertex_count)
                    + np.bincount(at[:, 2], w, vertex_count))
-    return _unit_or_z(n if ids is None else n[ids])
+    return _unit_or_z(n[welded] if weld else n)
+
+
+def _once(make: Callable[[], Any]) -> Callable[[], Any]:
+    """``make``, called at most once: its value is kept."""
+    kept: list = []
+
+    def value() -> Any:
+        if not kept:
+            kept.append(make())
+        return kept[0]
+    return value
 
 
 def _unit_or_z(n: np.ndarray) -> np.ndarray:
@@ -235,7 +254,7 @@ class MeshShape(Surface):
         cross, volume6 = triangles(p, idx)
         if not (np.einsum("ij,ij->i", cross, cross) > 0.0).any():
             raise _error("indices", f"has no triangle of non-zero area (all {len(cross)} are degenerate)")
-        ids = position_ids(p)
+        ids = _once(lambda: position_ids(p))
         closed = is_closed(idx, v, volume6, ids)
         if mode == "flat":
             n = np.repeat(_unit_or_z(cross.copy()), 3, axis=0)

@@ -14,7 +14,8 @@ merged or dropped, so UV seams stay):
   mesh: every mesh instance of its node graph, with the node's transform
   applied, in trimesh's order of the graph;
 - the vertex normals, for ``normals = "file"``, where the file has them (else
-  they are computed, as for "smooth");
+  they are computed, as for "smooth"); an STL file's normals are per facet, so
+  "file" gives it flat ones;
 - the texture coordinates, where the file has them, turned into vkpipe's
   convention (v = 0 is the image's top row): 1 − v of OBJ's, PLY's and glTF's
   as trimesh reads them (with OpenGL's v = 0 at the bottom).
@@ -155,8 +156,10 @@ def load(path: str, normals: str, make: Callable[..., Any], base_dir: str | None
             _cache.move_to_end(key)
             return shape
     positions, indices, file_normals, uvs = _arrays(full, data, kind)
-    given: Any = file_normals if rule == "file" and file_normals is not None else (
-        "smooth" if rule == "file" else rule)
+    given: Any = rule
+    if rule == "file":
+        # An STL file's normals are its facets': each triangle gets its own (flat).
+        given = file_normals if file_normals is not None else "flat" if kind == "stl" else "smooth"
     try:
         shape = make(positions, indices, normals=given, uvs=uvs, digest=digest)
     except SceneError as error:
