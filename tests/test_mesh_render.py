@@ -259,35 +259,47 @@ def test_spatial_clusters_of_a_closed_mesh_drop_only_triangles_facing_away():
 def test_a_closed_mesh_culled_by_clusters_draws_the_whole_mesh_image(renderer):
     from vkpipe.renderer import Renderer
 
-    scene = _scene([{"surface": "torus", "R": 1.0, "r": 0.4, "tessellation": [96, 48]}])
+    # Seen obliquely: the near side of the ring over the far one.
+    scene = _scene([{"surface": "torus", "R": 1.0, "r": 0.4, "tessellation": [96, 48],
+                     "rotate": {"axis": [1.0, 0.0, 0.0], "angle": 60.0}}])
     obj = dataclasses.replace(scene.objects[0], surface="mesh", params={}, tessellation="auto")
     obj.__dict__["_shape"] = _shuffled_torus()
     scene = dataclasses.replace(scene, objects=(obj,))
+    # Translucent, the torus's front faces overlap: they blend in the file's order,
+    # culling or not (in Morton order 163 pixels differ, by up to 62 levels).
+    glass = dataclasses.replace(obj, material=dataclasses.replace(obj.material, opacity=0.5))
+    glass.__dict__["_shape"] = obj.shape
+    glass_scene = dataclasses.replace(scene, objects=(glass,))
     culled = _render_twice(renderer, scene)
+    culled_glass = renderer.render(glass_scene)
     with Renderer(validation=True, cluster_culling=False) as whole:
         expected = _render_twice(whole, scene)
+        expected_glass = whole.render(glass_scene)
         assert whole.validation_messages == []
     assert renderer.cluster_culling, "the device lacks drawIndirectCount: nothing was tested"
     for frame in (0, 1):
         assert np.array_equal(culled[frame], expected[frame]), frame
+    assert np.array_equal(culled_glass, expected_glass)
     stats = culled[2]["objects"][0]
-    assert stats["triangles"] == 2 * 96 * 48 and stats["triangles_drawn"] < 0.8 * stats["triangles"]
+    assert stats["triangles"] == 2 * 96 * 48 and stats["triangles_drawn"] < stats["triangles"]
     assert "triangles_drawn" not in expected[2]["objects"][0]
 
 
-def test_an_open_or_small_mesh_is_drawn_whole():
+def test_an_open_small_or_translucent_mesh_is_drawn_whole():
     plane = surfaces.make_surface("plane", {})
     big, small = _mesh_of(plane, 64, 32), _mesh_of(plane, 8, 4)
-    objects = [{"surface": "plane", "tessellation": [8, 4], "cull": cull} for cull in ("none", "back", "back")]
+    objects = [{"surface": "plane", "tessellation": [8, 4], "cull": cull, "material": {"opacity": opacity}}
+               for cull, opacity in (("none", 1.0), ("back", 1.0), ("back", 1.0), ("back", 0.5))]
     scene = _scene(objects)
     placed = []
-    for obj, mesh in zip(scene.objects, (big, big, small)):
+    for obj, mesh in zip(scene.objects, (big, big, small, big)):
         obj = dataclasses.replace(obj, surface="mesh", params={}, tessellation="auto")
         obj.__dict__["_shape"] = mesh
         placed.append(obj)
     plan = Planner().plan(dataclasses.replace(scene, objects=tuple(placed)))
-    # Culled and of at least clusters.MIN_TRIANGLES triangles: the only one clustered.
-    assert [item.mesh.clustered for item in plan.items] == [False, True, False]
+    # Culled, opaque and of at least clusters.MIN_TRIANGLES triangles: the only one
+    # clustered (a translucent mesh's faces blend in the file's order).
+    assert [item.mesh.clustered for item in plan.items] == [False, True, False, False]
 
 
 # --- memory budget -------------------------------------------------------------

@@ -198,10 +198,12 @@ class Planner:
             mode = self.surface_evaluation if evaluation.device_evaluable(shape) else "host"
             stats["evaluated_on"] = mode
             # Cluster bounds need the vertices on the host, and fixed ones. A mesh's
-            # clusters are its own (clusters.spatial_order), a grid's its blocks.
+            # clusters are its own (clusters.spatial_order), a grid's its blocks; a
+            # translucent mesh keeps the file's triangle order (the order its
+            # overlapping faces blend in), so it is drawn whole.
             clustered = (mode == "host" and self.cluster_culling and obj.cull != "none"
                          and (clusters.cluster_shape(m, n) is not None if gridded
-                              else clusters.worth_clustering(triangles)))
+                              else clusters.worth_clustering(triangles) and obj.material.opacity >= 1.0))
             vertex_source = shape.vertex_source if mode == "vertex" else 0
             material = obj.material
             texture_mode = TEXTURE_MODES.get(material.texture, TEXTURE_IMAGE)
