@@ -20,25 +20,34 @@ The method, for model-space unit rays q(s) = o + s d:
    that cell's box, so every hit's cell is found (this is the bracket: a hit can
    only be lost if the second derivatives exceed twice their sampled maxima
    inside a cell).
-3. **Seeds.** Möller–Trumbore against the cell's two triangles: a crossing
-   seeds Newton at its (u, v) and s; a near miss seeds at the nearest point of
-   the triangle (barycentrics clamped). A cell that the ray does not cross
-   cleanly (no crossing, a grazing angle, or a chord error not small against the
-   cell: where two hits can share a cell, near silhouettes) gets 4 × 4 more
-   seeds spread over it, and so does a cleanly crossed cell whose own seeds did
-   not converge to a hit in or next to it.
+3. **Bracketing and seeds.** Möller–Trumbore against each candidate cell's two
+   triangles, and the distance from the ray to the quad's boundary: a ray that
+   neither crosses the triangles nor passes within ε of them cannot meet the
+   surface over the cell, which is dropped. A crossing is *clean* when the ray
+   crosses one triangle at an incidence cosine above 4 ε / (shortest edge): two
+   hits in one cell need the surface to turn by about that much inside it. A
+   kept cell that is not clean (a grazing ray, a near miss, a silhouette where
+   two hits can share a cell) is cut in four, each part's corners and bound
+   evaluated afresh (the bound shrinks as h²), down to ``_MAX_DEPTH`` cuts
+   (1/256 of the cell). Every clean cell, and every cell still kept at the last
+   cut, seeds Newton from its two triangles (the crossing's (u, v) and s, or the
+   nearest point of the triangle); a cell whose seeds converge to no hit in or
+   next to it gets 3 × 3 more seeds spread over it.
 4. **Newton on (u, v, s)** for F = r(u, v) − o − s d with the exact Jacobian
-   [r_u, r_v, −d] (Cramer's rule; the (u, v) step is capped at a few cells, the
-   iterate kept within one cell of the square). A root counts when the step is
-   below 10⁻¹³ (parameter units, and 10⁻¹³ of the scene scale in s) and
-   |F| ≤ 10⁻¹⁰ of the scale, so it is at double precision but for near-tangent
-   double roots, whose s is only defined to about √ε. Roots outside [0, 1]²
-   (beyond 10⁻¹²) or [smin, smax] are dropped; those within 10⁻⁹ of the scale
-   in s of another on the same ray are one hit (seams: u = 0 and u = 1 are the
-   same point).
+   [r_u, r_v, −d] (Cramer's rule; the (u, v) step capped at four cells, the
+   iterate kept within one cell of the square), until the step is below 10⁻¹³
+   (parameter units, and of the scene scale in s). A root counts if
+   |F| ≤ 10⁻¹² of the scale: on the surface to rounding (a vanishing step alone
+   would drop the ill-conditioned roots of a ray along a straight line of the
+   surface; a looser residual would accept rays that pass that close without
+   meeting it). Roots outside [0, 1]² (beyond 10⁻¹²) or [smin, smax] are
+   dropped; two on one ray are one hit if they are the same point (10⁻⁹ of the
+   scale: a seam, u = 0 and u = 1) or nearly the same point and (u, v) (10⁻⁶
+   and 10⁻⁵: one ill-conditioned root found twice).
 
-Guarantees: every transversal hit in [smin, smax] whose cell obeys the bound of
-step 1 is returned, once, to double precision, with (u, v) in [0, 1]² and the
+Guarantees: every hit in [smin, smax] whose cell obeys the bound of step 1 and
+that is transversal enough to be clean within ``_MAX_DEPTH`` cuts is returned,
+once, to double precision, with (u, v) in [0, 1]² and the
 oriented unit normal ``shape.normal(u, v)`` (the limit normal where r_u × r_v
 vanishes). Works with any object of the Surface API (position, derivatives,
 second_derivatives, normal, bounding_sphere), built-in shapes included, which
@@ -61,7 +70,9 @@ _MIN_SIDE, _MAX_SIDE = 16, 1024
 _NEWTON_STEPS = 60      # near-tangent (double) roots converge linearly: leave room
 _STEP_TOL = 1e-13
 _RESIDUAL_TOL = 1e-12
+_SAME_POINT = 1e-9
 _SAME_HIT = 1e-6
+_SAME_UV = 1e-5
 _DOMAIN_TOL = 1e-12
 _RAYS_PER_CHUNK = 2048
 _SUB = 3                # extra seeds per side of an uncertain cell
@@ -387,7 +398,11 @@ def _roots_of_chunk(shape, tess: _Tessellation, o, d, smin, smax):
     order = np.lexsort((s, ray))
     uv, s, ray = uv[order], s[order], ray[order]
     same = np.zeros(s.size, bool)
-    same[1:] = (ray[1:] == ray[:-1]) & (s[1:] - s[:-1] <= _SAME_HIT * scale)
+    # One hit: the same point (a seam: u = 0 and u = 1), or nearly the same point and
+    # (u, v) (an ill-conditioned root found twice, a little apart).
+    gap, uv_gap = s[1:] - s[:-1], np.abs(uv[1:] - uv[:-1]).max(axis=1, initial=0.0)
+    same[1:] = (ray[1:] == ray[:-1]) & ((gap <= _SAME_POINT * scale)
+                                        | ((gap <= _SAME_HIT * scale) & (uv_gap <= _SAME_UV)))
     return ray[~same], s[~same], uv[~same]
 
 
