@@ -49,10 +49,21 @@ def test_camera_through_object_matches_the_reference(renderer, name, eye_z, reco
 
 
 # -- degenerate normals -------------------------------------------------------------
-@pytest.mark.parametrize("surface", sorted(SURFACES))
+DEGENERATE = study_geometry.degenerate_shapes()
+
+
+def test_the_degenerate_study_checks_every_gridded_surface_and_formulas():
+    # Every surface its parameters make (a formula's r and a mesh's file are not
+    # parameters), and the formula forms with poles, an apex and a pinch.
+    made_by_parameters = {name for name, cls in SURFACES.items() if cls.gridded and not cls.object_keys}
+    assert made_by_parameters <= set(DEGENERATE) and {"sphere", "torus", "cone", "mobius"} <= made_by_parameters
+    assert {"formula sphere", "formula cone", "formula horn torus"} <= set(DEGENERATE)
+
+
+@pytest.mark.parametrize("surface", sorted(DEGENERATE))
 def test_no_nan_normals_for_any_surface_at_any_tessellation(surface):
     for m, n in [(3, 2), (3, 3), (4, 2), (5, 3), (6, 7), (17, 9), (128, 64), (401, 3), (3, 401)]:
-        defects = study_geometry.normal_defects(surface, m, n)
+        defects = study_geometry.normal_defects(DEGENERATE[surface], m, n, label=surface)
         assert defects["non_finite"] == 0, defects
         assert defects["max_unit_error"] < 1e-5, defects
 

@@ -11,7 +11,7 @@ from ..compare import silhouette_band
 from ..reference.raycast import cast_scene
 from ..reference.render import scene_to_rays
 from ..scene import TRANSPARENCY_MODES, Scene, scene_from_dict, with_overrides
-from ..shapes import SHAPES
+from ..shapes import SHAPES, Surface
 from .study_common import (BACKGROUND, LIGHT, SPECULAR, error_vs_reference, log, pyplot, reference_of,
                            save_figure, show_images, timed_render, write_csv)
 
@@ -115,14 +115,42 @@ def study_translucency(renderer, out_dir: Path, quick: bool = False, size: int |
 DEGENERATE_SIZES = ((3, 2), (3, 3), (4, 2), (5, 3), (8, 4), (16, 8), (64, 32), (257, 129))
 
 
-def normal_defects(surface_name: str, m: int, n: int) -> dict:
-    """NaN/inf anywhere in the tessellated vertex buffer, and normals off unit length."""
+# Formula surfaces with the degenerate points of the built-ins and one they lack (the
+# label, r, constants, closed): a sphere's poles, a cone's apex, the horn torus's pinch
+# (its tube touches the axis, where r_u and r_uv vanish).
+DEGENERATE_FORMULAS = (
+    ("formula sphere", ("cos(tau * u) * sin(pi * v)", "sin(tau * u) * sin(pi * v)", "cos(pi * v)"), {}, True),
+    ("formula cone", ("R * (1 - v) * cos(tau * u)", "R * (1 - v) * sin(tau * u)", "(v - 0.5) * h"),
+     {"R": 1.0, "h": 2.0}, False),
+    ("formula horn torus", ("(1 + cos(tau * v)) * cos(tau * u)", "(1 + cos(tau * v)) * sin(tau * u)",
+                            "sin(tau * v)"), {}, True),
+)
+
+
+def degenerate_shapes() -> dict:
+    """The shapes the degenerate-normal check tessellates, by label: every registered
+    gridded shape that its parameters make (defaults), and DEGENERATE_FORMULAS. (A mesh
+    brings its own normals: nothing is tessellated.)"""
+    from ..shapes.formula import FormulaSurface
+
+    shapes = {name: cls() for name, cls in SHAPES.items() if cls.gridded and not cls.object_keys}
+    for label, r, constants, closed in DEGENERATE_FORMULAS:
+        shapes[label] = FormulaSurface(r, constants, closed)
+    return shapes
+
+
+def normal_defects(surface: "str | Surface", m: int, n: int, label: str | None = None) -> dict:
+    """NaN/inf anywhere in the tessellated vertex buffer, and normals off unit length;
+    ``surface`` is a shape or the name of one that its parameters make."""
     from ..surfaces import make_surface, tessellate
 
-    mesh = tessellate(make_surface(surface_name, {}), m, n)
+    shape = make_surface(surface, {}) if isinstance(surface, str) else surface
+    mesh = tessellate(shape, m, n)
     vertices = mesh.interleaved()
     length = np.linalg.norm(mesh.normals.astype(np.float64), axis=1)
-    return {"surface": surface_name, "m": m, "n": n, "vertices": mesh.vertex_count,
+    if label is None:
+        label = surface if isinstance(surface, str) else shape.name
+    return {"surface": label, "m": m, "n": n, "vertices": mesh.vertex_count,
             "non_finite": int((~np.isfinite(vertices)).sum()),
             "max_unit_error": float(np.nanmax(np.abs(length - 1.0))) if length.size else 0.0}
 
@@ -150,9 +178,10 @@ def study_degenerate(renderer, out_dir: Path, quick: bool = False, size: int | N
     size = size or (32 if quick else 160)
     sizes = DEGENERATE_SIZES[:4] if quick else DEGENERATE_SIZES
     rows = []
-    for name in SHAPES:
+    shapes = degenerate_shapes()
+    for label, shape in shapes.items():
         for m, n in sizes:
-            rows.append({"kind": "buffer", **normal_defects(name, m, n)})
+            rows.append({"kind": "buffer", **normal_defects(shape, m, n, label=label)})
     pictures = []
     for name, scene, region_of in _degenerate_scenes(size):
         camera, lights, objects, background = scene_to_rays(scene)
@@ -187,7 +216,7 @@ def study_degenerate(renderer, out_dir: Path, quick: bool = False, size: int | N
             ax.set_xticks([])
             ax.set_yticks([])
     bad = sum(r["non_finite"] for r in rows if r["kind"] == "buffer")
-    fig.suptitle(f"degenerate normals: {bad} non-finite values in {len(SHAPES)} surfaces × {len(sizes)} grids",
+    fig.suptitle(f"degenerate normals: {bad} non-finite values in {len(shapes)} surfaces × {len(sizes)} grids",
                  fontsize=10)
     save_figure(fig, out_dir / "degenerate.png")
     worst = max(r["max_unit_error"] for r in rows if r["kind"] == "buffer")
