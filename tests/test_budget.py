@@ -175,3 +175,24 @@ def test_memory_of_a_large_mesh_is_given_back():
     assert probe["during"] > probe["before"] + 400, probe       # the mesh was really there
     assert probe["after"] <= probe["before"] + 100, probe
     assert probe["closed"] <= probe["before"] + 100, probe
+
+
+def test_a_mesh_counts_its_vertices_and_indices_against_the_budget(renderer):
+    """A triangle mesh takes V · 32 + T · 12 bytes; over the budget of a Scene made in
+    code it is refused at object[i].file with its size, as the loader refuses it."""
+    from vkpipe.shapes.mesh import MeshShape
+    # An octahedron: 6 vertices, 8 triangles, outward.
+    positions = [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]]
+    triangles = [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]]
+    mesh = MeshShape(positions, triangles)
+    size = 6 * 32 + 8 * 3 * 4
+    base = _scene([{"surface": "sphere", "tessellation": [8, 4]}], budget=size + grid_bytes(8, 4))
+    placed = dataclasses.replace(base.objects[0], surface="mesh", params={})
+    placed.__dict__["_shape"] = mesh       # as the loader places a shape
+    scene = dataclasses.replace(base, objects=(placed,))
+    renderer.render(scene)                 # fits
+    small = dataclasses.replace(scene, image=dataclasses.replace(scene.image, memory_budget=size - 1))
+    with pytest.raises(SceneError) as raised:
+        renderer.render(small)
+    assert raised.value.key_path == "object[0].file"
+    assert f"needs {size} bytes" in str(raised.value) and "8 triangles and 6 vertices" in str(raised.value)
