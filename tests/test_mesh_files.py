@@ -414,6 +414,16 @@ def test_bad_mesh_files_are_one_line_at_the_file_key(tmp_path, case):
     assert words in error.message, str(error)
 
 
+def test_a_fifo_or_a_link_loop_is_refused_without_waiting(tmp_path):
+    import os
+    os.mkfifo(tmp_path / "pipe.ply")                 # open() would wait for a writer
+    error = error_of(tmp_path, 'file = "pipe.ply"\n')
+    assert error.key_path == "object[0].file" and "not a regular file" in error.message
+    os.symlink(tmp_path / "loop.ply", tmp_path / "loop.ply")
+    error = error_of(tmp_path, 'file = "loop.ply"\n')
+    assert error.key_path == "object[0].file" and "cannot be read" in error.message
+
+
 @pytest.mark.parametrize("body, key, words", [
     ("", "object[0].file", "is required"),
     ("file = 3\n", "object[0].file", "must be a mesh file path"),
