@@ -1,7 +1,7 @@
 """Mesh files (OBJ, PLY, STL, glTF/GLB) read with trimesh, cached by their content.
 
 ``load(path, normals, make)`` reads the file once per content: the cache key is
-the sha256 of its bytes (for a .gltf, with the external buffers it names) and
+the sha256 of its bytes (for a .gltf, with the buffer files it names) and
 the normals rule, so the same bytes at another path give the same mesh and
 changed bytes a new one. trimesh is imported here only when a file is read
 (``pip install 'vkpipe[mesh]'``); a plain render of built-in shapes never
@@ -32,6 +32,7 @@ import json
 import os
 import stat
 import threading
+import urllib.parse
 from collections import OrderedDict
 from collections.abc import Callable
 from typing import Any
@@ -116,22 +117,22 @@ def _read(path: str, base_dir: str | None) -> tuple[str, bytes, str]:
 
 
 def _gltf_buffers(full: str, data: bytes) -> list[bytes]:
-    """The bytes of the files a .gltf names (buffers, images), for its content key; a
-    missing one is left to trimesh to report."""
+    """The bytes of the buffer files a .gltf names, for its content key (its images do
+    not change the mesh); a missing one is left to trimesh to report."""
     try:
         document = json.loads(data)
     except (ValueError, UnicodeDecodeError):
         return []
+    buffers = document.get("buffers") if isinstance(document, dict) else None
     found = []
-    for group in ("buffers", "images"):
-        for item in document.get(group, []) if isinstance(document, dict) else []:
-            uri = item.get("uri") if isinstance(item, dict) else None
-            if isinstance(uri, str) and not uri.startswith("data:"):
-                try:
-                    with open(os.path.join(os.path.dirname(full), uri), "rb") as f:
-                        found.append(f.read())
-                except (OSError, ValueError):
-                    found.append(b"missing " + uri.encode("utf-8", "replace"))
+    for item in buffers if isinstance(buffers, list) else []:
+        uri = item.get("uri") if isinstance(item, dict) else None
+        if isinstance(uri, str) and not uri.startswith("data:"):    # (a data: URI is in the .gltf)
+            try:
+                with open(os.path.join(os.path.dirname(full), urllib.parse.unquote(uri)), "rb") as f:
+                    found.append(f.read())
+            except (OSError, ValueError):
+                found.append(b"missing " + uri.encode("utf-8", "replace"))
     return found
 
 
