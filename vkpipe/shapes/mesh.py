@@ -216,7 +216,12 @@ def _unit_or_z(n: np.ndarray) -> np.ndarray:
 
 class MeshShape(Surface):
     """A triangle mesh (see the module's text); bad input raises SceneError with the
-    argument's name as key path ("positions", "indices", "normals", "uvs")."""
+    argument's name as key path ("positions", "indices", "normals", "uvs").
+
+    ``positions`` (V, 3); ``indices`` (T, 3) or (3T,) integers; ``normals`` (V, 3), None
+    or "smooth", or "flat"; ``uvs`` (V, 2), v = 0 at the image's top row. ``digest`` is
+    for a loader that has a content key already (a file's bytes): by default it is the
+    sha256 of the arrays."""
 
     name = "mesh"
     parameters = {}
