@@ -210,9 +210,8 @@ def test_obj_with_texture_coordinates_and_normals(tmp_path):
     m = MeshShape.from_file(tmp_path / "quad.obj")
     np.testing.assert_array_equal(m.positions, [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
     np.testing.assert_array_equal(m.indices, [0, 1, 2, 0, 2, 3])
-    # OBJ counts v from the image's bottom row; vkpipe from its top row.
-    assert m.has_uvs
-    np.testing.assert_array_equal(m.uvs, [[0, 1], [1, 1], [1, 0], [0, 0]])
+    assert m.has_uvs      # as stored: used as a built-in surface's (u, v)
+    np.testing.assert_array_equal(m.uvs, [[0, 0], [1, 0], [1, 1], [0, 1]])
     np.testing.assert_array_equal(m.normals, [[0, 0, 1]] * 4)
     assert not m.closed
 
@@ -264,9 +263,10 @@ def test_glb_with_two_meshes_is_one_mesh_with_node_transforms(tmp_path):
     assert m.closed            # both solids closed and outward, the mirrored one too
 
 
-def test_glb_texture_coordinates_are_the_stored_ones(tmp_path):
-    """glTF counts v from the image's top row, as vkpipe does: the values stored in
-    the file's TEXCOORD_0 come out unchanged (read here from the GLB's own bytes)."""
+def test_glb_texture_coordinates_count_v_as_trimesh_does(tmp_path):
+    """glTF counts v from the image's top row; trimesh (and so vkpipe) from its bottom,
+    as OBJ and PLY do: the mesh's uvs are (s, 1 − t) of the file's TEXCOORD_0 (read here
+    from the GLB's own bytes), the uvs trimesh was given to write."""
     from PIL import Image
     uv = np.array([[0.25, 0.1], [0.5, 0.2], [0.75, 0.3], [0.125, 0.6]])
     visual = trimesh.visual.TextureVisuals(uv=uv, image=Image.new("RGB", (4, 4)))
@@ -285,9 +285,11 @@ def test_glb_texture_coordinates_are_the_stored_ones(tmp_path):
     p_view = document["bufferViews"][p_accessor["bufferView"]]
     p_start = chunk + p_view.get("byteOffset", 0) + p_accessor.get("byteOffset", 0)
     positions = np.frombuffer(glb[p_start:p_start + 12 * p_accessor["count"]], "<f4").reshape(-1, 3)
-    for where, expected in zip(positions, stored):
+    for where, (s, t) in zip(positions, stored):
         [k] = np.flatnonzero((m.positions == where).all(axis=1))
-        np.testing.assert_allclose(m.uvs[k], expected, atol=1e-6)
+        np.testing.assert_allclose(m.uvs[k], [s, 1 - t], atol=1e-6)
+        [given] = np.flatnonzero((TETRA_P == where).all(axis=1))
+        np.testing.assert_allclose(m.uvs[k], uv[given], atol=1e-6)
 
 
 def test_gltf_with_an_external_buffer_is_keyed_by_that_buffer_too(tmp_path):

@@ -8,8 +8,8 @@ committed, so this only needs running after a change here):
   triangles. The tube is closed: its seams (where u and v wrap) repeat the
   first ring's and column's positions exactly, with their own texture
   coordinates, so the mesh is watertight by position and its vertices keep the
-  UV seam. u runs along the knot (two repeats of a texture), v around the tube;
-  t = 1 − v, as PLY (OpenGL) counts it from the image's bottom row.
+  UV seam. (s, t) = (u, v): u runs along the knot (two repeats of a texture),
+  v around the tube.
 
 Only numpy; the same bytes on every run.
 """
@@ -53,7 +53,7 @@ def knot_tube() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     positions = c[:, None, :] + TUBE * n
     u = np.broadcast_to((2.0 * i / ALONG)[:, None], (ALONG + 1, AROUND + 1))
     v = np.broadcast_to((j / AROUND)[None, :], (ALONG + 1, AROUND + 1))
-    uvs = np.stack([u, 1.0 - v], axis=-1)
+    uvs = np.stack([u, v], axis=-1)
     a = (i[:-1, None] * (AROUND + 1) + j[None, :-1]).reshape(-1)
     b, c_, d = a + (AROUND + 1), a + (AROUND + 1) + 1, a + 1
     # Counter-clockwise seen from outside: r_t × r_φ points into the tube (along −n), so

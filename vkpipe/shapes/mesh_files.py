@@ -16,9 +16,11 @@ merged or dropped, so UV seams stay):
 - the vertex normals, for ``normals = "file"``, where the file has them (else
   they are computed, as for "smooth"); an STL file's normals are per facet, so
   "file" gives it flat ones;
-- the texture coordinates, where the file has them, turned into vkpipe's
-  convention (v = 0 is the image's top row): 1 − v of OBJ's, PLY's and glTF's
-  as trimesh reads them (with OpenGL's v = 0 at the bottom).
+- the texture coordinates, where the file has them, as trimesh reads them
+  (TextureVisuals.uv: OBJ's and PLY's as stored; glTF's, counted from the
+  image's top, turned by trimesh to count from its bottom, as the others do),
+  used as a built-in surface's (u, v) are: a mesh written with a built-in's
+  (u, v) as its texture coordinates shows the same texture.
 
 This module knows nothing of the mesh class: ``make`` builds the shape from the
 arrays (vkpipe.shapes.mesh.MeshShape).
@@ -248,7 +250,7 @@ def _file_uvs(mesh) -> np.ndarray | None:
     uv = np.asarray(uv, dtype=np.float64)
     if uv.shape != (len(mesh.vertices), 2):
         return None
-    return np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1)
+    return uv
 
 
 def _concatenate(parts: list[tuple[Any, np.ndarray | None]]
