@@ -45,7 +45,7 @@ import numpy as np
 __all__ = ["LEAF_SIZE", "MeshBVH", "RAY_CHUNK", "build_bvh", "mesh_bvh", "mesh_hits", "triangle_hits"]
 
 LEAF_SIZE = 4            # triangles per leaf box
-RAY_CHUNK = 8192         # rays traced together (bounds the (ray, box) pairs held at once)
+RAY_CHUNK = 2048         # rays traced together (bounds the (ray, box) pairs held at once)
 _BOX_PAD = 1e-9          # box padding, relative to the mesh's coordinate magnitude
 _MORTON_BITS = 21        # per axis: 63-bit codes
 _CACHE_SIZE = 8          # meshes whose hierarchy is kept
@@ -57,8 +57,9 @@ _cache: OrderedDict[str, "MeshBVH"] = OrderedDict()
 class MeshBVH:
     """A mesh's triangles in Morton order and the boxes over them.
 
-    corners (S, 3, 3) float64: the vertices of the triangle in each of the S =
-    2^depth · leaf_size slots (zeros in padding slots); triangle (S,): its index
+    corners (3, 3, S) float64: vertex, axis, slot: the vertices of the triangle in
+    each of the S = 2^depth · leaf_size slots (zeros in padding slots), one row per
+    vertex and axis (the test gathers them so); triangle (S,): its index
     in the mesh, -1 for padding; lo, hi: per level l, (3, 2^l) box corners (one
     row per axis: the traversal gathers them axis by axis);
     filled: per level, (2^l,) whether the box holds any triangle."""
@@ -118,7 +119,7 @@ def build_bvh(positions: np.ndarray, indices: np.ndarray, leaf_size: int = LEAF_
         lo.insert(0, np.minimum(lo[0][0::2], lo[0][1::2]))
         hi.insert(0, np.maximum(hi[0][0::2], hi[0][1::2]))
         filled.insert(0, filled[0][0::2] | filled[0][1::2])
-    return MeshBVH(sorted_corners, triangle, tuple(np.ascontiguousarray(x.T) for x in lo),
+    return MeshBVH(np.ascontiguousarray(sorted_corners.transpose(1, 2, 0)), triangle, tuple(np.ascontiguousarray(x.T) for x in lo),
                    tuple(np.ascontiguousarray(x.T) for x in hi), tuple(filled), leaf_size)
 
 
@@ -176,41 +177,93 @@ def _owned(ex: np.ndarray, ey: np.ndarray) -> np.ndarray:
     return (ey > 0) | ((ey == 0) & (ex > 0))
 
 
+# Per ray, the axes (x', y', z') of its frame: z' the largest component of d, and x', y'
+# swapped where that component is negative so the frame stays right-handed (the sign of
+# a triangle's projected area is then its facing). Index: 2 · z' + (d[z'] < 0).
+_FRAME_AXES = tuple(((kz + 2) % 3, (kz + 1) % 3, kz) if flip else ((kz + 1) % 3, (kz + 2) % 3, kz)
+                    for kz in range(3) for flip in (False, True))
+
+
+def _ray_frames(d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per ray: its frame's index in _FRAME_AXES and the shear (sx, sy, sz) that takes
+    its direction to z'."""
+    rows = np.arange(len(d))
+    kz = np.argmax(np.abs(d), axis=1)
+    dz = d[rows, kz]
+    flip = dz < 0
+    kx = np.where(flip, (kz + 2) % 3, (kz + 1) % 3)
+    ky = np.where(flip, (kz + 1) % 3, (kz + 2) % 3)
+    return 2 * kz + flip, d[rows, kx] / dz, d[rows, ky] / dz, 1.0 / dz
+
+
+def _frame_hits(corners: np.ndarray, origin: np.ndarray, frames: tuple, ray: np.ndarray, slot: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The watertight test of the pairs (ray, slot): rays of ``origin`` (3, N) with their
+    ``frames`` (_ray_frames), triangles ``corners`` (3 vertices, 3 axes, S). Returns the
+    pairs that hit (indices into ray / slot, ascending), their s and their barycentrics
+    (H, 3) of the triangle's vertices 0, 1, 2."""
+    code, shear_x, shear_y, shear_z = frames
+    found = []
+    pair_code = code[ray]
+    for index, (kx, ky, kz) in enumerate(_FRAME_AXES):
+        group = np.nonzero(pair_code == index)[0]
+        if not group.size:
+            continue
+        r, t = ray[group], slot[group]
+        fx, fy = shear_x[r], shear_y[r]
+        ox, oy, oz = origin[kx][r], origin[ky][r], origin[kz][r]
+        plane, depth = [], []
+        for vertex in corners:
+            rz = vertex[kz][t] - oz
+            plane.append(((vertex[kx][t] - ox) - fx * rz, (vertex[ky][t] - oy) - fy * rz))
+            depth.append(rz)
+        (ax, ay), (bx, by), (cx, cy) = plane
+        # Edge functions of the ray: U of edge b→c, V of c→a, W of a→b (each fl(q_x p_y − q_y p_x)
+        # for edge p→q, so a shared edge gives exactly opposite values in its two triangles).
+        u = cx * by - cy * bx
+        v = ax * cy - ay * cx
+        w = bx * ay - by * ax
+        det = u + v + w
+        sign = np.sign(det)
+        su, sv, sw = u * sign, v * sign, w * sign
+        inside = (su > 0) & (sv > 0) & (sw > 0)
+        # On an edge (an edge function exactly 0, the others of the triangle's sign): the
+        # tie rule, with the edges' directions taken in the triangle's own orientation,
+        # -sign(det).
+        tie = np.nonzero((det != 0) & (su >= 0) & (sv >= 0) & (sw >= 0) & ~inside)[0]
+        if tie.size:
+            ok = np.ones(tie.size, bool)
+            flip = -sign[tie]
+            for e, (px, py), (qx, qy) in ((su, (bx, by), (cx, cy)), (sv, (cx, cy), (ax, ay)),
+                                          (sw, (ax, ay), (bx, by))):
+                e = e[tie]
+                ok &= (e > 0) | ((e == 0) & _owned(flip * (qx[tie] - px[tie]), flip * (qy[tie] - py[tie])))
+            inside[tie[ok]] = True
+        hit = np.nonzero(inside)[0]
+        fz = shear_z[r[hit]]
+        uh, vh, wh, dh = u[hit], v[hit], w[hit], det[hit]
+        s = (uh * (fz * depth[0][hit]) + vh * (fz * depth[1][hit]) + wh * (fz * depth[2][hit])) / dh
+        finite = np.isfinite(s)
+        found.append((group[hit[finite]], s[finite], np.stack([uh, vh, wh], axis=1)[finite] / dh[finite, None]))
+    if not found:
+        return np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3))
+    pairs, s, bary = (np.concatenate(x) for x in zip(*found))
+    order = np.argsort(pairs, kind="stable")
+    return pairs[order], s[order], bary[order]
+
+
 def triangle_hits(o: np.ndarray, d: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The watertight test of rays o + s d (M, 3, d of unit length) against triangles
     (a, b, c) (M, 3 each), pairwise: (hit (M,) bool, s (M,), barycentrics (M, 3) of a, b, c)."""
-    rows = np.arange(len(o))
-    kz = np.argmax(np.abs(d), axis=1)
-    kx = (kz + 1) % 3
-    ky = (kx + 1) % 3
-    flip = d[rows, kz] < 0            # keep the frame right-handed (the winding's sign)
-    kx, ky = np.where(flip, ky, kx), np.where(flip, kx, ky)
-    dz = d[rows, kz]
-    sx, sy, sz = d[rows, kx] / dz, d[rows, ky] / dz, 1.0 / dz
-    frame = []
-    for vertex in (a, b, c):
-        rel = vertex - o
-        rz = rel[rows, kz]
-        frame.append((rel[rows, kx] - sx * rz, rel[rows, ky] - sy * rz, sz * rz))
-    (ax, ay, az), (bx, by, bz), (cx, cy, cz) = frame
-    # Edge functions of the ray: U of edge b→c, V of c→a, W of a→b (each fl(q_x p_y − q_y p_x)
-    # for edge p→q, so a shared edge gives exactly opposite values in its two triangles).
-    u = cx * by - cy * bx
-    v = ax * cy - ay * cx
-    w = bx * ay - by * ax
-    det = u + v + w
-    sign = np.sign(det)
-    # The triangle's own orientation in the frame is -sign(det): its edges' directions
-    # are taken in it for the tie rule.
-    inside = np.ones(len(o), bool)
-    for e, (px, py), (qx, qy) in ((u, (bx, by), (cx, cy)), (v, (cx, cy), (ax, ay)), (w, (ax, ay), (bx, by))):
-        inside &= (e * sign > 0) | ((e == 0) & _owned(-sign * (qx - px), -sign * (qy - py)))
-    hit = inside & (det != 0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = (u * az + v * bz + w * cz) / det
-        bary = np.stack([u, v, w], axis=1) / det[:, None]
-    hit &= np.isfinite(s)
+    pairs = np.arange(len(o))
+    corners = np.stack([np.asarray(x, np.float64).T for x in (a, b, c)])
+    found, s_found, bary_found = _frame_hits(corners, np.ascontiguousarray(np.asarray(o, np.float64).T),
+                                             _ray_frames(np.asarray(d, np.float64)), pairs, pairs)
+    hit = np.zeros(len(o), bool)
+    s = np.full(len(o), np.nan)
+    bary = np.full((len(o), 3), np.nan)
+    hit[found], s[found], bary[found] = True, s_found, bary_found
     return hit, s, bary
 
 
@@ -240,10 +293,10 @@ def mesh_hits(shape, o: np.ndarray, d: np.ndarray, smin: np.ndarray, smax: np.nd
         part = slice(start, start + RAY_CHUNK)
         oc, dc, lo, hi = o[part], d[part], smin[part], smax[part]
         ray, slot = _candidates(bvh, oc, dc, lo, hi)
-        corners = bvh.corners[slot]
-        hit, s, bary = triangle_hits(oc[ray], dc[ray], corners[:, 0], corners[:, 1], corners[:, 2])
-        hit &= (s >= lo[ray]) & (s <= hi[ray])
-        found.append((ray[hit] + start, s[hit], bvh.triangle[slot[hit]], bary[hit]))
+        pair, s, bary = _frame_hits(bvh.corners, np.ascontiguousarray(oc.T), _ray_frames(dc), ray, slot)
+        ray, slot = ray[pair], slot[pair]
+        within = (s >= lo[ray]) & (s <= hi[ray])
+        found.append((ray[within] + start, s[within], bvh.triangle[slot[within]], bary[within]))
     if found:
         ray, s, tri, bary = (np.concatenate(x) for x in zip(*found))
     else:
