@@ -48,7 +48,7 @@ LEAF_SIZE = 4            # triangles per leaf box
 RAY_CHUNK = 2048         # rays traced together (bounds the (ray, box) pairs held at once)
 _BOX_PAD = 1e-9          # box padding, relative to the mesh's coordinate magnitude
 _MORTON_BITS = 21        # per axis: 63-bit codes
-_CACHE_SIZE = 8          # meshes whose hierarchy is kept
+_CACHE_BYTES = 1 << 30   # the hierarchies kept (the most recent always is)
 
 _cache: OrderedDict[str, "MeshBVH"] = OrderedDict()
 
@@ -74,6 +74,11 @@ class MeshBVH:
     @property
     def depth(self) -> int:
         return len(self.lo) - 1
+
+    @property
+    def nbytes(self) -> int:
+        return (self.corners.nbytes + self.triangle.nbytes
+                + sum(x.nbytes for x in (*self.lo, *self.hi, *self.filled)))
 
 
 def _spread_bits(x: np.ndarray) -> np.ndarray:
@@ -119,18 +124,21 @@ def build_bvh(positions: np.ndarray, indices: np.ndarray, leaf_size: int = LEAF_
         lo.insert(0, np.minimum(lo[0][0::2], lo[0][1::2]))
         hi.insert(0, np.maximum(hi[0][0::2], hi[0][1::2]))
         filled.insert(0, filled[0][0::2] | filled[0][1::2])
-    return MeshBVH(np.ascontiguousarray(sorted_corners.transpose(1, 2, 0)), triangle, tuple(np.ascontiguousarray(x.T) for x in lo),
-                   tuple(np.ascontiguousarray(x.T) for x in hi), tuple(filled), leaf_size)
+    return MeshBVH(np.ascontiguousarray(sorted_corners.transpose(1, 2, 0)), triangle,
+                   tuple(np.ascontiguousarray(x.T) for x in lo), tuple(np.ascontiguousarray(x.T) for x in hi),
+                   tuple(filled), leaf_size)
 
 
 def mesh_bvh(shape) -> MeshBVH:
-    """The hierarchy of a mesh shape (``positions``, ``indices``), cached by ``shape.digest``."""
+    """The hierarchy of a mesh shape (``positions``, ``indices``), cached by ``shape.digest``
+    (the reference asks for it once per tile); the least recently used go first once the
+    cache holds more than ``_CACHE_BYTES``."""
     key = shape.digest
     bvh = _cache.get(key)
     if bvh is None:
         bvh = build_bvh(shape.positions, shape.indices)
         _cache[key] = bvh
-        while len(_cache) > _CACHE_SIZE:
+        while len(_cache) > 1 and sum(x.nbytes for x in _cache.values()) > _CACHE_BYTES:
             _cache.popitem(last=False)
     else:
         _cache.move_to_end(key)
