@@ -30,6 +30,10 @@ __all__ = ["FormulaSurface", "MAX_CONSTANTS", "CHECK"]
 MAX_CONSTANTS = 64
 CHECK = 129                     # the check grid: CHECK × CHECK points, edges included
 COARSE = 8                      # the stride of its subgrid for the first test of degeneracy
+_CHECK_U = np.linspace(0.0, 1.0, CHECK)[None, :]       # a row of u, a column of v
+_CHECK_V = _CHECK_U.T.copy()
+for _array in (_CHECK_U, _CHECK_V):
+    _array.flags.writeable = False
 _TIME = ("frame", "t")
 _RESERVED = ("u", "v") + _TIME
 # The auto rule's sampling (docs/surfaces.md#formula-surfaces): at least the built-ins'
@@ -331,8 +335,7 @@ class FormulaSurface(Surface):
         return "NaN" if np.isnan(value) else "infinite"
 
     def _check(self) -> None:
-        u = np.linspace(0.0, 1.0, CHECK)[None, :]
-        v = np.linspace(0.0, 1.0, CHECK)[:, None]
+        u, v = _CHECK_U, _CHECK_V
         shape = (CHECK, CHECK)
         jets = self.jets(u, v, 1, broadcast=False)
         points = [j.value for j in jets]
