@@ -299,3 +299,12 @@ def test_keys_of_other_surfaces_are_pointed_out():
     assert error.key_path == "object[0].radius" and "formula takes r, constants, closed" in str(error)
     with pytest.raises(SceneError, match="'constants' is a key of surface = \"formula\""):
         parse_scene('[[object]]\nsurface = "sphere"\nconstants = { R = 1 }\n')
+
+
+def test_a_formula_pickles_and_copies_as_its_text():
+    import copy
+    import pickle
+
+    s = FormulaSurface(["u", "v", "A * sin(t + u)"], {"A": 0.5}, t=2.0)
+    for again in (pickle.loads(pickle.dumps(s)), copy.deepcopy(s)):
+        assert again == s and again.position(0.5, 0.5)[2] == pytest.approx(0.5 * math.sin(2.5))

@@ -113,6 +113,10 @@ def _read_variable(reader, path: str, name: str) -> float:
     return reader.variables[name]
 
 
+def _remade(r: tuple, constants: dict, closed: bool, frame: float, t: float) -> "FormulaSurface":
+    return FormulaSurface(r, constants, closed, frame=frame, t=t)
+
+
 class FormulaSurface(Surface):
     """r(u, v) = [x, y, z] given as three expressions; immutable, hashable, equal by its
     expressions, constants, closedness (and frame / t where the expressions use them)."""
@@ -171,6 +175,10 @@ class FormulaSurface(Surface):
         extra = f", frame={self._time['frame']!r}, t={self._time['t']!r}" if self.uses_time else ""
         return (f"FormulaSurface({list(self.expressions)!r}, constants={self.constants!r}, "
                 f"closed={self.closed!r}{extra})")
+
+    def __reduce__(self):
+        # The compiled closures do not pickle; the text does, and compiles again (cached).
+        return (_remade, (self.expressions, self.constants, self.closed, self._time["frame"], self._time["t"]))
 
     def values(self) -> dict[str, float]:
         """The values of the variables other than u, v to pass to Formula.evaluate."""
