@@ -308,3 +308,14 @@ def test_a_formula_pickles_and_copies_as_its_text():
     s = FormulaSurface(["u", "v", "A * sin(t + u)"], {"A": 0.5}, t=2.0)
     for again in (pickle.loads(pickle.dumps(s)), copy.deepcopy(s)):
         assert again == s and again.position(0.5, 0.5)[2] == pytest.approx(0.5 * math.sin(2.5))
+
+
+def test_a_formula_that_breaks_at_a_later_frame_names_its_expression():
+    scene = parse_scene('[animation]\nframes = [0, 10]\n[[object]]\nsurface = "formula"\n'
+                        'r = ["u", "v", "sqrt(u - 0.1 * frame)"]\n')
+    assert scene_at(scene, 0).objects[0].shape.position(0.25, 0)[2] == pytest.approx(0.5)
+    with pytest.raises(SceneError) as info:
+        scene_at(scene, 3)
+    assert info.value.key_path == "object[0].r[2]" and "is NaN: sqrt outside its domain at u = 0" in str(info.value)
+    with pytest.raises(ValueError, match="'Q' is not a constant"):
+        scene.objects[0].shape.with_params({"Q": 1.0})

@@ -104,7 +104,9 @@ def _object_at(r: _Reader, obj: SceneObject, bindings: tuple[Binding, ...],
         try:
             changes["_shape"] = obj.shape.with_params(params)    # see SceneObject.shape
         except ValueError as error:     # valid at the first frame, not at this one
-            raise r.error(f"object[{obj.index}]", str(error)) from None
+            where = getattr(error, "key_path", None)     # a ParameterError says what
+            raise r.error(f"object[{obj.index}].{where}" if where else f"object[{obj.index}]", str(error),
+                          getattr(error, "hint", None)) from None
     # What dataclasses.replace does, less the frozen __init__'s per-field object.__setattr__
     # (as the loader builds objects): an animation may move every object of a large scene.
     moved = object.__new__(SceneObject)

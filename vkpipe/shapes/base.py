@@ -26,7 +26,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["Parameter", "Surface", "check_definition", "TWO_PI", "PI"]
+__all__ = ["Parameter", "Surface", "ParameterError", "check_definition", "TWO_PI", "PI"]
 
 TWO_PI = 2.0 * math.pi
 PI = math.pi
@@ -35,6 +35,15 @@ PI = math.pi
 _DEGENERATE = 1e-10
 # Parameter step used to take the limit normal at a degenerate point.
 _NUDGE = 1e-6
+
+
+class ParameterError(ValueError):
+    """``with_params`` refusing values, with the key path (relative to the object) of
+    what is wrong, where there is one, and a hint."""
+
+    def __init__(self, message: str, key_path: str | None = None, hint: str | None = None) -> None:
+        super().__init__(message)
+        self.key_path, self.hint = key_path, hint
 
 
 @dataclasses.dataclass(frozen=True)

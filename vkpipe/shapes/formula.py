@@ -23,7 +23,7 @@ from ..expressions import CONSTANTS, FUNCTIONS
 from ..formulas import ExpressionError, Formula, compile_formula, first_non_finite
 from ..limits import MAX_MAGNITUDE
 from . import formula_geometry as geometry
-from .base import Surface, _uv
+from .base import ParameterError, Surface, _uv
 
 __all__ = ["FormulaSurface", "MAX_CONSTANTS", "CHECK"]
 
@@ -255,7 +255,7 @@ class FormulaSurface(Surface):
         try:
             return type(self)(self.expressions, constants, self.closed, **time)
         except SceneError as error:
-            raise ValueError(f"{error.key_path} {error.message}" if error.key_path else error.message) from None
+            raise ParameterError(error.message, error.key_path, error.hint) from None
 
     # -- evaluation ---------------------------------------------------------------------------
 
