@@ -158,6 +158,11 @@ BAD = [
     ('r = ["u", "v", "1 / (v - 0.25)"]', "object[0].r[2]", "division by zero at u = 0, v = 0.25"),
     ('r = ["log(u)", "v", "0"]', "object[0].r[0]", "log of zero at u = 0, v = 0"),
     ('r = ["exp(1000 * u)", "v", "0"]', "object[0].r[0]", "exp overflows at u = 0.7"),
+    ('r = ["u", "v", "(u - 0.5) ** 0.5"]', "object[0].r[2]", "is NaN: a negative number to a fractional power"),
+    ('r = ["u", "asin(2 * v)", "0"]', "object[0].r[1]", "is NaN: asin outside its domain at u = 0, v = 0.507812"),
+    # The underflow of exp(−1000 u) is a fine 0, not the reason.
+    ('r = ["u", "v", "exp(-1000 * u) + 1 / (v - 0.5)"]', "object[0].r[2]", "is infinite: a division by zero at "
+     "u = 0, v = 0.5"),
     ('r = ["u", "2 * u", "3 * u"]', "object[0].r", "is degenerate everywhere"),
     ('constants = { A = 1 }', "object[0].r", "is required"),
     ('r = ["u", "v"]', "object[0].r", "must be a list of three expressions"),

@@ -341,7 +341,7 @@ class Formula:
         (so a constant formula fills the grid), float64; elements may be inf or NaN
         (see ``first_non_finite``). ``errors = "raise"`` raises FloatingPointError at the
         first operation that divides by zero, overflows or leaves its domain instead (to
-        say why an element is not finite). ``broadcast = False`` leaves each array in the
+        say why an element is not finite; an underflow to 0 is not an error). ``broadcast = False`` leaves each array in the
         shape its own computation gave (a part that depends on u only, with u a row, stays a
         row; a zero derivative is a 0-d array): they still broadcast together."""
         if order not in (0, 1, 2):
@@ -361,7 +361,7 @@ class Formula:
         except ValueError:
             raise ExpressionError(f"the values of {', '.join(env)} do not broadcast together") from None
         function, depends = self._compiled[order]
-        with np.errstate(all=errors):
+        with np.errstate(all=errors, under="ignore"):       # an underflow is a fine 0
             result = function(env)
         parts = result if depends else _lift(result, (1, 3, 6)[order])
         if broadcast:

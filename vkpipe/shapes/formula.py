@@ -108,6 +108,31 @@ def _read_constant(reader, path: str, value: Any) -> float:
                                                        "expression of frame and t"), error.hint) from None
 
 
+# numpy's names of the operations, as a formula spells them.
+_OPERATIONS = {"divide": "a division", "true_divide": "a division", "floor_divide": "a division",
+               "remainder": "a division", "multiply": "a product", "add": "a sum", "subtract": "a difference",
+               "power": "a power", "arcsin": "asin", "arccos": "acos", "arctan": "atan", "arctan2": "atan2"}
+
+
+def _floating_point_reason(text: str) -> str:
+    """numpy's "divide by zero encountered in log" as what the formula did there."""
+    kind, _, name = text.partition(" encountered in ")
+    operation = _OPERATIONS.get(name, name)
+    if kind.startswith("divide by zero"):
+        if operation == "a division":
+            return "a division by zero"
+        return "zero to a negative power" if name == "power" else f"{operation} of zero"
+    if kind.startswith("overflow"):
+        return f"{operation} overflows"
+    if operation == "a division":
+        return "a division 0/0 or inf/inf"
+    if operation in ("a product", "a sum", "a difference"):
+        return f"{operation} of infinities (0 × inf or inf − inf)"
+    if name == "power":
+        return "a negative number to a fractional power"
+    return f"{operation} outside its domain"
+
+
 def _read_variable(reader, path: str, name: str) -> float:
     """frame or t at the frame the reader reads (r uses it directly)."""
     return reader.variables[name]
@@ -325,22 +350,16 @@ class FormulaSurface(Surface):
                              key_path=f"r[{i}]")
 
     def _why(self, i: int, u: float, v: float) -> str:
-        """What makes r[i] not finite at (u, v): the first floating-point error there."""
+        """What r[i] is at (u, v) (NaN or infinite) and why: the first floating-point error there."""
         env = {**self.values(), "u": u, "v": v}
+        kind = "NaN" if np.isnan(self.formulas[i].evaluate(env, 0)) else "infinite"
         try:
-            value = self.formulas[i].evaluate(env, 0, errors="raise")
+            self.formulas[i].evaluate(env, 0, errors="raise")
         except ZeroDivisionError:
-            return "not finite: a division by zero"
+            return f"{kind}: a division by zero"
         except FloatingPointError as error:
-            text = str(error)
-            function = text.rpartition(" in ")[2].replace("arc", "a")
-            if text.startswith("divide by zero"):
-                return "infinite: a division by zero" if function == "divide" else \
-                    f"infinite: {function} of zero"
-            if text.startswith("overflow"):
-                return f"infinite: {function} overflows"
-            return f"NaN: {function} outside its domain"
-        return "NaN" if np.isnan(value) else "infinite"
+            return f"{kind}: {_floating_point_reason(str(error))}"
+        return kind
 
     def _check(self) -> None:
         u, v = _CHECK_U, _CHECK_V
