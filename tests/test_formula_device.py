@@ -271,6 +271,8 @@ def test_compiled_modules_are_cached_on_disk(monkeypatch, tmp_path):
 @needs_compiler
 def test_a_source_the_compiler_refuses_is_not_retried(monkeypatch, tmp_path):
     _isolated_compiler(monkeypatch, tmp_path, compiler=True)
+    with pytest.warns(RuntimeWarning, match="did not compile"):
+        assert runtime_shaders.compile_glsl("#version 450\nvoid main() { undefined(); }\n", "comp") is None
     assert runtime_shaders.compile_glsl("#version 450\nvoid main() { undefined(); }\n", "comp") is None
     reason = runtime_shaders.failure("#version 450\nvoid main() { undefined(); }\n")
     assert reason is not None and "undefined" in reason

@@ -14,7 +14,8 @@ The compiled modules are cached on disk by the SHA-256 of (flags, stage, source)
 ``$XDG_CACHE_HOME/vkpipe``, else ``~/.cache/vkpipe``: where the pipeline cache lives),
 written atomically (vkpipe.imageio.write_atomically), so a second process (or a user
 without the compiler, given a filled cache) compiles nothing. A cache that cannot be
-read or written is skipped; a file that is not SPIR-V is compiled again.
+read or written is skipped; a file that is not SPIR-V is compiled again. A source the
+compiler refuses (a fault of the generator) is a RuntimeWarning, once, and not retried.
 """
 from __future__ import annotations
 
@@ -144,5 +145,11 @@ def _run(compiler: str, source: str, stage: str) -> bytes | None:
         if not _is_spirv(code):
             message = (done.stdout + done.stderr).decode(errors="replace").strip()
             _failed[(source, compiler)] = f"{COMPILER} exit {done.returncode}: {message[-2000:]}"
+            # Generated code the compiler refuses is vkpipe's fault: said once, then numpy draws.
+            import warnings
+
+            last = message.splitlines()[-1] if message else ""
+            warnings.warn(f"vkpipe: a generated shader did not compile ({COMPILER} exit {done.returncode}: "
+                          f"{last}); it is evaluated on the host", RuntimeWarning, stacklevel=2)
             return None
         return code
