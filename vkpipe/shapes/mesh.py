@@ -12,10 +12,10 @@ the renderer and the reference read are the arrays below, all read-only:
   ``indices`` (3T,) uint32, three per triangle.
 - A triangle's front is where it is counter-clockwise, its face normal
   (p1 − p0) × (p2 − p0).
-- ``closed``: watertight (every edge, by vertex position, shared by exactly two
-  triangles) and consistently wound with a positive enclosed volume, i.e. the
-  fronts face outward. The scene's cull default is "back" for a closed mesh,
-  else "none".
+- ``closed``: watertight (every edge shared by exactly two triangles, vertices
+  matched by point: vkpipe.shapes.mesh_topology.weld) and consistently wound
+  with a positive enclosed volume, i.e. the fronts face outward. The scene's
+  cull default is "back" for a closed mesh, else "none".
 
 Normals (``normals=``): an array (V, 3) is normalized (a zero one is replaced
 by the computed smooth normal there); None or "smooth" computes them
@@ -23,7 +23,7 @@ area-weighted: at each vertex, the sum of (p1 − p0) × (p2 − p0) (twice the
 area times the unit face normal) over the triangles that share the vertex,
 normalized. Vertices kept apart (a UV seam, a hard edge) keep their own
 normals; but a triangle soup, where no two triangles share a vertex (as STL
-files are), is summed by vertex position instead, else "smooth" would be
+files are), is summed by point instead, else "smooth" would be
 flat. "flat" gives each triangle its own three vertices with its face normal
 (the mesh then has 3T vertices, none shared). A vertex no triangle of non-zero
 area touches gets +z.
@@ -34,7 +34,7 @@ arrays, or of the file's bytes and the normals rule for a file).
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -45,6 +45,7 @@ from ..gpu_layout import INDEX_BYTES, VERTEX_BYTES
 from ..limits import MAX_MAGNITUDE
 from . import mesh_files
 from .base import Surface
+from .mesh_topology import is_closed, once, smooth_normals, triangles, unit_or_z, weld
 
 __all__ = ["MeshShape", "NORMALS"]
 
@@ -113,107 +114,6 @@ def _index_array(value: ArrayLike, vertex_count: int) -> np.ndarray:
     return np.array(flat, dtype=np.uint32)
 
 
-def triangles(positions: np.ndarray, indices: np.ndarray) -> tuple[np.ndarray, float]:
-    """((p1 − p0) × (p2 − p0) of every triangle, (T, 3) float64: twice its area times its
-    unit normal; six times the signed volume the triangles enclose)."""
-    centre = (positions.min(axis=0).astype(np.float64) + positions.max(axis=0)) / 2
-    x, y, z = (positions[:, k] - centre[k] for k in range(3))      # float64, centred
-    f = indices.reshape(-1, 3).T
-    x0, y0, z0 = x[f[0]], y[f[0]], z[f[0]]
-    ax, ay, az = x[f[1]] - x0, y[f[1]] - y0, z[f[1]] - z0
-    bx, by, bz = x[f[2]] - x0, y[f[2]] - y0, z[f[2]] - z0
-    cross = np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=1)
-    volume6 = float(x0 @ cross[:, 0] + y0 @ cross[:, 1] + z0 @ cross[:, 2])
-    return cross, volume6
-
-
-_MIX = tuple(np.uint64(k) for k in (0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9))
-
-
-def position_ids(positions: np.ndarray) -> np.ndarray | None:
-    """For each vertex, the index of the first vertex at the same position (bitwise,
-    with −0 as 0): vertices that only a UV seam or a normal split apart. None when
-    no two vertices share a position (the usual case, found by a hash alone)."""
-    bits = np.ascontiguousarray(positions + np.float32(0.0)).view(np.uint32)
-    wide = bits.astype(np.uint64)
-    with np.errstate(over="ignore"):
-        h = np.sort(wide[:, 0] * _MIX[0] ^ wide[:, 1] * _MIX[1] ^ wide[:, 2] * _MIX[2])
-    if not (h[1:] == h[:-1]).any():
-        return None
-    order = np.lexsort((bits[:, 2], bits[:, 1], bits[:, 0]))
-    sorted_bits = bits[order]
-    starts = np.ones(len(order), dtype=bool)
-    starts[1:] = (sorted_bits[1:] != sorted_bits[:-1]).any(axis=1)
-    if starts.all():
-        return None
-    first = order[np.flatnonzero(starts)]
-    ids = np.empty(len(order), dtype=np.int64)
-    ids[order] = first[np.cumsum(starts) - 1]
-    return ids
-
-
-def _edges_pair_up(indices: np.ndarray, vertex_count: int) -> bool:
-    """Every edge of the triangles is shared by exactly two of them, which run along it
-    in opposite directions."""
-    f = indices.reshape(-1, 3).astype(np.uint64)
-    a = f.reshape(-1)
-    b = f[:, [1, 2, 0]].reshape(-1)
-    # Each edge once by its ends (low, high), times two, plus 1 where it runs low -> high:
-    # sorted, a closed and consistent mesh gives the pairs 2k, 2k + 1 and nothing else.
-    key = (np.minimum(a, b) * np.uint64(vertex_count) + np.maximum(a, b)) * np.uint64(2) + (a < b)
-    key.sort()
-    even, odd = key[0::2], key[1::2]
-    return (len(key) % 2 == 0 and not (even & np.uint64(1)).any()
-            and bool(np.array_equal(odd, even + np.uint64(1))))
-
-
-def is_closed(indices: np.ndarray, vertex_count: int, volume6: float,
-              ids: Callable[[], np.ndarray | None]) -> bool:
-    """Watertight and consistently wound, by vertex position (``ids()``), fronts outward."""
-    if volume6 <= 0.0:
-        return False
-    if _edges_pair_up(indices, vertex_count):
-        return True
-    welded = ids()
-    return welded is not None and _edges_pair_up(welded[indices], vertex_count)
-
-
-def smooth_normals(indices: np.ndarray, cross: np.ndarray, vertex_count: int,
-                   ids: Callable[[], np.ndarray | None]) -> np.ndarray:
-    """Area-weighted vertex normals over the triangles sharing each vertex, or, in a
-    triangle soup, each vertex's position (``ids()``); +z where no triangle of non-zero
-    area is."""
-    soup = np.bincount(indices, minlength=vertex_count).max() <= 1
-    welded = ids() if soup else None
-    weld = welded is not None
-    at = (welded[indices] if weld else indices).reshape(-1, 3)
-    n = np.empty((vertex_count, 3))
-    for k in range(3):
-        w = cross[:, k]
-        n[:, k] = (np.bincount(at[:, 0], w, vertex_count) + np.bincount(at[:, 1], w, vertex_count)
-                   + np.bincount(at[:, 2], w, vertex_count))
-    return _unit_or_z(n[welded] if weld else n)
-
-
-def _once(make: Callable[[], Any]) -> Callable[[], Any]:
-    """``make``, called at most once: its value is kept."""
-    kept: list = []
-
-    def value() -> Any:
-        if not kept:
-            kept.append(make())
-        return kept[0]
-    return value
-
-
-def _unit_or_z(n: np.ndarray) -> np.ndarray:
-    length = np.sqrt(np.einsum("ij,ij->i", n, n))
-    zero = ~(length > 0.0)
-    n[zero] = (0.0, 0.0, 1.0)
-    length[zero] = 1.0
-    return (n / length[:, None]).astype(np.float32)
-
-
 class MeshShape(Surface):
     """A triangle mesh (see the module's text); bad input raises SceneError with the
     argument's name as key path ("positions", "indices", "normals", "uvs").
@@ -259,10 +159,10 @@ class MeshShape(Surface):
         cross, volume6 = triangles(p, idx)
         if not (np.einsum("ij,ij->i", cross, cross) > 0.0).any():
             raise _error("indices", f"has no triangle of non-zero area (all {len(cross)} are degenerate)")
-        ids = _once(lambda: position_ids(p))
-        closed = is_closed(idx, v, volume6, ids)
+        ids = once(lambda: weld(p))
+        closed = is_closed(idx, p, volume6, ids)
         if mode == "flat":
-            n = np.repeat(_unit_or_z(cross.copy()), 3, axis=0)
+            n = np.repeat(unit_or_z(cross.copy()), 3, axis=0)
             p, uv = p[idx], (None if uv is None else uv[idx])
             idx = np.arange(len(idx), dtype=np.uint32)
         elif mode == "smooth":
