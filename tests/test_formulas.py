@@ -287,3 +287,11 @@ def test_errors_raise_names_the_first_floating_point_error():
         f.evaluate({"u": 1.0, "v": 0.0}, errors="raise")
     with pytest.raises(FloatingPointError, match="invalid value encountered in sqrt"):
         f.evaluate({"u": 0.0, "v": -1.0}, errors="raise")
+
+
+def test_a_derivative_that_is_zero_by_construction_is_exactly_zero_and_costs_no_array():
+    u, v = np.linspace(0, 1, 5)[None, :], np.linspace(0, 1, 4)[:, None]
+    jet = compile_formula("sqrt(u) + 2 * v", ("u", "v")).evaluate({"u": u, "v": v}, 2, broadcast=False)
+    # d/du sqrt(u) is infinite at u = 0; d/dv of it is still exactly 0, so r_v is 2 there.
+    assert np.isinf(jet.u[0, 0]) and jet.u.shape == (1, 5)
+    assert jet.v.shape == () and float(jet.v) == 2.0 and float(jet.uv) == 0.0 and float(jet.vv) == 0.0

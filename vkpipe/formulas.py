@@ -23,7 +23,9 @@ chosen variables (``wrt``, default u and v): every node of the tree carries the 
 (f, f_u, f_v, f_uu, f_uv, f_vv), combined by the exact chain, product and quotient rules.
 Nothing is approximated: the derivatives are those of the expression, rounded like any
 float64 computation; no finite differences. Subexpressions that do not depend on u or v
-carry no derivative arrays at all (their derivatives are exactly zero).
+carry no derivative arrays at all, and a derivative that is zero by construction (∂/∂v of
+an expression of u only) stays an exact 0 with no array: a zero factor then gives 0 even
+against an infinite one.
 
 - ``a ** c`` with c independent of u, v: c a^(c−1) a', c(c−1) a^(c−2) a'² + c a^(c−1) a''
   (a term whose coefficient is zero is zero, so u ** 2 at u = 0 is exact). With an exponent
@@ -76,49 +78,78 @@ def _lift(x, n: int) -> tuple:
     return x if isinstance(x, tuple) else (x,) + (0.0,) * (n - 1)
 
 
+# Derivative terms that are zero by construction (a variable's seed, the derivatives of what
+# does not depend on u or v) are the Python float 0.0, and stay so through these three: so
+# with u a row and v a column, a derivative that is zero costs nothing, and one of u only
+# stays a row. A zero factor gives 0 even against inf, as the derivative is exactly 0 there.
+def _zero(x) -> bool:
+    return type(x) is float and x == 0.0
+
+
+def _times(x, y):
+    return 0.0 if _zero(x) or _zero(y) else x * y
+
+
+def _plus(x, y):
+    return y if _zero(x) else x if _zero(y) else x + y
+
+
+def _minus(x, y):
+    return x if _zero(y) else -y if _zero(x) else x - y
+
+
+def _over(x, y):
+    return 0.0 if _zero(x) else x / y
+
+
 def _chain(a: tuple, f, g1, g2) -> tuple:
     """The jet of g(a) from g(a) = f, g'(a) = g1 and g''(a) = g2 (g2 unused at order 1)."""
     if len(a) == 3:
-        return f, g1 * a[1], g1 * a[2]
+        return f, _times(g1, a[1]), _times(g1, a[2])
     _, au, av, auu, auv, avv = a
-    return (f, g1 * au, g1 * av, g2 * au * au + g1 * auu, g2 * au * av + g1 * auv,
-            g2 * av * av + g1 * avv)
+    return (f, _times(g1, au), _times(g1, av), _plus(_times(_times(g2, au), au), _times(g1, auu)),
+            _plus(_times(_times(g2, au), av), _times(g1, auv)), _plus(_times(_times(g2, av), av), _times(g1, avv)))
 
 
 def _add(a: tuple, b: tuple, sign: float) -> tuple:
-    return tuple(x + sign * y for x, y in zip(a, b))
+    combine = _plus if sign > 0 else _minus
+    return (a[0] + sign * b[0],) + tuple(combine(x, y) for x, y in zip(a[1:], b[1:]))
 
 
 def _mul(a: tuple, b: tuple) -> tuple:
     f = a[0] * b[0]
-    first = (f, a[1] * b[0] + a[0] * b[1], a[2] * b[0] + a[0] * b[2])
+    first = (f, _plus(_times(a[1], b[0]), _times(a[0], b[1])), _plus(_times(a[2], b[0]), _times(a[0], b[2])))
     if len(a) == 3:
         return first
-    return first + (a[3] * b[0] + 2 * a[1] * b[1] + a[0] * b[3],
-                    a[4] * b[0] + a[1] * b[2] + a[2] * b[1] + a[0] * b[4],
-                    a[5] * b[0] + 2 * a[2] * b[2] + a[0] * b[5])
+    return first + (_plus(_plus(_times(a[3], b[0]), _times(_times(2.0, a[1]), b[1])), _times(a[0], b[3])),
+                    _plus(_plus(_plus(_times(a[4], b[0]), _times(a[1], b[2])), _times(a[2], b[1])),
+                          _times(a[0], b[4])),
+                    _plus(_plus(_times(a[5], b[0]), _times(_times(2.0, a[2]), b[2])), _times(a[0], b[5])))
 
 
 def _div(a: tuple, b: tuple) -> tuple:
     # f b = a, differentiated once and twice.
     f = a[0] / b[0]
-    fu, fv = (a[1] - f * b[1]) / b[0], (a[2] - f * b[2]) / b[0]
+    fu, fv = _over(_minus(a[1], _times(f, b[1])), b[0]), _over(_minus(a[2], _times(f, b[2])), b[0])
     if len(a) == 3:
         return f, fu, fv
-    return (f, fu, fv, (a[3] - 2 * fu * b[1] - f * b[3]) / b[0],
-            (a[4] - fu * b[2] - fv * b[1] - f * b[4]) / b[0], (a[5] - 2 * fv * b[2] - f * b[5]) / b[0])
+    return (f, fu, fv, _over(_minus(_minus(a[3], _times(_times(2.0, fu), b[1])), _times(f, b[3])), b[0]),
+            _over(_minus(_minus(_minus(a[4], _times(fu, b[2])), _times(fv, b[1])), _times(f, b[4])), b[0]),
+            _over(_minus(_minus(a[5], _times(_times(2.0, fv), b[2])), _times(f, b[5])), b[0]))
 
 
 def _exp_of(f, g: tuple) -> tuple:
     """The jet of F with F = f = exp(g) (value given, for accuracy): F' = F g', F'' = F (g'' + g' g')."""
     if len(g) == 3:
-        return f, f * g[1], f * g[2]
-    return (f, f * g[1], f * g[2], f * (g[3] + g[1] * g[1]), f * (g[4] + g[1] * g[2]),
-            f * (g[5] + g[2] * g[2]))
+        return f, _times(f, g[1]), _times(f, g[2])
+    return (f, _times(f, g[1]), _times(f, g[2]), _times(f, _plus(g[3], _times(g[1], g[1]))),
+            _times(f, _plus(g[4], _times(g[1], g[2]))), _times(f, _plus(g[5], _times(g[2], g[2]))))
 
 
 def _scaled(coefficient, power):
     """coefficient × power, exactly 0 where the coefficient is 0 (even if power is inf)."""
+    if _zero(coefficient):
+        return 0.0
     return np.where(np.equal(coefficient, 0), 0.0, coefficient * power)
 
 
@@ -130,7 +161,7 @@ def _power(a, b, n: int) -> tuple:
         return _chain(a, f, g1, g2)
     log_a = _unary("log", _lift(a, n)) if isinstance(a, tuple) else np.log(a)
     return _exp_of(f, _mul(b, _lift(log_a, n)) if isinstance(log_a, tuple) else
-                   tuple(x * log_a for x in b))
+                   tuple(_times(x, log_a) for x in b))
 
 
 def _unary(name: str, a: tuple) -> tuple:
@@ -165,12 +196,12 @@ def _unary(name: str, a: tuple) -> tuple:
         return _chain(a, np.log(x), g1, -g1 * g1)
     if name == "abs":
         s = np.sign(x)
-        return tuple(s * d for d in a)
+        return (s * x,) + tuple(_times(s, d) for d in a[1:])
     if name in ("floor", "ceil"):
         return ((np.floor if name == "floor" else np.ceil)(x),) + (0.0,) * (len(a) - 1)
     if name in ("radians", "degrees"):
         k = np.pi / 180 if name == "radians" else 180 / np.pi
-        return tuple(k * d for d in a)
+        return (k * x,) + tuple(_times(k, d) for d in a[1:])
     raise AssertionError(name)  # unreachable: arity and names are checked at compile time
 
 
@@ -178,15 +209,17 @@ def _atan2(y: tuple, x: tuple) -> tuple:
     # f_i = N_i / r2 with N_i = x y_i − y x_i, r2 = x² + y².
     r2 = x[0] * x[0] + y[0] * y[0]
     f = np.arctan2(y[0], x[0])
-    nu, nv = x[0] * y[1] - y[0] * x[1], x[0] * y[2] - y[0] * x[2]
-    fu, fv = nu / r2, nv / r2
+    nu, nv = _minus(_times(x[0], y[1]), _times(y[0], x[1])), _minus(_times(x[0], y[2]), _times(y[0], x[2]))
+    fu, fv = _over(nu, r2), _over(nv, r2)
     if len(y) == 3:
         return f, fu, fv
-    r2u, r2v = 2 * (x[0] * x[1] + y[0] * y[1]), 2 * (x[0] * x[2] + y[0] * y[2])
-    nuu = x[0] * y[3] - y[0] * x[3]
-    nuv = x[2] * y[1] + x[0] * y[4] - y[2] * x[1] - y[0] * x[4]
-    nvv = x[0] * y[5] - y[0] * x[5]
-    return f, fu, fv, (nuu - fu * r2u) / r2, (nuv - fu * r2v) / r2, (nvv - fv * r2v) / r2
+    r2u = _times(2.0, _plus(_times(x[0], x[1]), _times(y[0], y[1])))
+    r2v = _times(2.0, _plus(_times(x[0], x[2]), _times(y[0], y[2])))
+    nuu = _minus(_times(x[0], y[3]), _times(y[0], x[3]))
+    nuv = _minus(_minus(_plus(_times(x[2], y[1]), _times(x[0], y[4])), _times(y[2], x[1])), _times(y[0], x[4]))
+    nvv = _minus(_times(x[0], y[5]), _times(y[0], x[5]))
+    return (f, fu, fv, _over(_minus(nuu, _times(fu, r2u)), r2), _over(_minus(nuv, _times(fu, r2v)), r2),
+            _over(_minus(nvv, _times(fv, r2v)), r2))
 
 
 def _select(values: list, n: int, pick) -> object:
@@ -199,7 +232,8 @@ def _select(values: list, n: int, pick) -> object:
         r, o = _lift(result, n), _lift(other, n)
         value = pick(r[0], o[0])                  # NaN-propagating, as the value must be
         keep = np.equal(value, r[0])
-        result = (value,) + tuple(np.where(keep, x, y) for x, y in zip(r[1:], o[1:]))
+        result = (value,) + tuple(0.0 if _zero(x) and _zero(y) else np.where(keep, x, y)
+                                  for x, y in zip(r[1:], o[1:]))
     return result
 
 
@@ -223,7 +257,7 @@ def _binary_jet(op: type, a, b, n: int) -> tuple:
     if op is ast.Div:
         return _div(a, b)
     q = np.floor(a[0] / b[0])                      # ast.Mod: a − floor(a / b) b
-    return (np.mod(a[0], b[0]),) + tuple(x - q * y for x, y in zip(a[1:], b[1:]))
+    return (np.mod(a[0], b[0]),) + tuple(_minus(x, _times(q, y)) for x, y in zip(a[1:], b[1:]))
 
 
 def _compile_node(node: ast.expr, n: int, wrt: Tuple[str, str]) -> Node:
@@ -246,7 +280,7 @@ def _compile_node(node: ast.expr, n: int, wrt: Tuple[str, str]) -> Node:
         if not sign:
             return operand, depends
         if depends:
-            return (lambda env: tuple(-x for x in operand(env))), True
+            return (lambda env: tuple(0.0 if _zero(x) else -x for x in operand(env))), True
         return (lambda env: -operand(env)), False
     if isinstance(node, ast.BinOp):
         return _compile_binop(type(node.op), _compile_node(node.left, n, wrt),
