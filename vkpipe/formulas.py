@@ -375,9 +375,10 @@ class Formula:
         (so a constant formula fills the grid), float64; elements may be inf or NaN
         (see ``first_non_finite``). ``errors = "raise"`` raises FloatingPointError at the
         first operation that divides by zero, overflows or leaves its domain instead (to
-        say why an element is not finite; an underflow to 0 is not an error). ``broadcast = False`` leaves each array in the
-        shape its own computation gave (a part that depends on u only, with u a row, stays a
-        row; a zero derivative is a 0-d array): they still broadcast together."""
+        say why an element is not finite; an underflow to 0 is not an error).
+        ``broadcast = False`` leaves each array in the shape its own computation gave (a
+        part that depends on u only, with u a row, stays a row; a zero derivative is a 0-d
+        array): they still broadcast together."""
         if order not in (0, 1, 2):
             raise ValueError(f"order must be 0, 1 or 2, not {order!r}")
         env = {}

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..errors import SceneError
 from ..expressions import CONSTANTS, FUNCTIONS
-from ..formulas import ExpressionError, Formula, compile_formula, first_non_finite
+from ..formulas import ExpressionError, compile_formula, first_non_finite
 from ..limits import MAX_MAGNITUDE
 from . import formula_geometry as geometry
 from .base import ParameterError, Surface, _uv
