@@ -208,3 +208,39 @@ def test_reference_images_of_formulas_match_the_built_ins():
     assert a.std() > 10                            # the objects are in view
     # Tolerance: 1/255, the contract's.
     assert np.abs(a.astype(int) - b.astype(int)).max() <= 1
+
+
+def test_a_rim_where_a_derivative_is_infinite_loses_no_hit():
+    # The half cylinder z = √(1 − x²), x = 2u − 1, y = v: r_u is infinite at u = 0 and 1.
+    # Its hits are those of x² + z² = 1 with z ≥ 0 and 0 ≤ y ≤ 1 (a quadratic).
+    shape = FormulaSurface(["2 * u - 1", "v", "sqrt(max(0, 1 - (2 * u - 1) ** 2))"])
+    rng = np.random.default_rng(5)
+    count = 1500
+    o = rng.normal(size=(count, 3))
+    o = 3 * o / np.linalg.norm(o, axis=1, keepdims=True) + [0.0, 0.5, 0.0]
+    d = rng.uniform(-1, 1, (count, 3)) * [1.0, 0.5, 1.0] + [0.0, 0.5, 0.3] - o
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    smin, smax = np.zeros(count), np.full(count, 10.0)
+    s, _, _ = formula_hits(shape, o, d, smin, smax)
+    a = d[:, 0] ** 2 + d[:, 2] ** 2
+    b = o[:, 0] * d[:, 0] + o[:, 2] * d[:, 2]
+    disc = b * b - a * (o[:, 0] ** 2 + o[:, 2] ** 2 - 1)
+    root = np.stack([-b - np.sqrt(np.maximum(disc, 0)), -b + np.sqrt(np.maximum(disc, 0))], axis=1) / a[:, None]
+    q = o[:, None] + root[..., None] * d[:, None]
+    ok = (disc >= 0)[:, None] & (q[..., 2] >= 0) & (q[..., 1] >= 0) & (q[..., 1] <= 1)
+    expected = np.sort(np.where(ok, root, np.nan), axis=1)
+    s, expected = same_width(s, expected)
+    np.testing.assert_array_equal(np.isfinite(s), np.isfinite(expected))
+    assert np.isfinite(s).sum() > 500
+    np.testing.assert_allclose(s[np.isfinite(s)], expected[np.isfinite(s)], rtol=0, atol=1e-9)
+
+
+def test_rays_are_split_until_their_cells_fit_and_the_hits_stay_the_same(monkeypatch):
+    _, formula = pair("torus")
+    o, d = random_rays(formula, 400, seed=9)
+    smin, smax = np.zeros(len(o)), np.full(len(o), 10.0)
+    whole = formula_hits(formula, o, d, smin, smax)
+    monkeypatch.setattr(formula_reference, "_MAX_CELLS_AT_ONCE", 300)     # a few rays at a time
+    split = formula_hits(formula, o, d, smin, smax)
+    for a, b in zip(whole, split):
+        np.testing.assert_array_equal(a, b)

@@ -69,12 +69,14 @@ _TARGET = 1e-3          # chord error aimed at, relative to the bounding radius
 _MIN_SIDE, _MAX_SIDE = 16, 1024
 _NEWTON_STEPS = 60      # near-tangent (double) roots converge linearly: leave room
 _STEP_TOL = 1e-13
+_HALVINGS = 40         # steps halved in a row before a seed is given up
 _RESIDUAL_TOL = 1e-12
 _SAME_POINT = 1e-9
 _SAME_HIT = 1e-6
 _SAME_UV = 1e-5
 _DOMAIN_TOL = 1e-12
 _RAYS_PER_CHUNK = 2048
+_MAX_CELLS_AT_ONCE = 1 << 18   # (ray, cell) pairs examined at once, at most (unless one ray needs more)
 _SUB = 3                # extra seeds per side of an uncertain cell
 # A crossing is clean (one hit in the cell) when the ray's incidence cosine exceeds
 # _CURVED times the chord error over the cell's shortest edge (two hits in one cell need
@@ -99,14 +101,24 @@ class _Tessellation:
 
 
 def _second_norms(shape, u, v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """|r_uu|, |r_uv|, |r_vv| at (u, v); NaN where one is not finite (a rim where a
+    derivative is infinite, like sqrt's at 0): the finite samples near it stand in."""
     ruu, ruv, rvv = shape.second_derivatives(u, v)
-    return tuple(np.linalg.norm(x, axis=-1) for x in (ruu, ruv, rvv))
+    with np.errstate(over="ignore", invalid="ignore"):
+        norms = tuple(np.linalg.norm(x, axis=-1) for x in (ruu, ruv, rvv))
+    return tuple(np.where(np.isfinite(x), x, np.nan) for x in norms)
+
+
+def _largest(samples: np.ndarray, axis: int) -> np.ndarray:
+    """The largest finite sample along ``axis`` (0 where there is none)."""
+    filled = np.where(np.isnan(samples), -np.inf, samples)
+    return np.maximum(filled.max(axis=axis), 0.0)
 
 
 def _choose_grid(shape, radius: float) -> tuple[int, int]:
     """(nu, nv), powers of two, with a chord error near _TARGET · radius."""
     g = np.linspace(0.0, 1.0, 65)
-    muu, muv, mvv = (float(np.nanmax(x)) for x in _second_norms(shape, g[:, None], g[None, :]))
+    muu, muv, mvv = (float(_largest(x.ravel(), 0)) for x in _second_norms(shape, g[:, None], g[None, :]))
     eps = 2.0 * _TARGET * max(radius, 1e-12) / SAFETY   # ε = ½ h² |r''|  →  h = sqrt(2 ε / |r''|)
 
     def count(m2: float) -> int:
@@ -144,7 +156,7 @@ def _tessellation(shape, grid: tuple[int, int] | None) -> _Tessellation:
     # Second derivatives: the largest of the four corners and the centre of each cell.
     n_corner = _second_norms(shape, uu[:, None], vv[None, :])
     n_centre = _second_norms(shape, (uu[:-1] + hu / 2)[:, None], (vv[:-1] + hv / 2)[None, :])
-    cell = [np.maximum.reduce([c[:-1, :-1], c[1:, :-1], c[:-1, 1:], c[1:, 1:], m])
+    cell = [_largest(np.stack([c[:-1, :-1], c[1:, :-1], c[:-1, 1:], c[1:, 1:], m]), 0)
             for c, m in zip(n_corner, n_centre)]
     margin = SAFETY * 0.5 * (hu * hu * cell[0] + 2.0 * hu * hv * cell[1] + hv * hv * cell[2])
     scale = radius + float(np.linalg.norm(centre)) + 1e-300
@@ -182,14 +194,18 @@ def _box_hit(o, d, smin, smax, lo, hi) -> np.ndarray:
     return np.maximum(near, smin) <= np.minimum(far, smax)
 
 
-def _candidates(tess: _Tessellation, o, d, smin, smax) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(ray, i, j): every cell whose box ray crosses within [smin, smax]."""
+def _candidates(tess: _Tessellation, o, d, smin, smax, limit: bool
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(ray, i, j): every cell whose box ray crosses within [smin, smax] (with ``limit``,
+    _TooMany where the pairs would exceed _MAX_CELLS_AT_ONCE)."""
     lo, hi = tess.boxes[0]
     ray = np.nonzero(_box_hit(o, d, smin, smax, lo[0, 0], hi[0, 0]))[0]
     i = np.zeros(ray.size, np.int64)
     j = np.zeros(ray.size, np.int64)
     for (fu, fv), (lo, hi) in zip(tess.factors, tess.boxes[1:]):
         k = fu * fv
+        if limit and ray.size * k > _MAX_CELLS_AT_ONCE:
+            raise _TooMany
         ray = np.repeat(ray, k)
         n = len(i)
         i = np.repeat(i, k) * fu + np.tile(np.repeat(np.arange(fu), fv), n)
@@ -227,10 +243,14 @@ def _triangle_seeds(o, d, a, b, c, pa, pb, pc):
 
 
 def _newton(shape, o, d, uv, s, cell_h: tuple[float, float], scale: float):
-    """Newton on (u, v, s) from each seed; (uv, s, converged)."""
+    """Newton on (u, v, s) from each seed; (uv, s, converged). Where r or its derivatives
+    are not finite at an iterate (beyond a rim where a derivative is infinite), the step
+    that led there is halved instead."""
     u, v, s = uv[:, 0].copy(), uv[:, 1].copy(), s.copy()
     hu, hv = cell_h
     cap = 4.0 * max(hu, hv)
+    last = np.stack([u, v, s], axis=1)         # the last iterate where everything was finite
+    halvings = np.zeros(u.size, np.int64)
     failed = np.zeros(u.size, bool)
     active = np.arange(u.size)
     for _ in range(_NEWTON_STEPS):
@@ -252,15 +272,20 @@ def _newton(shape, o, d, uv, s, cell_h: tuple[float, float], scale: float):
             shrink = np.where(step > cap, cap / step, 1.0)
         bad = ~(np.isfinite(du) & np.isfinite(dv) & np.isfinite(ds) & np.isfinite(f).all(axis=1))
         du, dv, ds = (np.where(bad, 0.0, x * shrink) for x in (du, dv, ds))
-        u[active] = np.clip(ua + du, -hu, 1.0 + hu)
-        v[active] = np.clip(va + dv, -hv, 1.0 + hv)
-        s[active] = sa + ds
-        small = (np.abs(du) + np.abs(dv) <= _STEP_TOL) & (np.abs(ds) <= _STEP_TOL * scale)
-        exact = np.all(f == 0, axis=1)
-        finished = bad | small | exact
-        failed[active[bad]] = True
-        active = active[~finished]
-    residual = np.linalg.norm(shape.position(u, v) - o - s[:, None] * d, axis=1)
+        # A bad iterate goes halfway back to the last good one; a good one is remembered.
+        back = 0.5 * (last[active] + np.stack([ua, va, sa], axis=1))
+        last[active[~bad]] = np.stack([ua, va, sa], axis=1)[~bad]
+        halvings[active] = np.where(bad, halvings[active] + 1, 0)
+        u[active] = np.where(bad, back[:, 0], np.clip(ua + du, -hu, 1.0 + hu))
+        v[active] = np.where(bad, back[:, 1], np.clip(va + dv, -hv, 1.0 + hv))
+        s[active] = np.where(bad, back[:, 2], sa + ds)
+        small = ~bad & (np.abs(du) + np.abs(dv) <= _STEP_TOL) & (np.abs(ds) <= _STEP_TOL * scale)
+        exact = ~bad & np.all(f == 0, axis=1)
+        stuck = halvings[active] > _HALVINGS
+        failed[active[stuck]] = True
+        active = active[~(small | exact | stuck)]
+    with np.errstate(invalid="ignore", over="ignore"):
+        residual = np.linalg.norm(shape.position(u, v) - o - s[:, None] * d, axis=1)
     # Converged: on the surface to rounding. (A looser residual would accept a ray that
     # passes that close to the surface without meeting it; a vanishing step would drop
     # the ill-conditioned roots of a ray along a straight line of the surface.)
@@ -313,7 +338,7 @@ def _split(shape, cells: _Cells, floor: float) -> _Cells:
     du, dv = np.array([0.0, 1.0, 0.0, 1.0, 0.5]), np.array([0.0, 0.0, 1.0, 1.0, 0.5])
     uu, vv = u0[:, None] + du * hu[:, None], v0[:, None] + dv * hv[:, None]
     corners = shape.position(uu[:, :4], vv[:, :4])
-    nuu, nuv, nvv = (x.max(axis=1) for x in _second_norms(shape, uu, vv))
+    nuu, nuv, nvv = (_largest(x, 1) for x in _second_norms(shape, uu, vv))
     margin = SAFETY * 0.5 * (hu * hu * nuu + 2.0 * hu * hv * nuv + hv * hv * nvv)
     reach = np.where(np.isfinite(margin), margin, np.inf) + floor
     return _Cells(np.repeat(cells.ray, 4), u0, v0, hu, hv, corners, reach)
@@ -353,15 +378,22 @@ def _grid_seeds(cells: _Cells, o, d):
     return np.stack([u, v], axis=1), s, np.repeat(cells.ray, _SUB * _SUB)
 
 
-def _roots_of_chunk(shape, tess: _Tessellation, o, d, smin, smax):
-    """(ray, s, uv) of every hit of a chunk of rays, deduplicated and sorted by (ray, s)."""
+class _TooMany(Exception):
+    """A chunk of rays meets more than _MAX_CELLS_AT_ONCE cells at once."""
+
+
+def _roots_of_chunk(shape, tess: _Tessellation, o, d, smin, smax, limit: bool = True):
+    """(ray, s, uv) of every hit of a chunk of rays, deduplicated and sorted by (ray, s);
+    with ``limit``, _TooMany where the cells at some step would exceed _MAX_CELLS_AT_ONCE."""
     h = (1.0 / tess.nu, 1.0 / tess.nv)
     scale = tess.scale + float(np.max(np.linalg.norm(o - tess.centre, axis=1), initial=0.0))
-    cells = _level_cells(tess, *_candidates(tess, o, d, smin, smax))
+    cells = _level_cells(tess, *_candidates(tess, o, d, smin, smax, limit))
     # Bracketing: a cell the ray meets but not cleanly (grazing, or near a silhouette,
     # where it can hold several hits) is cut in four until each part is clean or missed.
     seeded, seeds_uv, seeds_s = [], [], []
     for depth in range(_MAX_DEPTH + 1):
+        if limit and cells.ray.size > _MAX_CELLS_AT_ONCE:
+            raise _TooMany
         kept, clean, uv, s = _examine(cells, o, d)
         last = depth == _MAX_DEPTH
         take = kept if last else kept & clean
@@ -422,16 +454,24 @@ def formula_hits(shape, o: np.ndarray, d: np.ndarray, smin: np.ndarray, smax: np
     rays, ss, uvs = [], [], []
     if n_rays:
         tess = _tessellation(shape, None if grid is None else (int(grid[0]), int(grid[1])))
-        for start in range(0, n_rays, _RAYS_PER_CHUNK):
-            stop = min(n_rays, start + _RAYS_PER_CHUNK)
-            r, s, uv = _roots_of_chunk(shape, tess, o[start:stop], d[start:stop], smin[start:stop],
-                                       smax[start:stop])
+        chunks = [(start, min(n_rays, start + _RAYS_PER_CHUNK)) for start in range(0, n_rays, _RAYS_PER_CHUNK)]
+        while chunks:
+            start, stop = chunks.pop()
+            try:
+                r, s, uv = _roots_of_chunk(shape, tess, o[start:stop], d[start:stop], smin[start:stop],
+                                           smax[start:stop], limit=stop - start > 1)
+            except _TooMany:        # memory stays bounded: half the rays at a time
+                middle = (start + stop) // 2
+                chunks += [(start, middle), (middle, stop)]
+                continue
             rays.append(r + start)
             ss.append(s)
             uvs.append(uv)
     ray = np.concatenate(rays) if rays else np.zeros(0, np.int64)
     s = np.concatenate(ss) if ss else np.zeros(0)
     uv = np.concatenate(uvs) if uvs else np.zeros((0, 2))
+    order = np.lexsort((s, ray))         # chunks may come back out of order
+    ray, s, uv = ray[order], s[order], uv[order]
     counts = np.bincount(ray, minlength=n_rays)
     width = max(1, int(counts.max(initial=0)))
     start_of = np.concatenate([[0], np.cumsum(counts)[:-1]])
