@@ -197,3 +197,33 @@ def test_one_csv_writer_for_the_sweep_and_the_studies(tmp_path):
     path = write_table([{"a": 1, "b": 2.0}], tmp_path / "t.csv", fields=("b", "z"))
     assert path.read_text() == "b,z\n2,\n"
     assert [p.name for p in tmp_path.iterdir()] == ["t.csv"]
+
+
+TORUS_TEXT = ('[image]\nwidth = 48\nheight = 36\n[camera]\neye = [0.0, 1.2, 4.0]\n'
+              '[[light]]\nposition = [3.0, 4.0, 5.0]\n[[object]]\n{surface}'
+              'rotate = {{ axis = [1, 0, 0], angle = 60 }}\n')
+FORMULA_TORUS = ('surface = "formula"\nr = ["(R + r * cos(tau * v)) * cos(tau * u)", '
+                 '"(R + r * cos(tau * v)) * sin(tau * u)", "r * sin(tau * v)"]\n'
+                 'constants = { R = 1.0, r = 0.35 }\nclosed = true\n')
+
+
+def test_the_sweep_runs_on_a_formula_surface_and_measures_what_it_does_on_the_built_in(renderer):
+    from vkpipe.scene import parse_scene
+    from vkpipe.tools.accuracy import sweep
+
+    config = SweepConfig(fixed=((8, 4), (32, 16)), tolerances=(1.0,), shadings=("phong",), samples=(1,),
+                         frames=1, supersample=3, flip=False)
+    rows = {}
+    for key, surface in (("formula", FORMULA_TORUS), ("built-in", 'surface = "torus"\nR = 1.0\nr = 0.35\n')):
+        scene = parse_scene(TORUS_TEXT.format(surface=surface))
+        rows[key] = sweep(scene, renderer, config, name=key, progress=False)
+    mine, theirs = rows["formula"], rows["built-in"]
+    assert [(r["kind"], r["m"], r["n"]) for r in mine] == [("fixed", "8", "4"), ("fixed", "32", "16"),
+                                                            ("auto", mine[2]["m"], mine[2]["n"])]
+    assert mine[1]["mean_abs"] < mine[0]["mean_abs"]                 # finer is nearer the truth
+    assert mine[2]["silhouette_px"] is not None and math.isfinite(mine[2]["silhouette_px"])
+    # The same renders (within one level) against the same truth (the formula's reference
+    # equals the quartic's within one level): the same errors, within a level.
+    for a, b in zip(mine[:2], theirs[:2]):
+        assert a["triangles"] == b["triangles"]
+        assert abs(a["mean_abs"] - b["mean_abs"]) <= 1 / 255 and abs(a["iou"] - b["iou"]) <= 0.02
