@@ -98,7 +98,9 @@ def test_the_tool_packages_are_in_the_tools_extra_only():
     for package in ("matplotlib", "flip-evaluator"):
         assert package not in core
         assert any(r.lower().startswith(package) for r in extras["tools"]), package
-    # `make test` installs .[test]: the suite charts and computes FLIP.
-    assert "vkpipe[tools]" in extras["test"]
+    # `make test` installs .[test]: the suite charts, computes FLIP and reads mesh files.
+    assert any(r.startswith("vkpipe[") and {"tools", "mesh"} <= set(r[7:-1].split(","))
+               for r in extras["test"]), extras["test"]
+    assert "trimesh" not in core and any(r.startswith("trimesh") for r in extras["mesh"])
     # An ordinary render shows progress with tqdm: it stays a core dependency.
     assert "tqdm" in core
