@@ -180,3 +180,27 @@ def test_a_study_that_builds_its_own_scenes_refuses_one(tmp_path, renderer):
     with pytest.raises(SceneError, match=r"study 'zfight' builds its own scenes.*--scene works with translucency"):
         studies.run(["zfight"], tmp_path / "out", scene=scene, renderer=renderer)
     assert not (tmp_path / "out").exists()
+
+
+FORMULA_TRANSLUCENT_SCENE = TRANSLUCENT_SCENE.replace(
+    'surface = "torus"\n',
+    'surface = "formula"\nr = ["(R + r * cos(tau * v)) * cos(tau * u)", "(R + r * cos(tau * v)) * sin(tau * u)",'
+    ' "r * sin(tau * v)"]\nconstants = { R = 1.0, r = 0.3 }\nclosed = true\n')
+
+
+def test_translucency_runs_on_a_scene_with_a_formula_surface(tmp_path, renderer):
+    # The study of the user's scene, with the built-in torus written as a formula: the
+    # same rows as with the built-in (errors within a level: the renders and the exact
+    # references of the two agree within one).
+    assert 'surface = "formula"' in FORMULA_TRANSLUCENT_SCENE
+    rows = {}
+    for key, text in (("formula", FORMULA_TRANSLUCENT_SCENE), ("built-in", TRANSLUCENT_SCENE)):
+        path = tmp_path / f"{key}.toml"
+        path.write_text(text)
+        result = studies.run(["translucency"], tmp_path / key, quick=True, renderer=renderer, scene=load_scene(path))
+        rows[key] = {r["transparency"]: r for r in result["translucency"]["rows"]}
+    assert list(rows["formula"]) == ["unsorted", "sorted", "oit", "peel"]
+    for mode, mine in rows["formula"].items():
+        theirs = rows["built-in"][mode]
+        assert abs(mine["mean_255"] - theirs["mean_255"]) <= 1.0 and abs(mine["iou"] - theirs["iou"]) <= 0.02
+    assert rows["formula"]["peel"]["mean_255"] < rows["formula"]["unsorted"]["mean_255"]
