@@ -183,14 +183,14 @@ def _tessellation(shape, grid: tuple[int, int] | None) -> _Tessellation:
     return tess
 
 
-def _box_hit(o, d, smin, smax, lo, hi) -> np.ndarray:
-    """Which rays (rows) cross the box [lo, hi] for some s in [smin, smax]."""
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        t0, t1 = (lo - o) / d, (hi - o) / d
-    flat = d == 0
-    inside = (o >= lo) & (o <= hi)
-    near = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(t0, t1)).max(axis=1)
-    far = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(t0, t1)).min(axis=1)
+def _box_hit(o, inv_d, smin, smax, lo, hi) -> np.ndarray:
+    """Which rays (rows; ``inv_d`` = 1 / d, huge for d = 0) cross the box [lo, hi] for
+    some s in [smin, smax]."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        t0 = (lo - o) * inv_d
+        t1 = (hi - o) * inv_d
+    near = np.minimum(t0, t1).max(axis=1)
+    far = np.maximum(t0, t1, out=t1).min(axis=1)
     return np.maximum(near, smin) <= np.minimum(far, smax)
 
 
@@ -198,20 +198,27 @@ def _candidates(tess: _Tessellation, o, d, smin, smax, limit: bool
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(ray, i, j): every cell whose box ray crosses within [smin, smax] (with ``limit``,
     _TooMany where the pairs would exceed _MAX_CELLS_AT_ONCE)."""
+    # A zero component as the tiniest of its sign: a ray parallel to a slab is inside it
+    # or not, with no 0 / 0.
+    with np.errstate(divide="ignore"):
+        inv_d = 1.0 / np.where(d == 0, np.copysign(1e-300, d), d)
     lo, hi = tess.boxes[0]
-    ray = np.nonzero(_box_hit(o, d, smin, smax, lo[0, 0], hi[0, 0]))[0]
-    i = np.zeros(ray.size, np.int64)
-    j = np.zeros(ray.size, np.int64)
+    ray = np.nonzero(_box_hit(o, inv_d, smin, smax, lo[0, 0], hi[0, 0]))[0]
+    node = np.zeros(ray.size, np.int64)          # i * (nodes along v) + j, at each level
+    width = 1
     for (fu, fv), (lo, hi) in zip(tess.factors, tess.boxes[1:]):
         k = fu * fv
         if limit and ray.size * k > _MAX_CELLS_AT_ONCE:
             raise _TooMany
-        ray = np.repeat(ray, k)
-        n = len(i)
-        i = np.repeat(i, k) * fu + np.tile(np.repeat(np.arange(fu), fv), n)
-        j = np.repeat(j, k) * fv + np.tile(np.tile(np.arange(fv), fu), n)
-        keep = _box_hit(o[ray], d[ray], smin[ray], smax[ray], lo[i, j], hi[i, j])
-        ray, i, j = ray[keep], i[keep], j[keep]
+        i, j = np.divmod(node, width)
+        width = hi.shape[1]
+        child = ((i * fu)[:, None] + np.repeat(np.arange(fu), fv)[None, :]) * width \
+            + (j * fv)[:, None] + np.tile(np.arange(fv), fu)[None, :]
+        ray, node = np.repeat(ray, k), child.ravel()
+        lo_flat, hi_flat = lo.reshape(-1, 3), hi.reshape(-1, 3)
+        keep = _box_hit(o[ray], inv_d[ray], smin[ray], smax[ray], lo_flat[node], hi_flat[node])
+        ray, node = ray[keep], node[keep]
+    i, j = np.divmod(node, width)
     return ray, i, j
 
 
