@@ -16,11 +16,12 @@ merged or dropped, so UV seams stay):
 - the vertex normals, for ``normals = "file"``, where the file has them (else
   they are computed, as for "smooth"); an STL file's normals are per facet, so
   "file" gives it flat ones;
-- the texture coordinates, where the file has them, as trimesh reads them
-  (TextureVisuals.uv: OBJ's and PLY's as stored; glTF's, counted from the
-  image's top, turned by trimesh to count from its bottom, as the others do),
-  used as a built-in surface's (u, v) are: a mesh written with a built-in's
-  (u, v) as its texture coordinates shows the same texture.
+- the texture coordinates, where the file has them, so that an image texture
+  shows as the file's authors meant it (as three.js, pyrender or Blender show
+  it): OBJ's and PLY's (s, t) count t from the image's bottom row, and vkpipe's
+  (u, v) count v from its top row, so (u, v) = (s, 1 − t); glTF's TEXCOORD_0
+  already counts from the top and is used as stored (trimesh turns it into the
+  bottom-up convention of the others, which this turns back).
 
 This module knows nothing of the mesh class: ``make`` builds the shape from the
 arrays (vkpipe.shapes.mesh.MeshShape).
@@ -247,9 +248,12 @@ def _file_uvs(mesh) -> np.ndarray | None:
     uv = getattr(mesh.visual, "uv", None) if getattr(mesh.visual, "kind", None) == "texture" else None
     if uv is None:
         return None
-    uv = np.asarray(uv, dtype=np.float64)
+    uv = np.array(uv, dtype=np.float64)
     if uv.shape != (len(mesh.vertices), 2):
         return None
+    # trimesh counts t from the image's bottom row (OpenGL's convention, as OBJ and PLY
+    # store it); vkpipe's v counts from its top row (the image file's first row).
+    uv[:, 1] = 1.0 - uv[:, 1]
     return uv
 
 
