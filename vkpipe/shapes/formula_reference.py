@@ -7,11 +7,12 @@ The method, for model-space unit rays q(s) = o + s d:
 1. **A fine tessellation with a chord-error bound.** The unit square is cut into
    nu × nv cells (powers of two, picked from the second derivatives so that the
    bound below is about 10⁻³ of the bounding radius, at most ``MAX_CELLS``). On
-   a cell of size hu × hv the surface lies within
-   ε = ½ (hu² |r_uu| + 2 hu hv |r_uv| + hv² |r_vv|) of its two triangles (Taylor
-   with remainder at each vertex, weighted by the barycentrics), with each |r_··|
-   the largest of its exact values at the cell's four corners and centre, times
-   ``SAFETY`` (2). Each cell's box is the box of its corners grown by ε (and a
+   a cell of size hu × hv the surface lies within ε = λ / 4 of its two
+   triangles, λ the largest eigenvalue of [[hu² |r_uu|, hu hv |r_uv|],
+   [hu hv |r_uv|, hv² |r_vv|]] (the bound of linear interpolation on a simplex,
+   ½ λ R², with R² = ½ for a triangle in cell coordinates: ``_chord_bound``),
+   each |r_··| the largest of its exact values at the cell's four corners and
+   centre, times ``SAFETY`` (2). Each cell's box is the box of its corners grown by ε (and a
    rounding floor); each node of a quadtree over the cells holds the union of
    its children's boxes.
 2. **Every cell a ray may meet.** The rays descend the quadtree level by level,
@@ -109,6 +110,21 @@ def _second_norms(shape, u, v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return tuple(np.where(np.isfinite(x), x, np.nan) for x in norms)
 
 
+def _chord_bound(hu, hv, nuu, nuv, nvv) -> np.ndarray:
+    """SAFETY × the distance within which the surface over an hu × hv cell lies from its
+    two triangles, given bounds of |r_uu|, |r_uv|, |r_vv| on it.
+
+    In cell coordinates (a, b) in [0, 1]² (u = u0 + a hu, v = v0 + b hv) each triangle is
+    the right isosceles one, whose smallest enclosing ball has R² = ½, and the second
+    derivative along a unit direction e is at most eᵀ [[A, C], [C, B]] e ≤ λ, its largest
+    eigenvalue (A = hu² |r_uu|, B = hv² |r_vv|, C = hu hv |r_uv|). Linear interpolation
+    at a simplex's vertices errs by at most ½ λ R² (Waldron's bound; for a vector-valued
+    r, take it along every unit vector w): λ / 4."""
+    a, b, c = hu * hu * nuu, hv * hv * nvv, hu * hv * nuv
+    largest = 0.5 * (a + b) + np.sqrt(0.25 * (a - b) ** 2 + c * c)
+    return SAFETY * 0.25 * largest
+
+
 def _largest(samples: np.ndarray, axis: int) -> np.ndarray:
     """The largest finite sample along ``axis`` (0 where there is none)."""
     filled = np.where(np.isnan(samples), -np.inf, samples)
@@ -158,7 +174,7 @@ def _tessellation(shape, grid: tuple[int, int] | None) -> _Tessellation:
     n_centre = _second_norms(shape, (uu[:-1] + hu / 2)[:, None], (vv[:-1] + hv / 2)[None, :])
     cell = [_largest(np.stack([c[:-1, :-1], c[1:, :-1], c[:-1, 1:], c[1:, 1:], m]), 0)
             for c, m in zip(n_corner, n_centre)]
-    margin = SAFETY * 0.5 * (hu * hu * cell[0] + 2.0 * hu * hv * cell[1] + hv * hv * cell[2])
+    margin = _chord_bound(hu, hv, *cell)
     scale = radius + float(np.linalg.norm(centre)) + 1e-300
     floor = 1e-9 * scale
     margin = np.where(np.isfinite(margin), margin, np.inf)
@@ -338,17 +354,30 @@ def _level_cells(tess: _Tessellation, ray, i, j) -> _Cells:
 
 
 def _split(shape, cells: _Cells, floor: float) -> _Cells:
-    """Each cell cut in four, with its corners and chord-error bound evaluated afresh."""
-    hu, hv = np.repeat(cells.hu / 2, 4), np.repeat(cells.hv / 2, 4)
-    u0 = np.repeat(cells.u0, 4) + np.tile([0.0, 1.0, 0.0, 1.0], cells.ray.size) * hu
-    v0 = np.repeat(cells.v0, 4) + np.tile([0.0, 0.0, 1.0, 1.0], cells.ray.size) * hv
-    du, dv = np.array([0.0, 1.0, 0.0, 1.0, 0.5]), np.array([0.0, 0.0, 1.0, 1.0, 0.5])
-    uu, vv = u0[:, None] + du * hu[:, None], v0[:, None] + dv * hv[:, None]
-    corners = shape.position(uu[:, :4], vv[:, :4])
-    nuu, nuv, nvv = (_largest(x, 1) for x in _second_norms(shape, uu, vv))
-    margin = SAFETY * 0.5 * (hu * hu * nuu + 2.0 * hu * hv * nuv + hv * hv * nvv)
+    """Each cell cut in four, with its corners and chord-error bound evaluated afresh
+    (r on the parent's 3 × 3 grid, the second derivatives there and at the four centres)."""
+    n = cells.ray.size
+    half_u, half_v = cells.hu / 2, cells.hv / 2
+    grid = np.array([0.0, 1.0, 2.0])
+    gu = (cells.u0[:, None, None] + grid[None, :, None] * half_u[:, None, None]) + 0.0 * grid[None, None, :]
+    gv = (cells.v0[:, None, None] + grid[None, None, :] * half_v[:, None, None]) + 0.0 * grid[None, :, None]
+    points = shape.position(gu, gv)                                         # (n, 3, 3, 3)
+    at_grid = _second_norms(shape, gu, gv)                                  # each (n, 3, 3)
+    centre = np.array([0.5, 1.5])
+    cu = (cells.u0[:, None, None] + centre[None, :, None] * half_u[:, None, None]) + 0.0 * centre[None, None, :]
+    cv = (cells.v0[:, None, None] + centre[None, None, :] * half_v[:, None, None]) + 0.0 * centre[None, :, None]
+    at_centre = _second_norms(shape, cu, cv)                                # each (n, 2, 2)
+    # Children in the order (a, b) = (0, 0), (1, 0), (0, 1), (1, 1), as _Cells' corners.
+    ca, cb = np.array([0, 1, 0, 1]), np.array([0, 0, 1, 1])
+    corners = np.stack([points[:, ca + da, cb + db] for da, db in ((0, 0), (1, 0), (0, 1), (1, 1))], axis=2)
+    bounds = [_largest(np.stack([g[:, ca, cb], g[:, ca + 1, cb], g[:, ca, cb + 1], g[:, ca + 1, cb + 1],
+                                 m[:, ca, cb]]), 0) for g, m in zip(at_grid, at_centre)]
+    hu, hv = np.repeat(half_u, 4), np.repeat(half_v, 4)
+    u0 = np.repeat(cells.u0, 4) + np.tile(ca, n) * hu
+    v0 = np.repeat(cells.v0, 4) + np.tile(cb, n) * hv
+    margin = _chord_bound(hu, hv, *(x.reshape(-1) for x in bounds))
     reach = np.where(np.isfinite(margin), margin, np.inf) + floor
-    return _Cells(np.repeat(cells.ray, 4), u0, v0, hu, hv, corners, reach)
+    return _Cells(np.repeat(cells.ray, 4), u0, v0, hu, hv, corners.reshape(-1, 4, 3), reach)
 
 
 def _examine(cells: _Cells, o, d):
