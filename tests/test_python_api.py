@@ -31,3 +31,68 @@ def test_render_of_a_missing_path_is_a_scene_error(renderer, tmp_path):
     # and the renderer is still right afterwards
     scene = with_overrides(load_scene(EXAMPLES / "sphere.toml"), width=32, height=24)
     assert renderer.render(scene).shape == (24, 32, 3)
+
+
+def _small(objects, **camera):
+    return {"image": {"width": 96, "height": 72}, "camera": {"eye": [0.0, -3.0, 2.0], "vup": [0, 0, 1], **camera},
+            "light": [{"position": [2.0, -3.0, 4.0]}], "object": objects}
+
+
+def test_a_mesh_made_from_arrays_renders_as_the_surface_it_was_tessellated_from(renderer):
+    """numpy in: the built-in torus's own 32 x 16 tessellation, given as arrays, draws the
+    built-in torus's image at that grid (the same triangles, normals and uvs)."""
+    from vkpipe.shapes import SHAPES
+    from vkpipe.surfaces import tessellate
+
+    grid = tessellate(SHAPES["torus"](R=1.0, r=0.35), 32, 16)
+    mesh = vkpipe.Mesh(grid.positions, grid.indices.reshape(-1, 3), normals=grid.normals, uvs=grid.uvs)
+    material = {"texture": "checker", "checker": [8, 4]}
+    from_arrays = renderer.render(vkpipe.scene_from_dict(_small([{"surface": mesh, "material": material}])))
+    built_in = renderer.render(vkpipe.scene_from_dict(_small(
+        [{"surface": "torus", "r": 0.35, "tessellation": [32, 16], "material": material}])))
+    assert from_arrays.shape == (72, 96, 3)
+    assert np.abs(from_arrays.astype(int) - built_in).max() <= 1
+    assert (np.abs(built_in.astype(int) - built_in[0, 0]).max(axis=2) > 10).mean() > 0.1   # something drawn
+
+
+def test_a_formula_made_in_code_renders_as_the_same_formula_from_a_file(renderer):
+    wave = vkpipe.Formula(["2 * u - 1", "2 * v - 1", "A * sin(6 * u)"], {"A": 0.2})
+    in_code = renderer.render(vkpipe.scene_from_dict(_small([{"surface": wave, "tessellation": [40, 8]}])))
+    in_file = renderer.render(vkpipe.parse_scene(
+        '[image]\nwidth = 96\nheight = 72\n[camera]\neye = [0.0, -3.0, 2.0]\nvup = [0, 0, 1]\n'
+        '[[light]]\nposition = [2.0, -3.0, 4.0]\n[[object]]\nsurface = "formula"\n'
+        'r = ["2 * u - 1", "2 * v - 1", "A * sin(6 * u)"]\nconstants = { A = 0.2 }\ntessellation = [40, 8]\n'))
+    assert np.array_equal(in_code, in_file)
+
+
+def test_a_built_in_shape_instance_is_a_surface_too():
+    from vkpipe.shapes import SHAPES
+
+    scene = vkpipe.scene_from_dict(_small([{"surface": SHAPES["torus"](R=0.5, r=0.2)}]))
+    (obj,) = scene.objects
+    assert (obj.surface, obj.params, obj.cull) == ("torus", {"R": 0.5, "r": 0.2}, "back")
+
+
+@pytest.mark.parametrize("make, key, words", [
+    (lambda: vkpipe.Mesh([[0, 0, 0], [1, 0, 0], [0, float("nan"), 0]], [[0, 1, 2]]), "positions", "NaN"),
+    (lambda: vkpipe.Mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 3]]), "indices", "range"),
+    (lambda: vkpipe.Formula(["u", "v", "phi * u"]), "r[2]", "unknown name 'phi'"),
+    (lambda: vkpipe.Formula(["u", "v"]), "r", "three"),
+])
+def test_shapes_made_in_code_are_validated_like_file_input(make, key, words):
+    with pytest.raises(vkpipe.SceneError) as caught:
+        make()
+    assert caught.value.key_path == key and words in str(caught.value), str(caught.value)
+    assert "\n" not in str(caught.value)
+
+
+@pytest.mark.parametrize("table, key", [
+    ({"r": ["u", "v", "u"]}, "object[0].r"),
+    ({"tessellation": [4, 4], "file": "x.ply"}, "object[0].file"),
+])
+def test_a_shape_made_in_code_keeps_its_own_keys(table, key):
+    surface = vkpipe.Formula(["u", "v", "0"]) if "r" in table else vkpipe.Mesh(
+        [[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+    with pytest.raises(vkpipe.SceneError) as caught:
+        vkpipe.scene_from_dict({"object": [{"surface": surface, **table}]})
+    assert caught.value.key_path == key, str(caught.value)

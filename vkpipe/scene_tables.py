@@ -284,9 +284,23 @@ def _object(r: _Reader, index: int, value: Any, materials: Mapping[str, Material
     table = _table(r, path, value)
     if tables is None:
         tables = _shape_tables()
-    surface = _surface(r, path, table, tables)
-    defaults = tables.defaults[surface]
-    parsers = tables.parsers[surface]
+    given = table.get("surface")
+    if isinstance(given, Surface):
+        # A shape made in code (vkpipe.Mesh, vkpipe.Formula, SHAPES["torus"](R=2)): it is
+        # already validated and holds its parameters; the table gives the rest.
+        surface = _given_surface(r, path, given, tables)
+        for key in table:
+            if key in tables.defaults[surface] or key in type(given).object_keys:
+                raise r.error(f"{path}.{key}", f"is the shape's own: surface is a {type(given).__name__} "
+                              "made in code, which holds it", hint="set it where the shape is made")
+        defaults: dict[str, float] = {}
+        parsers = {key: parse for key, parse in tables.parsers[surface].items()
+                   if key not in tables.defaults[surface] and key not in type(given).object_keys}
+    else:
+        given = None
+        surface = _surface(r, path, table, tables)
+        defaults = tables.defaults[surface]
+        parsers = tables.parsers[surface]
 
     def parameter_hint(key: str) -> str | None:
         # A parameter of another surface (radius on a torus) deserves a pointed answer.
@@ -325,16 +339,18 @@ def _object(r: _Reader, index: int, value: Any, materials: Mapping[str, Material
             values[key] = _object_material(r, f"{path}.{key}", raw, materials, index)
     # What SceneObject(...) does, less its per-field object.__setattr__ (a frozen
     # dataclass's __init__): a third of the time of an object, 100,000 times over.
-    if cls.object_keys:
+    if given is not None:
+        shape, params = given, dict(given.params)
+        if values["tessellation"] != "auto":
+            _check_grid(r, path, shape, values["tessellation"])
+        if "cull" not in table:
+            values["cull"] = "back" if shape.closed else "none"
+    elif cls.object_keys:
         # Defined by more than numbers (a formula's expressions, a mesh's file): its own
         # reader makes it, and says what the cull default is.
         shape, params = cls.from_object(r, path, extras, params, ("object", index))
         if values["tessellation"] != "auto":
-            try:
-                shape.check_grid(*values["tessellation"])
-            except SceneError as error:     # a value not finite at a vertex of this grid
-                raise r.error(f"{path}.{error.key_path}" if error.key_path else path, error.message,
-                              error.hint) from None
+            _check_grid(r, path, shape, values["tessellation"])
         if "cull" not in table:
             values["cull"] = "back" if shape.closed else "none"
     else:
@@ -342,6 +358,21 @@ def _object(r: _Reader, index: int, value: Any, materials: Mapping[str, Material
     obj = object.__new__(SceneObject)
     obj.__dict__.update(_OBJECT_DEFAULTS, surface=surface, params=params, index=index, **values, _shape=shape)
     return obj
+
+
+def _check_grid(r: _Reader, path: str, shape: Surface, grid: tuple[int, int]) -> None:
+    try:
+        shape.check_grid(*grid)
+    except SceneError as error:     # a value not finite at a vertex of this grid
+        raise r.error(f"{path}.{error.key_path}" if error.key_path else path, error.message,
+                      error.hint) from None
+
+
+def _given_surface(r: _Reader, path: str, shape: Surface, tables: _ShapeTables) -> str:
+    if tables.classes.get(shape.name) is not type(shape):
+        raise r.error(f"{path}.surface", f"is a {type(shape).__name__}, not a registered shape",
+                      hint="register its class with vkpipe.shapes.register")
+    return shape.name
 
 
 def _shape(r: _Reader, cls: type[Surface], params: dict[str, float]) -> Surface:
