@@ -96,3 +96,23 @@ def test_a_shape_made_in_code_keeps_its_own_keys(table, key):
     with pytest.raises(vkpipe.SceneError) as caught:
         vkpipe.scene_from_dict({"object": [{"surface": surface, **table}]})
     assert caught.value.key_path == key, str(caught.value)
+
+
+def test_a_tessellation_override_skips_meshes_and_checks_formulas():
+    from vkpipe.scene import with_overrides
+
+    mesh = vkpipe.Mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+    # Infinite at u = 1/3: a vertex of a grid of 3 · k segments only.
+    pole = vkpipe.Formula(["u", "v", "0.01 / (u - 1 / 3)"])
+    scene = vkpipe.scene_from_dict(_small([{"surface": mesh}, {"surface": "sphere"},
+                                           {"surface": pole, "tessellation": [4, 4]}]))
+    changed = with_overrides(scene, tessellation=[None, [8, 4], None])
+    assert [o.tessellation for o in changed.objects] == ["auto", (8, 4), (4, 4)]
+    everywhere = with_overrides(scene, tessellation=[5, 5])     # scene-wide: the mesh keeps none
+    assert [o.tessellation for o in everywhere.objects] == ["auto", (5, 5), (5, 5)]
+    with pytest.raises(vkpipe.SceneError) as caught:
+        with_overrides(scene, tessellation=[[4, 4], None, None])
+    assert caught.value.key_path == "object[0].tessellation"
+    with pytest.raises(vkpipe.SceneError) as caught:
+        with_overrides(scene, tessellation=[None, None, [3, 3]])
+    assert caught.value.key_path.startswith("object[2].r"), str(caught.value)

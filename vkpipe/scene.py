@@ -221,11 +221,24 @@ def _with_tessellations(r: _Reader, objects: tuple[SceneObject, ...], tessellati
     elif len(tessellation) != len(objects):
         raise r.error("tessellation", f"must give one tessellation per object ({len(objects)}), "
                       f"got {len(tessellation)}")
-    changed = tuple(obj if value is None else _changed(
-        obj, tessellation=_tessellation(r, f"object[{i}].tessellation", value, obj.surface, budget))
-        for i, (obj, value) in enumerate(zip(objects, tessellation)))
-    _check_memory_budget(r, changed, budget)
-    return changed
+    changed = []
+    for i, (obj, value) in enumerate(zip(objects, tessellation)):
+        path = f"object[{i}].tessellation"
+        if value is None or (not obj.shape.gridded and not per_object):
+            changed.append(obj)         # (a mesh brings its own triangles: a scene-wide value skips it)
+            continue
+        if not obj.shape.gridded:
+            raise r.error(path, f'does not apply to surface = "{obj.surface}" (it brings its own triangles)')
+        grid = _tessellation(r, path, value, obj.surface, budget)
+        if grid != "auto":
+            try:
+                obj.shape.check_grid(*grid)
+            except SceneError as error:     # a formula not finite at a vertex of this grid
+                raise r.error(f"object[{i}].{error.key_path}" if error.key_path else path, error.message,
+                              error.hint) from None
+        changed.append(_changed(obj, tessellation=grid))
+    _check_memory_budget(r, tuple(changed), budget)
+    return tuple(changed)
 
 
 def _changed(obj: SceneObject, **changes: Any) -> SceneObject:
