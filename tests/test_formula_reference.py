@@ -18,7 +18,7 @@ from vkpipe.reference import render_reference
 from vkpipe.reference.render import to_uint8
 from vkpipe.scene import parse_scene
 from vkpipe.shapes.formula import FormulaSurface
-from vkpipe.shapes import formula_reference
+from vkpipe.shapes import formula_cells
 from vkpipe.shapes.formula_reference import formula_hits
 from vkpipe.surfaces import make_surface
 
@@ -163,7 +163,7 @@ def test_a_surface_no_built_in_covers_loses_no_hit_near_its_silhouettes(shape):
     np.testing.assert_allclose(n[rows, k], unit(shape.orientation * np.cross(ru, rv)), atol=1e-9)
     # The hits do not depend on the seed tessellation: one 4 to 8 times coarser in each
     # direction than the default (512 × 256 here) finds the same ones.
-    assert formula_reference._tessellation(shape, None).nu >= 256
+    assert formula_cells.tessellation(shape, None).nu >= 256
     s_coarse, _, _ = formula_hits(shape, o, d, smin, smax, grid=(64, 64))
     s, s_coarse = same_width(s, s_coarse)
     np.testing.assert_array_equal(np.isfinite(s), np.isfinite(s_coarse))
@@ -240,7 +240,7 @@ def test_rays_are_split_until_their_cells_fit_and_the_hits_stay_the_same(monkeyp
     o, d = random_rays(formula, 400, seed=9)
     smin, smax = np.zeros(len(o)), np.full(len(o), 10.0)
     whole = formula_hits(formula, o, d, smin, smax)
-    monkeypatch.setattr(formula_reference, "_MAX_CELLS_AT_ONCE", 300)     # a few rays at a time
+    monkeypatch.setattr(formula_cells, "MAX_CELLS_AT_ONCE", 300)     # a few rays at a time
     split = formula_hits(formula, o, d, smin, smax)
     for a, b in zip(whole, split):
         np.testing.assert_array_equal(a, b)
