@@ -116,3 +116,15 @@ def test_a_tessellation_override_skips_meshes_and_checks_formulas():
     with pytest.raises(vkpipe.SceneError) as caught:
         with_overrides(scene, tessellation=[None, None, [3, 3]])
     assert caught.value.key_path.startswith("object[2].r"), str(caught.value)
+
+
+def test_the_readme_example_of_a_scene_made_in_code_runs(monkeypatch):
+    """The README's worked example, as written there, renders something on both objects."""
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    (code,) = [block for block in readme.split("```python\n")[1:] if "vkpipe.Mesh(" in block]
+    namespace: dict = {}
+    exec(compile(code.split("```", 1)[0], "README.md", "exec"), namespace)
+    image = namespace["image"]
+    assert image.shape == (240, 320, 3)
+    drawn = image.max(axis=2) > 30
+    assert drawn[:, :150].mean() > 0.05 and drawn[:, 170:].mean() > 0.05
