@@ -244,3 +244,31 @@ def test_rays_are_split_until_their_cells_fit_and_the_hits_stay_the_same(monkeyp
     split = formula_hits(formula, o, d, smin, smax)
     for a, b in zip(whole, split):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("name, point, nearest", [("sphere", [0.0, 0.0, 1.2], -9), ("cone", [0.0, 0.0, 1.0], -5)],
+                         ids=["sphere pole", "cone apex"])
+def test_rays_near_a_degenerate_point_lose_no_hit(name, point, nearest):
+    # Where r_u vanishes (the sphere's pole, the cone's apex) a whole row of cells meets
+    # in one point: rays aimed 10^nearest … 10⁻³ from it, against the closed forms. (Closer
+    # than 10⁻⁵ to the apex, a point of the surface without a tangent plane, a ray's hits
+    # are too ill-conditioned for either method to decide.)
+    if name == "sphere":
+        built_in, formula = pair("sphere")
+    else:
+        built_in = make_surface("cone", {"radius": 1.0, "height": 2.0})
+        formula = FormulaSurface(["R * (1 - v) * cos(tau * u)", "R * (1 - v) * sin(tau * u)", "(v - 0.5) * h"],
+                                 {"R": 1.0, "h": 2.0})
+    rng = np.random.default_rng(11)
+    count = 100
+    aim = np.asarray(point) + 10.0 ** rng.uniform(nearest, -3, (count, 1)) * rng.normal(size=(count, 3))
+    o = rng.normal(size=(count, 3))
+    o = 4.0 * o / np.linalg.norm(o, axis=1, keepdims=True)
+    d = (aim - o) / np.linalg.norm(aim - o, axis=1, keepdims=True)
+    smin, smax = np.zeros(count), np.full(count, 20.0)
+    s, _, _ = formula_hits(formula, o, d, smin, smax)
+    s_ref, _, _ = built_in.reference_hits(o, d, smin, smax)
+    s, s_ref = same_width(s, s_ref)
+    np.testing.assert_array_equal(np.isfinite(s).sum(axis=1), np.isfinite(s_ref).sum(axis=1))
+    both = np.isfinite(s) & np.isfinite(s_ref)
+    np.testing.assert_allclose(s[both], s_ref[both], rtol=0, atol=1e-6)

@@ -32,8 +32,10 @@ The method, for model-space unit rays q(s) = o + s d:
    kept cell that is not clean (a grazing ray, a near miss, a silhouette where
    two hits can share a cell) is cut in four, each part's corners and bound
    evaluated afresh (the bound shrinks as h²), down to ``_MAX_DEPTH`` cuts
-   (1/256 of the cell). Every clean cell, and every cell still kept at the last
-   cut, seeds Newton from its two triangles (the crossing's (u, v) and s, or the
+   (1/256 of the cell), except where one ray has over 64 such cells at once (a
+   ray through a pole or an apex, where many cells meet and none is ever clean):
+   those seed as they are. Every clean cell, and every cell still kept at the
+   last cut, seeds Newton from its two triangles (the crossing's (u, v) and s, or the
    nearest point of the triangle); a cell whose seeds converge to no hit in or
    next to it gets 3 × 3 more seeds spread over it.
 4. **Newton on (u, v, s)** for F = r(u, v) − o − s d with the exact Jacobian
@@ -80,6 +82,7 @@ _SUB = 3                # extra seeds per side of an uncertain cell
 # _CURVED times the chord error over the cell's shortest edge.
 _CURVED = 4.0
 _MAX_DEPTH = 8          # an unsure cell is cut in four at most this many times
+_MAX_UNSURE = 64        # unsure cells of one ray cut at once, at most
 
 
 def _triangle_seeds(o, d, a, b, c, pa, pb, pc):
@@ -96,7 +99,8 @@ def _triangle_seeds(o, d, a, b, c, pa, pb, pc):
         b2 = np.einsum("ij,ij->i", d, qvec) / det
         cos = np.abs(det) / area
     ok = np.isfinite(b1) & np.isfinite(b2)
-    crossed = ok & (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1)
+    with np.errstate(invalid="ignore", over="ignore"):
+        crossed = ok & (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1)
     b1 = np.where(ok, np.clip(b1, 0.0, 1.0), 1.0 / 3.0)
     b2 = np.where(ok, np.clip(b2, 0.0, 1.0), 1.0 / 3.0)
     total = b1 + b2
@@ -138,7 +142,8 @@ def _newton(shape, o, d, uv, s, cell_h: tuple[float, float], scale: float):
             step = np.hypot(du, dv)
             shrink = np.where(step > cap, cap / step, 1.0)
         bad = ~(np.isfinite(du) & np.isfinite(dv) & np.isfinite(ds) & np.isfinite(f).all(axis=1))
-        du, dv, ds = (np.where(bad, 0.0, x * shrink) for x in (du, dv, ds))
+        with np.errstate(invalid="ignore", over="ignore"):
+            du, dv, ds = (np.where(bad, 0.0, x * shrink) for x in (du, dv, ds))
         # A bad iterate goes halfway back to the last good one; a good one is remembered.
         back = 0.5 * (last[active] + np.stack([ua, va, sa], axis=1))
         last[active[~bad]] = np.stack([ua, va, sa], axis=1)[~bad]
@@ -228,13 +233,19 @@ def _roots_of_chunk(shape, tess: Tessellation, o, d, smin, smax, limit: bool = T
         if limit and cells.ray.size > formula_cells.MAX_CELLS_AT_ONCE:
             raise TooMany
         kept, clean, uv, s = _examine(cells, o, d)
-        last = depth == _MAX_DEPTH
-        take = kept if last else kept & clean
+        unsure = kept & ~clean
+        if depth == _MAX_DEPTH:         # the last cut: every kept cell seeds
+            unsure[:] = False
+        else:
+            # A ray near a degenerate point (a pole, an apex: many cells meet there and
+            # none is ever clean) has its unsure cells seeded as they are, not cut.
+            crowded = np.bincount(cells.ray[unsure], minlength=len(o)) > _MAX_UNSURE
+            unsure &= ~crowded[cells.ray]
+        take = kept & ~unsure
         seeded.append(cells.take(take))
         seeds_uv.append(uv[take])
         seeds_s.append(s[take])
-        unsure = kept & ~clean
-        if last or not np.any(unsure):
+        if not np.any(unsure):
             break
         cells = split(shape, cells.take(unsure), tess.floor)
     seeded = Cells(*(np.concatenate([getattr(c, f) for c in seeded]) for f in Cells.FIELDS))
