@@ -227,8 +227,8 @@ def report(result: dict) -> str:
                      f"{obj['triangles']:,} | {obj.get('triangles_drawn', obj['triangles']):,} |")
     lines += ["", f"Ratio mesh ÷ built-in: **{b['ratio_mesh_over_surface']}** (frame time), "
               f"{b['cpu_ratio_mesh_over_surface']} (CPU time). Images: max difference "
-              f"{b['image_max_diff']} levels, {b['image_pixels_differing']} pixels differ (the two tessellations "
-              "differ at the seams: the built-in grid has (m+1)(n+1) vertices, the mesh m·n).", ""]
+              f"{b['image_max_diff']} levels, {b['image_pixels_differing']} pixels differ (the same triangles; only "
+              "the seams are stored differently: the built-in grid has (m+1)(n+1) vertices, the mesh m·n).", ""]
     return "\n".join(lines)
 
 
