@@ -13,7 +13,7 @@ import pytest
 import vulkan as vk
 
 from vkpipe import evaluation, formula_glsl, runtime_shaders, surfaces
-from vkpipe.scene import parse_scene
+from vkpipe.scene import parse_scene, scene_at
 from vkpipe.shapes.formula import FormulaSurface
 from vkpipe.vk.memory import Buffer
 
@@ -81,14 +81,40 @@ def _kernel_vertices(device, shape, m: int, n: int) -> np.ndarray:
         module.close()
 
 
+ANIMATED = """
+[animation]
+frames = [0, 10]
+[image]
+width = 160
+height = 120
+[camera]
+eye = [1.0, 0.6, 3.0]
+lookat = [1.0, 0.6, 0.0]
+vup = [0.0, 1.0, 0.0]
+[[light]]
+position = [5.0, 5.0, 5.0]
+[[object]]
+surface = "flag"
+tessellation = [60, 30]
+cull = "none"
+"""
+# The flag as a formula, animated as W3 is: its phase an expression of the frame.
+ANIMATED_FORMULA = ANIMATED.replace('surface = "flag"', 'surface = "formula"\n'
+                                    'r = ["W * u", "H * v", "D * sin(K * u + phase)"]\n'
+                                    'constants = { W = 2.0, H = 1.2, D = 0.1, K = 10.0, phase = "0.37 * frame" }')
+ANIMATED_FLAG = ANIMATED.replace('cull = "none"', 'cull = "none"\nphase = "0.37 * frame"')
+
+
 def _hooked() -> bool:
     """Whether the renderer runs formula kernels: the planner gives an animated formula the
     "compute" mode and the mesh cache asks runtime_shaders for its kernel."""
     from vkpipe import meshes
     from vkpipe.plan import Planner
 
-    plan = Planner().plan(_scene(FormulaSurface(FLAG, FLAG_CONSTANTS), 4, 4))
-    return plan.items[0].mesh.evaluation == "compute" and hasattr(meshes, "runtime_shaders")
+    animated, still = Planner().plan(parse_scene(ANIMATED_FORMULA)), Planner().plan(_scene(
+        FormulaSurface(FLAG, FLAG_CONSTANTS), 4, 4))
+    return ([p.items[0].mesh.evaluation for p in (animated, still)] == ["compute", "host"]
+            and hasattr(meshes, "runtime_shaders"))
 
 
 hooked = pytest.mark.skipif(not _hooked(), reason="the renderer does not run formula kernels "
@@ -194,14 +220,15 @@ def test_where_each_surface_is_evaluated():
     flag, sphere = surfaces.make_surface("flag", {}), surfaces.make_surface("sphere", {})
     formula = FormulaSurface(FLAG, FLAG_CONSTANTS)
     assert [evaluation.evaluation_mode(flag, mode) for mode in evaluation.MODES] == list(evaluation.MODES)
-    assert [evaluation.evaluation_mode(formula, mode) for mode in evaluation.MODES] == ["compute", "compute", "host"]
+    # A formula is evaluated by its kernel when its object is animated, else once by numpy.
+    assert [evaluation.evaluation_mode(formula, mode, True) for mode in evaluation.MODES] == [
+        "compute", "compute", "host"]
+    assert [evaluation.evaluation_mode(formula, mode) for mode in evaluation.MODES] == ["host"] * 3
     assert [evaluation.evaluation_mode(sphere, mode) for mode in evaluation.MODES] == ["host"] * 3
     assert evaluation.formula_kernel_source(sphere) is None
     with pytest.raises(ValueError, match="no device evaluation"):
         evaluation.parameters(sphere, 4, 4)
-    # A formula's kernel is used once its surface changes between frames (an animation).
-    assert runtime_shaders.device_kernel(formula, changing=False) is None
-    assert runtime_shaders.device_kernel(flag, changing=False) == "flag.comp"
+    assert runtime_shaders.device_kernel(flag) == "flag.comp"
 
 
 def test_numbers_float32_cannot_hold_stay_on_the_host():
@@ -233,8 +260,8 @@ def test_without_a_compiler_numpy_evaluates_the_animation(monkeypatch, tmp_path)
     shape = FormulaSurface(FLAG, FLAG_CONSTANTS)
     assert runtime_shaders.device_kernel(shape) is None
     assert runtime_shaders.compile_glsl(evaluation.formula_kernel_source(shape), "comp") is None
-    frames = [_scene(shape.with_params({"phase": 0.1 * f}), 30, 10, translate=(-1.0, -0.6, 0.0))
-              for f in range(3)]
+    animation = parse_scene(ANIMATED_FORMULA)
+    frames = [scene_at(animation, frame) for frame in range(3)]
     with Renderer(validation=True) as renderer, Renderer(validation=True, surface_evaluation="host") as host:
         for scene in frames:
             image = renderer.render(scene)
@@ -279,23 +306,6 @@ def test_a_source_the_compiler_refuses_is_not_retried(monkeypatch, tmp_path):
     assert not runtime_shaders.cache_dir().exists() or not list(runtime_shaders.cache_dir().iterdir())
 
 
-ANIMATED = """
-[animation]
-frames = [0, 10]
-[image]
-width = 160
-height = 120
-[camera]
-eye = [1.0, 0.6, 3.0]
-lookat = [1.0, 0.6, 0.0]
-vup = [0.0, 1.0, 0.0]
-[[light]]
-position = [5.0, 5.0, 5.0]
-[[object]]
-surface = "flag"
-tessellation = [60, 30]
-cull = "none"
-"""
 
 
 @needs_compiler
@@ -305,18 +315,17 @@ def test_device_and_host_draw_the_same_animation(shading):
     """The formula flag, frame by frame: generated kernel, numpy, and the built-in flag."""
     from vkpipe.renderer import Renderer
 
-    text = ANIMATED.replace('cull = "none"', f'cull = "none"\nmaterial = {{ shading = "{shading}" }}')
-    builtin = parse_scene(text)
+    material = f'cull = "none"\nmaterial = {{ shading = "{shading}" }}'
+    formula = parse_scene(ANIMATED_FORMULA.replace('cull = "none"', material))
+    builtin = parse_scene(ANIMATED_FLAG.replace('cull = "none"', material))
     renderers = [Renderer(validation=True), Renderer(validation=True, surface_evaluation="host")]
     try:
         for frame in range(4):
-            constants = {**FLAG_CONSTANTS, "phase": 0.37 * frame}
-            scene = _scene(FormulaSurface(FLAG, constants), 60, 30, text=text)
+            scene = scene_at(formula, frame)
             stats: dict = {}
             device = renderers[0].render(scene, stats=stats)
             host = renderers[1].render(scene)
-            flag = dataclasses.replace(builtin.objects[0], params=constants)
-            reference = renderers[1].render(dataclasses.replace(builtin, objects=(flag,)))
+            reference = renderers[1].render(scene_at(builtin, frame))
             assert stats["objects"][0]["evaluated_on"] == "compute"
             for other in (host, reference):
                 delta = np.abs(device.astype(int) - other.astype(int)).max(axis=-1)
@@ -324,7 +333,7 @@ def test_device_and_host_draw_the_same_animation(shading):
                 assert delta.max() <= 1, (frame, delta.max())
             assert device.std() > 10
         cache = renderers[0].mesh_cache
-        assert sum(m.evaluation is not None for m in cache.meshes.values()) == 1   # frames 1-3: one, rewritten
+        assert sum(m.evaluation is not None for m in cache.meshes.values()) == 1   # one mesh, rewritten
         assert all(runtime_shaders.is_generated(name) for name in cache.kernels)
         assert renderers[0].recordings <= 3
         assert all(r.validation_messages == [] for r in renderers)
@@ -335,14 +344,21 @@ def test_device_and_host_draw_the_same_animation(shading):
 
 @hooked
 def test_a_still_formula_is_tessellated_by_numpy():
-    """A single render compiles nothing and draws numpy's vertices."""
+    """A formula its scene does not animate compiles nothing and draws numpy's vertices, also
+    when the renderer drew an animated one at that object's place before: where a frame's
+    vertices come from depends on its scene alone."""
     from vkpipe.renderer import Renderer
 
     shape = FormulaSurface(FLAG, FLAG_CONSTANTS)
-    with Renderer(validation=True) as renderer:
+    with Renderer(validation=True) as renderer, Renderer(validation=True) as after_animation:
         renderer.render(_scene(shape, 30, 10, translate=(-1.0, -0.6, 0.0)))
         (mesh,) = renderer.mesh_cache.meshes.values()
         assert mesh.evaluation is None and not renderer.mesh_cache.kernels
+        after_animation.render(scene_at(parse_scene(ANIMATED_FORMULA), 1))
+        stats: dict = {}
+        image = after_animation.render(_scene(shape, 30, 10, translate=(-1.0, -0.6, 0.0)), stats=stats)
+        assert stats["objects"][0]["evaluated_on"] == "host"
+        assert np.array_equal(image, renderer.render(_scene(shape, 30, 10, translate=(-1.0, -0.6, 0.0))))
         vertices = mesh.vertices.array(np.float32, mesh.vertices.size // 4).reshape(-1, 8)
         np.testing.assert_array_equal(vertices, surfaces.tessellate(shape, 30, 10).interleaved())
     assert renderer.validation_messages == []

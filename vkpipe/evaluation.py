@@ -54,13 +54,16 @@ def is_formula(surface: Surface) -> bool:
     return isinstance(formulas, tuple) and len(formulas) == 3 and callable(getattr(surface, "values", None))
 
 
-def evaluation_mode(surface: Surface, requested: str) -> str:
+def evaluation_mode(surface: Surface, requested: str, animated: bool = False) -> str:
     """Where ``surface``'s vertices are computed when the renderer asks for ``requested``
-    (one of MODES): as asked for a surface with a kernel and a vertex source of its own,
-    ``"compute"`` for a formula unless ``"host"`` is asked, else ``"host"``."""
+    (one of MODES): as asked for a surface with a kernel and a vertex source of its own;
+    ``"compute"`` for an ``animated`` formula (its object's parameters change from frame
+    to frame) unless ``"host"`` is asked; else ``"host"``. A still formula is tessellated
+    once by numpy and compiles nothing. The choice depends on the scene alone, never on
+    the frames rendered before, so a frame renders the same wherever it is rendered."""
     if surface.device_kernel is not None:
         return requested
-    if requested != "host" and is_formula(surface):
+    if animated and requested != "host" and is_formula(surface):
         return "compute"
     return "host"
 

@@ -30,9 +30,9 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 import vulkan as vk
 
-from . import clusters, evaluation, surfaces
+from . import clusters, evaluation, runtime_shaders, surfaces
 from .errors import SceneError
-from .gpu_layout import FLAG_PARAMETER_BYTES, VERTEX, VERTEX_BYTES
+from .gpu_layout import VERTEX, VERTEX_BYTES
 from .scene import MAX_VERTEX_BYTES
 from .surfaces import Surface
 from .vk import Device
@@ -216,13 +216,14 @@ class MeshCache:
               previous_key, timing: dict, pending: list) -> MeshBuffers:
         t0 = time.perf_counter()
         grid = (m, n, surface.orientation, clustered)
-        if mode == "compute":
-            kernel = surface.device_kernel
+        # None: numpy writes them (a formula's kernel that could not be compiled).
+        kernel = runtime_shaders.device_kernel(surface) if mode == "compute" else None
+        if kernel is not None:
             # The vertices are written by the frame's commands (see _record).
             t1 = t0
             buffers = self._take_animated(previous_key, grid, kernel)
             if buffers is None:
-                buffers = self._evaluated_mesh(kernel, grid)
+                buffers = self._evaluated_mesh(kernel, grid, evaluation.parameter_bytes(surface))
             pending.append(buffers)
             buffers.evaluation.parameters.write(evaluation.parameters(surface, m, n))
             self.frame_evaluations.append(buffers.evaluation)
@@ -325,7 +326,8 @@ class MeshCache:
         del self.meshes[previous_key]
         return previous
 
-    def _evaluated_mesh(self, kernel_name: str, grid: tuple[int, int, int, bool]) -> MeshBuffers:
+    def _evaluated_mesh(self, kernel_name: str, grid: tuple[int, int, int, bool],
+                        parameter_bytes: int) -> MeshBuffers:
         """Buffers for a mesh written by ``kernel_name``: only its indices come from the host."""
         kernel = self._kernel(kernel_name)
         m, n, orientation, _ = grid
@@ -337,11 +339,11 @@ class MeshCache:
                 (vk.VK_BUFFER_USAGE_VERTEX_BUFFER_BIT | vk.VK_BUFFER_USAGE_STORAGE_BUFFER_BIT
                               | vk.VK_BUFFER_USAGE_TRANSFER_SRC_BIT),     # readable by copy (tests)
                 host_visible=False))
-            parameters = stack.enter_context(Buffer(self.device, FLAG_PARAMETER_BYTES,
+            parameters = stack.enter_context(Buffer(self.device, parameter_bytes,
                                                     vk.VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT))
             index_buffer = stack.enter_context(self.buffer(indices, vk.VK_BUFFER_USAGE_INDEX_BUFFER_BIT))
             descriptor_set = kernel.descriptor_set(vertices.handle, vertices.size, parameters.handle,
-                                                   FLAG_PARAMETER_BYTES)
+                                                   parameter_bytes)
             stack.pop_all()
         return MeshBuffers(vertices=vertices, indices=index_buffer, index_count=int(indices.size),
                             grid=grid, evaluation=DeviceEvaluation(kernel, parameters, descriptor_set, vertex_count))

@@ -173,6 +173,7 @@ class Planner:
     def _items(self, scene: Scene, camera: CameraMatrices, batch: ObjectBatch, shapes, grids: list[Grid],
                translucency: Translucency) -> tuple[list[DrawItem], list[ObjectStats]]:
         frame_constants = self.folding.frame_constants(scene, camera.window_to_world)
+        animated = _animated_shapes(scene)
         directional = sum(1 << i for i, light in enumerate(scene.lights) if light.position is None)
         light_count = len(scene.lights)
         # Objects that share their constants share one tuple object (the renderer
@@ -195,7 +196,7 @@ class Planner:
             per_object.append(stats)
             if not visible:
                 continue
-            mode = self.surface_evaluation if evaluation.device_evaluable(shape) else "host"
+            mode = evaluation.evaluation_mode(shape, self.surface_evaluation, obj.index in animated)
             stats["evaluated_on"] = mode
             # Cluster bounds need the vertices on the host, and fixed ones. A mesh's
             # clusters are its own (clusters.spatial_order), a grid's its blocks; a
@@ -242,6 +243,14 @@ class Planner:
                 program=program, specialization=specialization, translucent=translucent,
                 culls=culls, front_face_ccw=not batch.mirrored[row]))
         return items, per_object
+
+
+def _animated_shapes(scene: Scene) -> set[int]:
+    """The indices of the objects whose shape an animation changes (a bound parameter)."""
+    if scene.animation is None:
+        return set()
+    return {index for index, bindings in scene.animation.bindings.objects.items()
+            if any(binding.part == "params" for binding in bindings)}
 
 
 def _object_data(items: list[DrawItem], batch: ObjectBatch, camera: CameraMatrices) -> np.ndarray:

@@ -54,16 +54,11 @@ def cache_dir() -> Path:
     return user_cache_dir() / CACHE_FOLDER
 
 
-def device_kernel(surface: Surface, changing: bool = True) -> str | None:
+def device_kernel(surface: Surface) -> str | None:
     """The name of the compute kernel that writes ``surface``'s vertices, or None when
-    there is none or it cannot be compiled (numpy evaluates the surface then).
-    ``changing``: the object drew another surface the frame before (an animation); a
-    formula's kernel is used only then (vkpipe/evaluation.py: a still formula is
-    tessellated once by numpy, and compiles nothing)."""
+    there is none or it cannot be compiled (numpy evaluates the surface then)."""
     if surface.device_kernel is not None:
         return surface.device_kernel
-    if not changing:
-        return None
     source = evaluation.formula_kernel_source(surface)
     return None if source is None else compile_kernel(source)
 
