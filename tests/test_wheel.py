@@ -83,11 +83,13 @@ def _requirements(dist: metadata.Distribution, extras: frozenset[str]) -> list:
     return found
 
 
-def _dependency_closure(wheel_metadata: metadata.Distribution) -> list[metadata.Distribution]:
-    """The installed distributions that the wheel's core requirements need, transitively."""
+def _dependency_closure(wheel_metadata: metadata.Distribution,
+                        extras: frozenset[str] = frozenset()) -> list[metadata.Distribution]:
+    """The installed distributions that the wheel's core requirements (and those of
+    ``extras``) need, transitively."""
     from packaging.utils import canonicalize_name
 
-    wanted = list(_requirements(wheel_metadata, frozenset()))
+    wanted = list(_requirements(wheel_metadata, extras))
     seen: dict[str, metadata.Distribution] = {}
     while wanted:
         requirement = wanted.pop()
@@ -113,6 +115,8 @@ def _link_distribution(dist: metadata.Distribution, site_packages: Path) -> None
         if not source.is_file():
             continue
         target.parent.mkdir(parents=True, exist_ok=True)
+        if target.exists():                 # (a distribution two extras share)
+            continue
         try:
             os.link(source, target)
         except OSError:
@@ -181,11 +185,29 @@ def test_the_installed_package_cannot_see_the_checkout(installed, tmp_path):
          cwd=tmp_path)
 
 
-def test_the_installed_command_renders_every_example_like_the_checkout(installed, tmp_path):
+def _add_extra(installed: Path, wheel: Path, extra: str, scratch: Path) -> None:
+    """Install an extra's requirements into the wheel's venv, as pip would, from the
+    checkout's own distributions."""
+    scratch.mkdir(parents=True, exist_ok=True)
+    site_packages = Path(_run([installed / "python", "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+                              cwd=scratch).strip())
+    for dist in _dependency_closure(metadata.PathDistribution(_wheel_metadata(wheel, scratch)), frozenset({extra})):
+        _link_distribution(dist, site_packages)
+
+
+def test_the_installed_command_renders_every_example_like_the_checkout(wheel, installed, tmp_path):
     assert len(EXAMPLES) >= 4
     ours, theirs = tmp_path / "checkout", tmp_path / "installed"
     ours.mkdir()
     theirs.mkdir()
+    # A mesh file needs the mesh extra: without it, one line saying how to get it, exit 2.
+    meshes = [scene for scene in EXAMPLES if 'surface = "mesh"' in scene.read_text()]
+    assert meshes
+    missing = subprocess.run([installed / "vkpipe", "render", meshes[0], "-o", theirs / "no.png"], cwd=theirs,
+                             env=_clean_env(), capture_output=True, text=True)
+    assert missing.returncode == 2 and "pip install 'vkpipe[mesh]'" in missing.stderr, missing.stderr
+    assert len(missing.stderr.strip().splitlines()) == 1 and not (theirs / "no.png").exists()
+    _add_extra(installed, wheel, "mesh", tmp_path / "extra")
     for scene in EXAMPLES:
         _run([sys.executable, "-m", "vkpipe", "render", scene, "-o", ours / f"{scene.stem}.png"],
              cwd=ours, env=_clean_env(VKPIPE_VALIDATION="1"))
