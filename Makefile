@@ -100,7 +100,7 @@ clean:
 # BENCH_ARGS="--baseline REV" also runs vkpipe as of git revision REV, for before/after ratios.
 BENCH_APT_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libopengl0
 BENCH_ARGS ?=
-.PHONY: bench bench-deps bench-steady bench-profile
+.PHONY: bench bench-deps bench-steady bench-profile bench-formula bench-mesh
 
 bench: bench-deps
 	$(PY) benchmarks/run.py --check --readme $(BENCH_ARGS)
@@ -112,6 +112,16 @@ bench-steady: bytecode
 # Host phases and device stages of W1-W3 frames, and the phases of a cold start (benchmarks/breakdown.py).
 bench-profile: bytecode
 	$(PY) benchmarks/breakdown.py
+
+# W3 with the flag written as a formula, by each evaluation path (benchmarks/results/formula.{md,json}).
+bench-formula: bytecode
+	$(PY) benchmarks/formula_animation.py
+
+# A 1,000,000-triangle PLY: first frame and steady frame against the built-in torus
+# (benchmarks/results/mesh.*), and the exact reference on a 100k-triangle mesh (mesh_reference.*).
+bench-mesh: bytecode
+	$(PY) benchmarks/mesh_scale.py
+	$(PY) benchmarks/mesh_reference_speed.py
 
 bench-deps: bytecode
 	@$(call apt_ensure,$(BENCH_APT_PACKAGES),the moderngl peer (EGL))
