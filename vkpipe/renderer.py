@@ -45,10 +45,10 @@ class Renderer:
     on (default: the ``VKPIPE_VALIDATION`` environment variable).
     ``fold_constants`` compiles values that stay put across renders (material,
     lights, eye) into the pipelines (vkpipe/folding.py); False reads them all
-    from uniform buffers. ``surface_evaluation`` is where the surfaces that can
-    be evaluated on the device get their vertices: "vertex" (in the vertex
-    shader), "compute" (a kernel writes the vertex buffer) or "host" (numpy);
-    see vkpipe/evaluation.py.
+    from uniform buffers. ``surface_evaluation`` is where the surfaces that can be evaluated
+    on the device get their vertices: "vertex" (in the vertex shader), "compute" (a kernel
+    writes the vertex buffer; an animated formula's generated kernel under both) or "host"
+    (numpy); see vkpipe/evaluation.py.
     ``cluster_culling`` skips blocks of triangles that all face the culled way (vkpipe/clusters.py);
     False draws every triangle of a culled object. ``direct_readback`` reads the colour image in
     place (True) or copies it to a readback buffer (False); default: in place on a CPU device.
