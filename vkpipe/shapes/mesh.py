@@ -270,8 +270,9 @@ class MeshShape(Surface):
         """The box centre and the distance to the farthest vertex (a hair more, for
         rounding): contains every vertex, so every triangle."""
         if self._sphere is None:
-            low = self.positions.min(axis=0).astype(np.float64)
-            centre = (low + self.positions.max(axis=0)) / 2
+            # Column by column: numpy reduces a (V, 3) array along axis 0 many times slower.
+            columns = [self.positions[:, k] for k in range(3)]
+            centre = np.array([(float(c.min()) + float(c.max())) / 2 for c in columns])
             d = self.positions - centre
             radius = float(np.sqrt(np.einsum("ij,ij->i", d, d).max())) * (1 + 1e-6) + 1e-30
             object.__setattr__(self, "_sphere", (centre, radius))
