@@ -11,6 +11,23 @@ import numpy as np
 import raycast
 
 
+def moller_trumbore(o: np.ndarray, d: np.ndarray, triangles: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Rays o + t d (N, 3 each) against triangles (T, 3, 3), every pair: (hit (N, T): inside
+    the triangle, inclusive of its edges; t; barycentrics b1, b2 of vertices 1 and 2)."""
+    p0, e1, e2 = triangles[:, 0], triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]
+    pvec = np.cross(d[:, None, :], e2[None])
+    det = np.einsum("ptk,tk->pt", pvec, e1)
+    ok = np.abs(det) > 1e-14
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    tvec = o[:, None, :] - p0[None]
+    b1 = np.einsum("ptk,ptk->pt", tvec, pvec) * inv
+    qvec = np.cross(tvec, e1[None])
+    b2 = np.einsum("pk,ptk->pt", d, qvec) * inv
+    t = np.einsum("tk,ptk->pt", e2, qvec) * inv
+    return ok & (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1), t, b1, b2
+
+
 def cast(cam: raycast.RayCamera, triangles: np.ndarray, chunk: int = 256):
     """triangles: (T, 3, 3) world positions. Returns (triangle index (H, W) int,
     -1 where nothing is hit; barycentrics (H, W, 3) for vertices 0, 1, 2)."""
@@ -23,20 +40,9 @@ def cast(cam: raycast.RayCamera, triangles: np.ndarray, chunk: int = 256):
     best_bary = np.zeros((len(d), 2))
     forward = raycast.camera_basis(cam)[2] * -1.0
     for start in range(0, len(triangles), chunk):
-        tri = triangles[start:start + chunk]
-        p0, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-        # Möller–Trumbore, pixels × triangles.
-        pvec = np.cross(d[:, None, :], e2[None])
-        det = np.einsum("ptk,tk->pt", pvec, e1)
-        ok = np.abs(det) > 1e-14
-        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-        tvec = o[:, None, :] - p0[None]
-        b1 = np.einsum("ptk,ptk->pt", tvec, pvec) * inv
-        qvec = np.cross(tvec, e1[None])
-        b2 = np.einsum("pk,ptk->pt", d, qvec) * inv
-        t = np.einsum("tk,ptk->pt", e2, qvec) * inv
+        hit, t, b1, b2 = moller_trumbore(o, d, triangles[start:start + chunk])
         depth = t * (d @ forward)[:, None]
-        hit = ok & (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1) & (depth >= cam.near) & (depth <= cam.far)
+        hit &= (depth >= cam.near) & (depth <= cam.far)
         t = np.where(hit, t, np.inf)
         index = np.argmin(t, axis=1)
         nearest = t[np.arange(len(d)), index]
@@ -71,19 +77,8 @@ def all_hits(o: np.ndarray, d: np.ndarray, triangles: np.ndarray, smin: np.ndarr
     o, d = np.asarray(o, float), np.asarray(d, float)
     found = []
     for start in range(0, len(triangles), chunk):
-        tri = np.asarray(triangles[start:start + chunk], float)
-        p0, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-        pvec = np.cross(d[:, None, :], e2[None])
-        det = np.einsum("ptk,tk->pt", pvec, e1)
-        ok = np.abs(det) > 1e-14
-        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-        tvec = o[:, None, :] - p0[None]
-        b1 = np.einsum("ptk,ptk->pt", tvec, pvec) * inv
-        qvec = np.cross(tvec, e1[None])
-        b2 = np.einsum("pk,ptk->pt", d, qvec) * inv
-        s = np.einsum("tk,ptk->pt", e2, qvec) * inv
-        hit = (ok & (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1)
-               & (s >= np.asarray(smin)[:, None]) & (s <= np.asarray(smax)[:, None]))
+        hit, s, b1, b2 = moller_trumbore(o, d, np.asarray(triangles[start:start + chunk], float))
+        hit &= (s >= np.asarray(smin)[:, None]) & (s <= np.asarray(smax)[:, None])
         ray, t = np.nonzero(hit)
         found.append((ray, s[ray, t], start + t, b1[ray, t], b2[ray, t]))
     ray, s, tri, b1, b2 = (np.concatenate(x) for x in zip(*found))

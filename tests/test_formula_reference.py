@@ -22,21 +22,14 @@ from vkpipe.shapes import formula_cells
 from vkpipe.shapes.formula_reference import formula_hits
 from vkpipe.surfaces import make_surface
 
-# The built-ins with their own parametrizations (docs/surfaces.md): built-in parameters,
-# r, constants, closed.
-EQUIVALENT = {
-    "sphere": ({"radius": 1.2}, ["R * cos(tau * u) * sin(pi * v)", "R * sin(tau * u) * sin(pi * v)",
-                                 "R * cos(pi * v)"], {"R": 1.2}, True),
-    "torus": ({"R": 1.0, "r": 0.4}, ["(R + r * cos(tau * v)) * cos(tau * u)",
-                                      "(R + r * cos(tau * v)) * sin(tau * u)", "r * sin(tau * v)"],
-              {"R": 1.0, "r": 0.4}, True),
-    "flag": ({"W": 2.0, "H": 1.2, "D": 0.2, "K": 12.0, "phase": 0.3}, ["W * u", "H * v", "D * sin(K * u + phase)"],
-             {"W": 2.0, "H": 1.2, "D": 0.2, "K": 12.0, "phase": 0.3}, False),
-    "plane": ({"width": 2.5, "height": 1.5}, ["(u - 0.5) * width", "0", "(0.5 - v) * height"],
-              {"width": 2.5, "height": 1.5}, False),
-    "cylinder": ({"radius": 0.7, "height": 1.8}, ["R * cos(tau * u)", "R * sin(tau * u)", "(v - 0.5) * h"],
-                 {"R": 0.7, "h": 1.8}, False),
-}
+from formula_forms import equivalent
+
+# The built-ins and their formula forms (tests/formula_forms.py): built-in params, r,
+# constants, closed.
+EQUIVALENT = {name: equivalent(name, params) for name, params in {
+    "sphere": {"radius": 1.2}, "torus": {"R": 1.0, "r": 0.4},
+    "flag": {"W": 2.0, "H": 1.2, "D": 0.2, "K": 12.0, "phase": 0.3},
+    "plane": {"width": 2.5, "height": 1.5}, "cylinder": {"radius": 0.7, "height": 1.8}}.items()}
 # Which of u, v wrap around (a hit on the seam may come as 0 or as 1).
 PERIODIC = {"sphere": (True, False), "torus": (True, True), "flag": (False, False),
             "plane": (False, False), "cylinder": (True, False)}

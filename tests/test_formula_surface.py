@@ -18,22 +18,15 @@ from vkpipe.surfaces import make_surface, tessellate
 from vkpipe.tessellation import choose_tessellation
 from vkpipe.transforms import look_at
 
+from formula_forms import SPHERE, equivalent
+
 TAU, PI = 2 * math.pi, math.pi
-SPHERE = ["R * cos(tau * u) * sin(pi * v)", "R * sin(tau * u) * sin(pi * v)", "R * cos(pi * v)"]
-# The built-ins written with their own parametrizations (docs/surfaces.md): name, built-in
-# parameters, r, constants, closed.
-EQUIVALENT = {
-    "sphere": ({"radius": 1.3}, SPHERE, {"R": 1.3}, True),
-    "torus": ({"R": 1.0, "r": 0.35}, ["(R + r * cos(tau * v)) * cos(tau * u)",
-                                       "(R + r * cos(tau * v)) * sin(tau * u)", "r * sin(tau * v)"],
-              {"R": 1.0, "r": 0.35}, True),
-    "flag": ({"W": 2.0, "H": 1.2, "D": 0.15, "K": 14.0, "phase": 0.4}, ["W * u", "H * v", "D * sin(K * u + phase)"],
-             {"W": 2.0, "H": 1.2, "D": 0.15, "K": 14.0, "phase": 0.4}, False),
-    "plane": ({"width": 3.0, "height": 2.0}, ["(u - 0.5) * width", "0", "(0.5 - v) * height"],
-              {"width": 3.0, "height": 2.0}, False),
-    "cylinder": ({"radius": 0.8, "height": 2.5}, ["R * cos(tau * u)", "R * sin(tau * u)", "(v - 0.5) * h"],
-                 {"R": 0.8, "h": 2.5}, False),
-}
+# The built-ins and their formula forms (tests/formula_forms.py): built-in params, r,
+# constants, closed.
+EQUIVALENT = {name: equivalent(name, params) for name, params in {
+    "sphere": {"radius": 1.3}, "torus": {"R": 1.0, "r": 0.35},
+    "flag": {"W": 2.0, "H": 1.2, "D": 0.15, "K": 14.0, "phase": 0.4},
+    "plane": {"width": 3.0, "height": 2.0}, "cylinder": {"radius": 0.8, "height": 2.5}}.items()}
 GRID = tuple(g.ravel() for g in np.meshgrid(np.linspace(0, 1, 33), np.linspace(0, 1, 17)))
 HEAD = '[camera]\neye = [0, 0, 5]\nlookat = [0, 0, 0]\n[[object]]\nsurface = "formula"\n'
 
