@@ -26,7 +26,7 @@ _JOIN_ROUNDS = 8                 # label propagation rounds between the two grid
 def triangles(positions: np.ndarray, indices: np.ndarray) -> tuple[np.ndarray, float]:
     """((p1 − p0) × (p2 − p0) of every triangle, (T, 3) float64: twice its area times its
     unit normal; six times the signed volume the triangles enclose)."""
-    centre = (positions.min(axis=0).astype(np.float64) + positions.max(axis=0)) / 2
+    centre = (np.array([float(positions[:, k].min()) for k in range(3)]) + positions.max(axis=0)) / 2
     x, y, z = (positions[:, k] - centre[k] for k in range(3))      # float64, centred
     f = indices.reshape(-1, 3).T
     x0, y0, z0 = x[f[0]], y[f[0]], z[f[0]]
@@ -52,8 +52,9 @@ def weld(positions: np.ndarray) -> np.ndarray | None:
     """For each vertex, the smallest index of the vertices that are one point with it (see
     the module's text); None when every vertex is a point of its own."""
     v = len(positions)
-    low = positions.min(axis=0).astype(np.float64)
-    extent = float((positions.max(axis=0) - low).max())
+    # Column by column: numpy reduces a (V, 3) array along axis 0 many times slower.
+    low = np.array([float(positions[:, k].min()) for k in range(3)])
+    extent = max(float(positions[:, k].max()) - low[k] for k in range(3))
     if extent == 0.0:
         return np.zeros(v, dtype=np.int64)
     scaled = (positions - low) / (extent * WELD_CELL)
@@ -96,7 +97,12 @@ def _pairing(a: np.ndarray, b: np.ndarray, vertex_count: int) -> tuple[bool, np.
         return False, None
     once_ = edge[starts[runs == 1]]
     n = np.uint64(vertex_count)
-    return False, np.unique(np.concatenate([once_ // n, once_ % n])).astype(np.int64)
+    # Their vertices, sorted and each once: marked in a table (np.unique hashes or sorts
+    # millions of ends where a triangle soup has every edge once).
+    loose = np.zeros(vertex_count, dtype=bool)
+    loose[(once_ // n).astype(np.intp)] = True
+    loose[(once_ % n).astype(np.intp)] = True
+    return False, np.flatnonzero(loose).astype(np.int64)
 
 
 def is_closed(indices: np.ndarray, positions: np.ndarray, volume6: float,
