@@ -227,3 +227,27 @@ def test_the_sweep_runs_on_a_formula_surface_and_measures_what_it_does_on_the_bu
     for a, b in zip(mine[:2], theirs[:2]):
         assert a["triangles"] == b["triangles"]
         assert abs(a["mean_abs"] - b["mean_abs"]) <= 1 / 255 and abs(a["iou"] - b["iou"]) <= 0.02
+
+
+def test_the_sweep_runs_on_a_scene_with_a_mesh(renderer):
+    """A mesh keeps its own triangles at every row of the sweep; the torus beside it is swept,
+    and the mesh's error against its exact reference (its own triangles, ray cast) stays small."""
+    from vkpipe.scene import scene_from_dict
+    from vkpipe.shapes import SHAPES
+    from vkpipe.shapes.mesh import MeshShape
+    from vkpipe.surfaces import tessellate
+    from vkpipe.tools.accuracy import sweep
+
+    grid = tessellate(SHAPES["sphere"](), 24, 12)
+    mesh = MeshShape(grid.positions, grid.indices.reshape(-1, 3), normals=grid.normals, uvs=grid.uvs)
+    scene = scene_from_dict({"image": {"width": 48, "height": 36}, "camera": {"eye": [0.0, 1.2, 4.0]},
+                             "light": [{"position": [3.0, 4.0, 5.0]}],
+                             "object": [{"surface": mesh, "translate": [-1.2, 0.0, 0.0]},
+                                        {"surface": "torus", "r": 0.35, "scale": 0.5, "translate": [1.2, 0, 0]}]})
+    config = SweepConfig(fixed=((8, 4), (32, 16)), tolerances=(1.0,), shadings=("phong",), samples=(1,),
+                         frames=1, supersample=3, flip=False)
+    rows = sweep(scene, renderer, config, name="mesh", progress=False)
+    assert [(r["kind"], r["m"], r["n"]) for r in rows][:2] == [("fixed", "8", "4"), ("fixed", "32", "16")]
+    mesh_triangles = mesh.triangle_count
+    assert [r["triangles"] for r in rows[:2]] == [mesh_triangles + 2 * 8 * 4, mesh_triangles + 2 * 32 * 16]
+    assert all(r["mean_abs"] < 0.02 for r in rows)

@@ -97,11 +97,14 @@ def variant(scene: Scene, *, shading: str | None = None, samples: int | None = N
     the scene key it replaces: a bad one (a grid over the memory budget, a shading
     model that is not registered, MSAA with a single-sample transparency mode) is
     the loader's SceneError."""
+    # (A mesh brings its own triangles: None leaves it as it is.)
     if isinstance(tessellation, list):
         if len(tessellation) == len(scene.objects):     # else with_overrides refuses the count
-            tessellation = [_raised(grid, obj.shape.min_grid) for grid, obj in zip(tessellation, scene.objects)]
+            tessellation = [_raised(grid, obj.shape.min_grid) if obj.shape.gridded else None
+                            for grid, obj in zip(tessellation, scene.objects)]
     elif tessellation is not None and not isinstance(tessellation, str):
-        tessellation = [_raised(tessellation, obj.shape.min_grid) for obj in scene.objects]
+        tessellation = [_raised(tessellation, obj.shape.min_grid) if obj.shape.gridded else None
+                        for obj in scene.objects]
     return with_overrides(scene, shading=shading, samples=samples, tessellation=tessellation,
                           tolerance=tolerance, alpha=alpha)
 
@@ -116,7 +119,8 @@ def _raised(grid, minimum: tuple[int, int]):
 
 
 def _grid_text(objects: list[dict], key: str) -> str:
-    values = sorted({o[key] for o in objects if o["reason"] != "outside frustum"})
+    # (A mesh, reason "mesh", has no grid.)
+    values = sorted({o[key] for o in objects if o["reason"] not in ("outside frustum", "mesh")})
     if not values:
         return ""
     return str(values[0]) if len(values) == 1 else f"{values[0]}..{values[-1]}"
