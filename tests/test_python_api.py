@@ -128,3 +128,9 @@ def test_the_readme_example_of_a_scene_made_in_code_runs(monkeypatch):
     assert image.shape == (240, 320, 3)
     drawn = image.max(axis=2) > 30
     assert drawn[:, :150].mean() > 0.05 and drawn[:, 170:].mean() > 0.05
+
+
+@pytest.mark.parametrize("value", [42, b"scene.toml", None])
+def test_render_of_something_else_is_a_type_error_naming_what_it_takes(renderer, value):
+    with pytest.raises(TypeError, match="Scene or a scene file's path"):
+        renderer.render(value)

@@ -27,7 +27,7 @@ from .gpu_layout import TEXTURE_IMAGE
 from .plan import FramePlan, Planner, cull_clusters
 from .commands import CommandRecorder, frame_draws
 from .recording import Frame, FrameBuffers, LastFrame, RecordContext, Targets, definitions_revision
-from .scene import Scene, load_scene
+from .scene import Scene, as_scene
 from .shaders import read_spirv
 from .textures import TextureCache
 from .vk import Device, Instance
@@ -160,8 +160,7 @@ class Renderer:
         object (the CLI's ``--stats``; vkpipe.frame_stats.FrameStats). Renders from several
         threads take turns. After an exception the next render is right again, or, when the
         device can no longer be trusted, every later call raises DeviceError."""
-        if isinstance(scene, (str, os.PathLike)):
-            scene = load_scene(scene)
+        scene = as_scene(scene)
         with self._lock:
             if self._unusable is not None:
                 raise DeviceError(self._unusable)
@@ -298,3 +297,4 @@ class Renderer:
         self.targets.close()
         self.library.close_pipelines()
         self.buffers.close_grown()
+

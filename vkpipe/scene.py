@@ -50,7 +50,7 @@ from .scene_values import _image_size, _samples
 
 __all__ = [
     "Animation", "Camera", "ImageSettings", "Light", "Material", "Rotation", "Scene", "SceneObject", "Vec3",
-    "load_scene", "parse_scene", "scene_from_dict", "scene_at", "parse_frame_range", "with_frames",
+    "as_scene", "load_scene", "parse_scene", "scene_from_dict", "scene_at", "parse_frame_range", "with_frames",
     "with_overrides", "mesh_bytes", "fixed_tessellations", "format_bytes", "parse_memory_budget",
     "CLOSED_SURFACES", "CULL_MODES", "DEFAULT_MEMORY_BUDGET", "DEPTH_FORMATS", "DEPTH_MODES", "INDEX_BYTES",
     "INTERPOLATIONS", "MAX_CHECKER", "MAX_FLAG_K", "MAX_FPS", "MAX_FRAME", "MAX_IMAGE_SIZE", "MAX_KEY_PARTS",
@@ -70,6 +70,15 @@ def load_scene(path: str | os.PathLike) -> Scene:
     except UnicodeDecodeError as e:
         raise SceneError(f"is not UTF-8 text (bad byte at offset {e.start})", file=name) from None
     return parse_scene(text, source=name, base_dir=os.path.dirname(os.path.abspath(name)))
+
+
+def as_scene(value: "Scene | str | os.PathLike[str]") -> Scene:
+    """``value`` if it is a Scene; the scene file it names, loaded, if it is a path."""
+    if isinstance(value, Scene):
+        return value
+    if isinstance(value, (str, os.PathLike)):
+        return load_scene(value)
+    raise TypeError(f"expected a Scene or a scene file's path (str or os.PathLike), got {type(value).__name__}")
 
 
 def parse_scene(text: str, source: str | None = None, base_dir: str | None = None) -> Scene:

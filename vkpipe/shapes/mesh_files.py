@@ -190,11 +190,37 @@ def _one_line(e: BaseException) -> str:
     return (text[:200] + "...") if len(text) > 200 else (text or type(e).__name__)
 
 
+def _obj_zero_index(data: bytes) -> int | None:
+    """The line of the first OBJ face with a vertex index 0 (a token "0" or "0/..."), or None;
+    over the bytes as one array (a regular expression takes seconds on a large file)."""
+    text = np.frombuffer(data, dtype=np.uint8)
+    zero = np.flatnonzero(text == ord("0"))
+    zero = zero[(zero > 0) & (zero < len(text) - 1)]
+    before, after = text[zero - 1], text[zero + 1]
+    zero = zero[((before == ord(" ")) | (before == ord("\t")))
+                & np.isin(after, np.frombuffer(b" \t/\r\n", dtype=np.uint8))]
+    if data.endswith(b"0") and len(data) > 1 and data[-2:-1] in (b" ", b"\t"):
+        zero = np.append(zero, len(text) - 1)
+    if not len(zero):
+        return None
+    newlines = np.flatnonzero(text == ord("\n"))
+    line = np.searchsorted(newlines, zero)              # 0-based line of each candidate
+    start = np.concatenate([[0], newlines + 1])[line]
+    face = (text[start] == ord("f")) & np.isin(text[np.minimum(start + 1, len(text) - 1)], (32, 9))
+    hits = line[face]
+    return int(hits[0]) + 1 if len(hits) else None
+
+
 def _arrays(full: str, data: bytes, kind: str
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
     """(positions (V, 3), indices (T, 3), file normals (V, 3) or None, uvs (V, 2) in vkpipe's
     convention or None) of a file's bytes; SceneError at "file" if trimesh cannot read it."""
     trimesh = _trimesh()
+    if kind == "obj":
+        line = _obj_zero_index(data)
+        if line is not None:        # trimesh would read a 0 as some other vertex, silently
+            raise _file_error(f"{_short(full)} has a face with vertex index 0 (line {line}); OBJ counts "
+                              "vertices from 1")
     resolver = trimesh.resolvers.FilePathResolver(os.path.dirname(full))
     try:
         loaded = trimesh.load(io.BytesIO(data), file_type=kind, process=False, resolver=resolver)
