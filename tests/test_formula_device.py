@@ -117,8 +117,8 @@ def _hooked() -> bool:
             and hasattr(meshes, "runtime_shaders"))
 
 
-hooked = pytest.mark.skipif(not _hooked(), reason="the renderer does not run formula kernels "
-                            "(vkpipe/plan.py and vkpipe/meshes.py do not call evaluation_mode / device_kernel)")
+def test_the_renderer_runs_formula_kernels():
+    assert _hooked()
 
 
 @pytest.fixture(scope="module")
@@ -252,7 +252,6 @@ def _isolated_compiler(monkeypatch, tmp_path, *, compiler: bool):
         assert shutil.which(runtime_shaders.COMPILER) is None
 
 
-@hooked
 def test_without_a_compiler_numpy_evaluates_the_animation(monkeypatch, tmp_path):
     from vkpipe.renderer import Renderer
 
@@ -309,7 +308,6 @@ def test_a_source_the_compiler_refuses_is_not_retried(monkeypatch, tmp_path):
 
 
 @needs_compiler
-@hooked
 @pytest.mark.parametrize("shading", ["phong", "gouraud"])
 def test_device_and_host_draw_the_same_animation(shading):
     """The formula flag, frame by frame: generated kernel, numpy, and the built-in flag."""
@@ -342,7 +340,6 @@ def test_device_and_host_draw_the_same_animation(shading):
             r.close()
 
 
-@hooked
 def test_a_still_formula_is_tessellated_by_numpy():
     """A formula its scene does not animate compiles nothing and draws numpy's vertices, also
     when the renderer drew an animated one at that object's place before: where a frame's

@@ -134,3 +134,44 @@ def test_the_readme_example_of_a_scene_made_in_code_runs(monkeypatch):
 def test_render_of_something_else_is_a_type_error_naming_what_it_takes(renderer, value):
     with pytest.raises(TypeError, match="Scene or a scene file's path"):
         renderer.render(value)
+
+
+def test_a_formula_of_t_made_in_code_animates_as_the_same_formula_from_a_file(renderer):
+    from vkpipe.scene import scene_at
+
+    r = ["2 * u - 1", "2 * v - 1", "0.3 * sin(6 * u + t)"]
+    head = {"animation": {"frames": [2, 6], "fps": 2.0}}
+    in_code = vkpipe.scene_from_dict({**head, **_small([{"surface": vkpipe.Formula(r), "tessellation": [30, 4]}])})
+    in_file = vkpipe.scene_from_dict({**head, **_small([{"surface": "formula", "r": r, "tessellation": [30, 4]}])})
+    for frame in (2, 5):            # (the scene as loaded is its first frame, 2: t = 1)
+        a = in_code if frame == 2 else scene_at(in_code, frame)
+        b = in_file if frame == 2 else scene_at(in_file, frame)
+        assert a.objects[0].shape == b.objects[0].shape
+        assert np.array_equal(renderer.render(a), renderer.render(b))
+    assert scene_at(in_code, 2).objects[0].shape != scene_at(in_code, 5).objects[0].shape
+
+
+@pytest.mark.parametrize("animated", [False, True])
+def test_a_formula_not_finite_on_the_grid_drawn_is_an_error_at_its_object(renderer, animated):
+    """1 / (5u - 1) is infinite (or past 1e9) only where u = 1/5 is a vertex. A grid the
+    loader did not check (set in code) fails at render time with the object's key path, on
+    numpy's path and on the generated kernel's (an animated formula), and the next render
+    is right."""
+    import dataclasses
+
+    from vkpipe.scene import scene_at
+
+    z = "0.01 / (5 * u - 1)" + (" + 0.001 * t" if animated else "")
+    head = {"animation": {"frames": [0, 4]}} if animated else {}
+    scene = vkpipe.scene_from_dict({**head, **_small([{"surface": vkpipe.Formula(["u", "v", z]),
+                                                       "tessellation": [4, 2]}])})
+    obj = object.__new__(type(scene.objects[0]))
+    obj.__dict__.update(scene.objects[0].__dict__, tessellation=(10, 2))
+    bad = dataclasses.replace(scene, objects=(obj,))
+    if animated:
+        bad = scene_at(bad, 1)
+    with pytest.raises(vkpipe.SceneError) as caught:
+        renderer.render(bad)
+    assert caught.value.key_path == "object[0].r[2]" and "u = 0.2" in str(caught.value), str(caught.value)
+    good = renderer.render(scene if not animated else scene_at(scene, 1))
+    assert good.shape == (72, 96, 3)

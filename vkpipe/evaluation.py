@@ -25,10 +25,11 @@ vkpipe/runtime_shaders.py compiles at run time (cached on disk; without a compil
 and without a cached module numpy evaluates it). Its device mode is ``"compute"``
 whatever the renderer's (there is no generated vertex shader: on W3 the compute
 kernel and the vertex shader draw the flag equally fast, docs/performance.md, and a
-kernel is one generated module instead of one per shading model), and the mesh cache
-uses the kernel only once the object's surface changes between frames: a still
-formula is tessellated once by numpy, exactly as without a compiler, so a single
-render does not depend on a compiler being installed (and pays for no compilation).
+kernel is one generated module instead of one per shading model). Only a formula
+its scene animates (a bound constant, or frame / t in r) gets that mode, from its first
+frame on: a still formula is tessellated once by numpy, exactly as without a compiler,
+so its render does not depend on a compiler being installed (and pays for no
+compilation), and which path draws a frame depends on its scene alone.
 """
 from __future__ import annotations
 

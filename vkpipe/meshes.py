@@ -203,10 +203,14 @@ class MeshCache:
                                      pending)
             else:
                 buffers = self._triangle_mesh(surface, clustered, timing, pending)
-        except BaseException:
+        except BaseException as error:
             del self.object_meshes[obj.index]
             for item in reversed(pending):
                 self.close_mesh(item) if isinstance(item, MeshBuffers) else item.close()
+            if isinstance(error, SceneError) and error.key_path and not error.key_path.startswith("object["):
+                # The shape's own key (a formula's r[2], not finite on this grid): the object's.
+                raise SceneError(error.message, key_path=f"object[{obj.index}].{error.key_path}",
+                                 hint=error.hint) from None
             raise
         self.frame_keys.add(key)
         self.meshes[key] = buffers
@@ -219,7 +223,9 @@ class MeshCache:
         # None: numpy writes them (a formula's kernel that could not be compiled).
         kernel = runtime_shaders.device_kernel(surface) if mode == "compute" else None
         if kernel is not None:
-            # The vertices are written by the frame's commands (see _record).
+            # The vertices are written by the frame's commands (see _record), unchecked there:
+            # the values are checked on the grid first, as numpy's tessellation checks them.
+            surface.check_grid(m, n)
             t1 = t0
             buffers = self._take_animated(previous_key, grid, kernel)
             if buffers is None:

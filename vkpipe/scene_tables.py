@@ -340,7 +340,7 @@ def _object(r: _Reader, index: int, value: Any, materials: Mapping[str, Material
     # What SceneObject(...) does, less its per-field object.__setattr__ (a frozen
     # dataclass's __init__): a third of the time of an object, 100,000 times over.
     if given is not None:
-        shape, params = given, dict(given.params)
+        shape, params = given.given(r, f"{path}.surface", ("object", index))
         if values["tessellation"] != "auto":
             _check_grid(r, path, shape, values["tessellation"])
         if "cull" not in table:

@@ -161,6 +161,12 @@ class Surface(ABC):
         so that each frame evaluates it again into ``params[name]`` and calls ``with_params``."""
         return cls.from_params(params), params
 
+    def given(self, reader, path: str, owner: tuple[str, int]) -> tuple["Surface", dict[str, float]]:
+        """This shape, made in code and given as an object's ``surface`` (``path`` is that
+        key), and the object's ``params``; a shape whose values change with the frame other
+        than by its parameters (a formula of frame / t) binds them here, as ``from_object``."""
+        return self, dict(self.params)
+
     def with_params(self, params: Mapping[str, float]) -> "Surface":
         """This shape with other parameter values (an animation's frame): what is not a
         parameter (a formula's expressions, a mesh's triangles) stays. Raises ValueError

@@ -259,6 +259,19 @@ class FormulaSurface(Surface):
                 reader.bind_value(owner, f"{path}.r", name, _read_variable, name, "params")
         return shape, shape.params
 
+    def given(self, reader, path: str, owner: tuple[str, int]) -> tuple["FormulaSurface", dict[str, float]]:
+        """Made in code: a formula of frame / t is bound to them, and is the scene's first frame's."""
+        if not self.uses_time:
+            return self, self.params
+        for name in _TIME:
+            reader.bind_value(owner, path, name, _read_variable, name, "params")
+        try:
+            shape = self.with_params({name: reader.variables[name] for name in _TIME})
+        except ParameterError as error:
+            raise reader.error(f"{path.rsplit('.', 1)[0]}.{error.key_path}" if error.key_path else path,
+                               str(error), error.hint) from None
+        return shape, shape.params
+
     def check_grid(self, m: int, n: int) -> None:
         """SceneError (key path r[i]) unless every value is finite on the m × n grid."""
         u = np.linspace(0.0, 1.0, m + 1)[None, :]
@@ -343,6 +356,13 @@ class FormulaSurface(Surface):
     def _check_finite(self, values: Sequence[np.ndarray], u, v, where: str) -> None:
         for i, value in enumerate(values):
             if np.isfinite(value).all():
+                big = np.abs(value) > MAX_MAGNITUDE
+                if big.any():       # finite, but past what a float32 vertex holds well
+                    at = first_non_finite(np.where(np.broadcast_to(big, np.broadcast_shapes(
+                        np.shape(value), np.shape(u), np.shape(v))), np.inf, 0.0), u, v)
+                    raise SceneError(f"is over {MAX_MAGNITUDE:g} in magnitude at u = {at[0]:.6g}, "
+                                     f"v = {at[1]:.6g} ({where})", key_path=f"r[{i}]",
+                                     hint="scale the surface down and the object up with scale")
                 continue
             shape = np.broadcast_shapes(np.shape(value), np.shape(u), np.shape(v))
             at = first_non_finite(np.broadcast_to(value, shape), u, v)
