@@ -168,7 +168,12 @@ BAD = [
     ('r = ["u", "v", "A"]\nconstants = { A = true }', "object[0].constants.A", "must be a number"),
     ('r = ["u", "v", "A"]\nconstants = 3', "object[0].constants", "must be a table"),
     ('r = ["u", "v", "0"]\nclosed = "yes"', "object[0].closed", "must be true or false"),
-    ('r = ["u", "v", "0"]\nclosed = true', "object[0].closed", "encloses no volume"),
+    ('r = ["u", "v", "0"]\nclosed = true', "object[0].closed", "has a boundary: its edges u = 0 and u = 1"),
+    # A sphere flattened to a disc covered twice: no boundary, but no volume either.
+    ('r = ["cos(tau * u) * sin(pi * v)", "sin(tau * u) * sin(pi * v)", "0"]\nclosed = true', "object[0].closed",
+     "encloses no volume"),
+    ('r = ["cos(tau * u) * sin(pi * v / 2)", "sin(tau * u) * sin(pi * v / 2)", "cos(pi * v / 2)"]\nclosed = true',
+     "object[0].closed", "its edges v = 0 and v = 1"),        # a hemisphere: its rim is a boundary
     # 3·(1/3) is 1 exactly at the grid's u = 1/3, which the 129-point check grid misses.
     ('r = ["u", "v", "1 / (3 * u - 1)"]\ntessellation = [3, 1]', "object[0].r[2]", "on the 3 x 1 grid"),
     ('r = ["u", "v", "0"]\nconstant = { A = 1 }', "object[0].constant", "did you mean 'constants'?"),

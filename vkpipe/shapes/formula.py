@@ -399,6 +399,12 @@ class FormulaSurface(Surface):
         centre, radius = geometry.bounding_sphere(points, [j.u for j in jets], [j.v for j in jets], step, step)
         object.__setattr__(self, "_sphere", (centre, max(radius, 1e-12)))
         object.__setattr__(self, "min_grid", self._min_grid(points, radius))
+        if self.closed and min(self.min_grid) < 2:
+            edges = "u = 0 and u = 1" if self.min_grid[0] < 2 else "v = 0 and v = 1"
+            raise SceneError(f"is true, but the surface has a boundary: its edges {edges} neither meet "
+                             "nor shrink to points (a closed surface's do, as a sphere's and a torus's)",
+                             key_path="closed", hint="set closed = false: an open surface is lit two-sided "
+                             "and not culled")
         if self.closed:
             weights = np.full((CHECK,), step)
             weights[[0, -1]] = step / 2          # the trapezoid rule on the nodes
