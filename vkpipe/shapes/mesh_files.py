@@ -216,6 +216,13 @@ def _arrays(full: str, data: bytes, kind: str
     """(positions (V, 3), indices (T, 3), file normals (V, 3) or None, uvs (V, 2) in vkpipe's
     convention or None) of a file's bytes; SceneError at "file" if trimesh cannot read it."""
     trimesh = _trimesh()
+    if kind == "stl" and not data.lstrip()[:5].lower() == b"solid":
+        # Binary STL: an 80-byte header, a triangle count, 50 bytes a triangle.
+        count = int.from_bytes(data[80:84], "little") if len(data) >= 84 else None
+        if count is None or len(data) < 84 + 50 * count:
+            said = "no triangle count" if count is None else f"{count} triangles ({84 + 50 * count} bytes)"
+            raise _file_error(f"{_short(full)} is a truncated binary STL: {len(data)} bytes, its header "
+                              f"says {said}")
     if kind == "obj":
         line = _obj_zero_index(data)
         if line is not None:        # trimesh would read a 0 as some other vertex, silently
