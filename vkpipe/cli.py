@@ -42,6 +42,9 @@ def _parser() -> argparse.ArgumentParser:
     render.add_argument("--width", type=int, help="override [image] width")
     render.add_argument("--height", type=int, help="override [image] height")
     render.add_argument("--samples", type=int, help="override [image] samples (1 or 4)")
+    render.add_argument("-D", dest="define", action="append", default=[], metavar="KEY.PATH=VALUE",
+                        help="set any scene key as if the file said it, the value in TOML syntax "
+                             "(-D camera.fov=30 -D \"object[1].material.kd=[1,0,0]\"); repeatable")
     render.add_argument("--stats", action="store_true", help="print timings and tessellation as JSON")
     render.add_argument("--device", help="substring of the Vulkan device name")
     render.add_argument("--reference", action="store_true",
@@ -130,7 +133,7 @@ def _render(args: argparse.Namespace) -> int:
     from .scene import load_scene, with_overrides
 
     started = time.perf_counter()
-    scene = load_scene(args.scene)
+    scene = load_scene(args.scene, overrides=args.define)
     scene = with_overrides(scene, width=args.width, height=args.height, samples=args.samples)
     if args.frames is None and not _is_sequence_output(args.output):
         check_output_path(args.output)

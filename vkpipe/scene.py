@@ -61,15 +61,17 @@ __all__ = [
 ]
 
 
-def load_scene(path: str | os.PathLike) -> Scene:
-    """Read and validate a scene file; every problem is a SceneError."""
+def load_scene(path: str | os.PathLike, overrides: Sequence[str] = ()) -> Scene:
+    """Read and validate a scene file; every problem is a SceneError. ``overrides``:
+    ``"key.path=value"`` texts (the CLI's ``-D``, vkpipe/overrides.py), set as if the file
+    said them."""
     name = os.fsdecode(path)
     raw = _read_scene_file(name)
     try:
         text = raw.decode("utf-8-sig")   # tolerate the BOM some Windows editors write
     except UnicodeDecodeError as e:
         raise SceneError(f"is not UTF-8 text (bad byte at offset {e.start})", file=name) from None
-    return parse_scene(text, source=name, base_dir=os.path.dirname(os.path.abspath(name)))
+    return parse_scene(text, source=name, base_dir=os.path.dirname(os.path.abspath(name)), overrides=overrides)
 
 
 def as_scene(value: "Scene | str | os.PathLike[str]") -> Scene:
@@ -81,11 +83,22 @@ def as_scene(value: "Scene | str | os.PathLike[str]") -> Scene:
     raise TypeError(f"expected a Scene or a scene file's path (str or os.PathLike), got {type(value).__name__}")
 
 
-def parse_scene(text: str, source: str | None = None, base_dir: str | None = None) -> Scene:
-    """Parse scene TOML text. Texture paths resolve against base_dir (default: cwd)."""
+def parse_scene(text: str, source: str | None = None, base_dir: str | None = None,
+                overrides: Sequence[str] = ()) -> Scene:
+    """Parse scene TOML text. Texture paths resolve against base_dir (default: cwd).
+    ``overrides`` as for load_scene."""
     text = text.removeprefix("\ufeff")
     data = _parse_toml(text, source)
-    return scene_from_dict(data, source=source, base_dir=base_dir, text=text)
+    if not overrides:
+        return scene_from_dict(data, source=source, base_dir=base_dir, text=text)
+    from .overrides import apply_overrides, blame, parse_override
+
+    parsed = [parse_override(o) for o in overrides]
+    data = apply_overrides(data, parsed)
+    try:
+        return scene_from_dict(data, source=source, base_dir=base_dir, text=text)
+    except SceneError as error:
+        raise blame(error, parsed) from None
 
 
 def scene_from_dict(data: Mapping[str, Any], source: str | None = None,
