@@ -1,5 +1,6 @@
 """``-D key.path=value``: a scene key set from outside the file is the same as editing the
-file (byte-identical renders), validated as the file's keys are, and its errors name it."""
+file (byte-identical renders), validated as the file's keys are, and its errors name it;
+and several scenes in one command, each written to its name as when rendered alone."""
 from __future__ import annotations
 
 import subprocess
@@ -117,3 +118,26 @@ def test_the_cli_takes_repeated_defines_and_exits_2_naming_a_bad_one(tmp_path):
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "(set by -D camera.fov=500)" in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1 and not (tmp_path / "c.png").exists()
+
+
+def test_several_scenes_render_to_their_names_as_each_alone(tmp_path):
+    """vkpipe render A.toml B.toml -o out/{name}.png: each scene's file is what rendering it
+    alone writes; every scene is read before any is rendered, and -o must hold {name}."""
+    (tmp_path / "a.toml").write_text(SCENE)
+    (tmp_path / "b.toml").write_text(SCENE.replace("fov = 45.0", "fov = 30"))
+    run = [sys.executable, "-m", "vkpipe", "render"]
+    (tmp_path / "out").mkdir()
+    subprocess.run(run + [tmp_path / "a.toml", tmp_path / "b.toml", "-D", "object[1].r=0.4", "-o",
+                          tmp_path / "out" / "{name}.png"], check=True, capture_output=True)
+    for name in "ab":
+        subprocess.run(run + [tmp_path / f"{name}.toml", "-D", "object[1].r=0.4", "-o", tmp_path / f"{name}.png"],
+                       check=True, capture_output=True)
+        assert (tmp_path / "out" / f"{name}.png").read_bytes() == (tmp_path / f"{name}.png").read_bytes()
+    (tmp_path / "bad.toml").write_text(SCENE.replace("fov = 45.0", "fov = 500"))
+    for scenes, output, words in (
+            (["a.toml", "bad.toml"], "more_{name}.png", "bad.toml"),
+            (["a.toml", "b.toml"], "one.png", "must hold {name}")):
+        bad = subprocess.run(run + [tmp_path / s for s in scenes] + ["-o", tmp_path / output],
+                             capture_output=True, text=True)
+        assert bad.returncode == 2 and words in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+    assert not list(tmp_path.glob("more_*")) and not (tmp_path / "one.png").exists()

@@ -33,9 +33,10 @@ def _parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     render = commands.add_parser("render", help="render a scene file to a PNG")
-    render.add_argument("scene", help="scene file (TOML)")
+    render.add_argument("scene", nargs="+", help="scene file(s) (TOML)")
     render.add_argument("-o", "--output", required=True,
-                        help="output PNG; for several frames out_####.png, out.gif or out.mp4")
+                        help="output PNG; for several frames out_####.png, out.gif or out.mp4; for "
+                             "several scenes a path with {name} (the scene file's name, e.g. out/{name}.png)")
     render.add_argument("--frames", metavar="START:STOP",
                         help="render frames START..STOP-1 of an animated scene (default: its [animation] "
                              "range when the output is a pattern, GIF or MP4)")
@@ -129,12 +130,29 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _render(args: argparse.Namespace) -> int:
-    from .imageio import check_output_path, write_png
     from .scene import load_scene, with_overrides
 
+    paths = args.scene
+    if len(paths) > 1 and "{name}" not in args.output:
+        raise SceneError(f"-o {args.output!r} must hold {{name}} for {len(paths)} scenes (e.g. out/{{name}}.png)")
+    outputs = [args.output.replace("{name}", os.path.splitext(os.path.basename(path))[0]) for path in paths]
+    twice = sorted({o for o in outputs if outputs.count(o) > 1})
+    if twice:
+        raise SceneError(f"two scenes would write {twice[0]!r}: their files have the same name")
+    # Every scene is read (and refused) before any is rendered.
+    scenes = [with_overrides(load_scene(path, overrides=args.define), width=args.width, height=args.height,
+                             samples=args.samples) for path in paths]
+    for scene, output in zip(scenes, outputs):
+        code = _render_scene(argparse.Namespace(**{**vars(args), "output": output}), scene)
+        if code:
+            return code
+    return 0
+
+
+def _render_scene(args: argparse.Namespace, scene) -> int:
+    from .imageio import check_output_path, write_png
+
     started = time.perf_counter()
-    scene = load_scene(args.scene, overrides=args.define)
-    scene = with_overrides(scene, width=args.width, height=args.height, samples=args.samples)
     if args.frames is None and not _is_sequence_output(args.output):
         check_output_path(args.output)
     if args.supersample is not None and not args.reference:
