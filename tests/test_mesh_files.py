@@ -21,21 +21,12 @@ from vkpipe.scene import load_scene, parse_scene
 from vkpipe.shapes import SHAPES, mesh_files
 from vkpipe.shapes.mesh import MeshShape
 
+from mesh_samples import TETRA_F, TETRA_P, fresh_cache  # noqa: F401  (fresh_cache: autouse)
+
 trimesh = pytest.importorskip("trimesh")
 
 ROOT = Path(__file__).resolve().parent.parent
 HEADER = '[camera]\neye = [0, 0, 4]\n[[object]]\nsurface = "mesh"\n'
-
-# A regular tetrahedron-like solid, counter-clockwise seen from outside.
-TETRA_P = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=np.float64)
-TETRA_F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
-
-
-@pytest.fixture(autouse=True)
-def fresh_cache():
-    mesh_files.clear_cache()
-    yield
-    mesh_files.clear_cache()
 
 
 def ascii_ply(positions, faces, normals=None) -> bytes:

@@ -10,20 +10,11 @@ import numpy as np
 import pytest
 
 from vkpipe.scene import parse_scene
-from vkpipe.shapes import mesh_files
 from vkpipe.shapes.mesh import MeshShape
 
+from mesh_samples import TETRA_F, TETRA_P, fresh_cache  # noqa: F401  (fresh_cache: autouse)
+
 trimesh = pytest.importorskip("trimesh")
-
-TETRA_P = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=np.float64)
-TETRA_F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
-
-
-@pytest.fixture(autouse=True)
-def fresh_cache():
-    mesh_files.clear_cache()
-    yield
-    mesh_files.clear_cache()
 
 
 def test_obj_with_texture_coordinates_and_normals(tmp_path):
