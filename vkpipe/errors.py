@@ -61,3 +61,10 @@ class DeviceError(VkpipeError):
     """No usable Vulkan device, or the driver failed (exit code 3)."""
 
     exit_code = 3
+
+
+class ClusterError(VkpipeError):
+    """The Dask cluster of a batch could not be reached, or lost every worker (exit code 3).
+    The message names the scheduler's address."""
+
+    exit_code = 3
