@@ -22,16 +22,27 @@ _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 def encode_png(pixels: np.ndarray, level: int = PNG_COMPRESS_LEVEL) -> bytes:
-    """uint8 (H, W, 3|4) -> PNG bytes (8-bit RGB or RGBA, every row filtered "Up")."""
+    """uint8 or uint16 (H, W, 3|4) -> PNG bytes (8- or 16-bit RGB or RGBA, every row
+    filtered "Up")."""
     height, width, channels = pixels.shape
-    rows = np.ascontiguousarray(pixels).reshape(height, width * channels)
-    filtered = np.empty((height, width * channels + 1), np.uint8)
+    if pixels.dtype == np.uint16:
+        # 16-bit samples are stored big-endian; PNG filters work on bytes, and "Up"
+        # subtracts the byte at the same place in the row above, so the 16-bit rows
+        # as bytes are filtered exactly as 8-bit ones.
+        depth, row_bytes = 16, width * channels * 2
+        rows = np.ascontiguousarray(pixels, dtype=">u2").view(np.uint8).reshape(height, row_bytes)
+    elif pixels.dtype == np.uint8:
+        depth, row_bytes = 8, width * channels
+        rows = np.ascontiguousarray(pixels).reshape(height, row_bytes)
+    else:
+        raise ValueError(f"expected uint8 or uint16 pixels, got {pixels.dtype}")
+    filtered = np.empty((height, row_bytes + 1), np.uint8)
     filtered[:, 0] = 2                       # filter type Up: byte minus the byte above
     filtered[0, 1:] = rows[0]
     np.subtract(rows[1:], rows[:-1], out=filtered[1:, 1:])   # wraps modulo 256, as PNG wants
     data = _zlib_stream(filtered.reshape(-1), level)
     colour_type = 6 if channels == 4 else 2
-    header = struct.pack(">IIBBBBB", width, height, 8, colour_type, 0, 0, 0)
+    header = struct.pack(">IIBBBBB", width, height, depth, colour_type, 0, 0, 0)
     return _PNG_SIGNATURE + _chunk(b"IHDR", header) + _chunk(b"IDAT", data) + _chunk(b"IEND", b"")
 
 
@@ -100,11 +111,11 @@ def check_output_path(path: str | os.PathLike, suffixes: tuple[str, ...] = (".pn
 
 
 def write_png(path: str | os.PathLike, pixels: np.ndarray) -> Path:
-    """Write uint8 (H, W, 3|4) pixels to ``path`` via a temporary file and a rename,
-    so a crash or a full disk never leaves a half-written PNG behind."""
+    """Write uint8 or uint16 (H, W, 3|4) pixels to ``path`` via a temporary file and a
+    rename, so a crash or a full disk never leaves a half-written PNG behind."""
     out = check_output_path(path)
-    if pixels.dtype != np.uint8 or pixels.ndim != 3 or pixels.shape[2] not in (3, 4):
-        raise ValueError(f"expected uint8 (H, W, 3|4) pixels, got {pixels.dtype} {pixels.shape}")
+    if pixels.dtype not in (np.uint8, np.uint16) or pixels.ndim != 3 or pixels.shape[2] not in (3, 4):
+        raise ValueError(f"expected uint8 or uint16 (H, W, 3|4) pixels, got {pixels.dtype} {pixels.shape}")
     encoded = encode_png(pixels)
     return write_atomically(out, lambda handle: handle.write(encoded))
 

@@ -23,9 +23,9 @@ from .scene_types import (
     ImageSettings, Light, Material, Rotation, SceneObject, Vec3,
 )
 from .scene_values import (
-    Parser, _at_least, _boolean, _checker, _choices, _colour, _cross, _direction, _display_colour, _image_size,
-    _integer, _non_negative, _non_zero_vector, _normalize, _parameter, _peel_layers, _positive, _real, _samples,
-    _scale, _texture, _unit_interval, _vector,
+    Parser, _at_least, _bits, _boolean, _checker, _choices, _colour, _cross, _direction, _display_colour,
+    _image_size, _integer, _non_negative, _non_zero_vector, _normalize, _parameter, _peel_layers, _positive, _real,
+    _samples, _scale, _texture, _unit_interval, _vector,
 )
 from .shading import MODELS
 from .shapes import SHAPES, Surface
@@ -75,7 +75,7 @@ _IMAGE_PARSERS: dict[str, Parser] = {
     "samples": _samples, "tolerance": _positive, "depth": _choices(DEPTH_FORMATS),
     "depth_mode": _choices(DEPTH_MODES), "alpha": _boolean, "srgb": _boolean,
     "transparency": _transparency, "peel_layers": _peel_layers,
-    "normal_transform": _choices(NORMAL_TRANSFORMS), "memory_budget": _memory_budget,
+    "normal_transform": _choices(NORMAL_TRANSFORMS), "memory_budget": _memory_budget, "bits": _bits,
 }
 _CAMERA_PARSERS: dict[str, Parser] = {
     "eye": _vector, "lookat": _vector, "vup": _non_zero_vector,

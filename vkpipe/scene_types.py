@@ -152,6 +152,7 @@ class ImageSettings:
     depth_mode: str = "standard"  # "standard" | "reversed" | "reversed_infinite"
     alpha: bool = False
     srgb: bool = False
+    bits: int = 8               # PNG output: 8 or 16 bits per sample (EXR is always float32)
     transparency: str = "sorted"  # a name in vkpipe.transparency.MODES: "sorted", "unsorted", "oit", "peel"
     peel_layers: int = 8          # depth-peeling layers, 1 … MAX_PEEL_LAYERS
     normal_transform: str = "inverse_transpose"  # "inverse_transpose" | "model" (the known failure)

@@ -202,6 +202,13 @@ def _samples(r: _Reader, path: str, value: Any) -> int:
     return n
 
 
+def _bits(r: _Reader, path: str, value: Any) -> int:
+    n = _integer(r, path, value)
+    if n not in (8, 16):
+        raise r.error(path, f"must be 8 or 16 (bits per PNG sample), got {_show(n)}")
+    return n
+
+
 def _peel_layers(r: _Reader, path: str, value: Any) -> int:
     n = _integer(r, path, value)
     if not 1 <= n <= MAX_PEEL_LAYERS:
