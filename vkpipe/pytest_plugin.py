@@ -21,6 +21,14 @@ environment with vkpipe has it::
   that fail; goldens that pass are left byte for byte as they are. The files
   are written when the test run ends, and none at all when a golden name was
   used twice (two tests, or one test twice): that run writes nothing.
+- Under pytest-xdist (``pytest -n N``) each worker process has its own
+  ``vkpipe_renderer``. A golden name is claimed across the workers (in a
+  folder the controller makes, by an atomic hard link per name), so a name
+  used by tests on two workers fails the second as it does in one process;
+  the workers hand the goldens to write to the controller (xdist's
+  ``workeroutput``), which writes each once at the run's end, or none when a
+  name was shared. A worker that crashes takes its pending goldens with it
+  (that run fails anyway: run the update again).
 - On failure the actual image, the golden and the diff picture
   (A | B | magnified difference map) are written to the failure folder, named
   in the failure message: ``--vkpipe-failure-dir``, else ``$VKPIPE_FAILURE_DIR``,
@@ -34,9 +42,11 @@ since pytest loads it in every test run of the environment.
 """
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import os
 import re
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -60,11 +70,17 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 def pytest_configure(config: pytest.Config) -> None:
     config._vkpipe_written = []  # type: ignore[attr-defined]
     config._vkpipe_goldens = {}  # type: ignore[attr-defined]  # golden path -> test nodeid
-    # --vkpipe-update-goldens: golden path -> (pixels, shown path), written at the run's end
+    # --vkpipe-update-goldens: golden path -> (PNG bytes, shown path), written at the run's end
     # unless a name was shared, which is only known once every test has run.
     config._vkpipe_pending = {}  # type: ignore[attr-defined]
     config._vkpipe_shared = []  # type: ignore[attr-defined]  # messages of reused names
     config._vkpipe_unwritten = []  # type: ignore[attr-defined]  # (shown path, OSError text)
+    # pytest-xdist: the folder where workers claim golden names (made by the controller in
+    # pytest_configure_node; None in one process and on the controller itself).
+    workerinput = getattr(config, "workerinput", None)
+    registry = workerinput.get("vkpipe_registry") if workerinput is not None else None
+    config._vkpipe_registry = Path(registry) if registry else None  # type: ignore[attr-defined]
+    config._vkpipe_registry_made = None  # type: ignore[attr-defined]  # controller: to remove
     if not _regressions_installed(config):
         config.pluginmanager.register(_ImageRegressionAlias(), "vkpipe-image-regression-alias")
 
@@ -74,18 +90,65 @@ def _regressions_installed(config: pytest.Config) -> bool:
             or importlib.util.find_spec("pytest_regressions") is not None)
 
 
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node) -> None:
+    """pytest-xdist, on the controller: every worker gets the one claim folder."""
+    config = node.config
+    if config._vkpipe_registry_made is None:
+        import tempfile
+
+        config._vkpipe_registry_made = tempfile.mkdtemp(prefix="vkpipe-golden-names-")
+    node.workerinput["vkpipe_registry"] = config._vkpipe_registry_made
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error) -> None:
+    """pytest-xdist, on the controller: take over a finished worker's names and goldens."""
+    output = getattr(node, "workeroutput", {}).get("vkpipe")
+    if not output:
+        return
+    config = node.config
+    for golden, nodeid in output["claims"].items():
+        # Only a claim folder the workers could not share (workers on other machines)
+        # lets two workers own one name: found here, after the tests have run.
+        owner = config._vkpipe_goldens.setdefault(Path(golden), nodeid)
+        if owner != nodeid:
+            config._vkpipe_shared.append(f"assert_render golden {_show(config, Path(golden))} is used "
+                                         f"by {owner} and by {nodeid} (on two workers)")
+    config._vkpipe_shared.extend(output["shared"])
+    for golden, (encoded, shown) in output["pending"].items():
+        config._vkpipe_pending[Path(golden)] = (encoded, shown)
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    made = getattr(config, "_vkpipe_registry_made", None)
+    if made:
+        shutil.rmtree(made, ignore_errors=True)
+
+
 def pytest_sessionfinish(session: pytest.Session) -> None:
     config = session.config
+    if getattr(config, "workerinput", None) is not None:
+        # An xdist worker: the controller writes (after it has every worker's names).
+        config.workeroutput["vkpipe"] = {  # type: ignore[attr-defined]
+            "claims": {str(golden): nodeid for golden, nodeid in config._vkpipe_goldens.items()},
+            "shared": list(config._vkpipe_shared),
+            "pending": {str(golden): [encoded, shown]
+                        for golden, (encoded, shown) in config._vkpipe_pending.items()}}
+        return
     pending = getattr(config, "_vkpipe_pending", {})
+    if config._vkpipe_shared and session.exitstatus == pytest.ExitCode.OK:  # type: ignore[attr-defined]
+        # A reuse found by the controller alone (pytest_testnodedown) failed no test.
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
     if not pending or config._vkpipe_shared:  # type: ignore[attr-defined]
         return
     from vkpipe.errors import VkpipeError
-    from vkpipe.imageio import write_png
+    from vkpipe.imageio import write_atomically
 
-    for golden, (pixels, shown) in pending.items():
+    for golden, (encoded, shown) in pending.items():
         try:
             golden.parent.mkdir(parents=True, exist_ok=True)
-            write_png(golden, pixels)
+            write_atomically(golden, lambda handle, data=encoded: handle.write(data))
         except (OSError, VkpipeError) as error:
             config._vkpipe_unwritten.append((shown, str(error)))  # type: ignore[attr-defined]
             continue
@@ -126,6 +189,45 @@ def failure_dir(config: pytest.Config) -> Path:
     return Path(config.rootpath) / "vkpipe-failures"
 
 
+def _claim(config: pytest.Config, golden: Path, nodeid: str) -> str:
+    """Claim the golden ``golden`` for the test ``nodeid``; returns the test that owns it
+    (``nodeid`` itself unless another test claimed it first, in this process or, under
+    xdist, on another worker)."""
+    owner = config._vkpipe_goldens.get(golden)  # type: ignore[attr-defined]
+    if owner is not None:
+        return owner
+    registry = config._vkpipe_registry  # type: ignore[attr-defined]
+    if registry is not None:
+        owner = _claim_across_workers(registry, golden, nodeid)
+        if owner != nodeid:
+            return owner
+    config._vkpipe_goldens[golden] = nodeid  # type: ignore[attr-defined]
+    return nodeid
+
+
+def _claim_across_workers(registry: Path, golden: Path, nodeid: str) -> str:
+    """The first claim of ``golden`` in the shared folder wins: a file with the claimant's
+    node id, hard-linked onto the name's entry (a link fails if the entry exists, and the
+    entry is complete the moment it appears, unlike a file created and then written)."""
+    entry = registry / hashlib.sha256(str(golden).encode()).hexdigest()
+    own = registry / f"{entry.name}.{os.getpid()}.{os.urandom(4).hex()}"
+    own.write_text(nodeid, encoding="utf-8")
+    try:
+        os.link(own, entry)
+        return nodeid
+    except FileExistsError:
+        return entry.read_text(encoding="utf-8")
+    finally:
+        own.unlink()
+
+
+def _show(config: pytest.Config, path: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(Path(config.rootpath).resolve()))
+    except ValueError:
+        return str(path)
+
+
 @pytest.fixture(scope="session")
 def vkpipe_renderer():
     """One vkpipe Renderer for the whole test run (validation from $VKPIPE_VALIDATION)."""
@@ -160,7 +262,7 @@ class ImageRegression:
                              f"(letters, digits, _ . -), got {name!r}")
         golden = self.golden_dir / f"{name}.png"
         nodeid = self._request.node.nodeid
-        owner = self._config._vkpipe_goldens.setdefault(golden.resolve(), nodeid)  # type: ignore[attr-defined]
+        owner = _claim(self._config, golden.resolve(), nodeid)
         if owner != nodeid or name in self._names:
             message = (f"assert_render name {name!r} ({self._show(golden)}) is already used "
                        f"by {'this test' if owner == nodeid else owner}")
@@ -231,11 +333,12 @@ class ImageRegression:
         return pixels
 
     def _write_golden(self, golden: Path, pixels) -> None:
-        import numpy as np
+        from vkpipe.imageio import encode_png
 
-        # A copy: the caller may reuse its array before the test run ends.
+        # Encoded now: the caller may reuse its array before the test run ends, and an
+        # xdist worker hands bytes to the controller.
         self._config._vkpipe_pending[golden] = (  # type: ignore[attr-defined]
-            np.array(pixels, copy=True), self._show(golden))
+            encode_png(pixels), self._show(golden))
         return None
 
     def _failure_folder(self) -> Path:
@@ -271,10 +374,7 @@ class ImageRegression:
         return paths
 
     def _show(self, path: Path) -> str:
-        try:
-            return str(path.resolve().relative_to(Path(self._config.rootpath).resolve()))
-        except ValueError:
-            return str(path)
+        return _show(self._config, path)
 
 
 @pytest.fixture
