@@ -7,10 +7,12 @@ from typing import Sequence
 
 import vulkan as vk
 
-from .meshes import MeshBuffers
+from .gpu_layout import TEXTURE_IMAGE
+from .meshes import MeshBuffers, MeshCache
 from .passes import Pass
-from .plan import DrawItem, FramePlan
-from .recording import Draw, Frame, RecordContext
+from .plan import DrawItem, FramePlan, cull_clusters
+from .recording import Draw, Frame, LastFrame, RecordContext, definitions_revision
+from .textures import TextureCache
 from .vk import Device
 from .vk.compute import ComputeKernel
 from .vk.pipeline import PipelineState
@@ -46,6 +48,30 @@ def frame_draws(plan: FramePlan, meshes: Sequence[MeshBuffers], texture_sets: Se
         return out
 
     return draws(plan.opaque, False), draws(plan.translucent, True)
+
+
+def device_draws(plan: FramePlan, mesh_cache: MeshCache, textures: TextureCache, color_format: int, depth: int,
+                 translucent_pass: Pass, timing: dict) -> LastFrame:
+    """The plan's items with their meshes, textures and pipeline states, as draw calls."""
+    scene = plan.scene
+    mesh_cache.begin_frame()
+    white = textures.white.descriptor_set
+    meshes, texture_sets, files = [], [], {}
+    for item in plan.items:
+        meshes.append(mesh_cache.mesh(item.obj, item.mesh, timing))
+        texture_set = white
+        if item.texture_mode == TEXTURE_IMAGE:
+            path = item.obj.material.texture
+            texture_set = files.get(path)
+            if texture_set is None:
+                texture_set = files[path] = textures.image_texture(scene, item.obj).descriptor_set
+        texture_sets.append(texture_set)
+    mesh_cache.end_frame()
+    cull_clusters(plan, [mesh.clusters for mesh in meshes])
+    opaque, translucent = frame_draws(plan, meshes, texture_sets, color_format, depth, translucent_pass)
+    reusable = not plan.reads_files and not any(mesh.cluster_triangles is not None for mesh in meshes)
+    return LastFrame(scene, reusable, plan, opaque, translucent, mesh_cache.frame_evaluations,
+                     definitions_revision(), color_format)
 
 
 class CommandRecorder:

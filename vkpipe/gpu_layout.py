@@ -93,7 +93,8 @@ OBJECT_DATA = _struct([
     ("ks", _VEC4, 208),
     ("ka", _VEC4, 224),
     ("params", _vec4_of(("shininess", _F4, 0), ("opacity", _F4, 4), ("phase", _F4, 8)), 240),
-    ("texture_params", _vec4_of(("checker", (_F4, 2), 4)), 256),   # squares along u, v
+    # x: the object's index in scene.objects (the id AOV, shaders_glsl/aov.frag); y, z: checker squares along u, v
+    ("texture_params", _vec4_of(("object_index", _F4, 0), ("checker", (_F4, 2), 4)), 256),
     ("surface_shape", _VEC4, 272),    # the device-evaluated surface's shape (flag: W, H, D, K)
 ], 288)
 

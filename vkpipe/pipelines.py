@@ -17,13 +17,16 @@ from .shaders import spirv_names, user_cache_dir
 from .vk import Device
 from .vk.pipeline import DescriptorLayout, GraphicsPipeline, PipelineState, ShaderModule
 
+AOV_PROGRAM = ("textured/surface.vert", "aov.frag")
+"""The AOV pass's program (vkpipe/aov_pass.py): the vertex stage's textured variant, for its uv."""
 
 
 def shader_names() -> frozenset[str]:
     """Every SPIR-V file the renderer may load: the shading models' programs, the
-    composite passes' and the surfaces' compute kernels (read when a module is
-    first loaded: a model or shape registered later counts)."""
-    return spirv_names()     # the build list of `make spirv`: what is built is what may be loaded
+    composite passes', the AOV pass's and the surfaces' compute kernels (read when a
+    module is first loaded: a model or shape registered later counts)."""
+    # The build list of `make spirv` (what is built is what may be loaded), which lists the AOV program too.
+    return spirv_names() | frozenset(AOV_PROGRAM)
 
 
 def pipeline_cache_path(device: Device) -> Path | None:

@@ -278,6 +278,7 @@ def _object_data(items: list[DrawItem], batch: ObjectBatch, camera: CameraMatric
     table["texture_params"]["checker"] = [material.checker for material in materials]
     data = np.repeat(table, count) if len(materials) == 1 else table[np.asarray(which, np.intp)]
     gpu_layout.words(data, "mvp", "normal_matrix")[:] = batch.blocks(camera)[index]
+    data["texture_params"]["object_index"] = index
     for item in items:
         if item.mesh.vertex_source:
             surface_shape, motion = item.mesh.shape.device_values()

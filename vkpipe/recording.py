@@ -52,6 +52,15 @@ class Frame:
     near_depth: float              # the depth of the near plane (0, or 1 reversed)
     peel_layers: int
 
+    @classmethod
+    def of(cls, last: "LastFrame", target: OffscreenTarget, image) -> "Frame":
+        """The frame of ``last``'s draws into ``target``, cleared as ``image`` (the scene's [image]) says."""
+        reversed_z = last.plan.reversed_z
+        return cls(plan=last.plan, target=target, opaque=last.opaque, translucent=last.translucent,
+                   evaluations=last.evaluations, clear_color=(*image.background, 0.0 if image.alpha else 1.0),
+                   clear_depth=0.0 if reversed_z else 1.0, near_depth=1.0 if reversed_z else 0.0,
+                   peel_layers=image.peel_layers)
+
 
 @dataclass(eq=False)
 class LastFrame:
@@ -65,6 +74,7 @@ class LastFrame:
     # The registries' revisions it was planned under: a shading model or transparency
     # mode replaced since must not be drawn with the old one's programs or pass.
     definitions: tuple[int, int, int] = (0, 0, 0)
+    color_format: int = 0          # the target format its pipeline states draw into
 
 
 def definitions_revision() -> tuple[int, int, int]:

@@ -3,8 +3,8 @@
 The renderer owns one Vulkan device for its whole life. Each frame it plans the scene
 (vkpipe/plan.py, no Vulkan), gives the plan's items their meshes (meshes.py), textures
 (textures.py) and pipelines (pipelines.py), writes the frame's buffers (recording.py) and
-has the mode's pass object (passes.py) record it (commands.py). What it makes on the
-device is kept across renders.
+has the mode's pass object (passes.py) record it (commands.py); render_layers adds the AOV
+pass (aov_pass.py) and reads a float target. What it makes on the device is kept across renders.
 """
 from __future__ import annotations
 
@@ -12,28 +12,29 @@ import contextlib
 import os
 import threading
 import time
+from typing import Sequence
 
 import numpy as np
 import vulkan as vk
 
 from . import evaluation, transparency
+from .aov_pass import AovPass, check_aovs, layer_arrays, refine_exact
 from .errors import DeviceError
 from .forward import ForwardPass
 from .frame_stats import measured
 from .meshes import MeshCache
 from .passes import Pass
 from .pipelines import Pipelines, pipeline_cache_path, save_pipeline_cache, spirv_dir  # noqa: F401 (re-exported)
-from .gpu_layout import TEXTURE_IMAGE
-from .plan import FramePlan, Planner, cull_clusters
-from .commands import CommandRecorder, frame_draws
-from .recording import Frame, FrameBuffers, LastFrame, RecordContext, Targets, definitions_revision
+from .plan import Planner
+from .commands import CommandRecorder, device_draws
+from .recording import Frame, FrameBuffers, RecordContext, Targets, definitions_revision
 from .scene import Scene, as_scene
 from .shaders import read_spirv
 from .textures import TextureCache
 from .vk import Device, Instance
 from .vk.device import keep_freed_memory_for_cpu_driver, release_freed_memory
 from .vk.pipeline import DescriptorLayout, PipelineCache
-from .vk.target import depth_format
+from .vk.target import depth_format, float_color_format
 from .vk.texture import Sampler
 
 
@@ -114,7 +115,8 @@ class Renderer:
                                cluster_culling=self.cluster_culling)
         self.mesh_cache = MeshCache(self.device, self.library.shader, self.pipeline_cache.handle)
         self.forward = ForwardPass()     # also records every frame without translucent draws
-        self.passes: dict[type, Pass] = {ForwardPass: self.forward}
+        self.aov_pass = AovPass()        # render_layers' AOVs, after the frame's own pass
+        self.passes: dict[type, Pass] = {ForwardPass: self.forward, AovPass: self.aov_pass}
         self._last_frame: LastFrame | None = None
         self.textures = TextureCache(self.device, self.layout, self._wait_idle)
         # Closed before the pipelines' device goes away: the ExitStack unwinds in reverse.
@@ -160,12 +162,27 @@ class Renderer:
         object (the CLI's ``--stats``; vkpipe.frame_stats.FrameStats). Renders from several
         threads take turns. After an exception the next render is right again, or, when the
         device can no longer be trusted, every later call raises DeviceError."""
-        scene = as_scene(scene)
+        return self._locked(as_scene(scene), stats, None)
+
+    def render_layers(self, scene: "Scene | str | os.PathLike[str]", aovs: Sequence[str] = (), *,
+                      exact: bool = True, stats: dict | None = None) -> dict[str, np.ndarray]:
+        """Render ``scene`` as render() does (shading, MSAA, transparency) into a float target:
+        ``"color"`` float32 (H, W, 3 or 4), linear, no 8-bit rounding; plus a layer per name of
+        ``aovs`` ("depth", "normal", "id", "uv"; ValueError for another), of the nearest surface
+        at each pixel centre (vkpipe/aov_pass.py). With ``exact`` the continuous surfaces'
+        depth, normal and uv are refined along each pixel's ray (vkpipe/aov_exact.py)."""
+        scene, aovs = as_scene(scene), check_aovs(aovs)
+        layers = self._locked(scene, stats, aovs)
+        if exact:
+            refine_exact(scene, layers, aovs)
+        return layers
+
+    def _locked(self, scene: Scene, stats: dict | None, aovs: tuple[str, ...] | None):
         with self._lock:
             if self._unusable is not None:
                 raise DeviceError(self._unusable)
             try:
-                return self._render(scene, stats)
+                return self._render(scene, stats, aovs)
             except BaseException as error:
                 self._recover(error)
                 if isinstance(error, (vk.VkError, vk.VkException)):
@@ -212,32 +229,34 @@ class Renderer:
         self.close()
 
     # -- frame ----------------------------------------------------------------
-    def _render(self, scene: Scene, stats: dict | None) -> np.ndarray:
+    def _render(self, scene: Scene, stats: dict | None, aovs: tuple[str, ...] | None):
+        """The uint8 image (``aovs`` None), or render_layers' layers dict (the raster's)."""
         clock = {"start": time.perf_counter()}
         image = scene.image
-        color_format = vk.VK_FORMAT_R8G8B8A8_SRGB if image.srgb else vk.VK_FORMAT_R8G8B8A8_UNORM
+        color_format = (float_color_format(self.device) if aovs is not None
+                        else vk.VK_FORMAT_R8G8B8A8_SRGB if image.srgb else vk.VK_FORMAT_R8G8B8A8_UNORM)
         depth = depth_format(self.device, image.depth)
         timing = {"tessellate_ms": 0.0, "upload_ms": 0.0}
         last = self._last_frame
         if (last is None or last.scene is not scene or not last.reusable
-                or last.definitions != definitions_revision()):
+                or last.definitions != definitions_revision() or last.color_format != color_format):
             # (The same immutable scene as the previous render reuses its draws,
             # uniform data and meshes, all still in place. Not with image textures,
             # re-checked every render: the file may have changed; nor while a
             # mesh's cluster bounds are due: made on its second frame.)
             self._last_frame = None
             plan = self.planner.plan(scene)
-            last = self._device_draws(plan, color_format, depth, timing)
+            last = device_draws(plan, self.mesh_cache, self.textures, color_format, depth,
+                                self._pass(scene.image.transparency), timing)
             self.buffers.write(plan, last.opaque + last.translucent)
             self._last_frame = last
         plan, opaque, translucent = last.plan, last.opaque, last.translucent
         target = self.targets.target(image.width, image.height, color_format, depth, image.samples)
-        frame = Frame(plan=plan, target=target, opaque=opaque, translucent=translucent, evaluations=last.evaluations,
-                      clear_color=(*image.background, 0.0 if image.alpha else 1.0),
-                      clear_depth=0.0 if plan.reversed_z else 1.0, near_depth=1.0 if plan.reversed_z else 0.0,
-                      peel_layers=image.peel_layers)
+        frame = Frame.of(last, target, image)
         # Frames without translucent draws are one pass in every mode.
         frame_pass = self._pass(image.transparency) if translucent else self.forward
+        if aovs:
+            frame_pass = self.aov_pass.around(frame_pass)
         self.recorder.record(self.context, frame, frame_pass)
         clock["submit"] = time.perf_counter()
         self.device.submit_and_wait(self.recorder.command_buffer)
@@ -245,7 +264,9 @@ class Renderer:
         offsets = self.recorder.timestamps.offsets_ms() if stats is not None else None
         peel_layers_drawn = frame_pass.layers_drawn(self.context, frame) if stats is not None else None
         clock["read"] = time.perf_counter()
-        result = target.read(4 if image.alpha else 3)
+        channels = 4 if image.alpha else 3
+        result = (target.read(channels) if aovs is None else
+                  layer_arrays(target.read_float(channels), self.aov_pass.read() if aovs else None, aovs))
         clock["end"] = time.perf_counter()
         if stats is not None:
             stats.update(measured(device=self.device_name, image=image, plan=plan,
@@ -253,29 +274,6 @@ class Renderer:
                                   timing=timing, clock=clock, offsets=offsets,
                                   texture_uploads=self.textures.uploads).as_dict())
         return result
-
-    def _device_draws(self, plan: FramePlan, color_format: int, depth: int, timing: dict) -> LastFrame:
-        """The plan's items with their meshes, textures and pipeline states, as draw calls."""
-        scene = plan.scene
-        self.mesh_cache.begin_frame()
-        white = self.textures.white.descriptor_set
-        meshes, texture_sets, files = [], [], {}
-        for item in plan.items:
-            meshes.append(self.mesh_cache.mesh(item.obj, item.mesh, timing))
-            texture_set = white
-            if item.texture_mode == TEXTURE_IMAGE:
-                path = item.obj.material.texture
-                texture_set = files.get(path)
-                if texture_set is None:
-                    texture_set = files[path] = self.textures.image_texture(scene, item.obj).descriptor_set
-            texture_sets.append(texture_set)
-        self.mesh_cache.end_frame()
-        cull_clusters(plan, [mesh.clusters for mesh in meshes])
-        opaque, translucent = frame_draws(plan, meshes, texture_sets, color_format, depth,
-                                          self._pass(scene.image.transparency))
-        reusable = not plan.reads_files and not any(mesh.cluster_triangles is not None for mesh in meshes)
-        return LastFrame(scene, reusable, plan, opaque, translucent, self.mesh_cache.frame_evaluations,
-                         definitions_revision())
 
     def _pass(self, mode: str) -> Pass:
         """The pass object that records transparency ``mode``: one per pass class, made on first use."""

@@ -20,6 +20,17 @@ DEPTH_FORMATS = {
 }
 _STENCIL_FORMATS = {vk.VK_FORMAT_D24_UNORM_S8_UINT, vk.VK_FORMAT_D32_SFLOAT_S8_UINT,
                     vk.VK_FORMAT_D16_UNORM_S8_UINT}
+# The float colour targets (Renderer.render_layers): bytes per pixel; every other colour format has 4.
+FLOAT_COLOR_FORMATS = {vk.VK_FORMAT_R32G32B32A32_SFLOAT: 16, vk.VK_FORMAT_R16G16B16A16_SFLOAT: 8}
+_BLENDED_TARGET = vk.VK_FORMAT_FEATURE_COLOR_ATTACHMENT_BIT | vk.VK_FORMAT_FEATURE_COLOR_ATTACHMENT_BLEND_BIT
+
+
+def float_color_format(device: Device) -> int:
+    """The float colour target format: RGBA32F, else RGBA16F where 32 bits cannot be a blended target."""
+    for candidate in FLOAT_COLOR_FORMATS:
+        if device.format_features(candidate) & _BLENDED_TARGET == _BLENDED_TARGET:
+            return candidate
+    raise DeviceError(f"no float colour target format on {device.physical.name!r}")
 
 
 def depth_format(device: Device, name: str) -> int:
@@ -181,6 +192,7 @@ class OffscreenTarget:
         self.device = device
         self.width, self.height, self.samples = width, height, samples
         self.color_format, self.depth_format = color_format, depth_format_
+        self.pixel_bytes = FLOAT_COLOR_FORMATS.get(color_format, 4)
         self.color = self.resolve = self.depth = self.readback = None
         depth_aspect = vk.VK_IMAGE_ASPECT_DEPTH_BIT
         if depth_format_ in _STENCIL_FORMATS:
@@ -212,8 +224,8 @@ class OffscreenTarget:
                                vk.VK_IMAGE_USAGE_DEPTH_STENCIL_ATTACHMENT_BIT | vk.VK_IMAGE_USAGE_TRANSFER_SRC_BIT,
                                depth_aspect, samples=samples)
             if not self.direct:
-                self.readback = Buffer(device, width * height * 4, vk.VK_BUFFER_USAGE_TRANSFER_DST_BIT,
-                                       host_visible=True, host_cached=True)
+                self.readback = Buffer(device, width * height * self.pixel_bytes,
+                                       vk.VK_BUFFER_USAGE_TRANSFER_DST_BIT, host_visible=True, host_cached=True)
         except BaseException:
             self.close()
             raise
@@ -314,6 +326,8 @@ class OffscreenTarget:
 
     def read(self, channels: int = 4) -> np.ndarray:
         """The colour image as a new (height, width, channels) uint8 array, row 0 at the top."""
+        if self.pixel_bytes != 4:
+            raise ValueError("a float colour target is read with read_float()")
         count = self.width * self.height
         if self.direct:
             if self.color.row_pitch == 4 * self.width:
@@ -325,6 +339,15 @@ class OffscreenTarget:
         if channels == 4:
             return words.view(np.uint8).reshape(self.height, self.width, 4).copy()
         return rgba_to_rgb(words).reshape(self.height, self.width, 3)
+
+    def read_float(self, channels: int = 4) -> np.ndarray:
+        """A float colour target as a new (height, width, channels) float32 array, row 0 at the top."""
+        scalar = {16: "<f4", 8: "<f2"}[self.pixel_bytes]
+        if self.direct:
+            pixels = self.color.pixels(scalar, 4)
+        else:
+            pixels = self.readback.array(scalar, self.width * self.height * 4)
+        return pixels.reshape(self.height, self.width, 4)[..., :channels].astype(np.float32)
 
     def close(self) -> None:
         for part in (self.readback, self.depth, self.resolve, self.color):

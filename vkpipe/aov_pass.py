@@ -1,0 +1,143 @@
+"""The AOV pass: what the nearest surface is at each pixel centre (view
+distance, world normal, object index, texture (u, v)), for
+``Renderer.render_layers``.
+
+It is recorded after the frame's own pass (whatever the transparency mode)
+in the same command buffer, so the meshes the colour passes drew (vertex
+buffers a kernel wrote, surfaces evaluated in the vertex shader, clusters
+kept) are the ones it draws: each colour draw again, with
+``textured/surface.vert`` (its uv output) and ``aov.frag``, the object's own
+culling and vertex constants, depth-tested and written, one sample per pixel
+whatever ``[image] samples``, into two RGBA32F attachments
+(vkpipe/vk/aov_targets.py). Translucent objects count as any other: the
+nearest surface, any opacity.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Hashable, Sequence
+
+import numpy as np
+import vulkan as vk
+
+from .passes import Pass
+from .pipelines import AOV_PROGRAM
+from .recording import Draw, Frame, RecordContext
+from .vk.aov_targets import AOV_DEPTH_FORMAT, AOV_FORMAT, AovTargets
+from .vk.pipeline import PipelineState
+from .vk.target import COLOR_TARGET, DEPTH_TARGET, attachment, begin_rendering, forget_uses, use
+
+AOV_NAMES = ("depth", "normal", "id", "uv")
+EXACT_AOVS = frozenset({"depth", "normal", "uv"})
+"""The AOVs that vkpipe.aov_exact refines to the continuous surface."""
+
+
+def check_aovs(aovs: Sequence[str] | str) -> tuple[str, ...]:
+    """The asked-for AOV names, each once in the order given; ValueError for an unknown one."""
+    names = (aovs,) if isinstance(aovs, str) else tuple(aovs)
+    unknown = [name for name in names if name not in AOV_NAMES]
+    if unknown:
+        raise ValueError(f"unknown AOV {unknown[0]!r}: the AOVs are {', '.join(AOV_NAMES)}")
+    return tuple(dict.fromkeys(names))
+
+
+def layer_arrays(color: np.ndarray, raw: np.ndarray | None, aovs: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The layers dict from the float colour and the AOV attachments (``AovTargets.read()``)."""
+    layers = {"color": color}
+    if not aovs:
+        return layers
+    first, second = raw[0], raw[1]
+    covered = second[..., 3] > 0.5
+    if "depth" in aovs:
+        layers["depth"] = np.where(covered, first[..., 0], np.float32(np.inf)).astype(np.float32)
+    if "normal" in aovs:
+        layers["normal"] = np.where(covered[..., None], second[..., :3], np.float32(0)).astype(np.float32)
+    if "id" in aovs:
+        layers["id"] = np.where(covered, np.rint(first[..., 1]), -1).astype(np.int32)
+    if "uv" in aovs:
+        layers["uv"] = np.where(covered[..., None], first[..., 2:4], np.float32(0)).astype(np.float32)
+    return layers
+
+
+def refine_exact(scene, layers: dict[str, np.ndarray], aovs: tuple[str, ...]) -> None:
+    """Refine the raster's depth, normal and uv in place to the continuous surfaces
+    (vkpipe/aov_exact.py's ``refine_layers``); the raster's where that module is absent."""
+    if not EXACT_AOVS.intersection(aovs):
+        return
+    try:
+        from .aov_exact import refine_layers
+    except ModuleNotFoundError as missing:
+        if missing.name != f"{__package__}.aov_exact":
+            raise
+        return
+    refine_layers(scene, layers)
+
+
+class AovPass(Pass):
+    """Records the frame's own pass (``around(inner)``), then the AOV pass. One
+    per renderer; its images are kept for the last size."""
+
+    def __init__(self) -> None:
+        self.inner: Pass | None = None
+        self.targets: AovTargets | None = None
+        self._states: dict[PipelineState, PipelineState] = {}
+
+    def around(self, inner: Pass) -> "AovPass":
+        """This pass, recording ``inner`` (the frame's transparency pass) first."""
+        self.inner = inner
+        return self
+
+    def translucent_state(self, state: PipelineState) -> PipelineState:
+        return self.inner.translucent_state(state)
+
+    def _state(self, state: PipelineState) -> PipelineState:
+        aov = self._states.get(state)
+        if aov is None:
+            aov = self._states[state] = dataclasses.replace(
+                state, vertex_shader=AOV_PROGRAM[0], fragment_shader=AOV_PROGRAM[1], color_format=AOV_FORMAT,
+                depth_format=AOV_DEPTH_FORMAT, depth_test=True, depth_write=True, blend="none", samples=1,
+                extra_attachments=((AOV_FORMAT, "none"),))
+        return aov
+
+    def draws(self, frame: Frame) -> list[Draw]:
+        """Every colour draw of the frame (both halves of a two-sided one) in the AOV state."""
+        return [Draw(d.mesh, self._state(d.state), d.texture_set, d.slot, d.draw_commands, d.indirect_slot,
+                     d.count_slot) for d in frame.opaque + frame.translucent]
+
+    def _targets(self, context: RecordContext, frame: Frame) -> AovTargets:
+        target = frame.target
+        if self.targets is None or self.targets.key != (target.width, target.height):
+            context.wait_idle()
+            self.close()
+            self.targets = AovTargets(context.device, target.width, target.height)
+        return self.targets
+
+    def record(self, context: RecordContext, cmd, frame: Frame) -> None:
+        self.inner.record(context, cmd, frame)
+        aov = self._targets(context, frame)
+        forget_uses(*aov.all_images)
+        for image in aov.images:
+            use(cmd, image, COLOR_TARGET)
+        use(cmd, aov.depth, DEPTH_TARGET)
+        begin_rendering(cmd, frame.target.width, frame.target.height,
+                        [attachment(image, (0.0, 0.0, 0.0, 0.0)) for image in aov.images],
+                        attachment(aov.depth, frame.clear_depth, store=False))
+        context.draw(cmd, self.draws(frame))
+        vk.vkCmdEndRendering(cmd)
+        aov.copy_to_readback(cmd)
+
+    def recording_key(self, frame: Frame) -> Hashable | None:
+        inner_key = self.inner.recording_key(frame)
+        return None if inner_key is None or self.targets is None else (self.inner, inner_key, self.targets)
+
+    def layers_drawn(self, context: RecordContext, frame: Frame) -> int | None:
+        return self.inner.layers_drawn(context, frame)
+
+    def read(self) -> np.ndarray:
+        """Both attachments of the frame that ran (``AovTargets.read``)."""
+        return self.targets.read()
+
+    def close(self) -> None:
+        if self.targets is not None:
+            self.targets.close()
+            self.targets = None
