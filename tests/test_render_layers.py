@@ -1,0 +1,215 @@
+"""Renderer.render_layers: the float colour layer against render(), and the API
+(which layers come back, bad names, the exact refinement's hook, errors).
+
+The float colour is the same frame as render()'s drawn into a float target, so
+quantised as the 8-bit target would (sRGB-encoded with [image] srgb) it must be
+within one level of render()'s bytes, in every transparency mode, with MSAA and
+with alpha. The AOVs' geometry is tests/test_aov_pass.py's.
+"""
+from __future__ import annotations
+
+import dataclasses
+import sys
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vkpipe.scene import load_scene
+
+SCENES = Path(__file__).resolve().parent / "scenes"
+AOVS = ("depth", "normal", "id", "uv")
+
+
+def small(name: str, width: int = 64, height: int = 48, **image):
+    """A test scene at a small size, with other [image] values replaced."""
+    scene = load_scene(SCENES / name)
+    return dataclasses.replace(scene, image=dataclasses.replace(scene.image, width=width, height=height, **image))
+
+
+def srgb_encode(linear: np.ndarray) -> np.ndarray:
+    """IEC 61966-2-1, written out here (not the renderer's): linear [0, 1] -> encoded."""
+    c = np.clip(linear.astype(np.float64), 0.0, 1.0)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
+def quantised(color: np.ndarray, srgb: bool) -> np.ndarray:
+    """What an 8-bit target stores for these linear values (alpha is never encoded)."""
+    out = np.clip(color.astype(np.float64), 0.0, 1.0)
+    if srgb:
+        out[..., :3] = srgb_encode(out[..., :3])
+    return np.rint(out * 255.0).astype(np.int64)
+
+
+CASES = {
+    "opaque": ("sphere.toml", {}),
+    "sorted": ("transparency.toml", {}),
+    "unsorted": ("transparency-unsorted.toml", {}),
+    "oit": ("transparency-oit.toml", {}),
+    "peel": ("transparency-peel.toml", {}),
+    "msaa": ("msaa.toml", {}),
+    "msaa-sorted": ("transparency.toml", {"samples": 4}),
+    "alpha": ("alpha.toml", {}),
+    "alpha-sorted": ("transparency.toml", {"alpha": True}),
+    "srgb": ("srgb.toml", {}),
+    "srgb-msaa-sorted": ("transparency.toml", {"srgb": True, "samples": 4}),
+    "srgb-peel": ("transparency-peel.toml", {"srgb": True}),
+    "checker": ("texture-checker.toml", {}),
+    "image-texture": ("texture-image.toml", {}),
+    "gouraud": ("shading-gouraud.toml", {}),
+    "flat": ("shading-flat.toml", {}),
+    "npr": ("shading-npr.toml", {}),
+    "flag": ("flag.toml", {}),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_float_colour_is_render_within_one_level(renderer, case):
+    name, image = CASES[case]
+    scene = small(name, **image)
+    expected = renderer.render(scene).astype(np.int64)
+    layers = renderer.render_layers(scene)
+    color = layers["color"]
+    channels = 4 if scene.image.alpha else 3
+    assert set(layers) == {"color"}
+    assert color.dtype == np.float32 and color.shape == (48, 64, channels)
+    assert np.isfinite(color).all()
+    delta = np.abs(quantised(color, scene.image.srgb) - expected)
+    # render()'s 8-bit target also rounds what each blend and the MSAA resolve wrote, half a
+    # level each, before the next reads it: a pixel under two translucent layers with MSAA
+    # may come out two levels off. One level is the rule; two is allowed in 1 value in 1000.
+    assert delta.max() <= 2, f"{case}: off by {int(delta.max())} levels"
+    assert (delta > 1).mean() <= 1e-3, f"{case}: {int((delta > 1).sum())} values off by 2 levels"
+    # Not rounded to 8 bits on the way: many values lie between the levels.
+    between = np.abs(color * 255.0 - np.rint(color * 255.0)) > 1e-3
+    assert between.mean() > 0.1
+
+
+def test_alpha_layer_is_coverage(renderer):
+    scene = small("alpha.toml")
+    color = renderer.render_layers(scene, ["id"], exact=False)
+    covered = color["id"] >= 0
+    # The torus is opaque: alpha 1 where it is, 0 on the background (away from its edge).
+    assert np.all(color["color"][..., 3][covered] > 0.0)
+    assert np.all(color["color"][..., 3][~covered] < 1.0)
+    assert np.allclose(color["color"][..., 3][_interior(covered)], 1.0)
+    assert np.allclose(color["color"][..., 3][_interior(~covered)], 0.0)
+
+
+def _interior(mask: np.ndarray) -> np.ndarray:
+    """Pixels of ``mask`` whose 4-neighbours are all in it."""
+    inner = mask.copy()
+    inner[1:] &= mask[:-1]
+    inner[:-1] &= mask[1:]
+    inner[:, 1:] &= mask[:, :-1]
+    inner[:, :-1] &= mask[:, 1:]
+    return inner
+
+
+def test_only_the_asked_layers_come_back(renderer):
+    scene = small("sphere.toml")
+    everything = renderer.render_layers(scene, AOVS, exact=False)
+    assert set(everything) == {"color", *AOVS}
+    shapes = {"color": (48, 64, 3), "depth": (48, 64), "normal": (48, 64, 3), "id": (48, 64), "uv": (48, 64, 2)}
+    dtypes = {"color": np.float32, "depth": np.float32, "normal": np.float32, "id": np.int32, "uv": np.float32}
+    for name, array in everything.items():
+        assert array.shape == shapes[name] and array.dtype == dtypes[name], name
+    for subset in (("id",), ("uv", "depth"), ("normal",)):
+        layers = renderer.render_layers(scene, subset, exact=False)
+        assert set(layers) == {"color", *subset}
+        for name in subset:
+            assert np.array_equal(layers[name], everything[name]), name
+        assert np.array_equal(layers["color"], everything["color"])
+    assert renderer.render_layers(scene, "depth", exact=False).keys() == {"color", "depth"}
+
+
+def test_an_unknown_aov_is_a_value_error_naming_the_valid_ones(renderer):
+    scene = small("sphere.toml")
+    before = renderer.render(scene)
+    with pytest.raises(ValueError) as error:
+        renderer.render_layers(scene, ["depth", "albedo"])
+    assert "'albedo'" in str(error.value)
+    assert all(name in str(error.value) for name in AOVS)
+    assert "\n" not in str(error.value)
+    assert np.array_equal(renderer.render(scene), before)
+
+
+def test_render_is_unchanged_around_render_layers(renderer):
+    """The same scene object through render(), render_layers() and render() again:
+    the reused frame must not keep the float target's pipelines."""
+    for name in ("transparency.toml", "transparency-peel.toml", "msaa.toml"):
+        scene = small(name)
+        first = renderer.render(scene)
+        renderer.render_layers(scene, AOVS, exact=False)
+        renderer.render_layers(scene)
+        again = renderer.render(scene)
+        assert again.dtype == np.uint8 and np.array_equal(first, again), name
+        colour = renderer.render_layers(scene)["color"]
+        assert np.array_equal(colour, renderer.render_layers(scene, ["id"])["color"]), name
+
+
+def test_stats_are_filled(renderer):
+    stats: dict = {}
+    renderer.render_layers(small("transparency-peel.toml"), ["depth"], exact=False, stats=stats)
+    assert stats["draws"] >= 1 and stats["peel_layers_drawn"] >= 1 and stats["objects"]
+
+
+@pytest.fixture
+def fake_exact(monkeypatch):
+    """A stand-in vkpipe.aov_exact that records its calls and marks what it touched."""
+    calls = []
+
+    def refine_layers(scene, layers):
+        calls.append((scene, sorted(layers)))
+        if "depth" in layers:
+            layers["depth"][...] = 7.0
+
+    module = types.ModuleType("vkpipe.aov_exact")
+    module.refine_layers = refine_layers
+    monkeypatch.setitem(sys.modules, "vkpipe.aov_exact", module)
+    return calls
+
+
+def test_exact_refines_depth_normal_and_uv_through_aov_exact(renderer, fake_exact):
+    scene = small("sphere.toml")
+    layers = renderer.render_layers(scene, ["depth", "id"])
+    assert fake_exact == [(scene, ["color", "depth", "id"])]
+    assert np.all(layers["depth"] == 7.0)
+    renderer.render_layers(scene, ["id"])                     # nothing it refines
+    renderer.render_layers(scene, ["depth"], exact=False)
+    renderer.render_layers(scene)
+    assert len(fake_exact) == 1
+    renderer.render_layers(scene, ["uv"])
+    assert fake_exact[-1] == (scene, ["color", "uv"])
+
+
+def test_without_aov_exact_the_raster_values_stay(renderer, monkeypatch):
+    monkeypatch.setitem(sys.modules, "vkpipe.aov_exact", None)      # import fails: ModuleNotFoundError
+    scene = small("sphere.toml")
+    exact = renderer.render_layers(scene, AOVS)
+    raster = renderer.render_layers(scene, AOVS, exact=False)
+    for name in AOVS:
+        assert np.array_equal(exact[name], raster[name]), name
+
+
+def test_a_failed_render_layers_leaves_the_renderer_usable(renderer, monkeypatch):
+    from vkpipe.vk import aov_targets
+
+    scene = small("transparency.toml", width=40, height=30)      # a new size: new AOV images
+    fresh_image = renderer.render(scene)
+    real = aov_targets.AovTargets.__init__
+
+    def fail(self, *args, **kwargs):
+        raise MemoryError("no memory for the AOV images")
+
+    monkeypatch.setattr(aov_targets.AovTargets, "__init__", fail)
+    with pytest.raises(MemoryError):
+        renderer.render_layers(scene, ["depth"])
+    monkeypatch.setattr(aov_targets.AovTargets, "__init__", real)
+    layers = renderer.render_layers(scene, AOVS, exact=False)
+    assert np.isfinite(layers["depth"]).any() and (layers["id"] >= 0).any()
+    assert np.array_equal(renderer.render(scene), fresh_image)
+    second = renderer.render_layers(scene, AOVS, exact=False)
+    for name in ("color", *AOVS):
+        assert np.array_equal(second[name], layers[name]), name
