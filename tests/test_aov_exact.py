@@ -1,0 +1,232 @@
+"""Exact AOVs (vkpipe.aov_exact.refine_layers) against analytic spheres computed here.
+
+The analytic truth is written out in this file (the pinhole camera of the
+contract and the ray-sphere quadratic), sharing nothing with vkpipe's
+reference: the acceptance check is an EXR depth AOV of a sphere equal to the
+analytic view-space depth to 1e-4 relative at every interior pixel.
+"""
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+
+from vkpipe.aov_exact import refine_layers
+from vkpipe.scene import parse_scene
+
+SPHERE_SCENE = """
+[image]
+width = {width}
+height = {height}
+samples = {samples}
+[camera]
+eye = [0.4, 0.9, 4.5]
+lookat = [0.1, 0.0, 0.0]
+fov = 35.0
+[[object]]
+surface = "sphere"
+radius = {radius}
+tessellation = {tessellation}
+translate = [{tx}, {ty}, {tz}]
+cull = "{cull}"
+"""
+
+
+def _scene(width=64, height=48, samples=1, radius=1.1, tessellation="[12, 6]", centre=(0.2, -0.1, 0.3),
+           cull="back"):
+    return parse_scene(SPHERE_SCENE.format(width=width, height=height, samples=samples, radius=radius,
+                                           tessellation=tessellation, tx=centre[0], ty=centre[1], tz=centre[2],
+                                           cull=cull))
+
+
+def _analytic(scene, far_side: bool = False):
+    """Per pixel: view depth of the sphere hit (NaN on a miss), the unit normal facing the
+    camera, (u, v), and the mask of interior pixels (the pixel and its 8 neighbours hit)."""
+    cam, image = scene.camera, scene.image
+    obj = scene.objects[0]
+    eye, lookat, vup = (np.array(x, float) for x in (cam.eye, cam.lookat, cam.vup))
+    w = (eye - lookat) / np.linalg.norm(eye - lookat)
+    u = np.cross(vup, w)
+    u /= np.linalg.norm(u)
+    v = np.cross(w, u)
+    half = np.tan(np.radians(cam.fov) / 2)
+    W, H = image.width, image.height
+    x = (2 * (np.arange(W) + 0.5) / W - 1) * half * W / H
+    y = (1 - 2 * (np.arange(H) + 0.5) / H) * half
+    d = -w + x[None, :, None] * u + y[:, None, None] * v
+    d /= np.linalg.norm(d, axis=2, keepdims=True)
+    centre, radius = np.array(obj.translate, float), float(obj.params["radius"])
+    oc = eye - centre
+    b = d @ oc
+    disc = b * b - (oc @ oc - radius * radius)
+    with np.errstate(invalid="ignore"):
+        t = -b + np.sqrt(disc) if far_side else -b - np.sqrt(disc)
+    hit = disc > 0
+    t = np.where(hit, t, np.nan)
+    depth = t * (d @ -w)
+    point = eye + t[..., None] * d
+    outward = (point - centre) / radius
+    normal = -outward if far_side else outward
+    local = outward                      # model space: no rotation or scale here
+    uu = np.mod(np.arctan2(local[..., 1], local[..., 0]) / (2 * np.pi), 1.0)
+    vv = np.arccos(np.clip(local[..., 2], -1, 1)) / np.pi
+    padded = np.pad(hit, 1)
+    interior = np.ones_like(hit)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            interior &= padded[1 + dy:1 + dy + H, 1 + dx:1 + dx + W]
+    return depth, normal, np.stack([uu, vv], axis=2), interior, hit
+
+
+def _raster_like(scene, rng, far_side=False):
+    """Layers as a rasterizer gives them: the analytic hit mask as id, depth and normal
+    off by a few per cent, uv off too; and one pixel beyond the silhouette marked covered."""
+    depth, normal, uv, interior, hit = _analytic(scene, far_side)
+    H, W = hit.shape
+    noisy_depth = np.where(hit, depth * (1 + rng.uniform(-0.01, 0.01, hit.shape)), np.inf)
+    noisy_normal = np.where(hit[..., None], normal + rng.normal(0, 0.02, normal.shape), 0)
+    noisy_uv = np.where(hit[..., None], uv + rng.normal(0, 0.01, uv.shape), 0)
+    ids = np.where(hit, 0, -1)
+    outside = np.argwhere(~hit)[0]
+    ids[tuple(outside)] = 0
+    noisy_depth[tuple(outside)] = 4.0
+    return {"color": np.zeros((H, W, 3), np.float32), "depth": noisy_depth.astype(np.float32),
+            "normal": noisy_normal.astype(np.float32), "id": ids.astype(np.int32),
+            "uv": noisy_uv.astype(np.float32)}, outside
+
+
+@pytest.mark.parametrize("cull, far_side", [("back", False), ("front", True)])
+def test_refine_replaces_raster_values_by_the_exact_surface(cull, far_side):
+    scene = _scene(cull=cull)
+    depth, normal, uv, interior, hit = _analytic(scene, far_side)
+    layers, outside = _raster_like(scene, np.random.default_rng(5), far_side)
+    before = {name: layers[name].copy() for name in layers}
+    refine_layers(scene, layers)
+    assert np.abs(layers["depth"][hit] / depth[hit] - 1).max() < 1e-6
+    assert np.abs(layers["normal"][hit] - normal[hit]).max() < 1e-5
+    seam = np.abs(uv[..., 0] - 0.5) > 0.49               # u wraps at the seam: compare away from it
+    assert np.abs(layers["uv"][hit & ~seam] - uv[hit & ~seam]).max() < 1e-5
+    # No exact root beside a raster pixel the sphere does not cover: the raster's values stay.
+    for name in ("depth", "normal", "uv"):
+        assert np.array_equal(layers[name][tuple(outside)], before[name][tuple(outside)])
+    assert np.array_equal(layers["id"], before["id"]) and np.array_equal(layers["color"], before["color"])
+    assert np.isinf(layers["depth"][~hit & (layers["id"] < 0)]).all()
+
+
+def test_refine_without_an_id_layer_matches_by_depth():
+    scene = _scene()
+    depth, normal, _, _, hit = _analytic(scene)
+    layers, _ = _raster_like(scene, np.random.default_rng(6))
+    del layers["id"], layers["uv"]
+    refine_layers(scene, layers)
+    assert np.abs(layers["depth"][hit] / depth[hit] - 1).max() < 1e-6
+    assert np.abs(layers["normal"][hit] - normal[hit]).max() < 1e-5
+
+
+def test_refine_on_a_rotated_and_stretched_sphere():
+    """An ellipsoid (scale [1.4, 0.6, 0.9], rotated): its analytic depth by the quadric
+    in model space, written out here."""
+    text = SPHERE_SCENE.format(width=48, height=40, samples=1, radius=1.0, tessellation="[16, 8]",
+                               tx=0.1, ty=0.2, tz=-0.3, cull="back")
+    scene = parse_scene(text + "scale = [1.4, 0.6, 0.9]\nrotate = { axis = [1.0, 2.0, 0.5], angle = 35.0 }\n")
+    cam = scene.camera
+    eye, lookat, vup = (np.array(x, float) for x in (cam.eye, cam.lookat, cam.vup))
+    w = (eye - lookat) / np.linalg.norm(eye - lookat)
+    u = np.cross(vup, w) / np.linalg.norm(np.cross(vup, w))
+    v = np.cross(w, u)
+    half, W, H = np.tan(np.radians(cam.fov) / 2), 48, 40
+    x = (2 * (np.arange(W) + 0.5) / W - 1) * half * W / H
+    y = (1 - 2 * (np.arange(H) + 0.5) / H) * half
+    d = -w + x[None, :, None] * u + y[:, None, None] * v
+    d /= np.linalg.norm(d, axis=2, keepdims=True)
+    k = np.array([1.0, 2.0, 0.5]) / np.linalg.norm([1.0, 2.0, 0.5])
+    a = np.radians(35.0)
+    cross = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    rotation = np.eye(3) + np.sin(a) * cross + (1 - np.cos(a)) * cross @ cross
+    inverse = np.diag(1 / np.array([1.4, 0.6, 0.9])) @ rotation.T
+    o_model = inverse @ (eye - np.array([0.1, 0.2, -0.3]))
+    d_model = d @ inverse.T
+    qa, qb, qc = (d_model * d_model).sum(2), 2 * (d_model @ o_model), o_model @ o_model - 1.0
+    disc = qb * qb - 4 * qa * qc
+    hit = disc > 0
+    with np.errstate(invalid="ignore"):
+        depth = (-qb - np.sqrt(disc)) / (2 * qa) * (d @ -w)
+    rng = np.random.default_rng(11)
+    layers = {"depth": np.where(hit, depth * (1 + rng.uniform(-0.02, 0.02, hit.shape)), np.inf).astype(np.float32),
+              "id": np.where(hit, 0, -1).astype(np.int32)}
+    refine_layers(scene, layers)
+    assert hit.sum() > 200
+    assert np.abs(layers["depth"][hit] / depth[hit] - 1).max() < 1e-6
+
+
+def test_a_root_far_from_the_raster_depth_is_not_taken():
+    """A raster depth far from every root (another surface's, not this one's): kept."""
+    scene = _scene()
+    layers, _ = _raster_like(scene, np.random.default_rng(7))
+    hit = layers["id"] >= 0
+    layers["depth"][hit] = 50.0
+    refine_layers(scene, layers)
+    assert (layers["depth"][hit] == 50.0).all()
+
+
+def test_only_the_layers_present_are_touched():
+    scene = _scene()
+    layers, _ = _raster_like(scene, np.random.default_rng(8))
+    colour_and_id = {"color": layers["color"], "id": layers["id"].copy()}
+    refine_layers(scene, colour_and_id)
+    assert sorted(colour_and_id) == ["color", "id"]
+
+
+def _exr_depth(renderer, scene, tmp_path, exact=True):
+    import OpenEXR
+
+    from vkpipe.outputs import render_outputs
+
+    if exact:
+        files = render_outputs(renderer, scene, tmp_path / "d.exr", ("depth", "normal", "uv"))
+        data = files[tmp_path / "d.exr"]
+    else:
+        from vkpipe.exr import encode_exr
+
+        data = encode_exr(renderer.render_layers(scene, ("depth", "normal", "uv"), exact=False),
+                          ("depth", "normal", "uv"))
+    channels = OpenEXR.File(io.BytesIO(data), separate_channels=True).channels()
+    return {name: channel.pixels for name, channel in channels.items()}
+
+
+@pytest.mark.parametrize("options", [
+    {}, {"samples": 4}, {"tessellation": '"auto"'}, {"radius": 0.6, "centre": (-0.5, 0.3, 1.0)},
+])
+def test_an_exr_depth_aov_of_a_sphere_is_its_analytic_depth(renderer, tmp_path, options):
+    """The acceptance check: 1e-4 relative at every interior pixel, through the EXR file."""
+    if not hasattr(renderer, "render_layers"):
+        pytest.fail("Renderer.render_layers is not there yet")
+    scene = _scene(**options)
+    depth, normal, uv, interior, hit = _analytic(scene)
+    assert interior.sum() > 300
+    pixels = _exr_depth(renderer, scene, tmp_path)
+    relative = np.abs(pixels["Z"][interior] / depth[interior] - 1)
+    assert relative.max() <= 1e-4, relative.max()
+    assert np.isinf(pixels["Z"][~hit]).all() or (~hit & np.isfinite(pixels["Z"])).sum() <= hit.sum() * 0.02
+    n = np.stack([pixels[f"N.{axis}"] for axis in "XYZ"], axis=2)
+    assert np.abs(n[interior] - normal[interior]).max() < 1e-4
+
+
+def test_the_raster_depth_alone_is_not_that_exact(renderer, tmp_path):
+    """The check above can fail: a coarse sphere's raster depth is off by more than 1e-4."""
+    if not hasattr(renderer, "render_layers"):
+        pytest.fail("Renderer.render_layers is not there yet")
+    scene = _scene()
+    depth, _, _, interior, _ = _analytic(scene)
+    pixels = _exr_depth(renderer, scene, tmp_path, exact=False)
+    assert np.abs(pixels["Z"][interior] / depth[interior] - 1).max() > 1e-3
+
+
+def test_refine_at_a_larger_size():
+    """320 x 240 (more rays than one chunk of the reference's): every covered pixel exact."""
+    scene = _scene(width=320, height=240)
+    depth, _, _, _, hit = _analytic(scene)
+    layers, _ = _raster_like(scene, np.random.default_rng(9))
+    refine_layers(scene, layers)
+    assert np.abs(layers["depth"][hit] / depth[hit] - 1).max() < 1e-6
