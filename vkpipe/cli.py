@@ -35,8 +35,9 @@ def _parser() -> argparse.ArgumentParser:
     render = commands.add_parser("render", help="render a scene file to a PNG")
     render.add_argument("scene", nargs="+", help="scene file(s) (TOML)")
     render.add_argument("-o", "--output", required=True,
-                        help="output PNG; for several frames out_####.png, out.gif or out.mp4; for "
-                             "several scenes a path with {name} (the scene file's name, e.g. out/{name}.png)")
+                        help="output .png or .exr; for several frames out_####.png (or out.gif, out.mp4); "
+                             "for several scenes a path with {name} (the scene file's name, e.g. "
+                             "out/{name}.png); for a --sweep a path with {sweep} (the value's index)")
     render.add_argument("--frames", metavar="START:STOP",
                         help="render frames START..STOP-1 of an animated scene (default: its [animation] "
                              "range when the output is a pattern, GIF or MP4)")
@@ -46,6 +47,15 @@ def _parser() -> argparse.ArgumentParser:
     render.add_argument("-D", dest="define", action="append", default=[], metavar="KEY.PATH=VALUE",
                         help="set any scene key as if the file said it, the value in TOML syntax "
                              "(-D camera.fov=30 -D \"object[1].material.kd=[1,0,0]\"); repeatable")
+    render.add_argument("--sweep", metavar="KEY.PATH=START:STOP:COUNT",
+                        help="render COUNT variants of each scene, KEY.PATH set to each of COUNT values from "
+                             "START to STOP (both included), as -D would; {sweep} in -o is the value's index")
+    render.add_argument("--aov", metavar="depth,normal,id,uv",
+                        help="also write these layers: in the EXR, or beside a PNG as OUT.NAME.exr")
+    _add_cluster_options(render)
+    render.add_argument("--chunk-frames", type=int, metavar="N",
+                        help="frames per task of a batch (default: vkpipe.batch.CHUNK_FRAMES)")
+    render.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     render.add_argument("--stats", action="store_true", help="print timings and tessellation as JSON")
     render.add_argument("--device", help="substring of the Vulkan device name")
     render.add_argument("--reference", action="store_true",
@@ -84,6 +94,7 @@ def _parser() -> argparse.ArgumentParser:
     study.add_argument("--size", type=int, help="image width and height (default per study)")
     study.add_argument("--scene", metavar="SCENE",
                        help="translucency: your scene file instead of the built-in scenes")
+    _add_cluster_options(study)
     bench = commands.add_parser(
         "bench", help="accuracy against speed: sweep tessellation, shading and MSAA, chart the error",
         description="For each scene: fixed [M, N] tessellations and auto at tolerances 4..0.25 px, "
@@ -101,7 +112,34 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--versus", metavar="M,N",
                        help="also time auto at 0.5 px against fixed [M, N] per object, frames interleaved")
     bench.add_argument("--device", help="substring of the Vulkan device name")
+    _add_cluster_options(bench)
     return parser
+
+
+def _add_cluster_options(parser: argparse.ArgumentParser) -> None:
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("-j", "--jobs", type=int, metavar="N",
+                       help="render on N local worker processes (a Dask LocalCluster)")
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="render on the Dask cluster of this scheduler (tcp://HOST:8786)")
+
+
+@contextlib.contextmanager
+def _client(args: argparse.Namespace) -> Iterator[object]:
+    """The Dask client of --jobs / --scheduler (None without either)."""
+    if args.jobs is not None and args.jobs < 1:
+        raise SceneError(f"--jobs must be >= 1, got {args.jobs}")
+    if args.jobs is None and args.scheduler is None:
+        yield None
+        return
+    from .batch import open_client
+
+    with open_client(args.jobs, args.scheduler) as client:
+        yield client
+
+
+def _on_client(client) -> dict:
+    return {} if client is None else {"client": client}
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -124,14 +162,61 @@ def _bench(args: argparse.Namespace) -> int:
         raise SceneError(f"output {args.output!r} is not a folder")
     from .tools.accuracy import run
 
-    run(args.scenes, out, quick=args.quick, frames=args.frames, width=args.width, height=args.height,
-        device=args.device, versus_grid=versus)
+    with _client(args) as client:
+        run(args.scenes, out, quick=args.quick, frames=args.frames, width=args.width, height=args.height,
+            device=args.device, versus_grid=versus, **_on_client(client))
     return 0
 
 
 def _render(args: argparse.Namespace) -> int:
+    if args.chunk_frames is not None and args.chunk_frames < 1:
+        raise SceneError(f"--chunk-frames must be >= 1, got {args.chunk_frames}")
+    if args.reference or args.output.lower().endswith((".gif", ".mp4")):
+        return _render_serial(args)
+    from .batch import ValidationFailure, close_process_renderer, file_jobs, run_jobs
+    from .outputs import parse_aovs
+
+    if args.supersample is not None:
+        raise SceneError("--supersample needs --reference (for MSAA use --samples)")
+    if args.jobs is not None and args.jobs < 1:
+        raise SceneError(f"--jobs must be >= 1, got {args.jobs}")
+    started = time.perf_counter()
+    aovs = parse_aovs(args.aov)
+    # Every scene, variant and frame is read and checked (and refused) before any renders.
+    jobs = file_jobs(args.scene, args.output, frames=args.frames, defines=args.define, sweep=args.sweep,
+                     width=args.width, height=args.height, samples=args.samples, aovs=aovs)
+    single = len(jobs) == 1 and len(jobs[0].frame_list()) == 1
+    written: list = []
+    progress = None if args.quiet else ("bar" if sys.stderr.isatty() else "log")
+    try:
+        measured = run_jobs(jobs, aovs=aovs, jobs=args.jobs, scheduler=args.scheduler,
+                            chunk_frames=args.chunk_frames, progress=progress, stats=args.stats and single,
+                            device=args.device, written=written)
+    except ValidationFailure as failure:
+        for text in failure.messages:
+            print(one_line(f"vkpipe: validation: {text}"), file=sys.stderr)
+        raise VkpipeError(f"{len(failure.messages)} Vulkan validation message(s){failure.where}") from None
+    finally:
+        close_process_renderer()
+    if args.stats:
+        total_ms = round((time.perf_counter() - started) * 1e3, 3)
+        if single:
+            print(json.dumps({**measured[0][1], "process_ms": total_ms}))
+        else:
+            print(json.dumps({"frames": sum(len(job.frame_list()) for job in jobs),
+                              "files": [str(p) for p in written], "total_ms": total_ms}))
+    return 0
+
+
+def _render_serial(args: argparse.Namespace) -> int:
+    """--reference, a GIF or an MP4: one process, scene after scene."""
     from .scene import load_scene, with_overrides
 
+    for option, given in (("--jobs", args.jobs), ("--scheduler", args.scheduler), ("--sweep", args.sweep),
+                          ("--aov", args.aov)):
+        if given is not None:
+            what = "--reference" if args.reference else "a .gif or .mp4 output"
+            raise SceneError(f"{option} does not apply to {what} (write .png or .exr files)")
     paths = args.scene
     if len(paths) > 1 and "{name}" not in args.output:
         raise SceneError(f"-o {args.output!r} must hold {{name}} for {len(paths)} scenes (e.g. out/{{name}}.png)")
@@ -139,7 +224,6 @@ def _render(args: argparse.Namespace) -> int:
     twice = sorted({o for o in outputs if outputs.count(o) > 1})
     if twice:
         raise SceneError(f"two scenes would write {twice[0]!r}: their files have the same name")
-    # Every scene is read (and refused) before any is rendered.
     scenes = [with_overrides(load_scene(path, overrides=args.define), width=args.width, height=args.height,
                              samples=args.samples) for path in paths]
     for scene, output in zip(scenes, outputs):
@@ -150,42 +234,25 @@ def _render(args: argparse.Namespace) -> int:
 
 
 def _render_scene(args: argparse.Namespace, scene) -> int:
-    from .imageio import check_output_path, write_png
+    from .imageio import check_output_path
 
     started = time.perf_counter()
-    if args.frames is None and not _is_sequence_output(args.output):
-        check_output_path(args.output)
     if args.supersample is not None and not args.reference:
         raise SceneError("--supersample needs --reference (for MSAA use --samples)")
     if args.supersample is not None and not 1 <= args.supersample <= 64:
         raise SceneError(f"--supersample must be between 1 and 64, got {args.supersample}")
     if args.frames is not None or _is_sequence_output(args.output):
         return _render_frames(args, scene)
-    stats: dict = {}
-    if args.reference:
-        # Traced and written band by band: memory stays bounded at any image size.
-        from .reference.render import write_reference_png
+    check_output_path(args.output)
+    # Traced and written band by band: memory stays bounded at any image size.
+    from .reference.render import write_reference_png
 
-        with _output_errors(args.output):
-            write_reference_png(scene, args.output, args.supersample or 1)
-        if args.stats:
-            stats.update({"reference": True, "supersample": args.supersample or 1,
-                          "width": scene.image.width, "height": scene.image.height,
-                          "total_ms": round((time.perf_counter() - started) * 1e3, 3)})
-            print(json.dumps(stats))
-        return 0
-    from .renderer import Renderer
-
-    with Renderer(args.device) as renderer:
-        pixels = renderer.render(scene, stats=stats if args.stats else None)
-    _raise_on_validation(renderer)
-    write_start = time.perf_counter()
     with _output_errors(args.output):
-        write_png(args.output, pixels)
+        write_reference_png(scene, args.output, args.supersample or 1)
     if args.stats:
-        stats["write_ms"] = round((time.perf_counter() - write_start) * 1e3, 3)
-        stats["process_ms"] = round((time.perf_counter() - started) * 1e3, 3)
-        print(json.dumps(stats))
+        print(json.dumps({"reference": True, "supersample": args.supersample or 1,
+                          "width": scene.image.width, "height": scene.image.height,
+                          "total_ms": round((time.perf_counter() - started) * 1e3, 3)}))
     return 0
 
 
@@ -244,7 +311,8 @@ def _study(args: argparse.Namespace) -> int:
         scene = load_scene(args.scene)        # bad input fails before any work
     if os.path.exists(args.output) and not os.path.isdir(args.output):
         raise SceneError(f"output {args.output!r} is not a folder")
-    run([args.name], args.output, quick=args.quick, size=args.size, scene=scene)
+    with _client(args) as client:
+        run([args.name], args.output, quick=args.quick, size=args.size, scene=scene, **_on_client(client))
     return 0
 
 

@@ -1,0 +1,206 @@
+"""Batches on Dask distributed: the client, the worker plugin, the tasks and the faults.
+
+``open_client(jobs=N)`` starts a LocalCluster of N worker processes (one thread each);
+``open_client(scheduler=ADDRESS)`` connects to a running scheduler. ``iter_chunks`` submits
+one task per chunk (batch_tasks.render_chunk) and hands each result back as it completes.
+
+Faults: a worker that dies mid-batch loses its tasks to the scheduler, which runs them
+again on another worker (up to distributed's ``allowed-failures``; a task that keeps
+killing workers is a ClusterError). No worker for ``grace`` seconds, or a scheduler that
+cannot be reached or goes away, is a ClusterError (exit 3) naming the address. A task's
+own error (a SceneError of a frame, a validation message) stops the batch with that error.
+Dask and distributed are imported only inside these functions.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import time
+import uuid
+from typing import Any, Iterator, Sequence
+
+from .errors import ClusterError, VkpipeError
+
+CONNECT_TIMEOUT_S = 10.0        # to reach a scheduler (VKPIPE_SCHEDULER_TIMEOUT overrides)
+WORKER_GRACE_S = 30.0           # with no worker this long, the batch fails (VKPIPE_WORKER_GRACE)
+_POLL_S = 0.05
+_CHECK_S = 1.0
+_QUIET_LOGGERS = ("distributed", "tornado", "asyncio", "bokeh")
+
+
+def _seconds(variable: str, default: float) -> float:
+    text = os.environ.get(variable)
+    try:
+        return float(text) if text else default
+    except ValueError:
+        return default
+
+
+def connect_timeout() -> float:
+    return _seconds("VKPIPE_SCHEDULER_TIMEOUT", CONNECT_TIMEOUT_S)
+
+
+def worker_grace() -> float:
+    return _seconds("VKPIPE_WORKER_GRACE", WORKER_GRACE_S)
+
+
+@contextlib.contextmanager
+def quiet_logs() -> Iterator[None]:
+    """distributed logs a killed worker, a restart, a closing cluster on stderr: a batch
+    reports on its own terms (one line, exit code), so those are kept below CRITICAL
+    (VKPIPE_DEBUG=1 leaves them)."""
+    if os.environ.get("VKPIPE_DEBUG"):
+        yield
+        return
+    loggers = [logging.getLogger(name) for name in _QUIET_LOGGERS]
+    levels = [logger.level for logger in loggers]
+    for logger in loggers:
+        logger.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        for logger, level in zip(loggers, levels):
+            logger.setLevel(level)
+
+
+@contextlib.contextmanager
+def open_client(jobs: int | None = None, scheduler: str | None = None, *,
+                timeout: float | None = None) -> Iterator[Any]:
+    """A distributed.Client: on a LocalCluster of ``jobs`` worker processes (one thread
+    each), or on the scheduler at ``scheduler`` (``tcp://HOST:8786``); None for neither
+    (a serial batch). ClusterError naming the address when it cannot be reached."""
+    if jobs is not None and scheduler is not None:
+        raise VkpipeError("give jobs or scheduler, not both")
+    if jobs is None and scheduler is None:
+        yield None
+        return
+    with quiet_logs(), contextlib.ExitStack() as stack:
+        from distributed import Client
+
+        if scheduler is not None:
+            limit = connect_timeout() if timeout is None else timeout
+            try:
+                client = Client(scheduler, timeout=limit, set_as_default=False)
+            except (OSError, TimeoutError) as error:
+                raise ClusterError(f"cannot reach the Dask scheduler at {scheduler}: {error}") from None
+            except ValueError as error:      # an address distributed cannot parse
+                raise ClusterError(f"cannot reach the Dask scheduler at {scheduler}: {error}") from None
+            stack.callback(_close_quietly, client)
+        else:
+            from distributed import LocalCluster
+
+            if jobs < 1:
+                raise VkpipeError(f"jobs must be >= 1, got {jobs}")
+            cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, worker_dashboard_address=None,
+                                   silence_logs=logging.CRITICAL + 1 if not os.environ.get("VKPIPE_DEBUG")
+                                   else logging.WARNING)
+            stack.callback(_close_quietly, cluster)
+            client = Client(cluster, set_as_default=False)
+            stack.callback(_close_quietly, client)
+        yield client
+
+
+def _close_quietly(thing) -> None:
+    with contextlib.suppress(Exception):
+        thing.close()
+
+
+def address_of(client) -> str:
+    try:
+        return client.scheduler.address
+    except AttributeError:
+        return str(getattr(client, "scheduler", "the scheduler"))
+
+
+def register_renderer(client, device: str | None = None) -> None:
+    """Give each worker (also those that join later) one Renderer for its life."""
+    from . import batch_tasks
+
+    validation = bool(os.environ.get("VKPIPE_VALIDATION")) if os.environ.get("VKPIPE_VALIDATION") else None
+    plugin = batch_tasks.RendererPlugin(device=device, validation=validation)
+    try:
+        client.register_plugin(plugin, name=batch_tasks.PLUGIN_NAME)   # idempotent: the class says so
+    except (OSError, TimeoutError) as error:
+        raise ClusterError(f"lost the Dask scheduler at {address_of(client)}: {error}") from None
+
+
+def worker_count(client) -> int:
+    """The workers the scheduler knows now (ClusterError when it cannot be asked)."""
+    try:
+        return len(client.nthreads())
+    except (OSError, TimeoutError) as error:
+        raise ClusterError(f"lost the Dask scheduler at {address_of(client)}: {error}") from None
+
+
+def iter_chunks(client, work: Sequence[tuple[Any, Sequence[int | None]]], task_options: dict, *,
+                device: str | None = None, grace: float | None = None) -> Iterator[tuple[int, list]]:
+    """Submit one task per (job, frames) of ``work``; yield (position in work, results) as
+    each completes (any order). Raises the first task's error, or ClusterError; the tasks
+    left are cancelled when the caller stops early."""
+    from distributed import as_completed
+    from distributed.client import FutureCancelledError
+
+    from .batch_tasks import render_chunk
+
+    grace = worker_grace() if grace is None else grace
+    address = address_of(client)
+    with quiet_logs():
+        register_renderer(client, device)
+        batch = uuid.uuid4().hex[:12]
+        futures = {}
+        for index, (job, frames) in enumerate(work):
+            first = frames[0] if frames[0] is not None else 0
+            key = f"vkpipe-{job.name}-{job.sweep if job.sweep is not None else ''}-{first}-{batch}-{index}"
+            future = client.submit(render_chunk, job, list(frames), **task_options, key=key, pure=False)
+            futures[future] = index
+        pending = as_completed(list(futures), loop=client.loop)
+        no_workers_since = None
+        next_check = time.monotonic() + _CHECK_S
+        try:
+            while not pending.is_empty():
+                done = pending.next_batch(block=False)
+                for future in done:
+                    index = futures.pop(future)
+                    results = _result(future, address, FutureCancelledError)
+                    future.release()
+                    yield index, results
+                if done:
+                    continue
+                now = time.monotonic()
+                if now >= next_check:
+                    next_check = now + _CHECK_S
+                    if client.status not in ("running", "connecting", "newly-created"):
+                        raise ClusterError(f"lost the Dask scheduler at {address}")
+                    if worker_count(client):
+                        no_workers_since = None
+                    elif no_workers_since is None:
+                        no_workers_since = now
+                    elif now - no_workers_since > grace:
+                        raise ClusterError(f"no Dask worker at {address} for {grace:g} s")
+                time.sleep(_POLL_S)
+        finally:
+            if futures:
+                with contextlib.suppress(Exception):
+                    client.cancel(list(futures), force=True)
+
+
+def _result(future, address: str, cancelled_error: type) -> list:
+    from distributed.scheduler import KilledWorker
+
+    try:
+        return future.result()
+    except KilledWorker as error:
+        raise ClusterError(f"a task of the batch was on {_allowed_failures()} workers that died, at {address} "
+                           f"({error})") from None
+    except cancelled_error:
+        raise ClusterError(f"lost the Dask scheduler at {address}: the batch's tasks were cancelled") from None
+    except (OSError, TimeoutError) as error:
+        raise ClusterError(f"lost the Dask scheduler at {address}: {error}") from None
+
+
+def _allowed_failures() -> int:
+    import dask
+
+    return int(dask.config.get("distributed.scheduler.allowed-failures", 3)) + 1
