@@ -115,6 +115,31 @@ def render_outputs(renderer: Any, scene: "Scene | str | os.PathLike", path: str 
     return encode_layers(scene, out, layers, aovs)
 
 
+def reference_outputs(scene: "Scene | str | os.PathLike", path: str | os.PathLike, aovs: Sequence[str] = (),
+                      supersample: int = 1) -> dict[Path, bytes]:
+    """As :func:`render_outputs`, from the exact ray-cast reference (vkpipe.reference):
+    ``supersample`` x ``supersample`` rays per pixel for the colour, one ray through each
+    pixel centre for the AOVs. An 8-bit PNG holds the pixels of write_reference_png."""
+    from .reference.layers import reference_aovs, reference_colour
+    from .reference.render import render_reference, to_uint8
+
+    if not hasattr(scene, "image"):
+        from .scene import load_scene
+
+        scene = load_scene(scene)
+    out, aovs = Path(path), parse_aovs(aovs)
+    suffix = out.suffix.lower()
+    if suffix not in OUTPUT_SUFFIXES:
+        raise SceneError(f"output {str(out)!r} must end in {' or '.join(OUTPUT_SUFFIXES)}")
+    if suffix == ".png" and _bits(scene) == 8:
+        files = {out: encode_png(to_uint8(render_reference(scene, supersample)))}
+        if aovs:
+            files.update(encode_aov_files(out, reference_aovs(scene, aovs), aovs))
+        return files
+    layers = {"color": reference_colour(scene, supersample), **reference_aovs(scene, aovs)}
+    return encode_layers(scene, out, layers, aovs)
+
+
 def encode_layers(scene: "Scene", path: str | os.PathLike, layers: Mapping[str, np.ndarray],
                   aovs: Sequence[str] = ()) -> dict[Path, bytes]:
     """The files of a render to ``path`` from its float ``layers`` (render_layers' dict:
