@@ -57,11 +57,17 @@ __all__ = ["FIELDS", "FRONT_FACTOR", "SAMPLES", "SHADINGS", "SILHOUETTE_SLACK_PX
 
 def run(scene_paths: Sequence[str], out_dir: str, *, quick: bool = False, frames: int = 10,
         width: int | None = None, height: int | None = None, device: str | None = None,
-        versus_grid: tuple[int, int] | None = None, echo: Callable[[str], None] = print) -> dict:
+        versus_grid: tuple[int, int] | None = None, echo: Callable[[str], None] = print,
+        client=None) -> dict:
     """``vkpipe bench``: sweep each scene, write <name>.csv and <name>.png per scene and
-    summary.md (the Pareto proof) in ``out_dir``; returns {"rows", "proof", "versus"}."""
+    summary.md (the Pareto proof) in ``out_dir``; returns {"rows", "proof", "versus"}.
+
+    With ``client`` (a distributed.Client), each scene's sweep (and its ``versus``) is one
+    task on the workers, each on the Renderer its worker keeps (made on ``device`` unless
+    the worker has one already); the files are written here, the
+    same rows and numbers as without a client apart from the timing columns (gpu_ms,
+    frame_ms, and versus' times: measured while the other workers render too)."""
     from ..extras import check
-    from ..renderer import Renderer
     from ..scene import load_scene, with_overrides
 
     # Before the sweep, which takes minutes: it ends in charts and reports FLIP.
@@ -72,21 +78,21 @@ def run(scene_paths: Sequence[str], out_dir: str, *, quick: bool = False, frames
     scenes = [(Path(p).stem, with_overrides(load_scene(p), width=width, height=height)) for p in scene_paths]
     all_rows: list[dict] = []
     head_to_head = {}
-    with Renderer(device) as renderer:
-        for name, scene in scenes:
-            rows = sweep(scene, renderer, config, name=name)
-            all_rows += rows
-            write_csv(rows, out / f"{name}.csv")
-            image = scene.image
-            write_chart(rows, out / f"{name}.png",
-                        title=f"{name}: {image.width}x{image.height}, {len(scene.objects)} object(s), "
-                              f"{renderer.device_name}")
-            echo(f"wrote {out / (name + '.csv')} and {out / (name + '.png')}")
-            if versus_grid is not None:
-                head_to_head[name] = versus(renderer, scene, versus_grid, tolerance=0.5,
-                                            frames=max(frames, 1))
-        messages = renderer.validation_messages
-        device_name = renderer.device_name
+    messages: list[str] = []
+    device_name = ""
+    for index, measured in enumerate(_measured(scenes, config, versus_grid, frames, device, client)):
+        name, scene = scenes[index]
+        rows, device_name = measured["rows"], measured["device_name"]
+        messages += measured["messages"]
+        all_rows += rows
+        write_csv(rows, out / f"{name}.csv")
+        image = scene.image
+        write_chart(rows, out / f"{name}.png",
+                    title=f"{name}: {image.width}x{image.height}, {len(scene.objects)} object(s), "
+                          f"{device_name}")
+        echo(f"wrote {out / (name + '.csv')} and {out / (name + '.png')}")
+        if measured["versus"] is not None:
+            head_to_head[name] = measured["versus"]
     table = proof(all_rows)
     text = [f"# Accuracy sweep: {', '.join(n for n, _ in scenes)}\n\n",
             f"Device: {device_name}. Points per scene: {len(config.points())}; frames per "
@@ -110,3 +116,43 @@ def run(scene_paths: Sequence[str], out_dir: str, *, quick: bool = False, frames
         from ..errors import VkpipeError
         raise VkpipeError(f"{len(messages)} Vulkan validation message(s)")
     return {"rows": all_rows, "proof": table, "versus": head_to_head}
+
+
+def measure_scene(renderer, name: str, scene, config: SweepConfig, versus_grid: tuple[int, int] | None,
+                  frames: int, *, progress: bool = True, since: int | None = None) -> dict:
+    """One scene's sweep (and versus) on ``renderer``: {"rows", "versus", "device_name",
+    "messages"}, the messages being the validation layer's during this scene (or since
+    message number ``since``)."""
+    before = len(renderer.validation_messages) if since is None else since
+    rows = sweep(scene, renderer, config, name=name, progress=progress)
+    head_to_head = None
+    if versus_grid is not None:
+        head_to_head = versus(renderer, scene, versus_grid, tolerance=0.5, frames=max(frames, 1))
+    return {"rows": rows, "versus": head_to_head, "device_name": renderer.device_name,
+            "messages": renderer.validation_messages[before:]}
+
+
+def scene_task(name: str, scene, config: SweepConfig, versus_grid: tuple[int, int] | None,
+               frames: int) -> dict:
+    """measure_scene on a Dask worker, on the Renderer that worker keeps."""
+    from .on_client import worker_renderer
+
+    return measure_scene(worker_renderer(), name, scene, config, versus_grid, frames, progress=False)
+
+
+def _measured(scenes, config: SweepConfig, versus_grid, frames: int, device: str | None, client):
+    """Each scene's measure_scene result, in order: here on one Renderer, or as tasks on
+    ``client``'s workers."""
+    if client is not None:
+        from .on_client import run_in_order
+
+        yield from run_in_order(client, scene_task, [(name, scene, config, versus_grid, frames)
+                                                     for name, scene in scenes], label="bench", device=device)
+        return
+    from ..renderer import Renderer
+
+    with Renderer(device) as renderer:
+        for index, (name, scene) in enumerate(scenes):
+            # The first scene's messages include the renderer's own creation.
+            yield measure_scene(renderer, name, scene, config, versus_grid, frames,
+                                since=0 if index == 0 else None)

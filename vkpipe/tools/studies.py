@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from ..errors import SceneError
+from ..imageio import write_atomically
 from .study_common import log
 from .study_depth import study_zfight
 from .study_geometry import study_behind, study_culling, study_degenerate, study_translucency
@@ -84,13 +85,20 @@ def check_scene_studies(names: Sequence[str]) -> None:
 
 
 def run(names: Sequence[str], out_dir: str | Path = ".", *, quick: bool = False,
-        size: int | None = None, renderer=None, scene=None) -> dict[str, dict]:
+        size: int | None = None, renderer=None, scene=None, client=None) -> dict[str, dict]:
     """Run the named studies on one warm Renderer (made here unless given), writing
     into ``out_dir`` (default: the current folder); with ``scene`` (a loaded
-    Scene), on that scene, for the studies of SCENE_STUDIES only."""
+    Scene), on that scene, for the studies of SCENE_STUDIES only.
+
+    With ``client`` (a distributed.Client), each study is one task on the workers, on the
+    Renderer its worker keeps; it writes into a folder of its own there and returns the
+    files' bytes, which are written here: the same CSV and PNG files as without a client,
+    apart from what a study times (translucency's ms per frame)."""
     selected = [s for name in names for s in resolve(name)]
     if scene is not None:
         check_scene_studies(selected)
+    if renderer is not None and client is not None:
+        raise ValueError("studies.run takes a renderer or a client, not both")
     from ..extras import check
 
     # Before the first study renders anything: each ends in a chart.
@@ -98,12 +106,28 @@ def run(names: Sequence[str], out_dir: str | Path = ".", *, quick: bool = False,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, dict] = {}
+    extra = {} if scene is None else {"scene": scene}
+
+    if client is not None:
+        from .on_client import run_in_order
+
+        for name in selected:
+            log(f"{name}: sent to the workers{' (quick)' if quick else ''}")
+        start = time.perf_counter()
+        done = run_in_order(client, study_task, [(name, quick, size, extra) for name in selected],
+                            label="study")
+        for name, (result, files) in zip(selected, done):
+            for file_name, data in files.items():
+                write_atomically(out / file_name, lambda handle, data=data: handle.write(data))
+            results[name] = result
+            log(f"{name}: {result['headline']} ({time.perf_counter() - start:.1f} s since sent) -> "
+                f"{out / (name + '.csv')}, {out / (name + '.png')}")
+        return results
 
     def go(r) -> None:
         for name in selected:
             start = time.perf_counter()
             log(f"{name}: running{' (quick)' if quick else ''}")
-            extra = {} if scene is None else {"scene": scene}
             results[name] = STUDIES[name](r, out, quick=quick, size=size, **extra)
             log(f"{name}: {results[name]['headline']} ({time.perf_counter() - start:.1f} s) -> "
                 f"{out / (name + '.csv')}, {out / (name + '.png')}")
@@ -116,3 +140,22 @@ def run(names: Sequence[str], out_dir: str | Path = ".", *, quick: bool = False,
         with Renderer() as r:
             go(r)
     return results
+
+
+def study_task(name: str, quick: bool, size: int | None, extra: dict) -> tuple[dict, dict[str, bytes]]:
+    """One study on a Dask worker, on the Renderer that worker keeps: (its result, the
+    bytes of every file it wrote, by name). Vulkan validation messages fail it."""
+    import tempfile
+
+    from ..errors import VkpipeError
+    from .on_client import worker_renderer
+
+    renderer = worker_renderer()
+    before = len(renderer.validation_messages)
+    with tempfile.TemporaryDirectory(prefix=f"vkpipe-study-{name}-") as folder:
+        result = STUDIES[name](renderer, Path(folder), quick=quick, size=size, **extra)
+        files = {path.name: path.read_bytes() for path in sorted(Path(folder).iterdir()) if path.is_file()}
+    messages = renderer.validation_messages[before:]
+    if messages:
+        raise VkpipeError(f"study {name}: {len(messages)} Vulkan validation message(s): {messages[0]}")
+    return result, files

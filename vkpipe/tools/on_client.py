@@ -1,0 +1,85 @@
+"""``vkpipe bench`` and ``vkpipe study`` on a Dask client: their independent pieces of work
+(a scene's sweep, a study) as tasks on the workers, the results gathered in order.
+
+A task runs on the worker's own Renderer (``vkpipe.batch.worker_renderer()``: the one a
+worker keeps for its life) and returns data, never writes: the client writes every file,
+so workers need no shared output folder. Dask and distributed are imported by the client
+the caller made; this module imports neither.
+"""
+from __future__ import annotations
+
+import contextlib
+import time
+import uuid
+from typing import Any, Callable, Iterator, Sequence
+
+from ..errors import ClusterError
+
+_POLL_S = 0.05        # how often a task is looked at
+_CHECK_S = 1.0        # how often the scheduler and its workers are
+
+
+def worker_renderer():
+    """The Renderer this worker keeps for its life (vkpipe.batch.worker_renderer)."""
+    from ..batch import worker_renderer as kept
+
+    return kept()
+
+
+def run_in_order(client, function: Callable, argument_lists: Sequence[tuple], *, label: str,
+                 device: str | None = None, grace: float | None = None) -> Iterator[Any]:
+    """Submit ``function(*arguments)`` for each of ``argument_lists`` to ``client`` at once,
+    then yield the results in the order given (each as soon as it and those before it
+    are done). The workers get vkpipe's renderer plugin first (one Renderer each for
+    life, on ``device``; vkpipe.batch_dask.register_renderer). A task that raises
+    re-raises here; a task lost with the workers that ran it, no worker for ``grace``
+    seconds (vkpipe.batch_dask.worker_grace), or a lost scheduler is a ClusterError
+    naming the scheduler's address. Tasks not yet done are cancelled when the caller
+    stops early."""
+    from ..batch_dask import address_of, quiet_logs, register_renderer, worker_count, worker_grace
+
+    grace = worker_grace() if grace is None else grace
+    address = address_of(client)
+    with quiet_logs():
+        register_renderer(client, device)
+        run = uuid.uuid4().hex[:8]
+        # pure=False: the same arguments twice (one scene given twice) are two tasks.
+        futures = [client.submit(function, *arguments, key=f"vkpipe-{label}-{index}-{run}", pure=False)
+                   for index, arguments in enumerate(argument_lists)]
+        try:
+            for future in futures:
+                no_workers_since = None
+                next_check = time.monotonic() + _CHECK_S
+                while not future.done():
+                    now = time.monotonic()
+                    if now >= next_check:
+                        next_check = now + _CHECK_S
+                        if client.status not in ("running", "connecting", "newly-created"):
+                            raise ClusterError(f"lost the Dask scheduler at {address}")
+                        if worker_count(client):
+                            no_workers_since = None
+                        elif no_workers_since is None:
+                            no_workers_since = now
+                        elif now - no_workers_since > grace:
+                            raise ClusterError(f"no Dask worker at {address} for {grace:g} s")
+                    time.sleep(_POLL_S)
+                yield _result(future, address)
+        finally:
+            left = [f for f in futures if not f.done()]
+            if left:
+                with contextlib.suppress(Exception):
+                    client.cancel(left, force=True)
+
+
+def _result(future, address: str) -> Any:
+    from distributed.client import FutureCancelledError
+    from distributed.scheduler import KilledWorker
+
+    try:
+        return future.result()
+    except KilledWorker as error:
+        raise ClusterError(f"a task was lost with every worker that ran it, at {address} ({error})") from None
+    except FutureCancelledError:
+        raise ClusterError(f"lost the Dask scheduler at {address}: the tasks were cancelled") from None
+    except (OSError, TimeoutError) as error:
+        raise ClusterError(f"lost the Dask scheduler at {address}: {error}") from None
