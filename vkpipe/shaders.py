@@ -100,6 +100,9 @@ GLSLANG_FLAGS = ("-V", "--target-env", "vulkan1.3")
 COMPOSITE_PROGRAM = ("fullscreen.vert", "composite.frag")
 """The OIT resolve and the depth peel's composite: one full-screen triangle."""
 
+AOV_FRAGMENT = "aov.frag"
+"""The AOV pass's fragment stage (vkpipe/aov_pass.py), drawn after surface.vert's textured variant."""
+
 
 @dataclass(frozen=True)
 class SpirvTarget:
@@ -142,13 +145,14 @@ def _target(stage: str, defines: tuple[str, ...] = ()) -> SpirvTarget:
 def spirv_targets() -> tuple[SpirvTarget, ...]:
     """Every SPIR-V file vkpipe reads, with what it is built from: the stages of each
     shading model, each textured model's stages again with ``-DTEXTURED`` (into
-    ``spirv/textured/``), the composite pass and the compute kernels. Each output once."""
+    ``spirv/textured/``), the composite pass, the AOV pass and the compute kernels. Each output once."""
     from .shading import MODELS, TEXTURED_DEFINE
 
     targets = [_target(stage) for model in MODELS.values() for stage in model.shaders]
     targets += [_target(stage, (TEXTURED_DEFINE,)) for model in MODELS.values() if model.textured
                 for stage in model.shaders]
-    targets += [_target(stage) for stage in COMPOSITE_PROGRAM + compute_kernels()]
+    targets += [_target(stage) for stage in COMPOSITE_PROGRAM + (AOV_FRAGMENT,) + compute_kernels()]
+    targets.append(_target("surface.vert", (TEXTURED_DEFINE,)))    # the AOV pass's vertex stage
     return tuple({target.output: target for target in targets}.values())
 
 
