@@ -20,7 +20,7 @@ import time
 import uuid
 from typing import Any, Iterator, Sequence
 
-from .errors import ClusterError, VkpipeError
+from .errors import ClusterError, SceneError, VkpipeError
 
 CONNECT_TIMEOUT_S = 10.0        # to reach a scheduler (VKPIPE_SCHEDULER_TIMEOUT overrides)
 WORKER_GRACE_S = 30.0           # with no worker this long, the batch fails (VKPIPE_WORKER_GRACE)
@@ -79,6 +79,7 @@ def open_client(jobs: int | None = None, scheduler: str | None = None, *,
         from distributed import Client
 
         if scheduler is not None:
+            check_address(scheduler)
             limit = connect_timeout() if timeout is None else timeout
             try:
                 client = Client(scheduler, timeout=limit, set_as_default=False)
@@ -100,6 +101,19 @@ def open_client(jobs: int | None = None, scheduler: str | None = None, *,
             client = Client(cluster, set_as_default=False)
             stack.callback(_close_quietly, client)
         yield client
+
+
+def check_address(address: str) -> None:
+    """A SceneError (bad input, exit 2) for an address distributed cannot parse."""
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    try:
+        scheme, location = parse_address(address)
+        if scheme in ("tcp", "tls", "ws", "wss"):
+            parse_host_port(location)
+    except (ValueError, TypeError) as error:
+        raise SceneError(f"--scheduler {address!r} is not a scheduler address: {error}",
+                         hint="e.g. tcp://HOST:8786") from None
 
 
 def _close_quietly(thing) -> None:

@@ -1,0 +1,78 @@
+"""Small scenes for the batch tests: an animated flag (its parameter and an object's
+position change every frame), a still sphere, and a sweepable camera."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+ANIMATED_FLAG = """
+[animation]
+frames = [0, 12]
+
+[image]
+width = 64
+height = 48
+background = [0.55, 0.7, 0.9]
+
+[camera]
+eye = [1.0, 0.6, 3.0]
+lookat = [1.0, 0.6, 0.0]
+near = 1.0
+far = 20.0
+
+[[light]]
+position = [5.0, 5.0, 5.0]
+
+[[object]]
+surface = "flag"
+W = 2.0
+H = 1.2
+D = 0.1
+K = 10.0
+phase = "0.4 * frame"
+tessellation = [60, 20]
+material = { kd = [0.15, 0.35, 0.8], ks = [0.3, 0.3, 0.3], shininess = 30.0 }
+
+[[object]]
+surface = "sphere"
+radius = 0.25
+translate = ["0.15 * frame", 0.6, 0.4]
+tessellation = [24, 12]
+material = { kd = [0.8, 0.3, 0.2] }
+"""
+
+STILL_SPHERE = """
+[image]
+width = 48
+height = 40
+
+[camera]
+eye = [0.0, 0.0, 5.0]
+fov = 40.0
+
+[[object]]
+surface = "sphere"
+tessellation = [24, 12]
+material = { kd = [0.2, 0.7, 0.3] }
+"""
+
+
+def write_scenes(folder: Path) -> dict[str, Path]:
+    """flag.toml and sphere.toml in ``folder``."""
+    paths = {"flag": folder / "flag.toml", "sphere": folder / "sphere.toml"}
+    paths["flag"].write_text(ANIMATED_FLAG)
+    paths["sphere"].write_text(STILL_SPHERE)
+    return paths
+
+
+def decoded(path: Path) -> np.ndarray:
+    """A PNG decoded by Pillow (not vkpipe's code)."""
+    from PIL import Image
+
+    with Image.open(path) as image:
+        return np.asarray(image.convert("RGB"))
+
+
+def files_of(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}

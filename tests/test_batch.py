@@ -1,0 +1,229 @@
+"""Batches on Dask distributed: byte-identical to serial, faults, the Python API.
+
+One LocalCluster of two worker processes is shared by this module (starting one costs
+seconds); the CLI tests with --jobs start their own, as a user's command does.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from batch_scenes import decoded, files_of, write_scenes
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run_cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    full_env = dict(os.environ, VKPIPE_VALIDATION="1", **(env or {}))
+    full_env.pop("VKPIPE_DEBUG", None)
+    return subprocess.run([sys.executable, "-m", "vkpipe", *args], capture_output=True, text=True,
+                          env=full_env, cwd=ROOT, timeout=240)
+
+
+@pytest.fixture(scope="module")
+def client():
+    from vkpipe.batch import open_client
+
+    with open_client(jobs=2) as shared:
+        yield shared
+
+
+@pytest.fixture(scope="module")
+def scenes(tmp_path_factory):
+    return write_scenes(tmp_path_factory.mktemp("scenes"))
+
+
+def test_jobs_2_frames_scenes_and_a_sweep_are_byte_identical_to_serial(tmp_path, scenes):
+    args = [str(scenes["flag"]), str(scenes["sphere"]), "--frames", "0:4", "--sweep", "camera.fov=30:50:3"]
+    serial, parallel = tmp_path / "serial", tmp_path / "jobs2"
+    for folder, extra in ((serial, []), (parallel, ["--jobs", "2"])):
+        folder.mkdir()
+        result = run_cli("render", *args, "-o", str(folder / "{name}_{sweep}_####.png"), *extra)
+        assert result.returncode == 0, result.stderr
+    expected = {f"{name}_{sweep}_{frame:04d}.png" for name in ("flag", "sphere") for sweep in range(3)
+                for frame in range(4)}
+    assert set(files_of(serial)) == expected
+    assert files_of(parallel) == files_of(serial)
+    # The frames differ from one another (the animation moves), and a sweep value is its -D.
+    flag = [decoded(serial / f"flag_1_{frame:04d}.png") for frame in range(4)]
+    assert all(np.any(a != b) for a, b in zip(flag, flag[1:]))
+    assert not np.array_equal(decoded(serial / "sphere_0_0000.png"), decoded(serial / "sphere_2_0000.png"))
+    by_define = tmp_path / "fov40.png"
+    result = run_cli("render", str(scenes["sphere"]), "-D", "camera.fov=40", "-o", str(by_define))
+    assert result.returncode == 0, result.stderr
+    assert by_define.read_bytes() == (serial / "sphere_1_0000.png").read_bytes()
+
+
+def test_render_many_on_a_client_yields_the_renders_in_key_order(client, scenes, renderer):
+    from vkpipe.batch import render_many
+    from vkpipe.scene import load_scene, scene_at
+
+    got = list(render_many({"a": scenes["flag"], "b": scenes["sphere"]}, frames=(2, 7), client=client,
+                           chunk_frames=2))
+    assert [key for key, _ in got] == [(name, frame) for name in "ab" for frame in range(2, 7)]
+    flag, sphere = load_scene(scenes["flag"]), load_scene(scenes["sphere"])
+    for (name, frame), image in got:
+        expected = renderer.render(scene_at(flag if name == "a" else sphere, frame))
+        assert image.dtype == np.uint8 and np.array_equal(image, expected), (name, frame)
+
+
+def test_render_many_writes_the_serial_files(client, scenes, tmp_path):
+    from vkpipe.batch import render_many
+
+    (tmp_path / "s").mkdir()
+    (tmp_path / "d").mkdir()
+    serial = render_many([scenes["flag"]], frames="0:6", output=str(tmp_path / "s" / "{name}_##.png"))
+    on_cluster = render_many([scenes["flag"]], frames=range(0, 6), output=str(tmp_path / "d" / "{name}_##.png"),
+                             client=client)
+    assert [p.name for p in serial] == [p.name for p in on_cluster] == [f"flag_{f:02d}.png" for f in range(6)]
+    assert files_of(tmp_path / "s") == files_of(tmp_path / "d")
+
+
+def test_a_worker_killed_mid_batch_is_replaced_and_every_file_is_identical(client, scenes, tmp_path):
+    from vkpipe.batch import render_many
+
+    frames = range(0, 12)
+    (tmp_path / "serial").mkdir()
+    (tmp_path / "killed").mkdir()
+    render_many([scenes["flag"]], frames=frames, output=str(tmp_path / "serial" / "f_####.png"))
+    out = tmp_path / "killed"
+    killed: dict = {}
+
+    def kill_a_busy_worker() -> None:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not killed:
+            busy = [worker for worker, keys in client.processing().items()
+                    if any(str(key).startswith("vkpipe-") for key in keys)]
+            if busy and any(out.glob("*.png")):
+                pid = client.run(os.getpid, workers=[busy[0]])[busy[0]]
+                killed.update(worker=busy[0], pid=pid, files_before=len(list(out.glob("*.png"))))
+                os.kill(pid, signal.SIGKILL)
+            time.sleep(0.005)
+
+    def slow_renders(on: bool) -> None:
+        # Each frame takes a while longer (the same pixels), so the batch is still running
+        # when the worker is killed; the worker started in its place renders at full speed.
+        from vkpipe.renderer import Renderer
+
+        if not on:
+            Renderer.render = getattr(Renderer.render, "__wrapped__", Renderer.render)
+            return
+        original = Renderer.render
+
+        def render(self, scene, **options):
+            time.sleep(0.15)
+            return original(self, scene, **options)
+
+        render.__wrapped__ = original
+        Renderer.render = render
+
+    client.run(slow_renders, True)
+    thread = threading.Thread(target=kill_a_busy_worker)
+    thread.start()
+    try:
+        paths = render_many([scenes["flag"]], frames=frames, output=str(out / "f_####.png"), client=client,
+                            chunk_frames=1)
+    finally:
+        killed.setdefault("done", True)
+        thread.join()
+        client.run(slow_renders, False)
+    assert "pid" in killed, "no worker was killed while the batch ran"
+    assert killed["files_before"] < len(frames)
+    assert killed["pid"] not in client.run(os.getpid).values()      # that process is gone
+    assert len(paths) == len(frames)
+    assert files_of(out) == files_of(tmp_path / "serial")
+
+
+def test_no_worker_for_the_grace_period_is_a_cluster_error_naming_the_address(scenes, monkeypatch):
+    from distributed import Client, LocalCluster
+
+    from vkpipe.batch import render_many
+    from vkpipe.errors import ClusterError
+
+    monkeypatch.setenv("VKPIPE_WORKER_GRACE", "1")
+    with LocalCluster(n_workers=0, processes=False, dashboard_address=None) as cluster, \
+            Client(cluster, set_as_default=False) as empty:
+        started = time.monotonic()
+        with pytest.raises(ClusterError) as error:
+            list(render_many(scenes["sphere"], client=empty))
+        assert time.monotonic() - started < 30
+        assert cluster.scheduler_address in str(error.value) and "no Dask worker" in str(error.value)
+        assert error.value.exit_code == 3
+
+
+def test_a_validation_message_in_a_worker_fails_the_batch(client, scenes):
+    from vkpipe.batch import ValidationFailure, render_many
+
+    def validated() -> bool:
+        from vkpipe.batch import worker_renderer
+
+        return worker_renderer().instance.validation
+
+    assert all(client.run(validated).values())      # the workers' renderers run the layer too
+
+    def patch(on: bool) -> None:
+        # The real messenger of the worker's instance receives a message (as the layer
+        # sends them) while the chunk renders.
+        import vulkan as vk
+
+        from vkpipe.batch import worker_renderer
+        from vkpipe.renderer import Renderer
+
+        if not on:
+            Renderer.render = getattr(Renderer.render, "__wrapped__", Renderer.render)
+            return
+        original = Renderer.render
+
+        def render(self, scene, **options):
+            pixels = original(self, scene, **options)
+            submit = vk.vkGetInstanceProcAddr(self.instance.handle, "vkSubmitDebugUtilsMessageEXT")
+            data = vk.VkDebugUtilsMessengerCallbackDataEXT(
+                sType=vk.VK_STRUCTURE_TYPE_DEBUG_UTILS_MESSENGER_CALLBACK_DATA_EXT,
+                pMessageIdName="batch-test", messageIdNumber=0, pMessage="a message from the batch test")
+            submit(self.instance.handle, vk.VK_DEBUG_UTILS_MESSAGE_SEVERITY_ERROR_BIT_EXT,
+                   vk.VK_DEBUG_UTILS_MESSAGE_TYPE_VALIDATION_BIT_EXT, data)
+            return pixels
+
+        render.__wrapped__ = original
+        Renderer.render = render
+        worker_renderer()
+
+    client.run(patch, True)
+    try:
+        with pytest.raises(ValidationFailure) as failure:
+            list(render_many(scenes["sphere"], client=client))
+    finally:
+        client.run(patch, False)
+    assert "a message from the batch test" in failure.value.messages
+    assert "on worker tcp://" in str(failure.value)
+    list(render_many(scenes["sphere"], client=client))     # the workers go on, unpatched
+
+
+def test_unreachable_scheduler_is_exit_3_one_line_with_the_address(scenes, tmp_path):
+    address = "tcp://127.0.0.1:9"            # the discard port: nothing listens there
+    result = run_cli("render", str(scenes["sphere"]), "-o", str(tmp_path / "x.png"), "--scheduler", address,
+                     env={"VKPIPE_SCHEDULER_TIMEOUT": "1"})
+    assert result.returncode == 3, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and address in lines[0] and "Traceback" not in result.stderr, result.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_bad_frame_is_exit_2_naming_scene_and_frame_before_any_cluster(scenes, tmp_path):
+    bad = tmp_path / "shrinking.toml"
+    bad.write_text(scenes["flag"].read_text().replace("radius = 0.25", 'radius = "0.25 - 0.05 * frame"'))
+    started = time.monotonic()
+    result = run_cli("render", str(bad), "--frames", "0:8", "-o", str(tmp_path / "f_####.png"), "--jobs", "2")
+    assert result.returncode == 2, result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert str(bad) in line and "object[1].radius" in line and "at frame 5" in line, line
+    assert [p.name for p in tmp_path.iterdir()] == ["shrinking.toml"]
+    assert time.monotonic() - started < 60
