@@ -133,3 +133,46 @@ def test_a_plain_render_imports_no_openexr(tmp_path):
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert done.returncode == 0, done.stderr
+
+
+ANIMATED = """
+[animation]
+frames = [0, 10]
+[image]
+background = ["0.1 * t", 0, 0]
+depth_mode = "reversed"
+[camera]
+eye = ["4 * sin(t)", 1, "4 * cos(t)"]
+near = "0.5 + 0.01 * frame"
+fov = "30 + frame"
+[[light]]
+position = ["frame", 2, 3]
+[material.m]
+kd = ["0.5 + 0.01 * frame", 0.2, 0.2]
+[[object]]
+surface = "formula"
+r = ["u * W", "v", "D * sin(K * u + frame)"]
+constants = { W = "2 + 0.1 * frame", D = 0.1, K = 10 }
+material = "m"
+rotate = { axis = [0, 1, 0], angle = "3 * frame" }
+[[object]]
+surface = "flag"
+K = "10 + frame"
+phase = "0.1 * frame"
+material = { opacity = "0.5 + 0.01 * frame", shading = "gouraud" }
+"""
+
+
+def test_an_animated_scene_pickles_for_a_worker():
+    """A scene goes to a Dask worker pickled: its expressions, parsers and formulas too,
+    and the copy gives the same scene at every frame."""
+    import pickle
+
+    from vkpipe.scene import parse_scene, scene_at
+
+    scene = parse_scene(ANIMATED)
+    copy = pickle.loads(pickle.dumps(scene))
+    assert copy == scene
+    for frame in (0, 3, 9):
+        assert scene_at(copy, frame) == scene_at(scene, frame)
+        assert scene_at(copy, frame).objects[0].shape == scene_at(scene, frame).objects[0].shape

@@ -267,6 +267,11 @@ class SceneBindings:
     text: str = ""                  # the TOML source, for the line of an error
     compiled: dict[str, Any] = field(default_factory=dict)   # expression text -> compiled expression
 
+    def __getstate__(self) -> dict[str, Any]:
+        # The compiled expressions are closures, which do not pickle, and only a cache:
+        # a copy in another process (a Dask worker) compiles them again on first use.
+        return {**self.__dict__, "compiled": {}}
+
 
 @dataclass(frozen=True)
 class Animation:

@@ -61,13 +61,19 @@ def _positive(r: _Reader, path: str, value: Any) -> float:
     return x
 
 
+# The parser factories return functools.partial objects of module functions, not
+# closures: a scene's bindings keep their parsers, and an animated scene must pickle
+# (sent to a Dask worker).
+
 def _at_least(low: float, unit: str = "") -> Parser:
-    def parse(r: _Reader, path: str, value: Any) -> float:
-        x = _positive(r, path, value)
-        if x < low:
-            raise r.error(path, f"must be at least {low:g}{unit}, got {_got(value, x)}")
-        return x
-    return parse
+    return functools.partial(_parse_at_least, low, unit)
+
+
+def _parse_at_least(low: float, unit: str, r: _Reader, path: str, value: Any) -> float:
+    x = _positive(r, path, value)
+    if x < low:
+        raise r.error(path, f"must be at least {low:g}{unit}, got {_got(value, x)}")
+    return x
 
 
 def _size(r: _Reader, path: str, value: Any) -> float:
@@ -81,12 +87,14 @@ def _size(r: _Reader, path: str, value: Any) -> float:
 def _at_most(magnitude: float) -> Parser:
     """A real number at most ``magnitude`` in absolute value (a flag's wave number, its
     amplitude: a shape parameter declared with a magnitude)."""
-    def parse(r: _Reader, path: str, value: Any) -> float:
-        x = _real(r, path, value)
-        if abs(x) > magnitude:
-            raise r.error(path, f"must be at most {magnitude:g} in magnitude, got {_got(value, x)}")
-        return x
-    return parse
+    return functools.partial(_parse_at_most, magnitude)
+
+
+def _parse_at_most(magnitude: float, r: _Reader, path: str, value: Any) -> float:
+    x = _real(r, path, value)
+    if abs(x) > magnitude:
+        raise r.error(path, f"must be at most {magnitude:g} in magnitude, got {_got(value, x)}")
+    return x
 
 
 def _parameter(spec: Parameter) -> Parser:
@@ -129,15 +137,15 @@ def _boolean(r: _Reader, path: str, value: Any) -> bool:
 
 
 def _choices(options: tuple[str, ...]) -> Callable[[_Reader, str, Any], str]:
-    listed = ", ".join(f'"{o}"' for o in options)
-    allowed = frozenset(options)
+    return functools.partial(_parse_choice, tuple(options), frozenset(options))
 
-    def parse(r: _Reader, path: str, value: Any) -> str:
-        if isinstance(value, str) and value in allowed:
-            return value
-        hint = _did_you_mean(value, options) if isinstance(value, str) else None
-        raise r.error(path, f"must be one of {listed}, got {_show(value)}", hint=hint)
-    return parse
+
+def _parse_choice(options: tuple[str, ...], allowed: frozenset, r: _Reader, path: str, value: Any) -> str:
+    if isinstance(value, str) and value in allowed:
+        return value
+    hint = _did_you_mean(value, options) if isinstance(value, str) else None
+    listed = ", ".join(f'"{o}"' for o in options)
+    raise r.error(path, f"must be one of {listed}, got {_show(value)}", hint=hint)
 
 
 def _vector(r: _Reader, path: str, value: Any) -> Vec3:
