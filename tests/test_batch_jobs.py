@@ -79,7 +79,6 @@ def test_bad_sweeps_are_scene_errors_naming_the_sweep(text, needle):
 def test_every_scene_file_pickles_and_renders_the_same_after(renderer):
     """A job carries its scene pickled: every scene of the examples, tests and benchmarks
     (animated, formula, mesh and textured ones) comes back whole."""
-    from vkpipe.batch_jobs import portable_scene
     from vkpipe.scene import load_scene, scene_at, with_overrides
 
     paths = sorted([*ROOT.glob("examples/*.toml"), *ROOT.glob("tests/scenes/*.toml"),
@@ -87,7 +86,7 @@ def test_every_scene_file_pickles_and_renders_the_same_after(renderer):
     assert len(paths) > 30
     for path in paths:
         scene = with_overrides(load_scene(path), width=32, height=24)
-        again = pickle.loads(pickle.dumps(portable_scene(scene)))
+        again = pickle.loads(pickle.dumps(scene))
         frame = scene.animation.start + 3 if scene.animation is not None else None
         if frame is not None:
             scene, again = scene_at(scene, frame), scene_at(again, frame)
@@ -222,3 +221,14 @@ def test_batch_stats_list_the_frames_and_files(scenes, tmp_path):
     assert result.returncode == 0, result.stderr
     stats = json.loads(result.stdout)
     assert stats["frames"] == 3 and sorted(Path(p).name for p in stats["files"]) == ["f_0.png", "f_1.png", "f_2.png"]
+
+
+def test_reference_with_aovs_writes_the_outputs_modules_files(scenes, tmp_path):
+    from vkpipe.outputs import reference_outputs
+    from vkpipe.scene import load_scene
+
+    result = run_cli("render", str(scenes["sphere"]), "--reference", "--aov", "depth", "-o", str(tmp_path / "r.png"))
+    assert result.returncode == 0, result.stderr
+    expected = reference_outputs(load_scene(scenes["sphere"]), tmp_path / "r.png", ("depth",))
+    assert files_of(tmp_path) == {p.name: data for p, data in expected.items()}
+    assert sorted(files_of(tmp_path)) == ["r.depth.exr", "r.png"]

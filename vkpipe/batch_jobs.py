@@ -103,7 +103,7 @@ class SceneJob:
     label: str                      # the scene in messages: its file, and the sweep value
     frames: range | None
     output: str | None
-    payload: bytes                  # the scene, pickled (see portable_scene)
+    payload: bytes                  # the scene, pickled
     token: str                      # a digest of payload: a worker's cache key
     sweep: int | None = None
     scene: Scene | None = dataclasses.field(default=None, repr=False)   # in this process only
@@ -124,22 +124,12 @@ class SceneJob:
         return str(frame_path(self.output, frame))
 
 
-def portable_scene(scene: Scene) -> Scene:
-    """``scene`` as it pickles: the cache of compiled expressions an animation keeps
-    (functions, rebuilt on demand) left out; every value is the scene's own."""
-    animation = scene.animation
-    if animation is None or not animation.bindings.compiled:
-        return scene
-    bindings = dataclasses.replace(animation.bindings, compiled={})
-    return dataclasses.replace(scene, animation=dataclasses.replace(animation, bindings=bindings))
-
-
 def make_job(name: str, scene: Scene, *, label: str | None = None, frames: range | None = None,
              output: str | None = None, sweep: int | None = None) -> SceneJob:
     """A job of ``scene``, every frame checked first (SceneError naming scene and frame)."""
     label = label or scene.source or name
     check_frames(scene, frames, label)
-    payload = pickle.dumps(portable_scene(scene), protocol=pickle.HIGHEST_PROTOCOL)
+    payload = pickle.dumps(scene, protocol=pickle.HIGHEST_PROTOCOL)
     token = hashlib.blake2b(payload, digest_size=16).hexdigest()
     return SceneJob(name=name, label=label, frames=frames, output=output, payload=payload, token=token,
                     sweep=sweep, scene=scene)

@@ -213,7 +213,7 @@ def _render_serial(args: argparse.Namespace) -> int:
     from .scene import load_scene, with_overrides
 
     for option, given in (("--jobs", args.jobs), ("--scheduler", args.scheduler), ("--sweep", args.sweep),
-                          ("--aov", args.aov)):
+                          ("--aov", None if args.reference else args.aov)):
         if given is not None:
             what = "--reference" if args.reference else "a .gif or .mp4 output"
             raise SceneError(f"{option} does not apply to {what} (write .png or .exr files)")
@@ -243,12 +243,20 @@ def _render_scene(args: argparse.Namespace, scene) -> int:
         raise SceneError(f"--supersample must be between 1 and 64, got {args.supersample}")
     if args.frames is not None or _is_sequence_output(args.output):
         return _render_frames(args, scene)
-    check_output_path(args.output)
-    # Traced and written band by band: memory stays bounded at any image size.
-    from .reference.render import write_reference_png
+    if args.aov or not args.output.lower().endswith(".png"):
+        from .outputs import check_output, parse_aovs, reference_outputs, write_outputs
 
-    with _output_errors(args.output):
-        write_reference_png(scene, args.output, args.supersample or 1)
+        aovs = parse_aovs(args.aov)
+        check_output(args.output, aovs)
+        with _output_errors(args.output):
+            write_outputs(reference_outputs(scene, args.output, aovs, args.supersample or 1))
+    else:
+        check_output_path(args.output)
+        # Traced and written band by band: memory stays bounded at any image size.
+        from .reference.render import write_reference_png
+
+        with _output_errors(args.output):
+            write_reference_png(scene, args.output, args.supersample or 1)
     if args.stats:
         print(json.dumps({"reference": True, "supersample": args.supersample or 1,
                           "width": scene.image.width, "height": scene.image.height,
