@@ -114,11 +114,12 @@ def test_16_bit_render_matches_the_8_bit_render(renderer, tmp_path):
     if not hasattr(renderer, "render_layers"):
         pytest.fail("Renderer.render_layers is not there yet")
     scene = load_scene(ROOT / "tests" / "scenes" / "sphere.toml")
-    for srgb in (False, True):
-        image = dataclasses.replace(scene.image, width=40, height=30, bits=16, srgb=srgb)
+    for srgb, alpha in ((False, False), (True, False), (False, True), (True, True)):
+        image = dataclasses.replace(scene.image, width=40, height=30, bits=16, srgb=srgb, alpha=alpha)
         small = dataclasses.replace(scene, image=image)
         files = render_outputs(renderer, small, tmp_path / "s.png")
         decoded, info = _decode(files[tmp_path / "s.png"])
-        assert info["bitdepth"] == 16
+        assert info["bitdepth"] == 16 and info["alpha"] is alpha
         eight = renderer.render(dataclasses.replace(small, image=dataclasses.replace(image, bits=8)))
+        assert decoded.shape == eight.shape
         assert np.abs(decoded / 257.0 - eight).max() <= 1.0 + 1e-9
