@@ -172,16 +172,38 @@ def fake_exact(monkeypatch):
 
 
 def test_exact_refines_depth_normal_and_uv_through_aov_exact(renderer, fake_exact):
+    """refine_layers is given every AOV (it picks each pixel's object by id and seeds by
+    depth); the caller gets what it asked for."""
     scene = small("sphere.toml")
+    everything = ["color", *sorted(AOVS)]
     layers = renderer.render_layers(scene, ["depth", "id"])
-    assert fake_exact == [(scene, ["color", "depth", "id"])]
+    assert fake_exact == [(scene, everything)] and set(layers) == {"color", "depth", "id"}
     assert np.all(layers["depth"] == 7.0)
     renderer.render_layers(scene, ["id"])                     # nothing it refines
     renderer.render_layers(scene, ["depth"], exact=False)
     renderer.render_layers(scene)
     assert len(fake_exact) == 1
-    renderer.render_layers(scene, ["uv"])
-    assert fake_exact[-1] == (scene, ["color", "uv"])
+    assert set(renderer.render_layers(scene, ["uv"])) == {"color", "uv"}
+    assert fake_exact[-1] == (scene, everything)
+
+
+def test_exact_depth_of_a_sphere_alone_is_refined(renderer):
+    """Asking for the depth alone still refines it (vkpipe/aov_exact.py): the analytic
+    view distance to 1e-4 relative wherever the raster and the sphere agree on a hit."""
+    scene = small("sphere.toml", width=48, height=36)
+    image, camera = scene.image, scene.camera
+    layers = renderer.render_layers(scene, ["depth"])
+    assert set(layers) == {"color", "depth"}
+    # The camera looks down −z from (0, 0, 4) at the unit sphere; rays with view-axis part 1.
+    half = np.tan(np.radians(camera.fov) / 2)
+    x = (2 * (np.arange(image.width) + 0.5) / image.width - 1) * half * image.width / image.height
+    y = (1 - 2 * (np.arange(image.height) + 0.5) / image.height) * half
+    a = 1 + x[None, :] ** 2 + y[:, None] ** 2
+    disc = 16 - a * 15                                   # |(0,0,4) + t d|² = 1, d = (x, y, −1)
+    analytic = np.where(disc > 0, (4 - np.sqrt(np.maximum(disc, 0))) / a, np.inf)
+    interior = disc > 0.05 * 16
+    assert interior.sum() > 100
+    assert np.allclose(layers["depth"][interior], analytic[interior], rtol=1e-4, atol=0)
 
 
 def test_without_aov_exact_the_raster_values_stay(renderer, monkeypatch):

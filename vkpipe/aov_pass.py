@@ -59,18 +59,25 @@ def layer_arrays(color: np.ndarray, raw: np.ndarray | None, aovs: tuple[str, ...
     return layers
 
 
-def refine_exact(scene, layers: dict[str, np.ndarray], aovs: tuple[str, ...]) -> None:
-    """Refine the raster's depth, normal and uv in place to the continuous surfaces
-    (vkpipe/aov_exact.py's ``refine_layers``); the raster's where that module is absent."""
-    if not EXACT_AOVS.intersection(aovs):
-        return
-    try:
-        from .aov_exact import refine_layers
-    except ModuleNotFoundError as missing:
-        if missing.name != f"{__package__}.aov_exact":
-            raise
-        return
-    refine_layers(scene, layers)
+def raster_aovs(aovs: tuple[str, ...], exact: bool) -> tuple[str, ...]:
+    """The AOVs the raster makes for ``aovs``: all of them when the exact refinement
+    runs (it selects each pixel's object by the id and seeds its root by the depth)."""
+    return AOV_NAMES if exact and EXACT_AOVS.intersection(aovs) else aovs
+
+
+def refined(scene, layers: dict[str, np.ndarray], aovs: tuple[str, ...], exact: bool) -> dict[str, np.ndarray]:
+    """``layers`` (the raster's ``raster_aovs``) with depth, normal and uv refined in place to
+    the continuous surfaces by vkpipe/aov_exact.py's ``refine_layers`` (the raster's where that
+    module is absent), cut down to the colour and ``aovs``."""
+    if exact and EXACT_AOVS.intersection(aovs):
+        try:
+            from .aov_exact import refine_layers
+        except ModuleNotFoundError as missing:
+            if missing.name != f"{__package__}.aov_exact":
+                raise
+        else:
+            refine_layers(scene, layers)
+    return {name: layers[name] for name in ("color", *aovs)}
 
 
 class AovPass(Pass):

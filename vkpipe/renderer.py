@@ -18,7 +18,7 @@ import numpy as np
 import vulkan as vk
 
 from . import evaluation, transparency
-from .aov_pass import AovPass, check_aovs, layer_arrays, refine_exact
+from .aov_pass import AovPass, check_aovs, layer_arrays, raster_aovs, refined
 from .errors import DeviceError
 from .forward import ForwardPass
 from .frame_stats import measured
@@ -172,10 +172,7 @@ class Renderer:
         at each pixel centre (vkpipe/aov_pass.py). With ``exact`` the continuous surfaces'
         depth, normal and uv are refined along each pixel's ray (vkpipe/aov_exact.py)."""
         scene, aovs = as_scene(scene), check_aovs(aovs)
-        layers = self._locked(scene, stats, aovs)
-        if exact:
-            refine_exact(scene, layers, aovs)
-        return layers
+        return refined(scene, self._locked(scene, stats, raster_aovs(aovs, exact)), aovs, exact)
 
     def _locked(self, scene: Scene, stats: dict | None, aovs: tuple[str, ...] | None):
         with self._lock:
