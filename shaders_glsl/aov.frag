@@ -6,7 +6,8 @@
 // centre, drawn after the colour passes with textured/surface.vert (for its
 // uv), depth-tested and one sample per pixel whatever the image's MSAA.
 // Attachment 0: view distance, object index, u, v. Attachment 1: the world
-// normal of the side facing the camera, and 1 where a surface was drawn.
+// normal of the side facing the camera, and 1 where a surface was drawn. An
+// empty pixel keeps the clear values (aov_pass.CLEAR_VALUES): +inf, -1, 0, 0.
 layout(location = 1) in vec3 world_normal;
 layout(location = 2) in vec2 uv;
 

@@ -41,21 +41,25 @@ def check_aovs(aovs: Sequence[str] | str) -> tuple[str, ...]:
     return tuple(dict.fromkeys(names))
 
 
+# The attachments' clear values are the empty pixel's AOVs: depth +inf, id −1, uv 0; normal 0.
+CLEAR_VALUES = ((float("inf"), -1.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
+
+
 def layer_arrays(color: np.ndarray, raw: np.ndarray | None, aovs: tuple[str, ...]) -> dict[str, np.ndarray]:
-    """The layers dict from the float colour and the AOV attachments (``AovTargets.read()``)."""
+    """The layers dict from the float colour and the AOV attachments (``AovTargets.read()``,
+    a view of the readback buffer: each layer is copied out of it)."""
     layers = {"color": color}
     if not aovs:
         return layers
     first, second = raw[0], raw[1]
-    covered = second[..., 3] > 0.5
     if "depth" in aovs:
-        layers["depth"] = np.where(covered, first[..., 0], np.float32(np.inf)).astype(np.float32)
+        layers["depth"] = first[..., 0].copy()
     if "normal" in aovs:
-        layers["normal"] = np.where(covered[..., None], second[..., :3], np.float32(0)).astype(np.float32)
+        layers["normal"] = second[..., :3].copy()
     if "id" in aovs:
-        layers["id"] = np.where(covered, np.rint(first[..., 1]), -1).astype(np.int32)
+        layers["id"] = first[..., 1].astype(np.int32)      # small integers, exact in float32
     if "uv" in aovs:
-        layers["uv"] = np.where(covered[..., None], first[..., 2:4], np.float32(0)).astype(np.float32)
+        layers["uv"] = first[..., 2:4].copy()
     return layers
 
 
@@ -127,7 +131,7 @@ class AovPass(Pass):
             use(cmd, image, COLOR_TARGET)
         use(cmd, aov.depth, DEPTH_TARGET)
         begin_rendering(cmd, frame.target.width, frame.target.height,
-                        [attachment(image, (0.0, 0.0, 0.0, 0.0)) for image in aov.images],
+                        [attachment(image, clear) for image, clear in zip(aov.images, CLEAR_VALUES)],
                         attachment(aov.depth, frame.clear_depth, store=False))
         context.draw(cmd, self.draws(frame))
         vk.vkCmdEndRendering(cmd)

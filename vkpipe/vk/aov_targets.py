@@ -74,9 +74,10 @@ class AovTargets:
                 size=self.readback.size)], 0, None)
 
     def read(self) -> np.ndarray:
-        """A new (2, height, width, 4) float32 array of both attachments, row 0 at the top."""
+        """Both attachments as a (2, height, width, 4) float32 view of the host buffer, row 0
+        at the top: valid until the next frame writes it (copy what is kept)."""
         count = AOV_ATTACHMENTS * self.width * self.height * 4
-        return self.readback.array("<f4", count).reshape(AOV_ATTACHMENTS, self.height, self.width, 4).copy()
+        return self.readback.array("<f4", count).reshape(AOV_ATTACHMENTS, self.height, self.width, 4)
 
     def close(self) -> None:
         if self.readback is not None:
