@@ -235,3 +235,29 @@ def test_a_failed_render_layers_leaves_the_renderer_usable(renderer, monkeypatch
     second = renderer.render_layers(scene, AOVS, exact=False)
     for name in ("color", *AOVS):
         assert np.array_equal(second[name], layers[name]), name
+
+
+def test_an_empty_frame_is_background_and_empty_aovs(renderer):
+    """Nothing in view: the background colour, and every AOV its empty value."""
+    scene = small("sphere.toml")
+    away = dataclasses.replace(scene.objects[0], translate=(0.0, 0.0, 40.0))      # behind the camera
+    layers = renderer.render_layers(dataclasses.replace(scene, objects=(away,)), AOVS, exact=False)
+    assert np.allclose(layers["color"], np.float32(scene.image.background))
+    assert np.all(np.isposinf(layers["depth"])) and np.all(layers["id"] == -1)
+    assert np.all(layers["normal"] == 0.0) and np.all(layers["uv"] == 0.0)
+
+
+def test_the_readback_buffer_path_reads_the_same_floats(renderer):
+    """A GPU copies the float target to a host buffer (16 bytes a pixel) instead of
+    reading it in place as lavapipe does: both give the same values."""
+    from vkpipe.renderer import Renderer
+
+    scene = small("transparency-oit.toml")
+    in_place = renderer.render_layers(scene, AOVS, exact=False)
+    with Renderer(validation=True, direct_readback=False) as copying:
+        copied = copying.render_layers(scene, AOVS, exact=False)
+        assert not copying.targets.current.direct
+        assert copying.render(scene).tobytes() == renderer.render(scene).tobytes()
+        assert not copying.validation_messages
+    for name in ("color", *AOVS):
+        assert np.array_equal(copied[name], in_place[name]), name

@@ -13,11 +13,11 @@ from typing import Callable
 import vulkan as vk
 
 from . import runtime_shaders
-from .shaders import spirv_names, user_cache_dir
+from .shaders import AOV_FRAGMENT, spirv_names, user_cache_dir
 from .vk import Device
 from .vk.pipeline import DescriptorLayout, GraphicsPipeline, PipelineState, ShaderModule
 
-AOV_PROGRAM = ("textured/surface.vert", "aov.frag")
+AOV_PROGRAM = ("textured/surface.vert", AOV_FRAGMENT)
 """The AOV pass's program (vkpipe/aov_pass.py): the vertex stage's textured variant, for its uv."""
 
 
@@ -25,8 +25,7 @@ def shader_names() -> frozenset[str]:
     """Every SPIR-V file the renderer may load: the shading models' programs, the
     composite passes', the AOV pass's and the surfaces' compute kernels (read when a
     module is first loaded: a model or shape registered later counts)."""
-    # The build list of `make spirv` (what is built is what may be loaded), which lists the AOV program too.
-    return spirv_names() | frozenset(AOV_PROGRAM)
+    return spirv_names()     # the build list of `make spirv`: what is built is what may be loaded
 
 
 def pipeline_cache_path(device: Device) -> Path | None:
