@@ -373,3 +373,52 @@ def test_device_evaluated_surfaces_carry_their_uv(renderer, surface, evaluated_o
             assert np.allclose(on_host["uv"][same], layers["uv"][same], atol=1e-5)
             assert np.allclose(on_host["normal"][same], layers["normal"][same], atol=1e-4)
         assert not host.validation_messages
+
+
+GALLERY = """
+[image]
+width = 48
+height = 36
+[camera]
+eye = [2.4, 1.9, 3.1]
+lookat = [0.0, 0.0, 0.0]
+fov = 45.0
+[[light]]
+position = [5.0, 5.0, 5.0]
+[[object]]
+surface = "{name}"
+tessellation = [96, 48]
+cull = "none"
+"""
+
+
+@pytest.mark.parametrize("name", ["sphere", "torus", "flag", "plane", "cylinder", "mobius", "cone"])
+def test_every_surface_against_its_exact_intersection(renderer, name):
+    """Each built-in surface's raster AOVs against the nearest hit of its own exact
+    intersector (Surface.reference_hits: roots, normal and (u, v) from the definition,
+    not the tessellation): all but the silhouette and seam pixels agree."""
+    scene = parse_scene(GALLERY.format(name=name))
+    layers = renderer.render_layers(scene, AOVS, exact=False)
+    eye, d = pixel_rays(scene)
+    length = np.linalg.norm(d, axis=-1)
+    rays = (d / length[..., None]).reshape(-1, 3)
+    count = len(rays)
+    s, normals, uvs = scene.objects[0].shape.reference_hits(
+        np.repeat(eye[None], count, axis=0), rays, np.full(count, 1e-6), np.full(count, 100.0))
+    first = np.isfinite(s).argmax(axis=1)
+    pick = np.arange(count)
+    s_near = s[pick, first].reshape(d.shape[:2])
+    uv_near = uvs[pick, first].reshape(*d.shape[:2], 2)
+    n_near = normals[pick, first].reshape(d.shape)
+    n_near = n_near / np.linalg.norm(n_near, axis=-1, keepdims=True)
+    n_near *= -np.sign(np.sum(n_near * d, axis=-1, keepdims=True))        # the side the eye sees
+    exact_depth = s_near / length                                         # distance along the view axis
+    covered = layers["id"] == 0
+    both = covered & np.isfinite(exact_depth)
+    assert covered.sum() > 100 and both.sum() >= 0.97 * covered.sum()
+    assert np.all(np.isposinf(layers["depth"][~covered]))
+    depth_ok = np.abs(layers["depth"] - exact_depth) <= 2e-3 * exact_depth
+    uv_ok = np.all(np.abs(layers["uv"] - uv_near) < 0.02, axis=-1)
+    normal_ok = np.sum(layers["normal"] * n_near, axis=-1) > math.cos(0.1)
+    for what, ok in (("depth", depth_ok), ("uv", uv_ok), ("normal", normal_ok)):
+        assert ok[both].mean() >= 0.95, f"{name}: {what} agrees at {ok[both].mean():.1%} of the pixels"
