@@ -230,3 +230,60 @@ def test_refine_at_a_larger_size():
     layers, _ = _raster_like(scene, np.random.default_rng(9))
     refine_layers(scene, layers)
     assert np.abs(layers["depth"][hit] / depth[hit] - 1).max() < 1e-6
+
+
+SURFACES = """
+[image]
+width = 72
+height = 48
+[camera]
+eye = [0.5, 2.0, 7.0]
+fov = 45.0
+[[object]]
+surface = "torus"
+tessellation = [24, 12]
+translate = [-1.6, 0.6, 0.0]
+rotate = { axis = [1.0, 0.0, 0.0], angle = 60.0 }
+[[object]]
+surface = "cylinder"
+radius = 0.6
+tessellation = [16, 4]
+translate = [1.6, 0.6, 0.0]
+rotate = { axis = [1.0, 0.0, 0.0], angle = 80.0 }
+[[object]]
+surface = "mobius"
+tessellation = [32, 4]
+translate = [-1.4, -1.4, 0.0]
+[[object]]
+surface = "flag"
+tessellation = [40, 8]
+translate = [0.6, -2.0, 0.0]
+scale = [1.0, 1.0, 2.0]
+"""
+
+
+def test_refined_aovs_of_several_surfaces_are_the_references(renderer):
+    """Torus, open cylinder, Möbius band, flag (coarse grids, non-square image): where the
+    raster and the reference see the same object away from edges, the refined depth and
+    normal are the reference's (its own intersector, so this checks which root and which
+    pixel ray the refinement takes), while the raster's are visibly off."""
+    from vkpipe.reference.layers import reference_aovs
+
+    scene = parse_scene(SURFACES)
+    raster = renderer.render_layers(scene, ("depth", "normal", "id"), exact=False)
+    refined = renderer.render_layers(scene, ("depth", "normal", "id"))
+    truth = reference_aovs(scene, ("depth", "normal", "id"))
+    same = (raster["id"] == truth["id"]) & (truth["id"] >= 0)
+    padded = np.pad(truth["id"], 1, mode="edge")
+    depth = np.where(np.isfinite(truth["depth"]), truth["depth"], 0.0)
+    padded_depth = np.pad(depth, 1, mode="edge")
+    interior = same.copy()
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            interior &= padded[1 + dy:1 + dy + 48, 1 + dx:1 + dx + 72] == truth["id"]
+            interior &= np.abs(padded_depth[1 + dy:1 + dy + 48, 1 + dx:1 + dx + 72] - depth) < 0.02 * depth
+    assert set(np.unique(truth["id"][interior])) == {0, 1, 2, 3}
+    error = np.abs(refined["depth"][interior] / truth["depth"][interior] - 1)
+    assert error.max() < 1e-6, error.max()
+    assert np.abs(refined["normal"][interior] - truth["normal"][interior]).max() < 1e-5
+    assert np.abs(raster["depth"][interior] / truth["depth"][interior] - 1).max() > 1e-4
