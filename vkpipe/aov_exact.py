@@ -72,11 +72,15 @@ def refine_layers(scene, layers: MutableMapping[str, np.ndarray]) -> None:
         if not pixels.size:
             continue
         rows, columns = np.divmod(pixels, W)
-        hits = surface_hits(cam, obj, columns, rows)
         if flat_depth is not None:
-            distance = np.abs(hits.depth - flat_depth[pixels, None])
+            # Only roots within the tolerance of the raster depth can be taken: the
+            # intersector searches that stretch of each ray alone.
             tolerance = REFINE_TOLERANCE * obj.world_bounds()[1]
+            raster = flat_depth[pixels]
+            hits = surface_hits(cam, obj, columns, rows, (raster - tolerance, raster + tolerance))
+            distance = np.abs(hits.depth - raster[:, None])
         else:
+            hits = surface_hits(cam, obj, columns, rows)
             distance = hits.depth               # no raster depth: the nearest root
             tolerance = np.inf
         distance = np.where(np.isfinite(distance), distance, np.inf)

@@ -65,9 +65,12 @@ class SurfaceHits:
     uv: np.ndarray
 
 
-def surface_hits(cam: RayCamera, obj: RayObject, columns: np.ndarray, rows: np.ndarray) -> SurfaceHits:
+def surface_hits(cam: RayCamera, obj: RayObject, columns: np.ndarray, rows: np.ndarray,
+                 depth_window: tuple[np.ndarray, np.ndarray] | None = None) -> SurfaceHits:
     """Every hit of the rays through the centres of pixels (columns, rows) on ``obj``, within
-    the near/far planes, after its culling (vkpipe.reference.raycast.object_hits)."""
+    the near/far planes, after its culling (vkpipe.reference.raycast.object_hits).
+    ``depth_window`` (low, high), one pair per ray, narrows each ray to the view depths
+    between them (less root finding where only those are wanted)."""
     columns, rows = np.asarray(columns).ravel(), np.asarray(rows).ravel()
     _, _, w = camera_basis(cam)
     eye = np.asarray(cam.eye, float)
@@ -76,6 +79,10 @@ def surface_hits(cam: RayCamera, obj: RayObject, columns: np.ndarray, rows: np.n
         part = slice(start, start + RAY_CHUNK)
         d = rays_at(cam, columns[part] + 0.5, rows[part] + 0.5)
         tmin, tmax = _depth_range(cam, d)
+        if depth_window is not None:
+            along = d @ -w
+            tmin = np.maximum(tmin, np.asarray(depth_window[0], float)[part] / along)
+            tmax = np.minimum(tmax, np.asarray(depth_window[1], float)[part] / along)
         h = object_hits(obj, np.broadcast_to(eye, d.shape), d, tmin, tmax, cam.eye)
         depth = h.t * (d @ -w)[:, None]
         normal = np.where(h.front[..., None], h.n, -h.n)
