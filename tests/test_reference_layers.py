@@ -1,6 +1,7 @@
 """The reference's layers (vkpipe.reference.layers) and reference_outputs."""
 from __future__ import annotations
 
+import dataclasses
 import io
 
 import numpy as np
@@ -108,3 +109,17 @@ def test_reference_outputs_exr_holds_every_layer(tmp_path):
     assert sorted(channels) == ["B", "G", "N.X", "N.Y", "N.Z", "R", "Z", "id", "uv.U", "uv.V"]
     colour = np.stack([channels[c].pixels for c in "RGB"], axis=2)
     assert np.allclose(colour, render_reference(scene, 2), atol=1e-6)
+
+
+def test_reference_outputs_16_bit_png(tmp_path):
+    import png
+
+    scene = _scene(width=24, height=18)
+    scene = dataclasses.replace(scene, image=dataclasses.replace(scene.image, bits=16, srgb=True))
+    files = reference_outputs(scene, tmp_path / "r.png")
+    width, height, rows, info = png.Reader(bytes=files[tmp_path / "r.png"]).read()
+    decoded = np.vstack([np.asarray(row, np.uint32) for row in rows]).reshape(height, width, 3)
+    assert info["bitdepth"] == 16
+    # render_reference is sRGB-encoded in float64 already: the same levels, to rounding.
+    expected = np.rint(np.clip(render_reference(scene), 0, 1) * 65535)
+    assert np.abs(decoded - expected).max() <= 1
