@@ -15,8 +15,7 @@ from typing import Any, Callable, Iterator, Sequence
 
 from ..errors import ClusterError
 
-_POLL_S = 0.05        # how often a task is looked at
-_CHECK_S = 1.0        # how often the scheduler and its workers are
+_CHECK_S = 1.0        # how often the scheduler and its workers are looked at while waiting
 
 
 def worker_renderer():
@@ -36,7 +35,7 @@ def run_in_order(client, function: Callable, argument_lists: Sequence[tuple], *,
     seconds (vkpipe.batch_dask.worker_grace), or a lost scheduler is a ClusterError
     naming the scheduler's address. Tasks not yet done are cancelled when the caller
     stops early."""
-    from ..batch_dask import address_of, quiet_logs, register_renderer, worker_count, worker_grace
+    from ..batch_dask import address_of, quiet_logs, register_renderer, worker_grace
 
     grace = worker_grace() if grace is None else grace
     address = address_of(client)
@@ -48,22 +47,7 @@ def run_in_order(client, function: Callable, argument_lists: Sequence[tuple], *,
                    for index, arguments in enumerate(argument_lists)]
         try:
             for future in futures:
-                no_workers_since = None
-                next_check = time.monotonic() + _CHECK_S
-                while not future.done():
-                    now = time.monotonic()
-                    if now >= next_check:
-                        next_check = now + _CHECK_S
-                        if client.status not in ("running", "connecting", "newly-created"):
-                            raise ClusterError(f"lost the Dask scheduler at {address}")
-                        if worker_count(client):
-                            no_workers_since = None
-                        elif no_workers_since is None:
-                            no_workers_since = now
-                        elif now - no_workers_since > grace:
-                            raise ClusterError(f"no Dask worker at {address} for {grace:g} s")
-                    time.sleep(_POLL_S)
-                yield _result(future, address)
+                yield _wait(future, client, address, grace)
         finally:
             left = [f for f in futures if not f.done()]
             if left:
@@ -71,15 +55,34 @@ def run_in_order(client, function: Callable, argument_lists: Sequence[tuple], *,
                     client.cancel(left, force=True)
 
 
-def _result(future, address: str) -> Any:
+def _wait(future, client, address: str, grace: float) -> Any:
+    """The future's result, checking the scheduler and its workers every _CHECK_S while
+    waiting. A done future can still wait: when the worker holding its result dies before
+    the result is fetched, the task runs again (distributed logs "Couldn't gather"), and
+    with no worker left it would wait for ever."""
     from distributed.client import FutureCancelledError
     from distributed.scheduler import KilledWorker
 
-    try:
-        return future.result()
-    except KilledWorker as error:
-        raise ClusterError(f"a task was lost with every worker that ran it, at {address} ({error})") from None
-    except FutureCancelledError:
-        raise ClusterError(f"lost the Dask scheduler at {address}: the tasks were cancelled") from None
-    except (OSError, TimeoutError) as error:
-        raise ClusterError(f"lost the Dask scheduler at {address}: {error}") from None
+    from ..batch_dask import worker_count
+
+    no_workers_since = None
+    while True:
+        try:
+            return future.result(timeout=_CHECK_S)
+        except TimeoutError:
+            pass
+        except KilledWorker as error:
+            raise ClusterError(f"a task was lost with every worker that ran it, at {address} ({error})") from None
+        except FutureCancelledError:
+            raise ClusterError(f"lost the Dask scheduler at {address}: the tasks were cancelled") from None
+        except OSError as error:
+            raise ClusterError(f"lost the Dask scheduler at {address}: {error}") from None
+        if client.status not in ("running", "connecting", "newly-created"):
+            raise ClusterError(f"lost the Dask scheduler at {address}")
+        now = time.monotonic()
+        if worker_count(client):
+            no_workers_since = None
+        elif no_workers_since is None:
+            no_workers_since = now
+        elif now - no_workers_since > grace:
+            raise ClusterError(f"no Dask worker at {address} for {grace:g} s")
