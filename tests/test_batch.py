@@ -227,3 +227,40 @@ def test_a_bad_frame_is_exit_2_naming_scene_and_frame_before_any_cluster(scenes,
     assert str(bad) in line and "object[1].radius" in line and "at frame 5" in line, line
     assert [p.name for p in tmp_path.iterdir()] == ["shrinking.toml"]
     assert time.monotonic() - started < 60
+
+
+def test_ctrl_c_cancels_the_batch_closes_the_cluster_and_exits_130(scenes, tmp_path):
+    """SIGINT to the whole process group, as a terminal sends it: the workers leave the
+    stopping to the client, which cancels, closes the cluster and exits 130."""
+    env = dict(os.environ, VKPIPE_VALIDATION="1")
+    env.pop("VKPIPE_DEBUG", None)
+    batch = subprocess.Popen([sys.executable, "-m", "vkpipe", "render", str(scenes["flag"]), "--frames", "0:5000",
+                              "-o", str(tmp_path / "f_####.png"), "--jobs", "2", "-q"], cwd=ROOT, env=env,
+                             stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not any(tmp_path.glob("*.png")) and time.monotonic() < deadline and batch.poll() is None:
+            time.sleep(0.01)
+        children = subprocess.run(["pgrep", "-P", str(batch.pid)], capture_output=True, text=True).stdout.split()
+        os.killpg(batch.pid, signal.SIGINT)
+        _, stderr = batch.communicate(timeout=120)
+    finally:
+        if batch.poll() is None:
+            os.killpg(batch.pid, signal.SIGKILL)
+            batch.wait()
+    assert batch.returncode == 130, stderr
+    assert stderr.strip().splitlines() == ["vkpipe: interrupted"], stderr
+    deadline = time.monotonic() + 20         # (orphans are reaped by init a moment later)
+    while any(_running(pid) for pid in children) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert children and not [pid for pid in children if _running(pid)]
+    written = list(tmp_path.iterdir())
+    assert 0 < len(written) < 5000 and all(p.suffix == ".png" and not p.name.startswith(".") for p in written)
+
+
+def _running(pid: str) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"

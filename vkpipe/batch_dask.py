@@ -53,15 +53,33 @@ def quiet_logs() -> Iterator[None]:
     if os.environ.get("VKPIPE_DEBUG"):
         yield
         return
-    loggers = [logging.getLogger(name) for name in _QUIET_LOGGERS]
-    levels = [logger.level for logger in loggers]
-    for logger in loggers:
-        logger.setLevel(logging.CRITICAL + 1)
+    import distributed  # noqa: F401  (it sets its loggers' levels when first imported)
+
+    # A child logger with a level of its own (distributed.client) logs past its parent's
+    # level into the parent's handlers: every one of them, and their handlers, is quieted.
+    names = [name for name in logging.root.manager.loggerDict
+             if name.split(".")[0] in _QUIET_LOGGERS] + list(_QUIET_LOGGERS)
+    loggers = [logging.getLogger(name) for name in dict.fromkeys(names)]
+    handlers = [handler for logger in loggers for handler in logger.handlers]
+    saved = [(thing, thing.level) for thing in (*loggers, *handlers)]
+    for thing, _ in saved:
+        thing.setLevel(logging.CRITICAL + 1)
     try:
         yield
     finally:
-        for logger, level in zip(loggers, levels):
-            logger.setLevel(level)
+        if not _silenced:
+            for thing, level in saved:
+                thing.setLevel(level)
+
+
+_silenced: list = []
+
+
+def silence_logs() -> None:
+    """Keep distributed's logs off stderr for the rest of this process (the command line:
+    a client that lost its scheduler still logs from its own thread as the process ends)."""
+    if not os.environ.get("VKPIPE_DEBUG"):
+        _silenced.append(True)
 
 
 @contextlib.contextmanager
@@ -95,6 +113,7 @@ def open_client(jobs: int | None = None, scheduler: str | None = None, *,
                 raise VkpipeError(f"jobs must be >= 1, got {jobs}")
             cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
                                    dashboard_address=None, worker_dashboard_address=None,
+                                   preload=["vkpipe.batch_tasks"],      # its dask_setup: no SIGINT
                                    silence_logs=logging.CRITICAL + 1 if not os.environ.get("VKPIPE_DEBUG")
                                    else logging.WARNING)
             stack.callback(_close_quietly, cluster)

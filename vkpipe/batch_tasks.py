@@ -152,6 +152,16 @@ def _where() -> str:
     return f" on worker {worker.address}" if worker is not None else ""
 
 
+def dask_setup(worker) -> None:
+    """The preload of a LocalCluster's workers (batch_dask.open_client): the client is in
+    charge of them, so a Ctrl-C at the terminal, which reaches the whole process group,
+    stops the batch through the client rather than killing each worker with a traceback."""
+    import signal
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _make_plugin_class():
     from distributed import WorkerPlugin
 

@@ -132,8 +132,9 @@ def _client(args: argparse.Namespace) -> Iterator[object]:
     if args.jobs is None and args.scheduler is None:
         yield None
         return
-    from .batch import open_client
+    from .batch_dask import open_client, silence_logs
 
+    silence_logs()
     with open_client(args.jobs, args.scheduler) as client:
         yield client
 
@@ -188,6 +189,10 @@ def _render(args: argparse.Namespace) -> int:
     single = len(jobs) == 1 and len(jobs[0].frame_list()) == 1
     written: list = []
     progress = None if args.quiet else ("bar" if sys.stderr.isatty() else "log")
+    if args.jobs is not None or args.scheduler is not None:
+        from .batch_dask import silence_logs
+
+        silence_logs()
     try:
         measured = run_jobs(jobs, aovs=aovs, jobs=args.jobs, scheduler=args.scheduler,
                             chunk_frames=args.chunk_frames, progress=progress, stats=args.stats and single,
