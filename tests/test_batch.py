@@ -264,3 +264,28 @@ def _running(pid: str) -> bool:
     except OSError:
         return False
     return state != "Z"
+
+
+def test_bench_and_study_run_on_the_client_of_scheduler(client, scenes, tmp_path, monkeypatch):
+    from distributed import Client
+
+    from vkpipe import cli
+    from vkpipe.tools import accuracy, studies
+
+    seen = {}
+
+    def recorder(tool):
+        def run(*args, client=None, **options):
+            seen[tool] = (client, len(client.nthreads()), client.scheduler.address)
+            return {}
+        return run
+
+    monkeypatch.setattr(accuracy, "run", recorder("bench"))
+    monkeypatch.setattr(studies, "run", recorder("study"))
+    address = client.scheduler.address
+    assert cli.main(["bench", str(scenes["sphere"]), "-o", str(tmp_path / "b"), "--scheduler", address]) == 0
+    assert cli.main(["study", "zfight", "-o", str(tmp_path), "--scheduler", address]) == 0
+    for tool in ("bench", "study"):
+        given, workers, at = seen[tool]
+        assert isinstance(given, Client) and given is not client and workers == 2 and at == address
+    assert cli.main(["study", "zfight", "-o", str(tmp_path), "--jobs", "0"]) == 2

@@ -151,7 +151,9 @@ def register_renderer(client, device: str | None = None) -> None:
     """Give each worker (also those that join later) one Renderer for its life."""
     from . import batch_tasks
 
-    validation = bool(os.environ.get("VKPIPE_VALIDATION")) if os.environ.get("VKPIPE_VALIDATION") else None
+    # The client's VKPIPE_VALIDATION=1 turns the layer on in every worker (a worker's own
+    # environment decides otherwise).
+    validation = True if os.environ.get("VKPIPE_VALIDATION", "") not in ("", "0") else None
     plugin = batch_tasks.RendererPlugin(device=device, validation=validation)
     try:
         client.register_plugin(plugin, name=batch_tasks.PLUGIN_NAME)   # idempotent: the class says so
