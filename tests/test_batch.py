@@ -149,7 +149,8 @@ def test_no_worker_for_the_grace_period_is_a_cluster_error_naming_the_address(sc
     from vkpipe.errors import ClusterError
 
     monkeypatch.setenv("VKPIPE_WORKER_GRACE", "1")
-    with LocalCluster(n_workers=0, processes=False, dashboard_address=None) as cluster, \
+    with LocalCluster(n_workers=0, processes=False, dashboard_address=None,
+                      scheduler_kwargs={"dashboard_address": ":0"}) as cluster, \
             Client(cluster, set_as_default=False) as empty:
         started = time.monotonic()
         with pytest.raises(ClusterError) as error:

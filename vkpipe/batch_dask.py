@@ -113,6 +113,9 @@ def open_client(jobs: int | None = None, scheduler: str | None = None, *,
                 raise VkpipeError(f"jobs must be >= 1, got {jobs}")
             cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
                                    dashboard_address=None, worker_dashboard_address=None,
+                                   # no dashboard; its HTTP server (health, metrics) on a free
+                                   # port rather than a warning when 8787 is taken
+                                   scheduler_kwargs={"dashboard_address": ":0"},
                                    preload=["vkpipe.batch_tasks"],      # its dask_setup: no SIGINT
                                    silence_logs=logging.CRITICAL + 1 if not os.environ.get("VKPIPE_DEBUG")
                                    else logging.WARNING)
