@@ -326,25 +326,34 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="timed batches per configuration (median; default 3)")
     parser.add_argument("--quick", action="store_true", help="24 frames and an 8-scene sweep, a smoke run")
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--report-only", type=Path, metavar="JSON",
+                        help="write the Markdown again from a run's batch.json, measuring nothing")
     args = parser.parse_args()
+    from batch_scaling_report import report
+
+    suffix = "-quick" if args.quick else ""
+    args.out.mkdir(parents=True, exist_ok=True)
+    if args.report_only:
+        saved = json.loads(args.report_only.read_text())
+        env = saved.pop("environment")
+        (args.out / f"batch{suffix}.md").write_text(report(saved, env))
+        log(f"wrote {args.out / f'batch{suffix}.md'} from {args.report_only}")
+        return
     before = tuple(round(x, 2) for x in os.getloadavg())
     started = time.perf_counter()
     measured = measure(args)
     after = tuple(round(x, 2) for x in os.getloadavg())
     env = {**environment(), "load_before": before, "load_after": after,
            "bench_s": round(time.perf_counter() - started, 1), "quick": args.quick}
-    from batch_scaling_report import report
-
-    text = report(measured, env)
-    print(text)
-    args.out.mkdir(parents=True, exist_ok=True)
-    suffix = "-quick" if args.quick else ""
+    # The measurements first: a report that fails can be made again from them (--report-only).
     (args.out / f"batch{suffix}.json").write_text(json.dumps({"environment": env, **measured}, indent=1) + "\n")
     fields = [k for k in measured["rows"][0] if k != "walls_s"]
     with open(args.out / f"batch{suffix}.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=fields, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(measured["rows"])
+    text = report(measured, env)
+    print(text)
     (args.out / f"batch{suffix}.md").write_text(text)
     log(f"wrote {args.out / f'batch{suffix}.md'} in {env['bench_s']} s")
     if not all(row["identical"] for row in measured["rows"]):
