@@ -181,15 +181,17 @@ def test_a_name_shared_by_tests_on_two_workers_fails_and_nothing_is_written(tmp_
 
 
 def test_a_reuse_only_the_controller_sees_fails_the_run(tmp_path):
-    """Workers that cannot share the claim folder (here: told to ignore it) still have
-    their names compared by the controller at the end."""
+    """Workers that cannot reach the claim folder (as on another machine: here each is
+    pointed at a folder that does not exist) still have their names compared by the
+    controller at the end."""
     project = tmp_path / "project"
     project.mkdir()
     (project / "test_one.py").write_text(SHARED_FIRST)
     (project / "test_two.py").write_text(SHARED_SECOND)
     (project / "conftest.py").write_text(
         "import pytest\n\n@pytest.hookimpl(trylast=True)\ndef pytest_configure(config):\n"
-        "    config._vkpipe_registry = None\n")
+        "    from pathlib import Path\n"
+        "    config._vkpipe_registry = Path(str(config.rootpath)) / 'no-such-folder'\n")
     result = run_xdist(project, "--dist", "loadfile", "--vkpipe-update-goldens")
     text = result.stdout + result.stderr
     assert result.returncode == 1, text
@@ -197,7 +199,7 @@ def test_a_reuse_only_the_controller_sees_fails_the_run(tmp_path):
     assert outcome(result) == {"passed": 3}, text
     assert re.search(r"golden/shared.png is used by test_(one|two).py::test_(first|second) and by "
                      r"test_(one|two).py::test_(first|second) \(on two workers\)", text), text
-    assert not (project / "golden").exists()
+    assert not (project / "golden").exists() and not (project / "no-such-folder").exists()
 
 
 def test_failures_on_both_workers_write_their_own_files(project):

@@ -211,14 +211,21 @@ def _claim_across_workers(registry: Path, golden: Path, nodeid: str) -> str:
     entry is complete the moment it appears, unlike a file created and then written)."""
     entry = registry / hashlib.sha256(str(golden).encode()).hexdigest()
     own = registry / f"{entry.name}.{os.getpid()}.{os.urandom(4).hex()}"
-    own.write_text(nodeid, encoding="utf-8")
+    try:
+        own.write_text(nodeid, encoding="utf-8")
+    except OSError:
+        # A worker that cannot reach the folder (on another machine): the controller
+        # compares every worker's names at the end instead (pytest_testnodedown).
+        return nodeid
     try:
         os.link(own, entry)
         return nodeid
     except FileExistsError:
         return entry.read_text(encoding="utf-8")
+    except OSError:                 # no hard links there: left to the controller, as above
+        return nodeid
     finally:
-        own.unlink()
+        own.unlink(missing_ok=True)
 
 
 def _show(config: pytest.Config, path: Path) -> str:
