@@ -123,6 +123,16 @@ bench-mesh: bytecode
 	$(PY) benchmarks/mesh_scale.py
 	$(PY) benchmarks/mesh_reference_speed.py
 
+# Batches on Dask (benchmarks/batch_scaling.py): W3's animated flag for 240 frames and a 64-scene
+# sweep of W1, serially and on 1, 2, 4 workers of a LocalCluster and of a localhost cluster of
+# dask scheduler + dask worker processes; frames/s, efficiency, per-task overhead, best chunk size
+# (benchmarks/results/batch.{md,csv,json}). About 10 minutes on 2 cores. BATCH_ARGS=--quick: a smoke run.
+BATCH_ARGS ?=
+.PHONY: bench-batch
+
+bench-batch: bytecode
+	$(PY) benchmarks/batch_scaling.py $(BATCH_ARGS)
+
 bench-deps: bytecode
 	@$(call apt_ensure,$(BENCH_APT_PACKAGES),the moderngl peer (EGL))
 	@# The same "compat" editable mode as the venv: the default finder would slow every start.
