@@ -86,6 +86,37 @@ def test_float_colour_is_render_within_one_level(renderer, case):
     assert between.mean() > 0.1
 
 
+ONE_TRANSLUCENT_LAYER = """
+[image]
+width = 64
+height = 48
+background = [0.3, 0.4, 0.5]
+transparency = "{mode}"
+[camera]
+eye = [0.0, 0.0, 4.0]
+[[light]]
+position = [3.0, 2.0, 5.0]
+[[object]]
+surface = "sphere"
+tessellation = [48, 24]
+material = {{ kd = [0.7, 0.5, 0.3], opacity = 0.5 }}
+"""
+
+
+@pytest.mark.parametrize("mode", ["peel", "oit"])
+def test_one_translucent_layer_is_the_sorted_blend_in_float(renderer, mode):
+    """Over one translucent layer (a culled sphere) every mode is the same "over" blend:
+    peeling and OIT accumulate at the float target's precision, not in half floats
+    (whose 11-bit mantissa is 2.4e-4 off at these values)."""
+    from vkpipe.scene import parse_scene
+
+    sorted_color = renderer.render_layers(parse_scene(ONE_TRANSLUCENT_LAYER.format(mode="sorted")))["color"]
+    color = renderer.render_layers(parse_scene(ONE_TRANSLUCENT_LAYER.format(mode=mode)))["color"]
+    background = np.all(np.abs(sorted_color - np.float32([0.3, 0.4, 0.5])) < 1e-6, axis=-1)
+    assert (~background).sum() > 500
+    assert np.abs(color.astype(np.float64) - sorted_color).max() <= 2e-6
+
+
 def test_alpha_layer_is_coverage(renderer):
     scene = small("alpha.toml")
     color = renderer.render_layers(scene, ["id"], exact=False)

@@ -9,31 +9,30 @@ import vulkan as vk
 
 from .gpu_layout import COMPOSITE_OIT
 from .passes import Pass, record_opaque
-from .recording import Frame, RecordContext
+from .recording import Frame, RecordContext, SizedSets
 from .shaders import COMPOSITE_PROGRAM
 from .vk.pipeline import PipelineState
 from .vk.target import COLOR_TARGET, DEPTH_TARGET, SHADER_INPUT, attachment, begin_rendering, forget_uses, use
-from .vk.transparency import ACCUMULATION_FORMAT, REVEALAGE_FORMAT, OitTargets
+from .vk.transparency import OitTargets, accumulation_formats
 
 
 class OitPass(Pass):
     def __init__(self) -> None:
-        self.targets: OitTargets | None = None    # one set kept, for the last size
+        self.targets = SizedSets()     # an OitTargets per colour format, for the last size
 
     def translucent_state(self, state: PipelineState) -> PipelineState:
         # Depth-tested against the opaque depth, never written: every translucent
         # fragment in front of the opaque surface counts.
-        return dataclasses.replace(state, color_format=ACCUMULATION_FORMAT, blend="add", depth_write=False,
-                                   extra_attachments=((REVEALAGE_FORMAT, "revealage"),))
+        accumulation, revealage = accumulation_formats(state.color_format)
+        return dataclasses.replace(state, color_format=accumulation, blend="add", depth_write=False,
+                                   extra_attachments=((revealage, "revealage"),))
 
     def _targets(self, context: RecordContext, frame: Frame) -> OitTargets:
         target = frame.target
-        if self.targets is None or self.targets.key != (target.width, target.height):
-            context.wait_idle()
-            self.close()
-            self.targets = OitTargets(context.device, context.layout, context.pass_sampler, target.width,
-                                      target.height)
-        return self.targets
+        return self.targets.get((target.width, target.height), target.color_format,
+                                lambda: OitTargets(context.device, context.layout, context.pass_sampler,
+                                                   target.width, target.height, target.color_format),
+                                context.wait_idle)
 
     def record(self, context: RecordContext, cmd, frame: Frame) -> None:
         oit = self._targets(context, frame)
@@ -60,6 +59,4 @@ class OitPass(Pass):
         vk.vkCmdEndRendering(cmd)
 
     def close(self) -> None:
-        if self.targets is not None:
-            self.targets.close()
-            self.targets = None
+        self.targets.close()

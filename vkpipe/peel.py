@@ -12,13 +12,13 @@ import vulkan as vk
 
 from .gpu_layout import COMPOSITE_COPY
 from .passes import Pass, record_opaque
-from .recording import Frame, RecordContext
+from .recording import Frame, RecordContext, SizedSets
 from .shaders import COMPOSITE_PROGRAM
 from .scene import MAX_PEEL_LAYERS
 from .vk.pipeline import PipelineState
 from .vk.target import (COLOR_TARGET, COPY_DEST, COPY_SOURCE, DEPTH_TARGET, SHADER_INPUT, attachment,
                         begin_rendering, forget_uses, use)
-from .vk.transparency import ACCUMULATION_FORMAT, PeelTargets
+from .vk.transparency import PeelTargets, accumulation_formats
 
 
 def _depth_layers():
@@ -28,21 +28,19 @@ def _depth_layers():
 
 class PeelPass(Pass):
     def __init__(self) -> None:
-        self.targets: PeelTargets | None = None    # one set kept, for the last size and depth format
+        self.targets = SizedSets()     # a PeelTargets per colour format, for the last size and depth format
 
     def translucent_state(self, state: PipelineState) -> PipelineState:
         # No blending; the depth test keeps the nearest fragment behind the previous layer.
-        return dataclasses.replace(state, color_format=ACCUMULATION_FORMAT)
+        return dataclasses.replace(state, color_format=accumulation_formats(state.color_format)[0])
 
     def _targets(self, context: RecordContext, frame: Frame) -> PeelTargets:
         target = frame.target
-        key = (target.width, target.height, target.depth_format)
-        if self.targets is None or self.targets.key != key:
-            context.wait_idle()
-            self.close()
-            self.targets = PeelTargets(context.device, context.layout, context.pass_sampler, target.width,
-                                       target.height, target.depth_format, target.depth.aspect, MAX_PEEL_LAYERS)
-        return self.targets
+        return self.targets.get((target.width, target.height, target.depth_format), target.color_format,
+                                lambda: PeelTargets(context.device, context.layout, context.pass_sampler,
+                                                    target.width, target.height, target.depth_format,
+                                                    target.depth.aspect, MAX_PEEL_LAYERS, target.color_format),
+                                context.wait_idle)
 
     def record(self, context: RecordContext, cmd, frame: Frame) -> None:
         peel = self._targets(context, frame)
@@ -61,7 +59,7 @@ class PeelPass(Pass):
         vk.vkCmdEndRendering(cmd)
 
     def layers_drawn(self, context: RecordContext, frame: Frame) -> int | None:
-        return self.targets.layers_drawn(frame.peel_layers)
+        return self.targets.sets[frame.target.color_format].layers_drawn(frame.peel_layers)
 
     @staticmethod
     def _start(cmd, frame: Frame, peel: PeelTargets) -> None:
@@ -131,10 +129,9 @@ class PeelPass(Pass):
         use(cmd, peel.sum, COLOR_TARGET)
         begin_rendering(cmd, frame.target.width, frame.target.height,
                         [attachment(peel.sum, (0.0, 0.0, 0.0, 0.0) if layer == 0 else None)])
-        context.composite(cmd, COMPOSITE_PROGRAM, ACCUMULATION_FORMAT, "under", COMPOSITE_COPY, peel.layer_set)
+        context.composite(cmd, COMPOSITE_PROGRAM, peel.accumulation_format, "under", COMPOSITE_COPY,
+                          peel.layer_set)
         vk.vkCmdEndRendering(cmd)
 
     def close(self) -> None:
-        if self.targets is not None:
-            self.targets.close()
-            self.targets = None
+        self.targets.close()

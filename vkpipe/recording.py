@@ -243,6 +243,35 @@ class RecordContext:
         vk.vkCmdDraw(cmd, 3, 1, 0, 0)
 
 
+class SizedSets:
+    """A pass's images kept across frames: one set per colour format, all of one size
+    (a renderer alternating render() and render_layers() keeps both; a new size
+    releases the old ones). ``get`` makes a missing set; ``close`` frees them all."""
+
+    def __init__(self) -> None:
+        self.size: tuple | None = None
+        self.sets: dict[int, object] = {}
+
+    def get(self, size: tuple, color_format: int, make: Callable[[], object], wait_idle: Callable[[], None]):
+        """The set for ``color_format`` at ``size``: kept, else ``make()`` (after freeing
+        the sets of another size, the device idle first)."""
+        if size != self.size:
+            if self.sets:
+                wait_idle()
+            self.close()
+            self.size = size
+        kept = self.sets.get(color_format)
+        if kept is None:
+            kept = self.sets[color_format] = make()
+        return kept
+
+    def close(self) -> None:
+        for kept in self.sets.values():
+            kept.close()
+        self.sets.clear()
+        self.size = None
+
+
 class Targets:
     """The offscreen target of the last size and formats (one kept: a renderer
     that changes size releases the old images)."""

@@ -1,9 +1,9 @@
 """The extra images of the order-independent transparency modes.
 
-``OitTargets``: weighted blended OIT (McGuire & Bavoil 2013): an RGBA16F
-accumulation (Σ w·α·C, Σ w·α) and an R16F revealage (Π (1 − α)).
-``PeelTargets``: depth peeling: one peeled layer's premultiplied colour
-(RGBA16F), the front-to-back sum of the layers (RGBA16F), two depth images
+``OitTargets``: weighted blended OIT (McGuire & Bavoil 2013): an
+accumulation (Σ w·α·C, Σ w·α) and a revealage (Π (1 − α)).
+``PeelTargets``: depth peeling: one peeled layer's premultiplied colour,
+the front-to-back sum of the layers, two depth images
 used in turn (one is the current layer's depth attachment while the other,
 the previous layer's, is sampled), and one occlusion query per layer with a
 buffer of their results (the predicates that skip the layers after an empty one).
@@ -11,6 +11,12 @@ buffer of their results (the predicates that skip the layers after an empty one)
 Each owns its images and the descriptor sets (layout set 1 / set 2) through
 which the passes sample them, and frees them in ``close()`` in reverse order.
 The passes themselves are recorded by the renderer.
+
+The accumulation images keep the colour target's precision
+(``accumulation_formats``): RGBA32F and an R32F revealage behind the RGBA32F
+target of ``Renderer.render_layers``, so its float colour is not rounded to
+half floats on the way; RGBA16F and R16F behind every other target (the 8-bit
+ones of ``render()``, and the RGBA16F fallback).
 """
 from __future__ import annotations
 
@@ -22,12 +28,17 @@ from .memory import Buffer, Image
 from .pipeline import DescriptorLayout
 from .texture import Sampler
 
-ACCUMULATION_FORMAT = vk.VK_FORMAT_R16G16B16A16_SFLOAT
-REVEALAGE_FORMAT = vk.VK_FORMAT_R16_SFLOAT
+_HALF_ACCUMULATION = (vk.VK_FORMAT_R16G16B16A16_SFLOAT, vk.VK_FORMAT_R16_SFLOAT)
+_ACCUMULATION = {vk.VK_FORMAT_R32G32B32A32_SFLOAT: (vk.VK_FORMAT_R32G32B32A32_SFLOAT, vk.VK_FORMAT_R32_SFLOAT)}
 COLOR = vk.VK_IMAGE_ASPECT_COLOR_BIT
 # VK_FORMAT_FEATURE_TRANSFER_DST_BIT (Vulkan 1.1 core); the vulkan package only has a KHR alias set to None.
 FORMAT_FEATURE_TRANSFER_DST = 0x4000
 _SAMPLED_TARGET = vk.VK_IMAGE_USAGE_COLOR_ATTACHMENT_BIT | vk.VK_IMAGE_USAGE_SAMPLED_BIT
+
+
+def accumulation_formats(color_format: int) -> tuple[int, int]:
+    """(accumulation, revealage) formats of the transparency passes into a ``color_format`` target."""
+    return _ACCUMULATION.get(color_format, _HALF_ACCUMULATION)
 
 
 def _require(device: Device, vk_format: int, features: int, what: str) -> None:
@@ -78,18 +89,18 @@ class _PassImages:
 
 class OitTargets(_PassImages):
     def __init__(self, device: Device, layout: DescriptorLayout, sampler: Sampler, width: int,
-                 height: int) -> None:
+                 height: int, color_format: int) -> None:
         super().__init__(device, layout, sampler)
         if not device.independent_blend:
             raise DeviceError(f'transparency = "oit" needs the independentBlend feature, which '
                               f'{device.physical.name!r} lacks')
         needed = (vk.VK_FORMAT_FEATURE_COLOR_ATTACHMENT_BLEND_BIT | vk.VK_FORMAT_FEATURE_SAMPLED_IMAGE_BIT)
-        _require(device, ACCUMULATION_FORMAT, needed, 'transparency = "oit"')
-        _require(device, REVEALAGE_FORMAT, needed, 'transparency = "oit"')
-        self.key = (width, height)
+        accumulation, revealage = accumulation_formats(color_format)
+        _require(device, accumulation, needed, 'transparency = "oit"')
+        _require(device, revealage, needed, 'transparency = "oit"')
         try:
-            self.accumulation = self._image(width, height, ACCUMULATION_FORMAT, _SAMPLED_TARGET, COLOR)
-            self.revealage = self._image(width, height, REVEALAGE_FORMAT, _SAMPLED_TARGET, COLOR)
+            self.accumulation = self._image(width, height, accumulation, _SAMPLED_TARGET, COLOR)
+            self.revealage = self._image(width, height, revealage, _SAMPLED_TARGET, COLOR)
             self.accumulation_set = self._sampling_set(self.accumulation)
             self.revealage_set = self._sampling_set(self.revealage)
         except BaseException:
@@ -99,20 +110,20 @@ class OitTargets(_PassImages):
 
 class PeelTargets(_PassImages):
     def __init__(self, device: Device, layout: DescriptorLayout, sampler: Sampler, width: int,
-                 height: int, depth_format: int, depth_aspect: int, max_layers: int) -> None:
+                 height: int, depth_format: int, depth_aspect: int, max_layers: int, color_format: int) -> None:
         super().__init__(device, layout, sampler)
-        _require(device, ACCUMULATION_FORMAT,
+        self.accumulation_format = accumulation_formats(color_format)[0]
+        _require(device, self.accumulation_format,
                  vk.VK_FORMAT_FEATURE_COLOR_ATTACHMENT_BLEND_BIT | vk.VK_FORMAT_FEATURE_SAMPLED_IMAGE_BIT,
                  'transparency = "peel"')
         _require(device, depth_format, vk.VK_FORMAT_FEATURE_SAMPLED_IMAGE_BIT
                  | vk.VK_FORMAT_FEATURE_DEPTH_STENCIL_ATTACHMENT_BIT | FORMAT_FEATURE_TRANSFER_DST,
                  'transparency = "peel" (a sampled depth image)')
-        self.key = (width, height, depth_format)
         depth_usage = (vk.VK_IMAGE_USAGE_DEPTH_STENCIL_ATTACHMENT_BIT | vk.VK_IMAGE_USAGE_SAMPLED_BIT
                        | vk.VK_IMAGE_USAGE_TRANSFER_DST_BIT)
         try:
-            self.layer = self._image(width, height, ACCUMULATION_FORMAT, _SAMPLED_TARGET, COLOR)
-            self.sum = self._image(width, height, ACCUMULATION_FORMAT, _SAMPLED_TARGET, COLOR)
+            self.layer = self._image(width, height, self.accumulation_format, _SAMPLED_TARGET, COLOR)
+            self.sum = self._image(width, height, self.accumulation_format, _SAMPLED_TARGET, COLOR)
             # Sampled through a depth-only view (a view of a depth/stencil format
             # must name one aspect to be sampled).
             self.depths = tuple(self._image(width, height, depth_format, depth_usage, depth_aspect,
