@@ -270,6 +270,53 @@ def test_the_nearest_surface_whatever_its_opacity_in_every_mode(renderer, mode):
         assert np.array_equal(layers[name], reference[name]), name
 
 
+TWO_TRANSLUCENT = """
+[image]
+width = 48
+height = 48
+transparency = "{mode}"
+[camera]
+eye = [0.0, 0.0, 5.0]
+[[light]]
+position = [5.0, 5.0, 5.0]
+[[object]]
+surface = "plane"
+width = 1.0
+height = 1.0
+rotate = {{ axis = [1.0, 0.0, 0.0], angle = 90.0 }}
+translate = [-0.25, 0.0, 1.5]
+material = {{ opacity = 0.4 }}
+[[object]]
+surface = "plane"
+width = 1.0
+height = 1.0
+rotate = {{ axis = [1.0, 0.0, 0.0], angle = 90.0 }}
+translate = [0.25, 0.0, 0.5]
+material = {{ opacity = 0.4 }}
+"""
+
+
+@pytest.mark.parametrize("mode", ["sorted", "unsorted", "oit", "peel"])
+def test_the_nearer_of_two_translucent_surfaces_drawn_first(renderer, mode):
+    """Object 0, the nearer plane (z = 1.5), comes first in the file, so the modes that draw
+    in file order without writing depth (unsorted, oit) draw the farther one (z = 0.5) after
+    it: the AOVs are still the nearer one's where they overlap."""
+    scene = parse_scene(TWO_TRANSLUCENT.format(mode=mode))
+    layers = renderer.render_layers(scene, AOVS, exact=False)
+    eye, d = pixel_rays(scene)
+
+    def inside(z: float, x0: float, half: float) -> np.ndarray:
+        hit = eye + ((z - eye[2]) / d[..., 2])[..., None] * d
+        return (np.abs(hit[..., 0] - x0) < half) & (np.abs(hit[..., 1]) < half)
+
+    near, far = inside(1.5, -0.25, 0.48), inside(0.5, 0.25, 0.48)
+    overlap, far_only = near & far, far & ~inside(1.5, -0.25, 0.52)
+    assert overlap.sum() > 50 and far_only.sum() > 50
+    assert np.all(layers["id"][near] == 0) and np.all(layers["id"][far_only] == 1)
+    assert np.allclose(layers["depth"][near], 3.5, rtol=2e-6)
+    assert np.allclose(layers["depth"][far_only], 4.5, rtol=2e-6)
+
+
 def test_msaa_does_not_change_the_aovs(renderer):
     """One sample per pixel centre whatever [image] samples."""
     scene = parse_scene(SPHERE)
