@@ -32,6 +32,7 @@ FRAMES = "0:240"
 FRAME_COUNT = 240
 START_TIMEOUT_S = 60
 RUN_TIMEOUT_S = 120
+GIVE_UP_S = 45            # a batch that lost every worker, or its scheduler, exits well within this
 
 FLAG = """
 [animation]
@@ -212,7 +213,8 @@ def test_every_worker_killed_is_exit_3_naming_the_scheduler(start_cluster, scene
         for worker in cluster.workers:
             cluster.kill(worker)
         assert running.poll() is None
-        stdout, stderr = running.communicate(timeout=RUN_TIMEOUT_S)
+        # VKPIPE_WORKER_GRACE=2: the batch must give up within seconds, not wait for ever.
+        stdout, stderr = running.communicate(timeout=GIVE_UP_S)
     finally:
         if running.poll() is None:
             running.kill()
@@ -235,7 +237,7 @@ def test_the_scheduler_killed_mid_run_is_exit_3_naming_it(start_cluster, scene, 
         wait_for_first_file(out, running)
         cluster.kill(cluster.scheduler)
         assert running.poll() is None
-        stdout, stderr = running.communicate(timeout=RUN_TIMEOUT_S)
+        stdout, stderr = running.communicate(timeout=GIVE_UP_S)
     finally:
         if running.poll() is None:
             running.kill()
