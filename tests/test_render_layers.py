@@ -180,6 +180,25 @@ def test_render_is_unchanged_around_render_layers(renderer):
         assert np.array_equal(colour, renderer.render_layers(scene, ["id"])["color"]), name
 
 
+@pytest.mark.parametrize("name", ["transparency.toml", "msaa.toml", "texture-checker.toml"])
+def test_alternating_render_and_render_layers_resubmits_both(renderer, name):
+    """The same scene through render() and render_layers() in turn: each keeps its own
+    target and recording, so once both have run nothing is recorded again, and every
+    image is the one each gave first."""
+    scene = small(name, width=40, height=30)
+    image = renderer.render(scene)
+    layers = renderer.render_layers(scene, ["depth", "id"], exact=False)
+    renderer.render(scene)
+    renderer.render_layers(scene, ["depth", "id"], exact=False)
+    before = renderer.recordings
+    for _ in range(3):
+        assert np.array_equal(renderer.render(scene), image)
+        again = renderer.render_layers(scene, ["depth", "id"], exact=False)
+        for layer in ("color", "depth", "id"):
+            assert np.array_equal(again[layer], layers[layer]), layer
+    assert renderer.recordings == before
+
+
 def test_stats_are_filled(renderer):
     stats: dict = {}
     renderer.render_layers(small("transparency-peel.toml"), ["depth"], exact=False, stats=stats)

@@ -11,7 +11,7 @@ from .gpu_layout import TEXTURE_IMAGE
 from .meshes import MeshBuffers, MeshCache
 from .passes import Pass
 from .plan import DrawItem, FramePlan, cull_clusters
-from .recording import Draw, Frame, LastFrame, RecordContext, definitions_revision
+from .recording import Draw, Frame, FrameBuffers, LastFrame, RecordContext, definitions_revision
 from .textures import TextureCache
 from .vk import Device
 from .vk.compute import ComputeKernel
@@ -50,9 +50,9 @@ def frame_draws(plan: FramePlan, meshes: Sequence[MeshBuffers], texture_sets: Se
     return draws(plan.opaque, False), draws(plan.translucent, True)
 
 
-def device_draws(plan: FramePlan, mesh_cache: MeshCache, textures: TextureCache, color_format: int, depth: int,
-                 translucent_pass: Pass, timing: dict) -> LastFrame:
-    """The plan's items with their meshes, textures and pipeline states, as draw calls."""
+def device_draws(plan: FramePlan, mesh_cache: MeshCache, textures: TextureCache, timing: dict) -> LastFrame:
+    """The plan's items with their meshes and textures (the draw calls come per colour
+    format: ``draws_for``)."""
     scene = plan.scene
     mesh_cache.begin_frame()
     white = textures.white.descriptor_set
@@ -68,42 +68,58 @@ def device_draws(plan: FramePlan, mesh_cache: MeshCache, textures: TextureCache,
         texture_sets.append(texture_set)
     mesh_cache.end_frame()
     cull_clusters(plan, [mesh.clusters for mesh in meshes])
-    opaque, translucent = frame_draws(plan, meshes, texture_sets, color_format, depth, translucent_pass)
     reusable = not plan.reads_files and not any(mesh.cluster_triangles is not None for mesh in meshes)
-    return LastFrame(scene, reusable, plan, opaque, translucent, mesh_cache.frame_evaluations,
-                     definitions_revision(), color_format)
+    return LastFrame(scene, reusable, plan, meshes, texture_sets, mesh_cache.frame_evaluations,
+                     definitions_revision())
+
+
+def draws_for(last: LastFrame, color_format: int, depth: int, translucent_pass: Pass,
+              buffers: FrameBuffers) -> tuple[list[Draw], list[Draw]]:
+    """``last``'s (opaque, translucent) draw calls into a ``color_format`` target: kept, or
+    made from its plan (their indirect slots written: the same commands as the other
+    formats' draws, which are in the same order)."""
+    draws = last.draws.get(color_format)
+    if draws is None:
+        draws = frame_draws(last.plan, last.meshes, last.texture_sets, color_format, depth, translucent_pass)
+        buffers.write_draw_commands(draws[0] + draws[1])
+        last.draws[color_format] = draws
+    return draws
 
 
 class CommandRecorder:
-    """The renderer's one command buffer and its timestamps (frame start, passes
+    """The renderer's command buffers and their timestamps (frame start, passes
     start after device evaluation, passes end, frame end).
 
     A frame that draws the same meshes with the same pipelines into the same
     target as the last one (a steady-state render; an animation that rewrites
     its meshes in place) is resubmitted as recorded: its per-object data live
     in the object buffer, rewritten every frame. Re-recording costs more Python
-    time than lavapipe needs for a small frame."""
+    time than lavapipe needs for a small frame. One command buffer is kept per
+    colour format and pass (up to ``SLOTS``, the least recently used dropped),
+    so a renderer alternating render() and render_layers() resubmits both."""
+
+    SLOTS = 8
 
     def __init__(self, device: Device) -> None:
         self.device = device
         self.timestamps = Timestamps(device, 4)
-        try:
-            self.command_buffer = device.allocate_command_buffer()
-        except BaseException:
-            self.timestamps.close()
-            raise
-        self.recorded = None          # the key of what the command buffer holds (None: nothing reusable)
+        # (colour format, pass) -> [command buffer, the key of what it holds (None: nothing reusable)]
+        self._slots: dict[tuple, list] = {}
+        self.command_buffer = None    # the one the last record() left to submit
         self.recordings = 0           # command buffers recorded so far
 
     def record(self, context: RecordContext, frame: Frame, frame_pass: Pass) -> None:
-        """Record the frame's commands, unless the command buffer already holds them."""
+        """Make ``command_buffer`` the frame's commands, recording them unless its slot
+        already holds them."""
+        slot = self._slot((frame.target.color_format, frame_pass))
+        self.command_buffer = cmd = slot[0]
         key = self._key(context, frame, frame_pass)
-        if key is not None and key == self.recorded:
+        if key is not None and key == slot[1]:
             return
         # Only a finished recording is one to resubmit (an exception may stop this one half-way).
-        self.recorded = None
+        slot[1] = None
         self.recordings += 1
-        cmd, timestamps = self.command_buffer, self.timestamps
+        timestamps = self.timestamps
         vk.vkResetCommandBuffer(cmd, 0)
         vk.vkBeginCommandBuffer(cmd, vk.VkCommandBufferBeginInfo(
             sType=vk.VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO))
@@ -120,7 +136,25 @@ class CommandRecorder:
         frame.target.copy_to_readback(cmd)
         timestamps.write(cmd, 3, vk.VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT)
         vk.vkEndCommandBuffer(cmd)
-        self.recorded = key
+        slot[1] = key
+
+    def _slot(self, name: tuple) -> list:
+        """The slot ``name``, made most recently used (made, or the oldest's buffer reused,
+        the device idle between frames)."""
+        slot = self._slots.pop(name, None)
+        if slot is None:
+            if len(self._slots) >= self.SLOTS:
+                slot = self._slots.pop(next(iter(self._slots)))
+                slot[1] = None
+            else:
+                slot = [self.device.allocate_command_buffer(), None]
+        self._slots[name] = slot
+        return slot
+
+    def forget(self) -> None:
+        """Nothing recorded is to be resubmitted (after a failed frame)."""
+        for slot in self._slots.values():
+            slot[1] = None
 
     @staticmethod
     def _key(context: RecordContext, frame: Frame, frame_pass: Pass):
@@ -135,5 +169,7 @@ class CommandRecorder:
                 tuple(frame.evaluations), draws)
 
     def close(self) -> None:
-        self.device.free_command_buffer(self.command_buffer)
+        for command_buffer, _ in self._slots.values():
+            self.device.free_command_buffer(command_buffer)
+        self._slots.clear()
         self.timestamps.close()

@@ -7,7 +7,7 @@ orders its render passes and barriers; binding and drawing are here.
 from __future__ import annotations
 
 import contextlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -54,9 +54,11 @@ class Frame:
 
     @classmethod
     def of(cls, last: "LastFrame", target: OffscreenTarget, image) -> "Frame":
-        """The frame of ``last``'s draws into ``target``, cleared as ``image`` (the scene's [image]) says."""
+        """The frame of ``last``'s draws for the target's colour format (``last.draws``) into
+        ``target``, cleared as ``image`` (the scene's [image]) says."""
         reversed_z = last.plan.reversed_z
-        return cls(plan=last.plan, target=target, opaque=last.opaque, translucent=last.translucent,
+        opaque, translucent = last.draws[target.color_format]
+        return cls(plan=last.plan, target=target, opaque=opaque, translucent=translucent,
                    evaluations=last.evaluations, clear_color=(*image.background, 0.0 if image.alpha else 1.0),
                    clear_depth=0.0 if reversed_z else 1.0, near_depth=1.0 if reversed_z else 0.0,
                    peel_layers=image.peel_layers)
@@ -64,17 +66,20 @@ class Frame:
 
 @dataclass(eq=False)
 class LastFrame:
-    """What the previous render drew, kept to resubmit when the same scene comes again."""
+    """What the previous render drew, kept to resubmit when the same scene comes again:
+    its plan, each item's mesh and texture set (by slot), and its draw calls per colour
+    format of the targets it went to (render()'s 8-bit and render_layers' float one:
+    the pipeline states name the format), made from the plan once per format."""
     scene: object
     reusable: bool                 # no image texture to re-check, no cluster bounds due
     plan: FramePlan
-    opaque: list[Draw]
-    translucent: list[Draw]
+    meshes: list[MeshBuffers]
+    texture_sets: list[object]
     evaluations: list[DeviceEvaluation]
     # The registries' revisions it was planned under: a shading model or transparency
     # mode replaced since must not be drawn with the old one's programs or pass.
     definitions: tuple[int, int, int] = (0, 0, 0)
-    color_format: int = 0          # the target format its pipeline states draw into
+    draws: dict[int, tuple[list[Draw], list[Draw]]] = field(default_factory=dict)   # (opaque, translucent)
 
 
 def definitions_revision() -> tuple[int, int, int]:
@@ -273,25 +278,25 @@ class SizedSets:
 
 
 class Targets:
-    """The offscreen target of the last size and formats (one kept: a renderer
-    that changes size releases the old images)."""
+    """The offscreen targets of the last size, depth format and samples: one per colour
+    format (render()'s 8-bit one and render_layers' float one, so alternating them
+    allocates nothing); a renderer that changes size releases the old images.
+    ``current`` is the target of the last frame."""
 
     def __init__(self, device: Device, direct_readback: bool | None) -> None:
         self.device = device
         self.direct_readback = direct_readback
-        self.key: tuple | None = None
+        self.kept = SizedSets()
         self.current: OffscreenTarget | None = None
 
     def target(self, width: int, height: int, color_format: int, depth: int, samples: int) -> OffscreenTarget:
-        key = (width, height, color_format, depth, samples)
-        if self.current is None or key != self.key:
-            self.close()
-            self.current = OffscreenTarget(self.device, width, height, color_format, depth, samples,
-                                           direct=self.direct_readback)
-            self.key = key
+        self.current = self.kept.get(
+            (width, height, depth, samples), color_format,
+            lambda: OffscreenTarget(self.device, width, height, color_format, depth, samples,
+                                    direct=self.direct_readback),
+            self.device.wait_idle)
         return self.current
 
     def close(self) -> None:
-        if self.current is not None:
-            self.current.close()
-        self.current = self.key = None
+        self.kept.close()
+        self.current = None

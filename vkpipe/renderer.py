@@ -26,7 +26,7 @@ from .meshes import MeshCache
 from .passes import Pass
 from .pipelines import Pipelines, pipeline_cache_path, save_pipeline_cache, spirv_dir  # noqa: F401 (re-exported)
 from .plan import Planner
-from .commands import CommandRecorder, device_draws
+from .commands import CommandRecorder, device_draws, draws_for
 from .recording import Frame, FrameBuffers, RecordContext, Targets, definitions_revision
 from .scene import Scene, as_scene
 from .shaders import read_spirv
@@ -193,7 +193,7 @@ class Renderer:
         is stored only once made). If the device is lost, or a submission or
         the wait for it failed, nothing can be trusted: every later call raises."""
         self._last_frame = None
-        self.recorder.recorded = None
+        self.recorder.forget()
         self.planner.forget()
         if isinstance(error, vk.VkErrorDeviceLost) and self.device.lost is None:
             self.device.lost = "the Vulkan device was lost (VkErrorDeviceLost); create a new Renderer"
@@ -236,18 +236,18 @@ class Renderer:
         timing = {"tessellate_ms": 0.0, "upload_ms": 0.0}
         last = self._last_frame
         if (last is None or last.scene is not scene or not last.reusable
-                or last.definitions != definitions_revision() or last.color_format != color_format):
+                or last.definitions != definitions_revision()):
             # (The same immutable scene as the previous render reuses its draws,
-            # uniform data and meshes, all still in place. Not with image textures,
-            # re-checked every render: the file may have changed; nor while a
-            # mesh's cluster bounds are due: made on its second frame.)
+            # uniform data and meshes, all still in place, whichever target it goes
+            # to. Not with image textures, re-checked every render: the file may have
+            # changed; nor while a mesh's cluster bounds are due: made on its second frame.)
             self._last_frame = None
             plan = self.planner.plan(scene)
-            last = device_draws(plan, self.mesh_cache, self.textures, color_format, depth,
-                                self._pass(scene.image.transparency), timing)
-            self.buffers.write(plan, last.opaque + last.translucent)
+            last = device_draws(plan, self.mesh_cache, self.textures, timing)
+            self.buffers.write(plan, [])
             self._last_frame = last
-        plan, opaque, translucent = last.plan, last.opaque, last.translucent
+        plan = last.plan
+        opaque, translucent = draws_for(last, color_format, depth, self._pass(image.transparency), self.buffers)
         target = self.targets.target(image.width, image.height, color_format, depth, image.samples)
         frame = Frame.of(last, target, image)
         # Frames without translucent draws are one pass in every mode.
