@@ -199,6 +199,22 @@ def test_alternating_render_and_render_layers_resubmits_both(renderer, name):
     assert renderer.recordings == before
 
 
+def test_render_layers_records_once_per_size(renderer):
+    """A new size records the frame once (the AOV images made while recording), then the
+    frame is resubmitted as recorded, as render()'s is."""
+    base = small("sphere.toml")
+    for _ in range(2):      # the sphere's mesh warm (its cluster bounds come on its second frame)
+        renderer.render(base)
+    counts = []
+    for width, height in ((37, 23), (37, 23), (37, 23), (29, 19), (29, 19), (29, 19)):
+        scene = dataclasses.replace(base, image=dataclasses.replace(base.image, width=width, height=height))
+        before = renderer.recordings
+        layers = renderer.render_layers(scene, ["depth"], exact=False)
+        counts.append(renderer.recordings - before)
+        assert layers["depth"].shape == (height, width) and np.isfinite(layers["depth"]).any()
+    assert counts == [1, 0, 0, 1, 0, 0]
+
+
 def test_stats_are_filled(renderer):
     stats: dict = {}
     renderer.render_layers(small("transparency-peel.toml"), ["depth"], exact=False, stats=stats)

@@ -138,8 +138,10 @@ class AovPass(Pass):
         aov.copy_to_readback(cmd)
 
     def recording_key(self, frame: Frame) -> Hashable | None:
+        # The AOV images change only with the size, and so does frame.target, in the key
+        # already (the key is taken before record() makes the images of a new size).
         inner_key = self.inner.recording_key(frame)
-        return None if inner_key is None or self.targets is None else (self.inner, inner_key, self.targets)
+        return None if inner_key is None else (self.inner, inner_key)
 
     def layers_drawn(self, context: RecordContext, frame: Frame) -> int | None:
         return self.inner.layers_drawn(context, frame)
