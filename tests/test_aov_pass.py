@@ -317,6 +317,40 @@ def test_the_nearer_of_two_translucent_surfaces_drawn_first(renderer, mode):
     assert np.allclose(layers["depth"][far_only], 4.5, rtol=2e-6)
 
 
+MATERIALS = """
+[image]
+width = 32
+height = 24
+[camera]
+eye = [0.0, 0.0, {eye_z}]
+[[light]]
+position = [3.0, 2.0, 5.0]
+[[object]]
+surface = "sphere"
+tessellation = [24, 12]
+material = {{ kd = [{red}, 0.3, 0.2], opacity = {opacity} }}
+"""
+
+
+def test_one_aov_pipeline_for_every_colour_pipeline_of_a_geometry():
+    """Materials and lights folded into the colour pipelines, and the translucent pass's
+    variant, are nothing the AOV program reads: one AOV pipeline draws them all."""
+    from vkpipe.renderer import Renderer
+
+    with Renderer(validation=True) as fresh:
+        for index in range(6):
+            scene = parse_scene(MATERIALS.format(eye_z=4.0 + 0.1 * index, red=0.1 + 0.1 * index,
+                                                 opacity=0.5 if index % 2 else 1.0))
+            for _ in range(3):           # values that stay put are folded into the pipelines
+                layers = fresh.render_layers(scene, ["id"], exact=False)
+                assert (layers["id"] == 0).sum() > 50
+        aov = [state for state in fresh.pipelines if state.fragment_shader == "aov.frag"]
+        colour = [state for state in fresh.pipelines
+                  if state.fragment_shader != "aov.frag" and state.vertex_input]
+        assert not fresh.validation_messages
+    assert len(colour) >= 4 and len(aov) == 1, (len(colour), len(aov))
+
+
 def test_msaa_does_not_change_the_aovs(renderer):
     """One sample per pixel centre whatever [image] samples."""
     scene = parse_scene(SPHERE)

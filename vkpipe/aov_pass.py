@@ -20,6 +20,7 @@ from typing import Hashable, Sequence
 import numpy as np
 import vulkan as vk
 
+from .gpu_layout import SURFACE_CONSTANTS
 from .passes import Pass
 from .pipelines import AOV_PROGRAM
 from .recording import Draw, Frame, RecordContext
@@ -28,6 +29,9 @@ from .vk.pipeline import PipelineState
 from .vk.target import COLOR_TARGET, DEPTH_TARGET, attachment, begin_rendering, forget_uses, use
 
 AOV_NAMES = ("depth", "normal", "id", "uv")
+AOV_CONSTANTS = ("VERTEX_SOURCE",)
+"""The specialization constants AOV_PROGRAM reads (textured/surface.vert's vertex source;
+aov.frag reads none): the rest of a colour state's are left at 0."""
 EXACT_AOVS = frozenset({"depth", "normal", "uv"})
 """The AOVs that vkpipe.aov_exact refines to the continuous surface."""
 
@@ -102,12 +106,17 @@ class AovPass(Pass):
         return self.inner.translucent_state(state)
 
     def _state(self, state: PipelineState) -> PipelineState:
+        """The AOV state of a colour draw's ``state``: its culling, winding and depth test, and
+        of its constants only those the AOV program reads (``AOV_CONSTANTS``), so every
+        colour pipeline of one geometry (materials, lights, passes) shares one AOV pipeline."""
         aov = self._states.get(state)
         if aov is None:
+            constants = state.specialization and SURFACE_CONSTANTS.words(
+                {name: SURFACE_CONSTANTS.value(state.specialization, name) for name in AOV_CONSTANTS})
             aov = self._states[state] = dataclasses.replace(
                 state, vertex_shader=AOV_PROGRAM[0], fragment_shader=AOV_PROGRAM[1], color_format=AOV_FORMAT,
                 depth_format=AOV_DEPTH_FORMAT, depth_test=True, depth_write=True, blend="none", samples=1,
-                extra_attachments=((AOV_FORMAT, "none"),))
+                specialization=constants, extra_attachments=((AOV_FORMAT, "none"),))
         return aov
 
     def draws(self, frame: Frame) -> list[Draw]:
