@@ -15,11 +15,12 @@ nearest surface, any opacity.
 from __future__ import annotations
 
 import dataclasses
-from typing import Hashable, Sequence
+from typing import Hashable
 
 import numpy as np
 import vulkan as vk
 
+from .aovs import AOV_NAMES, AOVS, EXACT_AOVS, check_aovs  # noqa: F401 (check_aovs re-exported)
 from .gpu_layout import SURFACE_CONSTANTS
 from .passes import Pass
 from .pipelines import AOV_PROGRAM
@@ -28,25 +29,13 @@ from .vk.aov_targets import AOV_DEPTH_FORMAT, AOV_FORMAT, AovTargets
 from .vk.pipeline import PipelineState
 from .vk.target import COLOR_TARGET, DEPTH_TARGET, attachment, begin_rendering, forget_uses, use
 
-AOV_NAMES = ("depth", "normal", "id", "uv")
 AOV_CONSTANTS = ("VERTEX_SOURCE",)
 """The specialization constants AOV_PROGRAM reads (textured/surface.vert's vertex source;
 aov.frag reads none): the rest of a colour state's are left at 0."""
-EXACT_AOVS = frozenset({"depth", "normal", "uv"})
-"""The AOVs that vkpipe.aov_exact refines to the continuous surface."""
-
-
-def check_aovs(aovs: Sequence[str] | str) -> tuple[str, ...]:
-    """The asked-for AOV names, each once in the order given; ValueError for an unknown one."""
-    names = (aovs,) if isinstance(aovs, str) else tuple(aovs)
-    unknown = [name for name in names if name not in AOV_NAMES]
-    if unknown:
-        raise ValueError(f"unknown AOV {unknown[0]!r}: the AOVs are {', '.join(AOV_NAMES)}")
-    return tuple(dict.fromkeys(names))
-
-
-# The attachments' clear values are the empty pixel's AOVs: depth +inf, id −1, uv 0; normal 0.
-CLEAR_VALUES = ((float("inf"), -1.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
+# The attachments' clear values are the empty pixel's AOVs (vkpipe/aovs.py): attachment 0
+# holds (depth, id, u, v), attachment 1 (normal, coverage 0).
+CLEAR_VALUES = ((float(AOVS["depth"].empty), float(AOVS["id"].empty), float(AOVS["uv"].empty),
+                 float(AOVS["uv"].empty)), (float(AOVS["normal"].empty),) * 3 + (0.0,))
 
 
 def layer_arrays(color: np.ndarray, raw: np.ndarray | None, aovs: tuple[str, ...]) -> dict[str, np.ndarray]:
@@ -61,7 +50,7 @@ def layer_arrays(color: np.ndarray, raw: np.ndarray | None, aovs: tuple[str, ...
     if "normal" in aovs:
         layers["normal"] = second[..., :3].copy()
     if "id" in aovs:
-        layers["id"] = first[..., 1].astype(np.int32)      # small integers, exact in float32
+        layers["id"] = first[..., 1].astype(AOVS["id"].dtype)     # small integers, exact in float32
     if "uv" in aovs:
         layers["uv"] = first[..., 2:4].copy()
     return layers

@@ -23,15 +23,11 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from .aovs import AOVS, unknown_aov
 from .errors import SceneError
 
-# The channels of each layer, in the order of the layer's last axis.
-CHANNELS: dict[str, tuple[str, ...]] = {
-    "depth": ("Z",),
-    "normal": ("N.X", "N.Y", "N.Z"),
-    "id": ("id",),
-    "uv": ("uv.U", "uv.V"),
-}
+# The channels of each layer, in the order of the layer's last axis (vkpipe/aovs.py).
+CHANNELS: dict[str, tuple[str, ...]] = {name: aov.exr_channels for name, aov in AOVS.items()}
 COLOUR_CHANNELS = ("R", "G", "B", "A")
 INSTALL_HINT = "pip install 'vkpipe[exr]'"
 
@@ -62,7 +58,7 @@ def exr_channels(layers: Mapping[str, np.ndarray], aovs: Sequence[str] = (), *,
             channels[COLOUR_CHANNELS[index]] = rgb[:, :, index]
     for aov in aovs:
         if aov not in CHANNELS:
-            raise ValueError(f"unknown AOV {aov!r}; the AOVs are {', '.join(CHANNELS)}")
+            raise ValueError(unknown_aov(aov))
         if aov not in layers:
             raise ValueError(f"the layers hold no {aov!r} AOV")
         values = np.asarray(layers[aov]).astype(np.float32)
@@ -114,6 +110,7 @@ def read_layers(source) -> dict[str, np.ndarray]:
         if all(name in channels for name in names):
             stacked = np.stack([channels[name] for name in names], axis=2)
             layers[aov] = stacked[:, :, 0] if len(names) == 1 else stacked
-    if "id" in layers:
-        layers["id"] = layers["id"].astype(np.int32)
+    for aov in AOVS.values():
+        if aov.name in layers:
+            layers[aov.name] = layers[aov.name].astype(aov.dtype, copy=False)
     return layers

@@ -31,13 +31,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .aovs import AOV_NAMES
 from .errors import SceneError
 from .imageio import check_output_path, encode_png, write_atomically
 
 if TYPE_CHECKING:
     from .scene_types import Scene
 
-AOV_NAMES = ("depth", "normal", "id", "uv")
 OUTPUT_SUFFIXES = (".png", ".exr")
 EXR_INSTALL_HINT = "pip install 'vkpipe[exr]'"
 

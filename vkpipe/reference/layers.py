@@ -31,11 +31,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..aovs import AOV_NAMES, AOVS, check_aovs
 from ..shading import MODELS
 from .raycast import RayCamera, RayObject, _depth_range, camera_basis, object_hits, rays_at, screen_rect
 from .render import TILE, _Tracer, _windows
 
-AOV_NAMES = ("depth", "normal", "id", "uv")
 RAY_CHUNK = 1 << 16
 """Rays intersected with one object at a time: the hit arrays stay a few tens of MB."""
 
@@ -108,10 +108,8 @@ def nearest_surfaces(scene, window: tuple[int, int, int, int] | None = None) -> 
     cam, objects = scene_geometry(scene)
     r0, r1, c0, c1 = (0, cam.height, 0, cam.width) if window is None else window
     h, w = r1 - r0, c1 - c0
-    depth = np.full((h, w), np.inf)
-    normal = np.zeros((h, w, 3))
-    uv = np.zeros((h, w, 2))
-    ids = np.full((h, w), -1, np.int64)
+    depth, normal, uv = (AOVS[name].empty_layer(h, w).astype(np.float64) for name in ("depth", "normal", "uv"))
+    ids = AOVS["id"].empty_layer(h, w).astype(np.int64)
     for index, obj in enumerate(objects):
         rect = screen_rect(cam, obj)
         if rect is None:
@@ -138,13 +136,9 @@ def nearest_surfaces(scene, window: tuple[int, int, int, int] | None = None) -> 
 
 def reference_aovs(scene, aovs: Sequence[str] = AOV_NAMES, *, tile: int = TILE) -> dict[str, np.ndarray]:
     """The asked AOVs of the whole image (dtypes of render_layers), traced tile by tile."""
-    aovs = tuple(aovs)
-    unknown = [name for name in aovs if name not in AOV_NAMES]
-    if unknown:
-        raise ValueError(f"unknown AOV {unknown[0]!r}: the AOVs are {', '.join(AOV_NAMES)}")
+    aovs = check_aovs(aovs)
     H, W = scene.image.height, scene.image.width
-    shapes = {"depth": (), "normal": (3,), "id": (), "uv": (2,)}
-    out = {name: np.empty((H, W) + shapes[name], np.int32 if name == "id" else np.float32) for name in aovs}
+    out = {name: np.empty((H, W) + AOVS[name].shape, AOVS[name].dtype) for name in aovs}
     if not aovs:
         return out
     for r0 in range(0, H, tile):
