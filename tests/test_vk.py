@@ -204,3 +204,45 @@ def test_reading_the_colour_image_in_place_equals_copying_it(name):
         assert target.color.row_pitch > 4 * scene.image.width
     assert direct.validation_messages == [] and copied.validation_messages == []
     assert a.std() > 1.0 and np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("color_format", [vk.VK_FORMAT_R32G32B32A32_SFLOAT, vk.VK_FORMAT_R8G8B8A8_UNORM])
+def test_a_target_is_read_in_place_only_where_linear_tiling_blends(renderer, monkeypatch, color_format):
+    """Translucent draws and the composites blend into the target: a format that is a
+    linear attachment but cannot blend there gets the copy into a readback buffer."""
+    from vkpipe.vk.target import OffscreenTarget
+
+    device = renderer.device
+    depth = vk.VK_FORMAT_D32_SFLOAT
+    with OffscreenTarget(device, 8, 4, color_format, depth, direct=True) as target:
+        assert target.direct
+    real = device.format_features
+
+    def no_linear_blend(vk_format, tiling_optimal=True):
+        features = real(vk_format, tiling_optimal)
+        if vk_format == color_format and not tiling_optimal:
+            features &= ~vk.VK_FORMAT_FEATURE_COLOR_ATTACHMENT_BLEND_BIT
+        return features
+
+    monkeypatch.setattr(device, "format_features", no_linear_blend)
+    with OffscreenTarget(device, 8, 4, color_format, depth, direct=True) as target:
+        assert not target.direct and target.readback is not None
+
+
+def test_a_missing_format_is_named_in_the_error(renderer, monkeypatch):
+    """The AOV pass's and the transparency passes' formats by name, not by number."""
+    from vkpipe.errors import DeviceError
+    from vkpipe.vk.aov_targets import AovTargets
+    from vkpipe.vk.transparency import OitTargets
+
+    device = renderer.device
+    real = device.format_features
+    missing = {vk.VK_FORMAT_R32G32B32A32_SFLOAT, vk.VK_FORMAT_R16G16B16A16_SFLOAT}
+    monkeypatch.setattr(device, "format_features",
+                        lambda vk_format, tiling_optimal=True: 0 if vk_format in missing else real(vk_format))
+    with pytest.raises(DeviceError) as error:
+        AovTargets(device, 4, 4)
+    assert "VK_FORMAT_R32G32B32A32_SFLOAT" in str(error.value) and "\n" not in str(error.value)
+    with pytest.raises(DeviceError) as error:
+        OitTargets(device, renderer.layout, renderer.pass_sampler, 4, 4, vk.VK_FORMAT_R8G8B8A8_UNORM)
+    assert "VK_FORMAT_R16G16B16A16_SFLOAT" in str(error.value)

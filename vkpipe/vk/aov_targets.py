@@ -4,6 +4,8 @@ a D32F depth image, all single-sample, and one host buffer both are copied into.
 Attachment 0 holds (view distance, object index, u, v) and attachment 1 (world
 normal, coverage) of the nearest surface at each pixel centre
 (shaders_glsl/aov.frag). Everything is freed in ``close()`` in reverse order.
+They are made for a size and kept until the next size or the renderer's close:
+68 bytes a pixel (two 16-byte images, a 4-byte depth, 32 bytes of readback).
 """
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ import numpy as np
 import vulkan as vk
 
 from ..errors import DeviceError
-from .device import Device
+from .device import Device, format_name
 from .memory import Buffer, Image
 from .target import COLOR_ASPECT, COPY_SOURCE, use
 
@@ -34,7 +36,7 @@ class AovTargets:
         for vk_format, features in ((AOV_FORMAT, vk.VK_FORMAT_FEATURE_COLOR_ATTACHMENT_BIT),
                                     (AOV_DEPTH_FORMAT, vk.VK_FORMAT_FEATURE_DEPTH_STENCIL_ATTACHMENT_BIT)):
             if device.format_features(vk_format) & features != features:
-                raise DeviceError(f"the AOV pass needs format {vk_format} as an attachment, "
+                raise DeviceError(f"the AOV pass needs {format_name(vk_format)} as an attachment, "
                                   f"which {device.physical.name!r} lacks")
         try:
             for _ in range(AOV_ATTACHMENTS):

@@ -59,6 +59,19 @@ def release_freed_memory() -> None:
         pass
 
 
+
+def format_name(vk_format: int) -> str:
+    """A VkFormat's name for messages ("VK_FORMAT_R32G32B32A32_SFLOAT"), not its number."""
+    names = [name for name, value in vars(vk).items()
+             if name.startswith("VK_FORMAT_") and not name.startswith("VK_FORMAT_FEATURE_")
+             and isinstance(value, int) and value == vk_format
+             and not name.endswith(("_RANGE", "_RANGE_SIZE", "_MAX_ENUM"))]
+    # The core name before a vendor's alias of it (..._KHR, ..._EXT).
+    names.sort(key=lambda name: (name.endswith(("_KHR", "_EXT", "_IMG", "_NV", "_AMD", "_ARM", "_QCOM")),
+                                 len(name)))
+    return names[0] if names else f"format {vk_format}"
+
+
 class Device:
     """A VkDevice with one graphics queue.
 

@@ -174,14 +174,17 @@ class OffscreenTarget:
     rendering; that image is what is read back.
 
     Usage per frame: ``begin(cmd, ...)``, draws, ``end_rendering(cmd)``,
-    ``copy_to_readback(cmd)``, submit, ``read()``.
+    ``copy_to_readback(cmd)``, submit, ``read()`` (uint8), or ``read_float()`` for a
+    float target (``FLOAT_COLOR_FORMATS``: render_layers' colour, float32 whatever
+    the format's own precision).
     Passes that follow the first (transparency compositing) use
     ``begin(..., keep_depth=True)``, ``end_rendering``, their own passes,
     then ``copy_to_readback``. The depth image can be a copy source (depth
     peeling copies the opaque depth into each layer's depth).
 
     On a CPU device (lavapipe) a single-sample colour image is rendered into
-    linearly tiled, host-visible memory and read in place: no image-to-buffer
+    linearly tiled, host-visible memory (where the format can be a blended
+    attachment in linear tiling) and read in place: no image-to-buffer
     copy (~0.35 ms of a 1024² frame, measured). On a GPU that memory would be
     slow to render into, so there the copy stays.
     """
@@ -201,9 +204,9 @@ class OffscreenTarget:
             device.limits.framebufferDepthSampleCounts)
         if not supported & samples:
             raise DeviceError(f"{samples}x MSAA is not supported by {device.physical.name!r}")
-        possible = samples == 1 and bool(
-            vk.vkGetPhysicalDeviceFormatProperties(device.physical.handle, color_format).linearTilingFeatures
-            & vk.VK_FORMAT_FEATURE_COLOR_ATTACHMENT_BIT)
+        # In place only where a linear image can be every pass's target, blended ones included.
+        possible = samples == 1 and (device.format_features(color_format, tiling_optimal=False)
+                                     & _BLENDED_TARGET == _BLENDED_TARGET)
         self.direct = possible and (device.physical.device_type == "CPU" if direct is None else direct)
         try:
             attachment_usage = vk.VK_IMAGE_USAGE_COLOR_ATTACHMENT_BIT

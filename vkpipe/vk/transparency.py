@@ -23,7 +23,7 @@ from __future__ import annotations
 import vulkan as vk
 
 from ..errors import DeviceError
-from .device import Device
+from .device import Device, format_name
 from .memory import Buffer, Image
 from .pipeline import DescriptorLayout
 from .texture import Sampler
@@ -43,7 +43,8 @@ def accumulation_formats(color_format: int) -> tuple[int, int]:
 
 def _require(device: Device, vk_format: int, features: int, what: str) -> None:
     if device.format_features(vk_format) & features != features:
-        raise DeviceError(f"{what}: format {vk_format} lacks the needed features on {device.physical.name!r}")
+        raise DeviceError(f"{what}: {format_name(vk_format)} lacks the needed features "
+                          f"on {device.physical.name!r}")
 
 
 class _PassImages:
