@@ -117,6 +117,37 @@ def test_one_translucent_layer_is_the_sorted_blend_in_float(renderer, mode):
     assert np.abs(color.astype(np.float64) - sorted_color).max() <= 2e-6
 
 
+@pytest.mark.parametrize("direct_readback", [None, False])
+def test_a_device_without_blended_rgba32f_renders_in_rgba16f(renderer, monkeypatch, direct_readback):
+    """Where RGBA32F cannot be a blended target the float colour comes from RGBA16F (read
+    as half floats, in place or copied): the same frame within half-float rounding."""
+    import vulkan as vk
+
+    from vkpipe.renderer import Renderer
+
+    with Renderer(validation=True, direct_readback=direct_readback) as fallback:
+        real = fallback.device.format_features
+
+        def no_rgba32f_blending(vk_format, tiling_optimal=True):
+            features = real(vk_format, tiling_optimal)
+            if vk_format == vk.VK_FORMAT_R32G32B32A32_SFLOAT:
+                features &= ~vk.VK_FORMAT_FEATURE_COLOR_ATTACHMENT_BLEND_BIT
+            return features
+
+        monkeypatch.setattr(fallback.device, "format_features", no_rgba32f_blending)
+        for name, image in (("transparency-peel.toml", {}), ("transparency-oit.toml", {"alpha": True}),
+                            ("transparency.toml", {"samples": 4})):
+            scene = small(name, **image)
+            color = fallback.render_layers(scene, ["id"], exact=False)["color"]
+            assert fallback.targets.current.color_format == vk.VK_FORMAT_R16G16B16A16_SFLOAT
+            assert color.dtype == np.float32
+            assert np.array_equal(color.astype(np.float16).astype(np.float32), color), name
+            full = renderer.render_layers(scene, ["id"], exact=False)["color"]
+            assert np.abs(color - full).max() <= 2e-3, name
+            assert np.array_equal(fallback.render(scene), renderer.render(scene)), name
+        assert not fallback.validation_messages
+
+
 def test_alpha_layer_is_coverage(renderer):
     scene = small("alpha.toml")
     color = renderer.render_layers(scene, ["id"], exact=False)

@@ -11,11 +11,20 @@ culling and vertex constants, depth-tested and written, one sample per pixel
 whatever ``[image] samples``, into two RGBA32F attachments
 (vkpipe/vk/aov_targets.py). Translucent objects count as any other: the
 nearest surface, any opacity.
+
+The AOVs take the geometry from ``surface.vert`` whatever the shading model's
+own vertex stage: the built-in ones (surface.vert, gouraud.vert) place vertices
+alike, from the buffer or the device-evaluated surface (VERTEX_SOURCE). A model
+whose vertex stage moved vertices otherwise (a displacement) would need an AOV
+vertex stage of its own, or its AOVs would be those of the undisplaced surface.
+
+The AOV images are kept for the last size until the next size or the renderer's
+close (68 bytes a pixel, vkpipe/vk/aov_targets.py), beside the float target.
 """
 from __future__ import annotations
 
 import dataclasses
-from typing import Hashable
+from typing import TYPE_CHECKING, Hashable
 
 import numpy as np
 import vulkan as vk
@@ -28,6 +37,9 @@ from .recording import Draw, Frame, RecordContext
 from .vk.aov_targets import AOV_DEPTH_FORMAT, AOV_FORMAT, AovTargets
 from .vk.pipeline import PipelineState
 from .vk.target import COLOR_TARGET, DEPTH_TARGET, attachment, begin_rendering, forget_uses, use
+
+if TYPE_CHECKING:
+    from .scene_types import Scene
 
 AOV_CONSTANTS = ("VERTEX_SOURCE",)
 """The specialization constants AOV_PROGRAM reads (textured/surface.vert's vertex source;
@@ -62,7 +74,8 @@ def raster_aovs(aovs: tuple[str, ...], exact: bool) -> tuple[str, ...]:
     return AOV_NAMES if exact and EXACT_AOVS.intersection(aovs) else aovs
 
 
-def refined(scene, layers: dict[str, np.ndarray], aovs: tuple[str, ...], exact: bool) -> dict[str, np.ndarray]:
+def refined(scene: Scene, layers: dict[str, np.ndarray], aovs: tuple[str, ...],
+            exact: bool) -> dict[str, np.ndarray]:
     """``layers`` (the raster's ``raster_aovs``) with depth, normal and uv refined in place to
     the continuous surfaces by vkpipe/aov_exact.py's ``refine_layers`` (the raster's where that
     module is absent), cut down to the colour and ``aovs``."""

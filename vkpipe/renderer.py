@@ -174,7 +174,8 @@ class Renderer:
         scene, aovs = as_scene(scene), check_aovs(aovs)
         return refined(scene, self._locked(scene, stats, raster_aovs(aovs, exact)), aovs, exact)
 
-    def _locked(self, scene: Scene, stats: dict | None, aovs: tuple[str, ...] | None):
+    def _locked(self, scene: Scene, stats: dict | None,
+                aovs: tuple[str, ...] | None) -> np.ndarray | dict[str, np.ndarray]:
         with self._lock:
             if self._unusable is not None:
                 raise DeviceError(self._unusable)
@@ -226,7 +227,8 @@ class Renderer:
         self.close()
 
     # -- frame ----------------------------------------------------------------
-    def _render(self, scene: Scene, stats: dict | None, aovs: tuple[str, ...] | None):
+    def _render(self, scene: Scene, stats: dict | None,
+                aovs: tuple[str, ...] | None) -> np.ndarray | dict[str, np.ndarray]:
         """The uint8 image (``aovs`` None), or render_layers' layers dict (the raster's)."""
         clock = {"start": time.perf_counter()}
         image = scene.image
