@@ -160,14 +160,70 @@ def test_refine_on_a_rotated_and_stretched_sphere():
     assert np.abs(layers["depth"][hit] / depth[hit] - 1).max() < 1e-6
 
 
-def test_a_root_far_from_the_raster_depth_is_not_taken():
-    """A raster depth far from every root (another surface's, not this one's): kept."""
+def test_a_root_far_beyond_the_raster_depth_is_not_taken():
+    """A raster depth far in front of every root (the exact surface is not where the raster
+    drew this object): kept."""
     scene = _scene()
     layers, _ = _raster_like(scene, np.random.default_rng(7))
     hit = layers["id"] >= 0
-    layers["depth"][hit] = 50.0
+    layers["depth"][hit] = 1.5
     refine_layers(scene, layers)
-    assert (layers["depth"][hit] == 50.0).all()
+    assert (layers["depth"][hit] == 1.5).all()
+
+
+def test_the_visible_root_is_taken_when_the_raster_depth_is_nearer_a_hidden_one():
+    """cull = "none": both sides of the sphere are drawn and the near one is visible. A
+    raster depth between the two roots, nearer the far one (as a chord-cut sheet gives
+    near a silhouette), is refined to the near root, not to the hidden far one."""
+    scene = _scene(cull="none")
+    near, normal, _, _, hit = _analytic(scene)
+    far, *_ = _analytic(scene, far_side=True)
+    both = hit & (far - near < 0.5)                 # both roots within the window
+    assert both.sum() > 20
+    layers = {"depth": np.where(hit, near + 0.6 * (far - near), np.inf).astype(np.float32),
+              "normal": np.zeros(hit.shape + (3,), np.float32), "id": np.where(hit, 0, -1).astype(np.int32)}
+    refine_layers(scene, layers)
+    # Where both roots are in the window the nearest root to the raster depth is the far one:
+    # these pixels fail a nearest-root rule; the others need the window to reach the near root.
+    assert np.abs(layers["depth"][both] / near[both] - 1).max() < 1e-6
+    assert np.abs(layers["depth"][hit] / near[hit] - 1).max() < 1e-6
+    assert np.abs(layers["normal"][hit] - normal[hit]).max() < 1e-5
+
+
+FLAT_TORUS = """
+[image]
+width = 160
+height = 120
+[camera]
+eye = [0.0, 1.0, 5.0]
+[[object]]
+surface = "torus"
+tessellation = [20, 10]
+scale = [1.5, 0.3, 1.0]
+rotate = { axis = [1.0, 0.3, 0.0], angle = 70.0 }
+"""
+
+
+def test_a_flattened_torus_takes_the_visible_sheet(renderer):
+    """A flattened, tilted torus on a coarse grid: near its inner silhouette the raster
+    depth lies nearer the hidden far sheet. Where raster and reference see the torus, the
+    refined depth is the reference's first root (the same intersector: this checks which
+    root is taken), also on the pixels whose raster depth is nearer another root."""
+    from vkpipe.reference.layers import reference_aovs, scene_geometry, surface_hits
+
+    scene = parse_scene(FLAT_TORUS)
+    raster = renderer.render_layers(scene, ("depth", "normal", "id", "uv"), exact=False)
+    truth = reference_aovs(scene, ("depth", "id"))
+    same = (raster["id"] == 0) & (truth["id"] == 0)
+    rows, columns = np.nonzero(same)
+    cam, objects = scene_geometry(scene)
+    roots = surface_hits(cam, objects[0], columns, rows).depth
+    nearest = roots[np.arange(rows.size), np.nanargmin(np.abs(roots - raster["depth"][same][:, None]), axis=1)]
+    misled = np.abs(nearest / truth["depth"][same] - 1) > 1e-6
+    assert misled.sum() >= 5                        # the case is there
+    layers = {name: layer.copy() for name, layer in raster.items()}
+    refine_layers(scene, layers)
+    assert np.abs(layers["depth"][same] / truth["depth"][same] - 1).max() < 1e-6
 
 
 def test_only_the_layers_present_are_touched():

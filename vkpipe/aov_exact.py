@@ -7,16 +7,19 @@ and normals between vertices show it). Here each covered pixel's ray through
 its centre is intersected with the exact surface of the object the raster saw
 there (its ``id``), with the reference's intersectors (vkpipe.reference: every
 root, converged to double precision), after the object's culling and within
-the near/far planes; of that object's roots the one nearest the raster depth
-is taken. Its view depth, the unit normal of the side facing the camera and
-(u, v) replace the raster's. Where the exact surface has no root within
-``REFINE_TOLERANCE`` of the object's size from the raster depth (a silhouette
-pixel the tessellation covers and the surface does not), the raster's values
-stay. Meshes are triangles in both, so exact already: they are left as they are.
+the near/far planes. The object's FIRST root along the ray is taken, searched
+between the near plane and ``REFINE_TOLERANCE`` of the object's size beyond the
+raster depth: the visible part of the continuous surface, also where a
+chord-cut sheet puts the raster depth nearer a hidden farther root (near a
+silhouette, or both sides of a cull = "none" surface). Its view depth, the
+unit normal of the side facing the camera and (u, v) replace the raster's.
+Where the exact surface has no root there (a silhouette pixel the tessellation
+covers and the surface does not), the raster's values stay. Meshes are
+triangles in both, so exact already: they are left as they are.
 
 Without an ``id`` layer each covered pixel (finite depth, else a non-zero
 normal) is matched against every object whose screen rectangle holds it, and
-the root nearest the raster depth wins; with ``uv`` alone nothing tells a
+the nearest first root wins; with ``uv`` alone nothing tells a
 covered pixel, and the raster's uv stay.
 """
 from __future__ import annotations
@@ -29,7 +32,7 @@ from .reference.layers import scene_geometry, surface_hits
 from .reference.raycast import screen_rect
 
 REFINE_TOLERANCE = 0.5
-"""A root farther than this fraction of the object's world bounding radius from the
+"""A root farther than this fraction of the object's world bounding radius beyond the
 raster depth is another part of the surface, not the one the raster drew. Generous:
 along a grazing ray the chord error of a coarse grid shows many times over (a 12 x 6
 sphere's raster depth is off by a quarter of its radius a pixel inside the silhouette)."""
@@ -58,7 +61,7 @@ def refine_layers(scene, layers: MutableMapping[str, np.ndarray]) -> None:
             return
         owner = None
     flat_depth = None if raster_depth is None else np.asarray(raster_depth, np.float64).reshape(-1)
-    score = np.full(H * W, np.inf)          # |exact - raster| depth of the root chosen so far
+    score = np.full(H * W, np.inf)          # depth of the first root chosen so far
     chosen_depth = np.full(H * W, np.nan)
     chosen_normal = np.full((H * W, 3), np.nan)
     chosen_uv = np.full((H * W, 2), np.nan)
@@ -73,20 +76,20 @@ def refine_layers(scene, layers: MutableMapping[str, np.ndarray]) -> None:
             continue
         rows, columns = np.divmod(pixels, W)
         if flat_depth is not None:
-            # Only roots within the tolerance of the raster depth can be taken: the
-            # intersector searches that stretch of each ray alone.
+            # The visible exact surface is this object's FIRST root along the ray, not the
+            # root nearest the raster depth: a chord-cut sheet can put the raster depth
+            # between two roots, nearer the hidden one. Roots beyond raster + tolerance
+            # are another part of the surface (a silhouette pixel the exact surface misses),
+            # and the intersector searches [near, raster + tolerance] alone.
             tolerance = REFINE_TOLERANCE * obj.world_bounds()[1]
             raster = flat_depth[pixels]
-            hits = surface_hits(cam, obj, columns, rows, (raster - tolerance, raster + tolerance))
-            distance = np.abs(hits.depth - raster[:, None])
+            hits = surface_hits(cam, obj, columns, rows, (np.full_like(raster, -np.inf), raster + tolerance))
         else:
             hits = surface_hits(cam, obj, columns, rows)
-            distance = hits.depth               # no raster depth: the nearest root
-            tolerance = np.inf
-        distance = np.where(np.isfinite(distance), distance, np.inf)
-        slot = np.argmin(distance, axis=1)
-        best = distance[np.arange(slot.size), slot]
-        take = np.nonzero((best <= tolerance) & (best < score[pixels]))[0]
+        nearest = np.where(np.isfinite(hits.depth), hits.depth, np.inf)
+        slot = np.argmin(nearest, axis=1)
+        best = nearest[np.arange(slot.size), slot]
+        take = np.nonzero(np.isfinite(best) & (best < score[pixels]))[0]
         where, slot = pixels[take], slot[take]
         score[where] = best[take]
         chosen_depth[where] = hits.depth[take, slot]
