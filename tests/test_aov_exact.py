@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from vkpipe.aov_exact import refine_layers
+from vkpipe.aovs import AOVS
 from vkpipe.scene import parse_scene
 
 SPHERE_SCENE = """
@@ -40,11 +41,10 @@ def _scene(width=64, height=48, samples=1, radius=1.1, tessellation="[12, 6]", c
                                            cull=cull))
 
 
-def _analytic(scene, far_side: bool = False):
-    """Per pixel: view depth of the sphere hit (NaN on a miss), the unit normal facing the
-    camera, (u, v), and the mask of interior pixels (the pixel and its 8 neighbours hit)."""
+def _rays(scene, dx: float = 0.0, dy: float = 0.0):
+    """The eye, -w and the unit ray directions (H, W, 3) through each pixel's centre moved
+    by (dx, dy) pixels, for the contract's pinhole camera."""
     cam, image = scene.camera, scene.image
-    obj = scene.objects[0]
     eye, lookat, vup = (np.array(x, float) for x in (cam.eye, cam.lookat, cam.vup))
     w = (eye - lookat) / np.linalg.norm(eye - lookat)
     u = np.cross(vup, w)
@@ -52,19 +52,45 @@ def _analytic(scene, far_side: bool = False):
     v = np.cross(w, u)
     half = np.tan(np.radians(cam.fov) / 2)
     W, H = image.width, image.height
-    x = (2 * (np.arange(W) + 0.5) / W - 1) * half * W / H
-    y = (1 - 2 * (np.arange(H) + 0.5) / H) * half
+    x = (2 * (np.arange(W) + 0.5 + dx) / W - 1) * half * W / H
+    y = (1 - 2 * (np.arange(H) + 0.5 + dy) / H) * half
     d = -w + x[None, :, None] * u + y[:, None, None] * v
-    d /= np.linalg.norm(d, axis=2, keepdims=True)
+    return eye, -w, d / np.linalg.norm(d, axis=2, keepdims=True)
+
+
+def _sphere_discriminant(scene, d):
+    """b and the discriminant of the ray-sphere quadratic t^2 + 2bt + c for unit rays d."""
+    obj = scene.objects[0]
+    eye = np.array(scene.camera.eye, float)
     centre, radius = np.array(obj.translate, float), float(obj.params["radius"])
     oc = eye - centre
     b = d @ oc
-    disc = b * b - (oc @ oc - radius * radius)
+    return b, b * b - (oc @ oc - radius * radius)
+
+
+def _inside_by(scene, margin: float) -> np.ndarray:
+    """Pixels at least ``margin`` pixels inside the sphere's silhouette: the rays through
+    the centre and through 32 points on a circle of that radius around it all hit."""
+    inside = _sphere_discriminant(scene, _rays(scene)[2])[1] > 0
+    for angle in np.linspace(0, 2 * np.pi, 32, endpoint=False):
+        d = _rays(scene, margin * np.cos(angle), margin * np.sin(angle))[2]
+        inside &= _sphere_discriminant(scene, d)[1] > 0
+    return inside
+
+
+def _analytic(scene, far_side: bool = False):
+    """Per pixel: view depth of the sphere hit (NaN on a miss), the unit normal facing the
+    camera, (u, v), and the mask of interior pixels (the pixel and its 8 neighbours hit)."""
+    obj = scene.objects[0]
+    eye, forward, d = _rays(scene)
+    H, W = d.shape[:2]
+    centre, radius = np.array(obj.translate, float), float(obj.params["radius"])
+    b, disc = _sphere_discriminant(scene, d)
     with np.errstate(invalid="ignore"):
         t = -b + np.sqrt(disc) if far_side else -b - np.sqrt(disc)
     hit = disc > 0
     t = np.where(hit, t, np.nan)
-    depth = t * (d @ -w)
+    depth = t * (d @ forward)
     point = eye + t[..., None] * d
     outward = (point - centre) / radius
     normal = -outward if far_side else outward
@@ -226,6 +252,33 @@ def test_a_flattened_torus_takes_the_visible_sheet(renderer):
     assert np.abs(layers["depth"][same] / truth["depth"][same] - 1).max() < 1e-6
 
 
+def test_empty_pixels_inside_the_surface_are_filled_ring_by_ring():
+    """A raster whose coverage stops 3 px inside the sphere's outline (as a coarse grid's
+    polygon does): those pixels get the exact depth, normal, uv and the object's id; the
+    pixels the sphere does not cover stay empty."""
+    scene = _scene(width=96, height=72)
+    depth, normal, uv, _, hit = _analytic(scene)
+    drawn = _inside_by(scene, 3.0)
+    layers = {"depth": np.where(drawn, depth, np.inf).astype(np.float32),
+              "normal": np.where(drawn[..., None], normal, 0).astype(np.float32),
+              "uv": np.where(drawn[..., None], uv, 0).astype(np.float32),
+              "id": np.where(drawn, 0, -1).astype(np.int32)}
+    gap = hit & ~drawn
+    assert gap.sum() > 100
+    refine_layers(scene, layers)
+    assert (layers["id"][hit] == 0).all() and (layers["id"][~hit] == -1).all()
+    assert np.abs(layers["depth"][hit] / depth[hit] - 1).max() < 1e-6
+    assert np.isinf(layers["depth"][~hit]).all()
+    assert np.abs(layers["normal"][gap] - normal[gap]).max() < 1e-5
+    seam = np.abs(uv[..., 0] - 0.5) > 0.49
+    assert np.abs(layers["uv"][gap & ~seam] - uv[gap & ~seam]).max() < 1e-5
+    none = {name: layer.copy() for name, layer in layers.items()}
+    for name, layer in none.items():
+        layer[gap] = AOVS[name].empty
+    refine_layers(scene, none, rings=1)             # one ring: only the pixels beside the drawn ones
+    assert 0 < (none["id"][gap] == 0).sum() < gap.sum()
+
+
 def test_only_the_layers_present_are_touched():
     scene = _scene()
     layers, _ = _raster_like(scene, np.random.default_rng(8))
@@ -253,13 +306,18 @@ def _exr_depth(renderer, scene, tmp_path, exact=True):
 
 @pytest.mark.parametrize("options", [
     {}, {"samples": 4}, {"tessellation": '"auto"'}, {"radius": 0.6, "centre": (-0.5, 0.3, 1.0)},
+    {"width": 320, "height": 240},
 ])
 def test_an_exr_depth_aov_of_a_sphere_is_its_analytic_depth(renderer, tmp_path, options):
-    """The acceptance check: 1e-4 relative at every interior pixel, through the EXR file."""
+    """The acceptance check: 1e-4 relative at every interior pixel (its ray hits the sphere
+    at least 1.5 px inside the silhouette), through the EXR file. At 320 x 240 the coarse
+    [12, 6] grid's outline lies up to 4 px inside the sphere's: the pixels between are
+    filled from the exact surface too."""
     if not hasattr(renderer, "render_layers"):
         pytest.fail("Renderer.render_layers is not there yet")
     scene = _scene(**options)
-    depth, normal, uv, interior, hit = _analytic(scene)
+    depth, normal, uv, _, hit = _analytic(scene)
+    interior = _inside_by(scene, 1.5)
     assert interior.sum() > 300
     pixels = _exr_depth(renderer, scene, tmp_path)
     relative = np.abs(pixels["Z"][interior] / depth[interior] - 1)
