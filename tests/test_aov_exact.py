@@ -401,3 +401,34 @@ def test_refined_aovs_of_several_surfaces_are_the_references(renderer):
     assert error.max() < 1e-6, error.max()
     assert np.abs(refined["normal"][interior] - truth["normal"][interior]).max() < 1e-5
     assert np.abs(raster["depth"][interior] / truth["depth"][interior] - 1).max() > 1e-4
+
+
+TORUS = """
+[image]
+width = 160
+height = 120
+[camera]
+eye = [0.5, 2.5, 3.5]
+fov = 40.0
+[[object]]
+surface = "torus"
+tessellation = [32, 16]
+rotate = { axis = [1.0, 0.2, 0.0], angle = 50.0 }
+"""
+
+
+def test_raster_uv_and_refined_uv_are_the_same_parameters(renderer):
+    """The uv the vertices carry (the raster's) and the exact surface's (u, v) mean the
+    same thing: on a torus they differ by the interpolation between vertices only (u wraps:
+    compared modulo 1), not by a swap, scale or offset of the parameters."""
+    scene = parse_scene(TORUS)
+    raster = renderer.render_layers(scene, ("uv", "id"), exact=False)
+    refined = renderer.render_layers(scene, ("uv", "id"))
+    both = (raster["id"] == 0) & (refined["id"] == 0)
+    assert both.sum() > 2000
+    difference = np.abs(raster["uv"][both].astype(np.float64) - refined["uv"][both])
+    difference = np.minimum(difference, 1 - difference)         # the seams: u and v are periodic
+    assert (np.median(difference, axis=0) < 3e-3).all(), np.median(difference, axis=0)
+    assert (np.percentile(difference, 99, axis=0) < 0.02).all()
+    spread = refined["uv"][both]
+    assert (spread.min(axis=0) < 0.1).all() and (spread.max(axis=0) > 0.9).all()   # the whole square seen
