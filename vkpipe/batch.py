@@ -21,6 +21,7 @@ Dask and distributed are imported only when a client is used (``pip install 'vkp
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
 import time
@@ -120,7 +121,7 @@ def _run(batch, aovs, client, jobs, scheduler, chunk_frames, progress, encode, l
 
     options = {"aovs": tuple(aovs), "encode": encode, "layers": layers, "stats": stats}
     total = sum(len(job.frame_list()) for job in batch)
-    with open_client(jobs, scheduler) if client is None else _given(client) as active:
+    with open_client(jobs, scheduler) if client is None else contextlib.nullcontext(client) as active:
         workers = worker_count(active) if active is not None else 1
         work = chunks(batch, chunk_frames or _chunk_size(batch, workers))
         bar = _Progress(total, len(work), progress)
@@ -154,17 +155,6 @@ def _run(batch, aovs, client, jobs, scheduler, chunk_frames, progress, encode, l
                 yield frame_stats
         finally:
             bar.close()
-
-
-class _given:
-    def __init__(self, client) -> None:
-        self.client = client
-
-    def __enter__(self):
-        return self.client
-
-    def __exit__(self, *exc) -> None:
-        return None
 
 
 def _chunk_size(batch: Sequence[SceneJob], workers: int) -> int:

@@ -200,12 +200,13 @@ def iter_chunks(client, work: Sequence[tuple[Any, Sequence[int | None]]], task_o
             while not pending.is_empty():
                 done = pending.next_batch(block=False)
                 for future in done:
+                    results = _outcome(future, address, FutureCancelledError)
+                    if results is None:
+                        pending.add(future)         # lost with its worker: wait for it again
+                        continue
                     index = futures.pop(future)
-                    results = _result(future, address, FutureCancelledError)
                     future.release()
                     yield index, results
-                if done:
-                    continue
                 now = time.monotonic()
                 if now >= next_check:
                     next_check = now + _CHECK_S
@@ -217,24 +218,37 @@ def iter_chunks(client, work: Sequence[tuple[Any, Sequence[int | None]]], task_o
                         no_workers_since = now
                     elif now - no_workers_since > grace:
                         raise ClusterError(f"no Dask worker at {address} for {grace:g} s")
-                time.sleep(_POLL_S)
+                if not done:
+                    time.sleep(_POLL_S)
         finally:
             if futures:
                 with contextlib.suppress(Exception):
                     client.cancel(list(futures), force=True)
 
 
-def _result(future, address: str, cancelled_error: type) -> list:
+def _outcome(future, address: str, cancelled_error: type) -> list | None:
+    """The results of a finished task, or None when they are not to be had after all (the
+    worker that held them died before they came here: the task runs again). Raises the
+    task's own error, or ClusterError for what the cluster did to it."""
     from distributed.scheduler import KilledWorker
 
+    if future.status == "error":
+        error = future.exception()
+        if isinstance(error, KilledWorker):
+            raise ClusterError(f"a task of the batch was on {_allowed_failures()} workers that died, at "
+                               f"{address} ({error})") from None
+        if isinstance(error, ImportError) and (error.name or "").startswith("vkpipe"):
+            raise ClusterError(f"a Dask worker at {address} cannot import {error.name}: install vkpipe on "
+                               "every worker (pip install 'vkpipe[batch]'), the version of this client") from None
+        raise error
     try:
-        return future.result()
-    except KilledWorker as error:
-        raise ClusterError(f"a task of the batch was on {_allowed_failures()} workers that died, at {address} "
-                           f"({error})") from None
+        # Never wait long here: the watchdog of iter_chunks runs between the waits.
+        return future.result(timeout=_CHECK_S)
+    except TimeoutError:
+        return None
     except cancelled_error:
         raise ClusterError(f"lost the Dask scheduler at {address}: the batch's tasks were cancelled") from None
-    except (OSError, TimeoutError) as error:
+    except OSError as error:            # the comm to the scheduler closed
         raise ClusterError(f"lost the Dask scheduler at {address}: {error}") from None
 
 

@@ -220,9 +220,10 @@ def _load_variant(path: str, defines: Sequence[str], override: str | None, swept
     try:
         return load_scene(path, overrides=overrides)
     except SceneError as error:
-        if override is None or f"(set by -D {override})" not in error.message:
+        if override is None or f"-D {override}" not in error.message:
             raise
         message = error.message.replace(f"(set by -D {override})", f"(set by --sweep {swept.text}: {override})")
+        message = message.replace(f"-D {override}", f"--sweep {swept.text} ({override})")
         raise SceneError(message, file=error.file, line=error.line, key_path=error.key_path,
                          hint=error.hint) from None
 

@@ -1,7 +1,8 @@
 """The command line: a thin layer over the Python API.
 
 Exit codes (the contract): 0 success, 2 bad input, 3 no usable Vulkan device
-or driver failure, 1 anything else. Errors are one line on stderr; a
+or driver failure, or a Dask cluster that cannot be reached or has lost every
+worker, 130 interrupted, 1 anything else. Errors are one line on stderr; a
 traceback only with VKPIPE_DEBUG=1.
 """
 from __future__ import annotations
