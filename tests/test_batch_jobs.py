@@ -232,3 +232,19 @@ def test_reference_with_aovs_writes_the_outputs_modules_files(scenes, tmp_path):
     expected = reference_outputs(load_scene(scenes["sphere"]), tmp_path / "r.png", ("depth",))
     assert files_of(tmp_path) == {p.name: data for p, data in expected.items()}
     assert sorted(files_of(tmp_path)) == ["r.depth.exr", "r.png"]
+
+
+def test_reference_with_16_bits_writes_a_16_bit_png(scenes, tmp_path):
+    import png
+
+    deep = tmp_path / "deep.toml"
+    deep.write_text(scenes["sphere"].read_text().replace("[image]\n", "[image]\nbits = 16\n", 1))
+    for scene, out in ((deep, "r16.png"), (scenes["sphere"], "r8.png")):
+        result = run_cli("render", str(scene), "--reference", "-o", str(tmp_path / out))
+        assert result.returncode == 0, result.stderr
+    width, height, rows, info = png.Reader(filename=str(tmp_path / "r16.png")).asRGB()
+    assert info["bitdepth"] == 16 and (width, height) == (48, 40)
+    sixteen = np.array([list(row) for row in rows], np.float64).reshape(height, width, 3)
+    eight = decoded(tmp_path / "r8.png").astype(np.float64)
+    assert np.abs(sixteen / 257.0 - eight).max() <= 1.0
+    assert np.any(sixteen % 257 != 0)          # more than 8 bits of it are used

@@ -249,7 +249,8 @@ def _render_scene(args: argparse.Namespace, scene) -> int:
         raise SceneError(f"--supersample must be between 1 and 64, got {args.supersample}")
     if args.frames is not None or _is_sequence_output(args.output):
         return _render_frames(args, scene)
-    if args.aov or not args.output.lower().endswith(".png"):
+    if args.aov or not args.output.lower().endswith(".png") or scene.image.bits != 8:
+        # AOVs, an EXR, a 16-bit PNG: the reference's float layers, encoded by vkpipe.outputs.
         from .outputs import check_output, parse_aovs, reference_outputs, write_outputs
 
         aovs = parse_aovs(args.aov)
