@@ -76,3 +76,16 @@ def decoded(path: Path) -> np.ndarray:
 
 def files_of(folder: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+def submit_validation_message(renderer, text: str) -> None:
+    """Send ``text`` through the renderer's Vulkan instance as the validation layer sends
+    its messages (vkSubmitDebugUtilsMessageEXT), to the renderer's own messenger."""
+    import vulkan as vk
+
+    submit = vk.vkGetInstanceProcAddr(renderer.instance.handle, "vkSubmitDebugUtilsMessageEXT")
+    data = vk.VkDebugUtilsMessengerCallbackDataEXT(
+        sType=vk.VK_STRUCTURE_TYPE_DEBUG_UTILS_MESSENGER_CALLBACK_DATA_EXT,
+        pMessageIdName="batch-test", messageIdNumber=0, pMessage=text)
+    submit(renderer.instance.handle, vk.VK_DEBUG_UTILS_MESSAGE_SEVERITY_ERROR_BIT_EXT,
+           vk.VK_DEBUG_UTILS_MESSAGE_TYPE_VALIDATION_BIT_EXT, data)

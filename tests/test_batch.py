@@ -173,8 +173,6 @@ def test_a_validation_message_in_a_worker_fails_the_batch(client, scenes):
     def patch(on: bool) -> None:
         # The real messenger of the worker's instance receives a message (as the layer
         # sends them) while the chunk renders.
-        import vulkan as vk
-
         from vkpipe.batch import worker_renderer
         from vkpipe.renderer import Renderer
 
@@ -184,13 +182,10 @@ def test_a_validation_message_in_a_worker_fails_the_batch(client, scenes):
         original = Renderer.render
 
         def render(self, scene, **options):
+            from batch_scenes import submit_validation_message
+
             pixels = original(self, scene, **options)
-            submit = vk.vkGetInstanceProcAddr(self.instance.handle, "vkSubmitDebugUtilsMessageEXT")
-            data = vk.VkDebugUtilsMessengerCallbackDataEXT(
-                sType=vk.VK_STRUCTURE_TYPE_DEBUG_UTILS_MESSENGER_CALLBACK_DATA_EXT,
-                pMessageIdName="batch-test", messageIdNumber=0, pMessage="a message from the batch test")
-            submit(self.instance.handle, vk.VK_DEBUG_UTILS_MESSAGE_SEVERITY_ERROR_BIT_EXT,
-                   vk.VK_DEBUG_UTILS_MESSAGE_TYPE_VALIDATION_BIT_EXT, data)
+            submit_validation_message(self, "a message from the batch test")
             return pixels
 
         render.__wrapped__ = original

@@ -248,3 +248,23 @@ def test_reference_with_16_bits_writes_a_16_bit_png(scenes, tmp_path):
     eight = decoded(tmp_path / "r8.png").astype(np.float64)
     assert np.abs(sixteen / 257.0 - eight).max() <= 1.0
     assert np.any(sixteen % 257 != 0)          # more than 8 bits of it are used
+
+
+def test_a_validation_message_fails_a_serial_batch_and_writes_nothing(scenes, tmp_path, monkeypatch, capsys):
+    from batch_scenes import submit_validation_message
+    from vkpipe import cli
+    from vkpipe.renderer import Renderer
+
+    original = Renderer.render
+
+    def render(self, scene, **options):
+        pixels = original(self, scene, **options)
+        submit_validation_message(self, "a message from the batch test")
+        return pixels
+
+    monkeypatch.setattr(Renderer, "render", render)
+    assert cli.main(["render", str(scenes["flag"]), "--frames", "0:2", "-o", str(tmp_path / "f_#.png")]) == 1
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines[:2] == ["vkpipe: validation: a message from the batch test"] * 2
+    assert lines[2:] == ["vkpipe: 2 Vulkan validation message(s)"]
+    assert list(tmp_path.iterdir()) == []

@@ -29,6 +29,7 @@ SCENE_CACHE_SIZE = 16          # scenes a worker keeps unpickled (a sweep's vari
 _lock = threading.Lock()
 _process: dict[str, Any] = {"renderer": None, "device": None}
 _scenes: "OrderedDict[str, Any]" = OrderedDict()
+_reported: dict[int, int] = {}       # id(renderer) -> its validation messages already reported
 
 
 class ValidationFailure(VkpipeError):
@@ -54,7 +55,6 @@ def render_chunk(job, frames: Sequence[int | None], aovs: Sequence[str] = (), *,
 
     renderer = worker_renderer()
     scene = job_scene(job)
-    before = len(renderer.validation_messages)
     results = []
     for frame in frames:
         frame_stats: dict | None = {} if stats else None
@@ -75,9 +75,12 @@ def render_chunk(job, frames: Sequence[int | None], aovs: Sequence[str] = (), *,
 
             raise at_frame(error, job.label, frame) from None
         results.append((frame, (result, frame_stats) if stats else result))
-    messages = renderer.validation_messages[before:]
-    if messages:
-        raise ValidationFailure(messages, _where())
+    # Every message since the last chunk's check, those of the renderer's creation included.
+    with _lock:
+        messages = renderer.validation_messages
+        before, _reported[id(renderer)] = _reported.get(id(renderer), 0), len(messages)
+    if messages[before:]:
+        raise ValidationFailure(messages[before:], _where())
     return results
 
 
@@ -122,6 +125,7 @@ def use_process_device(device: str | None) -> None:
     a renderer already made on another device is closed."""
     with _lock:
         if device != _process["device"] and _process["renderer"] is not None:
+            _reported.pop(id(_process["renderer"]), None)
             _process["renderer"].close()
             _process["renderer"] = None
         _process["device"] = device
@@ -130,6 +134,7 @@ def use_process_device(device: str | None) -> None:
 def close_process_renderer() -> None:
     with _lock:
         renderer, _process["renderer"] = _process["renderer"], None
+        _reported.pop(id(renderer), None)
     if renderer is not None:
         renderer.close()
 
@@ -196,6 +201,8 @@ def _make_plugin_class():
         def teardown(self, worker) -> None:
             with self._lock:
                 renderer, self._renderer = self._renderer, None
+            with _lock:
+                _reported.pop(id(renderer), None)
             if renderer is not None:
                 renderer.close()
 
