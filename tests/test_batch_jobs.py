@@ -268,3 +268,15 @@ def test_a_validation_message_fails_a_serial_batch_and_writes_nothing(scenes, tm
     assert lines[:2] == ["vkpipe: validation: a message from the batch test"] * 2
     assert lines[2:] == ["vkpipe: 2 Vulkan validation message(s)"]
     assert list(tmp_path.iterdir()) == []
+
+
+def test_render_many_to_a_pattern_renders_the_animation_range(scenes, tmp_path):
+    from vkpipe.batch import render_many
+
+    paths = render_many({"a": scenes["flag"], "b": scenes["sphere"]}, output=str(tmp_path / "{name}_##.png"))
+    assert [p.name for p in paths] == [f"a_{f:02d}.png" for f in range(12)] + ["b_00.png"]
+    assert sorted(files_of(tmp_path)) == sorted(p.name for p in paths)
+    with pytest.raises(SceneError, match="pattern"):
+        render_many(scenes["flag"], frames=(0, 2), output=str(tmp_path / "one.png"))
+    with pytest.raises(SceneError, match="{name}"):
+        render_many([scenes["flag"], scenes["sphere"]], output=str(tmp_path / "x_#.png"))

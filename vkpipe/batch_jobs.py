@@ -232,25 +232,27 @@ def api_jobs(scenes: Any, *, frames: Any = None, output: str | None = None,
              aovs: Sequence[str] = ()) -> list[SceneJob]:
     """The jobs of ``render_many(scenes, frames=..., output=...)``: ``scenes`` a Scene, a path,
     a sequence of them, or a mapping name -> Scene or path. ``frames``: None (each scene as
-    given, one image), a range, (start, stop), "START:STOP" or an int."""
+    given, one image; with a frame pattern in ``output``, its [animation] range), a range,
+    (start, stop), "START:STOP" or an int."""
     named = _named_scenes(scenes)
     frame_range = _frame_range(frames)
-    if output is not None:
-        from .outputs import check_output
-
-        if len(named) > 1 and "{name}" not in output:
-            raise SceneError(f"output {output!r} must hold {{name}} for {len(named)} scenes")
-        if frame_range is not None and len(frame_range) > 1 and not _HASHES.search(os.path.basename(output)):
-            raise SceneError(f"output {output!r} holds one frame; for {len(frame_range)} frames use a "
-                             "pattern such as out_####.png")
+    pattern = output is not None and bool(_HASHES.search(os.path.basename(output)))
+    if output is not None and len(named) > 1 and "{name}" not in output:
+        raise SceneError(f"output {output!r} must hold {{name}} for {len(named)} scenes")
     jobs = []
     for name, scene in named:
-        out = None
+        job_frames, out = frame_range, None
+        if job_frames is None and pattern:
+            job_frames = scene.animation.frames if scene.animation is not None else range(0, 1)
         if output is not None:
+            from .outputs import check_output
+
             out = output.replace("{name}", name)
-            check_output(out if frame_range is None else _first_file(out, frame_range)
-                         if _HASHES.search(os.path.basename(out)) else out, aovs)
-        jobs.append(make_job(name, scene, label=scene.source or name, frames=frame_range, output=out))
+            if job_frames is not None and len(job_frames) > 1 and not pattern:
+                raise SceneError(f"output {output!r} holds one frame; for {len(job_frames)} frames use a "
+                                 "pattern such as out_####.png")
+            check_output(_first_file(out, job_frames) if pattern else out, aovs)
+        jobs.append(make_job(name, scene, label=scene.source or name, frames=job_frames, output=out))
     return jobs
 
 
