@@ -6,7 +6,7 @@
 For each scene (frame 0 of an animated one, at its own size): the raster's AOVs
 (``Renderer.render_layers(..., exact=False)``), the refined ones (``exact=True``,
 vkpipe.aov_exact) and the reference's (vkpipe.reference.layers: one ray through
-each pixel centre, exact intersections). Compared on the pixels where the raster
+each pixel centre, exact intersections). Compared on the pixels where the layers
 and the reference see the same object; "interior" leaves out the silhouette band and
 the edges (pixels whose 3 x 3 neighbourhood of reference ids is not uniform, or
 holds a reference depth 2 % off: an object's silhouette over itself). Depth: the
@@ -16,6 +16,7 @@ degrees. Writes a Markdown table (default benchmarks/results/aov_accuracy.md).
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import time
@@ -26,6 +27,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from vkpipe.aov_exact import refine_layers  # noqa: E402
+from vkpipe.aovs import AOV_NAMES  # noqa: E402
 from vkpipe.compare import silhouette_band  # noqa: E402
 from vkpipe.reference.layers import reference_aovs  # noqa: E402
 from vkpipe.renderer import Renderer  # noqa: E402
@@ -47,33 +50,39 @@ def _stats(values: np.ndarray) -> tuple[float, float, float]:
     return float(np.median(values)), float(np.percentile(values, 99)), float(values.max())
 
 
+REPEATS = 3
+"""The refinement is timed this many times (on copies of one raster's layers); the median is kept."""
+
+
 def measure(renderer: Renderer, path: Path) -> dict:
     scene = load_scene(path)
     if scene.animation is not None:
         scene = scene_at(scene, scene.animation.start)
-    raw = renderer.render_layers(scene, AOVS, exact=False)
-    started = time.perf_counter()
-    refined = renderer.render_layers(scene, AOVS, exact=True)
-    refined_ms = (time.perf_counter() - started) * 1e3
-    started = time.perf_counter()
-    renderer.render_layers(scene, AOVS, exact=False)
-    raw_ms = (time.perf_counter() - started) * 1e3
+    raw = renderer.render_layers(scene, AOV_NAMES, exact=False)
+    times = []
+    for _ in range(REPEATS):
+        refined = {name: layer.copy() for name, layer in raw.items()}
+        started = time.perf_counter()
+        refine_layers(scene, refined)
+        times.append((time.perf_counter() - started) * 1e3)
     ref = reference_aovs(scene, AOVS)
-    same = (raw["id"] == ref["id"]) & (ref["id"] >= 0)
-    interior = same & ~silhouette_band(ref["id"] >= 0) & ~_edges(ref["id"], ref["depth"])
+    interior = ~silhouette_band(ref["id"] >= 0) & ~_edges(ref["id"], ref["depth"])
     row = {"scene": path.name, "size": f"{scene.image.width}x{scene.image.height}",
            "covered": int((ref["id"] >= 0).sum()),
-           "id_mismatch": float(np.mean(raw["id"] != ref["id"])), "refine_ms": refined_ms - raw_ms}
-    off = np.abs(refined["depth"][same].astype(np.float64) / ref["depth"][same] - 1.0) > 1e-4
-    row["refined_off"] = int(off.sum())
-    row["refined_off_interior"] = int((np.abs(refined["depth"][interior].astype(np.float64)
-                                              / ref["depth"][interior] - 1.0) > 1e-4).sum())
+           "id_mismatch": float(np.mean(raw["id"] != ref["id"])),
+           "refined_id_mismatch": float(np.mean(refined["id"] != ref["id"])),
+           "refine_ms": float(np.median(times))}
     for label, layers in (("raster", raw), ("refined", refined)):
-        for region, mask in (("all", same), ("interior", interior)):
+        # Each compared where it sees the reference's object: the refined layers also on
+        # the pixels their rings filled from the exact surface.
+        same = (layers["id"] == ref["id"]) & (ref["id"] >= 0)
+        for region, mask in (("all", same), ("interior", same & interior)):
             depth = np.abs(layers["depth"][mask].astype(np.float64) / ref["depth"][mask] - 1.0)
             normal = _angles(layers["normal"][mask], ref["normal"][mask])
             row[f"{label}_{region}_depth"] = _stats(depth)
             row[f"{label}_{region}_normal"] = _stats(normal)
+            if label == "refined":
+                row[f"refined_off_{region}"] = int((depth > 1e-4).sum())
     return row
 
 
@@ -103,21 +112,25 @@ def _cell(values: tuple[float, float, float], unit: str) -> str:
     return " / ".join(f"{v:.3g}" for v in values)
 
 
-def report(rows: list[dict], device: str) -> str:
+def report(rows: list[dict], device: str, load: tuple[float, float]) -> str:
     lines = [
         "# AOV accuracy: raster and refined against the exact reference",
         "",
         "Produced by `.venv/bin/python benchmarks/aov_accuracy.py` (the scenes of `examples/`, each at its",
-        f"own size, frame 0 if animated) on {device}, Python {platform.python_version()}.",
+        f"own size, frame 0 if animated) on {device}, Python {platform.python_version()}, {os.cpu_count()} cores,",
+        f"load average {load[0]:.1f} before and {load[1]:.1f} after (other work on the cores slows *refine ms*).",
         "Each cell is median / 99th percentile / max over the pixels where the raster and the",
         "reference see the same object; *interior* leaves out the silhouette band, the pixels",
         "where two objects meet and those beside a reference depth jump of 2 % (an object's",
         "silhouette over itself). Depth: relative error; normal: angle in degrees. *id differs*:",
-        "the pixels whose raster id is not the reference's (silhouettes, chords). *refined off*:",
-        "matched pixels whose refined depth is more than 1e-4 (relative) off the reference's: the",
-        "raster drew another part of the surface there (a sheet behind an edge the tessellation",
-        "cut), so the refinement kept the raster's values or followed that part. *refine ms*: the",
-        "time exact=True adds to a render_layers call.",
+        "the pixels whose id is not the reference's, raster / refined (the refinement fills the empty",
+        "pixels a coarse grid leaves inside a surface's outline, so its coverage is the exact",
+        "surface's). *refined off*: matched pixels whose refined depth is more than 1e-4 (relative)",
+        "off the reference's (a pixel the tessellation covers beyond the surface keeps the",
+        "raster's values). *refine ms*: vkpipe.aov_exact.refine_layers on one raster's layers,",
+        f"the median of {REPEATS} runs. The refined and the reference values come from the same",
+        "intersectors, so their agreement checks which root and which ray the refinement takes;",
+        "the independent checks are the analytic ones of tests/test_aov_exact.py.",
         "",
         "| scene | size | covered px | id differs | depth raster (interior) | depth refined (interior) "
         "| normal ° raster (interior) | normal ° refined (interior) | refined off (interior) | refine ms |",
@@ -125,10 +138,11 @@ def report(rows: list[dict], device: str) -> str:
     ]
     for r in rows:
         lines.append(
-            f"| {r['scene']} | {r['size']} | {r['covered']} | {r['id_mismatch'] * 100:.2f} % "
+            f"| {r['scene']} | {r['size']} | {r['covered']} "
+            f"| {r['id_mismatch'] * 100:.2f} / {r['refined_id_mismatch'] * 100:.2f} % "
             f"| {_cell(r['raster_interior_depth'], 'rel')} | {_cell(r['refined_interior_depth'], 'rel')} "
             f"| {_cell(r['raster_interior_normal'], 'deg')} | {_cell(r['refined_interior_normal'], 'deg')} "
-            f"| {r['refined_off']} ({r['refined_off_interior']}) | {r['refine_ms']:.0f} |")
+            f"| {r['refined_off_all']} ({r['refined_off_interior']}) | {r['refine_ms']:.0f} |")
     lines += ["", "All matched pixels, silhouettes included:", "",
               "| scene | depth raster | depth refined | normal ° raster | normal ° refined |",
               "|---|---|---|---|---|"]
@@ -144,13 +158,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("-o", "--output", type=Path, default=ROOT / "benchmarks" / "results" / "aov_accuracy.md")
     args = parser.parse_args(argv)
     scenes = args.scenes or sorted((ROOT / "examples").glob("*.toml"))
+    load_before = os.getloadavg()[0]
     with Renderer() as renderer:
         rows = []
         for path in scenes:
             print(f"{path.name} ...", file=sys.stderr, flush=True)
             rows.append(measure(renderer, path))
         device = renderer.device_name
-    text = report(rows, device)
+    text = report(rows, device, (load_before, os.getloadavg()[0]))
     args.output.write_text(text)
     print(text)
     return 0
