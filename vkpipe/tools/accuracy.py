@@ -135,9 +135,14 @@ def measure_scene(renderer, name: str, scene, config: SweepConfig, versus_grid: 
 def scene_task(name: str, scene, config: SweepConfig, versus_grid: tuple[int, int] | None,
                frames: int) -> dict:
     """measure_scene on a Dask worker, on the Renderer that worker keeps."""
-    from .on_client import worker_renderer
+    from .on_client import checked, unchecked_from, worker_renderer
 
-    return measure_scene(worker_renderer(), name, scene, config, versus_grid, frames, progress=False)
+    renderer = worker_renderer()
+    try:
+        return measure_scene(renderer, name, scene, config, versus_grid, frames, progress=False,
+                             since=unchecked_from(renderer))
+    finally:
+        checked(renderer)
 
 
 def _measured(scenes, config: SweepConfig, versus_grid, frames: int, device: str | None, client):

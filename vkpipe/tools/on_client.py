@@ -9,6 +9,7 @@ the caller made; this module imports neither.
 from __future__ import annotations
 
 import contextlib
+import threading
 import time
 import uuid
 from typing import Any, Callable, Iterator, Sequence
@@ -18,11 +19,28 @@ from ..errors import ClusterError
 _CHECK_S = 1.0        # how often the scheduler and its workers are looked at while waiting
 
 
+_lock = threading.Lock()
+_checked: dict[int, int] = {}     # id(renderer) -> its validation messages a task has looked at
+
+
 def worker_renderer():
     """The Renderer this worker keeps for its life (vkpipe.batch.worker_renderer)."""
     from ..batch import worker_renderer as kept
 
     return kept()
+
+
+def unchecked_from(renderer) -> int:
+    """The index of the renderer's first validation message no task has looked at yet: 0 on
+    its first task, so the messages of its creation count too."""
+    with _lock:
+        return _checked.get(id(renderer), 0)
+
+
+def checked(renderer) -> None:
+    """Every validation message of the renderer so far has been looked at (by this task)."""
+    with _lock:
+        _checked[id(renderer)] = len(renderer.validation_messages)
 
 
 def run_in_order(client, function: Callable, argument_lists: Sequence[tuple], *, label: str,

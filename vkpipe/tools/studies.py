@@ -148,14 +148,17 @@ def study_task(name: str, quick: bool, size: int | None, extra: dict) -> tuple[d
     import tempfile
 
     from ..errors import VkpipeError
-    from .on_client import worker_renderer
+    from .on_client import checked, unchecked_from, worker_renderer
 
     renderer = worker_renderer()
-    before = len(renderer.validation_messages)
-    with tempfile.TemporaryDirectory(prefix=f"vkpipe-study-{name}-") as folder:
-        result = STUDIES[name](renderer, Path(folder), quick=quick, size=size, **extra)
-        files = {path.name: path.read_bytes() for path in sorted(Path(folder).iterdir()) if path.is_file()}
-    messages = renderer.validation_messages[before:]
+    before = unchecked_from(renderer)       # the renderer's creation counts on its first task
+    try:
+        with tempfile.TemporaryDirectory(prefix=f"vkpipe-study-{name}-") as folder:
+            result = STUDIES[name](renderer, Path(folder), quick=quick, size=size, **extra)
+            files = {path.name: path.read_bytes() for path in sorted(Path(folder).iterdir()) if path.is_file()}
+        messages = renderer.validation_messages[before:]
+    finally:
+        checked(renderer)
     if messages:
         raise VkpipeError(f"study {name}: {len(messages)} Vulkan validation message(s): {messages[0]}")
     return result, files
