@@ -142,6 +142,8 @@ for path, aovs in (({str(tmp_path / 'x.exr')!r}, ()), ({str(tmp_path / 'x.png')!
     assert len(lines) == 2, lines
     for line in lines:
         assert "needs OpenEXR" in line and "pip install 'vkpipe[exr]'" in line
+    assert "x.exr" in lines[0]
+    assert "x.depth.exr" in lines[1] and "x.png" not in lines[1]    # the file that needs it
     assert not list(tmp_path.iterdir())
 
 

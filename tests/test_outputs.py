@@ -176,3 +176,49 @@ def test_an_animated_scene_pickles_for_a_worker():
     for frame in (0, 3, 9):
         assert scene_at(copy, frame) == scene_at(scene, frame)
         assert scene_at(copy, frame).objects[0].shape == scene_at(scene, frame).objects[0].shape
+
+
+PREMULTIPLIED = """
+[image]
+width = 64
+height = 48
+alpha = true
+samples = {samples}
+transparency = "{transparency}"
+background = {background}
+[camera]
+eye = [0.0, 0.5, 4.0]
+[[object]]
+surface = "sphere"
+radius = 0.8
+translate = [-0.4, 0.0, 0.0]
+[[object]]
+surface = "sphere"
+radius = 0.7
+translate = [0.5, 0.1, 0.6]
+cull = "none"
+material = {{ opacity = 0.4, kd = [0.2, 0.9, 0.3] }}
+"""
+
+
+@pytest.mark.parametrize("transparency, samples", [("sorted", 4), ("sorted", 1), ("unsorted", 1), ("oit", 1), ("peel", 1)])
+def test_an_exr_with_alpha_holds_premultiplied_colour(renderer, tmp_path, transparency, samples):
+    """EXR colour is premultiplied by its alpha: over a coloured background the file holds
+    what the same scene renders over a black one (whose RGB is premultiplied already),
+    through every transparency mode and the MSAA resolve; the PNG keeps straight RGBA."""
+    from vkpipe.exr import read_layers
+    from vkpipe.scene import parse_scene
+
+    def scene(background):
+        return parse_scene(PREMULTIPLIED.format(samples=samples, transparency=transparency,
+                                                background=background))
+
+    coloured = scene("[0.3, 0.5, 0.7]")
+    files = render_outputs(renderer, coloured, tmp_path / "a.exr")
+    written = read_layers(files[tmp_path / "a.exr"])["color"]
+    black = renderer.render_layers(scene("[0.0, 0.0, 0.0]"))["color"]
+    straight = renderer.render_layers(coloured)["color"]
+    partial = (black[..., 3] > 0.05) & (black[..., 3] < 0.95)
+    assert partial.sum() > 50                                     # translucent and edge pixels
+    assert np.abs(written - black).max() < 1e-5
+    assert np.abs(straight[..., :3] - black[..., :3])[partial].max() > 0.05     # the test can fail

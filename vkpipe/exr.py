@@ -4,7 +4,8 @@ One scanline part, ZIP compression (lossless), every channel 32-bit float
 (FLOAT), so nothing is quantized on the way. The channel names follow the
 OpenEXR conventions that Blender and Nuke read:
 
-    colour   R G B (A)       linear, as the shader computes it (never sRGB-encoded)
+    colour   R G B (A)       linear, as the shaders compute it (never sRGB-encoded); with A,
+                             premultiplied by it (EXR's convention, :func:`premultiplied`)
     depth    Z               view-space distance along -w, scene units; +inf where empty
     normal   N.X N.Y N.Z     world-space unit normal (the side facing the camera); 0 where empty
     id       id              object index in the scene (an integer, exact in float32), -1 where empty
@@ -43,6 +44,19 @@ def _openexr(what: str):
 def require_openexr(path: str = "an EXR output") -> None:
     """SceneError (one line, naming the install command) unless OpenEXR can be imported."""
     _openexr(f"writing {path!r}" if path != "an EXR output" else "an EXR output")
+
+
+def premultiplied(colour: np.ndarray, background) -> np.ndarray:
+    """An RGBA render over ``background`` (its [image] colour, alpha 0) as the premultiplied
+    RGBA an EXR holds: RGB - (1 - A) * background. Exact for the blending of every
+    transparency mode and the MSAA resolve: each "over" (src, dst) keeps RGB = P + (1 - A) *
+    background with P the premultiplied colour, from the clear (background, 0) on."""
+    values = np.asarray(colour, np.float64)
+    if values.ndim != 3 or values.shape[2] != 4:
+        raise ValueError(f"premultiplied needs an RGBA colour (H, W, 4), got {values.shape}")
+    out = values.copy()
+    out[..., :3] -= (1.0 - values[..., 3:4]) * np.asarray(background, np.float64)
+    return out.astype(np.float32)
 
 
 def exr_channels(layers: Mapping[str, np.ndarray], aovs: Sequence[str] = (), *,

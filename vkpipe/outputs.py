@@ -14,8 +14,8 @@ The extension picks the format (docs/scene-format.md, "Output files"):
   on the CPU when ``[image] srgb``. Each AOV goes to its own EXR file beside
   the PNG: ``out.png`` with ``--aov depth`` also writes ``out.depth.exr``
   (float32, exact values; channel names as in the EXR layers, vkpipe.exr).
-- ``.exr``: linear float32 colour and every AOV as layers of one file
-  (vkpipe.exr names the channels).
+- ``.exr``: linear float32 colour (premultiplied by its alpha with ``[image]
+  alpha``) and every AOV as layers of one file (vkpipe.exr names the channels).
 
 Encoding and writing are apart so that a Dask worker encodes and the client
 writes (no shared output folder); nothing here imports OpenEXR until an EXR
@@ -88,7 +88,8 @@ def check_output(path: str | os.PathLike, aovs: Sequence[str] = ()) -> None:
     if out.suffix.lower() == ".exr" or aovs:
         from .exr import require_openexr
 
-        require_openexr(str(out))
+        # Name the file that needs OpenEXR: a PNG's first AOV file, not the PNG.
+        require_openexr(str(out if out.suffix.lower() == ".exr" else aov_path(out, parse_aovs(aovs)[0])))
 
 
 def render_outputs(renderer: Any, scene: "Scene | str | os.PathLike", path: str | os.PathLike,
@@ -148,8 +149,11 @@ def encode_layers(scene: "Scene", path: str | os.PathLike, layers: Mapping[str, 
     out, aovs = Path(path), parse_aovs(aovs)
     suffix = out.suffix.lower()
     if suffix == ".exr":
-        from .exr import encode_exr
+        from .exr import encode_exr, premultiplied
 
+        if np.asarray(layers["color"]).shape[-1] == 4:
+            # EXR colour is premultiplied by its alpha; the PNGs keep the straight RGBA.
+            layers = {**layers, "color": premultiplied(layers["color"], scene.image.background)}
         return {out: encode_exr(layers, aovs)}
     if suffix != ".png":
         raise SceneError(f"output {str(out)!r} must end in {' or '.join(OUTPUT_SUFFIXES)}")
