@@ -249,9 +249,11 @@ def test_ctrl_c_cancels_the_batch_closes_the_cluster_and_exits_130(scenes, tmp_p
     deadline = time.monotonic() + 20         # (orphans are reaped by init a moment later)
     while any(_running(pid) for pid in children) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert children and not [pid for pid in children if _running(pid)]
-    written = list(tmp_path.iterdir())
-    assert 0 < len(written) < 5000 and all(p.suffix == ".png" and not p.name.startswith(".") for p in written)
+    alive = {pid: _command(pid) for pid in children if _running(pid)}
+    assert children and not alive, (alive, stderr)
+    written = sorted(p.name for p in tmp_path.iterdir())
+    assert 0 < len(written) < 5000, len(written)
+    assert all(name.endswith(".png") and not name.startswith(".") for name in written), written
 
 
 def _running(pid: str) -> bool:
@@ -285,3 +287,10 @@ def test_bench_and_study_run_on_the_client_of_scheduler(client, scenes, tmp_path
         given, workers, at = seen[tool]
         assert isinstance(given, Client) and given is not client and workers == 2 and at == address
     assert cli.main(["study", "zfight", "-o", str(tmp_path), "--jobs", "0"]) == 2
+
+
+def _command(pid: str) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return "?"
