@@ -87,6 +87,35 @@ def test_render_many_writes_the_serial_files(client, scenes, tmp_path):
     assert files_of(tmp_path / "s") == files_of(tmp_path / "d")
 
 
+def test_a_result_that_takes_seconds_to_arrive_is_received(client):
+    """A chunk's result (large EXR files) can take longer to transfer than the batch's
+    health-check interval; it still arrives. The slow transfer is a result that takes 3 s
+    to unpickle on the client, so the test needs no large memory."""
+    from types import SimpleNamespace
+
+    from vkpipe.batch_dask import iter_chunks
+
+    def slow_to_load(seconds: float):
+        time.sleep(seconds)
+        return "arrived"
+
+    class SlowToLoad:           # defined here: cloudpickle sends the class itself
+        def __reduce__(self):
+            return slow_to_load, (3.0,)
+
+    def task(job, frames):
+        return [SlowToLoad()] if job.name == "slow" else ["quick"]
+
+    jobs = [(SimpleNamespace(name="slow", sweep=None), [0]), (SimpleNamespace(name="quick", sweep=None), [0])]
+    got: list = []
+    consumer = threading.Thread(target=lambda: got.extend(iter_chunks(client, jobs, {}, task=task, grace=60)),
+                                daemon=True)
+    consumer.start()
+    consumer.join(timeout=120)
+    assert not consumer.is_alive(), f"the slow result never arrived (got {got})"
+    assert sorted(got) == [(0, ["arrived"]), (1, ["quick"])]
+
+
 def test_a_worker_killed_mid_batch_is_replaced_and_every_file_is_identical(client, scenes, tmp_path):
     from vkpipe.batch import render_many
 

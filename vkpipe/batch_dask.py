@@ -173,15 +173,17 @@ def worker_count(client) -> int:
 
 
 def iter_chunks(client, work: Sequence[tuple[Any, Sequence[int | None]]], task_options: dict, *,
-                device: str | None = None, grace: float | None = None) -> Iterator[tuple[int, list]]:
-    """Submit one task per (job, frames) of ``work``; yield (position in work, results) as
-    each completes (any order). Raises the first task's error, or ClusterError; the tasks
-    left are cancelled when the caller stops early."""
+                device: str | None = None, grace: float | None = None,
+                task: Any = None) -> Iterator[tuple[int, list]]:
+    """Submit one task per (job, frames) of ``work`` (``task``, batch_tasks.render_chunk by
+    default); yield (position in work, results) as each completes (any order). Raises the
+    first task's error, or ClusterError; the tasks left are cancelled when the caller stops
+    early."""
     from distributed import as_completed
-    from distributed.client import FutureCancelledError
 
     from .batch_tasks import render_chunk
 
+    task = render_chunk if task is None else task
     grace = worker_grace() if grace is None else grace
     address = address_of(client)
     with quiet_logs():
@@ -191,19 +193,19 @@ def iter_chunks(client, work: Sequence[tuple[Any, Sequence[int | None]]], task_o
         for index, (job, frames) in enumerate(work):
             first = frames[0] if frames[0] is not None else 0
             key = f"vkpipe-{job.name}-{job.sweep if job.sweep is not None else ''}-{first}-{batch}-{index}"
-            future = client.submit(render_chunk, job, list(frames), **task_options, key=key, pure=False)
+            future = client.submit(task, job, list(frames), **task_options, key=key, pure=False)
             futures[future] = index
-        pending = as_completed(list(futures), loop=client.loop)
+        # The results come on the client's own loop, with no time limit (a large one takes
+        # as long as its transfer takes; one lost with its worker is computed again and
+        # fetched then), while this thread polls and runs the health checks.
+        pending = as_completed(list(futures), loop=client.loop, with_results=True, raise_errors=False)
         no_workers_since = None
         next_check = time.monotonic() + _CHECK_S
         try:
             while not pending.is_empty():
                 done = pending.next_batch(block=False)
-                for future in done:
-                    results = _outcome(future, address, FutureCancelledError)
-                    if results is None:
-                        pending.add(future)         # lost with its worker: wait for it again
-                        continue
+                for future, result in done:
+                    results = _outcome(future, result, address)
                     index = futures.pop(future)
                     future.release()
                     yield index, results
@@ -226,9 +228,8 @@ def iter_chunks(client, work: Sequence[tuple[Any, Sequence[int | None]]], task_o
                     client.cancel(list(futures), force=True)
 
 
-def _outcome(future, address: str, cancelled_error: type) -> list | None:
-    """The results of a finished task, or None when they are not to be had after all (the
-    worker that held them died before they came here: the task runs again). Raises the
+def _outcome(future, result: Any, address: str) -> list:
+    """The results of a finished task (``result``, fetched by as_completed). Raises the
     task's own error, or ClusterError for what the cluster did to it."""
     from distributed.scheduler import KilledWorker
 
@@ -241,15 +242,10 @@ def _outcome(future, address: str, cancelled_error: type) -> list | None:
             raise ClusterError(f"a Dask worker at {address} cannot import {error.name}: install vkpipe on "
                                "every worker (pip install 'vkpipe[batch]'), the version of this client") from None
         raise error
-    try:
-        # Never wait long here: the watchdog of iter_chunks runs between the waits.
-        return future.result(timeout=_CHECK_S)
-    except TimeoutError:
-        return None
-    except cancelled_error:
+    if future.cancelled() or isinstance(result, BaseException):
+        # Cancelled by someone else than this batch: the scheduler restarted or forgot it.
         raise ClusterError(f"lost the Dask scheduler at {address}: the batch's tasks were cancelled") from None
-    except OSError as error:            # the comm to the scheduler closed
-        raise ClusterError(f"lost the Dask scheduler at {address}: {error}") from None
+    return result
 
 
 def _allowed_failures() -> int:
