@@ -280,3 +280,27 @@ def test_render_many_to_a_pattern_renders_the_animation_range(scenes, tmp_path):
         render_many(scenes["flag"], frames=(0, 2), output=str(tmp_path / "one.png"))
     with pytest.raises(SceneError, match="{name}"):
         render_many([scenes["flag"], scenes["sphere"]], output=str(tmp_path / "x_#.png"))
+
+
+def test_two_scenes_whose_frames_share_a_file_name_are_refused_naming_both(scenes, tmp_path):
+    from vkpipe.batch import render_many
+    from vkpipe.batch_jobs import file_jobs
+
+    # f's frame 10 and f1's frame 0 are both out/f10.png.
+    for stem in ("f", "f1"):
+        (tmp_path / f"{stem}.toml").write_text(scenes["flag"].read_text())
+    out = tmp_path / "out"
+    out.mkdir()
+    paths = [str(tmp_path / "f.toml"), str(tmp_path / "f1.toml")]
+    with pytest.raises(SceneError) as raised:
+        file_jobs(paths, str(out / "{name}#.png"), frames="0:11")
+    message = raised.value.message
+    assert "f.toml frame 10" in message and "f1.toml frame 0" in message and "f10.png" in message
+    with pytest.raises(SceneError, match="frame 10 .*frame 0 .*f10.png"):
+        render_many({"f": paths[0], "f1": paths[1]}, frames="0:11", output=str(out / "{name}#.png"))
+    result = run_cli("render", paths[0], paths[1], "--frames", "0:11", "-o", str(out / "{name}#.png"))
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert "f10.png" in result.stderr
+    assert not list(out.iterdir())
+    # Apart, they pass.
+    assert len(file_jobs(paths, str(out / "{name}_##.png"), frames="0:11")) == 2

@@ -206,6 +206,7 @@ def file_jobs(paths: Sequence[str], output: str, *, frames: str | None = None, d
             first = out if job_frames is None or not pattern else _first_file(out, job_frames)
             check_output(first, aovs)
             jobs.append(make_job(stem, scene, label=label, frames=job_frames, output=out, sweep=index))
+    check_distinct_files(jobs, aovs)
     return jobs
 
 
@@ -253,7 +254,31 @@ def api_jobs(scenes: Any, *, frames: Any = None, output: str | None = None,
                                  "pattern such as out_####.png")
             check_output(_first_file(out, job_frames) if pattern else out, aovs)
         jobs.append(make_job(name, scene, label=scene.source or name, frames=job_frames, output=out))
+    if output is not None:
+        check_distinct_files(jobs, aovs)
     return jobs
+
+
+def check_distinct_files(jobs: Sequence[SceneJob], aovs: Sequence[str] = ()) -> None:
+    """A SceneError when two frames of the batch (of two scenes, or AOV files and images)
+    would write the same file: out/f##.png gives f's frame 100 and f1's frame 0 one name."""
+    from .outputs import output_files, parse_aovs
+
+    aovs = parse_aovs(aovs)
+    writers: dict[str, tuple[SceneJob, int | None]] = {}
+    for job in jobs:
+        for frame in job.frame_list():
+            for path in output_files(job.output_path(frame), aovs):
+                where = os.path.abspath(path)
+                other = writers.setdefault(where, (job, frame))
+                if other != (job, frame):
+                    raise SceneError(f"{_frame_label(*other)} and {_frame_label(job, frame)} would both write "
+                                     f"{str(path)!r}", hint="give -o a pattern that keeps them apart "
+                                     "(e.g. out/{name}_####.png)")
+
+
+def _frame_label(job: SceneJob, frame: int | None) -> str:
+    return job.label if frame is None else f"{job.label} frame {frame}"
 
 
 def _named_scenes(scenes: Any) -> list[tuple[str, Scene]]:
