@@ -304,3 +304,25 @@ def test_two_scenes_whose_frames_share_a_file_name_are_refused_naming_both(scene
     assert not list(out.iterdir())
     # Apart, they pass.
     assert len(file_jobs(paths, str(out / "{name}_##.png"), frames="0:11")) == 2
+
+
+def test_a_batch_that_fails_prints_its_error_and_no_progress_line(scenes, tmp_path, monkeypatch, capsys):
+    from batch_scenes import submit_validation_message
+    from vkpipe import cli
+    from vkpipe.renderer import Renderer
+
+    original, calls = Renderer.render, []
+
+    def render(self, scene, **options):        # the third frame (third task) fails
+        pixels = original(self, scene, **options)
+        calls.append(1)
+        if len(calls) == 3:
+            submit_validation_message(self, "a message from the batch test")
+        return pixels
+
+    monkeypatch.setattr(Renderer, "render", render)
+    # Not --quiet, stderr not a terminal: a progress log, whose last line is for success only.
+    assert cli.main(["render", str(scenes["flag"]), "--frames", "0:3", "--chunk-frames", "1",
+                     "-o", str(tmp_path / "f_#.png")]) == 1
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines == ["vkpipe: validation: a message from the batch test", "vkpipe: 1 Vulkan validation message(s)"]

@@ -125,6 +125,7 @@ def _run(batch, aovs, client, jobs, scheduler, chunk_frames, progress, encode, l
         workers = worker_count(active) if active is not None else 1
         work = chunks(batch, chunk_frames or _chunk_size(batch, workers))
         bar = _Progress(total, len(work), progress)
+        finished = False
         try:
             if active is None:
                 use_process_device(device)
@@ -153,8 +154,9 @@ def _run(batch, aovs, client, jobs, scheduler, chunk_frames, progress, encode, l
                     on_chunk(index, job, results)
                 bar.update(len(results))
                 yield frame_stats
+            finished = True
         finally:
-            bar.close()
+            bar.close(finished)
 
 
 def _chunk_size(batch: Sequence[SceneJob], workers: int) -> int:
@@ -208,8 +210,9 @@ class _Progress:
         tail = f" in {elapsed:.1f} s" if last else ""
         print(f"vkpipe: {self.done}/{self.frames} frames{tail}, {rate:.2f} frames/s", file=sys.stderr, flush=True)
 
-    def close(self) -> None:
+    def close(self, finished: bool = True) -> None:
+        """The last line is for a batch that finished: a failed one ends with its error alone."""
         if self.bar is not None:
             self.bar.close()
-        elif self.mode == "log" and self.done:
+        elif self.mode == "log" and self.done and finished:
             self._line(time.monotonic(), last=self.done == self.frames)
