@@ -123,7 +123,7 @@ def test_a_worker_killed_mid_batch_is_replaced_and_every_file_is_identical(clien
     (tmp_path / "serial").mkdir()
     (tmp_path / "killed").mkdir()
     render_many([scenes["flag"]], frames=frames, output=str(tmp_path / "serial" / "f_####.png"))
-    out = tmp_path / "killed"
+    out, go = tmp_path / "killed", tmp_path / "go"
     killed: dict = {}
 
     def kill_a_busy_worker() -> None:
@@ -136,25 +136,30 @@ def test_a_worker_killed_mid_batch_is_replaced_and_every_file_is_identical(clien
                 killed.update(worker=busy[0], pid=pid, files_before=len(list(out.glob("*.png"))))
                 os.kill(pid, signal.SIGKILL)
             time.sleep(0.005)
+        go.touch()
 
-    def slow_renders(on: bool) -> None:
-        # Each frame takes a while longer (the same pixels), so the batch is still running
-        # when the worker is killed; the worker started in its place renders at full speed.
+    def hold_renders(go_file: str | None) -> None:
+        # Each worker renders its first frame, then waits for the go file, which the test
+        # makes after the kill: the batch is mid-run when the worker dies, however slow
+        # the machine. The worker started in its place renders at once.
         from vkpipe.renderer import Renderer
 
-        if not on:
+        if go_file is None:
             Renderer.render = getattr(Renderer.render, "__wrapped__", Renderer.render)
             return
-        original = Renderer.render
+        original, calls = Renderer.render, []
 
         def render(self, scene, **options):
-            time.sleep(0.15)
+            calls.append(1)
+            deadline = time.monotonic() + 120
+            while len(calls) > 1 and not os.path.exists(go_file) and time.monotonic() < deadline:
+                time.sleep(0.01)
             return original(self, scene, **options)
 
         render.__wrapped__ = original
         Renderer.render = render
 
-    client.run(slow_renders, True)
+    client.run(hold_renders, str(go))
     thread = threading.Thread(target=kill_a_busy_worker)
     thread.start()
     try:
@@ -163,7 +168,8 @@ def test_a_worker_killed_mid_batch_is_replaced_and_every_file_is_identical(clien
     finally:
         killed.setdefault("done", True)
         thread.join()
-        client.run(slow_renders, False)
+        client.run(hold_renders, None)
+        client.wait_for_workers(2, timeout=120)       # the replacement, for the tests after this one
     assert "pid" in killed, "no worker was killed while the batch ran"
     assert killed["files_before"] < len(frames)
     assert killed["pid"] not in client.run(os.getpid).values()      # that process is gone
