@@ -15,6 +15,7 @@ new one). Small images, few frames: the whole file takes well under a minute.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import socket
@@ -78,17 +79,31 @@ class LocalhostCluster:
 
     def __init__(self, logs: Path, workers: int) -> None:
         self.logs = logs
-        self.address = f"tcp://127.0.0.1:{free_port()}"
         self.scheduler: subprocess.Popen | None = None
         self.workers: list[subprocess.Popen] = []
-        self.scheduler = self._start("scheduler", [dask(), "scheduler", "--host", "127.0.0.1", "--port",
-                                                   self.address.rsplit(":", 1)[1], "--no-dashboard",
+        # The scheduler picks its own free port (no race with another process for one
+        # chosen here) and writes its address to the scheduler file.
+        scheduler_file = logs / "scheduler.json"
+        self.scheduler = self._start("scheduler", [dask(), "scheduler", "--host", "127.0.0.1", "--port", "0",
+                                                   "--scheduler-file", str(scheduler_file), "--no-dashboard",
                                                    "--idle-timeout", "300"])
+        self.address = self._read_address(scheduler_file)
         for index in range(workers):
             self.workers.append(self._start(f"worker-{index}", [
-                dask(), "worker", self.address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
-                "--host", "127.0.0.1", "--name", f"worker-{index}", "--death-timeout", "30"]))
+                dask(), "worker", "--scheduler-file", str(scheduler_file), "--nthreads", "1", "--no-nanny",
+                "--no-dashboard", "--host", "127.0.0.1", "--name", f"worker-{index}", "--death-timeout", "30"]))
         self._wait_for_workers(workers)
+
+    def _read_address(self, scheduler_file: Path) -> str:
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while time.monotonic() < deadline:
+            with contextlib.suppress(OSError, ValueError, KeyError):
+                return json.loads(scheduler_file.read_text())["address"]
+            if self.scheduler.poll() is not None:
+                raise RuntimeError(f"the scheduler exited ({self.scheduler.returncode}): "
+                                   f"{(self.logs / 'scheduler.log').read_text()[-2000:]}")
+            time.sleep(0.1)
+        raise RuntimeError(f"the scheduler wrote no {scheduler_file.name} in {START_TIMEOUT_S} s")
 
     def _start(self, name: str, args: list[str]) -> subprocess.Popen:
         with open(self.logs / f"{name}.log", "wb") as out:
