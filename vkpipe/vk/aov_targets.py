@@ -15,7 +15,7 @@ import vulkan as vk
 from ..errors import DeviceError
 from .device import Device, format_name
 from .memory import Buffer, Image
-from .target import COLOR_ASPECT, COPY_SOURCE, use
+from .target import COLOR_ASPECT, COPY_SOURCE, copy_color_to_buffer, make_buffer_host_readable, use
 
 AOV_FORMAT = vk.VK_FORMAT_R32G32B32A32_SFLOAT
 AOV_DEPTH_FORMAT = vk.VK_FORMAT_D32_SFLOAT
@@ -60,20 +60,8 @@ class AovTargets:
         size = self.width * self.height * _PIXEL_BYTES
         for index, image in enumerate(self.images):
             use(cmd, image, COPY_SOURCE)
-            region = vk.VkBufferImageCopy(
-                bufferOffset=index * size, bufferRowLength=0, bufferImageHeight=0,
-                imageSubresource=vk.VkImageSubresourceLayers(aspectMask=COLOR_ASPECT, mipLevel=0,
-                                                             baseArrayLayer=0, layerCount=1),
-                imageOffset=vk.VkOffset3D(x=0, y=0, z=0),
-                imageExtent=vk.VkExtent3D(width=self.width, height=self.height, depth=1))
-            vk.vkCmdCopyImageToBuffer(cmd, image.handle, COPY_SOURCE.layout, self.readback.handle, 1, [region])
-        vk.vkCmdPipelineBarrier(
-            cmd, vk.VK_PIPELINE_STAGE_TRANSFER_BIT, vk.VK_PIPELINE_STAGE_HOST_BIT, 0, 0, None, 1,
-            [vk.VkBufferMemoryBarrier(
-                sType=vk.VK_STRUCTURE_TYPE_BUFFER_MEMORY_BARRIER, srcAccessMask=vk.VK_ACCESS_TRANSFER_WRITE_BIT,
-                dstAccessMask=vk.VK_ACCESS_HOST_READ_BIT, srcQueueFamilyIndex=vk.VK_QUEUE_FAMILY_IGNORED,
-                dstQueueFamilyIndex=vk.VK_QUEUE_FAMILY_IGNORED, buffer=self.readback.handle, offset=0,
-                size=self.readback.size)], 0, None)
+            copy_color_to_buffer(cmd, image, COPY_SOURCE.layout, self.readback, index * size)
+        make_buffer_host_readable(cmd, self.readback)
 
     def read(self) -> np.ndarray:
         """Both attachments as a (2, height, width, 4) float32 view of the host buffer, row 0

@@ -133,6 +133,28 @@ def rgba_to_rgb(rgba_words: np.ndarray) -> np.ndarray:
     return packed[:count * 3]
 
 
+def copy_color_to_buffer(cmd, image: Image, layout: int, buffer, offset: int) -> None:
+    """Record a copy of the whole colour ``image`` (in ``layout``) into ``buffer`` at byte ``offset``."""
+    region = vk.VkBufferImageCopy(
+        bufferOffset=offset, bufferRowLength=0, bufferImageHeight=0,
+        imageSubresource=vk.VkImageSubresourceLayers(aspectMask=COLOR_ASPECT, mipLevel=0,
+                                                     baseArrayLayer=0, layerCount=1),
+        imageOffset=vk.VkOffset3D(x=0, y=0, z=0),
+        imageExtent=vk.VkExtent3D(width=image.width, height=image.height, depth=1))
+    vk.vkCmdCopyImageToBuffer(cmd, image.handle, layout, buffer.handle, 1, [region])
+
+
+def make_buffer_host_readable(cmd, buffer) -> None:
+    """Make the transfers recorded into ``buffer`` visible to the host's reads after the wait."""
+    vk.vkCmdPipelineBarrier(
+        cmd, vk.VK_PIPELINE_STAGE_TRANSFER_BIT, vk.VK_PIPELINE_STAGE_HOST_BIT, 0, 0, None, 1,
+        [vk.VkBufferMemoryBarrier(
+            sType=vk.VK_STRUCTURE_TYPE_BUFFER_MEMORY_BARRIER, srcAccessMask=vk.VK_ACCESS_TRANSFER_WRITE_BIT,
+            dstAccessMask=vk.VK_ACCESS_HOST_READ_BIT, srcQueueFamilyIndex=vk.VK_QUEUE_FAMILY_IGNORED,
+            dstQueueFamilyIndex=vk.VK_QUEUE_FAMILY_IGNORED, buffer=buffer.handle, offset=0,
+            size=buffer.size)], 0, None)
+
+
 class Timestamps:
     """A timestamp query pool; ``offsets_ms()`` after the submission has finished."""
 
@@ -311,21 +333,8 @@ class OffscreenTarget:
             [_barrier(self.output, vk.VK_IMAGE_LAYOUT_COLOR_ATTACHMENT_OPTIMAL,
                       vk.VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, vk.VK_ACCESS_COLOR_ATTACHMENT_WRITE_BIT,
                       vk.VK_ACCESS_TRANSFER_READ_BIT)])
-        region = vk.VkBufferImageCopy(
-            bufferOffset=0, bufferRowLength=0, bufferImageHeight=0,
-            imageSubresource=vk.VkImageSubresourceLayers(aspectMask=COLOR_ASPECT, mipLevel=0,
-                                                         baseArrayLayer=0, layerCount=1),
-            imageOffset=vk.VkOffset3D(x=0, y=0, z=0),
-            imageExtent=vk.VkExtent3D(width=self.width, height=self.height, depth=1))
-        vk.vkCmdCopyImageToBuffer(cmd, self.output.handle, vk.VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL,
-                                  self.readback.handle, 1, [region])
-        vk.vkCmdPipelineBarrier(
-            cmd, vk.VK_PIPELINE_STAGE_TRANSFER_BIT, vk.VK_PIPELINE_STAGE_HOST_BIT, 0, 0, None, 1,
-            [vk.VkBufferMemoryBarrier(
-                sType=vk.VK_STRUCTURE_TYPE_BUFFER_MEMORY_BARRIER, srcAccessMask=vk.VK_ACCESS_TRANSFER_WRITE_BIT,
-                dstAccessMask=vk.VK_ACCESS_HOST_READ_BIT, srcQueueFamilyIndex=vk.VK_QUEUE_FAMILY_IGNORED,
-                dstQueueFamilyIndex=vk.VK_QUEUE_FAMILY_IGNORED, buffer=self.readback.handle, offset=0,
-                size=self.readback.size)], 0, None)
+        copy_color_to_buffer(cmd, self.output, vk.VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL, self.readback, 0)
+        make_buffer_host_readable(cmd, self.readback)
 
     def read(self, channels: int = 4) -> np.ndarray:
         """The colour image as a new (height, width, channels) uint8 array, row 0 at the top."""
