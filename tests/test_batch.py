@@ -329,3 +329,13 @@ def _command(pid: str) -> str:
         return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
     except OSError:
         return "?"
+
+
+def test_local_workers_that_cannot_start_are_exit_3_in_one_line(scenes, tmp_path):
+    # A start method multiprocessing does not know: every worker process fails to start.
+    result = run_cli("render", str(scenes["sphere"]), "--frames", "0:2", "-o", str(tmp_path / "s_#.png"),
+                     "--jobs", "2", env={"DASK_DISTRIBUTED__WORKER__MULTIPROCESSING_METHOD": "no-such-method"})
+    assert result.returncode == 3, result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert "cannot start 2 local Dask workers" in line and "Traceback" not in line, line
+    assert list(tmp_path.iterdir()) == []

@@ -101,28 +101,34 @@ def open_client(jobs: int | None = None, scheduler: str | None = None, *,
             limit = connect_timeout() if timeout is None else timeout
             try:
                 client = Client(scheduler, timeout=limit, set_as_default=False)
-            except (OSError, TimeoutError) as error:
-                raise ClusterError(f"cannot reach the Dask scheduler at {scheduler}: {error}") from None
-            except ValueError as error:      # an address distributed cannot parse
+            except (OSError, TimeoutError, ValueError) as error:    # ValueError: an address it cannot parse
                 raise ClusterError(f"cannot reach the Dask scheduler at {scheduler}: {error}") from None
             stack.callback(_close_quietly, client)
         else:
-            from distributed import LocalCluster
-
             if jobs < 1:
                 raise VkpipeError(f"jobs must be >= 1, got {jobs}")
-            cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, worker_dashboard_address=None,
-                                   # no dashboard; its HTTP server (health, metrics) on a free
-                                   # port rather than a warning when 8787 is taken
-                                   scheduler_kwargs={"dashboard_address": ":0"},
-                                   preload=["vkpipe.batch_tasks"],      # its dask_setup: no SIGINT
-                                   silence_logs=logging.CRITICAL + 1 if not os.environ.get("VKPIPE_DEBUG")
-                                   else logging.WARNING)
+            try:
+                cluster = _local_cluster(jobs)
+            except Exception as error:      # distributed's own: RuntimeError, TimeoutError, OSError ...
+                raise ClusterError(f"cannot start {jobs} local Dask worker{'s' if jobs > 1 else ''}: "
+                                   f"{type(error).__name__}: {error}") from None
             stack.callback(_close_quietly, cluster)
             client = Client(cluster, set_as_default=False)
             stack.callback(_close_quietly, client)
         yield client
+
+
+def _local_cluster(workers: int):
+    from distributed import LocalCluster
+
+    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                        dashboard_address=None, worker_dashboard_address=None,
+                        # no dashboard; its HTTP server (health, metrics) on a free
+                        # port rather than a warning when 8787 is taken
+                        scheduler_kwargs={"dashboard_address": ":0"},
+                        preload=["vkpipe.batch_tasks"],      # its dask_setup: no SIGINT
+                        silence_logs=logging.CRITICAL + 1 if not os.environ.get("VKPIPE_DEBUG")
+                        else logging.WARNING)
 
 
 def check_address(address: str) -> None:
