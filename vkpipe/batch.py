@@ -117,8 +117,6 @@ def run_jobs(batch: Sequence[SceneJob], *, aovs: Sequence[str] = (), client: Any
 
 def _run(batch, aovs, client, jobs, scheduler, chunk_frames, progress, encode, layers, stats, device,
          written, on_chunk) -> Iterator[list]:
-    from .outputs import write_outputs
-
     options = {"aovs": tuple(aovs), "encode": encode, "layers": layers, "stats": stats}
     total = sum(len(job.frame_list()) for job in batch)
     with open_client(jobs, scheduler) if client is None else contextlib.nullcontext(client) as active:
@@ -136,27 +134,36 @@ def _run(batch, aovs, client, jobs, scheduler, chunk_frames, progress, encode, l
 
                 done = iter_chunks(active, [(batch[index], frames) for index, frames in work], options,
                                    device=device)
-            for position, results in done:
-                index = work[position][0]
-                job, frame_stats = batch[index], []
-                if encode:
-                    for frame, files in results:
-                        if stats:
-                            files, measured = files
-                            frame_stats.append((job.output_path(frame), measured))
-                        write_start = time.perf_counter()
-                        paths = write_outputs(files)
-                        if stats:
-                            measured["write_ms"] = round((time.perf_counter() - write_start) * 1e3, 3)
-                        if written is not None:
-                            written.extend(paths)
-                elif on_chunk is not None:
-                    on_chunk(index, job, results)
-                bar.update(len(results))
-                yield frame_stats
+            # closing: on an error or Ctrl-C, iter_chunks cancels its tasks here, while the
+            # client is still open, not when the generator is collected after it closed.
+            with contextlib.closing(done):
+                yield from _collect(done, batch, work, encode, stats, written, on_chunk, bar)
             finished = True
         finally:
             bar.close(finished)
+
+
+def _collect(done, batch, work, encode, stats, written, on_chunk, bar) -> Iterator[list]:
+    from .outputs import write_outputs
+
+    for position, results in done:
+        index = work[position][0]
+        job, frame_stats = batch[index], []
+        if encode:
+            for frame, files in results:
+                if stats:
+                    files, measured = files
+                    frame_stats.append((job.output_path(frame), measured))
+                write_start = time.perf_counter()
+                paths = write_outputs(files)
+                if stats:
+                    measured["write_ms"] = round((time.perf_counter() - write_start) * 1e3, 3)
+                if written is not None:
+                    written.extend(paths)
+        elif on_chunk is not None:
+            on_chunk(index, job, results)
+        bar.update(len(results))
+        yield frame_stats
 
 
 def _chunk_size(batch: Sequence[SceneJob], workers: int) -> int:
