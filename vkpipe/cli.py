@@ -125,11 +125,15 @@ def _add_cluster_options(parser: argparse.ArgumentParser) -> None:
                        help="render on the Dask cluster of this scheduler (tcp://HOST:8786)")
 
 
+def _check_jobs(args: argparse.Namespace) -> None:
+    if args.jobs is not None and args.jobs < 1:
+        raise SceneError(f"--jobs must be >= 1, got {args.jobs}")
+
+
 @contextlib.contextmanager
 def _client(args: argparse.Namespace) -> Iterator[object]:
     """The Dask client of --jobs / --scheduler (None without either)."""
-    if args.jobs is not None and args.jobs < 1:
-        raise SceneError(f"--jobs must be >= 1, got {args.jobs}")
+    _check_jobs(args)
     if args.jobs is None and args.scheduler is None:
         yield None
         return
@@ -180,8 +184,7 @@ def _render(args: argparse.Namespace) -> int:
 
     if args.supersample is not None:
         raise SceneError("--supersample needs --reference (for MSAA use --samples)")
-    if args.jobs is not None and args.jobs < 1:
-        raise SceneError(f"--jobs must be >= 1, got {args.jobs}")
+    _check_jobs(args)
     started = time.perf_counter()
     aovs = parse_aovs(args.aov)
     # Every scene, variant and frame is read and checked (and refused) before any renders.
