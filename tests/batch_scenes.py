@@ -2,9 +2,22 @@
 position change every frame), a still sphere, and a sweepable camera."""
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run_cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    """``vkpipe ARGS`` in a process of its own, validation on, VKPIPE_DEBUG off."""
+    full_env = dict(os.environ, VKPIPE_VALIDATION="1", **(env or {}))
+    full_env.pop("VKPIPE_DEBUG", None)
+    return subprocess.run([sys.executable, "-m", "vkpipe", *args], capture_output=True, text=True,
+                          env=full_env, cwd=ROOT, timeout=240)
 
 ANIMATED_FLAG = """
 [animation]

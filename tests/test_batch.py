@@ -16,16 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from batch_scenes import decoded, files_of, write_scenes
+from batch_scenes import decoded, files_of, run_cli, write_scenes
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def run_cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
-    full_env = dict(os.environ, VKPIPE_VALIDATION="1", **(env or {}))
-    full_env.pop("VKPIPE_DEBUG", None)
-    return subprocess.run([sys.executable, "-m", "vkpipe", *args], capture_output=True, text=True,
-                          env=full_env, cwd=ROOT, timeout=240)
 
 
 @pytest.fixture(scope="module")
@@ -263,6 +256,7 @@ def test_a_bad_frame_is_exit_2_naming_scene_and_frame_before_any_cluster(scenes,
 def test_ctrl_c_cancels_the_batch_closes_the_cluster_and_exits_130(scenes, tmp_path):
     """SIGINT to the whole process group, as a terminal sends it: the workers leave the
     stopping to the client, which cancels, closes the cluster and exits 130."""
+    import psutil          # comes with distributed
     env = dict(os.environ, VKPIPE_VALIDATION="1")
     env.pop("VKPIPE_DEBUG", None)
     batch = subprocess.Popen([sys.executable, "-m", "vkpipe", "render", str(scenes["flag"]), "--frames", "0:5000",
@@ -272,7 +266,7 @@ def test_ctrl_c_cancels_the_batch_closes_the_cluster_and_exits_130(scenes, tmp_p
         deadline = time.monotonic() + 120
         while not any(tmp_path.glob("*.png")) and time.monotonic() < deadline and batch.poll() is None:
             time.sleep(0.01)
-        children = subprocess.run(["pgrep", "-P", str(batch.pid)], capture_output=True, text=True).stdout.split()
+        children = [str(child.pid) for child in psutil.Process(batch.pid).children()]
         os.killpg(batch.pid, signal.SIGINT)
         _, stderr = batch.communicate(timeout=120)
     finally:

@@ -2,26 +2,16 @@
 code path, progress, and the command line's refusals (each exit 2 before anything renders)."""
 from __future__ import annotations
 
-import os
 import pickle
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from batch_scenes import decoded, files_of, write_scenes
+from batch_scenes import decoded, files_of, run_cli, write_scenes
 from vkpipe.errors import SceneError
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def run_cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
-    full_env = dict(os.environ, VKPIPE_VALIDATION="1", **(env or {}))
-    full_env.pop("VKPIPE_DEBUG", None)
-    return subprocess.run([sys.executable, "-m", "vkpipe", *args], capture_output=True, text=True,
-                          env=full_env, cwd=ROOT, timeout=240)
 
 
 @pytest.fixture(scope="module")
