@@ -3,6 +3,7 @@ every test that the Khronos validation layer said nothing."""
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -15,8 +16,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # tests/raycast.py
 # Every renderer the tests create (in this process or in CLI subprocesses)
 # runs with the validation layer on; `make test` sets it too.
 os.environ.setdefault("VKPIPE_VALIDATION", "1")
-# Pipeline caches go to a folder of this run, never the user's ~/.cache.
-os.environ["VKPIPE_CACHE_DIR"] = tempfile.mkdtemp(prefix="vkpipe-test-cache-")
+# Pipeline caches go to a folder of this run, never the user's ~/.cache (removed when
+# the run ends: pytest_unconfigure).
+_CACHE_DIR = tempfile.mkdtemp(prefix="vkpipe-test-cache-")
+os.environ["VKPIPE_CACHE_DIR"] = _CACHE_DIR
 
 _validation_total = {"messages": 0}
 
@@ -53,3 +56,7 @@ def pytest_terminal_summary(terminalreporter):
     terminalreporter.write_line(
         f"vkpipe: Vulkan validation layer on; messages in the shared renderer: "
         f"{_validation_total['messages']}")
+
+
+def pytest_unconfigure(config):
+    shutil.rmtree(_CACHE_DIR, ignore_errors=True)
