@@ -45,6 +45,17 @@ def test_jobs_2_frames_scenes_and_a_sweep_are_byte_identical_to_serial(tmp_path,
                 for frame in range(4)}
     assert set(files_of(serial)) == expected
     assert files_of(parallel) == files_of(serial)
+    # AOV files beside PNGs, and EXRs (float colour and the depth layer), byte-identical too.
+    for folder, extra in ((serial, []), (parallel, ["--jobs", "2"])):
+        for kind, output in (("aov", "f_##.png"), ("exr", "f_##.exr")):
+            (folder / kind).mkdir()
+            result = run_cli("render", str(scenes["flag"]), "--frames", "0:3", "--aov", "depth",
+                             "-o", str(folder / kind / output), *extra)
+            assert result.returncode == 0, result.stderr
+    assert set(files_of(serial / "aov")) == {f"f_{f:02d}{end}" for f in range(3) for end in (".png", ".depth.exr")}
+    assert set(files_of(serial / "exr")) == {f"f_{f:02d}.exr" for f in range(3)}
+    for kind in ("aov", "exr"):
+        assert files_of(parallel / kind) == files_of(serial / kind), kind
     # The frames differ from one another (the animation moves), and a sweep value is its -D.
     flag = [decoded(serial / f"flag_1_{frame:04d}.png") for frame in range(4)]
     assert all(np.any(a != b) for a, b in zip(flag, flag[1:]))
