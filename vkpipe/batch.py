@@ -72,14 +72,14 @@ def render_many(scenes: Any, *, frames: Any = None, output: str | None = None, a
     if output is not None:
         from .outputs import output_files
 
-        run_jobs(batch, aovs=aovs, client=client, jobs=jobs, scheduler=scheduler, chunk_frames=chunk_frames,
+        run_jobs(batch, aovs=aovs, client=client, workers=jobs, scheduler=scheduler, chunk_frames=chunk_frames,
                  progress=mode)
         return [path for job in batch for frame in job.frame_list()
                 for path in output_files(job.output_path(frame), aovs)]
     return _images(batch, aovs, layers, client, jobs, scheduler, chunk_frames, mode)
 
 
-def _images(batch, aovs, layers, client, jobs, scheduler, chunk_frames, mode) -> Iterator:
+def _images(batch, aovs, layers, client, workers, scheduler, chunk_frames, mode) -> Iterator:
     results: dict = {}
     order = [(i, frame) for i, job in enumerate(batch) for frame in job.frame_list()]
     position = 0
@@ -90,7 +90,7 @@ def _images(batch, aovs, layers, client, jobs, scheduler, chunk_frames, mode) ->
 
     # The chunks come back in any order; they are handed on in key order as soon as the
     # next one is in, each dropped once handed on.
-    for _ in run_jobs(batch, aovs=aovs, client=client, jobs=jobs, scheduler=scheduler,
+    for _ in run_jobs(batch, aovs=aovs, client=client, workers=workers, scheduler=scheduler,
                       chunk_frames=chunk_frames, progress=mode, encode=False, layers=layers,
                       on_chunk=take, stream=True):
         while position < len(order) and order[position] in results:
@@ -99,29 +99,29 @@ def _images(batch, aovs, layers, client, jobs, scheduler, chunk_frames, mode) ->
             position += 1
 
 
-def run_jobs(batch: Sequence[SceneJob], *, aovs: Sequence[str] = (), client: Any = None, jobs: int | None = None,
+def run_jobs(batch: Sequence[SceneJob], *, aovs: Sequence[str] = (), client: Any = None, workers: int | None = None,
              scheduler: str | None = None, chunk_frames: int | None = None, progress: str | None = None,
              encode: bool = True, layers: bool = False, stats: bool = False, device: str | None = None,
              written: list | None = None, on_chunk=None, stream: bool = False):
     """Run ``batch``: every chunk rendered (here, or on ``client`` / a LocalCluster of
-    ``jobs`` / ``scheduler``); with ``encode`` each frame's files written as they come
+    ``workers`` / ``scheduler``); with ``encode`` each frame's files written as they come
     (their paths appended to ``written``), else ``on_chunk(job index, job, results)``.
     ``progress``: None, "bar" or "log". Returns [(path, stats)] of every frame when
     ``stats``. With ``stream``, a generator of those lists, one per chunk done."""
-    runner = _run(batch, aovs, client, jobs, scheduler, chunk_frames, progress, encode, layers, stats, device,
+    runner = _run(batch, aovs, client, workers, scheduler, chunk_frames, progress, encode, layers, stats, device,
                   written, on_chunk)
     if stream:
         return runner
     return [item for chunk in runner for item in chunk]
 
 
-def _run(batch, aovs, client, jobs, scheduler, chunk_frames, progress, encode, layers, stats, device,
+def _run(batch, aovs, client, workers, scheduler, chunk_frames, progress, encode, layers, stats, device,
          written, on_chunk) -> Iterator[list]:
     options = {"aovs": tuple(aovs), "encode": encode, "layers": layers, "stats": stats}
     total = sum(len(job.frame_list()) for job in batch)
-    with open_client(jobs, scheduler) if client is None else contextlib.nullcontext(client) as active:
-        workers = worker_count(active) if active is not None else 1
-        work = chunks(batch, chunk_frames or _chunk_size(batch, workers))
+    with open_client(workers, scheduler) if client is None else contextlib.nullcontext(client) as active:
+        running = worker_count(active) if active is not None else 1
+        work = chunks(batch, chunk_frames or _chunk_size(batch, running))
         bar = _Progress(total, len(work), progress)
         finished = False
         try:

@@ -198,7 +198,7 @@ def _render(args: argparse.Namespace) -> int:
 
         silence_logs()
     try:
-        measured = run_jobs(jobs, aovs=aovs, jobs=args.jobs, scheduler=args.scheduler,
+        measured = run_jobs(jobs, aovs=aovs, workers=args.jobs, scheduler=args.scheduler,
                             chunk_frames=args.chunk_frames, progress=progress, stats=args.stats and single,
                             device=args.device, written=written)
     except ValidationFailure as failure:
