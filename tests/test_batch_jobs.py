@@ -185,12 +185,15 @@ def test_bad_batch_requests_are_exit_2_one_line_nothing_written(scenes, tmp_path
     assert list(tmp_path.iterdir()) == []
 
 
-def test_two_scenes_of_the_same_name_are_refused(scenes, tmp_path):
+@pytest.mark.parametrize("extra", [[], ["--reference"]])
+def test_two_scenes_of_the_same_name_are_refused(scenes, tmp_path, extra):
     other = tmp_path / "elsewhere"
     other.mkdir()
     (other / "sphere.toml").write_text(scenes["sphere"].read_text())
-    result = run_cli("render", str(scenes["sphere"]), str(other / "sphere.toml"), "-o", str(tmp_path / "{name}.png"))
-    assert result.returncode == 2 and "same name" in result.stderr
+    result = run_cli("render", str(scenes["sphere"]), str(other / "sphere.toml"), "-o", str(tmp_path / "{name}.png"),
+                     *extra)
+    assert result.returncode == 2 and "same name" in result.stderr, result.stderr
+    assert str(other / "sphere.toml") in result.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["elsewhere"]
 
 

@@ -174,8 +174,7 @@ def file_jobs(paths: Sequence[str], output: str, *, frames: str | None = None, d
     from .outputs import check_output
 
     swept = parse_sweep(sweep) if sweep else None
-    if len(paths) > 1 and "{name}" not in output:
-        raise SceneError(f"-o {output!r} must hold {{name}} for {len(paths)} scenes (e.g. out/{{name}}.png)")
+    named = named_outputs(paths, output)
     if swept is not None and len(swept.values) > 1 and "{sweep}" not in output:
         raise SceneError(f"-o {output!r} must hold {{sweep}} for a sweep of {len(swept.values)} values "
                          "(e.g. out/{name}_{sweep}.png)")
@@ -184,30 +183,51 @@ def file_jobs(paths: Sequence[str], output: str, *, frames: str | None = None, d
     variants: list[tuple[int | None, str | None]] = [(None, None)]
     if swept is not None:
         variants = [(i, f"{swept.key}={text}") for i, text in enumerate(swept.texts)]
-    jobs, seen = [], {}
-    for path in paths:
+    jobs = []
+    for path, named_output in zip(paths, named):
         stem = os.path.splitext(os.path.basename(path))[0]
         for index, override in variants:
             label = path if index is None else f"{path}, --sweep value {index} ({override})"
             scene = _load_variant(path, defines, override, swept)
             scene = with_overrides(scene, width=width, height=height, samples=samples)
-            out = output.replace("{name}", stem)
+            out = named_output
             if index is not None:
                 out = out.replace("{sweep}", f"{index:0{swept.digits}d}")
-            if out in seen:
-                raise SceneError(f"{seen[out]} and {label} would both write {out!r}: their files have the same name")
-            seen[out] = label
-            job_frames = frame_range
-            if job_frames is None and pattern:
-                job_frames = scene.animation.frames if scene.animation is not None else range(0, 1)
-            if job_frames is not None and len(job_frames) > 1 and not pattern:
-                raise SceneError(f"output {out!r} holds one frame; for {len(job_frames)} frames use a "
-                                 "pattern such as out_####.png")
+            job_frames = frames_of_job(scene, frame_range, pattern, out)
             first = out if job_frames is None or not pattern else _first_file(out, job_frames)
             check_output(first, aovs)
             jobs.append(make_job(stem, scene, label=label, frames=job_frames, output=out, sweep=index))
     check_distinct_files(jobs, aovs)
     return jobs
+
+
+def named_outputs(paths: Sequence[str], output: str) -> list[str]:
+    """``output`` with ``{name}`` replaced by each scene file's stem; a SceneError when
+    several scenes would share it (no ``{name}``, or two files of one stem)."""
+    if len(paths) > 1 and "{name}" not in output:
+        raise SceneError(f"-o {output!r} must hold {{name}} for {len(paths)} scenes (e.g. out/{{name}}.png)")
+    seen: dict[str, str] = {}
+    outputs = []
+    for path in paths:
+        out = output.replace("{name}", os.path.splitext(os.path.basename(path))[0])
+        if out in seen:
+            raise SceneError(f"{seen[out]} and {path} would both write {out!r}: their files have the same name")
+        seen[out] = path
+        outputs.append(out)
+    return outputs
+
+
+def frames_of_job(scene: Scene, frame_range: range | None, pattern: bool, output: str | None) -> range | None:
+    """The frames a job renders: ``frame_range``; with none and a frame pattern in the
+    output, the scene's [animation] range (one frame for a still scene). Several frames
+    to an output without a pattern are refused."""
+    frames = frame_range
+    if frames is None and pattern:
+        frames = scene.animation.frames if scene.animation is not None else range(0, 1)
+    if output is not None and frames is not None and len(frames) > 1 and not pattern:
+        raise SceneError(f"output {output!r} holds one frame; for {len(frames)} frames use a "
+                         "pattern such as out_####.png")
+    return frames
 
 
 def _first_file(pattern: str, frames: range) -> str:
@@ -242,16 +262,11 @@ def api_jobs(scenes: Any, *, frames: Any = None, output: str | None = None,
         raise SceneError(f"output {output!r} must hold {{name}} for {len(named)} scenes")
     jobs = []
     for name, scene in named:
-        job_frames, out = frame_range, None
-        if job_frames is None and pattern:
-            job_frames = scene.animation.frames if scene.animation is not None else range(0, 1)
-        if output is not None:
+        out = output.replace("{name}", name) if output is not None else None
+        job_frames = frames_of_job(scene, frame_range, pattern, out)
+        if out is not None:
             from .outputs import check_output
 
-            out = output.replace("{name}", name)
-            if job_frames is not None and len(job_frames) > 1 and not pattern:
-                raise SceneError(f"output {output!r} holds one frame; for {len(job_frames)} frames use a "
-                                 "pattern such as out_####.png")
             check_output(_first_file(out, job_frames) if pattern else out, aovs)
         jobs.append(make_job(name, scene, label=scene.source or name, frames=job_frames, output=out))
     if output is not None:

@@ -226,13 +226,10 @@ def _render_serial(args: argparse.Namespace) -> int:
         if given is not None:
             what = "--reference" if args.reference else "a .gif or .mp4 output"
             raise SceneError(f"{option} does not apply to {what} (write .png or .exr files)")
+    from .batch_jobs import named_outputs
+
     paths = args.scene
-    if len(paths) > 1 and "{name}" not in args.output:
-        raise SceneError(f"-o {args.output!r} must hold {{name}} for {len(paths)} scenes (e.g. out/{{name}}.png)")
-    outputs = [args.output.replace("{name}", os.path.splitext(os.path.basename(path))[0]) for path in paths]
-    twice = sorted({o for o in outputs if outputs.count(o) > 1})
-    if twice:
-        raise SceneError(f"two scenes would write {twice[0]!r}: their files have the same name")
+    outputs = named_outputs(paths, args.output)
     scenes = [with_overrides(load_scene(path, overrides=args.define), width=args.width, height=args.height,
                              samples=args.samples) for path in paths]
     for scene, output in zip(scenes, outputs):
