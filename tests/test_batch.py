@@ -344,3 +344,11 @@ def test_local_workers_that_cannot_start_are_exit_3_in_one_line(scenes, tmp_path
     (line,) = result.stderr.strip().splitlines()
     assert "cannot start 2 local Dask workers" in line and "Traceback" not in line, line
     assert list(tmp_path.iterdir()) == []
+
+
+def test_local_workers_share_the_cores_among_their_lavapipe_threads(client):
+    """--jobs N gives each worker's lavapipe cores // N rasterizer threads (at least 1),
+    unless LP_NUM_THREADS was set by the user, whose value they keep."""
+    expected = os.environ.get("LP_NUM_THREADS") or str(max(1, (os.cpu_count() or 1) // 2))
+    values = client.run(lambda: os.environ.get("LP_NUM_THREADS"))
+    assert values and set(values.values()) == {expected}, values

@@ -121,7 +121,11 @@ def open_client(jobs: int | None = None, scheduler: str | None = None, *,
 def _local_cluster(workers: int):
     from distributed import LocalCluster
 
-    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+    # lavapipe starts one rasterizer thread per core in every process: k workers would run
+    # k x cores threads on the cores. Each gets its share instead, unless the user chose
+    # (2 workers on 2 cores: 1.63x serial against 1.33x, docs/batch.md; the bytes are the same).
+    env = {} if "LP_NUM_THREADS" in os.environ else {"LP_NUM_THREADS": str(max(1, (os.cpu_count() or 1) // workers))}
+    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, env=env,
                         dashboard_address=None, worker_dashboard_address=None,
                         # no dashboard; its HTTP server (health, metrics) on a free
                         # port rather than a warning when 8787 is taken
@@ -205,7 +209,7 @@ def iter_chunks(client, work: Sequence[tuple[Any, Sequence[int | None]]], task_o
         # as long as its transfer takes; one lost with its worker is computed again and
         # fetched then), while this thread polls and runs the health checks.
         pending = as_completed(list(futures), loop=client.loop, with_results=True, raise_errors=False)
-        no_workers_since = None
+        health = ClusterHealth(client, address, grace)
         next_check = time.monotonic() + _CHECK_S
         try:
             while not pending.is_empty():
@@ -218,20 +222,34 @@ def iter_chunks(client, work: Sequence[tuple[Any, Sequence[int | None]]], task_o
                 now = time.monotonic()
                 if now >= next_check:
                     next_check = now + _CHECK_S
-                    if client.status not in ("running", "connecting", "newly-created"):
-                        raise ClusterError(f"lost the Dask scheduler at {address}")
-                    if worker_count(client):
-                        no_workers_since = None
-                    elif no_workers_since is None:
-                        no_workers_since = now
-                    elif now - no_workers_since > grace:
-                        raise ClusterError(f"no Dask worker at {address} for {grace:g} s")
+                    health.check()
                 if not done:
                     time.sleep(_POLL_S)
         finally:
             if futures:
                 with contextlib.suppress(Exception):
                     client.cancel(list(futures), force=True)
+
+
+class ClusterHealth:
+    """The checks a wait for results runs now and then: a ClusterError when the client has
+    lost the scheduler, or when no worker has been connected for ``grace`` seconds (a
+    cluster whose workers all died would otherwise keep the tasks waiting for ever)."""
+
+    def __init__(self, client, address: str, grace: float) -> None:
+        self.client, self.address, self.grace = client, address, grace
+        self.no_workers_since: float | None = None
+
+    def check(self) -> None:
+        if self.client.status not in ("running", "connecting", "newly-created"):
+            raise ClusterError(f"lost the Dask scheduler at {self.address}")
+        now = time.monotonic()
+        if worker_count(self.client):
+            self.no_workers_since = None
+        elif self.no_workers_since is None:
+            self.no_workers_since = now
+        elif now - self.no_workers_since > self.grace:
+            raise ClusterError(f"no Dask worker at {self.address} for {self.grace:g} s")
 
 
 def _outcome(future, result: Any, address: str) -> list:

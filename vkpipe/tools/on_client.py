@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import threading
-import time
 import uuid
 from typing import Any, Callable, Iterator, Sequence
 
@@ -81,9 +80,9 @@ def _wait(future, client, address: str, grace: float) -> Any:
     from distributed.client import FutureCancelledError
     from distributed.scheduler import KilledWorker
 
-    from ..batch_dask import worker_count
+    from ..batch_dask import ClusterHealth
 
-    no_workers_since = None
+    health = ClusterHealth(client, address, grace)
     while True:
         try:
             return future.result(timeout=_CHECK_S)
@@ -95,12 +94,4 @@ def _wait(future, client, address: str, grace: float) -> Any:
             raise ClusterError(f"lost the Dask scheduler at {address}: the tasks were cancelled") from None
         except OSError as error:
             raise ClusterError(f"lost the Dask scheduler at {address}: {error}") from None
-        if client.status not in ("running", "connecting", "newly-created"):
-            raise ClusterError(f"lost the Dask scheduler at {address}")
-        now = time.monotonic()
-        if worker_count(client):
-            no_workers_since = None
-        elif no_workers_since is None:
-            no_workers_since = now
-        elif now - no_workers_since > grace:
-            raise ClusterError(f"no Dask worker at {address} for {grace:g} s")
+        health.check()
