@@ -102,3 +102,23 @@ def submit_validation_message(renderer, text: str) -> None:
         pMessageIdName="batch-test", messageIdNumber=0, pMessage=text)
     submit(renderer.instance.handle, vk.VK_DEBUG_UTILS_MESSAGE_SEVERITY_ERROR_BIT_EXT,
            vk.VK_DEBUG_UTILS_MESSAGE_TYPE_VALIDATION_BIT_EXT, data)
+
+
+def message_on_every_render(on: bool, text: str = "a message from a batch test") -> None:
+    """On a worker (``client.run``): with ``on``, every Renderer.render also sends ``text``
+    through the instance's real messenger, as the validation layer sends its messages;
+    without, Renderer.render is itself again."""
+    from vkpipe.renderer import Renderer
+
+    if not on:
+        Renderer.render = getattr(Renderer.render, "__wrapped__", Renderer.render)
+        return
+    original = Renderer.render
+
+    def render(self, scene, **options):
+        pixels = original(self, scene, **options)
+        submit_validation_message(self, text)
+        return pixels
+
+    render.__wrapped__ = original
+    Renderer.render = render

@@ -210,26 +210,12 @@ def test_a_validation_message_in_a_worker_fails_the_batch(client, scenes):
     assert all(client.run(validated).values())      # the workers' renderers run the layer too
 
     def patch(on: bool) -> None:
-        # The real messenger of the worker's instance receives a message (as the layer
-        # sends them) while the chunk renders.
+        from batch_scenes import message_on_every_render
         from vkpipe.batch import worker_renderer
-        from vkpipe.renderer import Renderer
 
-        if not on:
-            Renderer.render = getattr(Renderer.render, "__wrapped__", Renderer.render)
-            return
-        original = Renderer.render
-
-        def render(self, scene, **options):
-            from batch_scenes import submit_validation_message
-
-            pixels = original(self, scene, **options)
-            submit_validation_message(self, "a message from the batch test")
-            return pixels
-
-        render.__wrapped__ = original
-        Renderer.render = render
-        worker_renderer()
+        message_on_every_render(on, "a message from the batch test")
+        if on:
+            worker_renderer()
 
     client.run(patch, True)
     try:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from batch_scenes import message_on_every_render
 from vkpipe.tools import accuracy, studies
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -98,31 +99,10 @@ def test_an_error_in_a_task_reaches_the_caller_as_itself(client):
         next(results)
 
 
-def _message_on_every_render(on: bool) -> None:
-    # On each worker: every render sends a message through the instance's real messenger,
-    # as the validation layer sends them.
-    from vkpipe.renderer import Renderer
-
-    if not on:
-        Renderer.render = getattr(Renderer.render, "__wrapped__", Renderer.render)
-        return
-    original = Renderer.render
-
-    def render(self, scene, **options):
-        from batch_scenes import submit_validation_message
-
-        pixels = original(self, scene, **options)
-        submit_validation_message(self, "a message from the tools test")
-        return pixels
-
-    render.__wrapped__ = original
-    Renderer.render = render
-
-
 def test_a_validation_message_on_a_worker_fails_bench_and_study(client, tmp_path):
     from vkpipe.errors import VkpipeError
 
-    client.run(_message_on_every_render, True)
+    client.run(message_on_every_render, True, "a message from the tools test")
     try:
         with pytest.raises(VkpipeError, match="Vulkan validation message"):
             studies.run(["normals"], tmp_path / "study", quick=True, size=24, client=client)
@@ -130,6 +110,6 @@ def test_a_validation_message_on_a_worker_fails_bench_and_study(client, tmp_path
             accuracy.run(BENCH_SCENES[:1], str(tmp_path / "bench"), quick=True, frames=1, width=24, height=18,
                          client=client, echo=lambda line: None)
     finally:
-        client.run(_message_on_every_render, False)
+        client.run(message_on_every_render, False)
     assert not (tmp_path / "study" / "normals.csv").exists()
     studies.run(["normals"], tmp_path / "again", quick=True, size=24, client=client)   # unpatched: fine
