@@ -1,6 +1,7 @@
 """PNG encoding: what vkpipe writes, Pillow (an independent decoder) reads back exactly."""
 from __future__ import annotations
 
+import os
 import numpy as np
 import pytest
 from PIL import Image
@@ -86,3 +87,21 @@ def test_write_atomically_by_name_for_writers_that_open_the_file_themselves(tmp_
     assert [p.name for p in tmp_path.iterdir()] == ["clip.mp4"]
     with pytest.raises(SceneError, match="cannot write"):
         write_atomically(tmp_path / "missing" / "x.csv", lambda handle: handle.write(b"x"))
+
+
+def test_an_interrupt_just_after_the_temporary_is_created_leaves_no_file(tmp_path, monkeypatch):
+    """Ctrl-C can land between os.open creating the temporary and its result being
+    stored (a batch interrupted while it writes a frame): the temporary still goes."""
+    import vkpipe.imageio as imageio
+
+    real_open = os.open
+
+    def open_then_interrupt(path, flags, mode=0o777):
+        fd = real_open(path, flags, mode)
+        os.close(fd)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(imageio.os, "open", open_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        imageio.write_png(tmp_path / "frame.png", np.zeros((2, 2, 3), np.uint8))
+    assert list(tmp_path.iterdir()) == []

@@ -132,9 +132,12 @@ def write_atomically(out: str | os.PathLike, write: Callable[[BinaryIO], object]
     ``suffix`` ends the temporary's name (ffmpeg picks the container from it).
     Every file vkpipe writes (PNG, GIF, MP4, CSV, chart) goes through here."""
     out = Path(out)
-    temporary = None
+    # The name is known before the file exists, so that a Ctrl-C landing between the
+    # open and the assignment of its result still removes the temporary.
+    names: list[str] = []
     try:
-        fd, temporary = create_temporary(out.parent, out.name, suffix)
+        fd = create_temporary(out.parent, out.name, suffix, names)
+        temporary = names[0]
         if to_name:
             os.close(fd)
             write(temporary)
@@ -143,12 +146,12 @@ def write_atomically(out: str | os.PathLike, write: Callable[[BinaryIO], object]
                 write(handle)
         os.replace(temporary, out)
     except OSError as error:
-        if temporary is not None:
-            _remove_quietly(temporary)
+        for name in names:
+            _remove_quietly(name)
         raise SceneError(f"cannot write {str(out)!r}: {error.strerror or error}") from None
     except BaseException:
-        if temporary is not None:
-            _remove_quietly(temporary)
+        for name in names:
+            _remove_quietly(name)
         raise
     return out
 
@@ -294,21 +297,26 @@ def _decoder_reason(error: Exception) -> str:
     return text or type(error).__name__
 
 
-def create_temporary(directory: str | os.PathLike, name: str, suffix: str = ".tmp") -> tuple[int, str]:
-    """(fd, path) of a new file ``.NAME.RANDOM.tmp`` (``suffix`` in place of
-    ``.tmp``) in ``directory``, opened for writing, for an atomic write (write,
-    then os.replace onto the real name). Created with mode 0o666 so the user's
-    umask gives it the usual mode (unlike tempfile.mkstemp's 0600, and without
-    changing the process umask, which another thread might be relying on); not
-    via tempfile, whose import would lengthen every cold start
-    (docs/performance.md)."""
+def create_temporary(directory: str | os.PathLike, name: str, suffix: str = ".tmp",
+                     names: list[str] | None = None) -> int:
+    """The fd of a new file ``.NAME.RANDOM.tmp`` (``suffix`` in place of ``.tmp``) in
+    ``directory``, opened for writing, for an atomic write (write, then os.replace
+    onto the real name); its path is appended to ``names`` *before* it is created,
+    so that an interrupt at any instant leaves the caller knowing what to remove
+    (the 48 random bits make removing another writer's file there out of reach).
+    Created with mode 0o666 so the user's umask gives it the usual mode (unlike
+    tempfile.mkstemp's 0600, and without changing the process umask, which another
+    thread might be relying on); not via tempfile, whose import would lengthen
+    every cold start (docs/performance.md)."""
+    names = [] if names is None else names
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
     for _ in range(100):
-        path = os.path.join(os.fspath(directory), f".{name}.{os.urandom(6).hex()}{suffix}")
+        names[:] = [os.path.join(os.fspath(directory), f".{name}.{os.urandom(6).hex()}{suffix}")]
         try:
-            return os.open(path, flags, 0o666), path
+            return os.open(names[0], flags, 0o666)
         except FileExistsError:
             continue
+    names.clear()
     raise FileExistsError(f"cannot create a temporary file in {directory}")
 
 
