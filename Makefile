@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 STAMPS := .stamps
 APT_PACKAGES := mesa-vulkan-drivers libvulkan1 glslang-tools vulkan-validationlayers
 GLSLANG ?= glslangValidator
-SHADER_INCLUDES := $(wildcard shaders_glsl/*.glsl)
+SHADER_INCLUDES := $(wildcard shaders_glsl/*.glsl shaders_glsl/shapes/*.glsl)
 # $(call apt_ensure,PACKAGES,WHO): install the missing Debian packages with apt-get
 # as root; otherwise print the one apt command to run and fail.
 define apt_ensure

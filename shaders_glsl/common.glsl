@@ -74,6 +74,10 @@ FOLDED_COLUMN(3, 68)
 #define VERTEX_FROM_FLAG 1
 layout(constant_id = 72) const int VERTEX_SOURCE = VERTEX_FROM_BUFFER;
 
+// The surface the deferred shading pass evaluates exactly at each pixel's (u, v)
+// (constant_id 73; surfaces.glsl; a shape's `shading_kind`, 0 for none).
+layout(constant_id = 73) const int SURFACE_KIND = 0;
+
 struct Light {
     vec4 position;   // xyz; w = 1 for a point light, 0 for a direction toward the light
     vec4 Le;         // emitted radiance

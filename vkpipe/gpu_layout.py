@@ -287,6 +287,7 @@ SURFACE_CONSTANTS = SpecializationConstants([
     *_floats(name for light in LIGHTS for name in light),
     *_floats(name for column in WINDOW_TO_WORLD for name in column),
     ("VERTEX_SOURCE", "int", VERTEX_FROM_BUFFER),
+    ("SURFACE_KIND", "int", 0),           # surfaces.glsl: the exact surface a deferred shading pass evaluates
 ])
 
 # composite.frag's constants.
