@@ -18,7 +18,7 @@ from .errors import SceneError
 from .scene_budget import _default_memory_budget, _memory_budget, _tessellation
 from .scene_text import _check_keys, _did_you_mean, _got, _Reader, _show
 from .scene_types import (
-    CULL_MODES, DEFAULT_MEMORY_BUDGET, DEPTH_FORMATS, DEPTH_MODES, INTERPOLATIONS, MAX_FPS, MAX_FRAME,
+    CULL_MODES, DEFAULT_MEMORY_BUDGET, DEPTH_FORMATS, DEPTH_MODES, IMAGE_PATHS, INTERPOLATIONS, MAX_FPS, MAX_FRAME,
     MAX_MATERIALS, MIN_FOV, MIN_FPS, MIN_NEAR, NORMAL_TRANSFORMS, SINGLE_SAMPLE_TRANSPARENCY, Binding, Camera,
     ImageSettings, Light, Material, Rotation, SceneObject, Vec3,
 )
@@ -76,6 +76,7 @@ _IMAGE_PARSERS: dict[str, Parser] = {
     "depth_mode": _choices(DEPTH_MODES), "alpha": _boolean, "srgb": _boolean,
     "transparency": _transparency, "peel_layers": _peel_layers,
     "normal_transform": _choices(NORMAL_TRANSFORMS), "memory_budget": _memory_budget, "bits": _bits,
+    "path": _choices(IMAGE_PATHS),
 }
 _CAMERA_PARSERS: dict[str, Parser] = {
     "eye": _vector, "lookat": _vector, "vup": _non_zero_vector,

@@ -45,6 +45,11 @@ CULL_MODES = ("back", "front", "none")
 INTERPOLATIONS = ("perspective", "affine")
 MAX_PEEL_LAYERS = 64
 NORMAL_TRANSFORMS = ("inverse_transpose", "model")
+# [image] path: how opaque objects are shaded. "forward" shades each fragment as it is
+# rasterized; "deferred" rasterizes a visibility pass first and shades each covered pixel
+# once, from the exact surface (the objects that allow it: vkpipe.path_choice); "auto"
+# chooses per object and frame from the estimated pixels per triangle.
+IMAGE_PATHS = ("auto", "forward", "deferred")
 
 
 class _ParameterDefaults(Mapping[str, Mapping[str, float]]):
@@ -159,6 +164,7 @@ class ImageSettings:
     # Bytes of vertex and index data the whole scene may use (DEFAULT_MEMORY_BUDGET unless
     # `memory_budget` or VKPIPE_MEMORY_BUDGET says otherwise); see mesh_bytes().
     memory_budget: int = DEFAULT_MEMORY_BUDGET
+    path: str = "auto"          # IMAGE_PATHS: "auto" | "forward" | "deferred"
 
 
 @dataclass(frozen=True)
