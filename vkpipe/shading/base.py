@@ -33,7 +33,10 @@ class ShadingModel:
     on the continuous surface names the continuous truth it approximates.
     order: a built-in model's place in listings such as the scene's "one of
     ..." message (lower first; registered models follow). chart_colour: its colour in the accuracy
-    sweep's charts (a matplotlib colour).
+    sweep's charts (a matplotlib colour). deferred_fragment: the GLSL source in
+    ``shaders_glsl/`` of its deferred shading pass (``"deferred_phong.frag"``), which
+    shades a covered pixel once from the exact surface; None where the model has none
+    (its objects are always drawn forward: vkpipe.path_choice).
     """
 
     name: str
@@ -44,6 +47,7 @@ class ShadingModel:
     reference: str
     order: int = 100
     chart_colour: str = "grey"
+    deferred_fragment: str | None = None
 
     @property
     def shaders(self) -> tuple[str, str]:

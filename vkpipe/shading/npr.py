@@ -10,4 +10,5 @@ MODEL = ShadingModel(
     reference="npr",
     order=2,
     chart_colour="#7570b3",
+    deferred_fragment="deferred_npr.frag",
 )

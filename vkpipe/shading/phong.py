@@ -10,4 +10,5 @@ MODEL = ShadingModel(
     reference="phong",
     order=0,
     chart_colour="#3b5bdb",
+    deferred_fragment="deferred_phong.frag",
 )
