@@ -18,8 +18,9 @@ folder. The import is made only for a package loaded from elsewhere (a zip).
 
 What is built from what is :func:`spirv_targets`: every stage of every shading
 model (``vkpipe.shading.MODELS``), each model's textured variant, the
-composite pass and the shapes' compute kernels. ``make spirv`` reads it from
-``python -m vkpipe.shaders`` (one ``SOURCE OUTPUT FLAGS...`` line per target)
+composite pass, the shapes' compute kernels, the exact surfaces' check
+kernel and the deferred path's stages (the G-buffer's, each model's ``deferred_fragment``). ``make spirv`` reads it from ``python -m vkpipe.shaders`` (one
+``SOURCE OUTPUT FLAGS...`` line per target)
 and tests/test_spirv.py recompiles the same list.
 """
 from __future__ import annotations
@@ -103,6 +104,13 @@ COMPOSITE_PROGRAM = ("fullscreen.vert", "composite.frag")
 AOV_FRAGMENT = "aov.frag"
 """The AOV pass's fragment stage (vkpipe/aov_pass.py), drawn after surface.vert's textured variant."""
 
+GBUFFER_FRAGMENT = "gbuffer.frag"
+"""The deferred path's visibility pass (vkpipe/deferred.py), drawn after surface.vert's textured variant;
+its shading pass is fullscreen.vert with each model's ``deferred_fragment``."""
+
+SURFACE_CHECK_KERNEL = "surface_check.comp"
+"""surfaces.glsl evaluated for a buffer of (u, v) and rays (tests/test_surface_glsl.py)."""
+
 
 @dataclass(frozen=True)
 class SpirvTarget:
@@ -151,7 +159,9 @@ def spirv_targets() -> tuple[SpirvTarget, ...]:
     targets = [_target(stage) for model in MODELS.values() for stage in model.shaders]
     targets += [_target(stage, (TEXTURED_DEFINE,)) for model in MODELS.values() if model.textured
                 for stage in model.shaders]
-    targets += [_target(stage) for stage in COMPOSITE_PROGRAM + (AOV_FRAGMENT,) + compute_kernels()]
+    targets += [_target(stage) for stage in COMPOSITE_PROGRAM + (AOV_FRAGMENT,) + compute_kernels()
+                + (SURFACE_CHECK_KERNEL, GBUFFER_FRAGMENT)]
+    targets += [_target(model.deferred_fragment) for model in MODELS.values() if model.deferred_fragment]
     targets.append(_target("surface.vert", (TEXTURED_DEFINE,)))    # the AOV pass's vertex stage
     return tuple({target.output: target for target in targets}.values())
 

@@ -87,6 +87,9 @@ class Surface(ABC):
     # gpu_layout names the values).
     device_kernel: ClassVar[str | None] = None
     vertex_source: ClassVar[int] = 0
+    # The exact surface a deferred shading pass evaluates per pixel (shaders_glsl/surfaces.glsl's
+    # SURFACE_KIND, read with ``shading_values``); 0: none, the shape is shaded forward.
+    shading_kind: ClassVar[int] = 0
     # Place in the registry's listing (error messages list the shapes in this order).
     order: ClassVar[float] = math.inf
     # Keys of an [[object]] table beyond the common ones and ``parameters`` (a formula's
@@ -283,6 +286,11 @@ class Surface(ABC):
         kernel's parameter block, the vertex shader's object block), for a shape
         with a ``device_kernel``."""
         raise ValueError(f"no device evaluation for surface {self.name!r}")
+
+    def shading_values(self) -> tuple[tuple[float, float, float, float], float]:
+        """(surface_shape, phase): ObjectData's surface_shape vec4 and params.z as
+        surfaces.glsl reads them for this shape's ``shading_kind``."""
+        raise ValueError(f"no exact device surface for surface {self.name!r}")
 
     @abstractmethod
     def _position(self, u: np.ndarray, v: np.ndarray) -> np.ndarray: ...

@@ -16,6 +16,7 @@ class Sphere(Surface):
     orientation = -1
     min_grid = (3, 2)
     order = 10
+    shading_kind = 1              # shaders_glsl/shapes/sphere.glsl
 
     def _position(self, u, v):
         a, b = TWO_PI * u, PI * v
@@ -46,6 +47,9 @@ class Sphere(Surface):
 
     def bounding_sphere(self):
         return np.zeros(3), float(self.radius)
+
+    def shading_values(self):
+        return (float(self.radius), 0.0, 0.0, 0.0), 0.0
 
     def reference_roots(self, o, d, smin, smax):
         s = quadratic_pair(np.ones(len(o)), np.sum(o * d, axis=1), np.sum(o * o, axis=1) - self.radius ** 2)

@@ -1,0 +1,118 @@
+// The exact parametric surfaces of the built-in shapes, evaluated per pixel by the
+// deferred shading pass at the pixel's (u, v): the same r(u, v), derivatives and
+// oriented unit normal as the shape's numpy definition (vkpipe/shapes/), in float32.
+// Include after common.glsl. Which surface: the specialization constant SURFACE_KIND
+// (a shape's `shading_kind`), its parameters: ObjectData.surface_shape and, for the
+// flag, the phase ObjectData.params.z (a shape's `shading_values()`).
+//
+//   surface_geometry(uv, position, r_u, r_v, normal): model space; normal is unit and
+//     points as the shape's Surface.normal (outward on closed surfaces), closed forms
+//     where r_u × r_v vanishes (sphere poles, cone apex).
+//   surface_on_ray(origin, direction, uv, world_position, world_normal): Newton steps on
+//     (u, v) from uv toward the point where the world-space ray origin + t·direction
+//     (direction of unit length) meets the surface; see below.
+//
+// tests/test_surface_glsl.py runs both through surface_check.comp against numpy.
+#ifndef SURFACES_GLSL
+#define SURFACES_GLSL
+
+#define SURFACE_NONE 0
+#define SURFACE_SPHERE 1
+#define SURFACE_TORUS 2
+#define SURFACE_CYLINDER 3
+#define SURFACE_CONE 4
+#define SURFACE_PLANE 5
+#define SURFACE_MOBIUS 6
+#define SURFACE_FLAG 7
+
+const float SURFACE_PI = 3.14159265358979;
+const float SURFACE_TWO_PI = 6.28318530717959;
+
+// cos and sin of 2πu, the angle reduced to [−π, π] first (exactly: u − round(u)).
+vec2 surface_turn(float u) {
+    float a = SURFACE_TWO_PI * (u - round(u));
+    return vec2(cos(a), sin(a));
+}
+
+// cos and sin of πv for v in [0, 1], taken from the nearer pole: sin is exactly 0 at
+// v = 0 and 1, and keeps its relative precision near both.
+vec2 surface_half_turn(float v) {
+    bool upper = v > 0.5;
+    float b = SURFACE_PI * (upper ? 1.0 - v : v);
+    return vec2(upper ? -cos(b) : cos(b), sin(b));
+}
+
+// A periodic parameter into [0, 1].
+float surface_wrap_unit(float t) {
+    return t - floor(t);
+}
+
+#include "shapes/sphere.glsl"
+
+void surface_geometry(vec2 uv, out vec3 position, out vec3 r_u, out vec3 r_v, out vec3 normal) {
+    vec4 shape = object.surface_shape;
+    if (SURFACE_KIND == SURFACE_SPHERE) {
+        sphere_geometry(uv, shape, position, r_u, r_v, normal);
+    } else {
+        position = r_u = r_v = vec3(0.0);
+        normal = vec3(0.0, 0.0, 1.0);
+    }
+}
+
+// Periodic parameters into [0, 1] (the Möbius band's u with its half twist, the sphere's
+// v over its poles); false when (u, v) lies outside the surface's parameter domain.
+bool surface_wrap(inout vec2 uv) {
+    if (SURFACE_KIND == SURFACE_SPHERE) return sphere_wrap(uv);
+    return all(greaterThanEqual(uv, vec2(0.0))) && all(lessThanEqual(uv, vec2(1.0)));
+}
+
+// Newton on (u, v) for the point of the surface on the ray: in model space (the ray
+// mapped by the inverse of the model matrix), the step solves
+// r_u du + r_v dv − d dt = −(r − o) by Cramer's rule, which leaves t out:
+// du = −[q, r_v, d] / [r_u, r_v, d], dv = −[r_u, q, d] / [r_u, r_v, d], q = r − o.
+// At most SURFACE_RAY_STEPS steps. A step is refused (false) when it is not finite (the
+// ray grazes the surface), moves u or v by more than SURFACE_RAY_MAX_STEP, or leaves the
+// parameter domain, and so is the result when it ends farther from the ray than it
+// started; then uv is left as given and world_position, world_normal are the surface's
+// at the given uv. Otherwise uv is the refined (wrapped) point's.
+#ifndef SURFACE_RAY_STEPS
+#define SURFACE_RAY_STEPS 2
+#endif
+#ifndef SURFACE_RAY_MAX_STEP
+#define SURFACE_RAY_MAX_STEP 0.125
+#endif
+
+bool surface_on_ray(vec3 origin, vec3 direction, inout vec2 uv, out vec3 world_position,
+                    out vec3 world_normal) {
+    mat3 inverse_linear = inverse(mat3(object.model));
+    vec3 o = inverse_linear * (origin - object.model[3].xyz);
+    vec3 d = normalize(inverse_linear * direction);
+    vec3 position, r_u, r_v, normal;
+    surface_geometry(uv, position, r_u, r_v, normal);
+    vec3 start_position = position, start_normal = normal;
+    float start_miss = length(cross(position - o, d));
+    vec2 at = uv;
+    bool ok = true;
+    for (int i = 0; i < SURFACE_RAY_STEPS; ++i) {
+        vec3 q = position - o;
+        vec3 rv_d = cross(r_v, d);
+        vec2 step = -vec2(dot(q, rv_d), dot(r_u, cross(q, d))) / dot(r_u, rv_d);
+        if (!(max(abs(step.x), abs(step.y)) <= SURFACE_RAY_MAX_STEP)) { ok = false; break; }
+        at += step;
+        if (!surface_wrap(at)) { ok = false; break; }
+        surface_geometry(at, position, r_u, r_v, normal);
+    }
+    // Ending no farther from the ray than it started (up to float32 rounding of q).
+    ok = ok && length(cross(position - o, d)) <= max(start_miss, 1e-6 * length(position - o));
+    if (ok) {
+        uv = at;
+    } else {
+        position = start_position;
+        normal = start_normal;
+    }
+    world_position = (object.model * vec4(position, 1.0)).xyz;
+    world_normal = normalize(mat3(object.normal_matrix) * normal);
+    return ok;
+}
+
+#endif
