@@ -42,11 +42,24 @@ from common import WORKLOADS  # noqa: E402
 from run_report import (COLD_TARGET_S, TARGET_RATIO, log, markdown,  # noqa: E402
                         update_readme)
 
+# Each entry: its script and the arguments after it. The vkpipe-PATH entries are vkpipe with
+# the scene's image.path set (vkpipe_bench.py --path); "vkpipe" is the scene as its file says
+# (the default path, "auto").
 ENTRIES = {
-    "vkpipe": HERE / "vkpipe_bench.py",
-    "moderngl": PEERS_DIR / "moderngl_peer.py",
-    "wgpu": PEERS_DIR / "wgpu_peer.py",
+    "vkpipe": (HERE / "vkpipe_bench.py", ()),
+    "vkpipe-forward": (HERE / "vkpipe_bench.py", ("--path", "forward")),
+    "vkpipe-deferred": (HERE / "vkpipe_bench.py", ("--path", "deferred")),
+    "moderngl": (PEERS_DIR / "moderngl_peer.py", ()),
+    "moderngl-const": (PEERS_DIR / "moderngl_const_peer.py", ()),
+    "wgpu": (PEERS_DIR / "wgpu_peer.py", ()),
 }
+VKPIPE_ENTRIES = ("vkpipe", "vkpipe-forward", "vkpipe-deferred")
+DEFAULT_PEERS = ",".join(ENTRIES)
+
+
+def entry_argv(peer: str) -> list[str]:
+    script, args = ENTRIES[peer]
+    return [sys.executable, str(script), *args]
 DEBIAN_PACKAGES = ("mesa-vulkan-drivers", "libgl1-mesa-dri", "libegl-mesa0", "libegl1",
                    "libvulkan1", "libllvm15")
 PY_PACKAGES = ("vkpipe", "numpy", "Pillow", "vulkan", "cffi", "moderngl", "glcontext", "wgpu")
@@ -139,7 +152,7 @@ class Baseline:
 def bench_process(peer: str, workload: str, frames: int, warmup: int, save: Path | None,
                   timeout: float, baseline: Baseline | None = None) -> dict:
     is_baseline = baseline is not None and peer == baseline.name
-    argv = (baseline.bench_argv() if is_baseline else [sys.executable, str(ENTRIES[peer])]) + [
+    argv = (baseline.bench_argv() if is_baseline else entry_argv(peer)) + [
         "--workload", workload, "--frames", str(frames), "--warmup", str(warmup)]
     if save is not None:
         argv += ["--save", str(save)]
@@ -161,7 +174,7 @@ def cold_command(peer: str, png: Path) -> list[str]:
         cli = Path(sys.executable).parent / "vkpipe"
         head = [str(cli)] if cli.exists() else [sys.executable, "-m", "vkpipe"]
         return head + ["render", str(HERE / "scenes" / WORKLOADS["w1"].scene_file), "-o", str(png)]
-    return [sys.executable, str(ENTRIES[peer]), "--cold", str(png)]
+    return entry_argv(peer) + ["--cold", str(png)]
 
 
 # -- statistics -----------------------------------------------------------------
@@ -229,6 +242,134 @@ def pixel_diff(a_path: Path, b_path: Path) -> dict:
     return result
 
 
+def compute_ratios(results: dict, cold: dict, workloads: list[str], peers: list[str]) -> dict:
+    """vkpipe ÷ each peer, same run: ``ratios[w][peer]`` for the default entry "vkpipe" (and
+    ``cpu``, ``per_round``, ``cold``, ``w2_rss`` as before), and ``entries[E][w][peer]`` =
+    {"wall", "cpu", "per_round"} for every vkpipe entry E (the default and each path) against
+    every entry that is not one of them (the peers and a --baseline)."""
+    ratios: dict = {w: {} for w in workloads}
+    ratios["cold"], ratios["w2_rss"], ratios["cpu"], ratios["per_round"] = {}, {}, {}, {}
+    ratios["entries"] = {}
+    others = [p for p in peers if p not in VKPIPE_ENTRIES]
+    for entry in [p for p in peers if p in VKPIPE_ENTRIES]:
+        table = ratios["entries"][entry] = {}
+        for w in workloads:
+            table[w] = {}
+            vk = results[w][entry]
+            for peer in others:
+                other = results[w][peer]
+                if not (vk.get("available") and other.get("available")):
+                    continue
+                table[w][peer] = {
+                    "wall": round(vk["median_ms"] / other["median_ms"], 3),
+                    "cpu": round(vk["cpu_ms_per_frame"] / other["cpu_ms_per_frame"], 3),
+                    # Round r's two processes ran minutes apart at most: a paired view of the noise.
+                    "per_round": [round(a / b, 3) for a, b in zip(vk["process_medians_ms"],
+                                                                  other["process_medians_ms"])]}
+    default = ratios["entries"].get("vkpipe", {})
+    for w in workloads:
+        ratios["cpu"][w], ratios["per_round"][w] = {}, {}
+        for peer, r in default.get(w, {}).items():
+            ratios[w][peer], ratios["cpu"][w][peer], ratios["per_round"][w][peer] = (
+                r["wall"], r["cpu"], r["per_round"])
+        if w == "w2" and results[w].get("vkpipe", {}).get("available"):
+            for peer in others:
+                if results[w][peer].get("available"):
+                    ratios["w2_rss"][peer] = round(results[w]["vkpipe"]["peak_rss_mib"]
+                                                   / results[w][peer]["peak_rss_mib"], 3)
+    for peer in others:
+        if cold.get("vkpipe", {}).get("available") and cold.get(peer, {}).get("available"):
+            ratios["cold"][peer] = round(cold["vkpipe"]["median_s"] / cold[peer]["median_s"], 3)
+    return ratios
+
+
+def exact_reference(workload: str):
+    """The exact reference (one ray per pixel centre) of the workload's first timed frame,
+    as 8-bit levels (H, W, 3), and its coverage."""
+    import vkpipe
+    from vkpipe.compare import to_uint8
+    from vkpipe.reference import trace_scene
+    from vkpipe.scene import scene_at
+
+    scene = vkpipe.load_scene(HERE / "scenes" / WORKLOADS[workload].scene_file)
+    if WORKLOADS[workload].animated:
+        scene = scene_at(scene, 0)
+    traced = trace_scene(scene, 1)
+    return to_uint8(traced.centre[..., :3]), traced.centre_mask
+
+
+def reference_error(png: Path, reference) -> dict:
+    """Mean |picture − exact reference| in levels over every channel of every pixel, and
+    over the pixels away from the reference's silhouette (1 px band)."""
+    import numpy as np
+    from PIL import Image
+
+    from vkpipe.compare import silhouette_band
+
+    ref, mask = reference
+    img = np.asarray(Image.open(png).convert("RGB")).astype(np.int16)
+    diff = np.abs(img - ref.astype(np.int16))
+    inside = mask & ~silhouette_band(mask)
+    return {"mean": round(float(diff.mean()), 4),
+            "interior_mean": round(float(diff[inside].mean()), 4) if inside.any() else 0.0,
+            "interior_max": int(diff[inside].max()) if inside.any() else 0}
+
+
+def picture_check(images: Path, workloads: list[str], peers: list[str]) -> dict:
+    """Every entry's first frame against vkpipe's forward picture (vkpipe-forward, else
+    vkpipe), and each against the exact reference.
+
+    A peer must agree with it: within 4 levels away from silhouette edges, the same
+    coverage to 0.5 % (pixel_diff's ok). A vkpipe entry that shades another way (deferred:
+    exact normals, not interpolated ones) may differ inside by more: it is ok with the same
+    coverage and a mean error against the exact reference at most the forward picture's
+    (+ 0.02 levels)."""
+    check: dict = {}
+    base = "vkpipe-forward" if "vkpipe-forward" in peers else "vkpipe"
+    for w in workloads:
+        reference = images / f"{w}_{base}.png"
+        check[w] = {}
+        if not reference.exists():
+            continue
+        try:
+            truth = exact_reference(w)
+        except Exception as error:    # the check goes on without it
+            log(f"check {w}: no exact reference: {type(error).__name__}: {error}")
+            truth = None
+        errors = {}
+        for peer in peers:
+            png = images / f"{w}_{peer}.png"
+            if truth is not None and png.exists():
+                errors[peer] = reference_error(png, truth)
+        for peer in peers:
+            if peer == base:
+                continue
+            other = images / f"{w}_{peer}.png"
+            if not other.exists():
+                continue
+            d = pixel_diff(reference, other)
+            if peer in errors:
+                d["exact_error"] = errors[peer]
+            if peer in VKPIPE_ENTRIES and not d.get("ok") and "error" not in d and base in errors:
+                coverage_gap = abs(d["coverage_a"] - d["coverage_b"]) / max(d["coverage_a"], 1)
+                d["ok"] = (coverage_gap <= 0.005
+                           and errors[peer]["mean"] <= errors[base]["mean"] + 0.02)
+                d["rule"] = "closer to the exact reference"
+            check[w][peer] = d
+            log(f"check {w} {base} vs {peer}: " + (d.get("error") or
+                f"max {d['max']}, mean {d['mean']:.3f}, interior max {d['interior_max']}"
+                + (f", vs exact {errors[peer]['mean']:.3f} (forward {errors[base]['mean']:.3f})"
+                   if peer in errors and base in errors else "")
+                + f" -> {'ok' if d['ok'] else 'MISMATCH'}"))
+        if base in errors:
+            check[w]["_exact"] = {base: errors[base]}
+        if {"moderngl", "wgpu"} <= set(peers):
+            a, b = images / f"{w}_moderngl.png", images / f"{w}_wgpu.png"
+            if a.exists() and b.exists():
+                check[w]["moderngl vs wgpu"] = pixel_diff(a, b)
+    return check
+
+
 # -- environment ----------------------------------------------------------------
 
 def environment(device_infos: dict) -> dict:
@@ -288,7 +429,8 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, help="processes per peer and workload")
     parser.add_argument("--cold-runs", type=int, help="cold-start processes per peer")
     parser.add_argument("--workloads", default="w1,w2,w3")
-    parser.add_argument("--peers", default="vkpipe,moderngl,wgpu")
+    parser.add_argument("--peers", default=DEFAULT_PEERS,
+                        help=f"entries to run (default {DEFAULT_PEERS})")
     parser.add_argument("--out", type=Path, default=RESULTS, help="results folder")
     parser.add_argument("--timeout", type=float, default=300.0, help="seconds per subprocess")
     parser.add_argument("--baseline", metavar="REV",
@@ -355,7 +497,9 @@ def _run(args, plan, rounds, cold_runs, workloads, peers, baseline) -> int:
 
     cold: dict = {}
     if cold_runs > 0 and "w1" in workloads:
-        cold_peers = peers + (["vkpipe-api"] if "vkpipe" in peers else [])
+        # A cold start is the default scene's: the vkpipe-PATH entries are not started cold.
+        cold_peers = [p for p in peers if p not in VKPIPE_ENTRIES[1:]]
+        cold_peers += ["vkpipe-api"] if "vkpipe" in peers else []
         times: dict[str, list] = {p: [] for p in cold_peers}
         errors: dict[str, str] = {}
         rss: dict[str, float] = {}
@@ -369,7 +513,7 @@ def _run(args, plan, rounds, cold_runs, workloads, peers, baseline) -> int:
                         outcome = run_process(baseline.cold_argv(png), args.timeout, env=baseline.env,
                                               cwd=baseline.folder)
                     else:
-                        argv = ([sys.executable, str(ENTRIES["vkpipe"]), "--cold", str(png)]
+                        argv = (entry_argv("vkpipe") + ["--cold", str(png)]
                                 if peer == "vkpipe-api" else cold_command(peer, png))
                         outcome = run_process(argv, args.timeout)
                     if outcome.rc != 0 or not png.exists():
@@ -393,47 +537,10 @@ def _run(args, plan, rounds, cold_runs, workloads, peers, baseline) -> int:
             else:
                 cold[peer] = {"available": False, "reason": errors.get(peer, "not run")}
 
-    ratios: dict = {w: {} for w in workloads}
-    ratios["cold"], ratios["w2_rss"], ratios["cpu"], ratios["per_round"] = {}, {}, {}, {}
-    if "vkpipe" in peers:
-        for w in workloads:
-            vk = results[w]["vkpipe"]
-            ratios["cpu"][w], ratios["per_round"][w] = {}, {}
-            for peer in peers:
-                if peer != "vkpipe" and vk.get("available") and results[w][peer].get("available"):
-                    other = results[w][peer]
-                    ratios[w][peer] = round(vk["median_ms"] / other["median_ms"], 3)
-                    ratios["cpu"][w][peer] = round(vk["cpu_ms_per_frame"] / other["cpu_ms_per_frame"], 3)
-                    # Round r's two processes ran minutes apart at most: a paired view of the noise.
-                    ratios["per_round"][w][peer] = [
-                        round(a / b, 3) for a, b in zip(vk["process_medians_ms"], other["process_medians_ms"])]
-            if w == "w2":
-                for peer in peers:
-                    if peer != "vkpipe" and vk.get("available") and results[w][peer].get("available"):
-                        ratios["w2_rss"][peer] = round(vk["peak_rss_mib"] / results[w][peer]["peak_rss_mib"], 3)
-        for peer in peers:
-            if peer != "vkpipe" and cold.get("vkpipe", {}).get("available") and cold.get(peer, {}).get("available"):
-                ratios["cold"][peer] = round(cold["vkpipe"]["median_s"] / cold[peer]["median_s"], 3)
-
+    ratios = compute_ratios(results, cold, workloads, peers)
     check: dict = {}
     if args.check:
-        for w in workloads:
-            reference = images / f"{w}_vkpipe.png"
-            check[w] = {}
-            for peer in peers:
-                if peer == "vkpipe":
-                    continue
-                other = images / f"{w}_{peer}.png"
-                if reference.exists() and other.exists():
-                    check[w][peer] = pixel_diff(reference, other)
-                    d = check[w][peer]
-                    log(f"check {w} vkpipe vs {peer}: " + (d.get("error") or
-                        f"max {d['max']}, mean {d['mean']:.3f}, interior max {d['interior_max']} "
-                        f"-> {'ok' if d['ok'] else 'MISMATCH'}"))
-            if {"moderngl", "wgpu"} <= set(peers):
-                a, b = images / f"{w}_moderngl.png", images / f"{w}_wgpu.png"
-                if a.exists() and b.exists():
-                    check[w]["moderngl vs wgpu"] = pixel_diff(a, b)
+        check = picture_check(images, workloads, peers)
 
     device_infos = {p: results[w][p].get("info") for w in workloads for p in peers
                     if results[w][p].get("available")}
@@ -459,7 +566,7 @@ def _run(args, plan, rounds, cold_runs, workloads, peers, baseline) -> int:
         else:
             update_readme(text)
     log(f"done in {report['wall_s']:.0f} s: {args.out / 'latest.json'}, {args.out / 'latest.md'}")
-    if check and not all(d.get("ok") for per in check.values() for d in per.values()):
+    if check and not all(d.get("ok", True) for per in check.values() for d in per.values()):
         log("picture check FAILED: a peer renders a different picture")
         return 1
     return 0

@@ -9,13 +9,30 @@ from common import WORKLOADS  # benchmarks/peers/, put on sys.path by run.py
 
 HERE = Path(__file__).resolve().parent
 PEER_LABELS = {
-    "vkpipe": "vkpipe (Vulkan, lavapipe)",
-    "moderngl": "moderngl, EGL on GL llvmpipe",
+    "vkpipe": "vkpipe (Vulkan, lavapipe; the scene's path, default auto)",
+    "vkpipe-forward": "vkpipe, path = forward",
+    "vkpipe-deferred": "vkpipe, path = deferred",
+    "moderngl": "moderngl, EGL on GL llvmpipe (uniforms, d32f)",
+    "moderngl-const": "moderngl, constants in GLSL, one-sided, d24",
     "wgpu": "wgpu-py on lavapipe",
 }
-SHORT_NAMES = {"vkpipe": "vkpipe", "moderngl": "moderngl", "wgpu": "wgpu"}
+SHORT_NAMES = {"vkpipe": "vkpipe", "vkpipe-forward": "vkpipe forward", "vkpipe-deferred": "vkpipe deferred",
+               "moderngl": "moderngl", "moderngl-const": "moderngl-const", "wgpu": "wgpu"}
+VKPIPE_ENTRIES = ("vkpipe", "vkpipe-forward", "vkpipe-deferred")
 # The speed targets: vkpipe's ratio to a peer must be at most this.
 TARGET_RATIO = 0.9
+# Against the strongest moderngl program (peers/moderngl_const_peer.py): W2 and W3 only (W1's
+# is "no slower than before", a --baseline ratio).
+PEER_TARGETS = {"moderngl-const": {"w2": 0.7, "w3": 0.8}}
+
+
+def target(peer: str, workload: str) -> float | None:
+    """vkpipe ÷ peer must be at most this on the workload (None: no target)."""
+    if peer.startswith("vkpipe"):
+        return None
+    if peer in PEER_TARGETS:
+        return PEER_TARGETS[peer].get(workload)
+    return TARGET_RATIO
 COLD_TARGET_S = 0.25
 
 
@@ -63,16 +80,16 @@ def markdown(report: dict) -> str:
                       "< 1 means vkpipe is faster):", ""]
         lines += ["| vkpipe ÷ | " + " | ".join(w.upper() for w in workloads) + " | W1 cold | W2 RSS |",
                   "|---" * (len(workloads) + 3) + "|"]
-        for peer in peers:
-            if peer == "vkpipe":
-                continue
+        others = [p for p in peers if p not in VKPIPE_ENTRIES]
+        for peer in others:
             # The targets are against other renderers; against vkpipe's own earlier revision
             # (--baseline) the ratio is a before/after figure, with no mark.
             targeted = not peer.startswith("vkpipe@")
             row = [PEER_LABELS.get(peer, peer)]
             for w in workloads:
                 ratio = report["ratios"][w].get(peer)
-                mark = (" ✓" if ratio <= TARGET_RATIO else " ✗") if targeted and ratio is not None else ""
+                goal = target(peer, w)
+                mark = (" ✓" if ratio <= goal else " ✗") if goal is not None and ratio is not None else ""
                 row.append("–" if ratio is None else f"{ratio:.2f}{mark}")
             ratio = report["ratios"]["cold"].get(peer)
             row.append("–" if ratio is None else f"{ratio:.2f}")
@@ -86,9 +103,7 @@ def markdown(report: dict) -> str:
                   "| vkpipe ÷ | " + " | ".join(f"{w.upper()} per round" for w in workloads) + " | "
                   + " | ".join(f"{w.upper()} CPU" for w in workloads) + " |",
                   "|---" * (2 * len(workloads) + 1) + "|"]
-        for peer in peers:
-            if peer == "vkpipe":
-                continue
+        for peer in others:
             row = [PEER_LABELS.get(peer, peer)]
             for w in workloads:
                 per = report["ratios"]["per_round"].get(w, {}).get(peer)
@@ -97,6 +112,7 @@ def markdown(report: dict) -> str:
                 ratio = report["ratios"]["cpu"].get(w, {}).get(peer)
                 row.append("–" if ratio is None else f"{ratio:.2f}")
             lines.append("| " + " | ".join(row) + " |")
+        lines += entries_table(report, workloads, others)
         lines += ["", "CPU ms per frame: " + "; ".join(
             f"{SHORT_NAMES.get(p, p)} " + " / ".join(
                 f"{res[w][p]['cpu_ms_per_frame']:.1f}" if res[w][p].get("available") else "–" for w in workloads)
@@ -111,30 +127,69 @@ def markdown(report: dict) -> str:
     unavailable += [("cold", p, c["reason"]) for p, c in cold.items() if not c.get("available")]
     if unavailable:
         lines += ["", "Unavailable:"] + [f"- {p} on {w}: {reason}" for w, p, reason in unavailable]
-    if "vkpipe" in peers:
+    if any(p in VKPIPE_ENTRIES for p in peers):
         vk_lines = []
-        for w in workloads:
-            extra = res[w]["vkpipe"].get("extra")
-            if extra:
-                vk_lines.append(f"- {w.upper()}: " + ", ".join(f"{k.removeprefix('stats_')} {v}"
-                                                                for k, v in extra.items()))
+        for entry in [p for p in peers if p in VKPIPE_ENTRIES]:
+            for w in workloads:
+                extra = res[w][entry].get("extra")
+                if extra:
+                    vk_lines.append(f"- {SHORT_NAMES[entry]}, {w.upper()}: " + ", ".join(
+                        f"{k.removeprefix('stats_')} {v}" for k, v in extra.items()))
         if vk_lines:
             lines += ["", "vkpipe's own `stats` (median of 5 extra frames):"] + vk_lines
     if report.get("check"):
-        lines += ["", "Picture check (first frame vs vkpipe's; levels of 255; interior = away from "
-                      "silhouette edges):", "",
-                  "| workload | peer | max | mean | interior max | interior mean | pixels > 3 | ok |",
-                  "|---|---|---|---|---|---|---|---|"]
+        base = "vkpipe-forward" if "vkpipe-forward" in peers else "vkpipe"
+        lines += ["", f"Picture check (first frame vs {SHORT_NAMES.get(base, base)}'s; levels of 255; "
+                      "interior = away from silhouette edges; exact = mean |picture − exact reference| "
+                      "over every pixel, the reference one ray per pixel centre; a vkpipe path that "
+                      "shades from the exact surface may differ inside and is ok when it is no farther "
+                      "from the exact reference than the forward picture):", "",
+                  "| workload | entry | max | mean | interior max | interior mean | pixels > 3 | exact | ok |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for w, per_peer in report["check"].items():
+            exact = per_peer.get("_exact", {}).get(base)
+            if exact:
+                lines.append(f"| {w.upper()} | {base} | | | | | | {exact['mean']:.3f} | |")
             for peer, d in per_peer.items():
+                if peer.startswith("_"):
+                    continue
                 if "error" in d:
-                    lines.append(f"| {w.upper()} | {peer} | {d['error']} | | | | | ✗ |")
+                    lines.append(f"| {w.upper()} | {peer} | {d['error']} | | | | | | ✗ |")
                 else:
+                    e = d.get("exact_error")
                     lines.append(f"| {w.upper()} | {peer} | {d['max']} | {d['mean']:.3f} | {d['interior_max']} "
                                  f"| {d['interior_mean']:.3f} | {100 * d['over_3_fraction']:.3f} % "
+                                 f"| {'' if e is None else format(e['mean'], '.3f')} "
                                  f"| {'✓' if d['ok'] else '✗'} |")
     lines += ["", "The machine is noisy (±5–20 %): compare ratios within one run, not across runs.", ""]
     return "\n".join(lines)
+
+
+def entries_table(report: dict, workloads: list[str], others: list[str]) -> list[str]:
+    """Each vkpipe entry (the default path and each forced one) ÷ each other entry, wall
+    and CPU, with the targets marked."""
+    entries = report["ratios"].get("entries", {})
+    if len(entries) < 2 and not any(p in PEER_TARGETS for p in others):
+        return []
+    lines = ["", "Each vkpipe path ÷ each peer, same run: wall-time ratio of the medians (CPU-time "
+                 "ratio in brackets; targets: ≤ 0.9 against moderngl and wgpu; against "
+                 "moderngl-const W2 ≤ 0.7 and W3 ≤ 0.8):", "",
+             "| vkpipe entry | ÷ peer | " + " | ".join(w.upper() for w in workloads) + " |",
+             "|---|---" + "|---" * len(workloads) + "|"]
+    for entry, table in entries.items():
+        for peer in others:
+            cells = []
+            for w in workloads:
+                r = table.get(w, {}).get(peer)
+                if r is None:
+                    cells.append("–")
+                    continue
+                goal = target(peer, w)
+                mark = "" if goal is None else (" ✓" if r["wall"] <= goal else " ✗")
+                cells.append(f"{r['wall']:.2f}{mark} ({r['cpu']:.2f})")
+            lines.append(f"| {SHORT_NAMES.get(entry, entry)} | {SHORT_NAMES.get(peer, peer)} | "
+                         + " | ".join(cells) + " |")
+    return lines
 
 
 README_BEGIN = "<!-- latest results: written by benchmarks/run.py --readme -->"
