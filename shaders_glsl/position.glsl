@@ -10,13 +10,17 @@
 // position is off by ~6e-8·z/near of the view distance (2e-6 for W2, z/near =
 // 30); with reversed depth ~1e-7. The exact-reference tests (test_accuracy.py,
 // test_modes_reference.py) hold phong and npr renders to the analytic ray caster.
-vec3 fragment_world_position() {
+// The deferred shading pass (deferred.glsl) maps a pixel centre and the depth its
+// G-buffer holds the same way.
+vec3 window_world_position(vec3 window) {
     mat4 window_to_world = (FOLDED & FOLD_EYE) != 0
         ? mat4(WINDOW_TO_WORLD0_X, WINDOW_TO_WORLD0_Y, WINDOW_TO_WORLD0_Z, WINDOW_TO_WORLD0_W,
                WINDOW_TO_WORLD1_X, WINDOW_TO_WORLD1_Y, WINDOW_TO_WORLD1_Z, WINDOW_TO_WORLD1_W,
                WINDOW_TO_WORLD2_X, WINDOW_TO_WORLD2_Y, WINDOW_TO_WORLD2_Z, WINDOW_TO_WORLD2_W,
                WINDOW_TO_WORLD3_X, WINDOW_TO_WORLD3_Y, WINDOW_TO_WORLD3_Z, WINDOW_TO_WORLD3_W)
         : frame.window_to_world;
-    precise vec4 world = window_to_world * vec4(gl_FragCoord.xyz, 1.0);
+    precise vec4 world = window_to_world * vec4(window, 1.0);
     return world.xyz / world.w;
 }
+
+vec3 fragment_world_position() { return window_world_position(gl_FragCoord.xyz); }

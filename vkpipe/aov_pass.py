@@ -122,9 +122,10 @@ class AovPass(Pass):
         return aov
 
     def draws(self, frame: Frame) -> list[Draw]:
-        """Every colour draw of the frame (both halves of a two-sided one) in the AOV state."""
+        """Every colour draw of the frame (both halves of a two-sided one) and every deferred
+        object's visibility draw (vkpipe/deferred.py), in the AOV state."""
         return [Draw(d.mesh, self._state(d.state), d.texture_set, d.slot, d.draw_commands, d.indirect_slot,
-                     d.count_slot) for d in frame.opaque + frame.translucent]
+                     d.count_slot) for d in frame.gbuffer + frame.opaque + frame.translucent]
 
     def _targets(self, context: RecordContext, frame: Frame) -> AovTargets:
         target = frame.target

@@ -7,23 +7,26 @@ from typing import Sequence
 
 import vulkan as vk
 
-from .gpu_layout import TEXTURE_IMAGE
+from .gpu_layout import SURFACE_CONSTANTS, TEXTURE_IMAGE
 from .meshes import MeshBuffers, MeshCache
 from .passes import Pass
+from .pipelines import GBUFFER_PROGRAM
 from .plan import DrawItem, FramePlan, cull_clusters
-from .recording import Draw, Frame, FrameBuffers, LastFrame, RecordContext, definitions_revision
+from .recording import (Draw, Frame, FrameBuffers, FrameDraws, LastFrame, RecordContext, ShadeDraw,
+                        definitions_revision)
 from .textures import TextureCache
 from .vk import Device
 from .vk.compute import ComputeKernel
+from .vk.gbuffer import GBUFFER_FORMAT
 from .vk.pipeline import PipelineState
 from .vk.target import Timestamps
 
 
 def frame_draws(plan: FramePlan, meshes: Sequence[MeshBuffers], texture_sets: Sequence[object],
-                color_format: int, depth_format: int, translucent_pass: Pass) -> tuple[list[Draw], list[Draw]]:
-    """The plan's (opaque, translucent) items as draw calls into a target of these
-    formats, given each item's mesh and texture set by slot: one draw per entry
-    of ``item.culls``, the translucent ones in ``translucent_pass``'s state."""
+                color_format: int, depth_format: int, translucent_pass: Pass) -> FrameDraws:
+    """The plan's items as draw calls into a target of these formats, given each item's
+    mesh and texture set by slot: one draw per entry of ``item.culls``, the translucent ones
+    in ``translucent_pass``'s state; the deferred ones as a visibility draw and a shading one."""
     base = PipelineState(vertex_shader="", fragment_shader="", color_format=color_format, depth_format=depth_format,
                          depth_compare="greater" if plan.reversed_z else "less", samples=plan.scene.image.samples)
     # Items that share their constants share their states (the constants are
@@ -47,7 +50,36 @@ def frame_draws(plan: FramePlan, meshes: Sequence[MeshBuffers], texture_sets: Se
                 out.append(Draw(mesh, state, texture_set, item.slot, item.clusters if cull == own_cull else None))
         return out
 
-    return draws(plan.opaque, False), draws(plan.translucent, True)
+    return FrameDraws(draws(plan.opaque, False), draws(plan.translucent, True),
+                      *deferred_draws(plan, meshes, texture_sets, base, color_format))
+
+
+def deferred_draws(plan: FramePlan, meshes: Sequence[MeshBuffers], texture_sets: Sequence[object],
+                   base: PipelineState, color_format: int) -> tuple[list[Draw], list[ShadeDraw]]:
+    """The deferred items' visibility draws (GBUFFER_PROGRAM into the G-buffer and the frame's
+    depth, their clusters kept; of their constants only VERTEX_SOURCE, so objects of one
+    geometry share a pipeline) and shading draws (their own program and constants)."""
+    gbuffer, shading, states = [], [], {}
+    for item in plan.deferred:
+        vertex_source = item.mesh.vertex_source
+        key = (vertex_source, item.front_face_ccw, item.obj.cull)
+        state = states.get(key)
+        if state is None:
+            state = states[key] = dataclasses.replace(
+                base, vertex_shader=GBUFFER_PROGRAM[0], fragment_shader=GBUFFER_PROGRAM[1],
+                color_format=GBUFFER_FORMAT, front_face_ccw=item.front_face_ccw, cull=item.obj.cull,
+                specialization=SURFACE_CONSTANTS.words({"VERTEX_SOURCE": vertex_source}))
+        key = (id(item.specialization), item.deferred_program)
+        shade = states.get(key)
+        if shade is None:
+            shade = states[key] = PipelineState(
+                vertex_shader=item.deferred_program[0], fragment_shader=item.deferred_program[1],
+                color_format=color_format, depth_format=vk.VK_FORMAT_UNDEFINED, cull="none", depth_test=False,
+                depth_write=False, specialization=item.specialization, vertex_input=False)
+        slot = item.slot
+        gbuffer.append(Draw(meshes[slot], state, texture_sets[slot], slot, item.clusters))
+        shading.append(ShadeDraw(shade, texture_sets[slot], slot, item.screen_rect))
+    return gbuffer, shading
 
 
 def device_draws(plan: FramePlan, mesh_cache: MeshCache, textures: TextureCache, timing: dict) -> LastFrame:
@@ -74,14 +106,14 @@ def device_draws(plan: FramePlan, mesh_cache: MeshCache, textures: TextureCache,
 
 
 def draws_for(last: LastFrame, color_format: int, depth: int, translucent_pass: Pass,
-              buffers: FrameBuffers) -> tuple[list[Draw], list[Draw]]:
-    """``last``'s (opaque, translucent) draw calls into a ``color_format`` target: kept, or
-    made from its plan (their indirect slots written: the same commands as the other
-    formats' draws, which are in the same order)."""
+              buffers: FrameBuffers) -> FrameDraws:
+    """``last``'s draw calls into a ``color_format`` target: kept, or made from its plan
+    (their indirect slots written: the same commands as the other formats' draws, which
+    are in the same order)."""
     draws = last.draws.get(color_format)
     if draws is None:
         draws = frame_draws(last.plan, last.meshes, last.texture_sets, color_format, depth, translucent_pass)
-        buffers.write_draw_commands(draws[0] + draws[1])
+        buffers.write_draw_commands(draws.opaque + draws.translucent + draws.gbuffer)
         last.draws[color_format] = draws
     return draws
 
@@ -164,9 +196,10 @@ class CommandRecorder:
             return None
         draws = tuple((d.mesh.vertices, d.mesh.indices, d.mesh.index_count, d.state, d.texture_set, d.slot,
                        d.draw_commands is None, d.indirect_slot, d.count_slot)
-                      for d in frame.opaque + frame.translucent)
+                      for d in frame.opaque + frame.translucent + frame.gbuffer)
+        shading = tuple((d.state, d.texture_set, d.slot, d.rect) for d in frame.shading)
         return (frame_pass, pass_key, context.buffers.version, frame.target, frame.clear_color, frame.clear_depth,
-                tuple(frame.evaluations), draws)
+                tuple(frame.evaluations), draws, shading)
 
     def close(self) -> None:
         for command_buffer, _ in self._slots.values():

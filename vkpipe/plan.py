@@ -29,6 +29,7 @@ from .scene import MAX_LIGHTS, Scene
 from .shading import MODELS
 from .transparency import MODES, Translucency
 
+DEFERRED_VERTEX = "fullscreen.vert"     # the deferred shading pass's vertex stage: one full-screen triangle
 TEXTURE_MODES = {None: TEXTURE_NONE, "checker": TEXTURE_CHECKER}   # anything else is a file: TEXTURE_IMAGE
 # One step of a UNORM depth format: the depth peel's tolerance (stored depth is rounded).
 DEPTH_STEPS = {"d16": 1.0 / 65535, "d24": 1.0 / 16777215}
@@ -70,6 +71,10 @@ class DrawItem:
     # Cluster culling's indirect draw commands for the object's own cull (None:
     # the whole mesh); set by cull_clusters.
     clusters: np.ndarray | None = None
+    # The deferred path (vkpipe/deferred.py): the shading pass's (vertex, fragment) program
+    # (None: drawn forward), and the pixels (x0, y0, x1, y1) its bounding sphere may cover.
+    deferred_program: tuple[str, str] | None = None
+    screen_rect: tuple[int, int, int, int] | None = None
 
     @property
     def material(self):
@@ -84,11 +89,12 @@ class FramePlan:
     batch: ObjectBatch
     translucency: Translucency
     items: list[DrawItem]          # the visible objects, by slot
-    opaque: list[DrawItem]         # file order
+    opaque: list[DrawItem]         # file order, drawn forward
     translucent: list[DrawItem]    # in the order of the transparency mode
     object_data: np.ndarray        # (len(items),) gpu_layout.OBJECT_DATA: ObjectData by slot
     frame_data: np.ndarray         # () gpu_layout.FRAME_DATA: the FrameData block
     objects: list[ObjectStats] = field(default_factory=list)    # stats per scene object, file order
+    deferred: list[DrawItem] = field(default_factory=list)      # opaque, shaded once a pixel; file order
 
     @property
     def reversed_z(self) -> bool:
@@ -102,7 +108,7 @@ class FramePlan:
 
     @property
     def draw_count(self) -> int:
-        return sum(len(item.culls) for item in self.opaque) + sum(len(item.culls) for item in self.translucent)
+        return sum(len(item.culls) for item in self.opaque + self.translucent + self.deferred)
 
 
 def check_limits(scene: Scene) -> None:
@@ -118,6 +124,33 @@ def check_limits(scene: Scene) -> None:
     if mode.single_sample and scene.image.samples != 1:
         raise SceneError(f'transparency = "{scene.image.transparency}" is not supported with '
                          f"samples = {scene.image.samples}", file=scene.source, key_path="image.transparency")
+    if image_path(scene) == "deferred" and scene.image.samples != 1:
+        raise SceneError(f'path = "deferred" is not supported with samples = {scene.image.samples}',
+                         file=scene.source, key_path="image.path")
+
+
+def image_path(scene: Scene) -> str:
+    """``[image] path``: "forward", "deferred" or "auto"."""
+    return getattr(scene.image, "path", "auto")
+
+
+def deferred_fragment(obj, shape, model) -> str | None:
+    """The deferred shading pass's fragment stage of an object that can be drawn deferred:
+    opaque, a shading model with one, a shape with an exact device surface, perspective
+    texture coordinates. None otherwise."""
+    if model is None:
+        return None
+    fragment = model.deferred_fragment
+    material = obj.material
+    if (fragment is None or getattr(shape, "shading_kind", 0) == 0 or material.opacity < 1.0
+            or material.interpolation == "affine"):
+        return None
+    return fragment
+
+
+def deferred_wanted(scene: Scene, obj, shape, model) -> bool:
+    """Whether an eligible object goes deferred: ``path = "deferred"``; "auto" draws forward."""
+    return image_path(scene) == "deferred"
 
 
 class Planner:
@@ -161,14 +194,17 @@ class Planner:
         translucency = MODES[image.transparency]
         items, per_object = self._items(scene, camera, batch, shapes, grids, translucency)
         object_data = _object_data(items, batch, camera)
-        opaque = [item for item in items if not item.translucent]
+        deferred = [item for item in items if item.deferred_program is not None]
+        opaque = [item for item in items if not item.translucent and item.deferred_program is None]
         translucent = [item for item in items if item.translucent]
+        if deferred:
+            _screen_rects(deferred, shapes, batch, camera, image.width, image.height)
         if translucency.back_to_front and translucent:
             _sort_depths(translucent, shapes, batch, camera)
             translucent.sort(key=lambda item: -item.sort_depth)   # stable: ties keep file order
         return FramePlan(scene=scene, camera=camera, batch=batch, translucency=translucency, items=items,
                          opaque=opaque, translucent=translucent, object_data=object_data,
-                         frame_data=frame_data(scene, camera), objects=per_object)
+                         frame_data=frame_data(scene, camera), objects=per_object, deferred=deferred)
 
     def _items(self, scene: Scene, camera: CameraMatrices, batch: ObjectBatch, shapes, grids: list[Grid],
                translucency: Translucency) -> tuple[list[DrawItem], list[ObjectStats]]:
@@ -180,6 +216,8 @@ class Planner:
         # keys its pipeline states on its identity).
         specializations: dict = {}
         translucent_specializations: dict = {}
+        deferred_specializations: dict = {}
+        path = image_path(scene)
         programs: dict = {}
         per_object: list[ObjectStats] = []
         items: list[DrawItem] = []
@@ -237,11 +275,23 @@ class Planner:
                     raise SceneError(f'must be one of {listed}, got "{material.shading}"', file=scene.source,
                                      key_path=f"object[{obj.index}].material.shading")
                 program = programs[program_key] = model.program(program_key[1])
+            deferred_program = None
+            shading_model = MODELS.get(material.shading)
+            fragment = None if path == "forward" else deferred_fragment(obj, shape, shading_model)
+            if fragment is not None and deferred_wanted(scene, obj, shape, shading_model):
+                deferred_program = (DEFERRED_VERTEX, fragment)
+                kind = shape.shading_kind
+                deferred = deferred_specializations.get((id(specialization), kind))
+                if deferred is None:
+                    deferred = deferred_specializations[(id(specialization), kind)] = SURFACE_CONSTANTS.replace(
+                        specialization, SURFACE_KIND=kind)
+                specialization = deferred
+                stats["path"] = "deferred"
             items.append(DrawItem(
                 obj=obj, row=row, slot=len(items),
                 mesh=MeshSource(shape, m, n, mode, clustered, vertex_source), texture_mode=texture_mode,
                 program=program, specialization=specialization, translucent=translucent,
-                culls=culls, front_face_ccw=not batch.mirrored[row]))
+                culls=culls, front_face_ccw=not batch.mirrored[row], deferred_program=deferred_program))
         return items, per_object
 
 
@@ -280,11 +330,44 @@ def _object_data(items: list[DrawItem], batch: ObjectBatch, camera: CameraMatric
     gpu_layout.words(data, "mvp", "normal_matrix")[:] = batch.blocks(camera)[index]
     data["texture_params"]["object_index"] = index
     for item in items:
-        if item.mesh.vertex_source:
+        if item.deferred_program is not None:
+            data["surface_shape"][item.slot], data["params"]["phase"][item.slot] = item.mesh.shape.shading_values()
+        elif item.mesh.vertex_source:
             surface_shape, motion = item.mesh.shape.device_values()
             data["surface_shape"][item.slot] = surface_shape
             data["params"]["phase"][item.slot] = motion[0]
     return data
+
+
+_CUBE = np.array([(x, y, z, 1.0) for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)])
+
+
+def _screen_rects(items: list[DrawItem], shapes, batch: ObjectBatch, camera: CameraMatrices,
+                  width: int, height: int) -> None:
+    """Each item's ``screen_rect``: the pixels of the window rectangle that hold the projected
+    corners of the cube around its world bounding sphere, a pixel wider each side; the whole
+    window where a corner is not in front of the eye."""
+    world_to_window = np.linalg.inv(camera.window_to_world)
+    rows = np.asarray([item.row for item in items], np.intp)
+    model = batch.model[rows]
+    spheres = [shapes[row].bounding_sphere() for row in rows.tolist()]
+    centres = np.array([centre for centre, _ in spheres], np.float64).reshape(len(rows), 3)
+    world = np.einsum("nij,nj->ni", model[:, :3, :3], centres) + model[:, :3, 3]
+    radii = np.array([radius for _, radius in spheres], np.float64) * batch.largest_scale[rows]
+    corners = _CUBE[None, :, :].repeat(len(rows), axis=0)
+    corners[:, :, :3] = world[:, None, :] + radii[:, None, None] * _CUBE[None, :, :3]
+    window = corners @ world_to_window.T                  # (N, 8, 4)
+    w = window[..., 3]
+    with np.errstate(all="ignore"):
+        x, y = window[..., 0] / w, window[..., 1] / w
+    behind = ~(w > 1e-9).all(axis=1)
+    for item, back, xs, ys in zip(items, behind.tolist(), x, y):
+        if back:
+            item.screen_rect = (0, 0, width, height)
+            continue
+        x0, x1 = int(max(0, math.floor(xs.min()) - 1)), int(min(width, math.ceil(xs.max()) + 1))
+        y0, y1 = int(max(0, math.floor(ys.min()) - 1)), int(min(height, math.ceil(ys.max()) + 1))
+        item.screen_rect = (x0, y0, max(x0, x1), max(y0, y1))
 
 
 def _sort_depths(items: list[DrawItem], shapes, batch: ObjectBatch, camera: CameraMatrices) -> None:

@@ -39,29 +39,57 @@ class Draw:
     count_slot: int = 0
 
 
+@dataclass(eq=False, slots=True)
+class ShadeDraw:
+    """One deferred object's shading (vkpipe/deferred.py): a full-screen triangle of its
+    shading program, scissored to the pixels ``rect`` (x0, y0, x1, y1), with its object data."""
+    state: PipelineState
+    texture_set: object
+    slot: int
+    rect: tuple[int, int, int, int]
+
+
+@dataclass(eq=False)
+class FrameDraws:
+    """A plan's draw calls into one colour format: the forward ones (opaque, translucent)
+    and the deferred path's (its visibility pass's, its shading pass's)."""
+    opaque: list[Draw]
+    translucent: list[Draw]
+    gbuffer: list[Draw] = field(default_factory=list)
+    shading: list[ShadeDraw] = field(default_factory=list)
+
+    @property
+    def count(self) -> int:
+        """The draw calls of the meshes (the visibility pass's included)."""
+        return len(self.opaque) + len(self.translucent) + len(self.gbuffer)
+
+
 @dataclass(eq=False)
 class Frame:
-    """What one frame records: its plan, the target, the draws split by pass, the clears."""
+    """What one frame records: its plan, the target, the draws split by pass, the clears
+    (None: load what the passes before drew, vkpipe/deferred.py)."""
     plan: FramePlan
     target: OffscreenTarget
     opaque: list[Draw]
     translucent: list[Draw]
     evaluations: list[DeviceEvaluation]   # kernels that write vertex buffers before the draws
-    clear_color: tuple[float, float, float, float]
-    clear_depth: float
+    clear_color: tuple[float, float, float, float] | None
+    clear_depth: float | None
     near_depth: float              # the depth of the near plane (0, or 1 reversed)
     peel_layers: int
+    gbuffer: list[Draw] = field(default_factory=list)          # the deferred objects' visibility draws
+    shading: list[ShadeDraw] = field(default_factory=list)     # and their shading
 
     @classmethod
     def of(cls, last: "LastFrame", target: OffscreenTarget, image) -> "Frame":
         """The frame of ``last``'s draws for the target's colour format (``last.draws``) into
         ``target``, cleared as ``image`` (the scene's [image]) says."""
         reversed_z = last.plan.reversed_z
-        opaque, translucent = last.draws[target.color_format]
-        return cls(plan=last.plan, target=target, opaque=opaque, translucent=translucent,
+        draws = last.draws[target.color_format]
+        return cls(plan=last.plan, target=target, opaque=draws.opaque, translucent=draws.translucent,
                    evaluations=last.evaluations, clear_color=(*image.background, 0.0 if image.alpha else 1.0),
                    clear_depth=0.0 if reversed_z else 1.0, near_depth=1.0 if reversed_z else 0.0,
-                   peel_layers=image.peel_layers)
+                   peel_layers=image.peel_layers, gbuffer=draws.gbuffer, shading=draws.shading)
 
 
 @dataclass(eq=False)
@@ -79,7 +107,7 @@ class LastFrame:
     # The registries' revisions it was planned under: a shading model or transparency
     # mode replaced since must not be drawn with the old one's programs or pass.
     definitions: tuple[int, int, int] = (0, 0, 0)
-    draws: dict[int, tuple[list[Draw], list[Draw]]] = field(default_factory=dict)   # (opaque, translucent)
+    draws: dict[int, FrameDraws] = field(default_factory=dict)
 
 
 def definitions_revision() -> tuple[int, int, int]:
@@ -232,6 +260,32 @@ class RecordContext:
                 vk.vkCmdDrawIndexedIndirectCount(
                     cmd, self.buffers.indirect.handle, draw.indirect_slot * COMMAND_BYTES,
                     self.buffers.counts.handle, draw.count_slot * 4, mesh.clusters.max_runs, COMMAND_BYTES)
+
+    def shade(self, cmd, draws: list[ShadeDraw], pass_set) -> None:
+        """Each deferred object's full-screen triangle within its rectangle, reading its
+        object data, texture (set 1) and ``pass_set`` (set 2: the G-buffer)."""
+        lib, ffi = vk.lib, vk.ffi
+        graphics = vk.VK_PIPELINE_BIND_POINT_GRAPHICS
+        layout, stride = self.layout.pipeline_layout, self.buffers.object_stride
+        sets = ffi.new("VkDescriptorSet[3]", [self.layout.set, ffi.NULL, pass_set])
+        offset = ffi.new("uint32_t[1]")
+        scissor = ffi.new("VkRect2D[1]")
+        bound = None
+        for draw in draws:
+            x0, y0, x1, y1 = draw.rect
+            if x1 <= x0 or y1 <= y0:
+                continue
+            pipeline = self.pipeline(draw.state)
+            if pipeline is not bound:
+                lib.vkCmdBindPipeline(cmd, graphics, pipeline.handle)
+                bound = pipeline
+            sets[1] = draw.texture_set
+            offset[0] = draw.slot * stride
+            lib.vkCmdBindDescriptorSets(cmd, graphics, layout, 0, 3, sets, 1, offset)
+            scissor[0].offset.x, scissor[0].offset.y = x0, y0
+            scissor[0].extent.width, scissor[0].extent.height = x1 - x0, y1 - y0
+            lib.vkCmdSetScissor(cmd, 0, 1, scissor)
+            lib.vkCmdDraw(cmd, 3, 1, 0, 0)
 
     def composite(self, cmd, program: tuple[str, str], color_format: int, blend: str, mode: int, source_set,
                   second_set=None) -> None:

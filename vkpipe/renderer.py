@@ -3,8 +3,9 @@
 The renderer owns one Vulkan device for its whole life. Each frame it plans the scene
 (vkpipe/plan.py, no Vulkan), gives the plan's items their meshes (meshes.py), textures
 (textures.py) and pipelines (pipelines.py), writes the frame's buffers (recording.py) and
-has the mode's pass object (passes.py) record it (commands.py); render_layers adds the AOV
-pass (aov_pass.py) and reads a float target. What it makes on the device is kept across renders.
+has the mode's pass object (passes.py) record it (commands.py), after the deferred pass
+(deferred.py) where objects are drawn deferred; render_layers adds the AOV pass
+(aov_pass.py) and reads a float target. What it makes on the device is kept across renders.
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ import vulkan as vk
 
 from . import evaluation, transparency
 from .aov_pass import AovPass, check_aovs, layer_arrays, raster_aovs, refined
+from .deferred import DeferredPass
 from .errors import DeviceError
 from .forward import ForwardPass
 from .frame_stats import measured
@@ -102,8 +104,7 @@ class Renderer:
         self.layout = stack.enter_context(DescriptorLayout(self.device))
         self.pipeline_cache = stack.enter_context(PipelineCache(self.device, pipeline_cache_path(self.device),
                                                                 save_file=save_pipeline_cache))
-        self.library = Pipelines(self.device, self.layout, self.pipeline_cache.handle,
-                                 lambda name: self._read_spirv(name))
+        self.library = Pipelines(self.device, self.layout, self.pipeline_cache.handle, lambda n: self._read_spirv(n))
         stack.callback(self.library.close_shaders)
         # Reads the transparency passes' inputs (closed after the sets that use it).
         self.pass_sampler = stack.enter_context(Sampler(self.device))
@@ -118,7 +119,8 @@ class Renderer:
         self.mesh_cache = MeshCache(self.device, self.library.shader, self.pipeline_cache.handle)
         self.forward = ForwardPass()     # also records every frame without translucent draws
         self.aov_pass = AovPass()        # render_layers' AOVs, after the frame's own pass
-        self.passes: dict[type, Pass] = {ForwardPass: self.forward, AovPass: self.aov_pass}
+        self.deferred = DeferredPass()   # the deferred objects, before the frame's own pass
+        self.passes: dict[type, Pass] = {type(p): p for p in (self.forward, self.aov_pass, self.deferred)}
         self._last_frame: LastFrame | None = None
         self.textures = TextureCache(self.device, self.layout, self._wait_idle)
         # Closed before the pipelines' device goes away: the ExitStack unwinds in reverse.
@@ -251,13 +253,13 @@ class Renderer:
             self.buffers.write(plan, [])
             self._last_frame = last
         plan = last.plan
-        opaque, translucent = draws_for(last, color_format, depth, self._pass(image.transparency), self.buffers)
+        draws = draws_for(last, color_format, depth, self._pass(image.transparency), self.buffers)
         target = self.targets.target(image.width, image.height, color_format, depth, image.samples)
         frame = Frame.of(last, target, image)
-        # Frames without translucent draws are one pass in every mode.
-        frame_pass = self._pass(image.transparency) if translucent else self.forward
-        if aovs:
-            frame_pass = self.aov_pass.around(frame_pass)
+        # Frames without translucent draws are one pass in every mode (after the deferred one's).
+        frame_pass = self._pass(image.transparency) if draws.translucent else self.forward
+        frame_pass = self.deferred.around(frame_pass) if draws.shading else frame_pass
+        frame_pass = self.aov_pass.around(frame_pass) if aovs else frame_pass
         self.recorder.record(self.context, frame, frame_pass)
         clock["submit"] = time.perf_counter()
         self.device.submit_and_wait(self.recorder.command_buffer)
@@ -270,10 +272,9 @@ class Renderer:
                   layer_arrays(target.read_float(channels), self.aov_pass.read() if aovs else None, aovs))
         clock["end"] = time.perf_counter()
         if stats is not None:
-            stats.update(measured(device=self.device_name, image=image, plan=plan,
-                                  draws=len(opaque) + len(translucent), peel_layers_drawn=peel_layers_drawn,
-                                  timing=timing, clock=clock, offsets=offsets,
-                                  texture_uploads=self.textures.uploads).as_dict())
+            stats.update(measured(device=self.device_name, image=image, plan=plan, draws=draws.count,
+                                  peel_layers_drawn=peel_layers_drawn, timing=timing, clock=clock,
+                                  offsets=offsets, texture_uploads=self.textures.uploads).as_dict())
         return result
 
     def _pass(self, mode: str) -> Pass:

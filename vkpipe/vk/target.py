@@ -260,26 +260,35 @@ class OffscreenTarget:
         """The single-sample image that holds the finished frame."""
         return self.resolve if self.resolve is not None else self.color
 
-    def begin(self, cmd, clear_color: tuple[float, float, float, float], clear_depth: float, *,
+    def begin(self, cmd, clear_color: tuple[float, float, float, float] | None, clear_depth: float | None, *,
               keep_depth: bool = False) -> None:
         """Clear and start rendering into colour and depth; ``keep_depth`` stores
-        the depth for later passes (else it is discarded when rendering ends)."""
-        barriers = [
+        the depth for later passes (else it is discarded when rendering ends).
+        ``clear_color`` None loads both instead, as the passes before left them (their
+        uses tracked: the deferred path's shading pass and visibility pass)."""
+        load = clear_color is None
+        if load:
+            use(cmd, self.color, COLOR_TARGET)
+            use(cmd, self.depth, DEPTH_TARGET)
+            if self.resolve is not None:
+                use(cmd, self.resolve, COLOR_TARGET)
+        barriers = [] if load else [
             _barrier(self.color, vk.VK_IMAGE_LAYOUT_UNDEFINED, vk.VK_IMAGE_LAYOUT_COLOR_ATTACHMENT_OPTIMAL,
                      0, vk.VK_ACCESS_COLOR_ATTACHMENT_WRITE_BIT),
             _barrier(self.depth, vk.VK_IMAGE_LAYOUT_UNDEFINED,
                      vk.VK_IMAGE_LAYOUT_DEPTH_STENCIL_ATTACHMENT_OPTIMAL, 0,
                      vk.VK_ACCESS_DEPTH_STENCIL_ATTACHMENT_WRITE_BIT
                      | vk.VK_ACCESS_DEPTH_STENCIL_ATTACHMENT_READ_BIT)]
-        if self.resolve is not None:
+        if self.resolve is not None and not load:
             barriers.append(_barrier(self.resolve, vk.VK_IMAGE_LAYOUT_UNDEFINED,
                                      vk.VK_IMAGE_LAYOUT_COLOR_ATTACHMENT_OPTIMAL, 0,
                                      vk.VK_ACCESS_COLOR_ATTACHMENT_WRITE_BIT))
-        vk.vkCmdPipelineBarrier(
-            cmd, vk.VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT,
-            vk.VK_PIPELINE_STAGE_COLOR_ATTACHMENT_OUTPUT_BIT | vk.VK_PIPELINE_STAGE_EARLY_FRAGMENT_TESTS_BIT
-            | vk.VK_PIPELINE_STAGE_LATE_FRAGMENT_TESTS_BIT,
-            0, 0, None, 0, None, len(barriers), barriers)
+        if barriers:
+            vk.vkCmdPipelineBarrier(
+                cmd, vk.VK_PIPELINE_STAGE_TOP_OF_PIPE_BIT,
+                vk.VK_PIPELINE_STAGE_COLOR_ATTACHMENT_OUTPUT_BIT | vk.VK_PIPELINE_STAGE_EARLY_FRAGMENT_TESTS_BIT
+                | vk.VK_PIPELINE_STAGE_LATE_FRAGMENT_TESTS_BIT,
+                0, 0, None, 0, None, len(barriers), barriers)
         resolve = {}
         if self.resolve is not None:
             resolve = dict(resolveMode=vk.VK_RESOLVE_MODE_AVERAGE_BIT, resolveImageView=self.resolve.view,
@@ -287,17 +296,18 @@ class OffscreenTarget:
         color_attachment = vk.VkRenderingAttachmentInfo(
             sType=vk.VK_STRUCTURE_TYPE_RENDERING_ATTACHMENT_INFO, imageView=self.color.view,
             imageLayout=vk.VK_IMAGE_LAYOUT_COLOR_ATTACHMENT_OPTIMAL,
-            loadOp=vk.VK_ATTACHMENT_LOAD_OP_CLEAR,
+            loadOp=vk.VK_ATTACHMENT_LOAD_OP_LOAD if load else vk.VK_ATTACHMENT_LOAD_OP_CLEAR,
             # The multisampled image is only needed until it is resolved.
             storeOp=vk.VK_ATTACHMENT_STORE_OP_DONT_CARE if self.resolve is not None
             else vk.VK_ATTACHMENT_STORE_OP_STORE,
-            clearValue=vk.VkClearValue(color=vk.VkClearColorValue(float32=list(clear_color))), **resolve)
+            clearValue=vk.VkClearValue(color=vk.VkClearColorValue(float32=list(clear_color or (0.0,) * 4))),
+            **resolve)
         depth_attachment = vk.VkRenderingAttachmentInfo(
             sType=vk.VK_STRUCTURE_TYPE_RENDERING_ATTACHMENT_INFO, imageView=self.depth.view,
             imageLayout=vk.VK_IMAGE_LAYOUT_DEPTH_STENCIL_ATTACHMENT_OPTIMAL,
-            loadOp=vk.VK_ATTACHMENT_LOAD_OP_CLEAR,
+            loadOp=vk.VK_ATTACHMENT_LOAD_OP_LOAD if load else vk.VK_ATTACHMENT_LOAD_OP_CLEAR,
             storeOp=vk.VK_ATTACHMENT_STORE_OP_STORE if keep_depth else vk.VK_ATTACHMENT_STORE_OP_DONT_CARE,
-            clearValue=vk.VkClearValue(depthStencil=vk.VkClearDepthStencilValue(depth=clear_depth,
+            clearValue=vk.VkClearValue(depthStencil=vk.VkClearDepthStencilValue(depth=clear_depth or 0.0,
                                                                                 stencil=0)))
         area = vk.VkRect2D(offset=vk.VkOffset2D(x=0, y=0),
                            extent=vk.VkExtent2D(width=self.width, height=self.height))
