@@ -47,12 +47,38 @@ float surface_wrap_unit(float t) {
     return t - floor(t);
 }
 
+// A bounded parameter: false outside [0, 1] by more than float32 noise, else clamped into it.
+#define SURFACE_DOMAIN_SLACK 1e-5
+bool surface_unit_interval(inout float t) {
+    bool inside = t >= -SURFACE_DOMAIN_SLACK && t <= 1.0 + SURFACE_DOMAIN_SLACK;
+    t = clamp(t, 0.0, 1.0);
+    return inside;
+}
+
 #include "shapes/sphere.glsl"
+#include "shapes/torus.glsl"
+#include "shapes/cylinder.glsl"
+#include "shapes/cone.glsl"
+#include "shapes/plane.glsl"
+#include "shapes/mobius.glsl"
+#include "shapes/flag.glsl"
 
 void surface_geometry(vec2 uv, out vec3 position, out vec3 r_u, out vec3 r_v, out vec3 normal) {
     vec4 shape = object.surface_shape;
     if (SURFACE_KIND == SURFACE_SPHERE) {
         sphere_geometry(uv, shape, position, r_u, r_v, normal);
+    } else if (SURFACE_KIND == SURFACE_TORUS) {
+        torus_geometry(uv, shape, position, r_u, r_v, normal);
+    } else if (SURFACE_KIND == SURFACE_CYLINDER) {
+        cylinder_geometry(uv, shape, position, r_u, r_v, normal);
+    } else if (SURFACE_KIND == SURFACE_CONE) {
+        cone_geometry(uv, shape, position, r_u, r_v, normal);
+    } else if (SURFACE_KIND == SURFACE_PLANE) {
+        plane_geometry(uv, shape, position, r_u, r_v, normal);
+    } else if (SURFACE_KIND == SURFACE_MOBIUS) {
+        mobius_geometry(uv, shape, position, r_u, r_v, normal);
+    } else if (SURFACE_KIND == SURFACE_FLAG) {
+        flag_geometry(uv, shape, object.params.z, position, r_u, r_v, normal);
     } else {
         position = r_u = r_v = vec3(0.0);
         normal = vec3(0.0, 0.0, 1.0);
@@ -63,7 +89,13 @@ void surface_geometry(vec2 uv, out vec3 position, out vec3 r_u, out vec3 r_v, ou
 // v over its poles); false when (u, v) lies outside the surface's parameter domain.
 bool surface_wrap(inout vec2 uv) {
     if (SURFACE_KIND == SURFACE_SPHERE) return sphere_wrap(uv);
-    return all(greaterThanEqual(uv, vec2(0.0))) && all(lessThanEqual(uv, vec2(1.0)));
+    if (SURFACE_KIND == SURFACE_TORUS) return torus_wrap(uv);
+    if (SURFACE_KIND == SURFACE_CYLINDER) return cylinder_wrap(uv);
+    if (SURFACE_KIND == SURFACE_CONE) return cone_wrap(uv);
+    if (SURFACE_KIND == SURFACE_PLANE) return plane_wrap(uv);
+    if (SURFACE_KIND == SURFACE_MOBIUS) return mobius_wrap(uv);
+    if (SURFACE_KIND == SURFACE_FLAG) return flag_wrap(uv);
+    return false;
 }
 
 // Newton on (u, v) for the point of the surface on the ray: in model space (the ray
@@ -82,9 +114,15 @@ bool surface_wrap(inout vec2 uv) {
 #define SURFACE_RAY_MAX_STEP 0.125
 #endif
 
+// The inverse of the model's linear part. A pass whose normal_matrix is the inverse
+// transpose may define this as transpose(mat3(object.normal_matrix)) (cheaper per pixel).
+#ifndef SURFACE_INVERSE_MODEL
+#define SURFACE_INVERSE_MODEL inverse(mat3(object.model))
+#endif
+
 bool surface_on_ray(vec3 origin, vec3 direction, inout vec2 uv, out vec3 world_position,
                     out vec3 world_normal) {
-    mat3 inverse_linear = inverse(mat3(object.model));
+    mat3 inverse_linear = SURFACE_INVERSE_MODEL;
     vec3 o = inverse_linear * (origin - object.model[3].xyz);
     vec3 d = normalize(inverse_linear * direction);
     vec3 position, r_u, r_v, normal;

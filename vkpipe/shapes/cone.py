@@ -27,6 +27,7 @@ class Cone(Surface):
     orientation = 1
     min_grid = (3, 1)
     order = 70
+    shading_kind = 4              # shaders_glsl/shapes/cone.glsl
 
     def _position(self, u, v):
         a, rho = TWO_PI * u, self.radius * (1.0 - v)
@@ -53,6 +54,9 @@ class Cone(Surface):
         a = TWO_PI * u
         h, R = self.height, self.radius
         return _stack(h * np.cos(a), h * np.sin(a), R + 0.0 * v) / math.hypot(h, R)
+
+    def shading_values(self):
+        return (float(self.radius), float(self.height), 0.0, 0.0), 0.0
 
     def bounding_sphere(self):
         # The smallest sphere through the base circle and the apex, centred on

@@ -18,6 +18,7 @@ class Cylinder(Surface):
     orientation = 1
     min_grid = (3, 1)
     order = 50
+    shading_kind = 3              # shaders_glsl/shapes/cylinder.glsl
 
     def _position(self, u, v):
         a = TWO_PI * u
@@ -33,6 +34,9 @@ class Cylinder(Surface):
         ruu = (-TWO_PI * TWO_PI * self.radius) * _stack(np.cos(a), np.sin(a), zero)
         z = _stack(zero, zero, zero)
         return ruu, z, z.copy()
+
+    def shading_values(self):
+        return (float(self.radius), float(self.height), 0.0, 0.0), 0.0
 
     def bounding_sphere(self):
         return np.zeros(3), float(math.hypot(self.radius, self.height / 2))

@@ -27,6 +27,7 @@ class Flag(Surface):
     device_kernel = "flag.comp"
     vertex_source = VERTEX_FROM_FLAG
     order = 30
+    shading_kind = 7              # shaders_glsl/shapes/flag.glsl (flag.glsl's flag_point)
 
     def sample_counts(self, su, sv):
         # At least 32 samples per wave of sin(K u) so its peaks are not missed.
@@ -66,6 +67,11 @@ class Flag(Surface):
     def device_values(self):
         """shape = (W, H, D, K), motion = (phase, 0, 0, 0): flag.glsl's surface_shape and phase."""
         return (self.W, self.H, self.D, self.K), (self.phase, 0.0, 0.0, 0.0)
+
+    def shading_values(self):
+        """(W, H, D, K) and the phase reduced into [−π, π] (in float64: the same surface,
+        and float32's sin(K u + phase) keeps its precision for a phase that grows with time)."""
+        return (self.W, self.H, self.D, self.K), math.remainder(self.phase, TWO_PI)
 
     def reference_roots(self, o, d, smin, smax):
         return flag_ray_roots(o, d, smin, smax, self.W, self.H, self.D, self.K, self.phase)

@@ -23,6 +23,7 @@ class Mobius(Surface):
     orientation = 1
     min_grid = (3, 1)
     order = 60
+    shading_kind = 6              # shaders_glsl/shapes/mobius.glsl
 
     def _parts(self, u, v):
         a, c = TWO_PI * u, PI * u
@@ -58,6 +59,9 @@ class Mobius(Surface):
         # s is linear in v and rho linear in s, so r is linear in v.
         rvv = _stack(0.0 * u, 0.0 * u, 0.0 * u)
         return ruu, ruv, rvv
+
+    def shading_values(self):
+        return (float(self.radius), float(self.width), 0.0, 0.0), 0.0
 
     def bounding_sphere(self):
         # |r|² = R² + 2Rs cos πu + s², largest at |s| = width/2, cos πu = ±1.

@@ -18,6 +18,7 @@ class Plane(Surface):
     orientation = 1
     min_grid = (1, 1)
     order = 40
+    shading_kind = 5              # shaders_glsl/shapes/plane.glsl
 
     def _position(self, u, v):
         return _stack((u - 0.5) * self.width, 0.0 * u, (0.5 - v) * self.height)
@@ -33,6 +34,9 @@ class Plane(Surface):
     def normal(self, u, v):
         u, _ = _uv(u, v)
         return _stack(0.0 * u, 1.0 + 0.0 * u, 0.0 * u)
+
+    def shading_values(self):
+        return (float(self.width), float(self.height), 0.0, 0.0), 0.0
 
     def bounding_sphere(self):
         return np.zeros(3), float(math.hypot(self.width / 2, self.height / 2))

@@ -16,6 +16,7 @@ class Torus(Surface):
     orientation = 1
     min_grid = (3, 3)
     order = 20
+    shading_kind = 2              # shaders_glsl/shapes/torus.glsl
 
     def _position(self, u, v):
         a, b = TWO_PI * u, TWO_PI * v
@@ -38,6 +39,9 @@ class Torus(Surface):
         ruv = (k * self.r) * _stack(sb * sa, -sb * ca, zero)
         rvv = (-k * self.r) * _stack(cb * ca, cb * sa, sb)
         return ruu, ruv, rvv
+
+    def shading_values(self):
+        return (float(self.R), float(self.r), 0.0, 0.0), 0.0
 
     def bounding_sphere(self):
         return np.zeros(3), float(self.R + self.r)
