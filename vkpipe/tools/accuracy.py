@@ -7,6 +7,10 @@ For one scene, every combination of
 - shading: every model of vkpipe.shading.MODELS whose exact truth is the
   Phong reference, now gouraud, flat, phong (every object of the scene gets it);
 - samples: 1 and 4 (MSAA);
+- path (``[image] path``): every point by the forward pipeline, and the points
+  at 1 sample of each model with a deferred shading pass (phong) by the
+  deferred one too (column ``path``; ``deferred_objects`` counts the objects
+  that pass shaded);
 
 is rendered on one warm Renderer and measured: triangles, ``gpu_ms`` and the
 total frame time (medians of ``frames`` renders), and the error against the
@@ -30,6 +34,10 @@ approximates). Errors (colour in [0, 1]; docs/accuracy.md):
   found by ray casting the reference along 16 directions from that centre and
   bisecting the first change of coverage to 0.002 px.
 
+The summary also gives, per scene, the fewest triangles a fixed or grid point
+needs to reach 0.5/255 mean error by each path (triangles_to_reach), and the
+paths' errors at the same [M, N] (same_tessellation).
+
 For the Pareto proof the ``grid`` points add fixed [M, N] over a 2-D
 geometric grid (N ≤ M; samples = 1, each shading; one render, no timing, no
 FLIP): auto at each tolerance must use at most 1.25 × the triangles of the
@@ -44,15 +52,18 @@ from typing import Callable, Sequence
 
 from ..compare import image_errors
 from ..imageio import write_atomically
-from .accuracy_report import pareto_front, proof, proof_markdown, read_csv, write_chart, write_csv
-from .accuracy_sweep import (FIELDS, FRONT_FACTOR, SAMPLES, SHADINGS, SILHOUETTE_SLACK_PX, TOLERANCES,
-                             SweepConfig, measure, sweep, variant, versus)
+from .accuracy_report import (pareto_front, proof, proof_markdown, reach_markdown, read_csv,
+                              same_tessellation, same_tessellation_markdown, triangles_to_reach,
+                              write_chart, write_csv)
+from .accuracy_sweep import (FIELDS, FRONT_FACTOR, PATHS, SAMPLES, SHADINGS, SILHOUETTE_SLACK_PX, TOLERANCES,
+                             SweepConfig, measure, sweep, variant, versus, with_path)
 from .silhouette import silhouette_deviation
 
-__all__ = ["FIELDS", "FRONT_FACTOR", "SAMPLES", "SHADINGS", "SILHOUETTE_SLACK_PX", "TOLERANCES",
+__all__ = ["FIELDS", "FRONT_FACTOR", "PATHS", "SAMPLES", "SHADINGS", "SILHOUETTE_SLACK_PX", "TOLERANCES",
            "SweepConfig", "image_errors", "measure", "pareto_front", "proof", "proof_markdown",
-           "read_csv", "run", "silhouette_deviation", "sweep", "variant", "versus", "write_chart",
-           "write_csv"]
+           "reach_markdown", "read_csv", "run", "same_tessellation", "same_tessellation_markdown",
+           "silhouette_deviation", "sweep", "triangles_to_reach", "variant", "versus", "with_path",
+           "write_chart", "write_csv"]
 
 
 def run(scene_paths: Sequence[str], out_dir: str, *, quick: bool = False, frames: int = 10,
@@ -100,6 +111,14 @@ def run(scene_paths: Sequence[str], out_dir: str, *, quick: bool = False, frames
             "Auto against the cheapest fixed [M, N] (diagonal series and 2-D grid) whose mean error is at "
             "most auto's, samples = 1; silhouette: the largest distance of a wrongly covered pixel from "
             "the true silhouette (docs/accuracy.md).\n\n", proof_markdown(table)]
+    reach, same = triangles_to_reach(all_rows), same_tessellation(all_rows)
+    if reach:
+        text += ["\n## Triangles to reach 0.5/255 mean error, forward against deferred phong\n\n",
+                 "The fewest triangles of any fixed or grid point (samples = 1) whose mean error against "
+                 "the exact reference is at most 0.5 levels, by each path.\n\n", reach_markdown(reach)]
+    if same:
+        text += ["\n## The same tessellation by both paths (phong, samples = 1)\n\n",
+                 same_tessellation_markdown(same)]
     for name, v in head_to_head.items():
         text.append(f"\n## {name}: auto at {v['tolerance']:g} px against fixed {v['fixed_grid']} per object "
                     f"(phong, 1 sample, {frames} interleaved frames)\n\n"

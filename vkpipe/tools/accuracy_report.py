@@ -10,7 +10,7 @@ from typing import Iterable, Sequence
 
 from ..imageio import write_atomically
 from ..shading import MODELS
-from .accuracy_sweep import FIELDS, FRONT_FACTOR, SHADINGS, SILHOUETTE_SLACK_PX
+from .accuracy_sweep import FIELDS, FORWARD, FRONT_FACTOR, SHADINGS, SILHOUETTE_SLACK_PX
 from .tables import write_csv as _write_table
 
 
@@ -26,19 +26,27 @@ def pareto_front(xs: Sequence[float], ys: Sequence[float]) -> list[int]:
     return front
 
 
+def path_of(row: dict) -> str:
+    """The row's shading path (rows written before the path column: forward)."""
+    return row.get("path") or FORWARD
+
+
 def proof(rows: Sequence[dict], *, metric: str = "mean_abs") -> list[dict]:
-    """Per scene, shading and tolerance (samples = 1): auto against the cheapest fixed
-    or grid point reaching auto's error or lower, and the silhouette bound."""
+    """Per scene, shading, path and tolerance (samples = 1): auto against the cheapest
+    fixed or grid point of the same path reaching auto's error or lower, and the
+    silhouette bound."""
     out = []
     autos = ("auto",)
-    keys = sorted({(r["scene"], r["shading"], r["kind"]) for r in rows if r["kind"] in autos and r["samples"] == 1},
-                  key=lambda k: (k[0], SHADINGS.index(k[1]) if k[1] in SHADINGS else 9, autos.index(k[2])))
-    for scene, shading, kind in keys:
-        same = [r for r in rows if r["scene"] == scene and r["shading"] == shading and r["samples"] == 1]
+    keys = sorted({(r["scene"], r["shading"], path_of(r), r["kind"]) for r in rows
+                   if r["kind"] in autos and r["samples"] == 1},
+                  key=lambda k: (k[0], SHADINGS.index(k[1]) if k[1] in SHADINGS else 9, k[2] != FORWARD,
+                                 autos.index(k[3])))
+    for scene, shading, path, kind in keys:
+        same = [r for r in rows if r["scene"] == scene and r["shading"] == shading and r["samples"] == 1
+                and path_of(r) == path]
         fixed = [r for r in same if r["kind"] in ("fixed", "grid")]
-        silhouettes = {r["tolerance"]: r["silhouette_px"] for r in rows
-                       if r["scene"] == scene and r["kind"] == kind and r["samples"] == 1
-                       and r["silhouette_px"] is not None}
+        silhouettes = {r["tolerance"]: r["silhouette_px"] for r in same
+                       if r["kind"] == kind and r["silhouette_px"] is not None}
         for auto in sorted((r for r in same if r["kind"] == kind), key=lambda r: -r["tolerance"]):
             reach = [r for r in fixed if r[metric] <= auto[metric]]
             best = min(reach, key=lambda r: r["triangles"]) if reach else None
@@ -46,7 +54,7 @@ def proof(rows: Sequence[dict], *, metric: str = "mean_abs") -> list[dict]:
             sil = silhouettes.get(auto["tolerance"])
             tol = auto["tolerance"]
             out.append({
-                "scene": scene, "shading": shading, "kind": kind, "tolerance": tol,
+                "scene": scene, "shading": shading, "path": path, "kind": kind, "tolerance": tol,
                 "auto_triangles": auto["triangles"], "auto_error": auto[metric],
                 "fixed_triangles": best["triangles"] if best else None,
                 "fixed_grid": f"{best['m']}x{best['n']}" if best else None,
@@ -60,6 +68,58 @@ def proof(rows: Sequence[dict], *, metric: str = "mean_abs") -> list[dict]:
 
 
 
+def triangles_to_reach(rows: Sequence[dict], level: float = 0.5 / 255.0, *, shading: str = "phong",
+                       metric: str = "mean_abs") -> list[dict]:
+    """Per scene and path: the fewest triangles of any fixed or grid point (samples = 1,
+    ``shading``) whose error is at most ``level``, and the grid that has them; then the
+    forward ÷ deferred ratio of those counts (the Pareto front's crossing of ``level``)."""
+    out = []
+    for scene in dict.fromkeys(r["scene"] for r in rows):
+        entry: dict = {"scene": scene, "level": level}
+        for path in dict.fromkeys(path_of(r) for r in rows if r["scene"] == scene):
+            pts = [r for r in rows if r["scene"] == scene and path_of(r) == path and r["shading"] == shading
+                   and r["samples"] == 1 and r["kind"] in ("fixed", "grid")]
+            if not pts:
+                continue
+            reach = [r for r in pts if r[metric] is not None and r[metric] <= level]
+            best = min(reach, key=lambda r: (r["triangles"], r[metric])) if reach else None
+            finest = max(pts, key=lambda r: r["triangles"])
+            entry[path] = {"triangles": best["triangles"] if best else None,
+                           "grid": f"{best['m']}x{best['n']}" if best else None,
+                           "error": best[metric] if best else None,
+                           "points": len(pts), "finest_error": finest[metric],
+                           "finest_triangles": finest["triangles"]}
+        f, d = entry.get(FORWARD, {}).get("triangles"), entry.get("deferred", {}).get("triangles")
+        entry["ratio"] = f / d if f and d else None
+        if FORWARD in entry and "deferred" in entry:
+            out.append(entry)
+    return out
+
+
+def same_tessellation(rows: Sequence[dict], *, shading: str = "phong", metric: str = "mean_abs") -> list[dict]:
+    """Per scene: the fixed and grid points (samples = 1) rendered by both paths at the same
+    [M, N], how many of them the deferred path's error is at most forward's, and the largest
+    deferred ÷ forward error."""
+    out = []
+    for scene in dict.fromkeys(r["scene"] for r in rows):
+        pts = [r for r in rows if r["scene"] == scene and r["shading"] == shading and r["samples"] == 1
+               and r["kind"] in ("fixed", "grid")]
+        forward = {(r["m"], r["n"]): r for r in pts if path_of(r) == FORWARD}
+        pairs = [(forward[(r["m"], r["n"])], r) for r in pts
+                 if path_of(r) == "deferred" and (r["m"], r["n"]) in forward]
+        if not pairs:
+            continue
+        ratios = [d[metric] / f[metric] if f[metric] else (1.0 if d[metric] == 0 else math.inf)
+                  for f, d in pairs]
+        worst = max(range(len(pairs)), key=lambda k: ratios[k])
+        out.append({"scene": scene, "pairs": len(pairs),
+                    "deferred_not_worse": sum(1 for f, d in pairs if d[metric] <= f[metric]),
+                    "worst_ratio": ratios[worst],
+                    "worst_grid": f"{pairs[worst][0]['m']}x{pairs[worst][0]['n']}",
+                    "worst_forward": pairs[worst][0][metric], "worst_deferred": pairs[worst][1][metric]})
+    return out
+
+
 def write_csv(rows: Iterable[dict], path: str | os.PathLike) -> Path:
     """The sweep's rows as CSV, one column per FIELDS entry."""
     return _write_table(rows, path, FIELDS)
@@ -67,7 +127,7 @@ def write_csv(rows: Iterable[dict], path: str | os.PathLike) -> Path:
 
 def read_csv(path: Path) -> list[dict]:
     """Rows written by write_csv, numbers parsed back."""
-    ints = {"samples", "triangles", "frames", "mismatched_px"}
+    ints = {"samples", "triangles", "frames", "mismatched_px", "deferred_objects"}
     out = []
     with open(path, newline="") as handle:
         for raw in csv.DictReader(handle):
@@ -77,7 +137,7 @@ def read_csv(path: Path) -> list[dict]:
                     row[k] = None
                 elif k in ints:
                     row[k] = int(v)
-                elif k in ("scene", "kind", "shading", "m", "n"):
+                elif k in ("scene", "kind", "shading", "path", "m", "n"):
                     row[k] = v
                 else:
                     row[k] = float(v)
@@ -87,13 +147,17 @@ def read_csv(path: Path) -> list[dict]:
 
 
 _FLOOR = 1e-3   # levels: where a zero error is drawn on the log axis
+DEFERRED_COLOUR = "#c2255c"   # the deferred path's series (any shading), beside forward's model colours
+REACH_LEVEL = 0.5             # levels: the error the chart marks and triangles_to_reach measures at
 
 
 def write_chart(rows: Sequence[dict], path: Path, *, title: str = "") -> Path:
     """Two panels: mean error against frame time and against triangles, log axes;
     one colour per shading, circles 1 sample, squares 4 (MSAA), filled 1 sample,
-    hollow 4; stars auto (labelled with the tolerance); the Pareto front over
-    all timed points."""
+    hollow 4; the deferred path (rows whose path is "deferred") in its own colour
+    with diamonds; stars auto (labelled with the tolerance); the Pareto front over
+    all timed points of each path (forward dashed black, deferred dotted in its
+    colour); a grey line at 0.5 levels."""
     from ..extras import pyplot
 
     plt = pyplot(purpose="vkpipe bench (charts)")
@@ -106,31 +170,40 @@ def write_chart(rows: Sequence[dict], path: Path, *, title: str = "") -> Path:
         pts = [r for r in timed if r[xkey]]
         ys = [max(r["mean_abs"] * 255.0, _FLOOR) for r in pts]
         xs = [float(r[xkey]) for r in pts]
-        for shading in [s for s in SHADINGS if any(r["shading"] == s for r in pts)]:
-            colour = MODELS[shading].chart_colour if shading in MODELS else "grey"
-            for samples, marker in ((1, "o"), (4, "s")):
-                for kind in ("fixed", "auto"):
-                    sel = [k for k, r in enumerate(pts) if r["shading"] == shading and r["samples"] == samples
-                           and r["kind"] == kind]
-                    if not sel:
-                        continue
-                    order = sorted(sel, key=lambda k: (pts[k]["triangles"], xs[k]))
-                    if kind == "fixed":
-                        ax.plot([xs[k] for k in order], [ys[k] for k in order], marker=marker, ms=4,
-                                lw=0.8, color=colour, alpha=0.75, mfc=colour if samples == 1 else "white",
-                                label=f"{shading} x{samples} fixed")
-                    else:
-                        ax.plot([xs[k] for k in order], [ys[k] for k in order], marker="*", ms=11, lw=0,
-                                color=colour, mec="black", mew=0.6,
-                                mfc=colour if samples == 1 else "white", label=f"{shading} x{samples} {kind}")
-                        for k in order:
-                            ax.annotate(f"{pts[k]['tolerance']:g}", (xs[k], ys[k]), textcoords="offset points",
-                                        xytext=(4, 3), fontsize=6.5, color=colour)
-        front = pareto_front(xs, ys)
-        if front:
-            fx = [xs[k] for k in front]
-            fy = [ys[k] for k in front]
-            ax.step(fx, fy, where="post", color="black", lw=1.1, ls="--", label="Pareto front", zorder=0)
+        paths = list(dict.fromkeys(path_of(r) for r in pts))
+        for route in paths:
+            for shading in [s for s in SHADINGS if any(r["shading"] == s and path_of(r) == route for r in pts)]:
+                deferred = route != FORWARD
+                colour = DEFERRED_COLOUR if deferred else (MODELS[shading].chart_colour if shading in MODELS
+                                                           else "grey")
+                name = f"{shading} {route}" if deferred else shading
+                for samples, marker in ((1, "D" if deferred else "o"), (4, "s")):
+                    for kind in ("fixed", "auto"):
+                        sel = [k for k, r in enumerate(pts) if r["shading"] == shading and r["samples"] == samples
+                               and r["kind"] == kind and path_of(r) == route]
+                        if not sel:
+                            continue
+                        order = sorted(sel, key=lambda k: (pts[k]["triangles"], xs[k]))
+                        if kind == "fixed":
+                            ax.plot([xs[k] for k in order], [ys[k] for k in order], marker=marker,
+                                    ms=3.5 if deferred else 4, lw=0.8, color=colour, alpha=0.75,
+                                    mfc=colour if samples == 1 else "white", label=f"{name} x{samples} fixed")
+                        else:
+                            ax.plot([xs[k] for k in order], [ys[k] for k in order], marker="*", ms=11, lw=0,
+                                    color=colour, mec="black", mew=0.6,
+                                    mfc=colour if samples == 1 else "white", label=f"{name} x{samples} {kind}")
+                            for k in order:
+                                ax.annotate(f"{pts[k]['tolerance']:g}", (xs[k], ys[k]), textcoords="offset points",
+                                            xytext=(4, 3), fontsize=6.5, color=colour)
+        for route in paths:
+            on = [k for k, r in enumerate(pts) if path_of(r) == route]
+            front = [on[k] for k in pareto_front([xs[k] for k in on], [ys[k] for k in on])]
+            if front:
+                deferred = route != FORWARD
+                ax.step([xs[k] for k in front], [ys[k] for k in front], where="post",
+                        color=DEFERRED_COLOUR if deferred else "black", lw=1.1, ls=":" if deferred else "--",
+                        label=f"Pareto front, {route}" if len(paths) > 1 else "Pareto front", zorder=0)
+        ax.axhline(REACH_LEVEL, color="grey", lw=0.7, alpha=0.6, zorder=0)
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.xaxis.set_minor_formatter(NullFormatter())
@@ -155,12 +228,48 @@ def proof_markdown(table: Sequence[dict]) -> str:
              "|---|---|---:|---:|---:|---|---:|---:|:-:|---:|:-:|"]
     for r in table:
         lines.append("| {scene} | {shading} | {tol:g} | {at:,} | {ae:.3f} | {fg} | {ft} | {ratio} | {fo} | {sil} | {bo} |".format(
-            scene=r["scene"], shading=r["shading"], tol=r["tolerance"], at=r["auto_triangles"],
+            scene=r["scene"], tol=r["tolerance"], at=r["auto_triangles"],
+            shading=r["shading"] if r.get("path", FORWARD) == FORWARD else f"{r['shading']}, {r['path']}",
             ae=r["auto_error"] * 255.0, fg=r["fixed_grid"] or "none reaches it",
             ft=f"{r['fixed_triangles']:,}" if r["fixed_triangles"] else "—",
             ratio=f"{r['ratio']:.2f}" if r["ratio"] is not None else "—",
             fo="✓" if r["front_ok"] else "✗",
             sil="—" if r["silhouette_px"] is None else f"{r['silhouette_px']:.3f}",
             bo="—" if r["bound_ok"] is None else ("✓" if r["bound_ok"] else "✗")))
+    return "\n".join(lines) + "\n"
+
+
+def reach_markdown(table: Sequence[dict]) -> str:
+    """triangles_to_reach's table."""
+    if not table:
+        return ""
+    lines = [f"| scene | forward: triangles to ≤ {table[0]['level'] * 255:g} levels | grid | deferred: triangles "
+             "| grid | forward ÷ deferred | ≥ 2 |", "|---|---:|---|---:|---|---:|:-:|"]
+    for e in table:
+        f, d = e["forward"], e["deferred"]
+
+        def cell(x):
+            if x["triangles"] is None:
+                return (f"none of {x['points']} (finest {x['finest_triangles']:,}: "
+                        f"{x['finest_error'] * 255:.3f})"), "—"
+            return f"{x['triangles']:,}", x["grid"]
+        (ft, fg), (dt, dg) = cell(f), cell(d)
+        ratio = "—" if e["ratio"] is None else f"{e['ratio']:.1f}"
+        ok = "—" if e["ratio"] is None else ("✓" if e["ratio"] >= 2.0 else "✗")
+        if e["ratio"] is None and d["triangles"] is not None and f["triangles"] is None:
+            ratio, ok = f"> {f['finest_triangles'] / d['triangles']:.1f}", "✓"
+        lines.append(f"| {e['scene']} | {ft} | {fg} | {dt} | {dg} | {ratio} | {ok} |")
+    return "\n".join(lines) + "\n"
+
+
+def same_tessellation_markdown(table: Sequence[dict]) -> str:
+    """same_tessellation's table."""
+    if not table:
+        return ""
+    lines = ["| scene | grids by both paths | deferred error ≤ forward's | largest deferred ÷ forward "
+             "| at | forward / deferred error there (levels) |", "|---|---:|---:|---:|---|---|"]
+    for e in table:
+        lines.append(f"| {e['scene']} | {e['pairs']} | {e['deferred_not_worse']} | {e['worst_ratio']:.2f} "
+                     f"| {e['worst_grid']} | {e['worst_forward'] * 255:.3f} / {e['worst_deferred'] * 255:.3f} |")
     return "\n".join(lines) + "\n"
 

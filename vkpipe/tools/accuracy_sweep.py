@@ -42,9 +42,21 @@ QUICK_TOLERANCES = (2.0, 0.5)
 FRONT_FACTOR = 1.25          # auto may use this many times the cheapest fixed grid's triangles
 SILHOUETTE_SLACK_PX = 0.002  # the silhouette measurement's own resolution
 
-FIELDS = ("scene", "kind", "shading", "samples", "m", "n", "tolerance", "triangles", "gpu_ms",
+# The shading paths ([image] path) a swept model is rendered by: every model by the forward
+# pipeline; a model with a deferred fragment (phong, npr) by the deferred one as well,
+# at 1 sample (the deferred path shades once per pixel; MSAA goes forward under "auto").
+PATHS = ("forward", "deferred")
+FORWARD = "forward"
+
+FIELDS = ("scene", "kind", "shading", "path", "samples", "m", "n", "tolerance", "triangles", "gpu_ms",
           "frame_ms", "frames", "mean_abs", "mean_abs_covered", "max_abs", "p99_abs", "iou",
-          "flip_mean", "silhouette_px", "mismatched_px", "estimated_error_px")
+          "flip_mean", "silhouette_px", "mismatched_px", "estimated_error_px", "deferred_objects")
+
+
+def has_deferred(shading: str) -> bool:
+    """Whether the shading model has a deferred shading pass (vkpipe.shading)."""
+    model = MODELS.get(shading)
+    return getattr(model, "deferred_fragment", None) is not None
 
 
 
@@ -58,6 +70,7 @@ class SweepConfig:
     shadings: tuple[str, ...] = SHADINGS
     samples: tuple[int, ...] = SAMPLES
     grid: tuple[tuple[int, int], ...] = ()
+    paths: tuple[str, ...] = (FORWARD,)
     frames: int = 10
     supersample: int = 5           # reference rays per pixel: k × k, k odd
     flip: bool = True
@@ -66,32 +79,36 @@ class SweepConfig:
     def full(cls, frames: int = 10) -> "SweepConfig":
         fixed = tuple((m, max(1, m // 2)) for m in FIXED_M)
         grid = tuple((m, n) for m in FIXED_M for n in GRID_N if n <= m and (m, n) not in fixed)
-        return cls(fixed=fixed, grid=grid, frames=frames)
+        return cls(fixed=fixed, grid=grid, paths=PATHS, frames=frames)
 
     @classmethod
     def quick(cls, frames: int = 10) -> "SweepConfig":
         return cls(fixed=tuple((m, max(1, m // 2)) for m in QUICK_M), tolerances=QUICK_TOLERANCES,
-                   frames=frames, supersample=3)
+                   paths=PATHS, frames=frames, supersample=3)
 
-    def points(self) -> list[tuple[str, str, int, tuple[int, int] | None, float | None]]:
-        """(kind, shading, samples, [M, N] or None, tolerance or None) in sweep order."""
+    def points(self) -> list[tuple[str, str, str, int, tuple[int, int] | None, float | None]]:
+        """(kind, shading, path, samples, [M, N] or None, tolerance or None) in sweep order:
+        every shading by the forward path; then, for the models with a deferred pass, the
+        same points at 1 sample by the deferred path."""
         out = []
         for shading in self.shadings:
-            for samples in self.samples:
-                out += [("fixed", shading, samples, mn, None) for mn in self.fixed]
-                out += [("auto", shading, samples, None, tol) for tol in self.tolerances]
-                if samples == 1:
-                    out += [("grid", shading, 1, mn, None) for mn in self.grid]
+            paths = [p for p in self.paths if p == FORWARD or has_deferred(shading)]
+            for path in paths:
+                for samples in self.samples if path == FORWARD else [s for s in self.samples if s == 1]:
+                    out += [("fixed", shading, path, samples, mn, None) for mn in self.fixed]
+                    out += [("auto", shading, path, samples, None, tol) for tol in self.tolerances]
+                    if samples == 1:
+                        out += [("grid", shading, path, 1, mn, None) for mn in self.grid]
         return out
 
 
 
 def variant(scene: Scene, *, shading: str | None = None, samples: int | None = None,
             tessellation: tuple[int, int] | str | list | None = None, tolerance: float | None = None,
-            alpha: bool | None = None) -> Scene:
+            alpha: bool | None = None, path: str | None = None) -> Scene:
     """The scene with every object's shading and tessellation replaced (a fixed [M, N]
     is raised to each surface's minimum; a list gives one per object) and the
-    image's samples, tolerance, alpha.
+    image's samples, tolerance, alpha and path (``[image] path``).
 
     Every value goes through ``vkpipe.scene.with_overrides``, which validates it as
     the scene key it replaces: a bad one (a grid over the memory budget, a shading
@@ -105,8 +122,24 @@ def variant(scene: Scene, *, shading: str | None = None, samples: int | None = N
     elif tessellation is not None and not isinstance(tessellation, str):
         tessellation = [_raised(tessellation, obj.shape.min_grid) if obj.shape.gridded else None
                         for obj in scene.objects]
-    return with_overrides(scene, shading=shading, samples=samples, tessellation=tessellation,
-                          tolerance=tolerance, alpha=alpha)
+    out = with_overrides(scene, shading=shading, samples=samples, tessellation=tessellation,
+                         tolerance=tolerance, alpha=alpha)
+    if path is not None:
+        out = with_path(out, path)
+    return out
+
+
+def with_path(scene: Scene, path: str) -> Scene:
+    """The scene with ``[image] path`` set (one of IMAGE_PATHS; SceneError at image.path
+    otherwise, or where this vkpipe has no such key)."""
+    from ..errors import SceneError
+    from ..scene_types import IMAGE_PATHS
+
+    if path not in IMAGE_PATHS or not hasattr(scene.image, "path"):
+        raise SceneError(f"image.path: must be one of {', '.join(IMAGE_PATHS)}, got {path!r}")
+    if scene.image.path == path:
+        return scene
+    return dataclasses.replace(scene, image=dataclasses.replace(scene.image, path=path))
 
 
 def _raised(grid, minimum: tuple[int, int]):
@@ -163,31 +196,35 @@ def sweep(scene: Scene, renderer, config: SweepConfig, *, name: str = "scene",
     bar.update(1)
     silhouettes: dict = {}
     rows = []
-    for kind, shading, samples, mn, tol in points:
-        bar.set_postfix_str(f"{shading} x{samples} {kind} {mn or tol}")
+    for kind, shading, path, samples, mn, tol in points:
+        bar.set_postfix_str(f"{shading} {path} x{samples} {kind} {mn or tol}")
         sc = variant(base, shading=shading, samples=samples,
-                     tessellation="auto" if kind == "auto" else mn, tolerance=tol)
+                     tessellation="auto" if kind == "auto" else mn, tolerance=tol, path=path)
         rgba, stats = measure(renderer, sc, frames=0 if kind == "grid" else config.frames)
         ref_rgb, ref_cov = references[samples]
         coverage = rgba[..., 3] / 255.0 if samples > 1 else rgba[..., 3] >= 128
         err = image_errors(rgba[..., :3], ref_rgb, coverage, ref_cov,
                            flip=config.flip and kind != "grid")
         objs = stats["objects"]
-        row = {"scene": name, "kind": kind, "shading": shading, "samples": samples,
+        row = {"scene": name, "kind": kind, "shading": shading, "path": path, "samples": samples,
                "m": _grid_text(objs, "m"), "n": _grid_text(objs, "n"), "tolerance": tol,
                "triangles": stats["triangles"], "gpu_ms": stats["gpu_ms_median"],
                "frame_ms": stats["frame_ms"], "frames": 0 if kind == "grid" else config.frames,
-               **err, "silhouette_px": None, "mismatched_px": None, "estimated_error_px": None}
+               **err, "silhouette_px": None, "mismatched_px": None, "estimated_error_px": None,
+               "deferred_objects": sum(1 for o in objs if o.get("path") == "deferred")}
         if kind == "auto":
             est = [o["estimated_error_px"] for o in objs if o["estimated_error_px"] is not None]
             row["estimated_error_px"] = max(est) if est else None
             if samples == 1:
-                if tol not in silhouettes:   # the mesh, hence the coverage, is the same for every shading
+                # The mesh, hence the coverage, is the same for every shading of a path (auto
+                # may give a deferred object fewer triangles: its shading needs none).
+                key = (tol, stats["triangles"])
+                if key not in silhouettes:
                     step = 0.25 if tol <= 1.0 else 0.5
-                    silhouettes[tol] = silhouette_deviation(
+                    silhouettes[key] = silhouette_deviation(
                         cam, ray_objects, centre_mask, coverage, max_px=max(4.0, 2.5 * tol + 2.0),
                         step=step, refine=int(math.ceil(math.log2(step / SILHOUETTE_SLACK_PX))))
-                row["silhouette_px"], row["mismatched_px"] = silhouettes[tol]
+                row["silhouette_px"], row["mismatched_px"] = silhouettes[key]
         rows.append(row)
         bar.update(1)
     bar.close()
