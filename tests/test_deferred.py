@@ -1,0 +1,233 @@
+"""The deferred path (vkpipe/deferred.py, ``[image] path = "deferred"``): each eligible
+shape against the exact reference, beside forward phong at the same tessellation; the
+two paths against each other away from silhouettes over every test scene (depth
+formats and modes, culling, textures, lights, sRGB, alpha, transparency); frames that
+mix deferred, forward and translucent objects in every transparency mode;
+render_layers; MSAA; resubmission. The validation layer checks every render (conftest)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vkpipe.compare import image_errors
+from vkpipe.errors import SceneError
+from vkpipe.plan import Planner
+from vkpipe.reference import trace_scene
+from vkpipe.scene import load_scene, scene_from_dict
+from vkpipe.shapes import SHAPES
+
+SIZE = 96
+SCENES = Path(__file__).parent / "scenes"
+DEFERRED_SHAPES = sorted(name for name, shape in SHAPES.items() if shape.shading_kind)
+# Away from silhouettes (two pixels from any change of object) the paths differ by the
+# shading error forward's interpolated normals have and deferred's exact ones do not:
+# at the test scenes' tessellations at most this many 8-bit levels, in all but
+# INTERIOR_OUTLIERS of the pixels (checker square edges and image texels that the
+# exact (u, v) puts on the other side of a boundary; the npr silhouette band's edge).
+INTERIOR_LEVELS = 7
+INTERIOR_OUTLIERS = 0.03
+
+
+def shape_scene(name: str, path: str, grid=(16, 8), shading: str = "phong", **image) -> object:
+    """One object of shape ``name`` (its default parameters), turned, seen from above and
+    in front at three radii of its bounding sphere."""
+    centre, radius = SHAPES[name]().bounding_sphere()
+    centre = np.asarray(centre, float)
+    eye = centre + np.array([0.4, 0.9, 3.2]) * radius
+    return scene_from_dict({
+        "image": {"width": SIZE, "height": SIZE, "path": path, "alpha": True, **image},
+        "camera": {"eye": eye.tolist(), "lookat": centre.tolist(), "near": 0.1, "far": 100.0},
+        "light": [{"position": [3.0, 4.0, 5.0]}],
+        "object": [{"surface": name, "tessellation": list(grid), "material": {"shading": shading},
+                    "rotate": {"axis": [1.0, 0.3, 0.0], "angle": 25.0}}]})
+
+
+def render(renderer, scene) -> tuple[np.ndarray, dict]:
+    stats: dict = {}
+    return renderer.render(scene, stats=stats), stats
+
+
+def paths(stats: dict) -> list[str]:
+    return [o.get("path", "forward") for o in stats["objects"] if o["reason"] != "outside frustum"]
+
+
+def interior(ids: np.ndarray, margin: int = 2) -> np.ndarray:
+    """The pixels whose (2·margin + 1)² neighbourhood shows one object (or none) only."""
+    keep = np.ones(ids.shape, bool)
+    padded = np.pad(ids, margin, mode="edge")
+    height, width = ids.shape
+    for dy in range(2 * margin + 1):
+        for dx in range(2 * margin + 1):
+            keep &= padded[dy:dy + height, dx:dx + width] == ids
+    return keep
+
+
+@pytest.mark.parametrize("shading", ["phong", "npr"])
+@pytest.mark.parametrize("name", DEFERRED_SHAPES)
+def test_deferred_is_at_least_as_close_to_the_exact_reference_as_forward(renderer, name, shading):
+    for grid in ((8, 4), (16, 8)):
+        ref = trace_scene(shape_scene(name, "forward", grid, shading), 1)
+        found = {}
+        for path in ("forward", "deferred"):
+            image, stats = render(renderer, shape_scene(name, path, grid, shading))
+            assert paths(stats) == [path]
+            found[path] = image
+        forward, deferred = (image_errors(found[p][..., :3], ref.image[..., :3], found[p][..., 3] >= 128,
+                                          ref.coverage > 0, flip=False)["mean_abs"] for p in ("forward", "deferred"))
+        # The same triangles cover the same pixels: only the shading differs.
+        assert np.array_equal(found["forward"][..., 3], found["deferred"][..., 3])
+        assert deferred <= forward, (grid, forward * 255, deferred * 255)
+        if shading == "phong" and name in ("sphere", "torus"):
+            # Curved all over, where the normals' interpolation is most of the error: the
+            # exact normals remove much of it (the silhouettes' error remains).
+            assert deferred < 0.75 * forward, (grid, forward * 255, deferred * 255)
+
+
+def scene_files() -> list[str]:
+    return sorted(p.name for p in SCENES.glob("*.toml"))
+
+
+@pytest.mark.parametrize("name", scene_files())
+def test_deferred_and_forward_agree_away_from_silhouettes(renderer, name):
+    path = SCENES / name
+    if load_scene(path).image.samples > 1:
+        with pytest.raises(SceneError) as raised:
+            renderer.render(load_scene(path, ["image.path=deferred"]))
+        assert raised.value.key_path == "image.path"
+        return
+    forward, forward_stats = render(renderer, load_scene(path, ["image.path=forward"]))
+    deferred, stats = render(renderer, load_scene(path, ["image.path=deferred"]))
+    assert set(paths(forward_stats)) == {"forward"}
+    ids = renderer.render_layers(load_scene(path, ["image.path=forward"]), ["id"], exact=False)["id"]
+    diff = np.abs(forward.astype(np.int16) - deferred.astype(np.int16)).max(axis=-1)
+    inner = interior(ids)
+    assert inner.mean() > 0.5
+    assert np.mean(diff[inner] > INTERIOR_LEVELS) <= INTERIOR_OUTLIERS, np.percentile(diff[inner], [50, 99, 100])
+    drawn = [o for o in stats["objects"] if o["reason"] != "outside frustum"]
+    if "deferred" not in paths(stats):
+        assert np.array_equal(forward, deferred)       # nothing eligible: the forward frame as it was
+    assert stats["triangles"] == forward_stats["triangles"] and len(drawn) == len(paths(forward_stats))
+
+
+def _mixed(path: str, transparency: str) -> object:
+    """A deferred sphere and torus, a formula surface and a gouraud sphere (forward), and two
+    translucent spheres over all of them."""
+    return scene_from_dict({
+        "image": {"width": 128, "height": 96, "path": path, "transparency": transparency,
+                  "background": [0.05, 0.05, 0.08]},
+        "camera": {"eye": [0.0, 0.5, 5.0]},
+        "light": [{"position": [4.0, 4.0, 5.0]}, {"direction": [-1.0, 0.5, 0.2], "Le": [0.3, 0.3, 0.3]}],
+        "object": [
+            {"surface": "sphere", "radius": 0.7, "tessellation": [24, 12], "translate": [-1.2, 0.3, -1.0]},
+            {"surface": "torus", "tessellation": [32, 12], "translate": [1.0, 0.2, -1.5],
+             "material": {"shading": "npr", "kd": [0.2, 0.8, 0.3]}},
+            {"surface": "formula", "r": ["3 * u - 1.5", "-1.2", "-2 * v"], "tessellation": [4, 4],
+             "material": {"kd": [0.6, 0.6, 0.6]}},
+            {"surface": "sphere", "radius": 0.4, "tessellation": [16, 8], "translate": [0.0, -0.5, -0.5],
+             "material": {"shading": "gouraud"}},
+            {"surface": "sphere", "radius": 0.6, "tessellation": [24, 12], "translate": [-0.6, 0.0, 0.5],
+             "material": {"kd": [0.2, 0.4, 0.9], "opacity": 0.5}},
+            {"surface": "sphere", "radius": 0.5, "tessellation": [24, 12], "translate": [0.6, -0.1, 1.0],
+             "material": {"kd": [0.9, 0.2, 0.2], "opacity": 0.35}, "cull": "none"}]})
+
+
+@pytest.mark.parametrize("transparency", ["sorted", "unsorted", "oit", "peel"])
+def test_mixed_frames_draw_the_forward_and_translucent_objects_over_the_deferred_ones(renderer, transparency):
+    forward, _ = render(renderer, _mixed("forward", transparency))
+    deferred, stats = render(renderer, _mixed("deferred", transparency))
+    assert paths(stats) == ["deferred", "deferred", "forward", "forward", "forward", "forward"]
+    ids = renderer.render_layers(_mixed("forward", transparency), ["id"], exact=False)["id"]
+    diff = np.abs(forward.astype(np.int16) - deferred.astype(np.int16)).max(axis=-1)
+    inner = interior(ids)
+    assert np.mean(diff[inner] > INTERIOR_LEVELS) <= INTERIOR_OUTLIERS
+    # The forward objects alone (no deferred one behind or in front): the same pixels.
+    for index in (2, 3):
+        alone = inner & (ids == index)
+        assert alone.sum() > 20 and np.abs(forward - deferred.astype(np.int16))[alone].max() <= 1
+    # Translucent over deferred: the blend shows the deferred sphere through the blue one.
+    over = inner & (ids == 4)
+    assert over.sum() > 100 and np.mean(diff[over] > INTERIOR_LEVELS) <= INTERIOR_OUTLIERS
+
+
+def test_render_layers_draws_the_deferred_objects(renderer):
+    names = ["depth", "normal", "id", "uv"]
+    forward = renderer.render_layers(_mixed("forward", "sorted"), names, exact=False)
+    deferred = renderer.render_layers(_mixed("deferred", "sorted"), names, exact=False)
+    for name in names:            # the same geometry, drawn by the AOV pass alike
+        assert np.array_equal(forward[name], deferred[name]), name
+    assert set(np.unique(deferred["id"]).tolist()) >= {0, 1, 2, 3, 4, 5}
+    diff = np.abs(forward["color"] - deferred["color"]).max(axis=-1)
+    inner = interior(deferred["id"])
+    assert np.mean(diff[inner] > INTERIOR_LEVELS / 255) <= INTERIOR_OUTLIERS
+    assert deferred["color"].dtype == np.float32 and np.isfinite(deferred["color"]).all()
+
+
+def test_each_object_lies_inside_its_screen_rectangle(renderer):
+    scene = _mixed("deferred", "sorted")
+    plan = Planner().plan(scene)
+    assert [item.obj.index for item in plan.deferred] == [0, 1]
+    assert not {item.slot for item in plan.deferred} & {item.slot for item in plan.opaque + plan.translucent}
+    assert plan.draw_count == 7           # the two-sided translucent sphere is drawn twice
+    ids = renderer.render_layers(scene, ["id"], exact=False)["id"]
+    for item in plan.deferred:
+        rows, cols = np.nonzero(ids == item.obj.index)
+        x0, y0, x1, y1 = item.screen_rect
+        assert rows.size and x0 <= cols.min() and cols.max() < x1 and y0 <= rows.min() and rows.max() < y1
+        assert (x1 - x0) * (y1 - y0) < 0.6 * 128 * 96        # a rectangle, not the screen
+
+
+def test_only_eligible_objects_go_deferred():
+    base = {"surface": "sphere", "tessellation": [8, 4]}
+    objects = [base, {**base, "material": {"opacity": 0.5}}, {**base, "material": {"shading": "gouraud"}},
+               {**base, "material": {"shading": "flat"}},
+               {**base, "material": {"texture": "checker", "interpolation": "affine"}},
+               {"surface": "formula", "r": ["u", "v", "0"], "tessellation": [2, 2]},
+               {**base, "material": {"shading": "npr", "texture": "checker"}}]
+    for path, expected in (("deferred", [0, 6]), ("forward", []), ("auto", None)):
+        plan = Planner().plan(scene_from_dict({"image": {"path": path}, "object": objects}))
+        deferred = [item.obj.index for item in plan.deferred]
+        if expected is not None:
+            assert deferred == expected, path
+        assert set(deferred) <= {0, 6}
+        for item in plan.items:
+            kind = item.specialization[-1]       # SURFACE_KIND, the last constant
+            assert (kind != 0) == (item.deferred_program is not None)
+
+
+def test_msaa_refuses_deferred_and_auto_stays_forward(renderer):
+    with pytest.raises(SceneError) as raised:
+        renderer.render(shape_scene("sphere", "deferred", samples=4))
+    assert raised.value.key_path == "image.path" and "samples = 4" in str(raised.value)
+    _, stats = render(renderer, shape_scene("sphere", "auto", samples=4))
+    assert paths(stats) == ["forward"]
+    image, _ = render(renderer, shape_scene("sphere", "deferred"))     # the renderer goes on
+    assert image[..., 3].any()
+
+
+def test_a_steady_deferred_frame_is_resubmitted(renderer):
+    scene = _mixed("deferred", "sorted")       # (oit and peel re-record every frame, forward or not)
+    images = [renderer.render(scene) for _ in range(3)]       # cluster bounds are made on the second
+    count = renderer.recordings
+    again = renderer.render(scene)
+    assert renderer.recordings == count and np.array_equal(again, images[-1])
+    layers = renderer.render_layers(scene, ["id"], exact=False)
+    count = renderer.recordings
+    assert np.array_equal(renderer.render_layers(scene, ["id"], exact=False)["id"], layers["id"])
+    assert renderer.recordings == count
+    # A forward frame of the same objects is another recording, and right.
+    forward = renderer.render(_mixed("forward", "sorted"))
+    assert renderer.recordings > count and not np.array_equal(forward, again)
+
+
+def test_the_device_evaluated_flag_and_a_new_size(renderer):
+    """VERTEX_FROM_FLAG: the G-buffer pass evaluates the flag in the vertex shader, the shading
+    pass at the pixel; a second size makes a second G-buffer."""
+    for size in (SIZE, 64):
+        scene = shape_scene("flag", "deferred", (32, 16), width=size, height=size)
+        image, stats = render(renderer, scene)
+        assert stats["objects"][0]["evaluated_on"] == "vertex" and paths(stats) == ["deferred"]
+        forward, _ = render(renderer, shape_scene("flag", "forward", (32, 16), width=size, height=size))
+        assert np.array_equal(image[..., 3], forward[..., 3])
+        assert np.abs(image.astype(np.int16) - forward).max() <= INTERIOR_LEVELS
