@@ -347,7 +347,7 @@ def test_blocks_upload_as_float_words():
 
 def test_the_defines_the_cpu_side_uses_are_the_shaders():
     defined: dict[str, set[int]] = {}
-    for path in sorted(GLSL.iterdir()):
+    for path in sorted(p for p in GLSL.rglob("*") if p.is_file()):
         for name, value in re.findall(r"^\s*#define\s+(\w+)\s+(\d+)\s*(?://.*)?$", path.read_text(), re.M):
             defined.setdefault(name, set()).add(int(value))
     assert {name: defined.get(name) for name in gpu_layout.DEFINES} == {
