@@ -98,15 +98,25 @@ bool surface_wrap(inout vec2 uv) {
     return false;
 }
 
-// Newton on (u, v) for the point of the surface on the ray: in model space (the ray
-// mapped by the inverse of the model matrix), the step solves
-// r_u du + r_v dv − d dt = −(r − o) by Cramer's rule, which leaves t out:
-// du = −[q, r_v, d] / [r_u, r_v, d], dv = −[r_u, q, d] / [r_u, r_v, d], q = r − o.
-// At most SURFACE_RAY_STEPS steps. A step is refused (false) when it is not finite (the
-// ray grazes the surface), moves u or v by more than SURFACE_RAY_MAX_STEP, or leaves the
-// parameter domain, and so is the result when it ends farther from the ray than it
-// started; then uv is left as given and world_position, world_normal are the surface's
-// at the given uv. Otherwise uv is the refined (wrapped) point's.
+// surface_on_ray: the point of the surface on the ray, from the start uv (the G-buffer's
+// interpolated (u, v)), in model space (the ray mapped by the inverse of the model matrix).
+//
+// The sphere: the exact hit (closed form) nearer the start point; refused (false) when
+// the ray misses or that hit is farther from the start point than the chord a u-step of
+// SURFACE_RAY_MAX_STEP makes on the equator (shapes/sphere.glsl).
+//
+// The other shapes: Newton on (u, v); the step solves r_u du + r_v dv − d dt = −(r − o) by
+// Cramer's rule, which leaves t out: du = −[q, r_v, d] / [r_u, r_v, d],
+// dv = −[r_u, q, d] / [r_u, r_v, d], q = r − o. SURFACE_RAY_STEPS steps (from a start
+// 0.003 off in u and v two reach float32 rounding, from 0.01 three:
+// tests/test_surface_glsl.py). A step is refused when it is not finite (the ray grazes the
+// surface, or r_u × r_v vanishes at the cone's apex), moves u or v by more than
+// SURFACE_RAY_MAX_STEP, or leaves the parameter domain, and so is the result when it ends
+// farther from the ray than it started.
+//
+// Refused: uv is left as given, and world_position, world_normal are the surface's at the
+// given uv. Otherwise uv is the refined point's (periodic parameters wrapped into [0, 1]).
+// world_normal = normalize(mat3(normal_matrix) · normal).
 #ifndef SURFACE_RAY_STEPS
 #define SURFACE_RAY_STEPS 2
 #endif
@@ -120,12 +130,10 @@ bool surface_wrap(inout vec2 uv) {
 #define SURFACE_INVERSE_MODEL inverse(mat3(object.model))
 #endif
 
-bool surface_on_ray(vec3 origin, vec3 direction, inout vec2 uv, out vec3 world_position,
-                    out vec3 world_normal) {
-    mat3 inverse_linear = SURFACE_INVERSE_MODEL;
-    vec3 o = inverse_linear * (origin - object.model[3].xyz);
-    vec3 d = normalize(inverse_linear * direction);
-    vec3 position, r_u, r_v, normal;
+// Newton from uv along the model-space ray o + t d (|d| = 1); on false, position and
+// normal are the surface's at the given uv, which is left as it is.
+bool surface_newton(vec3 o, vec3 d, inout vec2 uv, out vec3 position, out vec3 normal) {
+    vec3 r_u, r_v;
     surface_geometry(uv, position, r_u, r_v, normal);
     vec3 start_position = position, start_normal = normal;
     float start_miss = length(cross(position - o, d));
@@ -148,6 +156,18 @@ bool surface_on_ray(vec3 origin, vec3 direction, inout vec2 uv, out vec3 world_p
         position = start_position;
         normal = start_normal;
     }
+    return ok;
+}
+
+bool surface_on_ray(vec3 origin, vec3 direction, inout vec2 uv, out vec3 world_position,
+                    out vec3 world_normal) {
+    mat3 inverse_linear = SURFACE_INVERSE_MODEL;
+    vec3 o = inverse_linear * (origin - object.model[3].xyz);
+    vec3 d = normalize(inverse_linear * direction);
+    vec3 position, normal;
+    bool ok = SURFACE_KIND == SURFACE_SPHERE
+        ? sphere_on_ray(o, d, object.surface_shape, SURFACE_RAY_MAX_STEP, uv, position, normal)
+        : surface_newton(o, d, uv, position, normal);
     world_position = (object.model * vec4(position, 1.0)).xyz;
     world_normal = normalize(mat3(object.normal_matrix) * normal);
     return ok;
