@@ -5,11 +5,12 @@ anything is allocated, so a scene that does not fit is refused up front.
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 from typing import Sequence
 
 import numpy as np
 
-from . import tessellation
+from . import screen_error, tessellation
 from .errors import SceneError
 from .matrices import CameraMatrices, ObjectBatch
 from .scene import INDEX_BYTES, MAX_VERTEX_BYTES, VERTEX_BYTES, fixed_tessellations, format_bytes, mesh_bytes
@@ -21,6 +22,12 @@ GRID_BYTES_PER_VERTEX = VERTEX_BYTES + 6 * INDEX_BYTES
 # make triangles far below the rasterizer's 1/256-pixel grid, changing nothing seen.
 AUTO_VERTICES_PER_PIXEL = 16
 OUTSIDE_FRUSTUM = "outside frustum"     # the reason of an object that is not drawn
+# A deferred object's interior (``outline_grids``) is held to this many tolerances: there
+# its triangles only give the start of the exact surface's refinement along the ray.
+INTERIOR_FACTOR = 4.0
+# The outline rule evaluates every sample of every object (no pruning): past this many
+# deferred objects of one surface in a frame they keep their forward grids.
+OUTLINE_OBJECTS = 512
 MESH = "mesh"                           # the reason of a shape that brings its own triangles
 
 # (m, n, reason, estimated error in pixels or None): reason "fixed", "auto",
@@ -134,3 +141,75 @@ def _auto_grids(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectBa
         for row, m, n, reason, error in zip(same, choices.m.tolist(), choices.n.tolist(), reasons,
                                             choices.estimated_error_px.tolist()):
             grids[row] = (m, n, reason, error)
+
+
+def outline_grids(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectBatch, rows: list[int],
+                  grids: list) -> None:
+    """grids[row] for these deferred `auto` objects: the cheapest grid whose outline
+    (contours and open sides, screen_error.outline_maxima) keeps within the tolerance,
+    and whose interior keeps within INTERIOR_FACTOR tolerances; never more vertices
+    than the forward grid already in grids[row].
+
+    Which samples can lie on the outline depends on the grid's cell, the grid on
+    them: starting from the forward grid, two rounds (cells of the forward grid, then
+    of the grid they give) and a check of the result against its own cells; where
+    the check fails, the forward grid stays."""
+    image = scene.image
+    tol = float(image.tolerance)
+    frame = screen_error.view_frame(scene.camera.fov, image.height, scene.camera.near, camera.far,
+                                    image.width / image.height)
+    by_surface: dict = {}
+    for row in rows:
+        by_surface.setdefault(shapes[row], []).append(row)
+    for surface, same in by_surface.items():
+        if len(same) > OUTLINE_OBJECTS:
+            continue
+        same = np.asarray(same, np.intp)
+        models = np.ascontiguousarray(batch.model[same])
+        start = tuple((grids[row][0], grids[row][1]) for row in same.tolist())
+        key = (surface, models.tobytes(), np.ascontiguousarray(camera.view).tobytes(), frame, tol, start)
+        found = _outlines.get(key)
+        if found is None:
+            found = _outlines[key] = _outline_choice(surface, models, camera.view, frame, tol, start)
+            while len(_outlines) > 8:
+                _outlines.popitem(last=False)
+        else:
+            _outlines.move_to_end(key)
+        for row, choice in zip(same.tolist(), found):
+            if choice is not None:
+                grids[row] = (choice[0], choice[1], grids[row][2], choice[2])
+
+
+# The outline choices of the last few frames, by their inputs: a steady frame asks again.
+_outlines: OrderedDict = OrderedDict()
+
+
+def _outline_choice(surface, models: np.ndarray, view: np.ndarray, frame, tol: float,
+                    start: tuple) -> list:
+    """Per object, (m, n, error) of its outline grid, or None where its forward grid stays."""
+    su, sv = surface.sample_counts(screen_error._SAMPLES_U, screen_error._SAMPLES_V)
+    mmin, nmin = surface.min_grid
+    m0 = np.array([grid[0] for grid in start], np.float64)
+    n0 = np.array([grid[1] for grid in start], np.float64)
+    with np.errstate(all="ignore"):
+        forward = screen_error.screen_maxima(surface, models, view, frame)
+        interior = np.maximum(forward[:, :3], 0.0) / INTERIOR_FACTOR
+
+        def coefficients(m, n):
+            windows = np.stack([np.ceil((su - 1) / m), np.ceil((sv - 1) / n)], axis=1)
+            return np.maximum(screen_error.outline_maxima(surface, models, view, frame, windows), interior)
+
+        def solve(c):
+            # (Coefficients the forward rule would clamp keep the forward grid.)
+            good = np.isfinite(c).all(axis=1) & (c.max(axis=1) < 1e12 * tol)
+            c = np.where(good[:, None], c, 0.0)
+            m, n = tessellation._optimal_grids(0.125 * c[:, 0], 0.125 * c[:, 1], 0.125 * c[:, 2], tol, mmin, nmin)
+            return np.where(good, m, m0), np.where(good, n, n0)
+
+        m1, n1 = solve(coefficients(m0, n0))
+        m2, n2 = solve(coefficients(m1, n1))
+        check = coefficients(m2, n2)
+        error = tessellation.error_bound_px((check[:, 0], check[:, 1], check[:, 2]), m2, n2, 1.0)
+        keep = ((error <= tol * (1.0 + 1e-9)) & ((m2 + 1.0) * (n2 + 1.0) < (m0 + 1.0) * (n0 + 1.0))
+                & (forward[:, 3] > 0.0) & np.isfinite(error))
+    return [(int(m2[k]), int(n2[k]), float(error[k])) if keep[k] else None for k in range(len(models))]

@@ -337,3 +337,163 @@ def by_linear_part(models: np.ndarray) -> list[tuple[bytes, np.ndarray]]:
     for row, key in enumerate(linear):
         groups.setdefault(key.tobytes(), []).append(row)
     return [(key, np.asarray(rows)) for key, rows in groups.items()]
+
+
+# -- the outline: what a surface shaded from its exact normals needs of its triangles ----
+
+def _matches(a: np.ndarray, b: np.ndarray, scale: float) -> bool:
+    with np.errstate(all="ignore"):
+        return bool(np.all(np.linalg.norm(a - b, axis=-1) <= 1e-7 * scale))
+
+
+@functools.lru_cache(maxsize=64)
+def surface_sides(surface: Surface) -> tuple[str | None, str | None, tuple[bool, bool, bool, bool]]:
+    """How the sides of the parameter square meet: (u seam, v seam, open sides). A seam
+    is "wrap" where r(0, ·) = r(1, ·) (the sphere's and torus's u), "flip" where
+    r(0, v) = r(1, 1 − v) (the Möbius band), None where the side is not glued. The open
+    sides (u = 0, u = 1, v = 0, v = 1) are those neither glued nor shrunk to a point (a
+    pole, an apex): the surface's boundary, drawn as an outline whichever way it faces."""
+    _, radius = surface.bounding_sphere()
+    scale = float(radius) if math.isfinite(radius) and radius > 0.0 else 1.0
+    t = np.linspace(0.0, 1.0, 33)
+    zero, one = np.zeros_like(t), np.ones_like(t)
+    u0, u1, u1_flipped = surface.position(zero, t), surface.position(one, t), surface.position(one, t[::-1])
+    v0, v1 = surface.position(t, zero), surface.position(t, one)
+    u_seam = "wrap" if _matches(u0, u1, scale) else "flip" if _matches(u0, u1_flipped, scale) else None
+    v_seam = "wrap" if _matches(v0, v1, scale) else None
+    point = [_matches(side, side[:1], scale) for side in (u0, u1, v0, v1)]
+    sides = (u_seam is None and not point[0], u_seam is None and not point[1],
+             v_seam is None and not point[2], v_seam is None and not point[3])
+    return u_seam, v_seam, sides
+
+
+@functools.lru_cache(maxsize=32)
+def _edge_samples(surface: Surface, linear_bytes: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The samples on the open sides: their indices (E,), the chord's displacement per
+    unit of ⅛Δ² (E, 3) after the model's linear part, not translated (the second
+    derivative along the side less its part along the side, which slides the chord
+    along itself), and the quantity each bounds (E,): 0 (A, a side of constant v, whose
+    chords run along u) or 2 (C)."""
+    linear = np.frombuffer(linear_bytes, dtype=np.float64).reshape(3, 3)
+    su, sv = surface.sample_counts(_SAMPLES_U, _SAMPLES_V)
+    _, _, (u_open0, u_open1, v_open0, v_open1) = surface_sides(surface)
+    index, which = [], []
+    columns, rows = np.arange(su), np.arange(sv)
+    for is_open, picked, slot in ((v_open0, columns, 0), (v_open1, (sv - 1) * su + columns, 0),
+                                  (u_open0, rows * su, 2), (u_open1, rows * su + su - 1, 2)):
+        if is_open:
+            index.append(picked)
+            which.append(np.full(len(picked), slot))
+    if not index:
+        empty = np.zeros(0, np.intp)
+        return empty, np.zeros((0, 3)), empty
+    index, which = np.concatenate(index), np.concatenate(which)
+    u, v = np.linspace(0.0, 1.0, su)[index % su], np.linspace(0.0, 1.0, sv)[index // su]
+    ru, rv = (d @ linear.T for d in surface.derivatives(u, v))
+    ruu, _, rvv = (d @ linear.T for d in surface.second_derivatives(u, v))
+    along = np.where(which[:, None] == 0, ru, rv)
+    second = np.where(which[:, None] == 0, ruu, rvv)
+    with np.errstate(all="ignore"):
+        unit = along / np.linalg.norm(along, axis=1, keepdims=True)
+        delta = second - np.sum(second * unit, axis=1, keepdims=True) * unit
+    delta = np.where(np.isfinite(delta), delta, 0.0)
+    for a in (index, delta, which):
+        a.setflags(write=False)
+    return index, delta, which
+
+
+def _dilate(a: np.ndarray, half: int, axis: int, seam: str | None) -> np.ndarray:
+    """a (K, rows, columns) bool, each True spread ``half`` samples both ways along
+    ``axis`` (1: v, 2: u), across the seam where the side is glued (the first and last
+    samples of a glued direction are the same points)."""
+    count = a.shape[axis]
+    if half <= 0 or count < 2:
+        return a
+    half = min(half, count - 1)
+    if seam is None:
+        shape = list(a.shape)
+        shape[axis] = half
+        before = after = np.zeros(shape, bool)
+    else:
+        before = np.take(a, np.arange(count - 1 - half, count - 1), axis=axis)
+        after = np.take(a, np.arange(1, half + 1), axis=axis)
+        if seam == "flip":        # across the Möbius band's seam v runs the other way
+            before, after = before[:, ::-1], after[:, ::-1]
+    padded = np.concatenate([before, a, after], axis=axis).astype(np.int32)
+    total = np.cumsum(padded, axis=axis)
+    zero_shape = list(total.shape)
+    zero_shape[axis] = 1
+    total = np.concatenate([np.zeros(zero_shape, np.int32), total], axis=axis)
+    upper = np.take(total, np.arange(2 * half + 1, 2 * half + 1 + count), axis=axis)
+    lower = np.take(total, np.arange(0, count), axis=axis)
+    return upper > lower
+
+
+def _screen_scale(px: np.ndarray, py: np.ndarray, z: np.ndarray, dx, dy, dz, frame: ViewFrame) -> np.ndarray:
+    """f/z·|(d_x + t_x d_z, d_y + t_y d_z)| at view-space points (px, py, depth z) for the
+    view-space displacements d, t clamped to the frustum; −1 where the point is not drawn."""
+    t_x, t_y = frame.t_max
+    with np.errstate(all="ignore"):
+        tx = np.clip(px / z, -t_x, t_x)
+        ty = np.clip(py / z, -t_y, t_y)
+        g = frame.focal / z * np.hypot(dx + tx * dz, dy + ty * dz)
+    return np.where((z >= frame.near) & (z <= frame.far) & np.isfinite(g), g, -1.0)
+
+
+def outline_maxima(surface: Surface, models: np.ndarray, view: np.ndarray, frame: ViewFrame,
+                   windows: np.ndarray) -> np.ndarray:
+    """(K, 3): the maxima of |n·r_uu|·G, |n·r_uv|·G, |n·r_vv|·G over the samples of each
+    object that can lie on its outline on screen, for models (K, 4, 4) and ``windows``
+    (K, 2): the half-widths, in samples along u and v, of one cell of its grid.
+
+    A sample can lie on the outline when the outline passes through a cell around it:
+    the sign of n·(p − eye) changes within ``windows`` of it (a contour, where the
+    surface turns away), or it lies on an open side of the parameter square (the
+    surface's boundary; there the chord's whole displacement across the side counts,
+    not only its normal part), and a cell around it reaches into the view (an outline
+    outside the image moves no pixel of it). Everywhere else a displacement of the
+    triangles moves no covered pixel. 0 where no such sample is drawn."""
+    models = np.asarray(models, np.float64)
+    out = np.zeros((len(models), 3))
+    rotation = np.ascontiguousarray(view[:3, :3])
+    ex, ey, depth = _view_translations(models, view)
+    u_seam, v_seam, _ = surface_sides(surface)
+    windows = np.asarray(windows, np.int64).reshape(len(models), 2)
+    for linear_bytes, rows in by_linear_part(models):
+        vs = _view_samples(surface, linear_bytes, rotation.tobytes())
+        _, _, _, (sv, su) = _linear_samples(surface, linear_bytes)
+        index, delta, which = _edge_samples(surface, linear_bytes)
+        dview = delta @ rotation.T
+        size = len(vs.x)
+        step = max(1, (4 * CHUNK) // max(size, 1))
+        for start in range(0, len(rows), step):
+            part = rows[start:start + step]
+            px = vs.x[None, :] + ex[part, None]
+            py = vs.y[None, :] + ey[part, None]
+            z = vs.w[None, :] + depth[part, None]
+            facing = vs.mx[None, :] * px + vs.my[None, :] * py - vs.mz[None, :] * z   # m·p, eye at 0
+            g = _screen_scale(px, py, z, vs.mx[None, :], vs.my[None, :], vs.mz[None, :], frame)
+            t_x, t_y = frame.t_max
+            with np.errstate(all="ignore"):
+                seen = (np.abs(px) <= t_x * z) & (np.abs(py) <= t_y * z) & (g >= 0.0)
+            masks = [(facing >= 0.0), (facing <= 0.0), seen]
+            masks = [mask.reshape(-1, sv, su) for mask in masks]
+            near, reach = np.zeros_like(masks[0]), np.zeros_like(masks[0])
+            for (hu, hv) in {tuple(w) for w in windows[part].tolist()}:
+                same = np.flatnonzero((windows[part, 0] == hu) & (windows[part, 1] == hv))
+                spread = [_dilate(_dilate(mask[same], hu, 2, u_seam), hv, 1, v_seam) for mask in masks]
+                near[same] = spread[0] & spread[1] & spread[2]
+                reach[same] = spread[2]
+            near, reach = near.reshape(len(part), -1), reach.reshape(len(part), -1)
+            g = np.where(near, g, -1.0)
+            for j in range(3):
+                out[part, j] = np.maximum(0.0, (vs.k[j][None, :] * g).max(axis=1))
+            if len(index):
+                ge = _screen_scale(px[:, index], py[:, index], z[:, index], dview[:, 0], dview[:, 1],
+                                   dview[:, 2], frame)
+                ge = np.where(reach[:, index], ge, -1.0)
+                for slot in (0, 2):
+                    mine = which == slot
+                    if mine.any():
+                        out[part, slot] = np.maximum(out[part, slot], ge[:, mine].max(axis=1))
+    return out

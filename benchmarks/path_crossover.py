@@ -1,0 +1,192 @@
+"""Forward against deferred shading on lavapipe: where does the deferred path win?
+
+    .venv/bin/python benchmarks/path_crossover.py [--frames 9] [--sizes 256,512,1024]
+                                                  [--grids 8,16,32,64,128,256,512]
+                                                  [--shapes sphere,torus,flag] [--quick]
+
+For each shape (a sphere, a torus, a flag, each about 60 % of the image high),
+image size (square) and fixed grid [M, M/2], one Renderer renders the scene with
+``path = "forward"`` and ``path = "deferred"`` alternately, frame by frame (warm-up
+frames first: the mesh upload and the pipelines are not timed), and records each
+frame's wall time (``stats["total_ms"]``: plan, record, submit, wait, read back) and
+device time (``gpu_ms``). Reported per point: the medians, deferred ÷ forward, and
+the estimated pixels per triangle that the ``auto`` rule computes
+(vkpipe.path_choice.pixels_per_triangle on the forward grid).
+
+The crossover is the threshold T of the rule "deferred below T pixels per
+triangle" that loses the least frame time over all the points (each point's loss:
+its slower path's median minus its faster one's where T picks the slower), and the
+range of T that loses at most 2 % more. It is written to
+benchmarks/results/path_crossover.json (everything, every frame time) and
+path_crossover.md (the tables). vkpipe.path_choice.CROSSOVER_PIXELS_PER_TRIANGLE
+holds the figure measured here.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+RESULTS = ROOT / "benchmarks" / "results"
+
+from vkpipe import path_choice  # noqa: E402
+from vkpipe.matrices import camera_matrices, object_batch  # noqa: E402
+from vkpipe.renderer import Renderer  # noqa: E402
+from vkpipe.scene import parse_scene  # noqa: E402
+
+# Each shape about 60 % of the image high at fov 40°, lit by one point light.
+SHAPES = {
+    "sphere": ('surface = "sphere"\n', "[0.0, 0.0, 4.6]", "[0.0, 0.0, 0.0]"),
+    "torus": ('surface = "torus"\nR = 1.0\nr = 0.35\nrotate = { axis = [1.0, 0.0, 0.0], angle = 60.0 }\n',
+              "[0.0, 0.0, 6.2]", "[0.0, 0.0, 0.0]"),
+    "flag": ('surface = "flag"\nW = 2.0\nH = 1.2\nphase = 0.4\n', "[1.0, 0.6, 2.6]", "[1.0, 0.6, 0.0]"),
+}
+
+
+def scene_text(shape: str, size: int, m: int, path: str) -> str:
+    body, eye, lookat = SHAPES[shape]
+    return (f"[image]\nwidth = {size}\nheight = {size}\npath = \"{path}\"\n"
+            f"[camera]\neye = {eye}\nlookat = {lookat}\nfov = 40.0\nnear = 0.5\nfar = 20.0\n"
+            "[[light]]\nposition = [3.0, 4.0, 6.0]\n"
+            f"[[object]]\n{body}tessellation = [{m}, {max(1, m // 2)}]\n")
+
+
+def estimate(scene) -> float:
+    camera = camera_matrices(scene)
+    batch = object_batch(scene.objects, scene.image.normal_transform)
+    obj = scene.objects[0]
+    m, n = obj.tessellation
+    return path_choice.pixels_per_triangle(obj.shape, batch.model[0], camera, m, n, scene.image.width,
+                                           scene.image.height)
+
+
+def measure(renderer: Renderer, shape: str, size: int, m: int, frames: int, warmup: int) -> dict:
+    scenes = {path: parse_scene(scene_text(shape, size, m, path)) for path in ("forward", "deferred")}
+    times: dict = {path: {"total_ms": [], "gpu_ms": []} for path in scenes}
+    taken = {}
+    for i in range(warmup + frames):
+        # Alternate which path goes first, so neither always follows the other.
+        order = ("forward", "deferred") if i % 2 == 0 else ("deferred", "forward")
+        for path in order:
+            stats: dict = {}
+            renderer.render(scenes[path], stats=stats)
+            taken[path] = stats["objects"][0].get("path", "forward")
+            if i >= warmup:
+                times[path]["total_ms"].append(stats["total_ms"])
+                if stats.get("gpu_ms") is not None:
+                    times[path]["gpu_ms"].append(stats["gpu_ms"])
+    row = {"shape": shape, "size": size, "m": m, "n": max(1, m // 2), "triangles": 2 * m * max(1, m // 2),
+           "pixels_per_triangle": round(estimate(scenes["forward"]), 4), "paths_taken": taken}
+    for path in scenes:
+        row[f"{path}_ms"] = round(statistics.median(times[path]["total_ms"]), 3)
+        row[f"{path}_gpu_ms"] = (round(statistics.median(times[path]["gpu_ms"]), 3)
+                                 if times[path]["gpu_ms"] else None)
+        row[f"{path}_frames_ms"] = times[path]["total_ms"]
+    row["ratio"] = round(row["deferred_ms"] / row["forward_ms"], 4)
+    return row
+
+
+def loss(rows: list[dict], threshold: float) -> float:
+    """Frame time lost over all points by the rule "deferred below threshold"."""
+    total = 0.0
+    for r in rows:
+        chosen = r["deferred_ms"] if r["pixels_per_triangle"] < threshold else r["forward_ms"]
+        total += chosen - min(r["deferred_ms"], r["forward_ms"])
+    return total
+
+
+def crossover(rows: list[dict]) -> dict:
+    values = sorted({r["pixels_per_triangle"] for r in rows if math.isfinite(r["pixels_per_triangle"])})
+    # Candidates: 0 (never deferred), the geometric midpoints between measured values, and above all.
+    candidates = [0.0] + [math.sqrt(a * b) for a, b in zip(values, values[1:])] + [values[-1] * 2.0]
+    losses = [(loss(rows, t), t) for t in candidates]
+    best_loss, best = min(losses, key=lambda x: (round(x[0], 6), x[1]))
+    total = sum(min(r["deferred_ms"], r["forward_ms"]) for r in rows)
+    near = [t for value, t in losses if value <= best_loss + 0.02 * total]
+    return {"threshold": round(best, 4), "loss_ms": round(best_loss, 3), "best_total_ms": round(total, 3),
+            "within_2_percent": [round(min(near), 4), round(max(near), 4)],
+            "loss_never_deferred_ms": round(loss(rows, 0.0), 3),
+            "loss_always_deferred_ms": round(loss(rows, math.inf), 3)}
+
+
+def report(result: dict) -> str:
+    c = result["crossover"]
+    lines = [
+        "# Forward against deferred on lavapipe: the crossover",
+        "",
+        f"`benchmarks/path_crossover.py` ({result['environment']['date']}, {result['environment']['cpu']}, "
+        f"{result['environment']['cores']} cores): each point renders forward and deferred alternately, "
+        f"{result['frames']} frames each after {result['warmup']} warm-up frames; medians of the whole "
+        "frame (`total_ms`: plan, record, submit, wait, read back) and of the device time (`gpu_ms`).",
+        "",
+        f"**Crossover: deferred below {c['threshold']:g} estimated pixels per triangle** "
+        f"(the rule's loss over all points {c['loss_ms']:.1f} ms of {c['best_total_ms']:.1f} ms at best; "
+        f"within 2 % of that for thresholds {c['within_2_percent'][0]:g} … {c['within_2_percent'][1]:g}). "
+        f"Never deferred would lose {c['loss_never_deferred_ms']:.1f} ms, always deferred "
+        f"{c['loss_always_deferred_ms']:.1f} ms.",
+        "",
+        "| shape | size | grid | triangles | est. px / triangle | forward ms | deferred ms | deferred ÷ forward "
+        "| forward gpu ms | deferred gpu ms |",
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in sorted(result["rows"], key=lambda r: r["pixels_per_triangle"]):
+        lines.append(f"| {r['shape']} | {r['size']} | {r['m']}×{r['n']} | {r['triangles']:,} | "
+                     f"{r['pixels_per_triangle']:.3g} | {r['forward_ms']:.2f} | {r['deferred_ms']:.2f} | "
+                     f"{r['ratio']:.2f} | {r['forward_gpu_ms'] or float('nan'):.2f} | "
+                     f"{r['deferred_gpu_ms'] or float('nan'):.2f} |")
+    lines += ["", "Rows sorted by the estimate; deferred ÷ forward < 1: deferred is faster.", ""]
+    return "\n".join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--frames", type=int, default=9)
+    parser.add_argument("--warmup", type=int, default=2)
+    parser.add_argument("--sizes", default="256,512,1024")
+    parser.add_argument("--grids", default="8,16,32,64,128,256,512")
+    parser.add_argument("--shapes", default="sphere,torus,flag")
+    parser.add_argument("--quick", action="store_true", help="a smoke run: 3 frames, two sizes, four grids")
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args()
+    if args.quick:
+        args.frames, args.sizes, args.grids = 3, "256,512", "8,32,128,512"
+    sizes = [int(s) for s in args.sizes.split(",")]
+    grids = [int(g) for g in args.grids.split(",")]
+    shapes = [s.strip() for s in args.shapes.split(",")]
+    started = time.perf_counter()
+    rows = []
+    with Renderer() as renderer:
+        for shape in shapes:
+            for size in sizes:
+                for m in grids:
+                    row = measure(renderer, shape, size, m, args.frames, args.warmup)
+                    rows.append(row)
+                    print(f"{shape} {size}² {row['m']}×{row['n']}: {row['pixels_per_triangle']:.3g} px/tri, "
+                          f"forward {row['forward_ms']:.2f} ms, deferred {row['deferred_ms']:.2f} ms "
+                          f"({row['ratio']:.2f})", file=sys.stderr)
+    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                if line.startswith("model name")), "unknown") if Path("/proc/cpuinfo").exists() else "unknown"
+    result = {"frames": args.frames, "warmup": args.warmup, "rows": rows, "crossover": crossover(rows),
+              "rule_threshold": path_choice.CROSSOVER_PIXELS_PER_TRIANGLE,
+              "environment": {"date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+                              "cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform(),
+                              "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS"),
+                              "seconds": round(time.perf_counter() - started, 1)}}
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "path_crossover.json").write_text(json.dumps(result, indent=1) + "\n")
+    (args.out / "path_crossover.md").write_text(report(result))
+    print(report(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
