@@ -107,10 +107,12 @@ bool surface_wrap(inout vec2 uv) {
 //
 // The other shapes: Newton on (u, v); the step solves r_u du + r_v dv − d dt = −(r − o) by
 // Cramer's rule, which leaves t out: du = −[q, r_v, d] / [r_u, r_v, d],
-// dv = −[r_u, q, d] / [r_u, r_v, d], q = r − o. SURFACE_RAY_STEPS steps (from a start
-// 0.003 off in u and v two reach float32 rounding, from 0.01 three:
-// tests/test_surface_glsl.py). A step is refused when it is not finite (the ray grazes the
-// surface, or r_u × r_v vanishes at the cone's apex), moves u or v by more than
+// dv = −[r_u, q, d] / [r_u, r_v, d], q = r − o. At most SURFACE_RAY_STEPS steps, fewer
+// when a step comes out below SURFACE_RAY_CONVERGED in u and v (float32 rounding: the
+// point reached is the answer, evaluated already). From a start 0.003 off in u and v
+// two steps reach float32 rounding, from 0.01 three (tests/test_surface_glsl.py), and
+// each costs an evaluation of the surface. A step is refused when it is not finite (the
+// ray grazes the surface, or r_u × r_v vanishes at the cone's apex), moves u or v by more than
 // SURFACE_RAY_MAX_STEP, or leaves the parameter domain, and so is the result when it ends
 // farther from the ray than it started.
 //
@@ -118,7 +120,10 @@ bool surface_wrap(inout vec2 uv) {
 // given uv. Otherwise uv is the refined point's (periodic parameters wrapped into [0, 1]).
 // world_normal = normalize(mat3(normal_matrix) · normal).
 #ifndef SURFACE_RAY_STEPS
-#define SURFACE_RAY_STEPS 2
+#define SURFACE_RAY_STEPS 3
+#endif
+#ifndef SURFACE_RAY_CONVERGED
+#define SURFACE_RAY_CONVERGED 1.2e-7
 #endif
 #ifndef SURFACE_RAY_MAX_STEP
 #define SURFACE_RAY_MAX_STEP 0.125
@@ -143,7 +148,9 @@ bool surface_newton(vec3 o, vec3 d, inout vec2 uv, out vec3 position, out vec3 n
         vec3 q = position - o;
         vec3 rv_d = cross(r_v, d);
         vec2 step = -vec2(dot(q, rv_d), dot(r_u, cross(q, d))) / dot(r_u, rv_d);
-        if (!(max(abs(step.x), abs(step.y)) <= SURFACE_RAY_MAX_STEP)) { ok = false; break; }
+        float size = max(abs(step.x), abs(step.y));
+        if (!(size <= SURFACE_RAY_MAX_STEP)) { ok = false; break; }
+        if (size <= SURFACE_RAY_CONVERGED) break;
         at += step;
         if (!surface_wrap(at)) { ok = false; break; }
         surface_geometry(at, position, r_u, r_v, normal);
