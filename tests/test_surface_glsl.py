@@ -58,6 +58,7 @@ SHAPE_CASES = {
 # works in model space, through the inverse of the model's linear part).
 MODEL = transforms.model_matrix([1.2, 0.8, 1.1], [0.3, 1.0, 0.2], 35.0, [0.4, -0.3, -2.0])
 NORMAL = transforms.normal_matrix(MODEL)
+MIRRORED = transforms.model_matrix([-0.9, 1.3, 0.7], [1.0, -0.4, 0.5], -70.0, [-1.0, 0.5, 3.0])   # det < 0
 IDENTITY = np.eye(4)
 
 
@@ -182,7 +183,8 @@ def test_the_kinds_are_surfaces_glsl_s():
     """Each shape's shading_kind is surfaces.glsl's SURFACE_<NAME>, one shape a kind, and
     surface_geometry / surface_wrap dispatch on every one of them."""
     text = (ROOT / "shaders_glsl" / "surfaces.glsl").read_text()
-    defined = {name.lower(): int(value) for name, value in re.findall(r"^#define SURFACE_(?!RAY_)(\w+) (\d+)$", text, re.M)}
+    defined = {name.lower(): int(value)
+               for name, value in re.findall(r"^#define SURFACE_(?!RAY_)(\w+) (\d+)$", text, re.M)}
     kinds = {name: cls.shading_kind for name, cls in SHAPES.items() if cls.shading_kind}
     assert defined.pop("none") == 0
     assert kinds == defined
@@ -248,27 +250,27 @@ def _domain(case: str, uv: np.ndarray) -> np.ndarray:
     return np.clip(uv, 0.0, 1.0)
 
 
-def _rays(case: str, count: int, seed: int):
+def _rays(case: str, count: int, seed: int, model: np.ndarray = MODEL):
     """World rays from eyes around the object toward random points of it, and the exact
     reference's first hit of each: (origin, direction, hit point, unit normal, (u, v),
     |cos| of the angle between ray and normal, the model-space ray)."""
     shape, rng = SHAPE_CASES[case], np.random.default_rng(seed)
     centre, radius = shape.bounding_sphere()
-    target = shape.position(*rng.random((count, 2)).T) @ MODEL[:3, :3].T + MODEL[:3, 3]
+    target = shape.position(*rng.random((count, 2)).T) @ model[:3, :3].T + model[:3, 3]
     around = rng.normal(size=(count, 3))
-    origin = (MODEL[:3, :3] @ centre + MODEL[:3, 3]) + 3.0 * radius * around / np.linalg.norm(around, axis=1)[:, None]
+    origin = (model[:3, :3] @ centre + model[:3, 3]) + 3.0 * radius * around / np.linalg.norm(around, axis=1)[:, None]
     direction = target - origin
     direction /= np.linalg.norm(direction, axis=1)[:, None]
-    inverse = np.linalg.inv(MODEL[:3, :3])
-    o, d = (origin - MODEL[:3, 3]) @ inverse.T, direction @ inverse.T
+    inverse = np.linalg.inv(model[:3, :3])
+    o, d = (origin - model[:3, 3]) @ inverse.T, direction @ inverse.T
     d /= np.linalg.norm(d, axis=1)[:, None]
     s, n, uv = shape.reference_hits(o, d, np.zeros(count), np.full(count, np.inf))
     assert np.isfinite(s).any(axis=1).all()      # every ray was aimed at a point of the surface
     first = np.argmax(np.isfinite(s), axis=1)
     rows = np.arange(count)
     s, n, uv = s[rows, first], n[rows, first], uv[rows, first]
-    hit = (o + s[:, None] * d) @ MODEL[:3, :3].T + MODEL[:3, 3]
-    normal = n @ NORMAL.T
+    hit = (o + s[:, None] * d) @ model[:3, :3].T + model[:3, 3]
+    normal = n @ transforms.normal_matrix(model).T
     normal /= np.linalg.norm(normal, axis=1)[:, None]
     return origin, direction, hit, normal, uv, np.abs(np.sum(normal * direction, axis=1)), (o, d)
 
@@ -308,13 +310,15 @@ def _uv_difference(case: str, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 START_ERROR = 0.003
 
 
+@pytest.mark.parametrize("model", ["model", "mirrored"])
 @pytest.mark.parametrize("case", SHAPE_CASES)
-def test_surface_on_ray_converges_to_the_exact_hit(checks, case):
+def test_surface_on_ray_converges_to_the_exact_hit(checks, case, model):
     shape = SHAPE_CASES[case]
-    origin, direction, hit, normal, uv_hit, cosine, _ = _rays(case, 3000, seed=11)
+    model = {"model": MODEL, "mirrored": MIRRORED}[model]
+    origin, direction, hit, normal, uv_hit, cosine, _ = _rays(case, 3000, seed=11, model=model)
     rng = np.random.default_rng(12)
     start = _domain(case, uv_hit + rng.uniform(-START_ERROR, START_ERROR, uv_hit.shape))
-    out = checks(shape, start, origin, direction, MODEL)
+    out = checks(shape, start, origin, direction, model)
     accepted = out["ray_uv"][:, 2] == 1.0
     keep = _conditioned(case, uv_hit, cosine)
     assert keep.sum() > 1500
@@ -330,14 +334,14 @@ def test_surface_on_ray_converges_to_the_exact_hit(checks, case):
     # of its exact hit, seen 54 EPS off), and so the reference's to what the point's
     # rounding turns it by (the point's error over the radius of curvature).
     refined = _f32(out["ray_uv"][:, :2])
-    expected = shape.normal(*refined.T) @ NORMAL.T
+    expected = shape.normal(*refined.T) @ transforms.normal_matrix(model).T
     expected /= np.linalg.norm(expected, axis=1)[:, None]
     np.testing.assert_allclose(out["world_normal"][:, :3], expected, rtol=0, atol=128 * EPS)
     normal_error = np.linalg.norm(out["world_normal"][:, :3] - normal, axis=1)
     assert normal_error[keep].max() <= 1024 * EPS, normal_error[keep].max() / EPS    # seen: 279 (cone)
     assert (_uv_difference(case, refined, uv_hit)[keep] <= 1e-4).all()
     # The start really was off: the refinement moved the points onto the rays.
-    before = np.linalg.norm(checks(shape, start)["position"][:, :3] @ MODEL[:3, :3].T + MODEL[:3, 3] - hit, axis=1)
+    before = np.linalg.norm(checks(shape, start)["position"][:, :3] @ model[:3, :3].T + model[:3, 3] - hit, axis=1)
     assert np.median(before / distance) > 1000 * EPS
     assert np.median(error[accepted & ~keep]) < 0.01 * np.median(before[accepted & ~keep] / distance[accepted & ~keep])
 
