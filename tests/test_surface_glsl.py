@@ -470,3 +470,81 @@ def test_surface_on_ray_crosses_the_mobius_band_s_seam(checks):
     expected /= np.linalg.norm(expected, axis=1)[:, None]
     np.testing.assert_allclose(out["world_normal"][:, :3], expected, rtol=0, atol=1024 * EPS)
     assert (np.sum(checks(shape, start)["normal"][:, :3] @ NORMAL.T * expected, axis=1) < 0).all()
+
+
+# Coarse grids (a deferred object's tessellation needs only its outline): the G-buffer's
+# start is the mesh's interpolated (u, v).
+COARSE_GRIDS = {"sphere": (32, 16), "torus": (48, 24), "spindle_torus": (48, 24), "cylinder": (32, 2),
+                "cone": (32, 2), "flat_cone": (32, 2), "plane": (2, 2), "mobius": (64, 4), "flag": (40, 2)}
+
+
+def _mesh_starts(case: str, rays: int = 48):
+    """Rays from an eye at 3.5 bounding radii through a square about the object, the first
+    hit of each on the shape's mesh on a coarse grid (vkpipe.surfaces.tessellate), and the
+    (u, v) the rasterizer interpolates there: (origin, direction, start (u, v), mesh hit t,
+    which rays hit the mesh)."""
+    import meshcast
+
+    from vkpipe import surfaces
+
+    shape = SHAPE_CASES[case]
+    mesh = surfaces.tessellate(shape, *COARSE_GRIDS[case])
+    triangles = mesh.indices.reshape(-1, 3)
+    corners = (mesh.positions.astype(np.float64) @ MODEL[:3, :3].T + MODEL[:3, 3])[triangles]
+    centre, radius = shape.bounding_sphere()
+    centre = MODEL[:3, :3] @ centre + MODEL[:3, 3]
+    eye = centre + 3.5 * radius * np.array([0.3, 0.5, 1.0]) / np.linalg.norm([0.3, 0.5, 1.0])
+    forward = (centre - eye) / np.linalg.norm(centre - eye)
+    right = np.cross(forward, [0.0, 1.0, 0.0])
+    right /= np.linalg.norm(right)
+    a, b = (g.reshape(-1, 1) for g in np.meshgrid(*2 * [np.linspace(-0.32, 0.32, rays)]))
+    direction = forward + a * right + b * np.cross(right, forward)
+    direction /= np.linalg.norm(direction, axis=1)[:, None]
+    origin = np.broadcast_to(eye, direction.shape)
+    best = np.full(len(direction), np.inf)
+    start = np.zeros((len(direction), 2))
+    for first in range(0, len(triangles), 256):
+        hit, t, b1, b2 = meshcast.moller_trumbore(origin, direction, corners[first:first + 256])
+        t = np.where(hit, t, np.inf)
+        k = np.argmin(t, axis=1)
+        rows = np.arange(len(direction))
+        nearer = t[rows, k] < best
+        uvs = mesh.uvs.astype(np.float64)[triangles[first + k[nearer]]]
+        w1, w2 = b1[rows, k][nearer, None], b2[rows, k][nearer, None]
+        start[nearer] = (1.0 - w1 - w2) * uvs[:, 0] + w1 * uvs[:, 1] + w2 * uvs[:, 2]
+        best[nearer] = t[rows, k][nearer]
+    return origin, direction, start, best, np.isfinite(best)
+
+
+@pytest.mark.parametrize("case", SHAPE_CASES)
+def test_surface_on_ray_from_a_coarse_mesh_s_interpolated_uv(checks, case):
+    """From the (u, v) a rasterizer interpolates on a coarse grid's triangles, silhouettes
+    included, the refined point is an exact hit of the ray (Surface.reference_roots), and
+    for all but a few rays the hit the mesh saw (the sphere: the first, as the reference
+    shades it)."""
+    shape = SHAPE_CASES[case]
+    origin, direction, start, mesh_t, on_mesh = _mesh_starts(case)
+    inverse = np.linalg.inv(MODEL[:3, :3])
+    o, d = (origin - MODEL[:3, 3]) @ inverse.T, direction @ inverse.T
+    stretch = np.linalg.norm(d, axis=1)
+    d /= stretch[:, None]
+    roots = shape.reference_roots(o, d, np.zeros(len(o)), np.full(len(o), np.inf))
+    rays = on_mesh & np.isfinite(roots).any(axis=1)
+    assert rays.sum() > 250
+    out = checks(shape, start[rays], origin[rays], direction[rays], MODEL)
+    accepted = out["ray_uv"][:, 2] == 1.0
+    assert accepted.mean() >= 0.99, accepted.mean()      # seen: 0.999 at worst (torus)
+    hits = (o[rays, None, :] + roots[rays, :, None] * d[rays, None, :]) @ MODEL[:3, :3].T + MODEL[:3, 3]
+    distance = np.linalg.norm(hits - origin[rays, None, :], axis=2)
+    error = np.linalg.norm(out["world_position"][:, None, :3] - hits, axis=2) / distance
+    nearest = np.nanargmin(np.where(np.isfinite(error), error, np.inf), axis=1)
+    error = error[np.arange(len(error)), nearest][accepted]
+    # Seen (EPS × the distance): median ≤ 1.8, 99 % within 11.2; a few silhouette rays
+    # far more (a grazing ray's Newton ends short of its hit).
+    assert np.median(error) <= 4 * EPS and np.percentile(error, 99) <= 32 * EPS, (np.median(error) / EPS,
+                                                                                  np.percentile(error, 99) / EPS)
+    expected = 0 if case == "sphere" else np.nanargmin(np.abs(roots[rays] - (mesh_t * stretch)[rays, None]), axis=1)
+    assert (nearest == expected)[accepted].mean() >= 0.99        # seen: all of them
+    start_error = np.abs(roots[rays] - (mesh_t * stretch)[rays, None])[np.arange(rays.sum()), nearest]
+    if case != "plane":         # the plane's mesh is the plane
+        assert np.median(start_error / distance[np.arange(rays.sum()), nearest]) > 500 * EPS   # the mesh was off
