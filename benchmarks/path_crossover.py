@@ -19,7 +19,8 @@ its slower path's median minus its faster one's where T picks the slower), and t
 range of T that loses at most 2 % more. It is written to
 benchmarks/results/path_crossover.json (everything, every frame time) and
 path_crossover.md (the tables). vkpipe.path_choice.CROSSOVER_PIXELS_PER_TRIANGLE
-holds the figure measured here.
+holds the figure measured here. The workloads W1–W3 (benchmarks/scenes/) are
+measured the same way and reported beside the fit (not in it).
 """
 from __future__ import annotations
 
@@ -41,7 +42,9 @@ RESULTS = ROOT / "benchmarks" / "results"
 from vkpipe import path_choice  # noqa: E402
 from vkpipe.matrices import camera_matrices, object_batch  # noqa: E402
 from vkpipe.renderer import Renderer  # noqa: E402
-from vkpipe.scene import parse_scene  # noqa: E402
+from vkpipe.scene import load_scene, parse_scene, scene_at  # noqa: E402
+
+WORKLOADS = ("w1_sphere", "w2_heavy", "w3_flag")     # benchmarks/scenes/, as the scene files say
 
 # Each shape about 60 % of the image high at fov 40°, lit by one point light.
 SHAPES = {
@@ -86,6 +89,39 @@ def measure(renderer: Renderer, shape: str, size: int, m: int, frames: int, warm
                     times[path]["gpu_ms"].append(stats["gpu_ms"])
     row = {"shape": shape, "size": size, "m": m, "n": max(1, m // 2), "triangles": 2 * m * max(1, m // 2),
            "pixels_per_triangle": round(estimate(scenes["forward"]), 4), "paths_taken": taken}
+    for path in scenes:
+        row[f"{path}_ms"] = round(statistics.median(times[path]["total_ms"]), 3)
+        row[f"{path}_gpu_ms"] = (round(statistics.median(times[path]["gpu_ms"]), 3)
+                                 if times[path]["gpu_ms"] else None)
+        row[f"{path}_frames_ms"] = times[path]["total_ms"]
+    row["ratio"] = round(row["deferred_ms"] / row["forward_ms"], 4)
+    return row
+
+
+def measure_workload(renderer: Renderer, name: str, frames: int, warmup: int) -> dict:
+    """A workload of benchmarks/scenes/ (W3 animated: frame i of the animation at step i)."""
+    path_file = ROOT / "benchmarks" / "scenes" / f"{name}.toml"
+    scenes = {path: load_scene(path_file, overrides=[f"image.path={path}"]) for path in ("forward", "deferred")}
+    times: dict = {path: {"total_ms": [], "gpu_ms": []} for path in scenes}
+    for i in range(warmup + frames):
+        order = ("forward", "deferred") if i % 2 == 0 else ("deferred", "forward")
+        for path in order:
+            scene = scenes[path] if scenes[path].animation is None else scene_at(scenes[path], i)
+            stats: dict = {}
+            renderer.render(scene, stats=stats)
+            if i >= warmup:
+                times[path]["total_ms"].append(stats["total_ms"])
+                if stats.get("gpu_ms") is not None:
+                    times[path]["gpu_ms"].append(stats["gpu_ms"])
+    scene = scenes["forward"]
+    camera = camera_matrices(scene)
+    batch = object_batch(scene.objects, scene.image.normal_transform)
+    estimates = [path_choice.pixels_per_triangle(o.shape, batch.model[i], camera, *o.tessellation,
+                                                 scene.image.width, scene.image.height)
+                 for i, o in enumerate(scene.objects) if o.tessellation != "auto"]
+    row = {"workload": name, "size": f"{scene.image.width}×{scene.image.height}",
+           "objects": len(scene.objects),
+           "pixels_per_triangle": round(statistics.median(estimates), 4) if estimates else None}
     for path in scenes:
         row[f"{path}_ms"] = round(statistics.median(times[path]["total_ms"]), 3)
         row[f"{path}_gpu_ms"] = (round(statistics.median(times[path]["gpu_ms"]), 3)
@@ -144,6 +180,16 @@ def report(result: dict) -> str:
                      f"{r['ratio']:.2f} | {r['forward_gpu_ms'] or float('nan'):.2f} | "
                      f"{r['deferred_gpu_ms'] or float('nan'):.2f} |")
     lines += ["", "Rows sorted by the estimate; deferred ÷ forward < 1: deferred is faster.", ""]
+    if result.get("workloads"):
+        lines += ["The workloads of `benchmarks/scenes/` (not in the fit), the same way:", "",
+                  "| workload | size | objects | est. px / triangle (median) | forward ms | deferred ms "
+                  "| deferred ÷ forward | forward gpu ms | deferred gpu ms |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in result["workloads"]:
+            lines.append(f"| {r['workload']} | {r['size']} | {r['objects']} | {r['pixels_per_triangle']:.3g} | "
+                         f"{r['forward_ms']:.2f} | {r['deferred_ms']:.2f} | {r['ratio']:.2f} | "
+                         f"{r['forward_gpu_ms'] or float('nan'):.2f} | {r['deferred_gpu_ms'] or float('nan'):.2f} |")
+        lines.append("")
     return "\n".join(lines)
 
 
@@ -154,11 +200,12 @@ def main() -> int:
     parser.add_argument("--sizes", default="256,512,1024")
     parser.add_argument("--grids", default="8,16,32,64,128,256,512")
     parser.add_argument("--shapes", default="sphere,torus,flag")
+    parser.add_argument("--workloads", default=",".join(WORKLOADS), help="benchmarks/scenes/ names ('' for none)")
     parser.add_argument("--quick", action="store_true", help="a smoke run: 3 frames, two sizes, four grids")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
     if args.quick:
-        args.frames, args.sizes, args.grids = 3, "256,512", "8,32,128,512"
+        args.frames, args.sizes, args.grids, args.workloads = 3, "256,512", "8,32,128,512", "w1_sphere"
     sizes = [int(s) for s in args.sizes.split(",")]
     grids = [int(g) for g in args.grids.split(",")]
     shapes = [s.strip() for s in args.shapes.split(",")]
@@ -173,9 +220,16 @@ def main() -> int:
                     print(f"{shape} {size}² {row['m']}×{row['n']}: {row['pixels_per_triangle']:.3g} px/tri, "
                           f"forward {row['forward_ms']:.2f} ms, deferred {row['deferred_ms']:.2f} ms "
                           f"({row['ratio']:.2f})", file=sys.stderr)
+        workloads = []
+        for name in [w for w in args.workloads.split(",") if w.strip()]:
+            row = measure_workload(renderer, name.strip(), args.frames, args.warmup)
+            workloads.append(row)
+            print(f"{name}: forward {row['forward_ms']:.2f} ms, deferred {row['deferred_ms']:.2f} ms "
+                  f"({row['ratio']:.2f})", file=sys.stderr)
     cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
                 if line.startswith("model name")), "unknown") if Path("/proc/cpuinfo").exists() else "unknown"
     result = {"frames": args.frames, "warmup": args.warmup, "rows": rows, "crossover": crossover(rows),
+              "workloads": workloads,
               "rule_threshold": path_choice.CROSSOVER_PIXELS_PER_TRIANGLE,
               "environment": {"date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
                               "cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform(),

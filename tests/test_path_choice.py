@@ -98,7 +98,10 @@ def test_paths_by_mode(path, samples, expected):
     assert [p == "deferred" for p in choice.paths] == expected
 
 
-def test_auto_is_the_default_and_picks_deferred_for_small_triangles_only():
+@pytest.mark.parametrize("threshold", [0.5, 4.0])
+def test_auto_is_the_default_and_picks_deferred_for_small_triangles_only(monkeypatch, threshold):
+    # The rule, whatever threshold was measured (path_choice.CROSSOVER_PIXELS_PER_TRIANGLE).
+    monkeypatch.setattr(path_choice, "CROSSOVER_PIXELS_PER_TRIANGLE", threshold)
     # The whole sphere at view depth 5: its area 4π covers about (f/5)²·π pixels
     # (Cauchy: a quarter of the area, projected), over m·n front-facing triangles.
     small_image = "[image]\nwidth = 64\nheight = 48\n"
@@ -106,8 +109,8 @@ def test_auto_is_the_default_and_picks_deferred_for_small_triangles_only():
     f = focal(scene)
     pixels = (f / 5.0) ** 2 * math.pi
     # The coarsest grid [2k, k] whose estimate is below a tenth of the threshold, and one 10× above.
-    fine = math.ceil(math.sqrt(pixels / (0.1 * CROSSOVER_PIXELS_PER_TRIANGLE) / 2.0))
-    coarse = max(2, math.floor(math.sqrt(pixels / (10.0 * CROSSOVER_PIXELS_PER_TRIANGLE) / 2.0)))
+    fine = math.ceil(math.sqrt(pixels / (0.1 * threshold) / 2.0))
+    coarse = max(2, math.floor(math.sqrt(pixels / (10.0 * threshold) / 2.0)))
     text = small_image + "[[object]]\nsurface = \"sphere\"\ntessellation = [{}, {}]\n"
     _, small = plan_paths(parse(text.format(2 * fine, fine)))
     _, large = plan_paths(parse(text.format(2 * coarse, coarse)))
@@ -195,7 +198,12 @@ def test_a_close_up_needs_fewer_triangles_deferred(name):
     assert 2 * dm * dn <= 0.75 * (2 * m * n)
 
 
-def test_the_path_is_decided_on_the_forward_grid_and_planning_is_stable():
+def test_the_measured_threshold_is_never_negative():
+    assert CROSSOVER_PIXELS_PER_TRIANGLE >= 0.0
+
+
+def test_the_path_is_decided_on_the_forward_grid_and_planning_is_stable(monkeypatch):
+    monkeypatch.setattr(path_choice, "CROSSOVER_PIXELS_PER_TRIANGLE", 2.0)
     body, eye, lookat = CLOSE_UPS["torus"]
     scene = view_scene(body, eye, lookat, "auto", size=(1920, 1080), tolerance=0.05)
     grids, first = plan_paths(scene)
@@ -206,7 +214,12 @@ def test_the_path_is_decided_on_the_forward_grid_and_planning_is_stable():
     batch = object_batch(scene.objects, scene.image.normal_transform)
     estimate = pixels_per_triangle(scene.objects[0].shape, batch.model[0], camera, m, n, 1920, 1080)
     assert first.pixels_per_triangle[0] == estimate
-    assert (first.paths[0] == "deferred") == (estimate < CROSSOVER_PIXELS_PER_TRIANGLE)
+    assert first.paths == ["deferred"] and estimate < 2.0
+    # The reduced grid has fewer triangles, hence more pixels each, past the threshold:
+    # the path stays the one chosen on the forward grid.
+    dm, dn = first.grids[0][:2]
+    reduced = pixels_per_triangle(scene.objects[0].shape, batch.model[0], camera, dm, dn, 1920, 1080)
+    assert dm * dn < m * n and reduced > 2.0
 
 
 def test_fixed_grids_are_kept():

@@ -48,8 +48,12 @@ __all__ = ["CROSSOVER_PIXELS_PER_TRIANGLE", "PATHS", "PathChoice", "choose_paths
 
 PATHS = ("forward", "deferred")
 # Below this many estimated pixels per triangle (on the forward grid) "auto" shades an
-# eligible object deferred. Measured on lavapipe: benchmarks/path_crossover.py.
-CROSSOVER_PIXELS_PER_TRIANGLE = 0.35
+# eligible object deferred. Measured on lavapipe (benchmarks/path_crossover.py,
+# benchmarks/results/path_crossover.md): with the present shading pass deferred is
+# slower than forward at every measured point down to 0.085 pixels per triangle but a
+# few within the noise, so the threshold that loses the least frame time is 0: "auto"
+# draws forward, and "deferred" is chosen by name.
+CROSSOVER_PIXELS_PER_TRIANGLE = 0.0
 # Samples per direction of the surface-area quadrature (midpoints; the built-in shapes'
 # areas come out within 0.1 % of their closed forms).
 _AREA_SAMPLES = (96, 48)
