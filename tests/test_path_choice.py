@@ -259,6 +259,31 @@ def test_the_deferred_grid_keeps_the_outline_within_the_tolerance(renderer, view
         assert worst >= 0.25 * tolerance      # the outline sized the grid: no great slack
 
 
+@pytest.mark.parametrize("name", sorted(CLOSE_UPS))
+def test_the_interior_of_a_reduced_grid_is_shaded_exactly(renderer, name):
+    """The interior is held to INTERIOR_FACTOR tolerances only: the deferred pass's
+    refinement along each pixel's ray still lands on the exact surface from there,
+    so away from the outline the render matches the exact reference to a level."""
+    from vkpipe.compare import silhouette_band, to_uint8
+    from vkpipe.reference import trace_scene
+
+    body, eye, lookat = CLOSE_UPS[name]
+    forward, _ = plan_paths(view_scene(body, eye, lookat, "forward"))
+    _, deferred = plan_paths(view_scene(body, eye, lookat, "deferred"))
+    m, n = deferred.grids[0][:2]
+    assert (m + 1) * (n + 1) < (forward[0][0] + 1) * (forward[0][1] + 1)
+    scene = view_scene(body, eye, lookat, "deferred", tessellation=f"[{m}, {n}]")
+    scene = dataclasses.replace(scene, image=dataclasses.replace(scene.image, alpha=True))
+    image = renderer.render(scene)
+    reference = trace_scene(view_scene(body, eye, lookat, "forward"), 1)
+    covered = image[..., 3] >= 128
+    interior = (covered & reference.centre_mask & ~silhouette_band(covered | reference.centre_mask)
+                & ~silhouette_band(reference.centre_mask))
+    diff = np.abs(image[..., :3].astype(int) - to_uint8(reference.centre).astype(int)).max(axis=2)[interior]
+    assert interior.sum() > 20_000
+    assert diff.max() <= 1 and diff.mean() <= 0.002, (diff.max(), diff.mean())
+
+
 def test_the_outline_band_follows_the_seams():
     from vkpipe.screen_error import surface_sides
     from vkpipe.shapes import SHAPES

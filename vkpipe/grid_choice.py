@@ -28,6 +28,9 @@ INTERIOR_FACTOR = 4.0
 # The outline rule evaluates every sample of every object (no pruning): past this many
 # deferred objects of one surface in a frame they keep their forward grids.
 OUTLINE_OBJECTS = 512
+# Rounds of the outline rule (each a grid checked against its own cells: outline_grids).
+ROUNDS = 3
+BISECTIONS = 6            # ... then of a bisection on the grid's scale where no round passes
 MESH = "mesh"                           # the reason of a shape that brings its own triangles
 
 # (m, n, reason, estimated error in pixels or None): reason "fixed", "auto",
@@ -206,10 +209,39 @@ def _outline_choice(surface, models: np.ndarray, view: np.ndarray, frame, tol: f
             m, n = tessellation._optimal_grids(0.125 * c[:, 0], 0.125 * c[:, 1], 0.125 * c[:, 2], tol, mmin, nmin)
             return np.where(good, m, m0), np.where(good, n, n0)
 
-        m1, n1 = solve(coefficients(m0, n0))
-        m2, n2 = solve(coefficients(m1, n1))
-        check = coefficients(m2, n2)
-        error = tessellation.error_bound_px((check[:, 0], check[:, 1], check[:, 2]), m2, n2, 1.0)
-        keep = ((error <= tol * (1.0 + 1e-9)) & ((m2 + 1.0) * (n2 + 1.0) < (m0 + 1.0) * (n0 + 1.0))
-                & (forward[:, 3] > 0.0) & np.isfinite(error))
-    return [(int(m2[k]), int(n2[k]), float(error[k])) if keep[k] else None for k in range(len(models))]
+        def passes(m, n):
+            check = coefficients(m, n)
+            error = tessellation.error_bound_px((check[:, 0], check[:, 1], check[:, 2]), m, n, 1.0)
+            return (error <= tol * (1.0 + 1e-9)) & np.isfinite(error), error
+
+        # Rounds from the forward grid; each grid is checked against its own cells, and the
+        # cheapest that passes is kept.
+        best_m, best_n, best_error = m0.copy(), n0.copy(), np.full(len(models), np.nan)
+        m, n = m0, n0
+        first = None
+        for _ in range(ROUNDS):
+            m, n = solve(coefficients(m, n))
+            ok, error = passes(m, n)
+            first = (m, n, ok) if first is None else first
+            better = ok & ((m + 1.0) * (n + 1.0) < (best_m + 1.0) * (best_n + 1.0))
+            best_m, best_n = np.where(better, m, best_m), np.where(better, n, best_n)
+            best_error = np.where(better, error, best_error)
+        # Where the first round's grid fails its check, bisect on the grid's scale between
+        # it and the best grid so far (the forward one if none passed): the cheapest scale
+        # whose grid passes.
+        lost = ~first[2]
+        if lost.any():
+            low = np.minimum(1.0, np.maximum(first[0] / m0, first[1] / n0))
+            high = np.maximum(best_m / m0, best_n / n0)
+            for _ in range(BISECTIONS):
+                mid = np.sqrt(low * high)
+                m, n = np.maximum(mmin, np.ceil(m0 * mid)), np.maximum(nmin, np.ceil(n0 * mid))
+                ok, error = passes(m, n)
+                ok &= lost
+                take = ok & ((m + 1.0) * (n + 1.0) < (best_m + 1.0) * (best_n + 1.0))
+                best_m, best_n = np.where(take, m, best_m), np.where(take, n, best_n)
+                best_error = np.where(take, error, best_error)
+                high, low = np.where(ok, mid, high), np.where(ok, low, mid)
+        keep = np.isfinite(best_error) & (forward[:, 3] > 0.0)
+    return [(int(best_m[k]), int(best_n[k]), float(best_error[k])) if keep[k] else None
+            for k in range(len(models))]
