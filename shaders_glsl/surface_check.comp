@@ -1,10 +1,11 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
 // surfaces.glsl evaluated for a buffer of samples, so tests/test_surface_glsl.py can hold
-// the GLSL against numpy's float64 surfaces: per sample, surface_geometry at its (u, v)
-// and surface_on_ray from that (u, v) along its world-space ray. The surface is the
-// pipeline's SURFACE_KIND with ObjectData's surface_shape, phase and matrices (binding 1,
-// as the shading passes read them); binding 2 holds the samples, read and written.
+// the GLSL against numpy's float64 surfaces: per sample, surface_geometry at its (u, v),
+// surface_on_ray from that (u, v) along its world-space ray, and surface_uv_at of its
+// point. The surface is the pipeline's SURFACE_KIND with ObjectData's surface_shape, phase
+// and matrices (binding 1, as the shading passes read them); binding 2 holds the samples,
+// read and written.
 #include "common.glsl"
 #include "surfaces.glsl"
 layout(local_size_x = 64) in;
@@ -20,6 +21,8 @@ struct SurfaceSample {
     vec4 ray_uv;          // out: surface_on_ray's uv (xy), z = 1 where it returned true
     vec4 world_position;  // out: surface_on_ray's
     vec4 world_normal;
+    vec4 point;           // in: xyz = a world-space point on the surface
+    vec4 point_uv;        // out: surface_uv_at(point) (xy)
 };
 
 layout(std430, set = 0, binding = 2) buffer Samples { SurfaceSample samples[]; };
@@ -39,4 +42,5 @@ void main() {
     samples[k].ray_uv = vec4(uv, ok ? 1.0 : 0.0, 0.0);
     samples[k].world_position = vec4(world_position, 0.0);
     samples[k].world_normal = vec4(world_normal, 0.0);
+    samples[k].point_uv = vec4(surface_uv_at(samples[k].point.xyz), 0.0, 0.0);
 }

@@ -47,6 +47,11 @@ float surface_wrap_unit(float t) {
     return t - floor(t);
 }
 
+// u = atan(y, x) / 2π in [0, 1] of a point (0 on the z axis, where it has none).
+float surface_azimuth(vec3 q) {
+    return q.x != 0.0 || q.y != 0.0 ? surface_wrap_unit(atan(q.y, q.x) / SURFACE_TWO_PI) : 0.0;
+}
+
 // A bounded parameter: false outside [0, 1] by more than float32 noise, else clamped into it.
 #define SURFACE_DOMAIN_SLACK 1e-5
 bool surface_unit_interval(inout float t) {
@@ -83,6 +88,22 @@ void surface_geometry(vec2 uv, out vec3 position, out vec3 r_u, out vec3 r_v, ou
         position = r_u = r_v = vec3(0.0);
         normal = vec3(0.0, 0.0, 1.0);
     }
+}
+
+// The (u, v) of a model-space point on the surface, in closed form (the inverse of r;
+// Surface.reference_geometry's): a start for surface_on_ray from a point alone, e.g. a
+// pixel's depth. Periodic u in [0, 1]; where u is free (the sphere's poles, the cone's
+// apex, the axis) it is 0. A point off the surface gets the (u, v) of a point nearby.
+vec2 surface_uv(vec3 position) {
+    vec4 shape = object.surface_shape;
+    if (SURFACE_KIND == SURFACE_SPHERE) return sphere_uv(position);
+    if (SURFACE_KIND == SURFACE_TORUS) return torus_uv(position, shape);
+    if (SURFACE_KIND == SURFACE_CYLINDER) return cylinder_uv(position, shape);
+    if (SURFACE_KIND == SURFACE_CONE) return cone_uv(position, shape);
+    if (SURFACE_KIND == SURFACE_PLANE) return plane_uv(position, shape);
+    if (SURFACE_KIND == SURFACE_MOBIUS) return mobius_uv(position, shape);
+    if (SURFACE_KIND == SURFACE_FLAG) return flag_uv(position, shape);
+    return vec2(0.0);
 }
 
 // Periodic parameters into [0, 1] (the Möbius band's u with its half twist, the sphere's
@@ -134,6 +155,11 @@ bool surface_wrap(inout vec2 uv) {
 #ifndef SURFACE_INVERSE_MODEL
 #define SURFACE_INVERSE_MODEL inverse(mat3(object.model))
 #endif
+
+// surface_uv of a world-space point (the model's inverse applied first).
+vec2 surface_uv_at(vec3 world_position) {
+    return surface_uv(SURFACE_INVERSE_MODEL * (world_position - object.model[3].xyz));
+}
 
 // Newton from uv along the model-space ray o + t d (|d| = 1); on false, position and
 // normal are the surface's at the given uv, which is left as it is.

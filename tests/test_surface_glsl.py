@@ -39,7 +39,7 @@ SURFACE_KIND_ID = gpu_layout.SURFACE_CONSTANTS.ids["SURFACE_KIND"]
 # surface_check.comp's SurfaceSample (std430: ten vec4).
 SAMPLE = np.dtype([(name, "<f4", 4) for name in (
     "query", "origin", "direction", "position", "r_u", "r_v", "normal", "ray_uv",
-    "world_position", "world_normal")])
+    "world_position", "world_normal", "point", "point_uv")])
 
 # Every built-in parametric shape, with parameters off their defaults; the phase of the
 # flag is large, as an animation's grows (shading_values reduces it).
@@ -151,12 +151,15 @@ def object_block(shape, model: np.ndarray = IDENTITY) -> np.ndarray:
 
 
 def evaluate(renderer, shape, uv: np.ndarray, origin: np.ndarray | None = None,
-             direction: np.ndarray | None = None, model: np.ndarray = IDENTITY) -> np.ndarray:
-    """surface_check.comp's samples for (u, v) (N, 2) and the world rays (N, 3 each)."""
+             direction: np.ndarray | None = None, model: np.ndarray = IDENTITY,
+             point: np.ndarray | None = None) -> np.ndarray:
+    """surface_check.comp's samples for (u, v) (N, 2), the world rays (N, 3 each) and
+    world points (N, 3)."""
     samples = np.zeros(len(uv), SAMPLE)
     samples["query"][:, :2] = uv
     samples["origin"][:, :3] = 0.0 if origin is None else origin
     samples["direction"][:, :3] = [0.0, 0.0, 1.0] if direction is None else direction
+    samples["point"][:, :3] = 0.0 if point is None else point
     check = SurfaceCheck(renderer.device, shape.shading_kind)
     try:
         return check.run(object_block(shape, model), samples)
@@ -167,8 +170,8 @@ def evaluate(renderer, shape, uv: np.ndarray, origin: np.ndarray | None = None,
 @pytest.fixture(scope="module")
 def checks(renderer):
     """run(shape, uv, origin, direction, model): surface_check.comp's samples."""
-    def run(shape, uv, origin=None, direction=None, model=IDENTITY):
-        return evaluate(renderer, shape, np.asarray(uv, np.float32), origin, direction, model)
+    def run(shape, uv, origin=None, direction=None, model=IDENTITY, point=None):
+        return evaluate(renderer, shape, np.asarray(uv, np.float32), origin, direction, model, point)
     return run
 
 
@@ -548,3 +551,41 @@ def test_surface_on_ray_from_a_coarse_mesh_s_interpolated_uv(checks, case):
     start_error = np.abs(roots[rays] - (mesh_t * stretch)[rays, None])[np.arange(rays.sum()), nearest]
     if case != "plane":         # the plane's mesh is the plane
         assert np.median(start_error / distance[np.arange(rays.sum()), nearest]) > 500 * EPS   # the mesh was off
+
+
+# -- surface_uv ----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("case", SHAPE_CASES)
+def test_surface_uv_is_the_inverse_of_r(checks, case):
+    """surface_uv_at of world points r(u, v) (through MODEL): a (u, v) whose r is the point,
+    and where r is one-to-one the (u, v) itself, to the point's rounding over |r_u|, |r_v|;
+    of the exact reference's hits, the (u, v) of Surface.reference_geometry."""
+    shape = SHAPE_CASES[case]
+    uv = np.concatenate([_special_points(), np.random.default_rng(51).random((3000, 2))])
+    point = shape.position(*uv.T) @ MODEL[:3, :3].T + MODEL[:3, 3]
+    out = checks(shape, uv, model=MODEL, point=point)
+    back = out["point_uv"][:, :2].astype(np.float64)
+    centre, radius = shape.bounding_sphere()
+    size = radius + np.linalg.norm(centre) + np.linalg.norm(MODEL[:3, 3])
+    # Seen: 16 EPS × the size.
+    np.testing.assert_allclose(shape.position(*back.T), shape.position(*uv.T), rtol=0, atol=64 * EPS * size)
+    # The parameters back, where r is one-to-one (not at the sphere's poles, the cone's
+    # apex, the band's seam u = 1 ≡ 0 with v turned over, where the spindle torus
+    # crosses itself).
+    r_u, r_v = (np.linalg.norm(r, axis=1) for r in shape.derivatives(*uv.T))
+    one_to_one = (r_u > 1e-3) & (r_v > 1e-3)
+    if case == "mobius":
+        one_to_one &= uv[:, 0] < 1.0
+    elif case == "spindle_torus":
+        one_to_one &= np.abs(shape.R + shape.r * np.cos(2 * np.pi * uv[:, 1])) > 0.1 * shape.r
+    du, dv = np.abs(_turns(back[:, 0] - uv[:, 0])), np.abs(back[:, 1] - uv[:, 1])
+    if "torus" in case:
+        dv = np.abs(_turns(back[:, 1] - uv[:, 1]))
+    elif case in ("plane", "flag"):
+        du = np.abs(back[:, 0] - uv[:, 0])
+    # Seen: 20 EPS × the size over |r_u| or |r_v|.
+    assert (du * r_u <= 64 * EPS * size)[one_to_one].all() and (dv * r_v <= 64 * EPS * size)[one_to_one].all()
+    origin, direction, hit, _, uv_hit, cosine, _ = _rays(case, 2000, seed=52)
+    out = checks(shape, uv_hit, model=MODEL, point=hit)
+    keep = _conditioned(case, uv_hit, cosine)
+    assert (_uv_difference(case, out["point_uv"][:, :2].astype(np.float64), uv_hit)[keep] <= 1e-5).all()

@@ -15,6 +15,10 @@ void cone_geometry(vec2 uv, vec4 shape, out vec3 position, out vec3 r_u, out vec
     normal = vec3(height * a, R) * inversesqrt(height * height + R * R);
 }
 
+vec2 cone_uv(vec3 q, vec4 shape) {
+    return vec2(surface_azimuth(q), q.z / shape.y + 0.5);
+}
+
 bool cone_wrap(inout vec2 uv) {
     uv.x = surface_wrap_unit(uv.x);
     return surface_unit_interval(uv.y);

@@ -12,6 +12,10 @@ void cylinder_geometry(vec2 uv, vec4 shape, out vec3 position, out vec3 r_u, out
     r_v = vec3(0.0, 0.0, height);
 }
 
+vec2 cylinder_uv(vec3 q, vec4 shape) {
+    return vec2(surface_azimuth(q), q.z / shape.y + 0.5);
+}
+
 bool cylinder_wrap(inout vec2 uv) {
     uv.x = surface_wrap_unit(uv.x);
     return surface_unit_interval(uv.y);

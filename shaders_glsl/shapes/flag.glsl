@@ -12,6 +12,10 @@ void flag_geometry(vec2 uv, vec4 shape, float phase, out vec3 position, out vec3
     r_v = vec3(0.0, shape.y, 0.0);
 }
 
+vec2 flag_uv(vec3 q, vec4 shape) {
+    return vec2(q.x / shape.x, q.y / shape.y);
+}
+
 bool flag_wrap(inout vec2 uv) {
     return surface_unit_interval(uv.x) && surface_unit_interval(uv.y);
 }

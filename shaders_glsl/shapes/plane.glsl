@@ -11,6 +11,10 @@ void plane_geometry(vec2 uv, vec4 shape, out vec3 position, out vec3 r_u, out ve
     normal = vec3(0.0, 1.0, 0.0);
 }
 
+vec2 plane_uv(vec3 q, vec4 shape) {
+    return vec2(q.x / shape.x + 0.5, 0.5 - q.z / shape.y);
+}
+
 bool plane_wrap(inout vec2 uv) {
     return surface_unit_interval(uv.x) && surface_unit_interval(uv.y);
 }

@@ -45,6 +45,11 @@ bool sphere_on_ray(vec3 o, vec3 d, vec4 shape, float max_step, inout vec2 uv, ou
     return true;
 }
 
+// (u, v) of a point on (or near: radially projected) the sphere.
+vec2 sphere_uv(vec3 q) {
+    return vec2(surface_azimuth(q), atan(length(q.xy), q.z) / SURFACE_PI);
+}
+
 bool sphere_wrap(inout vec2 uv) {
     if (uv.y < 0.0) uv = vec2(uv.x + 0.5, -uv.y);
     else if (uv.y > 1.0) uv = vec2(uv.x + 0.5, 2.0 - uv.y);

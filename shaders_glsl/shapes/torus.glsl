@@ -15,6 +15,19 @@ void torus_geometry(vec2 uv, vec4 shape, out vec3 position, out vec3 r_u, out ve
     normal = (rho < 0.0 ? -1.0 : 1.0) * vec3(a.x * b.x, a.y * b.x, b.y);
 }
 
+// (u, v) of a point on the torus: its azimuth and its angle about the tube's centre
+// circle there; or, on the part of a self-intersecting torus where ρ < 0 (past the axis),
+// the opposite azimuth with ρ = −|q.xy|: the tube whose distance from the point is nearer r.
+vec2 torus_uv(vec3 q, vec4 shape) {
+    float R = shape.x, r = shape.y;
+    float rho = length(q.xy);
+    bool past_axis = abs(length(vec2(rho + R, q.z)) - r) < abs(length(vec2(rho - R, q.z)) - r);
+    float u = surface_azimuth(q);
+    return past_axis
+        ? vec2(surface_wrap_unit(u + 0.5), surface_wrap_unit(atan(q.z, -rho - R) / SURFACE_TWO_PI))
+        : vec2(u, surface_wrap_unit(atan(q.z, rho - R) / SURFACE_TWO_PI));
+}
+
 bool torus_wrap(inout vec2 uv) {
     uv = vec2(surface_wrap_unit(uv.x), surface_wrap_unit(uv.y));
     return true;
