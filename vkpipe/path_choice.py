@@ -43,8 +43,8 @@ from .grid_choice import OUTSIDE_FRUSTUM, Grid, outline_grids
 from .matrices import CameraMatrices, ObjectBatch
 from .shading import MODELS
 
-__all__ = ["CROSSOVER_PIXELS_PER_TRIANGLE", "PATHS", "PathChoice", "choose_paths", "eligible",
-           "pixels_per_triangle", "surface_area"]
+__all__ = ["CROSSOVER_PIXELS_PER_TRIANGLE", "PATHS", "PathChoice", "choose_paths", "eligible", "estimates",
+           "estimates_of", "pixels_per_triangle", "surface_area"]
 
 PATHS = ("forward", "deferred")
 # Below this many estimated pixels per triangle (on the forward grid) "auto" shades an
@@ -92,19 +92,46 @@ def surface_area(shape, linear: np.ndarray) -> float:
     return _area(shape, np.ascontiguousarray(np.asarray(linear, np.float64)[:3, :3]).tobytes())
 
 
+_IDENTITY = np.eye(3).tobytes()
+
+
+def estimates(shapes: Sequence, models: np.ndarray, camera: CameraMatrices, grids: Sequence[tuple[int, int]],
+              width: int, height: int) -> np.ndarray:
+    """(K,) the estimated on-screen pixels per triangle facing the camera (module notes)
+    of K objects: their shapes, model matrices (K, 4, 4) and grids (m, n). All at once:
+    a linear part that is a rotation times a uniform scale s (the common case) scales the
+    shape's own area by s²; any other is integrated (cached by shape and linear part)."""
+    count = len(shapes)
+    models = np.asarray(models, np.float64).reshape(count, 4, 4)
+    by_id: dict[int, tuple] = {}
+    for shape in shapes:
+        if id(shape) not in by_id:
+            centre, _ = shape.bounding_sphere()
+            by_id[id(shape)] = (np.asarray(centre, np.float64), _area(shape, _IDENTITY))
+    centres = np.array([by_id[id(shape)][0] for shape in shapes], np.float64).reshape(count, 3)
+    areas = np.array([by_id[id(shape)][1] for shape in shapes], np.float64)
+    linear = models[:, :3, :3]
+    with np.errstate(all="ignore"):
+        gram = np.einsum("kji,kjl->kil", linear, linear)
+        s2 = np.trace(gram, axis1=1, axis2=2) / 3.0
+        similar = np.all(np.abs(gram - s2[:, None, None] * np.eye(3)) <= 1e-9 * s2[:, None, None], axis=(1, 2))
+        areas = areas * s2
+        for row in np.flatnonzero(~similar).tolist():
+            areas[row] = surface_area(shapes[row], linear[row])
+        world = np.einsum("kij,kj->ki", linear, centres) + models[:, :3, 3]
+        depth = -(world @ camera.view[2, :3] + camera.view[2, 3])
+        scale = camera.pixels_per_unit / depth
+        pixels = np.minimum(scale * scale * areas / 4.0, float(width) * float(height))
+        triangles = np.maximum(1.0, np.array([m * n for m, n in grids], np.float64).reshape(count))
+        result = pixels / triangles
+    # The eye inside or behind the centre, or a value that overflows: large on screen.
+    return np.where((depth > 0.0) & np.isfinite(result), result, np.inf)
+
+
 def pixels_per_triangle(shape, model: np.ndarray, camera: CameraMatrices, m: int, n: int,
                         width: int, height: int) -> float:
-    """The estimated on-screen pixels per triangle facing the camera (module notes)."""
-    model = np.asarray(model, np.float64)
-    centre, _ = shape.bounding_sphere()
-    world = model[:3, :3] @ np.asarray(centre, np.float64) + model[:3, 3]
-    depth = -(camera.view[2, :3] @ world + camera.view[2, 3])
-    if not depth > 0.0:
-        return math.inf          # the eye inside or behind: large on screen
-    scale = camera.pixels_per_unit / depth
-    with np.errstate(all="ignore"):
-        pixels = min(scale * scale * surface_area(shape, model[:3, :3]) / 4.0, float(width) * float(height))
-    return float(pixels / max(1, m * n)) if math.isfinite(pixels) else math.inf
+    """The estimate of ``estimates`` for one object."""
+    return float(estimates([shape], np.asarray(model, np.float64)[None], camera, [(m, n)], width, height)[0])
 
 
 def choose_paths(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectBatch,
@@ -114,23 +141,41 @@ def choose_paths(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectB
     path = getattr(image, "path", "auto")
     count = len(scene.objects)
     paths = ["forward"] * count
-    estimates: list[float | None] = [None] * count
+    estimate: list[float | None] = [None] * count
     if path == "forward" or (path == "auto" and image.samples > 1):
-        return PathChoice(paths, list(grids), estimates)
+        return PathChoice(paths, list(grids), estimate)
+    # Eligibility by material and shape class (many objects share both).
+    known: dict = {}
+    rows = []
     for row, (obj, shape, grid) in enumerate(zip(scene.objects, shapes, grids)):
-        if grid[2] == OUTSIDE_FRUSTUM or not eligible(obj, shape, MODELS.get(obj.material.shading)):
+        if grid[2] == OUTSIDE_FRUSTUM:
             continue
-        if path == "deferred":
+        key = (id(obj.material), type(shape))
+        able = known.get(key)
+        if able is None:
+            able = known[key] = eligible(obj, shape, MODELS.get(obj.material.shading))
+        if able:
+            rows.append(row)
+    if path == "deferred":
+        for row in rows:
             paths[row] = "deferred"
-            continue
-        estimate = pixels_per_triangle(shape, batch.model[row], camera, grid[0], grid[1],
-                                       image.width, image.height)
-        estimates[row] = estimate
-        if estimate < CROSSOVER_PIXELS_PER_TRIANGLE:
-            paths[row] = "deferred"
+    elif rows:
+        values = estimates_of(scene, camera, shapes, batch, grids, rows)
+        for row, value in zip(rows, values.tolist()):
+            estimate[row] = value
+            if value < CROSSOVER_PIXELS_PER_TRIANGLE:
+                paths[row] = "deferred"
     reduce = [row for row in range(count) if paths[row] == "deferred"
               and scene.objects[row].tessellation == "auto" and grids[row][2] in ("auto", "budget")]
     grids = list(grids)
     if reduce:
         outline_grids(scene, camera, shapes, batch, reduce, grids)
-    return PathChoice(paths, grids, estimates)
+    return PathChoice(paths, grids, estimate)
+
+
+def estimates_of(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectBatch, grids: Sequence,
+                 rows: list[int]) -> np.ndarray:
+    """``estimates`` for these rows of the scene's objects, on their grids."""
+    index = np.asarray(rows, np.intp)
+    return estimates([shapes[row] for row in rows], batch.model[index], camera,
+                     [(grids[row][0], grids[row][1]) for row in rows], scene.image.width, scene.image.height)
