@@ -23,6 +23,7 @@ class ObjectStats(_ObjectStatsRequired, total=False):
     """One object's entry of ``stats["objects"]`` (a plain dict at run time)."""
     evaluated_on: str             # "vertex", "compute" or "host" (drawn objects only)
     path: str                     # "deferred" where shaded by the deferred pass (vkpipe/deferred.py)
+    pixels_per_triangle: float    # a deferred object's estimate by the path rule (vkpipe/path_choice.py)
     triangles_drawn: int          # what cluster culling kept (only where it dropped some)
 
 

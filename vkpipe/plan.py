@@ -19,11 +19,11 @@ from typing import Sequence
 
 import numpy as np
 
-from . import clusters, evaluation, folding, gpu_layout, surfaces
+from . import clusters, evaluation, folding, gpu_layout, path_choice, surfaces
 from .errors import SceneError
 from .frame_stats import ObjectStats
 from .gpu_layout import PASS_COLOUR, SURFACE_CONSTANTS, TEXTURE_CHECKER, TEXTURE_IMAGE, TEXTURE_NONE
-from .grid_choice import OUTSIDE_FRUSTUM, Grid, choose_grids
+from .grid_choice import OUTSIDE_FRUSTUM, choose_grids
 from .matrices import REVERSED_DEPTH_MODES, CameraMatrices, Memo, ObjectBatch, camera_matrices, object_batch
 from .scene import MAX_LIGHTS, Scene
 from .shading import MODELS
@@ -134,25 +134,6 @@ def image_path(scene: Scene) -> str:
     return getattr(scene.image, "path", "auto")
 
 
-def deferred_fragment(obj, shape, model) -> str | None:
-    """The deferred shading pass's fragment stage of an object that can be drawn deferred:
-    opaque, a shading model with one, a shape with an exact device surface, perspective
-    texture coordinates. None otherwise."""
-    if model is None:
-        return None
-    fragment = model.deferred_fragment
-    material = obj.material
-    if (fragment is None or getattr(shape, "shading_kind", 0) == 0 or material.opacity < 1.0
-            or material.interpolation == "affine"):
-        return None
-    return fragment
-
-
-def deferred_wanted(scene: Scene, obj, shape, model) -> bool:
-    """Whether an eligible object goes deferred: ``path = "deferred"``; "auto" draws forward."""
-    return image_path(scene) == "deferred"
-
-
 class Planner:
     """``plan(scene)`` per frame. Holds what planning memoizes across frames (the
     camera and object matrices, pipeline constants) and decides constant folding,
@@ -191,8 +172,10 @@ class Planner:
         batch = self.object_matrices.get(transform_key, lambda: object_batch(objects, image.normal_transform))
         shapes = [obj.shape for obj in objects]     # made once per object (scene.SceneObject.shape)
         grids = choose_grids(scene, camera, shapes, batch)
+        # Which objects the deferred pass shades, and their grids (vkpipe/path_choice.py).
+        paths = path_choice.choose_paths(scene, camera, shapes, batch, grids)
         translucency = MODES[image.transparency]
-        items, per_object = self._items(scene, camera, batch, shapes, grids, translucency)
+        items, per_object = self._items(scene, camera, batch, shapes, paths, translucency)
         object_data = _object_data(items, batch, camera)
         deferred = [item for item in items if item.deferred_program is not None]
         opaque = [item for item in items if not item.translucent and item.deferred_program is None]
@@ -206,8 +189,9 @@ class Planner:
                          opaque=opaque, translucent=translucent, object_data=object_data,
                          frame_data=frame_data(scene, camera), objects=per_object, deferred=deferred)
 
-    def _items(self, scene: Scene, camera: CameraMatrices, batch: ObjectBatch, shapes, grids: list[Grid],
-               translucency: Translucency) -> tuple[list[DrawItem], list[ObjectStats]]:
+    def _items(self, scene: Scene, camera: CameraMatrices, batch: ObjectBatch, shapes,
+               paths: path_choice.PathChoice, translucency: Translucency
+               ) -> tuple[list[DrawItem], list[ObjectStats]]:
         frame_constants = self.folding.frame_constants(scene, camera.window_to_world)
         animated = _animated_shapes(scene)
         directional = sum(1 << i for i, light in enumerate(scene.lights) if light.position is None)
@@ -217,11 +201,10 @@ class Planner:
         specializations: dict = {}
         translucent_specializations: dict = {}
         deferred_specializations: dict = {}
-        path = image_path(scene)
         programs: dict = {}
         per_object: list[ObjectStats] = []
         items: list[DrawItem] = []
-        for row, (obj, shape, (m, n, reason, error_px)) in enumerate(zip(scene.objects, shapes, grids)):
+        for row, (obj, shape, (m, n, reason, error_px)) in enumerate(zip(scene.objects, shapes, paths.grids)):
             visible = reason != OUTSIDE_FRUSTUM
             gridded = shape.gridded
             triangles = 2 * m * n if gridded else shape.triangle_count
@@ -276,9 +259,11 @@ class Planner:
                                      key_path=f"object[{obj.index}].material.shading")
                 program = programs[program_key] = model.program(program_key[1])
             deferred_program = None
-            shading_model = MODELS.get(material.shading)
-            fragment = None if path == "forward" else deferred_fragment(obj, shape, shading_model)
-            if fragment is not None and deferred_wanted(scene, obj, shape, shading_model):
+            if paths.paths[row] == "deferred":
+                estimate = paths.pixels_per_triangle[row]
+                if estimate is not None and math.isfinite(estimate):
+                    stats["pixels_per_triangle"] = round(estimate, 4)
+                fragment = MODELS[material.shading].deferred_fragment
                 deferred_program = (DEFERRED_VERTEX, fragment)
                 kind = shape.shading_kind
                 deferred = deferred_specializations.get((id(specialization), kind))
