@@ -8,11 +8,14 @@
 //   surface_geometry(uv, position, r_u, r_v, normal): model space; normal is unit and
 //     points as the shape's Surface.normal (outward on closed surfaces), closed forms
 //     where r_u × r_v vanishes (sphere poles, cone apex).
-//   surface_on_ray(origin, direction, uv, world_position, world_normal): Newton steps on
-//     (u, v) from uv toward the point where the world-space ray origin + t·direction
-//     (direction of unit length) meets the surface; see below.
+//   surface_on_ray(origin, direction, uv, world_position, world_normal): from uv, the
+//     point where the world-space ray origin + t·direction (direction of unit length)
+//     meets the surface (the sphere's exact hit, Newton steps on (u, v) for the others),
+//     or false; see below.
+//   surface_uv(position), surface_uv_at(world_position): the (u, v) of a point on the
+//     surface in closed form, a start for surface_on_ray from a point alone.
 //
-// tests/test_surface_glsl.py runs both through surface_check.comp against numpy.
+// tests/test_surface_glsl.py runs them through surface_check.comp against numpy.
 #ifndef SURFACES_GLSL
 #define SURFACES_GLSL
 
