@@ -8,39 +8,62 @@
 #include "position.glsl"
 #include "surfaces.glsl"
 #include "shade.glsl"
+#include "gbuffer.glsl"
 
-// (u, v, tag, window depth) per pixel (gbuffer.frag); tag = ±(object index + 1), 0: empty.
 layout(set = 2, binding = 0) uniform sampler2D gbuffer;
 
 layout(location = 0) out vec4 out_color;
 
-// uv's change toward the neighbour at pixel + offset, or from the one at pixel − offset,
-// of the same object (0 where neither is): one texel's step of the texture lookup.
-// A jump of more than half the domain is a periodic seam, wrapped.
-vec2 uv_step(ivec2 pixel, ivec2 offset, vec2 uv, float tag) {
-    ivec2 last = textureSize(gbuffer, 0) - 1;
-    vec4 ahead = texelFetch(gbuffer, clamp(pixel + offset, ivec2(0), last), 0);
-    vec4 behind = texelFetch(gbuffer, clamp(pixel - offset, ivec2(0), last), 0);
-    vec2 step = abs(ahead.z) == tag ? ahead.xy - uv : abs(behind.z) == tag ? uv - behind.xy : vec2(0.0);
-    return step - round(step);
+// The ray from the eye through a window position (any depth of it: the same ray).
+vec3 pixel_ray(vec3 eye, vec2 window) {
+    return normalize(window_world_position(vec3(window, 0.5)) - eye);
+}
+
+// How uv changes from this pixel to the next one right (.xy) and up (.zw), where the
+// neighbouring pixels' rays meet the surface's tangent plane at P (normal N): the
+// texture's mip level, from the surface's own derivatives r_u, r_v.
+vec4 uv_gradients(vec3 eye, vec3 P, vec3 N, vec2 uv) {
+    vec3 position, r_u, r_v, normal;
+    surface_geometry(uv, position, r_u, r_v, normal);
+    mat3 linear = mat3(object.model);
+    r_u = linear * r_u;
+    r_v = linear * r_v;
+    // (du, dv) of a step dP within the tangent plane: the least-squares solution of
+    // r_u du + r_v dv = dP (exact for dP in the plane of r_u and r_v).
+    float uu = dot(r_u, r_u), uv_ = dot(r_u, r_v), vv = dot(r_v, r_v);
+    float det = uu * vv - uv_ * uv_;
+    float height = dot(P - eye, N);
+    vec3 dx = pixel_ray(eye, gl_FragCoord.xy + vec2(1.0, 0.0));
+    vec3 dy = pixel_ray(eye, gl_FragCoord.xy + vec2(0.0, 1.0));
+    vec3 step_x = eye + dx * (height / dot(dx, N)) - P;
+    vec3 step_y = eye + dy * (height / dot(dy, N)) - P;
+    vec2 gx = vec2(vv * dot(r_u, step_x) - uv_ * dot(r_v, step_x), uu * dot(r_v, step_x) - uv_ * dot(r_u, step_x));
+    vec2 gy = vec2(vv * dot(r_u, step_y) - uv_ * dot(r_v, step_y), uu * dot(r_v, step_y) - uv_ * dot(r_u, step_y));
+    return vec4(gx, gy) / det;
 }
 
 void main() {
-    ivec2 pixel = ivec2(gl_FragCoord.xy);
-    vec4 texel = texelFetch(gbuffer, pixel, 0);
-    float tag = object.texture_params.x + 1.0;
-    if (abs(texel.z) != tag) discard;
-    // The pixel's ray, through the point the visibility pass rasterized.
+    uint word = packUnorm4x8(texelFetch(gbuffer, ivec2(gl_FragCoord.xy), 0));
+    if (gbuffer_tag(word) != deferred_tag()) discard;      // another object's pixel, or none
     vec3 eye = eye_position();
-    vec3 direction = normalize(window_world_position(vec3(gl_FragCoord.xy, texel.w)) - eye);
-    vec2 uv = texel.xy;
+    vec2 start = gbuffer_uv(word), uv = start;
+    vec3 direction = pixel_ray(eye, gl_FragCoord.xy);
     vec3 P, N;
-    surface_on_ray(eye, direction, uv, P, N);
-    if (texel.z < 0.0) N = -N;
+    bool front = gbuffer_front(word);
+    // Near a silhouette the ray's two roots close in, and the refinement may reach the side
+    // the rasterizer did not see (the normal then faces the other way): the start instead.
+    if (surface_on_ray(eye, direction, uv, P, N) && (dot(N, direction) < 0.0) != front) {
+        uv = start;
+        vec3 position, r_u, r_v, normal;
+        surface_geometry(uv, position, r_u, r_v, normal);
+        P = (object.model * vec4(position, 1.0)).xyz;
+        N = normalize(mat3(object.normal_matrix) * normal);
+    }
+    if (!front) N = -N;
     vec3 texture_rgb = vec3(1.0);
     if (TEXTURE_MODE == TEXTURE_IMAGE) {
-        texture_rgb = texture_colour_at(uv, uv_step(pixel, ivec2(1, 0), texel.xy, tag),
-                                        uv_step(pixel, ivec2(0, 1), texel.xy, tag));
+        vec4 gradients = uv_gradients(eye, P, N, uv);
+        texture_rgb = texture_colour_at(uv, gradients.xy, gradients.zw);
     } else if (TEXTURE_MODE == TEXTURE_CHECKER) {
         texture_rgb = checker_colour(uv);
     }

@@ -27,6 +27,8 @@ DEFERRED_SHAPES = sorted(name for name, shape in SHAPES.items() if shape.shading
 # INTERIOR_OUTLIERS of the pixels (checker square edges and image texels that the
 # exact (u, v) puts on the other side of a boundary; the npr silhouette band's edge).
 INTERIOR_LEVELS = 7
+# Where both paths are exact (a plane) single pixels may round to the other 8-bit level.
+ROUNDING = 0.01 / 255
 INTERIOR_OUTLIERS = 0.03
 
 
@@ -78,7 +80,7 @@ def test_deferred_is_at_least_as_close_to_the_exact_reference_as_forward(rendere
                                           ref.coverage > 0, flip=False)["mean_abs"] for p in ("forward", "deferred"))
         # The same triangles cover the same pixels: only the shading differs.
         assert np.array_equal(found["forward"][..., 3], found["deferred"][..., 3])
-        assert deferred <= forward, (grid, forward * 255, deferred * 255)
+        assert deferred <= forward + ROUNDING, (grid, forward * 255, deferred * 255)
         if shading == "phong" and name in ("sphere", "torus"):
             # Curved all over, where the normals' interpolation is most of the error: the
             # exact normals remove much of it (the silhouettes' error remains).
@@ -87,6 +89,20 @@ def test_deferred_is_at_least_as_close_to_the_exact_reference_as_forward(rendere
 
 def scene_files() -> list[str]:
     return sorted(p.name for p in SCENES.glob("*.toml"))
+
+
+# normals-model.toml is the known failure of normals transformed by the model matrix: both
+# paths draw it (from the same normal matrix), deferred no closer.
+@pytest.mark.parametrize("name", [name for name in scene_files() if name not in ("msaa.toml", "normals-model.toml")])
+def test_every_test_scene_is_at_least_as_close_to_the_reference_deferred(renderer, name):
+    path = SCENES / name
+    ref = trace_scene(load_scene(path, ["image.alpha=true"]), 1)
+    errors = []
+    for mode in ("forward", "deferred"):
+        image = renderer.render(load_scene(path, [f"image.path={mode}", "image.alpha=true"]))
+        errors.append(image_errors(image[..., :3], ref.image[..., :3], image[..., 3] >= 128, ref.coverage > 0,
+                                   flip=False)["mean_abs"])
+    assert errors[1] <= errors[0] + ROUNDING, [e * 255 for e in errors]
 
 
 @pytest.mark.parametrize("name", scene_files())

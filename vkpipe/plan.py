@@ -30,6 +30,7 @@ from .shading import MODELS
 from .transparency import MODES, Translucency
 
 DEFERRED_VERTEX = "fullscreen.vert"     # the deferred shading pass's vertex stage: one full-screen triangle
+MAX_DEFERRED = 127       # deferred objects a frame (the G-buffer's tags, gbuffer.glsl): the rest go forward
 TEXTURE_MODES = {None: TEXTURE_NONE, "checker": TEXTURE_CHECKER}   # anything else is a file: TEXTURE_IMAGE
 # One step of a UNORM depth format: the depth peel's tolerance (stored depth is rounded).
 DEPTH_STEPS = {"d16": 1.0 / 65535, "d24": 1.0 / 16777215}
@@ -178,6 +179,9 @@ class Planner:
         items, per_object = self._items(scene, camera, batch, shapes, paths, translucency)
         object_data = _object_data(items, batch, camera)
         deferred = [item for item in items if item.deferred_program is not None]
+        # Each deferred object's G-buffer tag (shaders_glsl/gbuffer.glsl): ObjectData.texture_params.w.
+        gpu_layout.words(object_data, "texture_params", "texture_params")[
+            [item.slot for item in deferred], 3] = np.arange(1, len(deferred) + 1, dtype=np.float32)
         opaque = [item for item in items if not item.translucent and item.deferred_program is None]
         translucent = [item for item in items if item.translucent]
         if deferred:
@@ -201,6 +205,7 @@ class Planner:
         specializations: dict = {}
         translucent_specializations: dict = {}
         deferred_specializations: dict = {}
+        deferred_count = 0
         programs: dict = {}
         per_object: list[ObjectStats] = []
         items: list[DrawItem] = []
@@ -259,7 +264,8 @@ class Planner:
                                      key_path=f"object[{obj.index}].material.shading")
                 program = programs[program_key] = model.program(program_key[1])
             deferred_program = None
-            if paths.paths[row] == "deferred":
+            if paths.paths[row] == "deferred" and deferred_count < MAX_DEFERRED:
+                deferred_count += 1
                 estimate = paths.pixels_per_triangle[row]
                 if estimate is not None and math.isfinite(estimate):
                     stats["pixels_per_triangle"] = round(estimate, 4)
@@ -324,34 +330,46 @@ def _object_data(items: list[DrawItem], batch: ObjectBatch, camera: CameraMatric
     return data
 
 
-_CUBE = np.array([(x, y, z, 1.0) for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)])
-
-
 def _screen_rects(items: list[DrawItem], shapes, batch: ObjectBatch, camera: CameraMatrices,
                   width: int, height: int) -> None:
-    """Each item's ``screen_rect``: the pixels of the window rectangle that hold the projected
-    corners of the cube around its world bounding sphere, a pixel wider each side; the whole
-    window where a corner is not in front of the eye."""
-    world_to_window = np.linalg.inv(camera.window_to_world)
+    """Each item's ``screen_rect``: the pixels of the window rectangle that holds its world
+    bounding sphere's projection (bounded by the planes through the eye tangent to the
+    sphere), a pixel wider each side; the whole window where the sphere reaches the eye's
+    plane."""
     rows = np.asarray([item.row for item in items], np.intp)
     model = batch.model[rows]
     spheres = [shapes[row].bounding_sphere() for row in rows.tolist()]
     centres = np.array([centre for centre, _ in spheres], np.float64).reshape(len(rows), 3)
     world = np.einsum("nij,nj->ni", model[:, :3, :3], centres) + model[:, :3, 3]
     radii = np.array([radius for _, radius in spheres], np.float64) * batch.largest_scale[rows]
-    corners = _CUBE[None, :, :].repeat(len(rows), axis=0)
-    corners[:, :, :3] = world[:, None, :] + radii[:, None, None] * _CUBE[None, :, :3]
-    window = corners @ world_to_window.T                  # (N, 8, 4)
-    w = window[..., 3]
+    view = world @ camera.view[:3, :3].T + camera.view[:3, 3]        # the camera looks down -z
+    depth = -view[:, 2]
+    # Window position of the view-space direction (x, y, -1): x and y separately.
+    view_to_window = np.linalg.inv(camera.view @ camera.window_to_world)
+
+    def window(axis: int, slopes: np.ndarray) -> np.ndarray:
+        points = np.zeros(slopes.shape + (4,))
+        points[..., axis], points[..., 2], points[..., 3] = slopes, -1.0, 1.0
+        projected = points @ view_to_window.T
+        return projected[..., axis] / projected[..., 3]
+
+    limits = []
     with np.errstate(all="ignore"):
-        x, y = window[..., 0] / w, window[..., 1] / w
-    behind = ~(w > 1e-9).all(axis=1)
-    for item, back, xs, ys in zip(items, behind.tolist(), x, y):
-        if back:
+        square = depth * depth - radii * radii
+        for axis in (0, 1):
+            c = view[:, axis]
+            root = np.sqrt(np.maximum(c * c + square, 0.0))
+            # The tangent lines' slopes c'/d of the circle (c, d), radius r, seen from the origin.
+            slopes = np.stack([(c * depth - radii * root) / square, (c * depth + radii * root) / square], axis=1)
+            limits.append(np.sort(window(axis, slopes), axis=1))
+    near = ~(square > 1e-12 * depth * depth) | ~(depth > 0)
+    for index, item in enumerate(items):
+        (x_low, x_high), (y_low, y_high) = limits[0][index], limits[1][index]
+        if near[index] or not np.isfinite([x_low, x_high, y_low, y_high]).all():
             item.screen_rect = (0, 0, width, height)
             continue
-        x0, x1 = int(max(0, math.floor(xs.min()) - 1)), int(min(width, math.ceil(xs.max()) + 1))
-        y0, y1 = int(max(0, math.floor(ys.min()) - 1)), int(min(height, math.ceil(ys.max()) + 1))
+        x0, x1 = int(max(0, math.floor(x_low) - 1)), int(min(width, math.ceil(x_high) + 1))
+        y0, y1 = int(max(0, math.floor(y_low) - 1)), int(min(height, math.ceil(y_high) + 1))
         item.screen_rect = (x0, y0, max(x0, x1), max(y0, y1))
 
 

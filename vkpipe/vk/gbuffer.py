@@ -1,12 +1,16 @@
-"""The deferred path's G-buffer (vkpipe/deferred.py): one RGBA32F colour image of the
+"""The deferred path's G-buffer (vkpipe/deferred.py): one R32_UINT colour image of the
 frame's size, single-sample, written by the visibility pass and read texel for texel
 by the shading pass through one sampling descriptor set (layout set 2).
 
-Each texel holds (u, v, tag, window depth) of the nearest deferred surface: the
-interpolated texture coordinates, ±(object index + 1) (negative on a back face; 0
-where no deferred object is) and gl_FragCoord.z (shaders_glsl/gbuffer.frag). The
-frame's own depth image is the pass's depth attachment. Made for a size and kept until
-the next size or the renderer's close: 16 bytes a pixel.
+Each texel is one word (shaders_glsl/gbuffer.glsl): the nearest deferred object's tag
+(its place among the frame's deferred objects + 1, at most MAX_TAGS; 0 where none is),
+whether it shows its back face, and its interpolated (u, v) to 12 bits each, where the
+shading pass starts the exact surface's refinement. No depth: the pixel's ray is known
+without it. On llvmpipe the shading pass's fetch of a texel with two or more channels,
+and a wider attachment in the visibility pass, each cost about what the shading they
+save (measured with RGBA32F, RG32_UINT and RGBA16_UINT). The frame's own depth image is
+the pass's depth attachment. Made for a size and kept until the next size or the
+renderer's close: 4 bytes a pixel.
 """
 from __future__ import annotations
 
@@ -17,8 +21,8 @@ from .pipeline import DescriptorLayout
 from .texture import Sampler
 from .transparency import COLOR, _PassImages, _require
 
-GBUFFER_FORMAT = vk.VK_FORMAT_R32G32B32A32_SFLOAT
-GBUFFER_CLEAR = (0.0, 0.0, 0.0, 0.0)     # tag 0: no deferred object
+GBUFFER_FORMAT = vk.VK_FORMAT_R8G8B8A8_UNORM
+GBUFFER_CLEAR = (0.0, 0.0, 0.0, 0.0)     # all bits 0 (tag 0: no deferred object)
 
 
 class GBuffer(_PassImages):
