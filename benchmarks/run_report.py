@@ -112,6 +112,8 @@ def markdown(report: dict) -> str:
                 ratio = report["ratios"]["cpu"].get(w, {}).get(peer)
                 row.append("–" if ratio is None else f"{ratio:.2f}")
             lines.append("| " + " | ".join(row) + " |")
+    others = [p for p in peers if p not in VKPIPE_ENTRIES]
+    if others and len(others) < len(peers):
         lines += entries_table(report, workloads, others)
         lines += ["", "CPU ms per frame: " + "; ".join(
             f"{SHORT_NAMES.get(p, p)} " + " / ".join(
@@ -169,8 +171,8 @@ def entries_table(report: dict, workloads: list[str], others: list[str]) -> list
     """Each vkpipe entry (the default path and each forced one) ÷ each other entry, wall
     and CPU, with the targets marked."""
     entries = report["ratios"].get("entries", {})
-    if len(entries) < 2 and not any(p in PEER_TARGETS for p in others):
-        return []
+    if not entries or (list(entries) == ["vkpipe"] and not any(p in PEER_TARGETS for p in others)):
+        return []        # the tables above say it all
     lines = ["", "Each vkpipe path ÷ each peer, same run: wall-time ratio of the medians (CPU-time "
                  "ratio in brackets; targets: ≤ 0.9 against moderngl and wgpu; against "
                  "moderngl-const W2 ≤ 0.7 and W3 ≤ 0.8):", "",
