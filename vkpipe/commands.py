@@ -75,10 +75,10 @@ def deferred_draws(plan: FramePlan, meshes: Sequence[MeshBuffers], texture_sets:
             shade = states[key] = PipelineState(
                 vertex_shader=item.deferred_program[0], fragment_shader=item.deferred_program[1],
                 color_format=color_format, depth_format=vk.VK_FORMAT_UNDEFINED, cull="none", depth_test=False,
-                depth_write=False, specialization=item.specialization, vertex_input=False)
+                depth_write=False, samples=base.samples, specialization=item.specialization, vertex_input=False)
         slot = item.slot
         gbuffer.append(Draw(meshes[slot], state, texture_sets[slot], slot, item.clusters))
-        shading.append(ShadeDraw(shade, texture_sets[slot], slot, item.screen_rect))
+        shading.append(ShadeDraw(shade, texture_sets[slot], slot, item.screen_rect, base.samples))
     return gbuffer, shading
 
 

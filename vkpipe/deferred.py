@@ -17,8 +17,13 @@ Three passes, recorded in front of the frame's own pass (``around(inner)``):
 3. the frame's own pass (forward, oit, peel), loading that colour and depth instead
    of clearing them: the objects drawn forward and every translucent one on top.
 
-Single-sample only: ``path = "deferred"`` with MSAA is refused by the plan. The
-G-buffer is kept for the last size (16 bytes a pixel) until the next size or close.
+With MSAA (``samples = 4``) the G-buffer and the frame's depth are multisampled, the
+visibility pass writes each covered sample, and the shading pass shades every sample on
+its own ray (instance s of the triangle writes sample s: gl_SampleMask, no device
+feature needed), then the frame's pass resolves the samples as forward's do: the
+silhouettes are antialiased as forward's, the shading is supersampled. ("auto" keeps
+MSAA frames forward: vkpipe/path_choice.py.) The G-buffer is kept for the last size and
+samples (4 bytes a sample) until the next size or close.
 """
 from __future__ import annotations
 
@@ -52,17 +57,17 @@ class DeferredPass(Pass):
 
     def _gbuffer(self, context: RecordContext, frame: Frame) -> GBuffer:
         target = frame.target
-        if self.gbuffer is None or self.gbuffer.key != (target.width, target.height):
+        if self.gbuffer is None or self.gbuffer.key != (target.width, target.height, target.samples):
             context.wait_idle()
             self.close()
             self.gbuffer = GBuffer(context.device, context.layout, context.pass_sampler, target.width,
-                                   target.height)
+                                   target.height, target.samples)
         return self.gbuffer
 
     def record(self, context: RecordContext, cmd, frame: Frame) -> None:
         gbuffer = self._gbuffer(context, frame)
         target = frame.target
-        forget_uses(gbuffer.image, target.color, target.depth)
+        forget_uses(*(image for image in (gbuffer.image, target.color, target.depth, target.resolve) if image))
         use(cmd, gbuffer.image, COLOR_TARGET)
         use(cmd, target.depth, DEPTH_TARGET)
         begin_rendering(cmd, target.width, target.height, [attachment(gbuffer.image, GBUFFER_CLEAR)],
@@ -74,7 +79,8 @@ class DeferredPass(Pass):
         begin_rendering(cmd, target.width, target.height, [attachment(target.color, frame.clear_color)])
         context.shade(cmd, frame.shading, gbuffer.sampling_set)
         vk.vkCmdEndRendering(cmd)
-        if frame.opaque or frame.translucent:
+        # (With MSAA the frame's own pass resolves the samples, so it always runs.)
+        if frame.opaque or frame.translucent or target.resolve is not None:
             self.inner.record(context, cmd, dataclasses.replace(frame, clear_color=None, clear_depth=None))
 
     def recording_key(self, frame: Frame) -> Hashable | None:

@@ -47,6 +47,7 @@ class ShadeDraw:
     texture_set: object
     slot: int
     rect: tuple[int, int, int, int]
+    instances: int = 1             # one per sample with MSAA (deferred.glsl)
 
 
 @dataclass(eq=False)
@@ -285,7 +286,7 @@ class RecordContext:
             scissor[0].offset.x, scissor[0].offset.y = x0, y0
             scissor[0].extent.width, scissor[0].extent.height = x1 - x0, y1 - y0
             lib.vkCmdSetScissor(cmd, 0, 1, scissor)
-            lib.vkCmdDraw(cmd, 3, 1, 0, 0)
+            lib.vkCmdDraw(cmd, 3, draw.instances, 0, 0)
 
     def composite(self, cmd, program: tuple[str, str], color_format: int, blend: str, mode: int, source_set,
                   second_set=None) -> None:

@@ -104,6 +104,10 @@ COMPOSITE_PROGRAM = ("fullscreen.vert", "composite.frag")
 AOV_FRAGMENT = "aov.frag"
 """The AOV pass's fragment stage (vkpipe/aov_pass.py), drawn after surface.vert's textured variant."""
 
+MULTISAMPLED_FOLDER = "multisampled"
+MULTISAMPLED_DEFINE = "MULTISAMPLED"
+"""Folder of ``spirv/`` and preprocessor name of the deferred shading pass's MSAA variants."""
+
 GBUFFER_FRAGMENT = "gbuffer.frag"
 """The deferred path's visibility pass (vkpipe/deferred.py), drawn after surface.vert's textured variant;
 its shading pass is fullscreen.vert with each model's ``deferred_fragment``."""
@@ -162,6 +166,11 @@ def spirv_targets() -> tuple[SpirvTarget, ...]:
     targets += [_target(stage) for stage in COMPOSITE_PROGRAM + (AOV_FRAGMENT,) + compute_kernels()
                 + (SURFACE_CHECK_KERNEL, GBUFFER_FRAGMENT)]
     targets += [_target(model.deferred_fragment) for model in MODELS.values() if model.deferred_fragment]
+    # The deferred shading pass with MSAA (per sample): its stages again with -DMULTISAMPLED.
+    targets += [SpirvTarget(f"{GLSL_FOLDER}/{stage}", f"{SPIRV_FOLDER}/{MULTISAMPLED_FOLDER}/{stage}.spv",
+                            (MULTISAMPLED_DEFINE,))
+                for stage in ("fullscreen.vert",) + tuple(m.deferred_fragment for m in MODELS.values()
+                                                          if m.deferred_fragment)]
     targets.append(_target("surface.vert", (TEXTURED_DEFINE,)))    # the AOV pass's vertex stage
     return tuple({target.output: target for target in targets}.values())
 

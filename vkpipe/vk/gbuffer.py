@@ -1,5 +1,5 @@
-"""The deferred path's G-buffer (vkpipe/deferred.py): one R32_UINT colour image of the
-frame's size, single-sample, written by the visibility pass and read texel for texel
+"""The deferred path's G-buffer (vkpipe/deferred.py): one colour image of the frame's
+size and samples (multisampled with MSAA: one word per sample), written by the visibility pass and read texel for texel
 by the shading pass through one sampling descriptor set (layout set 2).
 
 Each texel is one word (shaders_glsl/gbuffer.glsl): the nearest deferred object's tag
@@ -29,15 +29,16 @@ class GBuffer(_PassImages):
     """The G-buffer image of one size and its sampling set (``image``, ``sampling_set``)."""
 
     def __init__(self, device: Device, layout: DescriptorLayout, sampler: Sampler, width: int,
-                 height: int) -> None:
+                 height: int, samples: int = 1) -> None:
         super().__init__(device, layout, sampler)
-        self.key = (width, height)
+        self.key = (width, height, samples)
         _require(device, GBUFFER_FORMAT,
                  vk.VK_FORMAT_FEATURE_COLOR_ATTACHMENT_BIT | vk.VK_FORMAT_FEATURE_SAMPLED_IMAGE_BIT,
                  'path = "deferred" (the G-buffer)')
         try:
             self.image = self._image(width, height, GBUFFER_FORMAT,
-                                     vk.VK_IMAGE_USAGE_COLOR_ATTACHMENT_BIT | vk.VK_IMAGE_USAGE_SAMPLED_BIT, COLOR)
+                                     vk.VK_IMAGE_USAGE_COLOR_ATTACHMENT_BIT | vk.VK_IMAGE_USAGE_SAMPLED_BIT, COLOR,
+                                     samples=samples)
             self.sampling_set = self._sampling_set(self.image)
         except BaseException:
             self.close()
