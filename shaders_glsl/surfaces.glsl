@@ -12,8 +12,11 @@
 //     point where the world-space ray origin + t·direction (direction of unit length)
 //     meets the surface (the sphere's exact hit, Newton steps on (u, v) for the others),
 //     or false; see below.
+//   surface_hit(origin, direction, world_point, uv, world_position, world_normal): the
+//     same from a point near the surface on the ray (a pixel's rasterized point)
+//     instead of a (u, v), by cheaper means where a shape has them.
 //   surface_uv(position), surface_uv_at(world_position): the (u, v) of a point on the
-//     surface in closed form, a start for surface_on_ray from a point alone.
+//     surface in closed form.
 //
 // tests/test_surface_glsl.py runs them through surface_check.comp against numpy.
 #ifndef SURFACES_GLSL
@@ -192,6 +195,45 @@ bool surface_newton(vec3 o, vec3 d, inout vec2 uv, out vec3 position, out vec3 n
         position = start_position;
         normal = start_normal;
     }
+    return ok;
+}
+
+// surface_hit(origin, direction, world_point, uv, world_position, world_normal): as
+// surface_on_ray, from a point near the surface on the ray (the pixel's rasterized point,
+// from a depth buffer) instead of a (u, v). The sphere: its exact hit nearer the point, no
+// trigonometry ((u, v) by atan only when read); the plane: its exact hit; the flag: Newton
+// on t alone (x, y are linear in t), SURFACE_FLAG_STEPS steps of one sine and cosine
+// (one reaches float32 rounding from a 40 × 2 grid's point; 0: the flag at the point's
+// (u, v), no refinement, ~1500 EPS off the ray there); the others: surface_uv of the point,
+// then surface_on_ray's Newton. Refused (false): the surface at the point's (u, v) (the
+// sphere: the point projected onto it).
+#ifndef SURFACE_FLAG_STEPS
+#define SURFACE_FLAG_STEPS 1
+#endif
+
+bool surface_hit(vec3 origin, vec3 direction, vec3 world_point, out vec2 uv, out vec3 world_position,
+                 out vec3 world_normal) {
+    mat3 inverse_linear = SURFACE_INVERSE_MODEL;
+    vec3 translation = object.model[3].xyz;
+    vec3 o = inverse_linear * (origin - translation);
+    vec3 d = normalize(inverse_linear * direction);
+    vec3 p = inverse_linear * (world_point - translation);
+    vec4 shape = object.surface_shape;
+    vec3 position, normal, r_u, r_v;
+    bool ok;
+    if (SURFACE_KIND == SURFACE_SPHERE) {
+        ok = sphere_hit(o, d, p, shape, SURFACE_RAY_MAX_STEP, uv, position, normal);
+    } else if (SURFACE_KIND == SURFACE_PLANE) {
+        ok = plane_hit(o, d, p, shape, uv, position, normal);
+    } else if (SURFACE_KIND == SURFACE_FLAG) {
+        ok = flag_hit(o, d, p, shape, object.params.z, SURFACE_FLAG_STEPS, SURFACE_RAY_MAX_STEP, uv,
+                      position, r_u, r_v, normal);
+    } else {
+        uv = surface_uv(p);
+        ok = surface_newton(o, d, uv, position, normal);
+    }
+    world_position = (object.model * vec4(position, 1.0)).xyz;
+    world_normal = normalize(mat3(object.normal_matrix) * normal);
     return ok;
 }
 

@@ -39,7 +39,7 @@ SURFACE_KIND_ID = gpu_layout.SURFACE_CONSTANTS.ids["SURFACE_KIND"]
 # surface_check.comp's SurfaceSample (std430: ten vec4).
 SAMPLE = np.dtype([(name, "<f4", 4) for name in (
     "query", "origin", "direction", "position", "r_u", "r_v", "normal", "ray_uv",
-    "world_position", "world_normal", "point", "point_uv")])
+    "world_position", "world_normal", "point", "point_uv", "hit_uv", "hit_position", "hit_normal")])
 
 # Every built-in parametric shape, with parameters off their defaults; the phase of the
 # flag is large, as an animation's grows (shading_values reduces it).
@@ -187,7 +187,7 @@ def test_the_kinds_are_surfaces_glsl_s():
     surface_geometry / surface_wrap dispatch on every one of them."""
     text = (ROOT / "shaders_glsl" / "surfaces.glsl").read_text()
     defined = {name.lower(): int(value)
-               for name, value in re.findall(r"^#define SURFACE_(?!RAY_)(\w+) (\d+)$", text, re.M)}
+               for name, value in re.findall(r"^#define SURFACE_([A-Z]+) (\d+)$", text, re.M)}
     kinds = {name: cls.shading_kind for name, cls in SHAPES.items() if cls.shading_kind}
     assert defined.pop("none") == 0
     assert kinds == defined
@@ -589,3 +589,67 @@ def test_surface_uv_is_the_inverse_of_r(checks, case):
     out = checks(shape, uv_hit, model=MODEL, point=hit)
     keep = _conditioned(case, uv_hit, cosine)
     assert (_uv_difference(case, out["point_uv"][:, :2].astype(np.float64), uv_hit)[keep] <= 1e-5).all()
+
+
+# -- surface_hit ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("case", SHAPE_CASES)
+def test_surface_hit_from_a_coarse_mesh_s_rasterized_point(checks, case):
+    """From the point a depth buffer gives (the ray's hit on the coarse mesh), surface_hit
+    ends on the ray's exact hit, the one the mesh saw, with the normal and (u, v) of the
+    surface there (Surface.normal, reference_geometry's (u, v))."""
+    shape = SHAPE_CASES[case]
+    origin, direction, _, mesh_t, on_mesh = _mesh_starts(case)
+    inverse = np.linalg.inv(MODEL[:3, :3])
+    o, d = (origin - MODEL[:3, 3]) @ inverse.T, direction @ inverse.T
+    stretch = np.linalg.norm(d, axis=1)
+    d /= stretch[:, None]
+    roots = shape.reference_roots(o, d, np.zeros(len(o)), np.full(len(o), np.inf))
+    rays = on_mesh & np.isfinite(roots).any(axis=1)
+    point = origin + mesh_t[:, None] * direction
+    out = checks(shape, np.zeros((rays.sum(), 2)), origin[rays], direction[rays], MODEL, point[rays])
+    accepted = out["hit_uv"][:, 2] == 1.0
+    assert accepted.mean() >= 0.99, accepted.mean()      # seen: 0.996 at worst (mobius)
+    seen = np.nanargmin(np.abs(roots[rays] - (mesh_t * stretch)[rays, None]), axis=1)
+    rows = np.arange(rays.sum())
+    s = roots[rays][rows, seen]
+    hit = (o[rays] + s[:, None] * d[rays]) @ MODEL[:3, :3].T + MODEL[:3, 3]
+    distance = np.linalg.norm(hit - origin[rays], axis=1)
+    error = np.linalg.norm(out["hit_position"][:, :3] - hit, axis=1)[accepted] / distance[accepted]
+    # Seen (EPS × the distance): median ≤ 1.7, 99 % within 10.4 (the flag after its one
+    # step: 3.2; without it, 4900).
+    assert np.median(error) <= 4 * EPS and np.percentile(error, 99) <= 32 * EPS, (np.median(error) / EPS,
+                                                                                  np.percentile(error, 99) / EPS)
+    normal, uv = shape.reference_geometry(o[rays] + s[:, None] * d[rays])
+    normal = normal @ NORMAL.T
+    normal /= np.linalg.norm(normal, axis=1)[:, None]
+    # The normal and (u, v) where the point is well determined: on the hit, not grazing.
+    good = np.zeros(rays.sum(), bool)
+    good[accepted] = error <= 64 * EPS
+    good &= np.abs(np.sum(normal * direction[rays], axis=1)) > 0.2
+    assert good.sum() > 0.8 * accepted.sum()
+    normal_error = np.linalg.norm(out["hit_normal"][:, :3] - normal, axis=1)[good]
+    assert normal_error.max() <= 1024 * EPS, normal_error.max() / EPS      # seen: 109 (torus)
+    if case != "spindle_torus":       # its (u, v) past the axis are another pair for the same point
+        assert (_uv_difference(case, out["hit_uv"][good, :2].astype(np.float64), uv[good]) <= 1e-4).all()
+
+
+def test_surface_hit_refuses_a_ray_that_misses(checks):
+    """Sphere rays that miss it, from points near it: refused, the point projected onto the sphere."""
+    shape, rng = SHAPE_CASES["sphere"], np.random.default_rng(61)
+    count = 300
+    origin = np.tile(MODEL[:3, 3] + [0.0, 0.0, 6.0], (count, 1))
+    aside = rng.normal(size=(count, 3))
+    aside /= np.linalg.norm(aside, axis=1)[:, None]
+    point = MODEL[:3, 3] + 2.2 * aside        # outside the scaled sphere (its smallest axis: 0.8 × 1.3)
+    direction = (point - origin) / np.linalg.norm(point - origin, axis=1)[:, None]
+    inverse = np.linalg.inv(MODEL[:3, :3])
+    o, d = (origin - MODEL[:3, 3]) @ inverse.T, direction @ inverse.T
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    missing = ~np.isfinite(shape.reference_roots(o, d, np.full(count, -np.inf), np.full(count, np.inf))).any(axis=1)
+    assert missing.sum() > 50
+    out = checks(shape, np.zeros((missing.sum(), 2)), origin[missing], direction[missing], MODEL, point[missing])
+    assert (out["hit_uv"][:, 2] == 0.0).all()
+    p = (point[missing] - MODEL[:3, 3]) @ inverse.T
+    projected = shape.radius * p / np.linalg.norm(p, axis=1)[:, None] @ MODEL[:3, :3].T + MODEL[:3, 3]
+    np.testing.assert_allclose(out["hit_position"][:, :3], projected, rtol=0, atol=64 * EPS * 4)

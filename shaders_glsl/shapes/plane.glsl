@@ -19,4 +19,16 @@ bool plane_wrap(inout vec2 uv) {
     return surface_unit_interval(uv.x) && surface_unit_interval(uv.y);
 }
 
+// The exact hit of the model-space ray o + t d with the plane y = 0; false, and p (the
+// rasterized point) dropped onto the plane, when the ray is parallel to it or the hit
+// lies off the rectangle.
+bool plane_hit(vec3 o, vec3 d, vec3 p, vec4 shape, out vec2 uv, out vec3 position, out vec3 normal) {
+    uv = plane_uv(o - (o.y / d.y) * d, shape);
+    bool ok = plane_wrap(uv);
+    if (!ok) uv = clamp(plane_uv(p, shape), 0.0, 1.0);
+    vec3 r_u, r_v;
+    plane_geometry(uv, shape, position, r_u, r_v, normal);
+    return ok;
+}
+
 #endif

@@ -50,6 +50,24 @@ vec2 sphere_uv(vec3 q) {
     return vec2(surface_azimuth(q), atan(length(q.xy), q.z) / SURFACE_PI);
 }
 
+// The exact hit of the model-space ray o + t d (|d| = 1) nearer the point p (the
+// rasterized point of the pixel): no trigonometry, (u, v) by atan only if read. False
+// when the ray misses or that hit is farther than 2πR · max_step from p; then the point
+// is p projected onto the sphere.
+bool sphere_hit(vec3 o, vec3 d, vec3 p, vec4 shape, float max_step, out vec2 uv, out vec3 position,
+                out vec3 normal) {
+    float R = shape.x;
+    vec3 closest = o - dot(o, d) * d;
+    float off_centre = length(closest);
+    float half_chord = sqrt(max((R - off_centre) * (R + off_centre), 0.0));
+    vec3 q = closest + (dot(p - closest, d) < 0.0 ? -half_chord : half_chord) * d;
+    bool ok = off_centre <= R && distance(q, p) <= SURFACE_TWO_PI * R * max_step;
+    normal = normalize(ok ? q : p);
+    position = R * normal;
+    uv = sphere_uv(position);
+    return ok;
+}
+
 bool sphere_wrap(inout vec2 uv) {
     if (uv.y < 0.0) uv = vec2(uv.x + 0.5, -uv.y);
     else if (uv.y > 1.0) uv = vec2(uv.x + 0.5, 2.0 - uv.y);
