@@ -43,10 +43,12 @@ from .grid_choice import OUTSIDE_FRUSTUM, Grid, outline_grids
 from .matrices import CameraMatrices, ObjectBatch
 from .shading import MODELS
 
-__all__ = ["CROSSOVER_PIXELS_PER_TRIANGLE", "PATHS", "PathChoice", "choose_paths", "eligible", "estimates",
+__all__ = ["CROSSOVER_PIXELS_PER_TRIANGLE", "MAX_DEFERRED", "PATHS", "PathChoice", "choose_paths", "eligible", "estimates",
            "estimates_of", "pixels_per_triangle", "surface_area"]
 
 PATHS = ("forward", "deferred")
+# Deferred objects a frame: the G-buffer's 7-bit object tag (vkpipe/deferred.py).
+MAX_DEFERRED = 127
 # Below this many estimated pixels per triangle (on the forward grid) "auto" shades an
 # eligible object deferred. Measured on lavapipe (benchmarks/path_crossover.py,
 # benchmarks/results/path_crossover.md): with the present shading pass deferred is
@@ -165,6 +167,11 @@ def choose_paths(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectB
             estimate[row] = value
             if value < CROSSOVER_PIXELS_PER_TRIANGLE:
                 paths[row] = "deferred"
+    # The G-buffer tells at most MAX_DEFERRED objects apart: the rest go forward (file order),
+    # before any grid is reduced.
+    chosen = [row for row in range(count) if paths[row] == "deferred"]
+    for row in chosen[MAX_DEFERRED:]:
+        paths[row] = "forward"
     reduce = [row for row in range(count) if paths[row] == "deferred"
               and scene.objects[row].tessellation == "auto" and grids[row][2] in ("auto", "budget")]
     grids = list(grids)
