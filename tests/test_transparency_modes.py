@@ -242,7 +242,7 @@ def two_planes(depth: str, depth_mode: str, gap: float = 0.001, distance: float 
 
 def wrong_fraction(image: np.ndarray) -> float:
     green = (image[..., 1] > 200) & (image[..., 0] < 10)
-    return 1.0 - green.mean()
+    return float(1.0 - green.mean())     # a Python float: pytest-xdist serializes recorded properties
 
 
 def test_reversed_infinite_resolves_planes_1mm_apart_at_100m(renderer, record_property):
