@@ -100,7 +100,7 @@ layout(std140, set = 0, binding = 1) uniform ObjectData {
     vec4 ks;
     vec4 ka;
     vec4 params;         // x = shininess, y = opacity, z = the surface's phase (VERTEX_FROM_FLAG)
-    vec4 texture_params; // x = the object's index in the scene (the id AOV), y, z = checker squares (w unused)
+    vec4 texture_params; // x = the object's index in the scene (the id AOV), y, z = checker squares, w = a deferred object's G-buffer tag (gbuffer.glsl)
     vec4 surface_shape;  // VERTEX_FROM_FLAG: W, H, D, K
 } object;
 
