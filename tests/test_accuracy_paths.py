@@ -79,3 +79,13 @@ def test_with_path_sets_the_image_key_and_refuses_others():
     assert with_path(scene, scene.image.path) is scene
     with pytest.raises(SceneError, match="image.path"):
         with_path(scene, "sideways")
+
+
+def test_scenes_the_deferred_path_did_not_shade_are_left_out():
+    """A mesh or a formula stays forward under path = "deferred" (deferred_objects 0): its
+    rows by both paths are the same renders, so neither table lists it."""
+    rows = [row("forward", "fixed", 8, 4, 0.4, scene="mesh"), row("deferred", "fixed", 8, 4, 0.4, scene="mesh"),
+            row("forward", "fixed", 8, 4, 0.9), row("deferred", "fixed", 8, 4, 0.3)]
+    rows[1]["deferred_objects"], rows[3]["deferred_objects"] = 0, 1
+    assert [e["scene"] for e in triangles_to_reach(rows)] == ["s"]
+    assert [e["scene"] for e in same_tessellation(rows)] == ["s"]

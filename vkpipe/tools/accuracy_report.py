@@ -68,13 +68,25 @@ def proof(rows: Sequence[dict], *, metric: str = "mean_abs") -> list[dict]:
 
 
 
+def _grid(row: dict) -> str:
+    return f"{row['m']}x{row['n']}" if row.get("m") else "its own"     # a mesh has no grid
+
+
+def _deferred_scenes(rows: Sequence[dict]) -> list[str]:
+    """The scenes of which the deferred path shaded some object (rows from before the
+    deferred_objects column count as shaded)."""
+    return list(dict.fromkeys(r["scene"] for r in rows if path_of(r) == "deferred"
+                              and r.get("deferred_objects") != 0))
+
+
 def triangles_to_reach(rows: Sequence[dict], level: float = 0.5 / 255.0, *, shading: str = "phong",
                        metric: str = "mean_abs") -> list[dict]:
     """Per scene and path: the fewest triangles of any fixed or grid point (samples = 1,
     ``shading``) whose error is at most ``level``, and the grid that has them; then the
-    forward ÷ deferred ratio of those counts (the Pareto front's crossing of ``level``)."""
+    forward ÷ deferred ratio of those counts (the Pareto front's crossing of ``level``).
+    Scenes where the deferred path shaded no object (meshes, formulas) are left out."""
     out = []
-    for scene in dict.fromkeys(r["scene"] for r in rows):
+    for scene in _deferred_scenes(rows):
         entry: dict = {"scene": scene, "level": level}
         for path in dict.fromkeys(path_of(r) for r in rows if r["scene"] == scene):
             pts = [r for r in rows if r["scene"] == scene and path_of(r) == path and r["shading"] == shading
@@ -85,7 +97,7 @@ def triangles_to_reach(rows: Sequence[dict], level: float = 0.5 / 255.0, *, shad
             best = min(reach, key=lambda r: (r["triangles"], r[metric])) if reach else None
             finest = max(pts, key=lambda r: r["triangles"])
             entry[path] = {"triangles": best["triangles"] if best else None,
-                           "grid": f"{best['m']}x{best['n']}" if best else None,
+                           "grid": _grid(best) if best else None,
                            "error": best[metric] if best else None,
                            "points": len(pts), "finest_error": finest[metric],
                            "finest_triangles": finest["triangles"]}
@@ -101,7 +113,7 @@ def same_tessellation(rows: Sequence[dict], *, shading: str = "phong", metric: s
     [M, N], how many of them the deferred path's error is at most forward's, and the largest
     deferred ÷ forward error."""
     out = []
-    for scene in dict.fromkeys(r["scene"] for r in rows):
+    for scene in _deferred_scenes(rows):
         pts = [r for r in rows if r["scene"] == scene and r["shading"] == shading and r["samples"] == 1
                and r["kind"] in ("fixed", "grid")]
         forward = {(r["m"], r["n"]): r for r in pts if path_of(r) == FORWARD}
@@ -115,7 +127,7 @@ def same_tessellation(rows: Sequence[dict], *, shading: str = "phong", metric: s
         out.append({"scene": scene, "pairs": len(pairs),
                     "deferred_not_worse": sum(1 for f, d in pairs if d[metric] <= f[metric]),
                     "worst_ratio": ratios[worst],
-                    "worst_grid": f"{pairs[worst][0]['m']}x{pairs[worst][0]['n']}",
+                    "worst_grid": _grid(pairs[worst][0]),
                     "worst_forward": pairs[worst][0][metric], "worst_deferred": pairs[worst][1][metric]})
     return out
 
