@@ -1,5 +1,5 @@
-// The deferred shading pass (vkpipe/deferred.py): one full-screen triangle per deferred
-// object, scissored to its screen rectangle, shading each pixel the G-buffer gives to
+// The deferred shading pass (vkpipe/deferred.py): per deferred object its screen
+// rectangle (deferred.vert), shading each pixel the G-buffer gives to
 // this object once, at the exact surface point on the pixel's ray. The including
 // shader defines SHADE(N, P, texture_rgb) as a colour of shade.glsl and includes this
 // file after common.glsl.
@@ -14,7 +14,7 @@ layout(location = 0) out vec4 out_color;
 
 #ifdef MULTISAMPLED
 // MSAA (spirv/multisampled/): per-sample shading without the sampleRateShading feature.
-// The pass draws the triangle once per sample (the instance, fullscreen.vert); the
+// The pass draws the rectangle once per sample (the instance, deferred.vert); the
 // invocation for sample s reads the G-buffer's sample s, follows the ray through that
 // sample's position (the standard 4-sample locations) and writes only that sample
 // (gl_SampleMask); the target resolves as forward's does.

@@ -266,3 +266,30 @@ def test_the_device_evaluated_flag_and_a_new_size(renderer):
         forward, _ = render(renderer, shape_scene("flag", "forward", (32, 16), width=size, height=size))
         assert np.array_equal(image[..., 3], forward[..., 3])
         assert np.abs(image.astype(np.int16) - forward).max() <= INTERIOR_LEVELS
+
+
+def test_an_orbiting_camera_keeps_the_deferred_recording():
+    """The rectangles move with the camera; they are object data (deferred.vert), so once
+    constant folding has stopped compiling the moving eye into new pipelines the commands
+    are recorded no more, and each frame is drawn where it should be (same coverage as
+    forward)."""
+    from vkpipe.folding import FOLD_LIMIT
+    from vkpipe.renderer import Renderer
+
+    def scene(angle: float, path: str):
+        eye = [6.0 * np.sin(angle), 1.5, 6.0 * np.cos(angle)]
+        return scene_from_dict({
+            "image": {"width": 96, "height": 72, "path": path, "alpha": True},
+            "camera": {"eye": eye, "lookat": [0.0, 0.0, 0.0]},
+            "light": [{"position": [3.0, 4.0, 5.0]}],
+            "object": [{"surface": "torus", "tessellation": [48, 24]},
+                       {"surface": "sphere", "radius": 0.8, "tessellation": [32, 16], "translate": [2.0, 0.0, 0.0]}]})
+
+    recordings = []
+    with Renderer(validation=True) as fresh, Renderer(validation=True) as forward:
+        for k in range(FOLD_LIMIT + 6):
+            image = fresh.render(scene(0.4 * k, "deferred"))
+            recordings.append(fresh.recordings)
+            assert np.array_equal(image[..., 3], forward.render(scene(0.4 * k, "forward"))[..., 3]), k
+        assert not fresh.validation_messages
+    assert len(set(recordings[FOLD_LIMIT + 2:])) == 1, recordings

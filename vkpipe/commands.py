@@ -78,7 +78,7 @@ def deferred_draws(plan: FramePlan, meshes: Sequence[MeshBuffers], texture_sets:
                 depth_write=False, samples=base.samples, specialization=item.specialization, vertex_input=False)
         slot = item.slot
         gbuffer.append(Draw(meshes[slot], state, texture_sets[slot], slot, item.clusters))
-        shading.append(ShadeDraw(shade, texture_sets[slot], slot, item.screen_rect, base.samples))
+        shading.append(ShadeDraw(shade, texture_sets[slot], slot, base.samples))
     return gbuffer, shading
 
 
@@ -197,7 +197,7 @@ class CommandRecorder:
         draws = tuple((d.mesh.vertices, d.mesh.indices, d.mesh.index_count, d.state, d.texture_set, d.slot,
                        d.draw_commands is None, d.indirect_slot, d.count_slot)
                       for d in frame.opaque + frame.translucent + frame.gbuffer)
-        shading = tuple((d.state, d.texture_set, d.slot, d.rect) for d in frame.shading)
+        shading = tuple((d.state, d.texture_set, d.slot, d.instances) for d in frame.shading)
         return (frame_pass, pass_key, context.buffers.version, frame.target, frame.clear_color, frame.clear_depth,
                 tuple(frame.evaluations), draws, shading)
 

@@ -7,8 +7,10 @@ Three passes, recorded in front of the frame's own pass (``around(inner)``):
    ``textured/surface.vert`` and ``gbuffer.frag``, their culling, clusters and vertex
    constants) into the frame's depth and the G-buffer (vkpipe/vk/gbuffer.py: u, v, the
    signed object tag, the window depth);
-2. shading: into the frame's colour, cleared, per deferred object one full-screen
-   triangle scissored to its screen rectangle (``frame.shading``; its shading model's
+2. shading: into the frame's colour, cleared, per deferred object two triangles over
+   its screen rectangle (``frame.shading``; deferred.vert reads the rectangle from the
+   object data, rewritten each frame, so a moving object or camera needs no new
+   recording; its shading model's
    ``deferred_fragment`` with its own folded constants and SURFACE_KIND). It keeps
    the pixels whose tag is the object's, follows the pixel's ray from the eye through
    the rasterized point to the exact surface (surfaces.glsl's ``surface_on_ray``,
@@ -19,7 +21,7 @@ Three passes, recorded in front of the frame's own pass (``around(inner)``):
 
 With MSAA (``samples = 4``) the G-buffer and the frame's depth are multisampled, the
 visibility pass writes each covered sample, and the shading pass shades every sample on
-its own ray (instance s of the triangle writes sample s: gl_SampleMask, no device
+its own ray (instance s of the rectangle writes sample s: gl_SampleMask, no device
 feature needed), then the frame's pass resolves the samples as forward's do: the
 silhouettes are antialiased as forward's, the shading is supersampled. ("auto" keeps
 MSAA frames forward: vkpipe/path_choice.py.) The G-buffer is kept for the last size and

@@ -30,7 +30,7 @@ from .shading import MODELS
 from .transparency import MODES, Translucency
 
 MULTISAMPLED_FOLDER = "multisampled"    # vkpipe.shaders.MULTISAMPLED_FOLDER (the plan imports no shader module)
-DEFERRED_VERTEX = "fullscreen.vert"     # the deferred shading pass's vertex stage: one full-screen triangle
+DEFERRED_VERTEX = "deferred.vert"       # the deferred shading pass's vertex stage: its screen rectangle
 MAX_DEFERRED = 127       # deferred objects a frame (the G-buffer's tags, gbuffer.glsl): the rest go forward
 TEXTURE_MODES = {None: TEXTURE_NONE, "checker": TEXTURE_CHECKER}   # anything else is a file: TEXTURE_IMAGE
 # One step of a UNORM depth format: the depth peel's tolerance (stored depth is rounded).
@@ -184,6 +184,11 @@ class Planner:
         translucent = [item for item in items if item.translucent]
         if deferred:
             _screen_rects(deferred, shapes, batch, camera, image.width, image.height)
+            # The rectangle in NDC for deferred.vert: ObjectData.normal_matrix's fourth column.
+            rects = np.array([item.screen_rect for item in deferred], np.float64)
+            size = np.array([image.width, image.height] * 2, np.float64)
+            gpu_layout.words(object_data, "normal_matrix", "normal_matrix")[
+                np.asarray([item.slot for item in deferred])[:, None], np.arange(12, 16)] = 2.0 * rects / size - 1.0
         if translucency.back_to_front and translucent:
             _sort_depths(translucent, shapes, batch, camera)
             translucent.sort(key=lambda item: -item.sort_depth)   # stable: ties keep file order

@@ -41,12 +41,11 @@ class Draw:
 
 @dataclass(eq=False, slots=True)
 class ShadeDraw:
-    """One deferred object's shading (vkpipe/deferred.py): a full-screen triangle of its
-    shading program, scissored to the pixels ``rect`` (x0, y0, x1, y1), with its object data."""
+    """One deferred object's shading (vkpipe/deferred.py): two triangles of its shading
+    program over its screen rectangle (which its object data holds), with its texture."""
     state: PipelineState
     texture_set: object
     slot: int
-    rect: tuple[int, int, int, int]
     instances: int = 1             # one per sample with MSAA (deferred.glsl)
 
 
@@ -263,19 +262,15 @@ class RecordContext:
                     self.buffers.counts.handle, draw.count_slot * 4, mesh.clusters.max_runs, COMMAND_BYTES)
 
     def shade(self, cmd, draws: list[ShadeDraw], pass_set) -> None:
-        """Each deferred object's full-screen triangle within its rectangle, reading its
-        object data, texture (set 1) and ``pass_set`` (set 2: the G-buffer)."""
+        """Each deferred object's rectangle (deferred.vert: six vertices, no vertex buffer),
+        reading its object data, texture (set 1) and ``pass_set`` (set 2: the G-buffer)."""
         lib, ffi = vk.lib, vk.ffi
         graphics = vk.VK_PIPELINE_BIND_POINT_GRAPHICS
         layout, stride = self.layout.pipeline_layout, self.buffers.object_stride
         sets = ffi.new("VkDescriptorSet[3]", [self.layout.set, ffi.NULL, pass_set])
         offset = ffi.new("uint32_t[1]")
-        scissor = ffi.new("VkRect2D[1]")
         bound = None
         for draw in draws:
-            x0, y0, x1, y1 = draw.rect
-            if x1 <= x0 or y1 <= y0:
-                continue
             pipeline = self.pipeline(draw.state)
             if pipeline is not bound:
                 lib.vkCmdBindPipeline(cmd, graphics, pipeline.handle)
@@ -283,10 +278,7 @@ class RecordContext:
             sets[1] = draw.texture_set
             offset[0] = draw.slot * stride
             lib.vkCmdBindDescriptorSets(cmd, graphics, layout, 0, 3, sets, 1, offset)
-            scissor[0].offset.x, scissor[0].offset.y = x0, y0
-            scissor[0].extent.width, scissor[0].extent.height = x1 - x0, y1 - y0
-            lib.vkCmdSetScissor(cmd, 0, 1, scissor)
-            lib.vkCmdDraw(cmd, 3, draw.instances, 0, 0)
+            lib.vkCmdDraw(cmd, 6, draw.instances, 0, 0)
 
     def composite(self, cmd, program: tuple[str, str], color_format: int, blend: str, mode: int, source_set,
                   second_set=None) -> None:

@@ -108,9 +108,12 @@ MULTISAMPLED_FOLDER = "multisampled"
 MULTISAMPLED_DEFINE = "MULTISAMPLED"
 """Folder of ``spirv/`` and preprocessor name of the deferred shading pass's MSAA variants."""
 
+DEFERRED_VERTEX = "deferred.vert"
+"""The deferred shading pass's vertex stage: its object's screen rectangle."""
+
 GBUFFER_FRAGMENT = "gbuffer.frag"
 """The deferred path's visibility pass (vkpipe/deferred.py), drawn after surface.vert's textured variant;
-its shading pass is fullscreen.vert with each model's ``deferred_fragment``."""
+its shading pass is DEFERRED_VERTEX with each model's ``deferred_fragment``."""
 
 SURFACE_CHECK_KERNEL = "surface_check.comp"
 """surfaces.glsl evaluated for a buffer of (u, v) and rays (tests/test_surface_glsl.py)."""
@@ -165,12 +168,13 @@ def spirv_targets() -> tuple[SpirvTarget, ...]:
                 for stage in model.shaders]
     targets += [_target(stage) for stage in COMPOSITE_PROGRAM + (AOV_FRAGMENT,) + compute_kernels()
                 + (SURFACE_CHECK_KERNEL, GBUFFER_FRAGMENT)]
+    targets += [_target(DEFERRED_VERTEX)]
     targets += [_target(model.deferred_fragment) for model in MODELS.values() if model.deferred_fragment]
     # The deferred shading pass with MSAA (per sample): its stages again with -DMULTISAMPLED.
     targets += [SpirvTarget(f"{GLSL_FOLDER}/{stage}", f"{SPIRV_FOLDER}/{MULTISAMPLED_FOLDER}/{stage}.spv",
                             (MULTISAMPLED_DEFINE,))
-                for stage in ("fullscreen.vert",) + tuple(m.deferred_fragment for m in MODELS.values()
-                                                          if m.deferred_fragment)]
+                for stage in (DEFERRED_VERTEX,) + tuple(m.deferred_fragment for m in MODELS.values()
+                                                        if m.deferred_fragment)]
     targets.append(_target("surface.vert", (TEXTURED_DEFINE,)))    # the AOV pass's vertex stage
     return tuple({target.output: target for target in targets}.values())
 
