@@ -31,7 +31,6 @@ from .transparency import MODES, Translucency
 
 MULTISAMPLED_FOLDER = "multisampled"    # vkpipe.shaders.MULTISAMPLED_FOLDER (the plan imports no shader module)
 DEFERRED_VERTEX = "deferred.vert"       # the deferred shading pass's vertex stage: its screen rectangle
-MAX_DEFERRED = 127       # deferred objects a frame (the G-buffer's tags, gbuffer.glsl): the rest go forward
 TEXTURE_MODES = {None: TEXTURE_NONE, "checker": TEXTURE_CHECKER}   # anything else is a file: TEXTURE_IMAGE
 # One step of a UNORM depth format: the depth peel's tolerance (stored depth is rounded).
 DEPTH_STEPS = {"d16": 1.0 / 65535, "d24": 1.0 / 16777215}
@@ -208,7 +207,6 @@ class Planner:
         specializations: dict = {}
         translucent_specializations: dict = {}
         deferred_specializations: dict = {}
-        deferred_count = 0
         programs: dict = {}
         per_object: list[ObjectStats] = []
         items: list[DrawItem] = []
@@ -267,8 +265,7 @@ class Planner:
                                      key_path=f"object[{obj.index}].material.shading")
                 program = programs[program_key] = model.program(program_key[1])
             deferred_program = None
-            if paths.paths[row] == "deferred" and deferred_count < MAX_DEFERRED:
-                deferred_count += 1
+            if paths.paths[row] == "deferred":
                 estimate = paths.pixels_per_triangle[row]
                 if estimate is not None and math.isfinite(estimate):
                     stats["pixels_per_triangle"] = round(estimate, 4)
