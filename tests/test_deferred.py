@@ -293,3 +293,25 @@ def test_an_orbiting_camera_keeps_the_deferred_recording():
             assert np.array_equal(image[..., 3], forward.render(scene(0.4 * k, "forward"))[..., 3]), k
         assert not fresh.validation_messages
     assert len(set(recordings[FOLD_LIMIT + 2:])) == 1, recordings
+
+
+def test_past_the_g_buffer_tags_objects_are_drawn_forward(renderer):
+    """The G-buffer tells MAX_DEFERRED objects apart: 130 eligible spheres, the first 127
+    deferred, each shaded as its own (forward's image away from the silhouettes)."""
+    from vkpipe.path_choice import MAX_DEFERRED
+
+    def scene(path: str):
+        spheres = [{"surface": "sphere", "radius": 0.09, "tessellation": [12, 6],
+                    "translate": [-2.4 + 0.37 * (k % 13), -1.7 + 0.37 * (k // 13), 0.0],
+                    "material": {"kd": [0.2 + 0.006 * k, 0.5, 0.9 - 0.006 * k]}} for k in range(130)]
+        return scene_from_dict({"image": {"width": 160, "height": 120, "path": path},
+                                "camera": {"eye": [0.0, 0.0, 6.0]}, "light": [{"position": [3.0, 4.0, 5.0]}],
+                                "object": spheres})
+
+    deferred, stats = render(renderer, scene("deferred"))
+    assert paths(stats) == ["deferred"] * MAX_DEFERRED + ["forward"] * (130 - MAX_DEFERRED)
+    forward, _ = render(renderer, scene("forward"))
+    ids = renderer.render_layers(scene("forward"), ["id"], exact=False)["id"]
+    inner = interior(ids, margin=1) & (ids >= 0)
+    diff = np.abs(forward.astype(np.int16) - deferred.astype(np.int16)).max(axis=-1)
+    assert inner.sum() > 300 and np.mean(diff[inner] > INTERIOR_LEVELS) <= INTERIOR_OUTLIERS
