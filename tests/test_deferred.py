@@ -303,7 +303,9 @@ def test_past_the_g_buffer_tags_objects_are_drawn_forward(renderer):
     def scene(path: str):
         spheres = [{"surface": "sphere", "radius": 0.09, "tessellation": [12, 6],
                     "translate": [-2.4 + 0.37 * (k % 13), -1.7 + 0.37 * (k // 13), 0.0],
-                    "material": {"kd": [0.2 + 0.006 * k, 0.5, 0.9 - 0.006 * k]}} for k in range(130)]
+                    # neighbours far apart in colour: a wrong tag shows
+                    "material": {"kd": [0.9 if k % 2 else 0.1, 0.9 if (k // 13) % 2 else 0.1, 0.5]}}
+                   for k in range(130)]
         return scene_from_dict({"image": {"width": 160, "height": 120, "path": path},
                                 "camera": {"eye": [0.0, 0.0, 6.0]}, "light": [{"position": [3.0, 4.0, 5.0]}],
                                 "object": spheres})
