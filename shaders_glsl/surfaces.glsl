@@ -58,6 +58,22 @@ float surface_azimuth(vec3 q) {
     return q.x != 0.0 || q.y != 0.0 ? surface_wrap_unit(atan(q.y, q.x) / SURFACE_TWO_PI) : 0.0;
 }
 
+// The root nearer 0 of a t² + 2 b t + c (cancellation-free; a may be 0); false when the
+// roots are not real.
+bool surface_small_root(float a, float b, float c, out float t) {
+    float discriminant = b * b - a * c;
+    float s = -(b + (b < 0.0 ? -1.0 : 1.0) * sqrt(max(discriminant, 0.0)));
+    float t1 = s / a, t2 = c / s;
+    t = abs(t1) < abs(t2) ? t1 : t2;
+    return discriminant >= 0.0 && s != 0.0;
+}
+
+// The unit direction of a point's (x, y) from the z axis ((1, 0) on the axis).
+vec2 surface_radial(vec3 q) {
+    float rho = length(q.xy);
+    return rho > 0.0 ? q.xy / rho : vec2(1.0, 0.0);
+}
+
 // A bounded parameter: false outside [0, 1] by more than float32 noise, else clamped into it.
 #define SURFACE_DOMAIN_SLACK 1e-5
 bool surface_unit_interval(inout float t) {
@@ -200,13 +216,14 @@ bool surface_newton(vec3 o, vec3 d, inout vec2 uv, out vec3 position, out vec3 n
 
 // surface_hit(origin, direction, world_point, uv, world_position, world_normal): as
 // surface_on_ray, from a point near the surface on the ray (the pixel's rasterized point,
-// from a depth buffer) instead of a (u, v). The sphere: its exact hit nearer the point, no
-// trigonometry ((u, v) by atan only when read); the plane: its exact hit; the flag: Newton
+// from a depth buffer) instead of a (u, v). The sphere, cylinder and cone: their exact hit
+// nearer the point (a quadratic), no trigonometry ((u, v) by atan only when read); the
+// plane: its exact hit; the flag: Newton
 // on t alone (x, y are linear in t), SURFACE_FLAG_STEPS steps of one sine and cosine
 // (one reaches float32 rounding from a 40 × 2 grid's point; 0: the flag at the point's
-// (u, v), no refinement, ~1500 EPS off the ray there); the others: surface_uv of the point,
-// then surface_on_ray's Newton. Refused (false): the surface at the point's (u, v) (the
-// sphere: the point projected onto it).
+// (u, v), no refinement, ~1500 EPS off the ray there); the torus and the Möbius band:
+// surface_uv of the point, then surface_on_ray's Newton. Refused (false): the surface at
+// the point's (u, v) (the sphere: the point projected onto it).
 #ifndef SURFACE_FLAG_STEPS
 #define SURFACE_FLAG_STEPS 1
 #endif
@@ -225,6 +242,10 @@ bool surface_hit(vec3 origin, vec3 direction, vec3 world_point, out vec2 uv, out
         ok = sphere_hit(o, d, p, shape, SURFACE_RAY_MAX_STEP, uv, position, normal);
     } else if (SURFACE_KIND == SURFACE_PLANE) {
         ok = plane_hit(o, d, p, shape, uv, position, normal);
+    } else if (SURFACE_KIND == SURFACE_CYLINDER) {
+        ok = cylinder_hit(d, p, shape, SURFACE_RAY_MAX_STEP, uv, position, normal);
+    } else if (SURFACE_KIND == SURFACE_CONE) {
+        ok = cone_hit(d, p, shape, SURFACE_RAY_MAX_STEP, uv, position, normal);
     } else if (SURFACE_KIND == SURFACE_FLAG) {
         ok = flag_hit(o, d, p, shape, object.params.z, SURFACE_FLAG_STEPS, SURFACE_RAY_MAX_STEP, uv,
                       position, r_u, r_v, normal);

@@ -616,8 +616,8 @@ def test_surface_hit_from_a_coarse_mesh_s_rasterized_point(checks, case):
     hit = (o[rays] + s[:, None] * d[rays]) @ MODEL[:3, :3].T + MODEL[:3, 3]
     distance = np.linalg.norm(hit - origin[rays], axis=1)
     error = np.linalg.norm(out["hit_position"][:, :3] - hit, axis=1)[accepted] / distance[accepted]
-    # Seen (EPS × the distance): median ≤ 1.7, 99 % within 10.4 (the flag after its one
-    # step: 3.2; without it, 4900).
+    # Seen (EPS × the distance): median ≤ 1.5, 99 % within 10.4 (the cylinder and cones'
+    # closed forms 2.0, the flag after its one step 3.2, without it 4900).
     assert np.median(error) <= 4 * EPS and np.percentile(error, 99) <= 32 * EPS, (np.median(error) / EPS,
                                                                                   np.percentile(error, 99) / EPS)
     normal, uv = shape.reference_geometry(o[rays] + s[:, None] * d[rays])
