@@ -3,9 +3,9 @@
 // surfaces.glsl evaluated for a buffer of samples, so tests/test_surface_glsl.py can hold
 // the GLSL against numpy's float64 surfaces: per sample, surface_geometry at its (u, v),
 // surface_on_ray from that (u, v) along its world-space ray, and surface_uv_at of its
-// point and surface_hit from it along the ray. The surface is the pipeline's SURFACE_KIND with ObjectData's surface_shape, phase
-// and matrices (binding 1, as the shading passes read them); binding 2 holds the samples,
-// read and written.
+// point and surface_hit from it along the ray. The surface is the pipeline's
+// SURFACE_KIND with ObjectData's surface_shape, phase and matrices (binding 1, as the
+// shading passes read them); binding 2 holds the samples, read and written.
 #include "common.glsl"
 #include "surfaces.glsl"
 layout(local_size_x = 64) in;
