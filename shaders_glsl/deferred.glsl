@@ -13,7 +13,7 @@
 layout(location = 0) out vec4 out_color;
 
 #ifdef MULTISAMPLED
-// MSAA (spirv/multisampled/): per-sample shading without the sampleRateShading feature.
+// MSAA (spirv/multisampled_*): per-sample shading without the sampleRateShading feature.
 // The pass draws the rectangle once per sample (the instance, deferred.vert); the
 // invocation for sample s reads the G-buffer's sample s, follows the ray through that
 // sample's position (the standard 4-sample locations) and writes only that sample

@@ -6,7 +6,7 @@
 // the object's screen rectangle, (x0, y0, x1, y1) in NDC in the fourth column of
 // ObjectData.normal_matrix (unused by the mat3 every shader reads; the plan writes it
 // each frame, so the recorded commands stay the same as the object or camera moves).
-// Compiled with -DMULTISAMPLED (spirv/multisampled/): instance s shades sample s of
+// Compiled with -DMULTISAMPLED (spirv/multisampled_deferred.vert.spv): instance s shades sample s of
 // every pixel (deferred.glsl).
 #ifdef MULTISAMPLED
 layout(location = 0) flat out int sample_index;

@@ -29,7 +29,7 @@ from .scene import MAX_LIGHTS, Scene
 from .shading import MODELS
 from .transparency import MODES, Translucency
 
-MULTISAMPLED_FOLDER = "multisampled"    # vkpipe.shaders.MULTISAMPLED_FOLDER (the plan imports no shader module)
+MULTISAMPLED_PREFIX = "multisampled_"   # vkpipe.shaders.MULTISAMPLED_PREFIX (the plan imports no shader module)
 DEFERRED_VERTEX = "deferred.vert"       # the deferred shading pass's vertex stage: its screen rectangle
 TEXTURE_MODES = {None: TEXTURE_NONE, "checker": TEXTURE_CHECKER}   # anything else is a file: TEXTURE_IMAGE
 # One step of a UNORM depth format: the depth peel's tolerance (stored depth is rounded).
@@ -272,7 +272,7 @@ class Planner:
                 fragment = MODELS[material.shading].deferred_fragment
                 # With MSAA the per-sample variants (vkpipe/deferred.py).
                 deferred_program = ((DEFERRED_VERTEX, fragment) if scene.image.samples == 1 else
-                                    (f"{MULTISAMPLED_FOLDER}/{DEFERRED_VERTEX}", f"{MULTISAMPLED_FOLDER}/{fragment}"))
+                                    (f"{MULTISAMPLED_PREFIX}{DEFERRED_VERTEX}", f"{MULTISAMPLED_PREFIX}{fragment}"))
                 kind = shape.shading_kind
                 deferred = deferred_specializations.get((id(specialization), kind))
                 if deferred is None:
