@@ -95,12 +95,13 @@ goldens: venv
 clean:
 	rm -rf $(STAMPS) out
 
-# Benchmarks: vkpipe against moderngl (EGL, GL llvmpipe) and wgpu-py (lavapipe),
-# interleaved in one run; writes benchmarks/results/latest.{json,md}. BENCH_ARGS=--quick for a smoke run;
+# Benchmarks: vkpipe (its default path, and path = forward / deferred) against moderngl (EGL,
+# GL llvmpipe; with uniforms, and with the material as GLSL constants, one-sided, d24) and wgpu-py
+# (lavapipe), interleaved in one run; writes benchmarks/results/latest.{json,md}. BENCH_ARGS=--quick for a smoke run;
 # BENCH_ARGS="--baseline REV" also runs vkpipe as of git revision REV, for before/after ratios.
 BENCH_APT_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libopengl0
 BENCH_ARGS ?=
-.PHONY: bench bench-deps bench-steady bench-profile bench-formula bench-mesh
+.PHONY: bench bench-deps bench-steady bench-profile bench-formula bench-mesh bench-paths
 
 bench: bench-deps
 	$(PY) benchmarks/run.py --check --readme $(BENCH_ARGS)
@@ -108,6 +109,14 @@ bench: bench-deps
 # Each steady-state optimization switched off in turn beside the default (benchmarks/steady.py).
 bench-steady: bytecode
 	$(PY) benchmarks/steady.py
+
+# Forward against deferred phong on the accuracy chart (benchmarks/path_accuracy.py): the sphere,
+# torus and flag examples, every fixed and 2-D grid point by both paths; the triangles each needs to
+# reach 0.5/255 mean error. Writes benchmarks/results/path_accuracy/ and docs/images/accuracy/paths_*.png.
+# About 2-3 minutes on 2 cores; PATHS_ARGS=--quick for a smoke run.
+PATHS_ARGS ?=
+bench-paths: bytecode
+	$(PY) benchmarks/path_accuracy.py $(PATHS_ARGS)
 
 # Host phases and device stages of W1-W3 frames, and the phases of a cold start (benchmarks/breakdown.py).
 bench-profile: bytecode
