@@ -100,7 +100,7 @@ class Pipelines:
         pipeline = self.pipelines.get(state)
         if pipeline is None:
             pipeline = GraphicsPipeline(self.device, state, self.layout, self.shader(state.vertex_shader),
-                                        self.shader(state.fragment_shader), self.cache_handle)
+                                        self.shader(state.fragment_shader or state.vertex_shader), self.cache_handle)
             self.pipelines[state] = pipeline
         return pipeline
 

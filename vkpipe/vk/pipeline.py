@@ -127,16 +127,16 @@ class DescriptorLayout:
         ]
         vk.vkUpdateDescriptorSets(self.device.handle, 2, writes, 0, None)
 
-    def texture_set(self, view, sampler):
-        """A new set 1 that samples ``view`` with ``sampler``; free it with ``free_texture_set``."""
+    def texture_set(self, view, sampler, image_layout: int = vk.VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL):
+        """A new set 1 that samples ``view`` (in ``image_layout``) with ``sampler``; free it
+        with ``free_texture_set``."""
         descriptor_set = vk.vkAllocateDescriptorSets(self.device.handle, vk.VkDescriptorSetAllocateInfo(
             sType=vk.VK_STRUCTURE_TYPE_DESCRIPTOR_SET_ALLOCATE_INFO, descriptorPool=self.pool,
             descriptorSetCount=1, pSetLayouts=[self.texture_layout]))[0]
         vk.vkUpdateDescriptorSets(self.device.handle, 1, [vk.VkWriteDescriptorSet(
             sType=vk.VK_STRUCTURE_TYPE_WRITE_DESCRIPTOR_SET, dstSet=descriptor_set, dstBinding=0,
             descriptorCount=1, descriptorType=vk.VK_DESCRIPTOR_TYPE_COMBINED_IMAGE_SAMPLER,
-            pImageInfo=[vk.VkDescriptorImageInfo(sampler=sampler, imageView=view,
-                                                 imageLayout=vk.VK_IMAGE_LAYOUT_SHADER_READ_ONLY_OPTIMAL)])],
+            pImageInfo=[vk.VkDescriptorImageInfo(sampler=sampler, imageView=view, imageLayout=image_layout)])],
             0, None)
         return descriptor_set
 
@@ -179,6 +179,10 @@ class PipelineState:
     extra_attachments: tuple[tuple[int, str], ...] = ()
     # False for full-screen passes: no vertex buffer, the triangle comes from gl_VertexIndex.
     vertex_input: bool = True
+    # The stencil test (the format's stencil aspect): "" off, "write" (always passes, writes the
+    # dynamic reference), "equal" (passes where the stencil holds the dynamic reference).
+    # color_format VK_FORMAT_UNDEFINED: no colour attachment; fragment_shader "": no fragment stage.
+    stencil: str = ""
 
 
 class GraphicsPipeline:
@@ -202,6 +206,8 @@ class GraphicsPipeline:
                                                stage=vk.VK_SHADER_STAGE_FRAGMENT_BIT, module=fragment.handle,
                                                pName="main", pSpecializationInfo=specialization),
         ]
+        if not state.fragment_shader:
+            stages = stages[:1]
         vertex_input = _vertex_input(state.vertex_input)
         input_assembly = vk.VkPipelineInputAssemblyStateCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_PIPELINE_INPUT_ASSEMBLY_STATE_CREATE_INFO,
@@ -220,21 +226,26 @@ class GraphicsPipeline:
             sType=vk.VK_STRUCTURE_TYPE_PIPELINE_DEPTH_STENCIL_STATE_CREATE_INFO,
             depthTestEnable=vk.VK_TRUE if state.depth_test else vk.VK_FALSE,
             depthWriteEnable=vk.VK_TRUE if state.depth_write else vk.VK_FALSE,
-            depthCompareOp=COMPARE_OPS[state.depth_compare], minDepthBounds=0.0, maxDepthBounds=1.0)
+            depthCompareOp=COMPARE_OPS[state.depth_compare], minDepthBounds=0.0, maxDepthBounds=1.0,
+            **_stencil(state.stencil))
         formats = [state.color_format] + [fmt for fmt, _ in state.extra_attachments]
         attachments = [_blend_attachment(mode)
                        for mode in [state.blend] + [mode for _, mode in state.extra_attachments]]
+        if state.color_format == vk.VK_FORMAT_UNDEFINED:
+            formats, attachments = [], []
         blend = vk.VkPipelineColorBlendStateCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_PIPELINE_COLOR_BLEND_STATE_CREATE_INFO,
             attachmentCount=len(attachments), pAttachments=attachments)
         dynamic = vk.VkPipelineDynamicStateCreateInfo(
-            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_DYNAMIC_STATE_CREATE_INFO, dynamicStateCount=2,
-            pDynamicStates=[vk.VK_DYNAMIC_STATE_VIEWPORT, vk.VK_DYNAMIC_STATE_SCISSOR])
+            sType=vk.VK_STRUCTURE_TYPE_PIPELINE_DYNAMIC_STATE_CREATE_INFO, dynamicStateCount=3 if state.stencil else 2,
+            pDynamicStates=[vk.VK_DYNAMIC_STATE_VIEWPORT, vk.VK_DYNAMIC_STATE_SCISSOR]
+            + ([vk.VK_DYNAMIC_STATE_STENCIL_REFERENCE] if state.stencil else []))
         rendering = vk.VkPipelineRenderingCreateInfo(
             sType=vk.VK_STRUCTURE_TYPE_PIPELINE_RENDERING_CREATE_INFO, colorAttachmentCount=len(formats),
-            pColorAttachmentFormats=formats, depthAttachmentFormat=state.depth_format)
+            pColorAttachmentFormats=formats or vk.ffi.NULL, depthAttachmentFormat=state.depth_format,
+            stencilAttachmentFormat=state.depth_format if state.stencil else vk.VK_FORMAT_UNDEFINED)
         create_info = vk.VkGraphicsPipelineCreateInfo(
-            sType=vk.VK_STRUCTURE_TYPE_GRAPHICS_PIPELINE_CREATE_INFO, pNext=rendering, stageCount=2,
+            sType=vk.VK_STRUCTURE_TYPE_GRAPHICS_PIPELINE_CREATE_INFO, pNext=rendering, stageCount=len(stages),
             pStages=stages, pVertexInputState=vertex_input, pInputAssemblyState=input_assembly,
             pViewportState=viewport, pRasterizationState=raster, pMultisampleState=multisample,
             pDepthStencilState=depth, pColorBlendState=blend, pDynamicState=dynamic,
@@ -255,6 +266,18 @@ class GraphicsPipeline:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _stencil(mode: str) -> dict:
+    if not mode:
+        return {}
+    write = mode == "write"
+    face = vk.VkStencilOpState(
+        failOp=vk.VK_STENCIL_OP_KEEP, passOp=vk.VK_STENCIL_OP_REPLACE if write else vk.VK_STENCIL_OP_KEEP,
+        depthFailOp=vk.VK_STENCIL_OP_KEEP,
+        compareOp=vk.VK_COMPARE_OP_ALWAYS if write else vk.VK_COMPARE_OP_EQUAL,
+        compareMask=0xFF, writeMask=0xFF if write else 0, reference=0)
+    return dict(stencilTestEnable=vk.VK_TRUE, front=face, back=face)
 
 
 def _vertex_input(with_vertices: bool):

@@ -18,6 +18,13 @@ DEPTH_FORMATS = {
     "d24": (vk.VK_FORMAT_X8_D24_UNORM_PACK32, vk.VK_FORMAT_D24_UNORM_S8_UINT),
     "d32f": (vk.VK_FORMAT_D32_SFLOAT,),
 }
+# With a stencil aspect, for the deferred path (vkpipe/deferred.py: the object index in the
+# stencil); the same depth where the driver has it (lavapipe has no D16_UNORM_S8_UINT).
+DEPTH_STENCIL_FORMATS = {
+    "d16": (vk.VK_FORMAT_D16_UNORM_S8_UINT, vk.VK_FORMAT_D24_UNORM_S8_UINT, vk.VK_FORMAT_D32_SFLOAT_S8_UINT),
+    "d24": (vk.VK_FORMAT_D24_UNORM_S8_UINT, vk.VK_FORMAT_D32_SFLOAT_S8_UINT),
+    "d32f": (vk.VK_FORMAT_D32_SFLOAT_S8_UINT,),
+}
 _STENCIL_FORMATS = {vk.VK_FORMAT_D24_UNORM_S8_UINT, vk.VK_FORMAT_D32_SFLOAT_S8_UINT,
                     vk.VK_FORMAT_D16_UNORM_S8_UINT}
 # The float colour targets (Renderer.render_layers): bytes per pixel; every other colour format has 4.
@@ -33,10 +40,14 @@ def float_color_format(device: Device) -> int:
     raise DeviceError(f"no float colour target format on {device.physical.name!r}")
 
 
-def depth_format(device: Device, name: str) -> int:
-    """The Vulkan format for a depth name, checked for attachment support."""
-    for candidate in DEPTH_FORMATS[name]:
-        if device.format_features(candidate) & vk.VK_FORMAT_FEATURE_DEPTH_STENCIL_ATTACHMENT_BIT:
+def depth_format(device: Device, name: str, stencil: bool = False) -> int:
+    """The Vulkan format for a depth name, checked for attachment support (``stencil``:
+    one with a stencil aspect that can also be sampled)."""
+    needed = vk.VK_FORMAT_FEATURE_DEPTH_STENCIL_ATTACHMENT_BIT
+    if stencil:
+        needed |= vk.VK_FORMAT_FEATURE_SAMPLED_IMAGE_BIT
+    for candidate in (DEPTH_STENCIL_FORMATS if stencil else DEPTH_FORMATS)[name]:
+        if device.format_features(candidate) & needed == needed:
             return candidate
     raise DeviceError(f"depth format {name!r} is not supported as a depth attachment "
                       f"on {device.physical.name!r}")
@@ -105,14 +116,17 @@ def attachment(image: Image, clear: tuple[float, ...] | float | None = None, *, 
     return vk.VkRenderingAttachmentInfo(**info)
 
 
-def begin_rendering(cmd, width: int, height: int, colors: list, depth=None) -> None:
-    """vkCmdBeginRendering over the whole image with these attachments, plus
-    the full-size viewport and scissor every pipeline takes as dynamic state."""
+def begin_rendering(cmd, width: int, height: int, colors: list, depth=None, *, stencil: bool = False) -> None:
+    """vkCmdBeginRendering over the whole image with these attachments (``stencil``: the
+    depth attachment is the stencil one too), plus the full-size viewport and scissor
+    every pipeline takes as dynamic state."""
     area = vk.VkRect2D(offset=vk.VkOffset2D(x=0, y=0), extent=vk.VkExtent2D(width=width, height=height))
     info = dict(sType=vk.VK_STRUCTURE_TYPE_RENDERING_INFO, renderArea=area, layerCount=1,
-                colorAttachmentCount=len(colors), pColorAttachments=colors)
+                colorAttachmentCount=len(colors), pColorAttachments=colors or vk.ffi.NULL)
     if depth is not None:
         info["pDepthAttachment"] = depth
+        if stencil:
+            info["pStencilAttachment"] = depth
     vk.vkCmdBeginRendering(cmd, vk.VkRenderingInfo(**info))
     vk.vkCmdSetViewport(cmd, 0, 1, [vk.VkViewport(x=0.0, y=0.0, width=float(width), height=float(height),
                                                   minDepth=0.0, maxDepth=1.0)])
@@ -219,6 +233,7 @@ class OffscreenTarget:
         self.color_format, self.depth_format = color_format, depth_format_
         self.pixel_bytes = FLOAT_COLOR_FORMATS.get(color_format, 4)
         self.color = self.resolve = self.depth = self.readback = None
+        self.depth_sampling_view = None    # a depth-only view of a depth/stencil image
         depth_aspect = vk.VK_IMAGE_ASPECT_DEPTH_BIT
         if depth_format_ in _STENCIL_FORMATS:
             depth_aspect |= vk.VK_IMAGE_ASPECT_STENCIL_BIT
@@ -245,9 +260,17 @@ class OffscreenTarget:
             else:
                 self.color = Image(device, width, height, color_format,
                                    attachment_usage | vk.VK_IMAGE_USAGE_TRANSFER_SRC_BIT, COLOR_ASPECT)
-            self.depth = Image(device, width, height, depth_format_,
-                               vk.VK_IMAGE_USAGE_DEPTH_STENCIL_ATTACHMENT_BIT | vk.VK_IMAGE_USAGE_TRANSFER_SRC_BIT,
-                               depth_aspect, samples=samples)
+            # A depth/stencil one is the deferred path's: its shading pass samples the depth.
+            depth_usage = vk.VK_IMAGE_USAGE_DEPTH_STENCIL_ATTACHMENT_BIT | vk.VK_IMAGE_USAGE_TRANSFER_SRC_BIT
+            if depth_format_ in _STENCIL_FORMATS and samples == 1:
+                depth_usage |= vk.VK_IMAGE_USAGE_SAMPLED_BIT
+            self.depth = Image(device, width, height, depth_format_, depth_usage, depth_aspect, samples=samples)
+            if depth_usage & vk.VK_IMAGE_USAGE_SAMPLED_BIT:
+                # The depth alone, for sampling (a view of a depth/stencil image samples one aspect).
+                self.depth_sampling_view = vk.vkCreateImageView(device.handle, vk.VkImageViewCreateInfo(
+                    sType=vk.VK_STRUCTURE_TYPE_IMAGE_VIEW_CREATE_INFO, image=self.depth.handle,
+                    viewType=vk.VK_IMAGE_VIEW_TYPE_2D, format=depth_format_,
+                    subresourceRange=self.depth.subresource_range(vk.VK_IMAGE_ASPECT_DEPTH_BIT)), None)
             if not self.direct:
                 self.readback = Buffer(device, width * height * self.pixel_bytes,
                                        vk.VK_BUFFER_USAGE_TRANSFER_DST_BIT, host_visible=True, host_cached=True)
@@ -372,6 +395,9 @@ class OffscreenTarget:
         return pixels.reshape(self.height, self.width, 4)[..., :channels].astype(np.float32)
 
     def close(self) -> None:
+        if self.depth_sampling_view is not None:
+            vk.vkDestroyImageView(self.device.handle, self.depth_sampling_view, None)
+            self.depth_sampling_view = None
         for part in (self.readback, self.depth, self.resolve, self.color):
             if part is not None:
                 part.close()
