@@ -118,7 +118,7 @@ class AovPass(Pass):
             aov = self._states[state] = dataclasses.replace(
                 state, vertex_shader=AOV_PROGRAM[0], fragment_shader=AOV_PROGRAM[1], color_format=AOV_FORMAT,
                 depth_format=AOV_DEPTH_FORMAT, depth_test=True, depth_write=True, blend="none", samples=1,
-                specialization=constants, extra_attachments=((AOV_FORMAT, "none"),))
+                stencil="", specialization=constants, extra_attachments=((AOV_FORMAT, "none"),))
         return aov
 
     def draws(self, frame: Frame) -> list[Draw]:

@@ -17,7 +17,6 @@ from .recording import (Draw, Frame, FrameBuffers, FrameDraws, LastFrame, Record
 from .textures import TextureCache
 from .vk import Device
 from .vk.compute import ComputeKernel
-from .vk.gbuffer import GBUFFER_FORMAT
 from .vk.pipeline import PipelineState
 from .vk.target import Timestamps
 
@@ -56,29 +55,31 @@ def frame_draws(plan: FramePlan, meshes: Sequence[MeshBuffers], texture_sets: Se
 
 def deferred_draws(plan: FramePlan, meshes: Sequence[MeshBuffers], texture_sets: Sequence[object],
                    base: PipelineState, color_format: int) -> tuple[list[Draw], list[ShadeDraw]]:
-    """The deferred items' visibility draws (GBUFFER_PROGRAM into the G-buffer and the frame's
-    depth, their clusters kept; of their constants only VERTEX_SOURCE, so objects of one
-    geometry share a pipeline) and shading draws (their own program and constants)."""
+    """The deferred items' visibility draws (GBUFFER_PROGRAM's vertex stage only, into the
+    frame's depth and stencil: the item's reference, its place + 1; their clusters kept; of
+    their constants only VERTEX_SOURCE, so objects of one geometry share a pipeline) and
+    shading draws (their own program and constants, testing the stencil for that reference)."""
     gbuffer, shading, states = [], [], {}
     for item in plan.deferred:
         vertex_source = item.mesh.vertex_source
         key = (vertex_source, item.front_face_ccw, item.obj.cull)
         state = states.get(key)
         if state is None:
+            # Depth and stencil only: no colour attachment, no fragment stage.
             state = states[key] = dataclasses.replace(
-                base, vertex_shader=GBUFFER_PROGRAM[0], fragment_shader=GBUFFER_PROGRAM[1],
-                color_format=GBUFFER_FORMAT, front_face_ccw=item.front_face_ccw, cull=item.obj.cull,
-                specialization=SURFACE_CONSTANTS.words({"VERTEX_SOURCE": vertex_source}))
+                base, vertex_shader=GBUFFER_PROGRAM[0], fragment_shader="",
+                color_format=vk.VK_FORMAT_UNDEFINED, front_face_ccw=item.front_face_ccw, cull=item.obj.cull,
+                stencil="write", specialization=SURFACE_CONSTANTS.words({"VERTEX_SOURCE": vertex_source}))
         key = (id(item.specialization), item.deferred_program)
         shade = states.get(key)
         if shade is None:
             shade = states[key] = PipelineState(
                 vertex_shader=item.deferred_program[0], fragment_shader=item.deferred_program[1],
-                color_format=color_format, depth_format=vk.VK_FORMAT_UNDEFINED, cull="none", depth_test=False,
-                depth_write=False, samples=base.samples, specialization=item.specialization, vertex_input=False)
-        slot = item.slot
-        gbuffer.append(Draw(meshes[slot], state, texture_sets[slot], slot, item.clusters))
-        shading.append(ShadeDraw(shade, texture_sets[slot], slot, base.samples))
+                color_format=color_format, depth_format=base.depth_format, cull="none", depth_test=False,
+                depth_write=False, stencil="equal", specialization=item.specialization, vertex_input=False)
+        slot, reference = item.slot, len(gbuffer) + 1      # the plan defers at most MAX_DEFERRED
+        gbuffer.append(Draw(meshes[slot], state, texture_sets[slot], slot, item.clusters, stencil=reference))
+        shading.append(ShadeDraw(shade, texture_sets[slot], slot, stencil=reference))
     return gbuffer, shading
 
 
@@ -195,9 +196,9 @@ class CommandRecorder:
         if pass_key is None:
             return None
         draws = tuple((d.mesh.vertices, d.mesh.indices, d.mesh.index_count, d.state, d.texture_set, d.slot,
-                       d.draw_commands is None, d.indirect_slot, d.count_slot)
+                       d.draw_commands is None, d.indirect_slot, d.count_slot, d.stencil)
                       for d in frame.opaque + frame.translucent + frame.gbuffer)
-        shading = tuple((d.state, d.texture_set, d.slot, d.instances) for d in frame.shading)
+        shading = tuple((d.state, d.texture_set, d.slot, d.stencil) for d in frame.shading)
         return (frame_pass, pass_key, context.buffers.version, frame.target, frame.clear_color, frame.clear_depth,
                 tuple(frame.evaluations), draws, shading)
 

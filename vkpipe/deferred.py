@@ -4,28 +4,28 @@ pixel, from their exact surfaces, before the forward draws.
 Three passes, recorded in front of the frame's own pass (``around(inner)``):
 
 1. visibility: the deferred objects (``frame.gbuffer``: their meshes with
-   ``textured/surface.vert`` and ``gbuffer.frag``, their culling, clusters and vertex
-   constants) into the frame's depth and the G-buffer (vkpipe/vk/gbuffer.py: u, v, the
-   signed object tag, the window depth);
+   ``textured/surface.vert`` and no fragment stage, their culling, clusters and vertex
+   constants) into the frame's depth/stencil image (vk/target.py makes it with a stencil
+   aspect for such a frame), writing each object's stencil reference (its place among
+   the deferred objects + 1, at most plan.MAX_DEFERRED) where it is nearest; no colour;
 2. shading: into the frame's colour, cleared, per deferred object two triangles over
    its screen rectangle (``frame.shading``; deferred.vert reads the rectangle from the
    object data, rewritten each frame, so a moving object or camera needs no new
    recording; its shading model's
-   ``deferred_fragment`` with its own folded constants and SURFACE_KIND). It keeps
-   the pixels whose tag is the object's, follows the pixel's ray from the eye through
-   the rasterized point to the exact surface (surfaces.glsl's ``surface_on_ray``,
-   started at the G-buffer's (u, v)) and shades there with the forward models' code
-   (shade.glsl), the texture's mip level from the neighbouring pixels' (u, v);
+   ``deferred_fragment`` with its own folded constants and SURFACE_KIND), the stencil
+   test keeping the pixels that hold its reference, the depth image both the read-only
+   depth/stencil attachment and sampled (vk/gbuffer.py). Each pixel follows its ray from
+   the eye through the rasterized point to the exact surface (deferred.glsl) and is
+   shaded there with the forward models' code (shade.glsl);
 3. the frame's own pass (forward, oit, peel), loading that colour and depth instead
    of clearing them: the objects drawn forward and every translucent one on top.
 
-With MSAA (``samples = 4``) the G-buffer and the frame's depth are multisampled, the
-visibility pass writes each covered sample, and the shading pass shades every sample on
-its own ray (instance s of the rectangle writes sample s: gl_SampleMask, no device
-feature needed), then the frame's pass resolves the samples as forward's do: the
-silhouettes are antialiased as forward's, the shading is supersampled. ("auto" keeps
-MSAA frames forward: vkpipe/path_choice.py.) The G-buffer is kept for the last size and
-samples (4 bytes a sample) until the next size or close.
+Why depth and stencil only (measured on lavapipe against an RGBA32F G-buffer of
+(u, v, tag, depth)): lavapipe's cheapest pass has no colour attachment and no fragment
+stage, and llvmpipe runs a fragment shader in full for a pixel it then discards, while
+the stencil test rejects the other objects' pixels of a rectangle before the shader.
+
+Single-sample only: ``path = "deferred"`` with MSAA is refused by the plan.
 """
 from __future__ import annotations
 
@@ -36,9 +36,9 @@ import vulkan as vk
 
 from .passes import Pass
 from .recording import Frame, RecordContext
-from .vk.gbuffer import GBUFFER_CLEAR, GBuffer
+from .vk.gbuffer import DEPTH_READ, GBuffer
 from .vk.pipeline import PipelineState
-from .vk.target import COLOR_TARGET, DEPTH_TARGET, SHADER_INPUT, attachment, begin_rendering, forget_uses, use
+from .vk.target import COLOR_TARGET, DEPTH_TARGET, attachment, begin_rendering, forget_uses, use
 
 
 class DeferredPass(Pass):
@@ -59,30 +59,32 @@ class DeferredPass(Pass):
 
     def _gbuffer(self, context: RecordContext, frame: Frame) -> GBuffer:
         target = frame.target
-        if self.gbuffer is None or self.gbuffer.key != (target.width, target.height, target.samples):
+        if self.gbuffer is None or self.gbuffer.depth is not target.depth:
             context.wait_idle()
             self.close()
-            self.gbuffer = GBuffer(context.device, context.layout, context.pass_sampler, target.width,
-                                   target.height, target.samples)
+            self.gbuffer = GBuffer(context.layout, context.pass_sampler, target)
         return self.gbuffer
 
     def record(self, context: RecordContext, cmd, frame: Frame) -> None:
         gbuffer = self._gbuffer(context, frame)
         target = frame.target
-        forget_uses(*(image for image in (gbuffer.image, target.color, target.depth, target.resolve) if image))
-        use(cmd, gbuffer.image, COLOR_TARGET)
+        forget_uses(target.color, target.depth)
+        # Visibility: depth and each object's stencil reference, no colour.
         use(cmd, target.depth, DEPTH_TARGET)
-        begin_rendering(cmd, target.width, target.height, [attachment(gbuffer.image, GBUFFER_CLEAR)],
-                        attachment(target.depth, frame.clear_depth))
+        begin_rendering(cmd, target.width, target.height, [], attachment(target.depth, frame.clear_depth),
+                        stencil=True)
         context.draw(cmd, frame.gbuffer)
         vk.vkCmdEndRendering(cmd)
-        use(cmd, gbuffer.image, SHADER_INPUT)
+        # Shading: each object where the stencil holds its reference, the depth sampled.
+        use(cmd, target.depth, DEPTH_READ)
         use(cmd, target.color, COLOR_TARGET)
-        begin_rendering(cmd, target.width, target.height, [attachment(target.color, frame.clear_color)])
+        read_only = attachment(target.depth)
+        read_only.storeOp = vk.VK_ATTACHMENT_STORE_OP_NONE      # unchanged: the frame's pass loads it
+        begin_rendering(cmd, target.width, target.height, [attachment(target.color, frame.clear_color)],
+                        read_only, stencil=True)
         context.shade(cmd, frame.shading, gbuffer.sampling_set)
         vk.vkCmdEndRendering(cmd)
-        # (With MSAA the frame's own pass resolves the samples, so it always runs.)
-        if frame.opaque or frame.translucent or target.resolve is not None:
+        if frame.opaque or frame.translucent:
             self.inner.record(context, cmd, dataclasses.replace(frame, clear_color=None, clear_depth=None))
 
     def recording_key(self, frame: Frame) -> Hashable | None:

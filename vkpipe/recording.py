@@ -37,6 +37,7 @@ class Draw:
     draw_commands: np.ndarray | None = None
     indirect_slot: int = 0
     count_slot: int = 0
+    stencil: int = 0               # the stencil reference its pipeline writes or tests (0: none)
 
 
 @dataclass(eq=False, slots=True)
@@ -46,7 +47,7 @@ class ShadeDraw:
     state: PipelineState
     texture_set: object
     slot: int
-    instances: int = 1             # one per sample with MSAA (deferred.glsl)
+    stencil: int = 0               # its visibility draw's stencil reference: its pixels
 
 
 @dataclass(eq=False)
@@ -247,6 +248,8 @@ class RecordContext:
             sets[1] = draw.texture_set
             offset[0] = draw.slot * stride
             lib.vkCmdBindDescriptorSets(cmd, graphics, layout, 0, 3, sets, 1, offset)
+            if draw.stencil:
+                lib.vkCmdSetStencilReference(cmd, vk.VK_STENCIL_FACE_FRONT_AND_BACK, draw.stencil)
             mesh = draw.mesh
             if mesh is not bound_mesh:
                 vertex_buffer[0] = mesh.vertices.handle
@@ -262,8 +265,9 @@ class RecordContext:
                     self.buffers.counts.handle, draw.count_slot * 4, mesh.clusters.max_runs, COMMAND_BYTES)
 
     def shade(self, cmd, draws: list[ShadeDraw], pass_set) -> None:
-        """Each deferred object's rectangle (deferred.vert: six vertices, no vertex buffer),
-        reading its object data, texture (set 1) and ``pass_set`` (set 2: the G-buffer)."""
+        """Each deferred object's rectangle (deferred.vert: six vertices, no vertex buffer)
+        where the stencil holds its reference, reading its object data, texture (set 1) and
+        ``pass_set`` (set 2: the frame's depth)."""
         lib, ffi = vk.lib, vk.ffi
         graphics = vk.VK_PIPELINE_BIND_POINT_GRAPHICS
         layout, stride = self.layout.pipeline_layout, self.buffers.object_stride
@@ -278,7 +282,8 @@ class RecordContext:
             sets[1] = draw.texture_set
             offset[0] = draw.slot * stride
             lib.vkCmdBindDescriptorSets(cmd, graphics, layout, 0, 3, sets, 1, offset)
-            lib.vkCmdDraw(cmd, 6, draw.instances, 0, 0)
+            lib.vkCmdSetStencilReference(cmd, vk.VK_STENCIL_FACE_FRONT_AND_BACK, draw.stencil)
+            lib.vkCmdDraw(cmd, 6, 1, 0, 0)
 
     def composite(self, cmd, program: tuple[str, str], color_format: int, blend: str, mode: int, source_set,
                   second_set=None) -> None:
@@ -302,9 +307,9 @@ class SizedSets:
 
     def __init__(self) -> None:
         self.size: tuple | None = None
-        self.sets: dict[int, object] = {}
+        self.sets: dict = {}
 
-    def get(self, size: tuple, color_format: int, make: Callable[[], object], wait_idle: Callable[[], None]):
+    def get(self, size: tuple, color_format, make: Callable[[], object], wait_idle: Callable[[], None]):
         """The set for ``color_format`` at ``size``: kept, else ``make()`` (after freeing
         the sets of another size, the device idle first)."""
         if size != self.size:
@@ -325,9 +330,10 @@ class SizedSets:
 
 
 class Targets:
-    """The offscreen targets of the last size, depth format and samples: one per colour
-    format (render()'s 8-bit one and render_layers' float one, so alternating them
-    allocates nothing); a renderer that changes size releases the old images.
+    """The offscreen targets of the last size and samples: one per colour and depth
+    format (render()'s 8-bit one and render_layers' float one, the deferred path's
+    depth/stencil one, so alternating them allocates nothing); a renderer that changes
+    size releases the old images.
     ``current`` is the target of the last frame."""
 
     def __init__(self, device: Device, direct_readback: bool | None) -> None:
@@ -337,8 +343,10 @@ class Targets:
         self.current: OffscreenTarget | None = None
 
     def target(self, width: int, height: int, color_format: int, depth: int, samples: int) -> OffscreenTarget:
+        # Kept per colour and depth format: a deferred frame's depth has a stencil, and a
+        # renderer alternating the paths (an interleaved benchmark) allocates nothing.
         self.current = self.kept.get(
-            (width, height, depth, samples), color_format,
+            (width, height, samples), (color_format, depth),
             lambda: OffscreenTarget(self.device, width, height, color_format, depth, samples,
                                     direct=self.direct_readback),
             self.device.wait_idle)

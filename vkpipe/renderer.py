@@ -238,7 +238,6 @@ class Renderer:
         image = scene.image
         color_format = (float_color_format(self.device) if aovs is not None
                         else vk.VK_FORMAT_R8G8B8A8_SRGB if image.srgb else vk.VK_FORMAT_R8G8B8A8_UNORM)
-        depth = depth_format(self.device, image.depth)
         timing = {"tessellate_ms": 0.0, "upload_ms": 0.0}
         last = self._last_frame
         if (last is None or last.scene is not scene or not last.reusable
@@ -253,6 +252,7 @@ class Renderer:
             self.buffers.write(plan, [])
             self._last_frame = last
         plan = last.plan
+        depth = depth_format(self.device, image.depth, stencil=bool(plan.deferred))   # deferred.py: a stencil
         draws = draws_for(last, color_format, depth, self._pass(image.transparency), self.buffers)
         target = self.targets.target(image.width, image.height, color_format, depth, image.samples)
         frame = Frame.of(last, target, image)

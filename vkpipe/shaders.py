@@ -104,11 +104,6 @@ COMPOSITE_PROGRAM = ("fullscreen.vert", "composite.frag")
 AOV_FRAGMENT = "aov.frag"
 """The AOV pass's fragment stage (vkpipe/aov_pass.py), drawn after surface.vert's textured variant."""
 
-MULTISAMPLED_PREFIX = "multisampled_"
-MULTISAMPLED_DEFINE = "MULTISAMPLED"
-"""Name prefix (in ``spirv/`` itself: the package data's folders stay as they are) and
-preprocessor name of the deferred shading pass's MSAA variants."""
-
 DEFERRED_VERTEX = "deferred.vert"
 """The deferred shading pass's vertex stage: its object's screen rectangle."""
 
@@ -171,11 +166,6 @@ def spirv_targets() -> tuple[SpirvTarget, ...]:
                 + (SURFACE_CHECK_KERNEL, GBUFFER_FRAGMENT)]
     targets += [_target(DEFERRED_VERTEX)]
     targets += [_target(model.deferred_fragment) for model in MODELS.values() if model.deferred_fragment]
-    # The deferred shading pass with MSAA (per sample): its stages again with -DMULTISAMPLED.
-    targets += [SpirvTarget(f"{GLSL_FOLDER}/{stage}", f"{SPIRV_FOLDER}/{MULTISAMPLED_PREFIX}{stage}.spv",
-                            (MULTISAMPLED_DEFINE,))
-                for stage in (DEFERRED_VERTEX,) + tuple(m.deferred_fragment for m in MODELS.values()
-                                                        if m.deferred_fragment)]
     targets.append(_target("surface.vert", (TEXTURED_DEFINE,)))    # the AOV pass's vertex stage
     return tuple({target.output: target for target in targets}.values())
 

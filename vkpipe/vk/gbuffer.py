@@ -1,45 +1,48 @@
-"""The deferred path's G-buffer (vkpipe/deferred.py): one colour image of the frame's
-size and samples (multisampled with MSAA: one word per sample), written by the visibility pass and read texel for texel
-by the shading pass through one sampling descriptor set (layout set 2).
+"""The deferred path's "G-buffer" (vkpipe/deferred.py): nothing but the frame's own
+depth/stencil image. The visibility pass writes the nearest deferred surface's depth
+and, in the stencil, its object's reference (its place among the frame's deferred
+objects + 1; 0 where none is); the shading pass tests the stencil for each object's
+reference while it samples the same image's depth, the image then in
+DEPTH_STENCIL_READ_ONLY_OPTIMAL as both attachment and sampled image.
 
-Each texel is one word (shaders_glsl/gbuffer.glsl): the nearest deferred object's tag
-(its place among the frame's deferred objects + 1, at most MAX_TAGS; 0 where none is),
-whether it shows its back face, and its interpolated (u, v) to 12 bits each, where the
-shading pass starts the exact surface's refinement. No depth: the pixel's ray is known
-without it. On llvmpipe the shading pass's fetch of a texel with two or more channels,
-and a wider attachment in the visibility pass, each cost about what the shading they
-save (measured with RGBA32F, RG32_UINT and RGBA16_UINT). The frame's own depth image is
-the pass's depth attachment. Made for a size and kept until the next size or the
-renderer's close: 4 bytes a pixel.
+``GBuffer`` is the sampling descriptor set (layout set 2) of the target's depth-only view
+(vk/target.py), made per depth image and kept until the next one or the renderer's close.
+
+Measured on lavapipe (2 cores; W1 1024² sphere, W3 640×480 flag, W2 1920×1080 4.2 M
+triangles), against the first design's RGBA32F G-buffer of (u, v, tag, depth): the
+visibility pass without colour attachment or fragment stage is lavapipe's cheapest
+pass (its clear 1.3 ms at 1024² against 4.5), and the stencil test rejects the other
+objects' pixels of a shading draw's rectangle before its fragment shader, which
+``discard`` does not (llvmpipe runs the whole shader for a discarded pixel: W1's
+shading pass over an empty G-buffer 30.9 ms with discard, 2.7 with the stencil).
 """
 from __future__ import annotations
 
 import vulkan as vk
 
-from .device import Device
 from .pipeline import DescriptorLayout
 from .texture import Sampler
-from .transparency import COLOR, _PassImages, _require
+from .target import Usage
 
-GBUFFER_FORMAT = vk.VK_FORMAT_R8G8B8A8_UNORM
-GBUFFER_CLEAR = (0.0, 0.0, 0.0, 0.0)     # all bits 0 (tag 0: no deferred object)
+# The shading pass's use of the depth/stencil image: read-only attachment (the stencil
+# test) and sampled (the depth) at once.
+DEPTH_READ = Usage(vk.VK_IMAGE_LAYOUT_DEPTH_STENCIL_READ_ONLY_OPTIMAL,
+                   vk.VK_PIPELINE_STAGE_EARLY_FRAGMENT_TESTS_BIT | vk.VK_PIPELINE_STAGE_LATE_FRAGMENT_TESTS_BIT
+                   | vk.VK_PIPELINE_STAGE_FRAGMENT_SHADER_BIT,
+                   vk.VK_ACCESS_DEPTH_STENCIL_ATTACHMENT_READ_BIT | vk.VK_ACCESS_SHADER_READ_BIT)
 
 
-class GBuffer(_PassImages):
-    """The G-buffer image of one size and its sampling set (``image``, ``sampling_set``)."""
+class GBuffer:
+    """The sampling set (``sampling_set``) of a target's depth (its ``depth_sampling_view``),
+    for the shading pass; ``depth`` is the target's depth image it was made for."""
 
-    def __init__(self, device: Device, layout: DescriptorLayout, sampler: Sampler, width: int,
-                 height: int, samples: int = 1) -> None:
-        super().__init__(device, layout, sampler)
-        self.key = (width, height, samples)
-        _require(device, GBUFFER_FORMAT,
-                 vk.VK_FORMAT_FEATURE_COLOR_ATTACHMENT_BIT | vk.VK_FORMAT_FEATURE_SAMPLED_IMAGE_BIT,
-                 'path = "deferred" (the G-buffer)')
-        try:
-            self.image = self._image(width, height, GBUFFER_FORMAT,
-                                     vk.VK_IMAGE_USAGE_COLOR_ATTACHMENT_BIT | vk.VK_IMAGE_USAGE_SAMPLED_BIT, COLOR,
-                                     samples=samples)
-            self.sampling_set = self._sampling_set(self.image)
-        except BaseException:
-            self.close()
-            raise
+    def __init__(self, layout: DescriptorLayout, sampler: Sampler, target) -> None:
+        self.layout = layout
+        self.depth = target.depth       # held: compared by identity, never a reused handle
+        self.sampling_set = layout.texture_set(target.depth_sampling_view, sampler.handle,
+                                               vk.VK_IMAGE_LAYOUT_DEPTH_STENCIL_READ_ONLY_OPTIMAL)
+
+    def close(self) -> None:
+        if self.sampling_set is not None:
+            self.layout.free_texture_set(self.sampling_set)
+            self.sampling_set = None
