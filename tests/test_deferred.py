@@ -304,3 +304,13 @@ def test_past_the_g_buffer_tags_objects_are_drawn_forward(renderer):
     inner = interior(ids, margin=1) & (ids >= 0)
     diff = np.abs(forward.astype(np.int16) - deferred.astype(np.int16)).max(axis=-1)
     assert inner.sum() > 300 and np.mean(diff[inner] > INTERIOR_LEVELS) <= INTERIOR_OUTLIERS
+
+
+def test_forward_and_deferred_frames_alternate_on_one_renderer(renderer):
+    """The deferred frame's depth has a stencil, the forward one's not: alternating them
+    keeps both targets, and the depth's sampling set follows the image it was made for."""
+    scenes = [_mixed(path, "sorted") for path in ("forward", "deferred")]
+    first = [renderer.render(scene) for scene in scenes]
+    for _ in range(3):
+        for scene, image in zip(scenes, first):
+            assert np.array_equal(renderer.render(scene), image)
