@@ -77,7 +77,7 @@ def deferred_draws(plan: FramePlan, meshes: Sequence[MeshBuffers], texture_sets:
                 vertex_shader=item.deferred_program[0], fragment_shader=item.deferred_program[1],
                 color_format=color_format, depth_format=base.depth_format, cull="none", depth_test=False,
                 depth_write=False, stencil="equal", specialization=item.specialization, vertex_input=False)
-        slot, reference = item.slot, len(gbuffer) + 1      # the plan defers at most MAX_DEFERRED
+        slot, reference = item.slot, len(gbuffer) + 1      # at most path_choice.MAX_DEFERRED
         gbuffer.append(Draw(meshes[slot], state, texture_sets[slot], slot, item.clusters, stencil=reference))
         shading.append(ShadeDraw(shade, texture_sets[slot], slot, stencil=reference))
     return gbuffer, shading

@@ -7,7 +7,7 @@ Three passes, recorded in front of the frame's own pass (``around(inner)``):
    ``textured/surface.vert`` and no fragment stage, their culling, clusters and vertex
    constants) into the frame's depth/stencil image (vk/target.py makes it with a stencil
    aspect for such a frame), writing each object's stencil reference (its place among
-   the deferred objects + 1, at most plan.MAX_DEFERRED) where it is nearest; no colour;
+   the deferred objects + 1, at most path_choice.MAX_DEFERRED) where it is nearest; no colour;
 2. shading: into the frame's colour, cleared, per deferred object two triangles over
    its screen rectangle (``frame.shading``; deferred.vert reads the rectangle from the
    object data, rewritten each frame, so a moving object or camera needs no new

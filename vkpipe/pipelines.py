@@ -13,14 +13,14 @@ from typing import Callable
 import vulkan as vk
 
 from . import runtime_shaders
-from .shaders import AOV_FRAGMENT, GBUFFER_FRAGMENT, spirv_names, user_cache_dir
+from .shaders import AOV_FRAGMENT, spirv_names, user_cache_dir
 from .vk import Device
 from .vk.pipeline import DescriptorLayout, GraphicsPipeline, PipelineState, ShaderModule
 
 AOV_PROGRAM = ("textured/surface.vert", AOV_FRAGMENT)
 """The AOV pass's program (vkpipe/aov_pass.py): the vertex stage's textured variant, for its uv."""
-GBUFFER_PROGRAM = ("textured/surface.vert", GBUFFER_FRAGMENT)
-"""The deferred path's visibility pass's program (vkpipe/deferred.py): the same vertex stage."""
+GBUFFER_PROGRAM = ("textured/surface.vert", "")
+"""The deferred path's visibility pass (vkpipe/deferred.py): the same vertex stage, no fragment stage."""
 
 
 def shader_names() -> frozenset[str]:

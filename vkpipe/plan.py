@@ -180,9 +180,6 @@ class Planner:
         items, per_object = self._items(scene, camera, batch, shapes, paths, translucency)
         object_data = _object_data(items, batch, camera)
         deferred = [item for item in items if item.deferred_program is not None]
-        # Each deferred object's G-buffer tag (shaders_glsl/gbuffer.glsl): ObjectData.texture_params.w.
-        gpu_layout.words(object_data, "texture_params", "texture_params")[
-            [item.slot for item in deferred], 3] = np.arange(1, len(deferred) + 1, dtype=np.float32)
         opaque = [item for item in items if not item.translucent and item.deferred_program is None]
         translucent = [item for item in items if item.translucent]
         if deferred:

@@ -107,9 +107,6 @@ AOV_FRAGMENT = "aov.frag"
 DEFERRED_VERTEX = "deferred.vert"
 """The deferred shading pass's vertex stage: its object's screen rectangle."""
 
-GBUFFER_FRAGMENT = "gbuffer.frag"
-"""The deferred path's visibility pass (vkpipe/deferred.py), drawn after surface.vert's textured variant;
-its shading pass is DEFERRED_VERTEX with each model's ``deferred_fragment``."""
 
 SURFACE_CHECK_KERNEL = "surface_check.comp"
 """surfaces.glsl evaluated for a buffer of (u, v) and rays (tests/test_surface_glsl.py)."""
@@ -163,7 +160,7 @@ def spirv_targets() -> tuple[SpirvTarget, ...]:
     targets += [_target(stage, (TEXTURED_DEFINE,)) for model in MODELS.values() if model.textured
                 for stage in model.shaders]
     targets += [_target(stage) for stage in COMPOSITE_PROGRAM + (AOV_FRAGMENT,) + compute_kernels()
-                + (SURFACE_CHECK_KERNEL, GBUFFER_FRAGMENT)]
+                + (SURFACE_CHECK_KERNEL,)]
     targets += [_target(DEFERRED_VERTEX)]
     targets += [_target(model.deferred_fragment) for model in MODELS.values() if model.deferred_fragment]
     targets.append(_target("surface.vert", (TEXTURED_DEFINE,)))    # the AOV pass's vertex stage
