@@ -96,12 +96,13 @@ layout(std140, set = 0, binding = 1) uniform ObjectData {
     mat4 mvp;
     mat4 model;
     mat4 normal_matrix;  // inverse transpose of the model's 3x3, in a mat4 for std140 (read as a mat3;
+                         // a deferred object's [3] is its screen rectangle in NDC, deferred.vert) (read as a mat3;
                          // a deferred object's [3] is its screen rectangle in NDC, deferred.vert)
     vec4 kd;
     vec4 ks;
     vec4 ka;
     vec4 params;         // x = shininess, y = opacity, z = the surface's phase (VERTEX_FROM_FLAG)
-    vec4 texture_params; // x = the object's index in the scene (the id AOV), y, z = checker squares, w = a deferred object's G-buffer tag (gbuffer.glsl)
+    vec4 texture_params; // x = the object's index in the scene (the id AOV), y, z = checker squares (w unused)
     vec4 surface_shape;  // VERTEX_FROM_FLAG: W, H, D, K
 } object;
 
