@@ -96,7 +96,6 @@ layout(std140, set = 0, binding = 1) uniform ObjectData {
     mat4 mvp;
     mat4 model;
     mat4 normal_matrix;  // inverse transpose of the model's 3x3, in a mat4 for std140 (read as a mat3;
-                         // a deferred object's [3] is its screen rectangle in NDC, deferred.vert) (read as a mat3;
                          // a deferred object's [3] is its screen rectangle in NDC, deferred.vert)
     vec4 kd;
     vec4 ks;
