@@ -1,11 +1,12 @@
 """Forward against deferred shading on lavapipe: where does the deferred path win?
 
-    .venv/bin/python benchmarks/path_crossover.py [--frames 9] [--sizes 256,512,1024]
+    .venv/bin/python benchmarks/path_crossover.py [--frames 9] [--sizes 64,128,256,512,1024]
                                                   [--grids 8,16,32,64,128,256,512]
-                                                  [--shapes sphere,torus,flag] [--quick]
+                                                  [--shapes sphere,torus,flag] [--repeats 3] [--quick]
 
 For each shape (a sphere, a torus, a flag, each about 60 % of the image high),
-image size (square) and fixed grid [M, M/2], one Renderer renders the scene with
+image size (square, 64² to 1024²) and fixed grid [M, M/2], in each of R sweeps over all the points
+(3; the point's figure is the median over the sweeps), one Renderer renders the scene with
 ``path = "forward"`` and ``path = "deferred"`` alternately, frame by frame (warm-up
 frames first: the mesh upload and the pipelines are not timed), and records each
 frame's wall time (``stats["total_ms"]``: plan, record, submit, wait, read back) and
@@ -131,11 +132,30 @@ def measure_workload(renderer: Renderer, name: str, frames: int, warmup: int) ->
     return row
 
 
-def loss(rows: list[dict], threshold: float) -> float:
-    """Frame time lost over all points by the rule "deferred below threshold"."""
+def combine(sweeps: list[list[dict]]) -> list[dict]:
+    """Each point's figures as the median over the sweeps (its frame times all kept)."""
+    out = []
+    for same in zip(*sweeps):
+        row = dict(same[0])
+        for key in ("forward_ms", "deferred_ms", "forward_gpu_ms", "deferred_gpu_ms"):
+            values = [r[key] for r in same if r[key] is not None]
+            row[key] = round(statistics.median(values), 3) if values else None
+            row[f"{key}_per_sweep"] = [r[key] for r in same]
+        for key in ("forward_frames_ms", "deferred_frames_ms"):
+            row[key] = [r[key] for r in same]
+        row["ratio"] = round(row["deferred_ms"] / row["forward_ms"], 4)
+        out.append(row)
+    return out
+
+
+def loss(rows: list[dict], threshold: float, min_pixels: float = 0.0) -> float:
+    """Frame time lost over all points by the rule "deferred below threshold" (and, with
+    ``min_pixels``, only where the object covers that many estimated pixels)."""
     total = 0.0
     for r in rows:
-        chosen = r["deferred_ms"] if r["pixels_per_triangle"] < threshold else r["forward_ms"]
+        deferred = (r["pixels_per_triangle"] < threshold
+                    and r["pixels_per_triangle"] * r["m"] * r["n"] >= min_pixels)
+        chosen = r["deferred_ms"] if deferred else r["forward_ms"]
         total += chosen - min(r["deferred_ms"], r["forward_ms"])
     return total
 
@@ -151,7 +171,11 @@ def crossover(rows: list[dict]) -> dict:
     return {"threshold": round(best, 4), "loss_ms": round(best_loss, 3), "best_total_ms": round(total, 3),
             "within_2_percent": [round(min(near), 4), round(max(near), 4)],
             "loss_never_deferred_ms": round(loss(rows, 0.0), 3),
-            "loss_always_deferred_ms": round(loss(rows, math.inf), 3)}
+            "loss_always_deferred_ms": round(loss(rows, math.inf), 3),
+            "rule": {"threshold": path_choice.CROSSOVER_PIXELS_PER_TRIANGLE,
+                     "min_pixels": path_choice.MIN_DEFERRED_PIXELS,
+                     "loss_ms": round(loss(rows, path_choice.CROSSOVER_PIXELS_PER_TRIANGLE,
+                                           path_choice.MIN_DEFERRED_PIXELS), 3)}}
 
 
 def report(result: dict) -> str:
@@ -161,14 +185,18 @@ def report(result: dict) -> str:
         "",
         f"`benchmarks/path_crossover.py` ({result['environment']['date']}, {result['environment']['cpu']}, "
         f"{result['environment']['cores']} cores): each point renders forward and deferred alternately, "
-        f"{result['frames']} frames each after {result['warmup']} warm-up frames; medians of the whole "
-        "frame (`total_ms`: plan, record, submit, wait, read back) and of the device time (`gpu_ms`).",
+        f"{result['frames']} frames each after {result['warmup']} warm-up frames, in each of "
+        f"{result.get('repeats', 1)} sweeps over all points; the median over the sweeps of each sweep's "
+        "median of the whole frame (`total_ms`: plan, record, submit, wait, read back) and of the device "
+        "time (`gpu_ms`).",
         "",
         f"**Crossover: deferred below {c['threshold']:g} estimated pixels per triangle** "
         f"(the rule's loss over all points {c['loss_ms']:.1f} ms of {c['best_total_ms']:.1f} ms at best; "
         f"within 2 % of that for thresholds {c['within_2_percent'][0]:g} … {c['within_2_percent'][1]:g}). "
         f"Never deferred would lose {c['loss_never_deferred_ms']:.1f} ms, always deferred "
-        f"{c['loss_always_deferred_ms']:.1f} ms.",
+        f"{c['loss_always_deferred_ms']:.1f} ms. The rule as vkpipe.path_choice holds it (deferred below "
+        f"{c['rule']['threshold']:g} pixels per triangle where the objects cover at least "
+        f"{c['rule']['min_pixels']:,} estimated pixels) loses {c['rule']['loss_ms']:.1f} ms here.",
         "",
         "| shape | size | grid | triangles | est. px / triangle | forward ms | deferred ms | deferred ÷ forward "
         "| forward gpu ms | deferred gpu ms |",
@@ -197,7 +225,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--frames", type=int, default=9)
     parser.add_argument("--warmup", type=int, default=2)
-    parser.add_argument("--sizes", default="256,512,1024")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="sweeps over all points; each point's figure is the median over the sweeps")
+    parser.add_argument("--sizes", default="64,128,256,512,1024")
     parser.add_argument("--grids", default="8,16,32,64,128,256,512")
     parser.add_argument("--shapes", default="sphere,torus,flag")
     parser.add_argument("--workloads", default=",".join(WORKLOADS), help="benchmarks/scenes/ names ('' for none)")
@@ -205,30 +235,37 @@ def main() -> int:
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
     if args.quick:
-        args.frames, args.sizes, args.grids, args.workloads = 3, "256,512", "8,32,128,512", "w1_sphere"
+        args.frames, args.sizes, args.grids, args.workloads, args.repeats = 3, "256,512", "8,32,128,512", \
+            "w1_sphere", 1
     sizes = [int(s) for s in args.sizes.split(",")]
     grids = [int(g) for g in args.grids.split(",")]
     shapes = [s.strip() for s in args.shapes.split(",")]
     started = time.perf_counter()
-    rows = []
+    sweeps: list[list[dict]] = []
+    workload_sweeps: list[list[dict]] = []
     with Renderer() as renderer:
-        for shape in shapes:
-            for size in sizes:
-                for m in grids:
-                    row = measure(renderer, shape, size, m, args.frames, args.warmup)
-                    rows.append(row)
-                    print(f"{shape} {size}² {row['m']}×{row['n']}: {row['pixels_per_triangle']:.3g} px/tri, "
-                          f"forward {row['forward_ms']:.2f} ms, deferred {row['deferred_ms']:.2f} ms "
-                          f"({row['ratio']:.2f})", file=sys.stderr)
-        workloads = []
-        for name in [w for w in args.workloads.split(",") if w.strip()]:
-            row = measure_workload(renderer, name.strip(), args.frames, args.warmup)
-            workloads.append(row)
-            print(f"{name}: forward {row['forward_ms']:.2f} ms, deferred {row['deferred_ms']:.2f} ms "
-                  f"({row['ratio']:.2f})", file=sys.stderr)
+        for repeat in range(args.repeats):
+            rows, workloads = [], []
+            for shape in shapes:
+                for size in sizes:
+                    for m in grids:
+                        row = measure(renderer, shape, size, m, args.frames, args.warmup)
+                        rows.append(row)
+                        print(f"[{repeat + 1}/{args.repeats}] {shape} {size}² {row['m']}×{row['n']}: "
+                              f"{row['pixels_per_triangle']:.3g} px/tri, forward {row['forward_ms']:.2f} ms, "
+                              f"deferred {row['deferred_ms']:.2f} ms ({row['ratio']:.2f})", file=sys.stderr)
+            for name in [w for w in args.workloads.split(",") if w.strip()]:
+                row = measure_workload(renderer, name.strip(), args.frames, args.warmup)
+                workloads.append(row)
+                print(f"[{repeat + 1}/{args.repeats}] {name}: forward {row['forward_ms']:.2f} ms, deferred "
+                      f"{row['deferred_ms']:.2f} ms ({row['ratio']:.2f})", file=sys.stderr)
+            sweeps.append(rows)
+            workload_sweeps.append(workloads)
+    rows = combine(sweeps)
+    workloads = combine(workload_sweeps)
     cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
                 if line.startswith("model name")), "unknown") if Path("/proc/cpuinfo").exists() else "unknown"
-    result = {"frames": args.frames, "warmup": args.warmup, "rows": rows, "crossover": crossover(rows),
+    result = {"frames": args.frames, "warmup": args.warmup, "repeats": args.repeats, "rows": rows, "crossover": crossover(rows),
               "workloads": workloads,
               "rule_threshold": path_choice.CROSSOVER_PIXELS_PER_TRIANGLE,
               "environment": {"date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),

@@ -102,6 +102,7 @@ def test_paths_by_mode(path, samples, expected):
 def test_auto_is_the_default_and_picks_deferred_for_small_triangles_only(monkeypatch, threshold):
     # The rule, whatever threshold was measured (path_choice.CROSSOVER_PIXELS_PER_TRIANGLE).
     monkeypatch.setattr(path_choice, "CROSSOVER_PIXELS_PER_TRIANGLE", threshold)
+    monkeypatch.setattr(path_choice, "MIN_DEFERRED_PIXELS", 0)
     # The whole sphere at view depth 5: its area 4π covers about (f/5)²·π pixels
     # (Cauchy: a quarter of the area, projected), over m·n front-facing triangles.
     small_image = "[image]\nwidth = 64\nheight = 48\n"
@@ -118,6 +119,28 @@ def test_auto_is_the_default_and_picks_deferred_for_small_triangles_only(monkeyp
     assert small.paths == ["deferred"] and large.paths == ["forward"]
     assert small.pixels_per_triangle[0] == pytest.approx(pixels / (2 * fine * fine), rel=2e-3)
     assert large.pixels_per_triangle[0] == pytest.approx(pixels / (2 * coarse * coarse), rel=2e-3)
+
+
+def test_a_frame_of_few_pixels_stays_forward(monkeypatch):
+    """Sub-pixel triangles go deferred only where the frame's deferred objects cover
+    MIN_DEFERRED_PIXELS estimated pixels together: (f/5)²·π for a unit sphere at depth 5."""
+    monkeypatch.setattr(path_choice, "CROSSOVER_PIXELS_PER_TRIANGLE", 4.0)
+    text = "[image]\nwidth = {w}\nheight = {h}\n[[object]]\nsurface = \"sphere\"\ntessellation = [{m}, {n}]\n"
+    for (w, h), expected in (((64, 48), "forward"), ((640, 480), "deferred")):
+        f = (h / 2.0) / math.tan(math.radians(40.0) / 2.0)
+        pixels = (f / 5.0) ** 2 * math.pi
+        assert (pixels >= path_choice.MIN_DEFERRED_PIXELS) == (expected == "deferred")
+        n = math.ceil(math.sqrt(pixels / 2.0 / 2.0))           # about 2 pixels per triangle
+        _, choice = plan_paths(parse(text.format(w=w, h=h, m=2 * n, n=n)))
+        assert choice.paths == [expected] and choice.pixels_per_triangle[0] < 4.0
+    # Two such spheres cover twice as much: together they can pass where one does not.
+    f = 240.0 / math.tan(math.radians(20.0))
+    monkeypatch.setattr(path_choice, "MIN_DEFERRED_PIXELS", 1.5 * (f / 5.0) ** 2 * math.pi)
+    one = text.format(w=640, h=480, m=600, n=300)
+    _, alone = plan_paths(parse(one))
+    _, pair = plan_paths(parse(one + "[[object]]\nsurface = \"sphere\"\ntessellation = [600, 300]\n"
+                                "translate = [0.0, 0.0, -0.001]\n"))
+    assert alone.paths == ["forward"] and pair.paths == ["deferred", "deferred"]
 
 
 @pytest.mark.parametrize("body, area", [
@@ -213,6 +236,7 @@ def test_the_measured_threshold_is_never_negative():
 
 def test_the_path_is_decided_on_the_forward_grid_and_planning_is_stable(monkeypatch):
     monkeypatch.setattr(path_choice, "CROSSOVER_PIXELS_PER_TRIANGLE", 2.0)
+    monkeypatch.setattr(path_choice, "MIN_DEFERRED_PIXELS", 0)
     body, eye, lookat = CLOSE_UPS["torus"]
     scene = view_scene(body, eye, lookat, "auto", size=(1920, 1080), tolerance=0.05)
     grids, first = plan_paths(scene)

@@ -11,7 +11,8 @@ grids are chosen). The rule (docs/accuracy.md, "Choosing the path"):
 - ``[image] path = "forward"``: all forward; ``"deferred"``: every eligible object;
 - ``"auto"``: forward with MSAA (samples > 1); else an eligible object goes deferred
   when its estimated pixels per triangle, on its forward grid, are below
-  ``CROSSOVER_PIXELS_PER_TRIANGLE``, measured on lavapipe
+  ``CROSSOVER_PIXELS_PER_TRIANGLE``, and those objects of the frame together cover
+  at least ``MIN_DEFERRED_PIXELS`` estimated pixels; both measured on lavapipe
   (benchmarks/path_crossover.py, benchmarks/results/path_crossover.md).
 
 The estimate is Cauchy's: a convex body's projected area, averaged over directions,
@@ -43,7 +44,7 @@ from .grid_choice import OUTSIDE_FRUSTUM, Grid, outline_grids
 from .matrices import CameraMatrices, ObjectBatch
 from .shading import MODELS
 
-__all__ = ["CROSSOVER_PIXELS_PER_TRIANGLE", "MAX_DEFERRED", "PATHS", "PathChoice", "choose_paths", "eligible", "estimates",
+__all__ = ["CROSSOVER_PIXELS_PER_TRIANGLE", "MAX_DEFERRED", "MIN_DEFERRED_PIXELS", "PATHS", "PathChoice", "choose_paths", "eligible", "estimates",
            "estimates_of", "pixels_per_triangle", "surface_area"]
 
 PATHS = ("forward", "deferred")
@@ -51,11 +52,19 @@ PATHS = ("forward", "deferred")
 MAX_DEFERRED = 127
 # Below this many estimated pixels per triangle (on the forward grid) "auto" shades an
 # eligible object deferred. Measured on lavapipe (benchmarks/path_crossover.py,
-# benchmarks/results/path_crossover.md): with the present shading pass deferred is
-# slower than forward at every measured point down to 0.085 pixels per triangle but a
-# few within the noise, so the threshold that loses the least frame time is 0: "auto"
-# draws forward, and "deferred" is chosen by name.
-CROSSOVER_PIXELS_PER_TRIANGLE = 0.0
+# benchmarks/results/path_crossover.md: sphere, torus and flag, 64² to 1024², 64 to
+# 262,144 triangles, three sweeps): the threshold that loses the least frame time over
+# all points. Deferred ÷ forward frame time from 256² up: 0.91-1.10 below 0.6 pixels
+# per triangle, 1.03-1.61 at 0.6-2.5, 1.2-2.4 at 2.5-10, 1.7-4.1 above. A flat
+# optimum: deferred saves at most 11 % where it wins.
+CROSSOVER_PIXELS_PER_TRIANGLE = 0.87
+# ... and only when those objects of a frame together cover at least this many estimated
+# pixels: the deferred pass's per-frame costs (the G-buffer, two more passes) need them.
+# At 64² and 128² (objects of at most 4,600 estimated pixels) deferred is 0.89-2.15x
+# forward's frame even on sub-pixel triangles; from 256² (11,000 and more) it wins
+# there as often as it loses. With the floor the rule loses 16.0 ms over all the
+# points against 17.6 ms without it (25.7 ms never deferred).
+MIN_DEFERRED_PIXELS = 16_384
 # Samples per direction of the surface-area quadrature (midpoints; the built-in shapes'
 # areas come out within 0.1 % of their closed forms).
 _AREA_SAMPLES = (96, 48)
@@ -163,10 +172,14 @@ def choose_paths(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectB
             paths[row] = "deferred"
     elif rows:
         values = estimates_of(scene, camera, shapes, batch, grids, rows)
+        covered = 0.0
         for row, value in zip(rows, values.tolist()):
             estimate[row] = value
             if value < CROSSOVER_PIXELS_PER_TRIANGLE:
                 paths[row] = "deferred"
+                covered += value * max(1, grids[row][0] * grids[row][1])
+        if covered < MIN_DEFERRED_PIXELS:
+            paths = ["forward"] * count
     # The G-buffer tells at most MAX_DEFERRED objects apart: the rest go forward (file order),
     # before any grid is reduced.
     chosen = [row for row in range(count) if paths[row] == "deferred"]
