@@ -66,8 +66,9 @@ CROSSOVER_PIXELS_PER_TRIANGLE = 0.87
 # points against 17.6 ms without it (25.7 ms never deferred).
 MIN_DEFERRED_PIXELS = 16_384
 # Samples per direction of the surface-area quadrature (midpoints; the built-in shapes'
-# areas come out within 0.1 % of their closed forms).
-_AREA_SAMPLES = (96, 48)
+# areas come out within 0.2 % of their closed forms; a finer one cost an animated
+# frame ~0.7 ms, every frame a new shape).
+_AREA_SAMPLES = (32, 16)
 
 
 @dataclass(frozen=True)
