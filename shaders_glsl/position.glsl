@@ -10,8 +10,8 @@
 // position is off by ~6e-8·z/near of the view distance (2e-6 for W2, z/near =
 // 30); with reversed depth ~1e-7. The exact-reference tests (test_accuracy.py,
 // test_modes_reference.py) hold phong and npr renders to the analytic ray caster.
-// The deferred shading pass (deferred.glsl) maps a pixel centre and the depth its
-// G-buffer holds the same way.
+// The deferred shading pass (deferred.glsl) maps a pixel centre and the depth the
+// visibility pass wrote the same way.
 vec3 window_world_position(vec3 window) {
     mat4 window_to_world = (FOLDED & FOLD_EYE) != 0
         ? mat4(WINDOW_TO_WORLD0_X, WINDOW_TO_WORLD0_Y, WINDOW_TO_WORLD0_Z, WINDOW_TO_WORLD0_W,

@@ -3,7 +3,7 @@ shape against the exact reference, beside forward phong at the same tessellation
 two paths against each other away from silhouettes over every test scene (depth
 formats and modes, culling, textures, lights, sRGB, alpha, transparency); frames that
 mix deferred, forward and translucent objects in every transparency mode;
-render_layers; MSAA (refused); resubmission. The validation layer checks every render (conftest)."""
+render_layers; MSAA (shaded per sample); resubmission. The validation layer checks every render (conftest)."""
 from __future__ import annotations
 
 import dataclasses
@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from vkpipe.compare import image_errors
-from vkpipe.errors import SceneError
 from vkpipe.plan import Planner
 from vkpipe.reference import trace_scene
 from vkpipe.scene import load_scene, scene_from_dict
@@ -94,7 +93,7 @@ def scene_files() -> list[str]:
 
 # normals-model.toml is the known failure of normals transformed by the model matrix: both
 # paths draw it (from the same normal matrix), deferred no closer.
-@pytest.mark.parametrize("name", [name for name in scene_files() if name not in ("msaa.toml", "normals-model.toml")])
+@pytest.mark.parametrize("name", [name for name in scene_files() if name != "normals-model.toml"])
 def test_every_test_scene_is_at_least_as_close_to_the_reference_deferred(renderer, name):
     path = SCENES / name
     # With MSAA, against the pixel's average (4 × 4 rays) and by coverage fractions.
@@ -114,11 +113,6 @@ def test_every_test_scene_is_at_least_as_close_to_the_reference_deferred(rendere
 @pytest.mark.parametrize("name", scene_files())
 def test_deferred_and_forward_agree_away_from_silhouettes(renderer, name):
     path = SCENES / name
-    if load_scene(path).image.samples > 1:
-        with pytest.raises(SceneError) as raised:
-            renderer.render(load_scene(path, ["image.path=deferred"]))
-        assert raised.value.key_path == "image.path"
-        return
     forward, forward_stats = render(renderer, load_scene(path, ["image.path=forward"]))
     deferred, stats = render(renderer, load_scene(path, ["image.path=deferred"]))
     assert set(paths(forward_stats)) == {"forward"}
@@ -218,14 +212,33 @@ def test_only_eligible_objects_go_deferred():
             assert (kind != 0) == (item.deferred_program is not None)
 
 
-def test_msaa_refuses_deferred_and_auto_stays_forward(renderer):
-    with pytest.raises(SceneError) as raised:
-        renderer.render(shape_scene("sphere", "deferred", samples=4))
-    assert raised.value.key_path == "image.path" and "samples = 4" in str(raised.value)
+@pytest.mark.parametrize("transparency", ["sorted", "unsorted"])
+def test_msaa_shades_each_sample_and_auto_stays_forward(renderer, transparency):
+    """Per-sample shading: the same coverage as forward's MSAA, closer to the pixel's average
+    of the exact surface; the MSAA frame's forward and translucent draws go on top."""
+    for name in ("sphere", "torus"):
+        scene = shape_scene(name, "deferred", (16, 8), samples=4)
+        ref = trace_scene(scene, 4)
+        deferred, stats = render(renderer, scene)
+        assert paths(stats) == ["deferred"]
+        forward, _ = render(renderer, shape_scene(name, "forward", (16, 8), samples=4))
+        assert np.array_equal(forward[..., 3], deferred[..., 3])
+        found = [image_errors(image[..., :3], ref.image[..., :3], image[..., 3] / 255.0, ref.coverage,
+                              flip=False)["mean_abs"] for image in (forward, deferred)]
+        assert found[1] < found[0], [e * 255 for e in found]
     _, stats = render(renderer, shape_scene("sphere", "auto", samples=4))
     assert paths(stats) == ["forward"]
-    image, _ = render(renderer, shape_scene("sphere", "deferred"))     # the renderer goes on
-    assert image[..., 3].any()
+    mixed = [with_samples(_mixed(path, transparency)) for path in ("forward", "deferred")]
+    forward, deferred = (renderer.render(scene) for scene in mixed)
+    ids = renderer.render_layers(mixed[0], ["id"], exact=False)["id"]
+    diff = np.abs(forward.astype(np.int16) - deferred.astype(np.int16)).max(axis=-1)
+    inner = interior(ids, margin=3)
+    assert np.mean(diff[inner] > INTERIOR_LEVELS) <= INTERIOR_OUTLIERS
+    assert np.abs(forward - deferred.astype(np.int16))[inner & (ids == 2)].max() <= 1
+
+
+def with_samples(scene, samples: int = 4):
+    return dataclasses.replace(scene, image=dataclasses.replace(scene.image, samples=samples))
 
 
 def test_a_steady_deferred_frame_is_resubmitted(renderer):
@@ -282,23 +295,25 @@ def test_an_orbiting_camera_keeps_the_deferred_recording():
     assert len(set(recordings[FOLD_LIMIT + 2:])) == 1, recordings
 
 
-def test_past_the_g_buffer_tags_objects_are_drawn_forward(renderer):
-    """The G-buffer tells MAX_DEFERRED objects apart: 130 eligible spheres, the first 127
-    deferred, each shaded as its own (forward's image away from the silhouettes)."""
+def test_past_the_stencil_references_objects_are_drawn_forward(renderer):
+    """The stencil tells MAX_DEFERRED objects apart: MAX_DEFERRED + 3 eligible spheres, the
+    first MAX_DEFERRED deferred, each shaded as its own (forward's image away from the
+    silhouettes)."""
     from vkpipe.path_choice import MAX_DEFERRED
+    count = MAX_DEFERRED + 3
 
     def scene(path: str):
-        spheres = [{"surface": "sphere", "radius": 0.09, "tessellation": [12, 6],
-                    "translate": [-2.4 + 0.37 * (k % 13), -1.7 + 0.37 * (k // 13), 0.0],
-                    # neighbours far apart in colour: a wrong tag shows
-                    "material": {"kd": [0.9 if k % 2 else 0.1, 0.9 if (k // 13) % 2 else 0.1, 0.5]}}
-                   for k in range(130)]
-        return scene_from_dict({"image": {"width": 160, "height": 120, "path": path},
+        spheres = [{"surface": "sphere", "radius": 0.085, "tessellation": [24, 12],
+                    "translate": [-2.3 + 0.2 * (k % 23), -1.3 + 0.2 * (k // 23), 0.0],
+                    # neighbours far apart in colour: a wrong reference shows
+                    "material": {"kd": [0.9 if k % 2 else 0.1, 0.9 if (k // 23) % 2 else 0.1, 0.5]}}
+                   for k in range(count)]
+        return scene_from_dict({"image": {"width": 320, "height": 240, "path": path},
                                 "camera": {"eye": [0.0, 0.0, 6.0]}, "light": [{"position": [3.0, 4.0, 5.0]}],
                                 "object": spheres})
 
     deferred, stats = render(renderer, scene("deferred"))
-    assert paths(stats) == ["deferred"] * MAX_DEFERRED + ["forward"] * (130 - MAX_DEFERRED)
+    assert paths(stats) == ["deferred"] * MAX_DEFERRED + ["forward"] * (count - MAX_DEFERRED)
     forward, _ = render(renderer, scene("forward"))
     ids = renderer.render_layers(scene("forward"), ["id"], exact=False)["id"]
     inner = interior(ids, margin=1) & (ids >= 0)

@@ -76,10 +76,11 @@ def deferred_draws(plan: FramePlan, meshes: Sequence[MeshBuffers], texture_sets:
             shade = states[key] = PipelineState(
                 vertex_shader=item.deferred_program[0], fragment_shader=item.deferred_program[1],
                 color_format=color_format, depth_format=base.depth_format, cull="none", depth_test=False,
-                depth_write=False, stencil="equal", specialization=item.specialization, vertex_input=False)
-        slot, reference = item.slot, len(gbuffer) + 1      # at most path_choice.MAX_DEFERRED
+                depth_write=False, stencil="equal", samples=base.samples, specialization=item.specialization,
+                vertex_input=False)
+        slot, reference = item.slot, len(gbuffer) + 1      # path_choice defers at most MAX_DEFERRED
         gbuffer.append(Draw(meshes[slot], state, texture_sets[slot], slot, item.clusters, stencil=reference))
-        shading.append(ShadeDraw(shade, texture_sets[slot], slot, stencil=reference))
+        shading.append(ShadeDraw(shade, texture_sets[slot], slot, base.samples, stencil=reference))
     return gbuffer, shading
 
 
@@ -198,7 +199,7 @@ class CommandRecorder:
         draws = tuple((d.mesh.vertices, d.mesh.indices, d.mesh.index_count, d.state, d.texture_set, d.slot,
                        d.draw_commands is None, d.indirect_slot, d.count_slot, d.stencil)
                       for d in frame.opaque + frame.translucent + frame.gbuffer)
-        shading = tuple((d.state, d.texture_set, d.slot, d.stencil) for d in frame.shading)
+        shading = tuple((d.state, d.texture_set, d.slot, d.instances, d.stencil) for d in frame.shading)
         return (frame_pass, pass_key, context.buffers.version, frame.target, frame.clear_color, frame.clear_depth,
                 tuple(frame.evaluations), draws, shading)
 

@@ -20,7 +20,8 @@ from .vk.pipeline import DescriptorLayout, GraphicsPipeline, PipelineState, Shad
 AOV_PROGRAM = ("textured/surface.vert", AOV_FRAGMENT)
 """The AOV pass's program (vkpipe/aov_pass.py): the vertex stage's textured variant, for its uv."""
 GBUFFER_PROGRAM = ("textured/surface.vert", "")
-"""The deferred path's visibility pass (vkpipe/deferred.py): the same vertex stage, no fragment stage."""
+"""The deferred path's visibility pass's program (vkpipe/deferred.py): the same vertex stage and
+no fragment stage (depth and stencil only)."""
 
 
 def shader_names() -> frozenset[str]:
@@ -99,6 +100,7 @@ class Pipelines:
     def pipeline(self, state: PipelineState) -> GraphicsPipeline:
         pipeline = self.pipelines.get(state)
         if pipeline is None:
+            # No fragment stage (fragment_shader ""): the vertex module stands in, unused.
             pipeline = GraphicsPipeline(self.device, state, self.layout, self.shader(state.vertex_shader),
                                         self.shader(state.fragment_shader or state.vertex_shader), self.cache_handle)
             self.pipelines[state] = pipeline

@@ -29,6 +29,7 @@ from .scene import MAX_LIGHTS, Scene
 from .shading import MODELS
 from .transparency import MODES, Translucency
 
+MULTISAMPLED_PREFIX = "multisampled_"   # vkpipe.shaders.MULTISAMPLED_PREFIX (the plan imports no shader module)
 DEFERRED_VERTEX = "deferred.vert"       # the deferred shading pass's vertex stage: its screen rectangle
 TEXTURE_MODES = {None: TEXTURE_NONE, "checker": TEXTURE_CHECKER}   # anything else is a file: TEXTURE_IMAGE
 # One step of a UNORM depth format: the depth peel's tolerance (stored depth is rounded).
@@ -124,11 +125,6 @@ def check_limits(scene: Scene) -> None:
     if mode.single_sample and scene.image.samples != 1:
         raise SceneError(f'transparency = "{scene.image.transparency}" is not supported with '
                          f"samples = {scene.image.samples}", file=scene.source, key_path="image.transparency")
-
-
-    if image_path(scene) == "deferred" and scene.image.samples != 1:
-        raise SceneError(f'path = "deferred" is not supported with samples = {scene.image.samples}',
-                         file=scene.source, key_path="image.path")
 
 
 def image_path(scene: Scene) -> str:
@@ -271,7 +267,9 @@ class Planner:
                 if estimate is not None and math.isfinite(estimate):
                     stats["pixels_per_triangle"] = round(estimate, 4)
                 fragment = MODELS[material.shading].deferred_fragment
-                deferred_program = (DEFERRED_VERTEX, fragment)
+                # With MSAA the per-sample variants (vkpipe/deferred.py).
+                deferred_program = ((DEFERRED_VERTEX, fragment) if scene.image.samples == 1 else
+                                    (f"{MULTISAMPLED_PREFIX}{DEFERRED_VERTEX}", f"{MULTISAMPLED_PREFIX}{fragment}"))
                 kind = shape.shading_kind
                 deferred = deferred_specializations.get((id(specialization), kind))
                 if deferred is None:

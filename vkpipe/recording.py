@@ -47,6 +47,7 @@ class ShadeDraw:
     state: PipelineState
     texture_set: object
     slot: int
+    instances: int = 1             # one per sample with MSAA (deferred.glsl)
     stencil: int = 0               # its visibility draw's stencil reference: its pixels
 
 
@@ -283,7 +284,7 @@ class RecordContext:
             offset[0] = draw.slot * stride
             lib.vkCmdBindDescriptorSets(cmd, graphics, layout, 0, 3, sets, 1, offset)
             lib.vkCmdSetStencilReference(cmd, vk.VK_STENCIL_FACE_FRONT_AND_BACK, draw.stencil)
-            lib.vkCmdDraw(cmd, 6, 1, 0, 0)
+            lib.vkCmdDraw(cmd, 6, draw.instances, 0, 0)
 
     def composite(self, cmd, program: tuple[str, str], color_format: int, blend: str, mode: int, source_set,
                   second_set=None) -> None:

@@ -58,8 +58,8 @@ class Renderer:
 
     Memory: on a CPU device the renderer asks glibc to keep freed memory (process-wide,
     docs/performance.md); ``VKPIPE_MALLOC_TRIM=0`` leaves malloc alone. Targets are kept
-    for the last size, one per colour format (render()'s 8-bit one; render_layers' float one and
-    AOV images, 68 bytes a pixel more; deferred's G-buffer, 4 a sample) until the size changes or ``close()``.
+    for the last size, one per colour and depth format (render()'s 8-bit one; render_layers' float one and
+    AOV images, 68 bytes a pixel more; a deferred frame's, its depth with a stencil) until the size changes or ``close()``.
 
     Threads: one Renderer may be shared; its renders take turns (a lock held
     for the whole render, and by ``close()``, which waits for a render in

@@ -19,7 +19,7 @@ folder. The import is made only for a package loaded from elsewhere (a zip).
 What is built from what is :func:`spirv_targets`: every stage of every shading
 model (``vkpipe.shading.MODELS``), each model's textured variant, the
 composite pass, the shapes' compute kernels, the exact surfaces' check
-kernel and the deferred path's stages (the G-buffer's, each model's ``deferred_fragment``). ``make spirv`` reads it from ``python -m vkpipe.shaders`` (one
+kernel and the deferred path's shading stages (each model's ``deferred_fragment``). ``make spirv`` reads it from ``python -m vkpipe.shaders`` (one
 ``SOURCE OUTPUT FLAGS...`` line per target)
 and tests/test_spirv.py recompiles the same list.
 """
@@ -104,9 +104,15 @@ COMPOSITE_PROGRAM = ("fullscreen.vert", "composite.frag")
 AOV_FRAGMENT = "aov.frag"
 """The AOV pass's fragment stage (vkpipe/aov_pass.py), drawn after surface.vert's textured variant."""
 
-DEFERRED_VERTEX = "deferred.vert"
-"""The deferred shading pass's vertex stage: its object's screen rectangle."""
+MULTISAMPLED_PREFIX = "multisampled_"
+MULTISAMPLED_DEFINE = "MULTISAMPLED"
+"""Name prefix (in ``spirv/`` itself: the package data's folders stay as they are) and
+preprocessor name of the deferred shading pass's MSAA variants."""
 
+DEFERRED_VERTEX = "deferred.vert"
+"""The deferred shading pass's vertex stage: its object's screen rectangle; the pass is DEFERRED_VERTEX
+with each model's ``deferred_fragment``. (Its visibility pass, vkpipe/deferred.py, is surface.vert's
+textured variant alone: no fragment stage.)"""
 
 SURFACE_CHECK_KERNEL = "surface_check.comp"
 """surfaces.glsl evaluated for a buffer of (u, v) and rays (tests/test_surface_glsl.py)."""
@@ -163,6 +169,11 @@ def spirv_targets() -> tuple[SpirvTarget, ...]:
                 + (SURFACE_CHECK_KERNEL,)]
     targets += [_target(DEFERRED_VERTEX)]
     targets += [_target(model.deferred_fragment) for model in MODELS.values() if model.deferred_fragment]
+    # The deferred shading pass with MSAA (per sample): its stages again with -DMULTISAMPLED.
+    targets += [SpirvTarget(f"{GLSL_FOLDER}/{stage}", f"{SPIRV_FOLDER}/{MULTISAMPLED_PREFIX}{stage}.spv",
+                            (MULTISAMPLED_DEFINE,))
+                for stage in (DEFERRED_VERTEX,) + tuple(m.deferred_fragment for m in MODELS.values()
+                                                        if m.deferred_fragment)]
     targets.append(_target("surface.vert", (TEXTURED_DEFINE,)))    # the AOV pass's vertex stage
     return tuple({target.output: target for target in targets}.values())
 

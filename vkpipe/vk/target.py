@@ -262,7 +262,7 @@ class OffscreenTarget:
                                    attachment_usage | vk.VK_IMAGE_USAGE_TRANSFER_SRC_BIT, COLOR_ASPECT)
             # A depth/stencil one is the deferred path's: its shading pass samples the depth.
             depth_usage = vk.VK_IMAGE_USAGE_DEPTH_STENCIL_ATTACHMENT_BIT | vk.VK_IMAGE_USAGE_TRANSFER_SRC_BIT
-            if depth_format_ in _STENCIL_FORMATS and samples == 1:
+            if depth_format_ in _STENCIL_FORMATS:
                 depth_usage |= vk.VK_IMAGE_USAGE_SAMPLED_BIT
             self.depth = Image(device, width, height, depth_format_, depth_usage, depth_aspect, samples=samples)
             if depth_usage & vk.VK_IMAGE_USAGE_SAMPLED_BIT:
