@@ -176,9 +176,9 @@ def test_an_object_outside_the_frustum_stays_forward():
     assert grids[0][2] == grid_choice.OUTSIDE_FRUSTUM and choice.paths == ["forward"]
 
 
-def test_past_the_g_buffers_tags_objects_go_forward_with_their_forward_grids():
-    objects = "".join(f'[[object]]\nsurface = "sphere"\nradius = 0.05\ntranslate = [{(i % 16) * 0.2 - 1.5:.2f}, '
-                      f'{(i // 16) * 0.2 - 1.0:.2f}, 0.0]\n' for i in range(path_choice.MAX_DEFERRED + 3))
+def test_past_the_stencil_references_objects_go_forward_with_their_forward_grids():
+    objects = "".join(f'[[object]]\nsurface = "sphere"\nradius = 0.04\ntranslate = [{(i % 24) * 0.12 - 1.4:.2f}, '
+                      f'{(i // 24) * 0.12 - 0.6:.2f}, 0.0]\n' for i in range(path_choice.MAX_DEFERRED + 3))
     scene = parse('[image]\npath = "deferred"\n' + objects)
     grids, choice = plan_paths(scene)
     assert choice.paths == ["deferred"] * path_choice.MAX_DEFERRED + ["forward"] * 3

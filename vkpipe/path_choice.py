@@ -48,8 +48,8 @@ __all__ = ["CROSSOVER_PIXELS_PER_TRIANGLE", "MAX_DEFERRED", "MIN_DEFERRED_PIXELS
            "estimates_of", "pixels_per_triangle", "surface_area"]
 
 PATHS = ("forward", "deferred")
-# Deferred objects a frame: the G-buffer's 7-bit object tag (vkpipe/deferred.py).
-MAX_DEFERRED = 127
+# Deferred objects a frame: the 8-bit stencil's references 1..255 (vkpipe/deferred.py).
+MAX_DEFERRED = 255
 # Below this many estimated pixels per triangle (on the forward grid) "auto" shades an
 # eligible object deferred. Measured on lavapipe (benchmarks/path_crossover.py,
 # benchmarks/results/path_crossover.md: sphere, torus and flag, 64² to 1024², 64 to
@@ -59,7 +59,7 @@ MAX_DEFERRED = 127
 # optimum: deferred saves at most 11 % where it wins.
 CROSSOVER_PIXELS_PER_TRIANGLE = 0.87
 # ... and only when those objects of a frame together cover at least this many estimated
-# pixels: the deferred pass's per-frame costs (the G-buffer, two more passes) need them.
+# pixels: the deferred pass's per-frame costs (two more passes) need them.
 # At 64² and 128² (objects of at most 4,600 estimated pixels) deferred is 0.89-2.15x
 # forward's frame even on sub-pixel triangles; from 256² (11,000 and more) it wins
 # there as often as it loses. With the floor the rule loses 16.0 ms over all the
@@ -181,7 +181,7 @@ def choose_paths(scene, camera: CameraMatrices, shapes: Sequence, batch: ObjectB
                 covered += value * max(1, grids[row][0] * grids[row][1])
         if covered < MIN_DEFERRED_PIXELS:
             paths = ["forward"] * count
-    # The G-buffer tells at most MAX_DEFERRED objects apart: the rest go forward (file order),
+    # The stencil tells at most MAX_DEFERRED objects apart: the rest go forward (file order),
     # before any grid is reduced.
     chosen = [row for row in range(count) if paths[row] == "deferred"]
     for row in chosen[MAX_DEFERRED:]:
