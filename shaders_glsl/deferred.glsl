@@ -1,20 +1,23 @@
-// The deferred shading pass (vkpipe/deferred.py): per deferred object its screen
-// rectangle (deferred.vert), kept by the stencil test to the pixels whose nearest
-// surface is the object's (the visibility pass wrote its reference there), shading each
-// once at the exact surface point on the pixel's ray. The including shader defines
-// SHADE(N, P, texture_rgb) as a colour of shade.glsl and includes this file after
-// common.glsl.
+// The deferred shading pass (vkpipe/deferred.py): one full-screen triangle per deferred
+// object, scissored to its screen rectangle and kept by the stencil test to the pixels
+// whose nearest surface is the object's (the visibility pass wrote its reference there),
+// shading each once at the exact surface point on the pixel's ray. The including
+// shader defines SHADE(N, P, texture_rgb) as a colour of shade.glsl and includes this
+// file after common.glsl.
 //
 // The pixel's ray runs from the eye through the point the visibility pass rasterized
-// (the frame's depth); surfaces.glsl's surface_hit takes it from there to the exact
-// surface (closed-form hits where a shape has them; (u, v) computed only where a
-// texture reads them: lavapipe pays for every transcendental a pixel). Two-sided
-// lighting: the normal is turned to the eye.
+// (the frame's depth); (u, v) come from that point by the shape's closed-form inverse
+// (surfaces.glsl's surface_uv_at), refined by surface_on_ray — except where less does
+// as well (measured against the exact reference, lavapipe pays for every
+// transcendental a pixel): the untextured sphere takes the exact ray hit and needs no
+// (u, v); the flag's normal depends on u alone and is taken at the rasterized point's
+// (u, v), no Newton step. Two-sided lighting: the normal is turned to the eye.
 #define DEFERRED_SHADING
 #include "texture.glsl"
 #include "position.glsl"
 #include "surfaces.glsl"
 #include "shade.glsl"
+
 
 layout(location = 0) out vec4 out_color;
 
@@ -37,12 +40,32 @@ float depth_texel() { return texelFetch(frame_depth, ivec2(gl_FragCoord.xy), 0).
 vec2 sample_position() { return gl_FragCoord.xy; }
 #endif
 
-// The texture's footprint: the rays through the neighbouring pixel positions (+x, +y)
-// meet the tangent plane at P; the offsets solved in the surface's world-space (r_u, r_v)
+// The sphere's hit nearer the rasterized point (world space), no (u, v); the rasterized
+// point and its radial normal where the ray misses (a grazing silhouette pixel).
+void sphere_hit(vec3 eye, vec3 direction, vec3 raster, out vec3 P, out vec3 N) {
+    mat3 inverse_linear = SURFACE_INVERSE_MODEL;
+    vec3 centre = object.model[3].xyz;
+    vec3 o = inverse_linear * (eye - centre);
+    vec3 d = normalize(inverse_linear * direction);
+    vec3 q = inverse_linear * (raster - centre);
+    float R = object.surface_shape.x;
+    float b = dot(o, d);
+    float h2 = R * R - (dot(o, o) - b * b);
+    if (h2 >= 0.0) {
+        float h = sqrt(h2);
+        vec3 near = o + (-b - h) * d, far = o + (-b + h) * d;
+        q = (-b - h > 0.0 && distance(near, q) <= distance(far, q)) ? near : far;
+    }
+    P = (object.model * vec4(q, 1.0)).xyz;
+    N = normalize(mat3(object.normal_matrix) * q);
+}
+
+// The texture's footprint: the rays through the neighbouring pixel centres (+x, +y) meet
+// the tangent plane at P; the offsets solved in the surface's world-space (r_u, r_v)
 // (least squares) are uv's steps (ray differentials: exact at a smooth interior pixel,
 // no neighbour of the same object needed).
-vec2 uv_step(vec3 eye, vec3 P, vec3 N, vec3 r_u, vec3 r_v, vec2 window, float depth) {
-    vec3 d = window_world_position(vec3(window, depth)) - eye;
+vec2 uv_step(vec3 eye, vec3 P, vec3 N, vec3 r_u, vec3 r_v, vec2 offset, float depth) {
+    vec3 d = window_world_position(vec3(sample_position() + offset, depth)) - eye;
     float facing = dot(d, N);
     if (!(abs(facing) > 1e-12)) return vec2(0.0);
     vec3 dP = eye + (dot(P - eye, N) / facing) * d - P;
@@ -55,13 +78,24 @@ vec2 uv_step(vec3 eye, vec3 P, vec3 N, vec3 r_u, vec3 r_v, vec2 window, float de
 
 void main() {
     float depth = depth_texel();
-    vec2 window = sample_position();
     vec3 eye = eye_position();
-    vec3 raster = window_world_position(vec3(window, depth));
+    vec3 raster = window_world_position(vec3(sample_position(), depth));
     vec3 direction = normalize(raster - eye);
-    vec2 uv;
+    bool textured = TEXTURE_MODE != TEXTURE_NONE;
+    vec2 uv = vec2(0.0);
     vec3 P, N;
-    surface_hit(eye, direction, raster, uv, P, N);
+    if (SURFACE_KIND == SURFACE_SPHERE && !textured) {
+        sphere_hit(eye, direction, raster, P, N);
+    } else if (SURFACE_KIND == SURFACE_FLAG) {
+        uv = clamp(surface_uv_at(raster), 0.0, 1.0);
+        vec3 p, r_u, r_v, n;
+        surface_geometry(uv, p, r_u, r_v, n);
+        P = raster;
+        N = normalize(mat3(object.normal_matrix) * n);
+    } else {
+        uv = surface_uv_at(raster);
+        surface_on_ray(eye, direction, uv, P, N);
+    }
     if (dot(N, direction) > 0.0) N = -N;
     vec3 texture_rgb = vec3(1.0);
     if (TEXTURE_MODE == TEXTURE_IMAGE) {
@@ -70,8 +104,8 @@ void main() {
         mat3 linear = mat3(object.model);
         r_u = linear * r_u;
         r_v = linear * r_v;
-        texture_rgb = texture_colour_at(uv, uv_step(eye, P, N, r_u, r_v, window + vec2(1.0, 0.0), depth),
-                                        uv_step(eye, P, N, r_u, r_v, window + vec2(0.0, 1.0), depth));
+        texture_rgb = texture_colour_at(uv, uv_step(eye, P, N, r_u, r_v, vec2(1.0, 0.0), depth),
+                                        uv_step(eye, P, N, r_u, r_v, vec2(0.0, 1.0), depth));
     } else if (TEXTURE_MODE == TEXTURE_CHECKER) {
         texture_rgb = checker_colour(uv);
     }
