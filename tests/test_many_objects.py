@@ -170,7 +170,8 @@ def test_the_renderer_chooses_every_auto_object_as_alone(renderer):
         objects.append({**shape, "tessellation": "auto", "translate": [float(x) for x in t],
                         "scale": [1.0, 1.0, 1.0] if i % 5 else [1.0, 2.0, 0.5],
                         "rotate": {"axis": [0.0, 1.0, 0.0], "angle": 0.0 if i % 7 else 30.0}})
-    scene = scene_from_dict({"image": {"width": WIDTH, "height": HEIGHT},
+    # Forward: the deferred path's own grids are held to its outline rule (test_path_choice.py).
+    scene = scene_from_dict({"image": {"width": WIDTH, "height": HEIGHT, "path": "forward"},
                              "camera": {"eye": EYE.tolist(), "lookat": [0.0, 0.0, 0.0]}, "object": objects})
     stats: dict = {}
     renderer.render(scene, stats=stats)

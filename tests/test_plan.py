@@ -70,8 +70,9 @@ def test_each_scene_plan_partitions_its_visible_objects(path):
     visible = [o.index for o, stats in zip(loaded.objects, plan.objects) if stats["reason"] != "outside frustum"]
     assert [item.obj.index for item in plan.items] == visible
     assert [item.slot for item in plan.items] == list(range(len(visible)))
-    assert sorted(i.slot for i in plan.opaque + plan.translucent) == list(range(len(visible)))
-    assert all(item.obj.material.opacity >= 1.0 for item in plan.opaque)
+    assert sorted(i.slot for i in plan.opaque + plan.deferred + plan.translucent) == list(range(len(visible)))
+    assert all(item.obj.material.opacity >= 1.0 for item in plan.opaque + plan.deferred)
+    assert all(item.deferred_program is not None for item in plan.deferred)
     assert all(item.obj.material.opacity < 1.0 for item in plan.translucent)
     assert plan.object_data.shape == (len(visible),)
 

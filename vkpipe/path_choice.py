@@ -51,13 +51,14 @@ PATHS = ("forward", "deferred")
 # Deferred objects a frame: the 8-bit stencil's references 1..255 (vkpipe/deferred.py).
 MAX_DEFERRED = 255
 # Below this many estimated pixels per triangle (on the forward grid) "auto" shades an
-# eligible object deferred. Measured on lavapipe (benchmarks/path_crossover.py,
-# benchmarks/results/path_crossover.md: sphere, torus and flag, 64² to 1024², 64 to
-# 262,144 triangles, three sweeps): the threshold that loses the least frame time over
-# all points. Deferred ÷ forward frame time from 256² up: 0.91-1.10 below 0.6 pixels
-# per triangle, 1.03-1.61 at 0.6-2.5, 1.2-2.4 at 2.5-10, 1.7-4.1 above. A flat
-# optimum: deferred saves at most 11 % where it wins.
-CROSSOVER_PIXELS_PER_TRIANGLE = 0.87
+# eligible object deferred. Measured on lavapipe with the depth+stencil deferred pass
+# (benchmarks/path_crossover.py, benchmarks/results/path_crossover.md: sphere, torus and
+# flag, 64² to 1024², 64 to 262,144 triangles): from 256² up deferred ÷ forward frame
+# time is mostly 0.5-1.0 below 2.3 pixels per triangle, 0.8-1.2 at 5.4 and above 1 from
+# 9 on (1.2-7 at 20 and more). The least total loss over all points came at 14 (within
+# 2 % from 3.5 to 22, a noisy, flat optimum); 3 keeps the clear wins and none of the
+# mixed points.
+CROSSOVER_PIXELS_PER_TRIANGLE = 3.0
 # ... and only when those objects of a frame together cover at least this many estimated
 # pixels: the deferred pass's per-frame costs (two more passes) need them.
 # At 64² and 128² (objects of at most 4,600 estimated pixels) deferred is 0.89-2.15x
