@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import contextlib
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 import vulkan as vk
@@ -235,22 +235,9 @@ class RecordContext:
         dominated recording many draws. A mesh drawn again right after itself
         is not bound again."""
         lib, ffi = vk.lib, vk.ffi
-        graphics = vk.VK_PIPELINE_BIND_POINT_GRAPHICS
-        layout, stride = self.layout.pipeline_layout, self.buffers.object_stride
-        sets = ffi.new("VkDescriptorSet[3]", [self.layout.set, ffi.NULL, pass_set or self.default_set])
-        offset = ffi.new("uint32_t[1]")
         vertex_buffer, vertex_offset = ffi.new("VkBuffer[1]"), ffi.new("VkDeviceSize[1]")
-        bound = bound_mesh = None
-        for draw in draws:
-            pipeline = self.pipeline(draw.state)
-            if pipeline is not bound:
-                lib.vkCmdBindPipeline(cmd, graphics, pipeline.handle)
-                bound = pipeline
-            sets[1] = draw.texture_set
-            offset[0] = draw.slot * stride
-            lib.vkCmdBindDescriptorSets(cmd, graphics, layout, 0, 3, sets, 1, offset)
-            if draw.stencil:
-                lib.vkCmdSetStencilReference(cmd, vk.VK_STENCIL_FACE_FRONT_AND_BACK, draw.stencil)
+        bound_mesh = None
+        for draw in self._bound(cmd, draws, pass_set or self.default_set):
             mesh = draw.mesh
             if mesh is not bound_mesh:
                 vertex_buffer[0] = mesh.vertices.handle
@@ -269,6 +256,13 @@ class RecordContext:
         """Each deferred object's rectangle (deferred.vert: six vertices, no vertex buffer)
         where the stencil holds its reference, reading its object data, texture (set 1) and
         ``pass_set`` (set 2: the frame's depth)."""
+        for draw in self._bound(cmd, draws, pass_set):
+            vk.lib.vkCmdDraw(cmd, 6, draw.instances, 0, 0)
+
+    def _bound(self, cmd, draws: list, pass_set) -> Iterator:
+        """Each of ``draws`` (Draw or ShadeDraw) once its pipeline (when it changes), its sets
+        (set 0 at its object slot, set 1 its texture, set 2 ``pass_set``) and its stencil
+        reference (when it has one) are bound."""
         lib, ffi = vk.lib, vk.ffi
         graphics = vk.VK_PIPELINE_BIND_POINT_GRAPHICS
         layout, stride = self.layout.pipeline_layout, self.buffers.object_stride
@@ -283,8 +277,9 @@ class RecordContext:
             sets[1] = draw.texture_set
             offset[0] = draw.slot * stride
             lib.vkCmdBindDescriptorSets(cmd, graphics, layout, 0, 3, sets, 1, offset)
-            lib.vkCmdSetStencilReference(cmd, vk.VK_STENCIL_FACE_FRONT_AND_BACK, draw.stencil)
-            lib.vkCmdDraw(cmd, 6, draw.instances, 0, 0)
+            if draw.stencil:
+                lib.vkCmdSetStencilReference(cmd, vk.VK_STENCIL_FACE_FRONT_AND_BACK, draw.stencil)
+            yield draw
 
     def composite(self, cmd, program: tuple[str, str], color_format: int, blend: str, mode: int, source_set,
                   second_set=None) -> None:
