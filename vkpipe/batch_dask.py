@@ -16,6 +16,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import signal
+import threading
 import time
 import uuid
 from typing import Any, Iterator, Sequence
@@ -211,8 +213,10 @@ def iter_chunks(client, work: Sequence[tuple[Any, Sequence[int | None]]], task_o
         pending = as_completed(list(futures), loop=client.loop, with_results=True, raise_errors=False)
         health = ClusterHealth(client, address, grace)
         next_check = time.monotonic() + _CHECK_S
+        interrupted = _InterruptFlag()
         try:
             while not pending.is_empty():
+                interrupted.check()
                 done = pending.next_batch(block=False)
                 for future, result in done:
                     results = _outcome(future, result, address)
@@ -226,9 +230,36 @@ def iter_chunks(client, work: Sequence[tuple[Any, Sequence[int | None]]], task_o
                 if not done:
                     time.sleep(_POLL_S)
         finally:
+            interrupted.restore()
             if futures:
                 with contextlib.suppress(Exception):
                     client.cancel(list(futures), force=True)
+
+
+class _InterruptFlag:
+    """Ctrl-C during a batch, remembered: the KeyboardInterrupt Python raises can land in
+    code that swallows it (a finalizer, a library's broad except) and the batch would then
+    run to its end; the wait for results raises it again at its next poll. Only in the main
+    thread (where Python delivers signals); elsewhere it does nothing."""
+
+    def __init__(self) -> None:
+        self.raised = False
+        self.installed = threading.current_thread() is threading.main_thread()
+        # (None: a handler not set from Python, put back as the default.)
+        self.previous = signal.signal(signal.SIGINT, self._handle) if self.installed else None
+
+    def _handle(self, signum, frame) -> None:
+        self.raised = True
+        raise KeyboardInterrupt
+
+    def check(self) -> None:
+        if self.raised:
+            raise KeyboardInterrupt
+
+    def restore(self) -> None:
+        if self.installed:
+            signal.signal(signal.SIGINT, signal.SIG_DFL if self.previous is None else self.previous)
+            self.installed = False
 
 
 class ClusterHealth:
